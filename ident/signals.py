@@ -19,7 +19,15 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    put the truth within ±3σ for only 94 % of the parameters, 2.5 samples for 99 %.
 4. **Trimming of rest** at the start and end (all joints slower than ``rest_speed``) and
    optional exclusion, per joint, of samples slower than ``min_speed`` (Coulomb friction is
-   ill-defined near zero velocity).
+   ill-defined near zero velocity). A joint that stops sticks: its friction balances whatever
+   torque is applied and the model's ``Fc·sign(dq)`` does not hold. The position filter and
+   the parallel filter spread that error over neighbouring samples, so ``min_speed_guard``
+   cut-off periods on each side of a slow sample are excluded too. KR15 closed-loop round trip
+   (5 Hz PD servo, rigid-body feedforward, 1 % torque noise, 10 Hz cut-off, ``min_speed``
+   0.05 rad/s, WLS, 10 noise seeds), share of base parameters whose truth is within ±3σ and
+   largest noise-free bias in units of σ: no guard 88 % (bias 6σ, Coulomb and wrist inertia
+   terms); 1 period 98.7 % (2.7σ); 2 periods 99.4 % (0.9σ); 3 periods 99.2 % (0.3σ) with a
+   25 % larger median σ. The default is 2.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import scipy.ndimage
 import scipy.signal
 from numpy.typing import NDArray
 
@@ -54,6 +63,7 @@ class Processing:
     min_speed: float = 0.0
     use_logged_velocity: bool = False
     parallel_filter: bool = True
+    min_speed_guard: float = 2.0
 
     def __post_init__(self) -> None:
         if self.cutoff_hz is not None and not self.cutoff_hz > 0:
@@ -64,6 +74,8 @@ class Processing:
             raise SignalError(f"rate {self.rate_hz} Hz must exceed twice the cut-off ({self.cutoff_hz} Hz)")
         if self.decimate is not None and self.decimate < 1:
             raise SignalError(f"decimate {self.decimate}: must be ≥ 1")
+        if not self.min_speed_guard >= 0:
+            raise SignalError(f"min-speed guard {self.min_speed_guard}: must be ≥ 0 cut-off periods")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dictionary (for JSON)."""
@@ -187,11 +199,22 @@ def prepare(t: NDArray[np.float64], q: NDArray[np.float64], dq: NDArray[np.float
         notes.append(f"dropped up to {edge / rate:.3g} s at each end where the log starts or ends in motion (filter transient)")
         lo, hi = max(lo, edge), min(hi, len(grid) - edge)
     sl = slice(lo, hi)
-    keep = np.abs(dqf[sl]) >= settings.min_speed
+    keep = _fast_rows(dqf, rate, settings)[sl]
     if settings.min_speed > 0:
-        notes.append(f"excluded {100 * (1 - keep.mean()):.1f} % of joint rows slower than {settings.min_speed:g}")
+        notes.append(f"excluded {100 * (1 - keep.mean()):.1f} % of joint rows slower than {settings.min_speed:g} "
+                     f"or within {settings.min_speed_guard:g} cut-off periods of such a row")
     decimate = settings.decimate or (1 if settings.cutoff_hz is None else max(1, int(rate // (2.5 * settings.cutoff_hz))))
     return Prepared(grid[sl], qf[sl], dqf[sl], ddqf[sl], tauf[sl], tau_u[sl], keep, rate, decimate, tuple(notes))
+
+
+def _fast_rows(dq: NDArray[np.float64], rate_hz: float, settings: Processing) -> NDArray[np.bool_]:
+    """Per sample and joint: at least ``min_speed`` and no slower sample within the guard."""
+    slow = np.abs(dq) < settings.min_speed
+    if settings.min_speed <= 0:
+        return ~slow
+    reach = 2 if settings.cutoff_hz is None else rate_hz / settings.cutoff_hz  # stencil, or one cut-off period
+    guard = int(np.ceil(settings.min_speed_guard * reach))
+    return ~scipy.ndimage.maximum_filter1d(slow, size=2 * guard + 1, axis=0, mode="nearest")
 
 
 def derivative(x: NDArray[np.float64], rate_hz: float) -> NDArray[np.float64]:

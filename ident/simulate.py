@@ -100,7 +100,7 @@ def simulate(
         tau = regressor.torques(q, dq, ddq, params)
     else:
         q, dq, tau = _closed_loop(regressor, params, t, reference, controller)
-    return _measure(t, q, dq, tau, noise, rng)
+    return measure(t, q, dq, tau, noise, rng)
 
 
 def _closed_loop(regressor: Regressor, params: NDArray[np.float64], t: NDArray[np.float64], reference: Reference,
@@ -159,9 +159,14 @@ def _mass_and_bias(regressor: Regressor, params: NDArray[np.float64], q: NDArray
     return (out[2:] - out[1]).T, out[0]
 
 
-def _measure(t: NDArray[np.float64], q: NDArray[np.float64], dq: NDArray[np.float64], tau: NDArray[np.float64],
-             noise: Noise, rng: np.random.Generator,
-             ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def measure(t: NDArray[np.float64], q: NDArray[np.float64], dq: NDArray[np.float64], tau: NDArray[np.float64],
+            noise: Noise, rng: np.random.Generator,
+            ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Apply measurement defects to an exact log (new arrays; the inputs are not modified).
+
+    Positions get noise then encoder quantisation, velocities and torques noise, time stamps
+    jitter, and dropped packets repeat the previous sample.
+    """
     q = q + noise.position_std * rng.standard_normal(q.shape)
     if noise.encoder_counts:
         step = 2 * np.pi / noise.encoder_counts
