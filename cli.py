@@ -229,8 +229,9 @@ def fit(
     cutoff: Annotated[float, typer.Option(help="Low-pass cut-off (Hz) for positions, torques and regressor columns.")] = Processing.cutoff_hz,
     order: Annotated[int, typer.Option(help="Butterworth filter order.")] = Processing.order,
     rate: Annotated[Optional[float], typer.Option(help="Resampling rate (Hz); default: the log's median rate.", show_default=False)] = None,
-    decimate: Annotated[Optional[int], typer.Option(help="Decimation factor after filtering; default: ~5 samples per cut-off period.", show_default=False)] = None,
+    decimate: Annotated[Optional[int], typer.Option(help="Decimation factor after filtering; default: 2.5 samples per cut-off period.", show_default=False)] = None,
     min_speed: Annotated[float, typer.Option(help="Exclude joint rows slower than this (rad/s or m/s; Coulomb friction).")] = 0.0,
+    min_speed_guard: Annotated[float, typer.Option(help="Also exclude this many cut-off periods on each side of a slow row (the filter's reach).")] = Processing.min_speed_guard,
     trim_rest: Annotated[bool, typer.Option("--trim-rest/--no-trim-rest", help="Drop rest at the start and end of each log.")] = True,
     logged_velocity: Annotated[bool, typer.Option("--logged-velocity/--differentiate", help="Use the logged velocities instead of differentiating positions.")] = False,
     parallel_filter: Annotated[bool, typer.Option("--parallel-filter/--no-parallel-filter", help="Filter the regressor columns like the torques.")] = True,
@@ -245,7 +246,8 @@ def fit(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity, parallel_filter)
+            settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
+                                  parallel_filter, min_speed_guard)
             with err.status("building the model"):
                 setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
             window = parse_fraction(fraction)
@@ -417,7 +419,7 @@ def design(
     tool_speed: Annotated[Optional[float], typer.Option("--tool-speed", help="Cartesian speed limit of the tool point, m/s.", show_default=False)] = None,
     rest_at: Annotated[Optional[str], typer.Option(help="Start and end at rest at this configuration: comma list, one value per joint.", show_default=False)] = None,
     criterion: Annotated[str, typer.Option(help="cond (condition number) or logdet (D-optimality).")] = "cond",
-    amplitude_weight: Annotated[float, typer.Option(help="Reward for excitation amplitude with --criterion cond: 0 minimises cond alone, larger values trade cond for lower σ.", min=0.0)] = DesignSettings.amplitude_weight,
+    sigma_weight: Annotated[float, typer.Option(help="Weight of the predicted mean relative σ next to the condition number (--criterion cond): 0 minimises cond alone, larger values trade cond for lower σ %.", min=0.0)] = DesignSettings.sigma_weight,
     seed: Annotated[int, typer.Option(help="Seed of the first start.")] = 0,
     starts: Annotated[int, typer.Option(help="Seeded starts; the best feasible is kept.", min=1)] = 3,
     grid: Annotated[int, typer.Option(help="Optimisation grid points per period.", min=10)] = 100,
@@ -442,7 +444,7 @@ def design(
             rest = None if rest_at is None else joint_values(rest_at, robot, "--rest-at")
             settings = DesignSettings(duration / periods, harmonics, base_frequency or periods / duration, criterion,
                                       starts, seed, grid, 1000.0, tool_speed, rest, max_iter,
-                                      amplitude_weight=amplitude_weight)
+                                      sigma_weight=sigma_weight)
             with err.status("building the design problem"):
                 designer = Designer(robot, setup.regressor, setup.base, env, settings,
                                     progress=lambda m: err.print(Text(m), highlight=False))
@@ -460,7 +462,8 @@ def design(
     doc["duration"] = duration
     _write(output, json.dumps(doc, indent=2) + "\n", force)
     table = Table(title=f"Design: condition number {result.cond:.4g} ({len(setup.base.names)} base parameters), "
-                        f"{result.solve_time:.0f} s", title_justify="left")
+                        f"predicted mean σ {result.predicted_rsd:.3g} % at 1 % torque noise, {result.solve_time:.0f} s",
+                  title_justify="left")
     table.add_column("constraint")
     table.add_column("worst margin on the 1 kHz grid", justify="right")
     for name, value in result.margins.values.items():

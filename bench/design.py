@@ -14,8 +14,15 @@ is checked on the 1 kHz grid (``Designer.fine_check``) and only feasible ones co
   objective the cond at 100 Hz plus a large penalty for any violated limit, stopped after our wall
   time; its population is then checked on the 1 kHz grid and the best feasible member counts.
 
+Round trip (the issue's σ criterion): our design and the random-best multisine are each run in a
+30 s closed-loop simulation (``ident.simulate``: 5 Hz PD servo with a rigid-body feedforward,
+1 kHz, 1 % torque noise, 2^20-count encoders) and identified (``ident.fit``: WLS, 10 Hz cut-off,
+joint rows slower than 0.05 rad/s excluded); printed: the mean σ % over the base parameters
+whose truth is not zero, the share of parameters whose truth is within ±3σ, and the ratio of
+the mean σ %.
+
 Run: ``.venv/bin/python bench/design.py [--quick] [--seed N]``. Prints one ``ratio X`` line per
-peer, X = peer cond / our cond (X > 1: ident's design is better conditioned).
+comparison, X = peer cond / our cond, or peer σ / our σ (X > 1: ident's design is better).
 """
 
 from __future__ import annotations
@@ -34,7 +41,10 @@ sys.path.insert(0, str(ROOT))
 
 from excitation.design import Designer, DesignSettings  # noqa: E402
 from excitation.environment import load_environment  # noqa: E402
-from ident.pipeline import setup_model  # noqa: E402
+from ident.fit import LogData, fit  # noqa: E402
+from ident.pipeline import ModelSetup, setup_model  # noqa: E402
+from ident.signals import Processing  # noqa: E402
+from ident.simulate import Noise, default_controller, simulate  # noqa: E402
 from ident.trajectory import Multisine  # noqa: E402
 
 MODEL = ROOT / "datasets/kuka_kr15/model.yaml"
@@ -59,11 +69,11 @@ def fine_times(designer: Designer) -> NDArray[np.float64]:
 
 
 def random_search(designer: Designer, target: int, rng: np.random.Generator,
-                  max_draws: int) -> tuple[int, int, float]:
-    """Draw until ``target`` draws are feasible on the fine grid; (drawn, feasible, best cond)."""
+                  max_draws: int) -> tuple[int, int, float, Multisine | None]:
+    """Draw until ``target`` draws are feasible on the fine grid; (drawn, feasible, best cond, best)."""
     t = fine_times(designer)
     steps = [int(round(designer.s.fine_rate / rate)) for rate in (10.0, 100.0)]
-    drawn, feasible, best = 0, 0, np.inf
+    drawn, feasible, best, best_traj = 0, 0, np.inf, None
     while feasible < target and drawn < max_draws:
         traj = random_draw(designer, rng)
         drawn += 1
@@ -72,8 +82,9 @@ def random_search(designer: Designer, target: int, rng: np.random.Generator,
         margins, cond = designer.fine_check(traj)
         if margins.feasible:
             feasible += 1
-            best = min(best, cond)
-    return drawn, feasible, best
+            if cond < best:
+                best, best_traj = cond, traj
+    return drawn, feasible, best, best_traj
 
 
 def de_search(designer: Designer, budget: float, rng: np.random.Generator) -> tuple[float, int, int]:
@@ -107,6 +118,19 @@ def de_search(designer: Designer, budget: float, rng: np.random.Generator) -> tu
     return np.inf, evaluations, res.nit
 
 
+def round_trip(setup: ModelSetup, traj: Multisine) -> tuple[float, float]:
+    """Closed-loop simulation along ``traj`` and fit (module doc); (mean σ %, share within ±3σ)."""
+    reg, base = setup.regressor, setup.base
+    truth = base.beta(reg.nominal)
+    nonzero = np.abs(truth) > 1e-3 * np.sqrt(np.mean(truth**2))
+    noise = Noise(encoder_counts=2**20, position_std=1e-5, torque_relative=0.01)
+    ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0])
+    t, q, _, tau = simulate(reg, reg.nominal, traj.evaluate, 30.0, 1000.0, np.random.default_rng(1), noise, ctl)
+    res = fit(reg, base, [LogData("round trip", t, q, None, tau)], Processing(min_speed=0.05), "wls")
+    within = float(np.mean(np.abs(res.values - truth) <= 3 * res.std))
+    return float(np.mean(100 * res.std[nonzero] / np.abs(truth[nonzero]))), within
+
+
 def main() -> None:
     """Design once, run both peers with the same problem and print the ratios."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -126,7 +150,7 @@ def main() -> None:
     print(f"{label}: ident Designer (starts={settings.starts}) cond {ours.cond:.4g} in {elapsed:.1f} s")
 
     target = 20 if args.quick else 200
-    drawn, feasible, best = random_search(designer, target, np.random.default_rng(args.seed), 1000 * target)
+    drawn, feasible, best, best_traj = random_search(designer, target, np.random.default_rng(args.seed), 1000 * target)
     print(f"{label}: random search (Multisine.random_within) {drawn} drawn, {feasible} feasible, "
           f"best cond {best:.4g}; ratio {best / ours.cond:.2f} (target >= 2.5)")
 
@@ -134,6 +158,12 @@ def main() -> None:
     print(f"{label}: scipy differential_evolution ({elapsed:.1f} s, {evaluations} evaluations at {DE_RATE:g} Hz, "
           f"{generations} generations) best feasible cond {de_cond:.4g}; ratio {de_cond / ours.cond:.2f} "
           "(target > 1)")
+
+    if best_traj is not None:
+        ours_rsd, ours_in = round_trip(setup, ours.trajectory)
+        rand_rsd, rand_in = round_trip(setup, best_traj)
+        print(f"{label}: closed-loop round trip, mean σ {ours_rsd:.3g} % (truth within ±3σ: {100 * ours_in:.0f} %) "
+              f"vs random best {rand_rsd:.3g} % ({100 * rand_in:.0f} %); ratio {rand_rsd / ours_rsd:.2f} (target > 1)")
 
 
 if __name__ == "__main__":

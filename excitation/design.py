@@ -9,11 +9,22 @@ surrogate of ``log cond(W)``: with ``M = W^T W / s`` (``s = tr(M)/r``),
     f = (1/p) log tr(M^p) + (1/p) log tr(M^-p)   >=   log(lambda_max / lambda_min) = 2 log cond(W),
 
 which tends to ``2 log cond(W)`` as ``p`` grows and, unlike log-det or Frobenius surrogates, acts on
-the extreme eigenvalues only (``--criterion logdet`` minimises ``-log det M`` instead). Because
-``cond`` does not change when the whole trajectory is scaled, a small term
-(``DesignSettings.amplitude_weight``) rewards a large smallest eigenvalue of the unscaled ``W^T W``, so the
-design also uses the limits and the σ of the worst-excited parameter stays small. The true
-condition number is what is reported.
+the extreme eigenvalues only (``--criterion logdet`` minimises ``-log det M`` instead).
+
+A well-conditioned ``W`` does not by itself give small *relative* standard deviations: cond
+weighs a parameter of 1 kg·m² like one of 0.01 N·m and ignores how much of each joint's torque
+a parameter explains, while the σ % column of the parameter table divides each σ by the
+parameter's value. So the objective adds ``sigma_weight`` times the log of the predicted mean
+relative standard deviation
+
+    sum_i sqrt((F^-1)_ii) / |beta_i|,   F = sum_k W_k^T diag(1 / rms_j^2) W_k,
+
+over the base parameters whose nominal value ``beta_i`` is not zero, ``F`` being the information
+matrix of weighted least squares when each joint's torque error is proportional to its RMS
+torque ``rms_j`` along the trajectory (what Gautier's weights estimate when model errors scale
+with the load). Since ``cond`` is minimal where its gradient vanishes, a moderate weight buys a
+large σ reduction for little cond (measured in :class:`DesignSettings`). The true condition
+number is what is reported.
 
 Constraints on the grid: joint position, velocity and acceleration limits (linear in the
 variables); joint torques under the nominal parameters, the tool-point speed and the clearance of
@@ -25,6 +36,7 @@ a violated limit is tightened by the violation and the problem solved again from
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -45,6 +57,11 @@ from .kinematics import Spheres, collision_spheres, kinematics_function
 
 #: Exponent of the eigenvalue p-norms of the surrogate.
 P_NORM = 8
+#: Beyond this condition number a design is refused: the weakest base parameter's σ would be
+#: 1e5 times the strongest's, so the limits leave too little motion for the chosen harmonics.
+MAX_DESIGN_COND = 1e5
+#: Threads of the mapped regressor and kinematics over the grid (and their derivatives).
+_THREADS = max(1, min(4, os.cpu_count() or 1))
 #: Sharpness of the soft maxima, per unit of each constraint's scale.
 _BETA = 200.0
 
@@ -69,11 +86,9 @@ class DesignSettings:
     rest: NDArray[np.float64] | None = None
     max_iter: int = 150
     retightenings: int = 3
-    #: Weight of the reward for the smallest eigenvalue of the unscaled information matrix: 0
-    #: minimises the condition number alone; larger values trade some condition number for
-    #: larger excitation (lower σ). Measured on the KR15 cell: 0.2 → cond 25.9, 0.4 → 27.7,
-    #: 1.0 → 29.4 (random-best 72.0).
-    amplitude_weight: float = 0.4
+    #: Weight of the predicted mean relative σ next to the condition number (module doc): 0
+    #: minimises cond alone; larger values trade some cond for lower σ %.
+    sigma_weight: float = 0.25
 
     @property
     def frequency(self) -> float:
@@ -113,6 +128,7 @@ class Design:
     solve_time: float
     starts: tuple[dict[str, Any], ...] = field(default_factory=tuple)
     notes: tuple[str, ...] = ()
+    predicted_rsd: float = float("nan")
 
 
 @dataclass
@@ -120,6 +136,7 @@ class _Problem:
     """The CasADi NLP, built once; limits change through parameters."""
 
     solver: cs.Function
+    polisher: cs.Function
     lbg: NDArray[np.float64]
     ubg: NDArray[np.float64]
     unpack: Callable[[NDArray[np.float64]], Multisine]
@@ -153,10 +170,12 @@ class Designer:
         self.lo, self.hi = np.array(pos, dtype=float).T
         self.vel, self.acc = np.array(vel, dtype=float), np.array(acc, dtype=float)
         self.torque = np.array([j.limits.torque or np.inf for j in robot.actuated_joints])
+        self.relative_weights = relative_weights(base.beta(regressor.nominal))
         centers, _, speed = self.kin.call(self.kin.sx_in())
         self._kin_batch = BatchFunction(cs.Function("kinflat", self.kin.sx_in(), [cs.vertcat(cs.vec(centers), speed)]))
         self._check_static()
         self.problem = self._build()
+        self._multipliers: dict[str, cs.DM] | None = None
 
     # -- problem ------------------------------------------------------------------------------
     def _grid(self, n: int) -> NDArray[np.float64]:
@@ -186,26 +205,23 @@ class Designer:
         yb = y[:, list(self.base.independent)]
         tau = cs.mtimes(y, cs.DM(self.regressor.nominal))
         # separate functions: derivatives of a call are taken for all its outputs
-        wt = cs.Function("yb", [qs, dqs, ddqs], [yb.T]).map(s.grid, "serial")(q, dq, ddq)  # r x (dof*K) = W^T
-        taus = cs.Function("tau", [qs, dqs, ddqs], [tau]).map(s.grid, "serial")(q, dq, ddq)
+        wt = cs.Function("yb", [qs, dqs, ddqs], [yb.T]).map(s.grid, "thread", _THREADS)(q, dq, ddq)  # r x (dof*K) = W^T
+        taus = cs.Function("tau", [qs, dqs, ddqs], [tau]).map(s.grid, "thread", _THREADS)(q, dq, ddq)
         m_raw = cs.mtimes(wt, wt.T)
         r = len(self.base.names)
         scale = cs.trace(m_raw) / r
         m = m_raw / scale
+        minv = cs.solve(m, cs.DM.eye(r))
+        surrogate = (cs.log(cs.trace(_matrix_power(m, P_NORM))) + cs.log(cs.trace(_matrix_power(minv, P_NORM)))) / P_NORM
+        # information for a torque noise proportional to each joint's RMS torque (module doc)
+        rms = cs.sqrt(cs.sum2(taus**2) / s.grid + 1e-12)
+        weighted = wt / cs.repmat(cs.repmat(rms, s.grid, 1).T, r, 1)
+        fisher = cs.mtimes(weighted, weighted.T)
+        relative_sigma = cs.log(cs.dot(cs.sqrt(cs.diag(cs.solve(fisher, cs.DM.eye(r)))), cs.DM(self.relative_weights)))
         if s.criterion == "logdet":
             objective = -_logdet_function(r)(m) / r
         else:
-            mp = m
-            for _ in range(int(np.log2(P_NORM))):
-                mp = cs.mtimes(mp, mp)
-            minv = cs.solve(m, cs.DM.eye(r))
-            mip = minv
-            for _ in range(int(np.log2(P_NORM))):
-                mip = cs.mtimes(mip, mip)
-            # the cond surrogate is blind to amplitude; a small reward for the smallest eigenvalue of
-            # the unscaled M (sigma of the worst parameter ~ 1/sqrt(lambda_min)) uses the limits
-            inv_min = cs.log(cs.trace(mip)) / P_NORM - cs.log(scale)
-            objective = (cs.log(cs.trace(mp)) + cs.log(cs.trace(mip))) / P_NORM + s.amplitude_weight * inv_min
+            objective = surrogate + s.sigma_weight * relative_sigma
 
         g, lbg, ubg, names = [], [], [], []
 
@@ -228,7 +244,7 @@ class Designer:
             extra_p["torque"] = cs.MX.sym("torque", len(limited))
             tl = taus[limited.tolist(), :] / cs.repmat(extra_p["torque"], 1, s.grid)
             add(1.0 - _softmax_rows(cs.horzcat(tl, -tl), _BETA), 0.0, np.inf, "torque")
-        centers, _, speed = self.kin.map(s.grid, "serial")(q, dq)
+        centers, _, speed = self.kin.map(s.grid, "thread", _THREADS)(q, dq)
         if s.tool_speed is not None:
             extra_p["tool_speed"] = cs.MX.sym("tool_speed")
             add(1.0 - _softmax_rows(speed / extra_p["tool_speed"], _BETA), 0.0, np.inf, "tool speed")
@@ -249,13 +265,18 @@ class Designer:
             add(cs.mtimes(b * wl_m, cs.DM.ones(L, 1)), 0.0, 0.0, "start acceleration")
 
         p_syms = [lim["qlo"], lim["qhi"], lim["vel"], lim["acc"], *extra_p.values()]
-        nlp = {"x": x, "f": objective, "g": cs.vertcat(*g), "p": cs.vertcat(*p_syms)}
         opts = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": s.max_iter,
             "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 10,
         }
+        nlp = {"x": x, "f": objective, "g": cs.vertcat(*g), "p": cs.vertcat(*p_syms)}
         solver = cs.nlpsol("design", "ipopt", nlp, opts)
+        # re-solves after tightening start next to the solution and only need to shift it slightly
+        # (IPOPT warm-started with the previous multipliers, so it stays next to the solution)
+        polisher = cs.nlpsol("polish", "ipopt", nlp, {
+            **opts, "ipopt.max_iter": max(10, s.max_iter // 7), "ipopt.warm_start_init_point": "yes",
+            "ipopt.mu_init": 1e-5, "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9})
         self._constraint_names = names
         # A grid of K points per period under-samples the peaks of the L-th harmonic by at most
         # 1 - cos(pi L / K); start with limits tightened by that much so the fine grid agrees.
@@ -277,7 +298,7 @@ class Designer:
             return np.concatenate([(traj.q0 - mid) / half, (traj.a / self.vel[:, None]).T.ravel(),
                                    (traj.b / self.vel[:, None]).T.ravel()])
 
-        return _Problem(solver, np.concatenate(lbg), np.concatenate(ubg), unpack, pack, params)
+        return _Problem(solver, polisher, np.concatenate(lbg), np.concatenate(ubg), unpack, pack, params)
 
     # -- checks --------------------------------------------------------------------------------
     def _check_static(self) -> None:
@@ -319,19 +340,25 @@ class Designer:
             vals["clearance floor"] = float(z.min() - self.env.margin)
         return Margins(vals)
 
+    def _fine_samples(self, traj: Multisine) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``q, dq, ddq`` of ``traj`` on the fine grid."""
+        n = int(round(self.s.duration * self.s.fine_rate))
+        return traj.evaluate(np.arange(n) / self.s.fine_rate)
+
     def fine_check(self, traj: Multisine) -> tuple[Margins, float]:
         """Margins and condition number of ``traj`` on the fine grid."""
-        n = int(round(self.s.duration * self.s.fine_rate))
-        t = np.arange(n) / self.s.fine_rate
-        q, dq, ddq = traj.evaluate(t)
+        q, dq, ddq = self._fine_samples(traj)
         return self.margins_at(q, dq, ddq), self.condition(q, dq, ddq)
 
-    def _stacked_r(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Triangular factor of the base regressor stacked over the samples (chunked QR)."""
+    def _stacked_r(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64],
+                   joint_scale: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """Triangular factor of the base regressor stacked over the samples (chunked QR), each
+        joint's rows divided by ``joint_scale``."""
         cols = list(self.base.independent)
+        scale = np.ones(self.dof) if joint_scale is None else joint_scale
         r = np.zeros((0, len(cols)))
         for _, y in self.regressor.chunks(q, dq, ddq, chunk=4000):
-            r = np.linalg.qr(np.vstack([r, y[..., cols].reshape(-1, len(cols))]), mode="r")
+            r = np.linalg.qr(np.vstack([r, (y[..., cols] / scale[None, :, None]).reshape(-1, len(cols))]), mode="r")
         return r
 
     def condition(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> float:
@@ -340,13 +367,37 @@ class Designer:
         return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
 
     # -- solving -------------------------------------------------------------------------------
-    def solve_from(self, start: Multisine) -> tuple[Multisine, str, int]:
-        """One IPOPT solve from ``start``; returns the solution, IPOPT's status and iterations."""
+    def solve_from(self, start: Multisine, polish: bool = False) -> tuple[Multisine, str, int]:
+        """One IPOPT solve from ``start``; returns the solution, IPOPT's status and iterations.
+
+        ``polish``: a shorter solve (a seventh of ``max_iter``) for a start next to a solution.
+        """
         prob = self.problem
         p = np.concatenate([np.atleast_1d(v) for v in prob.params.values()])
-        res = prob.solver(x0=prob.pack(start), p=p, lbg=prob.lbg, ubg=prob.ubg)
-        stats = prob.solver.stats()
+        args = {"x0": prob.pack(start), "p": p, "lbg": prob.lbg, "ubg": prob.ubg}
+        if polish and self._multipliers is not None:
+            args.update(self._multipliers)
+        solver = prob.polisher if polish else prob.solver
+        res = solver(**args)
+        self._multipliers = {"lam_g0": res["lam_g"], "lam_x0": res["lam_x"]}
+        stats = solver.stats()
         return prob.unpack(np.array(res["x"])), str(stats.get("return_status")), int(stats.get("iter_count", 0))
+
+    def _solve_verified(self, start: Multisine, label: str) -> tuple[Multisine, str, int, Margins, float]:
+        """Solve, check on the fine grid, tighten violated limits and re-solve (limits restored after)."""
+        saved = {key: v.copy() for key, v in self.problem.params.items()}
+        traj, status, iters, margins, cond = start, "not run", 0, Margins({}), float("inf")
+        for round_ in range(self.s.retightenings + 1):
+            traj, status, n_it = self.solve_from(traj, polish=round_ > 0)
+            iters += n_it
+            margins, cond = self.fine_check(traj)
+            if margins.feasible:
+                break
+            self._tighten(margins)
+            self.progress(f"{label}: fine grid violates {margins.worst()[0]} by {-margins.worst()[1]:.3g}; "
+                          f"tightened and re-solving ({round_ + 1}/{self.s.retightenings})")
+        self.problem.params = saved
+        return traj, status, iters, margins, cond
 
     def design(self) -> Design:
         """Run every start, verify on the fine grid, tighten where needed, keep the best feasible.
@@ -365,18 +416,7 @@ class Designer:
             rng = np.random.default_rng(seed)
             start = Multisine.random_within(self.robot.actuated_names, list(zip(self.lo, self.hi)), self.vel * 0.5,
                                             self.acc * 0.5, self.s.frequency, self.s.harmonics, rng)
-            base_params = {key: v.copy() for key, v in self.problem.params.items()}
-            traj, status, iters, margins = start, "not run", 0, Margins({})
-            for round_ in range(self.s.retightenings + 1):
-                traj, status, n_it = self.solve_from(traj)
-                iters += n_it
-                margins, cond = self.fine_check(traj)
-                if margins.feasible:
-                    break
-                self._tighten(margins)
-                self.progress(f"start {k + 1}: fine grid violates {margins.worst()[0]} by {-margins.worst()[1]:.3g}; "
-                              f"tightened and re-solving ({round_ + 1}/{self.s.retightenings})")
-            self.problem.params = base_params
+            traj, status, iters, margins, cond = self._solve_verified(start, f"start {k + 1}")
             feasible = margins.feasible
             runs.append({"seed": seed, "status": status, "iterations": iters, "cond": cond, "feasible": feasible,
                          "worst_margin": margins.worst()[1] if margins.values else None})
@@ -392,6 +432,12 @@ class Designer:
             raise DesignError(f"no feasible trajectory in {self.s.starts} starts: '{name}' violated by {-value:.4g} "
                               "on the fine grid; relax that limit, lower --harmonics or move the obstacles")
         cond, traj, margins, status = best
+        if not cond <= MAX_DESIGN_COND:
+            tight = ", ".join(f"{name} {100 * v:.0f} %" for name, v in self._relative_margins(margins))
+            raise DesignError(
+                f"the limits leave too little motion to excite every base parameter: best cond {cond:.3g} "
+                f"(> {MAX_DESIGN_COND:.0e}); margins left as a share of each limit: {tight}; relax the tightest "
+                "limits, or lower --base-frequency / --harmonics where acceleration limits bind")
         value = cond if self.s.criterion == "cond" else self._logdet(traj)
         notes = ()
         if self.spheres.defaulted:
@@ -399,7 +445,25 @@ class Designer:
                      f"origins of radius {self.spheres.radius.min():.3g}+ m",)
         return Design(traj, self.s.duration, cond, self.s.criterion, value, margins,
                       tuple(r["seed"] for r in runs), status, time.perf_counter() - t0, tuple(runs),
-                      notes + self.robot.notes)
+                      notes + self.robot.notes, self.predicted_rsd(traj))
+
+    def predicted_rsd(self, traj: Multisine) -> float:
+        """Mean σ % (module doc) predicted for white torque noise of 1 % of each joint's RMS torque
+        at every fine-grid sample of one period, weighted least squares; for comparing designs."""
+        q, dq, ddq = self._fine_samples(traj)
+        rms = np.sqrt(np.mean(self.regressor.torques(q, dq, ddq, self.regressor.nominal) ** 2, axis=0)) + 1e-12
+        rinv = np.linalg.inv(self._stacked_r(q, dq, ddq, 0.01 * rms))
+        sigma = np.sqrt(np.sum(rinv**2, axis=1))
+        return float(100 * np.sum(sigma * self.relative_weights) / np.count_nonzero(self.relative_weights))
+
+    def _relative_margins(self, margins: Margins) -> list[tuple[str, float]]:
+        """Joint and tool-speed margins as a share of the tightest limit of their kind, smallest first."""
+        finite = self.torque[np.isfinite(self.torque)]
+        scale = {"position": float(np.min(self.hi - self.lo) / 2), "velocity": float(self.vel.min()),
+                 "acceleration": float(self.acc.min()), "torque": float(finite.min()) if len(finite) else np.inf,
+                 "tool speed": self.s.tool_speed or np.inf}
+        shares = [(name, margins.values[name] / scale[name]) for name in scale if name in margins.values]
+        return sorted(shares, key=lambda item: item[1])
 
     def _tighten(self, margins: Margins) -> None:
         """Shrink the limits whose fine-grid margin is negative by 1.1 times the violation."""
@@ -422,9 +486,7 @@ class Designer:
                 p["clearance"] = p["clearance"] + v
 
     def _logdet(self, traj: Multisine) -> float:
-        n = int(round(self.s.duration * self.s.fine_rate))
-        q, dq, ddq = traj.evaluate(np.arange(n) / self.s.fine_rate)
-        return float(2 * np.sum(np.log(np.abs(np.diag(self._stacked_r(q, dq, ddq))))))
+        return float(2 * np.sum(np.log(np.abs(np.diag(self._stacked_r(*self._fine_samples(traj)))))))
 
 
 def _softmax_rows(x: cs.MX, beta: float) -> cs.MX:
@@ -467,3 +529,19 @@ def _box_distance_np(points: NDArray[np.float64], box: Any) -> NDArray[np.float6
     outside = np.linalg.norm(np.maximum(d, 0), axis=-1)
     inside = np.minimum(d.max(axis=-1), 0)
     return outside + inside
+
+
+def _matrix_power(m: cs.MX, p: int) -> cs.MX:
+    """``m**p`` for ``p`` a power of two, by repeated squaring."""
+    for _ in range(int(np.log2(p))):
+        m = cs.mtimes(m, m)
+    return m
+
+
+def relative_weights(beta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``1 / |beta_i|`` for base parameters whose nominal value is not zero (≥ 1e-3 of the RMS), else 0."""
+    beta = np.abs(np.asarray(beta, dtype=float))
+    nonzero = beta > 1e-3 * np.sqrt(np.mean(beta**2))
+    if not nonzero.any():
+        return np.ones_like(beta)
+    return np.where(nonzero, 1.0 / np.where(nonzero, beta, 1.0), 0.0)

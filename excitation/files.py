@@ -32,6 +32,7 @@ def design_document(design: Design, extra: dict[str, Any]) -> dict[str, Any]:
         "cond": design.cond,
         "criterion": design.criterion,
         "criterion_value": design.criterion_value,
+        "predicted_rsd_percent": design.predicted_rsd,
         "margins": design.margins.values,
         "seeds": list(design.seeds),
         "status": design.status,

@@ -2,14 +2,13 @@
 
 * A design with a box and the floor satisfies every limit on the 1 kHz grid and has a lower
   condition number than the best of 30 random feasible multisines of the same family (measured:
-  70.5 vs 82.1 on this 9-parameter robot; the 2.5x target on the KR15 is ``bench/design.py``'s).
-* Round trip: design → closed-loop simulation with noise → fit gives a lower mean σ % (over base
-  parameters whose truth is not zero) than the random-best trajectory; design → open-loop
-  simulation with noise → fit puts the truth within ±3σ for every base parameter. (Closed loop,
-  the Coulomb terms of the prismatic joint come out biased by up to ~3-5σ: the PD loop makes the
-  velocity cross zero slowly and filtering smears the switching; see the closing note of #4.)
+  54.8 vs 82.1 on this 9-parameter robot; the 2.5x target on the KR15 is ``bench/design.py``'s).
+* Round trip: design → closed-loop simulation (5 Hz PD servo, rigid-body feedforward) with
+  noise → fit puts the truth within ±3σ for every base parameter and gives a lower mean σ % (over
+  base parameters whose truth is not zero) than the random-best trajectory.
 * ``design.json`` rebuilds the same trajectory; the controller CSV has t, q, dq, ddq per joint.
-* Infeasible requests end with a message naming the constraint; bad obstacle and limit files
+* Infeasible requests (a torque limit below gravity, a start pose inside an obstacle, limits too
+  tight for the harmonics) end with a message naming the constraint; bad obstacle and limit files
   give one-line errors naming file and field.
 """
 
@@ -75,27 +74,23 @@ def test_design_is_feasible_and_better_than_random(setup) -> None:
 
 
 def test_round_trip_design_beats_random(setup) -> None:
-    """On this 9-parameter robot the default amplitude reward (0.4) gives mean σ 1.07 % vs the
-    random-best 0.89 %; a stronger reward (1.0) uses the limits more and gives 0.53 %."""
-    robot, reg, base, designer, _ = setup
-    settings = dataclasses.replace(SETTINGS, amplitude_weight=1.0)
-    design = Designer(robot, reg, base, designer.env, settings).design()
+    """Measured with the default σ weight (0.25): design mean σ 0.14 % (cond 54.8), random-best
+    0.16 % (cond 82.1); weight 0.5 gives 0.10 % (cond 65). Over 8 noise seeds the design's truth
+    was within ±3σ for 98.6 % of the parameters. (KR15: ``bench/design.py``.)"""
+    robot, reg, base, designer, design = setup
     truth = base.beta(reg.nominal)
     nonzero = np.abs(truth) > 1e-3 * np.sqrt(np.mean(truth**2))
     noise = Noise(encoder_counts=2**18, torque_relative=0.01)
     random_traj, _ = _random_best(designer, 30)
     rsd = {}
     for label, traj in (("design", design.trajectory), ("random", random_traj)):
-        # a 10 Hz servo loop with a rigid-body feedforward: friction makes the path deviate (~1 cm)
-        ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0], bandwidth_hz=10.0)
+        ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0])
         t, q, _, tau = simulate(reg, reg.nominal, traj.evaluate, 30.0, 1000.0, np.random.default_rng(9), noise, ctl)
-        res = fit(reg, base, [LogData(label, t, q, None, tau)], Processing(min_speed=0.05))
+        res = fit(reg, base, [LogData(label, t, q, None, tau)], Processing(min_speed=0.05), "wls")
         rsd[label] = float(np.mean(100 * res.std[nonzero] / np.abs(truth[nonzero])))
+        if label == "design":
+            assert np.all(np.abs(res.values - truth) <= 3 * res.std), dict(zip(base.names, (res.values - truth) / res.std))
     assert rsd["design"] < rsd["random"], rsd
-    # open loop the processing is consistent with the simulation: every parameter within ±3σ
-    t, q, _, tau = simulate(reg, reg.nominal, design.trajectory.evaluate, 30.0, 1000.0, np.random.default_rng(9), noise)
-    res = fit(reg, base, [LogData("design", t, q, None, tau)], Processing())
-    assert np.all(np.abs(res.values - truth) <= 3 * res.std), (res.values - truth) / res.std
 
 
 def test_design_json_and_trajectory_csv(tmp_path) -> None:
@@ -138,6 +133,15 @@ def test_start_pose_inside_obstacle_is_named(setup) -> None:
     env = Environment((Box("wall", centre, np.array([0.2, 0.2, 0.2]), np.eye(3)),), None, 0.0)
     with pytest.raises(DesignError, match="clearance wall"):
         Designer(robot, reg, base, env, dataclasses.replace(SETTINGS, rest=q))
+
+
+def test_limits_too_tight_for_the_harmonics(setup) -> None:
+    """Acceleration limits of 0.01 rad/s² leave the 4 harmonics almost no motion: refused, not returned."""
+    robot, reg, base, _, _ = setup
+    joints = tuple(dataclasses.replace(j, limits=dataclasses.replace(j.limits, acceleration=0.01)) for j in robot.joints)
+    with pytest.raises(DesignError, match="too little motion.*acceleration"):
+        Designer(dataclasses.replace(robot, joints=joints), reg, base, Environment(),
+                 dataclasses.replace(SETTINGS, max_iter=40)).design()
 
 
 @pytest.mark.parametrize(("text", "field"), [
