@@ -89,7 +89,7 @@ class DesignSettings:
     #: Weight of the predicted mean relative σ next to the condition number (module doc): 0
     #: minimises cond alone; larger values trade some cond for lower σ %. KR15 cell, seed 0, mean
     #: σ % of bench/design.py's closed-loop round trip: 0 → cond 26.7, σ 0.84 %; 0.25 → 27.2,
-    #: 0.53 %; 0.5 → 29.0, 0.38 % (random-best multisine: 72.0, 0.87 %).
+    #: 0.53 %; 0.5 → 28.7-29.0, 0.38 % (random-best multisine: 72.0, 0.87 %).
     sigma_weight: float = 0.25
 
     @property
