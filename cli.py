@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import shutil
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
@@ -87,6 +89,24 @@ def _show_warnings(caught: list[warnings.WarningMessage]) -> None:
             err.print(Text.assemble(("warning:", "yellow"), " ", str(w.message)), highlight=False, soft_wrap=True)
 
 
+#: Errors that mean bad input: shown as one line, never as a traceback.
+_USER_ERRORS = (ModelError, IdentifiabilityError, ValueError, OSError)
+
+
+@contextmanager
+def _reported(*errors: type[Exception]) -> Iterator[None]:
+    """Run a command's work: the library's warnings are shown once, and ``errors`` (default
+    :data:`_USER_ERRORS`) end the command with a one-line message and exit code 2."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        except (errors or _USER_ERRORS) as exc:
+            _show_warnings(caught)
+            _fail(str(exc))
+    _show_warnings(caught)
+
+
 def _fmt(value: float | None, unit: str = "") -> str:
     if value is None:
         return "–"
@@ -154,15 +174,9 @@ def model(
     rtol: Annotated[float, typer.Option(help="Relative rank tolerance on unit-norm regressor columns.", min=0.0)] = RTOL,
 ) -> None:
     """Show a model's joints, standard parameters and base parameters with their regrouping."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            setup = setup_model(model_file, parse_friction(friction), rotor_inertia, samples, seed, rtol)
-            robot, regressor, base = setup.robot, setup.regressor, setup.base
-        except (ModelError, IdentifiabilityError) as exc:
-            _show_warnings(caught)
-            _fail(str(exc))
-    _show_warnings(caught)
+    with _reported(ModelError, IdentifiabilityError):
+        setup = setup_model(model_file, parse_friction(friction), rotor_inertia, samples, seed, rtol)
+        robot, regressor, base = setup.robot, setup.regressor, setup.base
     n_samples = samples or max(100, 4 * len(regressor.names))
     settings = {"samples": n_samples, "seed": seed, "rtol": rtol}
     doc = describe_model(robot, regressor, base, settings)
@@ -209,7 +223,6 @@ def _check_new(paths: list[Optional[Path]], force: bool) -> None:
             _fail(f"{path}: already exists; choose another path or pass --force to overwrite")
 
 
-_USER_ERRORS = (ModelError, IdentifiabilityError, ValueError, OSError)
 #: Start of simulated MCAP logs, s since 1970 (2024-01-01T00:00:00Z), fixed for reproducibility.
 SIMULATION_EPOCH = 1_704_067_200.0
 
@@ -243,23 +256,17 @@ def fit(
         _fail(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
     if estimator not in ("ols", "wls"):
         _fail(f"--estimator {estimator!r}: choose ols or wls")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
-                                  parallel_filter, min_speed_guard)
-            with err.status("building the model"):
-                setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
-            window = parse_fraction(fraction)
-            gains = effort_gains(effort_gain, setup.robot)
-            with err.status(f"reading {len(logs)} log(s)"):
-                data = load_logs(logs, setup.robot, topic, gains, window)
-            with err.status("filtering and estimating"):
-                result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info)
-        except _USER_ERRORS as exc:
-            _show_warnings(caught)
-            _fail(str(exc))
-    _show_warnings(caught)
+    with _reported():
+        settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
+                              parallel_filter, min_speed_guard)
+        with err.status("building the model"):
+            setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
+        window = parse_fraction(fraction)
+        gains = effort_gains(effort_gain, setup.robot)
+        with err.status(f"reading {len(logs)} log(s)"):
+            data = load_logs(logs, setup.robot, topic, gains, window)
+        with err.status("filtering and estimating"):
+            result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info)
     for log in result.logs:
         for note in log["notes"]:
             err.print(Text(f"note: {log['path']}: {note}"), highlight=False, soft_wrap=True)
@@ -314,17 +321,11 @@ def validate(
     """Predict the torques of a validation log with a fit and compare with the measurement."""
     _check_new([output, plot], force)
     result = _read_fit(fit_file)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            setup = setup_from_fit(result.model)
-            gains = effort_gains(effort_gain, setup.robot)
-            (data,) = load_logs([log], setup.robot, topic, gains, parse_fraction(fraction))
-            val = run_validate(setup.regressor, setup.base, result, data)
-        except _USER_ERRORS as exc:
-            _show_warnings(caught)
-            _fail(str(exc))
-    _show_warnings(caught)
+    with _reported():
+        setup = setup_from_fit(result.model)
+        gains = effort_gains(effort_gain, setup.robot)
+        (data,) = load_logs([log], setup.robot, topic, gains, parse_fraction(fraction))
+        val = run_validate(setup.regressor, setup.base, result, data)
     doc = val.to_dict(str(fit_file))
     table = Table(title=f"Validation on {log} ({doc['samples']} samples)", title_justify="left")
     for col in ("joint", "RMS error", "relative error %", "NRMS %"):
@@ -368,21 +369,15 @@ def simulate(
     if output.suffix.lower() not in (".mcap", ".csv"):
         _fail(f"--out {output}: use a .mcap or .csv file name")
     rng = np.random.default_rng(seed)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            robot = _load(model_file, friction, rotor_inertia)
-            reg = build_regressor(robot)
-            reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng)
-            length = duration or length
-            noise = Noise(encoder_counts, position_noise, 0.0, torque_noise_abs, torque_noise, jitter, drop)
-            ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0]) if closed_loop else None
-            with err.status(f"simulating {length:g} s at {rate:g} Hz" + (" (closed loop)" if closed_loop else "")):
-                t, q, dq, tau = run_simulation(reg, reg.nominal, reference, length, rate, rng, noise, ctl)
-        except _USER_ERRORS as exc:
-            _show_warnings(caught)
-            _fail(str(exc))
-    _show_warnings(caught)
+    with _reported():
+        robot = _load(model_file, friction, rotor_inertia)
+        reg = build_regressor(robot)
+        reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng)
+        length = duration or length
+        noise = Noise(encoder_counts, position_noise, 0.0, torque_noise_abs, torque_noise, jitter, drop)
+        ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0]) if closed_loop else None
+        with err.status(f"simulating {length:g} s at {rate:g} Hz" + (" (closed loop)" if closed_loop else "")):
+            t, q, dq, tau = run_simulation(reg, reg.nominal, reference, length, rate, rng, noise, ctl)
     try:
         if output.suffix.lower() == ".mcap":  # ROS time stamps are epoch seconds
             write_joint_states_mcap(output, t + SIMULATION_EPOCH, robot.actuated_names, q, dq, tau, topic=topic)
@@ -435,25 +430,19 @@ def design(
     _check_new([output, trajectory, plot], force)
     if criterion not in ("cond", "logdet"):
         _fail(f"--criterion {criterion!r}: choose cond or logdet")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
-            robot = apply_limits(setup.robot, limits) if limits is not None else setup.robot
-            env = load_environment(obstacles) if obstacles is not None else Environment()
-            rest = None if rest_at is None else joint_values(rest_at, robot, "--rest-at")
-            settings = DesignSettings(duration / periods, harmonics, base_frequency or periods / duration, criterion,
-                                      starts, seed, grid, 1000.0, tool_speed, rest, max_iter,
-                                      sigma_weight=sigma_weight)
-            with err.status("building the design problem"):
-                designer = Designer(robot, setup.regressor, setup.base, env, settings,
-                                    progress=lambda m: err.print(Text(m), highlight=False))
-            with err.status(f"optimising {starts} start(s) with IPOPT"):
-                result = designer.design()
-        except _USER_ERRORS as exc:
-            _show_warnings(caught)
-            _fail(str(exc))
-    _show_warnings(caught)
+    with _reported():
+        setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
+        robot = apply_limits(setup.robot, limits) if limits is not None else setup.robot
+        env = load_environment(obstacles) if obstacles is not None else Environment()
+        rest = None if rest_at is None else joint_values(rest_at, robot, "--rest-at")
+        settings = DesignSettings(duration / periods, harmonics, base_frequency or periods / duration, criterion,
+                                  starts, seed, grid, 1000.0, tool_speed, rest, max_iter,
+                                  sigma_weight=sigma_weight)
+        with err.status("building the design problem"):
+            designer = Designer(robot, setup.regressor, setup.base, env, settings,
+                                progress=lambda m: err.print(Text(m), highlight=False))
+        with err.status(f"optimising {starts} start(s) with IPOPT"):
+            result = designer.design()
     for note in result.notes:
         err.print(Text(f"note: {note}"), highlight=False)
     doc = design_document(result, {"model": setup.info, "periods": periods, "total_duration": duration,

@@ -39,7 +39,7 @@ from scipy.optimize import differential_evolution
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from excitation.design import Designer, DesignSettings  # noqa: E402
+from excitation.design import Designer, DesignSettings, relative_weights  # noqa: E402
 from excitation.environment import load_environment  # noqa: E402
 from ident.fit import LogData, fit  # noqa: E402
 from ident.pipeline import ModelSetup, setup_model  # noqa: E402
@@ -63,15 +63,10 @@ def random_draw(designer: Designer, rng: np.random.Generator) -> Multisine:
                                    designer.vel, designer.acc, s.frequency, s.harmonics, rng)
 
 
-def fine_times(designer: Designer) -> NDArray[np.float64]:
-    """The fine-grid times of ``Designer.fine_check``."""
-    return np.arange(int(round(designer.s.duration * designer.s.fine_rate))) / designer.s.fine_rate
-
-
 def random_search(designer: Designer, target: int, rng: np.random.Generator,
                   max_draws: int) -> tuple[int, int, float, Multisine | None]:
     """Draw until ``target`` draws are feasible on the fine grid; (drawn, feasible, best cond, best)."""
-    t = fine_times(designer)
+    t = designer.fine_times()
     steps = [int(round(designer.s.fine_rate / rate)) for rate in (10.0, 100.0)]
     drawn, feasible, best, best_traj = 0, 0, np.inf, None
     while feasible < target and drawn < max_draws:
@@ -90,7 +85,7 @@ def random_search(designer: Designer, target: int, rng: np.random.Generator,
 def de_search(designer: Designer, budget: float, rng: np.random.Generator) -> tuple[float, int, int]:
     """Differential evolution for ``budget`` seconds; (best fine-grid feasible cond, evaluations,
     generations)."""
-    t = fine_times(designer)[:: int(round(designer.s.fine_rate / DE_RATE))]
+    t = designer.fine_times()[:: int(round(designer.s.fine_rate / DE_RATE))]
     unpack, evaluations = designer.problem.unpack, 0
     deadline = time.perf_counter() + budget
 
@@ -122,7 +117,7 @@ def round_trip(setup: ModelSetup, traj: Multisine) -> tuple[float, float]:
     """Closed-loop simulation along ``traj`` and fit (module doc); (mean σ %, share within ±3σ)."""
     reg, base = setup.regressor, setup.base
     truth = base.beta(reg.nominal)
-    nonzero = np.abs(truth) > 1e-3 * np.sqrt(np.mean(truth**2))
+    nonzero = relative_weights(truth) > 0
     noise = Noise(encoder_counts=2**20, position_std=1e-5, torque_relative=0.01)
     ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0])
     t, q, _, tau = simulate(reg, reg.nominal, traj.evaluate, 30.0, 1000.0, np.random.default_rng(1), noise, ctl)

@@ -177,7 +177,6 @@ class Designer:
         self._kin_batch = BatchFunction(cs.Function("kinflat", self.kin.sx_in(), [cs.vertcat(cs.vec(centers), speed)]))
         self._check_static()
         self.problem = self._build()
-        self._multipliers: dict[str, cs.DM] | None = None
 
     # -- problem ------------------------------------------------------------------------------
     def _grid(self, n: int) -> NDArray[np.float64]:
@@ -213,16 +212,16 @@ class Designer:
         r = len(self.base.names)
         scale = cs.trace(m_raw) / r
         m = m_raw / scale
-        minv = cs.solve(m, cs.DM.eye(r))
-        surrogate = (cs.log(cs.trace(_matrix_power(m, P_NORM))) + cs.log(cs.trace(_matrix_power(minv, P_NORM)))) / P_NORM
-        # information for a torque noise proportional to each joint's RMS torque (module doc)
-        rms = cs.sqrt(cs.sum2(taus**2) / s.grid + 1e-12)
-        weighted = wt / cs.repmat(cs.repmat(rms, s.grid, 1).T, r, 1)
-        fisher = cs.mtimes(weighted, weighted.T)
-        relative_sigma = cs.log(cs.dot(cs.sqrt(cs.diag(cs.solve(fisher, cs.DM.eye(r)))), cs.DM(self.relative_weights)))
         if s.criterion == "logdet":
             objective = -_logdet_function(r)(m) / r
         else:
+            minv = cs.solve(m, cs.DM.eye(r))
+            surrogate = (cs.log(cs.trace(_matrix_power(m, P_NORM))) + cs.log(cs.trace(_matrix_power(minv, P_NORM)))) / P_NORM
+            # information for a torque noise proportional to each joint's RMS torque (module doc)
+            rms = cs.sqrt(cs.sum2(taus**2) / s.grid + 1e-12)
+            weighted = wt / cs.repmat(cs.repmat(rms, s.grid, 1).T, r, 1)
+            fisher = cs.mtimes(weighted, weighted.T)
+            relative_sigma = cs.log(cs.dot(cs.sqrt(cs.diag(cs.solve(fisher, cs.DM.eye(r)))), cs.DM(self.relative_weights)))
             objective = surrogate + s.sigma_weight * relative_sigma
 
         g, lbg, ubg, names = [], [], [], []
@@ -342,10 +341,13 @@ class Designer:
             vals["clearance floor"] = float(z.min() - self.env.margin)
         return Margins(vals)
 
+    def fine_times(self) -> NDArray[np.float64]:
+        """Times of the fine verification grid (``fine_rate`` over ``duration``)."""
+        return np.arange(int(round(self.s.duration * self.s.fine_rate))) / self.s.fine_rate
+
     def _fine_samples(self, traj: Multisine) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``q, dq, ddq`` of ``traj`` on the fine grid."""
-        n = int(round(self.s.duration * self.s.fine_rate))
-        return traj.evaluate(np.arange(n) / self.s.fine_rate)
+        return traj.evaluate(self.fine_times())
 
     def fine_check(self, traj: Multisine) -> tuple[Margins, float]:
         """Margins and condition number of ``traj`` on the fine grid."""
@@ -369,28 +371,29 @@ class Designer:
         return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
 
     # -- solving -------------------------------------------------------------------------------
-    def solve_from(self, start: Multisine, polish: bool = False) -> tuple[Multisine, str, int]:
-        """One IPOPT solve from ``start``; returns the solution, IPOPT's status and iterations.
+    def solve_from(self, start: Multisine, warm: dict[str, cs.DM] | None = None,
+                   ) -> tuple[Multisine, str, int, dict[str, cs.DM]]:
+        """One IPOPT solve from ``start``; returns the solution, IPOPT's status, iterations and
+        multipliers.
 
-        ``polish``: a shorter solve (a seventh of ``max_iter``) for a start next to a solution.
+        ``warm``: the multipliers of a solve that ended at ``start``; then a shorter, warm-started
+        solve (a seventh of ``max_iter``) that stays next to it.
         """
         prob = self.problem
         p = np.concatenate([np.atleast_1d(v) for v in prob.params.values()])
-        args = {"x0": prob.pack(start), "p": p, "lbg": prob.lbg, "ubg": prob.ubg}
-        if polish and self._multipliers is not None:
-            args.update(self._multipliers)
-        solver = prob.polisher if polish else prob.solver
-        res = solver(**args)
-        self._multipliers = {"lam_g0": res["lam_g"], "lam_x0": res["lam_x"]}
+        solver = prob.solver if warm is None else prob.polisher
+        res = solver(x0=prob.pack(start), p=p, lbg=prob.lbg, ubg=prob.ubg, **(warm or {}))
         stats = solver.stats()
-        return prob.unpack(np.array(res["x"])), str(stats.get("return_status")), int(stats.get("iter_count", 0))
+        return (prob.unpack(np.array(res["x"])), str(stats.get("return_status")), int(stats.get("iter_count", 0)),
+                {"lam_g0": res["lam_g"], "lam_x0": res["lam_x"]})
 
     def _solve_verified(self, start: Multisine, label: str) -> tuple[Multisine, str, int, Margins, float]:
         """Solve, check on the fine grid, tighten violated limits and re-solve (limits restored after)."""
         saved = {key: v.copy() for key, v in self.problem.params.items()}
         traj, status, iters, margins, cond = start, "not run", 0, Margins({}), float("inf")
+        warm = None
         for round_ in range(self.s.retightenings + 1):
-            traj, status, n_it = self.solve_from(traj, polish=round_ > 0)
+            traj, status, n_it, warm = self.solve_from(traj, warm)
             iters += n_it
             margins, cond = self.fine_check(traj)
             if margins.feasible:

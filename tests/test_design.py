@@ -23,7 +23,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
-from excitation.design import Designer, DesignError, DesignSettings
+from excitation.design import Designer, DesignError, DesignSettings, relative_weights
 from excitation.environment import Box, Environment, apply_limits, load_environment
 from excitation.files import read_design
 from ident import base_parameters, build_regressor, load_model
@@ -79,7 +79,7 @@ def test_round_trip_design_beats_random(setup) -> None:
     was within ±3σ for 98.6 % of the parameters. (KR15: ``bench/design.py``.)"""
     robot, reg, base, designer, design = setup
     truth = base.beta(reg.nominal)
-    nonzero = np.abs(truth) > 1e-3 * np.sqrt(np.mean(truth**2))
+    nonzero = relative_weights(truth) > 0
     noise = Noise(encoder_counts=2**18, torque_relative=0.01)
     random_traj, _ = _random_best(designer, 30)
     rsd = {}
