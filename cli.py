@@ -1,43 +1,38 @@
-"""Command-line interface of ident (Typer). Thin: parse options, call the library, render."""
+"""Command-line interface of ident (Typer). Thin: parse options, call the library, render.
+
+Start-up is kept short (``ident --help`` must not wait for numpy, scipy or casadi): only typer,
+rich and the light modules ``ident.defaults``, ``ident.errors`` and ``ident.outputs`` are
+imported here at the top; each command imports the parts of the library it uses.
+
+Every command follows one rule for its outputs (:mod:`ident.outputs`): an output that is one of
+the command's inputs is refused whatever ``--force`` says, an existing output is replaced only
+with ``--force``, missing parent directories are created, and files are written atomically (an
+interrupted run, Ctrl-C or SIGTERM, leaves no partial or temporary file behind).
+"""
 
 from __future__ import annotations
 
-import json
 import shutil
+import signal
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Optional
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from excitation.design import DesignSettings, Designer
-from excitation.environment import Environment, apply_limits, load_environment
-from excitation.files import design_document, read_design, write_trajectory_csv
-from excitation.plots import plot_design
-from ident.base import RTOL
-from ident.fit import FitResult
-from ident.fit import fit as run_fit
-from ident.logs import write_joint_csv, write_joint_states_mcap
-from ident.pipeline import effort_gains, joint_values, load_logs, parse_fraction, setup_from_fit, setup_model
-from ident.plots import plot_validation
-from ident.report import FORMATS, summarize
-from ident.signals import Processing
-from ident.simulate import Noise, default_controller
-from ident.simulate import simulate as run_simulation
-from ident.trajectory import Multisine, csv_reference
-from ident.validate import validate as run_validate
-from ident.describe import describe_model
+from ident import __version__, defaults
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
-from ident.model import FRICTION_TERMS, Robot
-from ident.model_file import load_model
-from ident.outputs import OutputExistsError, write_atomic
-from ident.regressor import build_regressor
+from ident.outputs import OutputError, OutputExistsError, check_outputs, json_text, write_atomic
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from ident.model import Robot
 
 app = typer.Typer(
     help="System identification of robot dynamics: models, base parameters, excitation, fitting.",
@@ -52,7 +47,7 @@ _TERM_SYMBOL = {"viscous": "Fv", "coulomb": "Fc", "coulomb_positive": "Fcp", "co
 
 _FRICTION_HELP = (
     "Friction terms at every actuated joint: 'none' or a comma list of "
-    f"{', '.join(FRICTION_TERMS)}. Default: the model file's choice (bare URDF: viscous,coulomb)."
+    f"{', '.join(defaults.FRICTION_TERMS)}. Default: the model file's choice (bare URDF: viscous,coulomb)."
 )
 Friction = Annotated[Optional[str], typer.Option("--friction", help=_FRICTION_HELP, show_default=False)]
 RotorInertia = Annotated[
@@ -73,14 +68,10 @@ def parse_friction(text: str | None) -> frozenset[str] | None:
     if text.strip().lower() == "none":
         return frozenset()
     terms = frozenset(t.strip() for t in text.split(",") if t.strip())
-    unknown = sorted(terms - set(FRICTION_TERMS))
-    if unknown:
-        _fail(f"--friction {text!r}: unknown term(s) {unknown}; use 'none' or a comma list of {', '.join(FRICTION_TERMS)}")
+    unknown = sorted(terms - set(defaults.FRICTION_TERMS))
+    if unknown or not terms:
+        _fail(f"--friction {text!r}: unknown term(s) {unknown}; use 'none' or a comma list of {', '.join(defaults.FRICTION_TERMS)}")
     return terms
-
-
-def _load(path: Path, friction: str | None, rotor_inertia: bool | None) -> Robot:
-    return load_model(path, parse_friction(friction), rotor_inertia)
 
 
 def _show_warnings(caught: list[warnings.WarningMessage]) -> None:
@@ -105,6 +96,29 @@ def _reported(*errors: type[Exception]) -> Iterator[None]:
             _show_warnings(caught)
             _fail(str(exc))
     _show_warnings(caught)
+
+
+def _check_outputs(outputs: Iterable[Path | None], inputs: Iterable[Path | None], force: bool) -> None:
+    """Refuse up front, before any long work, outputs that are inputs or exist without ``--force``."""
+    try:
+        check_outputs(outputs, inputs, force)
+    except (OutputError, OutputExistsError) as exc:
+        _fail(str(exc))
+
+
+def _write(path: Path, data: str | bytes, force: bool) -> None:
+    try:
+        write_atomic(path, data, force)
+    except (OutputError, OutputExistsError) as exc:
+        _fail(str(exc))
+    except OSError as exc:
+        _fail(f"{path}: cannot write ({exc.strerror or exc})")
+
+
+def _model_inputs(path: Path) -> tuple[Path, ...]:
+    from ident.model_file import model_inputs
+
+    return model_inputs(path)
 
 
 def _fmt(value: float | None, unit: str = "") -> str:
@@ -156,8 +170,16 @@ def _render_model(doc: dict[str, Any]) -> None:
     ))
 
 
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"ident {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: Annotated[bool, typer.Option("--version", help="Print the version and exit.", callback=_version, is_eager=True)] = False,
+) -> None:
     """System identification of robot dynamics: models, base parameters, excitation, fitting."""
 
 
@@ -171,25 +193,24 @@ def model(
     force: Annotated[bool, typer.Option("--force", help="Overwrite --out if it exists.")] = False,
     samples: Annotated[Optional[int], typer.Option(help="Random states for the rank decision (default: 4 per parameter, at least 100).", min=1, show_default=False)] = None,
     seed: Annotated[int, typer.Option(help="Seed of the random states.")] = 0,
-    rtol: Annotated[float, typer.Option(help="Relative rank tolerance on unit-norm regressor columns.", min=0.0)] = RTOL,
+    rtol: Annotated[float, typer.Option(help="Relative rank tolerance on unit-norm regressor columns (1e-12 to 0.01).")] = defaults.RTOL,
 ) -> None:
     """Show a model's joints, standard parameters and base parameters with their regrouping."""
-    with _reported(ModelError, IdentifiabilityError):
+    from ident.describe import describe_model
+    from ident.pipeline import setup_model
+
+    _check_outputs([output], _model_inputs(model_file), force)
+    with _reported(ModelError, IdentifiabilityError, ValueError):
         setup = setup_model(model_file, parse_friction(friction), rotor_inertia, samples, seed, rtol)
         robot, regressor, base = setup.robot, setup.regressor, setup.base
     n_samples = samples or max(100, 4 * len(regressor.names))
     settings = {"samples": n_samples, "seed": seed, "rtol": rtol}
     doc = describe_model(robot, regressor, base, settings)
-    text = json.dumps(doc, indent=2, ensure_ascii=False)
+    text = json_text(doc)
     if output is not None:
-        try:
-            write_atomic(output, text + "\n", force)
-        except OutputExistsError as exc:
-            _fail(str(exc))
-        except OSError as exc:
-            _fail(f"{output}: cannot write ({exc.strerror})")
+        _write(output, text, force)
     if json_:
-        typer.echo(text)
+        typer.echo(text, nl=False)
     else:
         _render_model(doc)
         if output is not None:
@@ -204,24 +225,7 @@ EffortGain = Annotated[
                       "(the model's gear_ratio × torque_constant). Default 1: the log holds joint torques.", show_default=False),
 ]
 Fraction = Annotated[str, typer.Option(help="Part of each log to use, START:STOP as fractions of its duration (e.g. 0:0.6).")]
-Force = Annotated[bool, typer.Option("--force", help="Overwrite output files that exist.")]
-
-
-def _write(path: Path, data: str | bytes, force: bool) -> None:
-    try:
-        write_atomic(path, data, force)
-    except OutputExistsError as exc:
-        _fail(str(exc))
-    except OSError as exc:
-        _fail(f"{path}: cannot write ({exc.strerror})")
-
-
-def _check_new(paths: list[Optional[Path]], force: bool) -> None:
-    """Refuse up front to overwrite outputs, before any long work."""
-    for path in paths:
-        if path is not None and path.exists() and not force:
-            _fail(f"{path}: already exists; choose another path or pass --force to overwrite")
-
+Force = Annotated[bool, typer.Option("--force", help="Overwrite output files that exist (never an input).")]
 
 #: Start of simulated MCAP logs, s since 1970 (2024-01-01T00:00:00Z), fixed for reproducibility.
 SIMULATION_EPOCH = 1_704_067_200.0
@@ -239,22 +243,27 @@ def fit(
     rotor_inertia: RotorInertia = None,
     effort_gain: EffortGain = None,
     fraction: Fraction = "0:1",
-    cutoff: Annotated[float, typer.Option(help="Low-pass cut-off (Hz) for positions, torques and regressor columns.")] = Processing.cutoff_hz,
-    order: Annotated[int, typer.Option(help="Butterworth filter order.")] = Processing.order,
+    cutoff: Annotated[float, typer.Option(help="Low-pass cut-off (Hz) for positions, torques and regressor columns.")] = defaults.CUTOFF_HZ,
+    order: Annotated[int, typer.Option(help="Butterworth filter order.")] = defaults.FILTER_ORDER,
     rate: Annotated[Optional[float], typer.Option(help="Resampling rate (Hz); default: the log's median rate.", show_default=False)] = None,
     decimate: Annotated[Optional[int], typer.Option(help="Decimation factor after filtering; default: 2.5 samples per cut-off period.", show_default=False)] = None,
     min_speed: Annotated[float, typer.Option(help="Exclude joint rows slower than this (rad/s or m/s; Coulomb friction).")] = 0.0,
-    min_speed_guard: Annotated[float, typer.Option(help="Also exclude this many cut-off periods on each side of a slow row (the filter's reach).")] = Processing.min_speed_guard,
+    min_speed_guard: Annotated[float, typer.Option(help="Also exclude this many cut-off periods on each side of a slow row (the filter's reach).")] = defaults.MIN_SPEED_GUARD,
     trim_rest: Annotated[bool, typer.Option("--trim-rest/--no-trim-rest", help="Drop rest at the start and end of each log.")] = True,
     logged_velocity: Annotated[bool, typer.Option("--logged-velocity/--differentiate", help="Use the logged velocities instead of differentiating positions.")] = False,
     parallel_filter: Annotated[bool, typer.Option("--parallel-filter/--no-parallel-filter", help="Filter the regressor columns like the torques.")] = True,
     force: Force = False,
 ) -> None:
     """Identify the base parameters from recorded logs and print the parameter table."""
-    _check_new([output], force)
-    if fmt not in FORMATS:
-        _fail(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
-    if estimator not in ("ols", "wls"):
+    from ident.fit import fit as run_fit
+    from ident.pipeline import effort_gains, load_logs, model_record, parse_fraction, setup_model
+    from ident.report import summarize
+    from ident.signals import Processing
+
+    _check_outputs([output], [*logs, *_model_inputs(model_file)], force)
+    if fmt not in defaults.FORMATS:
+        _fail(f"--format {fmt!r}: choose one of {', '.join(defaults.FORMATS)}")
+    if estimator not in defaults.ESTIMATORS:
         _fail(f"--estimator {estimator!r}: choose ols or wls")
     with _reported():
         settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
@@ -272,11 +281,16 @@ def fit(
             err.print(Text(f"note: {log['path']}: {note}"), highlight=False, soft_wrap=True)
     typer.echo(summarize(result).render(fmt), nl=False)
     if output is not None:
-        _write(output, result.to_json(), force)
+        _write(output, result.with_model(model_record(result.model, output)).to_json(), force)
         err.print(Text(f"wrote {output}"))
 
 
-def _read_fit(path: Path) -> FitResult:
+def _read_fit(path: Path):  # noqa: ANN202 - FitResult, imported lazily
+    """The fit result in ``path``, or a one-line error."""
+    import json
+
+    from ident.fit import FitResult
+
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
@@ -298,8 +312,11 @@ def report(
     force: Force = False,
 ) -> None:
     """Print a fit's parameter table from its JSON file alone."""
-    if fmt not in FORMATS:
-        _fail(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
+    from ident.report import summarize
+
+    _check_outputs([output], [fit_file], force)
+    if fmt not in defaults.FORMATS:
+        _fail(f"--format {fmt!r}: choose one of {', '.join(defaults.FORMATS)}")
     text = summarize(_read_fit(fit_file)).render(fmt)
     if output is None:
         typer.echo(text, nl=False)
@@ -313,16 +330,22 @@ def validate(
     log: Annotated[Path, typer.Argument(metavar="LOG", help="A log not used for fitting (MCAP or CSV).", show_default=False)],
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.validation/1 document here.", show_default=False)] = None,
     plot: Annotated[Optional[Path], typer.Option(help="Write a PNG of measured vs predicted torque per joint.", show_default=False)] = None,
+    model_file: Annotated[Optional[Path], typer.Option("--model", help="Model file to use instead of the one the fit records (found relative to FIT.json, then by its absolute path).", show_default=False)] = None,
     topic: Topic = "/joint_states",
     effort_gain: EffortGain = None,
     fraction: Fraction = "0:1",
     force: Force = False,
 ) -> None:
     """Predict the torques of a validation log with a fit and compare with the measurement."""
-    _check_new([output, plot], force)
+    from ident.pipeline import effort_gains, load_logs, parse_fraction, setup_from_fit
+    from ident.plots import plot_validation
+    from ident.validate import validate as run_validate
+
+    _check_outputs([output, plot], [fit_file, log, *(_model_inputs(model_file) if model_file else ())], force)
     result = _read_fit(fit_file)
     with _reported():
-        setup = setup_from_fit(result.model)
+        setup = setup_from_fit(result.model, fit_file, model_file)
+        _check_outputs([output, plot], _model_inputs(Path(setup.info["path"])), force)
         gains = effort_gains(effort_gain, setup.robot)
         (data,) = load_logs([log], setup.robot, topic, gains, parse_fraction(fraction))
         val = run_validate(setup.regressor, setup.base, result, data)
@@ -331,14 +354,15 @@ def validate(
     for col in ("joint", "RMS error", "relative error %", "NRMS %"):
         table.add_column(col, justify="left" if col == "joint" else "right")
     for name, m in doc["joints"].items():
-        table.add_row(name, f"{m['rms']:.4g}", f"{m['relative_error_percent']:.3g}", f"{m['nrms_percent']:.3g}")
+        table.add_row(Text(name), f"{m['rms']:.4g}", f"{m['relative_error_percent']:.3g}", f"{m['nrms_percent']:.3g}")
     out.print(table)
     out.print(f"relative error over all joints: {doc['relative_error_percent']:.3g} % (100·‖τ − τ̂‖/‖τ‖, filtered torque)")
     if output is not None:
-        _write(output, json.dumps(doc, indent=2) + "\n", force)
+        _write(output, json_text(doc), force)
         err.print(Text(f"wrote {output}"))
     if plot is not None:
-        plot_validation(val, plot, force)
+        with _reported():
+            plot_validation(val, plot, force)
         err.print(Text(f"wrote {plot}"))
 
 
@@ -349,7 +373,7 @@ def simulate(
     output: Annotated[Path, typer.Option("--out", help="Log to write: .mcap (rosbag2-style) or .csv.", show_default=False)],
     rate: Annotated[float, typer.Option(help="Sample rate of the log, Hz.")] = 1000.0,
     seed: Annotated[int, typer.Option(help="Seed of every random choice (trajectory and noise).")] = 0,
-    duration: Annotated[Optional[float], typer.Option(help="Length in s (default: 60 for a multisine, the CSV's length otherwise).", show_default=False)] = None,
+    duration: Annotated[Optional[float], typer.Option(help="Length in s (default: 60 for a multisine, the trajectory's length otherwise).", show_default=False)] = None,
     harmonics: Annotated[int, typer.Option(help="Multisine harmonics L.")] = 5,
     base_frequency: Annotated[float, typer.Option(help="Multisine base frequency f, Hz.")] = 0.1,
     closed_loop: Annotated[bool, typer.Option("--closed-loop/--open-loop", help="PD + feedforward tracking with integrated forward dynamics.")] = False,
@@ -358,38 +382,48 @@ def simulate(
     position_noise: Annotated[float, typer.Option(help="Position noise std (rad or m).")] = 0.0,
     encoder_counts: Annotated[int, typer.Option(help="Encoder counts per revolution for quantisation (0: none).")] = 0,
     jitter: Annotated[float, typer.Option(help="Time-stamp jitter std, s.")] = 0.0,
-    drop: Annotated[float, typer.Option(help="Fraction of samples repeated as dropped packets.")] = 0.0,
+    drop: Annotated[float, typer.Option(help="Fraction of samples repeated as dropped packets (0 to < 1).")] = 0.0,
     topic: Topic = "/joint_states",
     friction: Friction = None,
     rotor_inertia: RotorInertia = None,
     force: Force = False,
 ) -> None:
     """Write a synthetic log of a model moving along a trajectory, with realistic defects."""
-    _check_new([output], force)
+    import numpy as np
+
+    from ident.logs import write_joint_csv, write_joint_states_mcap
+    from ident.model_file import load_model
+    from ident.regressor import build_regressor
+    from ident.simulate import Noise, check_length, default_controller
+    from ident.simulate import simulate as run_simulation
+
+    trajectory_file = None if trajectory == "multisine" else Path(trajectory)
+    _check_outputs([output], [*_model_inputs(model_file), trajectory_file], force)
     if output.suffix.lower() not in (".mcap", ".csv"):
         _fail(f"--out {output}: use a .mcap or .csv file name")
     rng = np.random.default_rng(seed)
     with _reported():
-        robot = _load(model_file, friction, rotor_inertia)
+        noise = Noise(encoder_counts, position_noise, 0.0, torque_noise_abs, torque_noise, jitter, drop)
+        robot = load_model(model_file, parse_friction(friction), rotor_inertia)
+        check_length(60.0 if duration is None else duration, rate, robot.dof)
         reg = build_regressor(robot)
         reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng)
-        length = duration or length
-        noise = Noise(encoder_counts, position_noise, 0.0, torque_noise_abs, torque_noise, jitter, drop)
+        length = length if duration is None else duration
         ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0]) if closed_loop else None
         with err.status(f"simulating {length:g} s at {rate:g} Hz" + (" (closed loop)" if closed_loop else "")):
             t, q, dq, tau = run_simulation(reg, reg.nominal, reference, length, rate, rng, noise, ctl)
-    try:
         if output.suffix.lower() == ".mcap":  # ROS time stamps are epoch seconds
             write_joint_states_mcap(output, t + SIMULATION_EPOCH, robot.actuated_names, q, dq, tau, topic=topic)
         else:
             write_joint_csv(output, t, robot.actuated_names, q, dq, tau)
-    except (OSError, ValueError) as exc:
-        _fail(f"{output}: cannot write ({getattr(exc, 'strerror', None) or exc})")
     out.print(f"wrote {output}: {len(t)} samples, {t[-1] - t[0]:.4g} s, joints {', '.join(robot.actuated_names)}")
 
 
 def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, rng: np.random.Generator):  # noqa: ANN202
     """Reference trajectory ``t -> (q, dq, ddq)`` and its natural length."""
+    from excitation.files import read_design
+    from ident.trajectory import Multisine, csv_reference
+
     if spec == "multisine":
         traj = Multisine.random_within(robot.actuated_names, *robot.sampling_bounds(), base_frequency, harmonics, rng)
         return traj.evaluate, 60.0
@@ -414,7 +448,7 @@ def design(
     tool_speed: Annotated[Optional[float], typer.Option("--tool-speed", help="Cartesian speed limit of the tool point, m/s.", show_default=False)] = None,
     rest_at: Annotated[Optional[str], typer.Option(help="Start and end at rest at this configuration: comma list, one value per joint.", show_default=False)] = None,
     criterion: Annotated[str, typer.Option(help="cond (condition number) or logdet (D-optimality).")] = "cond",
-    sigma_weight: Annotated[float, typer.Option(help="Weight of the predicted mean relative σ next to the condition number (--criterion cond): 0 minimises cond alone, larger values trade cond for lower σ %.", min=0.0)] = DesignSettings.sigma_weight,
+    sigma_weight: Annotated[float, typer.Option(help="Weight of the predicted mean relative σ next to the condition number (--criterion cond): 0 minimises cond alone, larger values trade cond for lower σ %.", min=0.0)] = defaults.SIGMA_WEIGHT,
     seed: Annotated[int, typer.Option(help="Seed of the first start.")] = 0,
     starts: Annotated[int, typer.Option(help="Seeded starts; the best feasible is kept.", min=1)] = 3,
     grid: Annotated[int, typer.Option(help="Optimisation grid points per period.", min=10)] = 100,
@@ -427,7 +461,13 @@ def design(
     force: Force = False,
 ) -> None:
     """Design an exciting multisine trajectory within joint, torque, speed and collision limits."""
-    _check_new([output, trajectory, plot], force)
+    from excitation.design import Designer, DesignSettings
+    from excitation.environment import Environment, apply_limits, load_environment
+    from excitation.files import design_document, write_trajectory_csv
+    from excitation.plots import plot_design
+    from ident.pipeline import joint_values, setup_model
+
+    _check_outputs([output, trajectory, plot], [*_model_inputs(model_file), obstacles, limits], force)
     if criterion not in ("cond", "logdet"):
         _fail(f"--criterion {criterion!r}: choose cond or logdet")
     with _reported():
@@ -449,7 +489,7 @@ def design(
                                    "obstacles": None if obstacles is None else str(obstacles),
                                    "limits": None if limits is None else str(limits), "tool_speed": tool_speed})
     doc["duration"] = duration
-    _write(output, json.dumps(doc, indent=2) + "\n", force)
+    _write(output, json_text(doc), force)
     table = Table(title=f"Design: condition number {result.cond:.4g} ({len(setup.base.names)} base parameters), "
                         f"predicted mean σ {result.predicted_rsd:.3g} % at 1 % torque noise, {result.solve_time:.0f} s",
                   title_justify="left")
@@ -460,15 +500,31 @@ def design(
     out.print(table)
     err.print(Text(f"wrote {output}"))
     if trajectory is not None:
-        write_trajectory_csv(trajectory, result.trajectory, duration, rate, force)
+        with _reported():
+            write_trajectory_csv(trajectory, result.trajectory, duration, rate, force)
         err.print(Text(f"wrote {trajectory}"))
     if plot is not None:
-        plot_design(designer, result, plot, force)
+        with _reported():
+            plot_design(designer, result, plot, force)
         err.print(Text(f"wrote {plot}"))
 
 
+class Terminated(SystemExit):
+    """Raised in the main thread when the process receives SIGTERM or SIGHUP."""
+
+
+def _terminate(signum: int, _frame: object) -> None:
+    raise Terminated(128 + signum)
+
+
 def main() -> None:
-    """Entry point for ``python cli.py``."""
+    """Entry point of the ``ident`` command.
+
+    SIGTERM and SIGHUP become an exception (exit code 128 + signal number) instead of ending the
+    process at once, so that partly written outputs are removed on the way out, as on Ctrl-C.
+    """
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _terminate)
     app()
 
 

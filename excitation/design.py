@@ -46,6 +46,7 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
+from ident import defaults
 from ident.base import BaseParameters
 from ident.evaluate import BatchFunction
 from ident.model import Robot
@@ -90,7 +91,7 @@ class DesignSettings:
     #: minimises cond alone; larger values trade some cond for lower σ %. KR15 cell, seed 0, mean
     #: σ % of bench/design.py's closed-loop round trip: 0 → cond 26.7, σ 0.84 %; 0.25 → 27.2,
     #: 0.53 %; 0.5 → 28.7-29.0, 0.38 % (random-best multisine: 72.0, 0.87 %).
-    sigma_weight: float = 0.25
+    sigma_weight: float = defaults.SIGMA_WEIGHT
 
     @property
     def frequency(self) -> float:

@@ -3,23 +3,39 @@
 The model is linear in its parameters, ``tau = Y(q, dq, ddq) @ p``. This package loads robot
 models (:func:`load_model`), derives their regressor with named columns
 (:func:`build_regressor`) and reduces it to base parameters (:func:`base_parameters`).
+
+The names below are imported on first use, so that importing a light submodule
+(``ident.defaults``, ``ident.errors``) does not load numpy, scipy or casadi.
 """
 
-from .base import BaseParameters, base_parameters
-from .errors import IdentifiabilityError, IdentWarning, ModelError
-from .model import Robot
-from .model_file import load_model
-from .regressor import Regressor, build_regressor
+from __future__ import annotations
 
-__all__ = [
-    "BaseParameters",
-    "IdentWarning",
-    "IdentifiabilityError",
-    "ModelError",
-    "Regressor",
-    "Robot",
-    "base_parameters",
-    "build_regressor",
-    "load_model",
-]
+import importlib
+from typing import Any
+
 __version__ = "0.1.0"
+
+#: Public name -> submodule defining it.
+_EXPORTS = {
+    "BaseParameters": ".base",
+    "base_parameters": ".base",
+    "IdentWarning": ".errors",
+    "IdentifiabilityError": ".errors",
+    "ModelError": ".errors",
+    "Robot": ".model",
+    "load_model": ".model_file",
+    "Regressor": ".regressor",
+    "build_regressor": ".regressor",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+    raise AttributeError(f"module 'ident' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

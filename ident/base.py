@@ -34,11 +34,9 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
+from .defaults import RTOL
 from .errors import IdentifiabilityError
 from .spatial import INERTIAL_NAMES
-
-#: Relative rank tolerance on unit-norm columns (see module docstring).
-RTOL = 1e-6
 #: Coefficients of the regrouping below this (on unit-norm columns) are round-off.
 _COEF_ROUNDOFF = 1e-10
 

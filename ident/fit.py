@@ -9,7 +9,7 @@ result is a frozen :class:`FitResult` that serialises to ``ident.fit/1`` JSON.
 
 from __future__ import annotations
 
-import json
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from .base import BaseParameters
 from .estimate import Accumulator, solve
+from .outputs import json_text
 from .regressor import Regressor
 from .signals import Prepared, Processing, filtered_chunks, prepare
 
@@ -98,10 +99,10 @@ class FitResult:
             "joints": list(self.joints),
             "residual_rms": self.residual_rms,
             "relative_error_percent": self.relative_error_percent,
-            "relative_error_unfiltered_percent": _finite_or_none(self.relative_error_unfiltered_percent),
+            "relative_error_unfiltered_percent": self.relative_error_unfiltered_percent,
             "weights": self.weights,
             "parameters": [
-                {"name": p.name, "value": p.value, "std": p.std, "rsd_percent": _finite_or_none(p.rsd_percent),
+                {"name": p.name, "value": p.value, "std": p.std, "rsd_percent": p.rsd_percent,
                  "nominal": p.nominal, "unit": p.unit, "expression": p.expression}
                 for p in self.parameters
             ],
@@ -113,42 +114,99 @@ class FitResult:
         }
 
     def to_json(self) -> str:
-        """``ident.fit/1`` JSON text."""
-        return json.dumps(self.to_dict(), indent=2, ensure_ascii=False) + "\n"
+        """``ident.fit/1`` JSON text (non-finite numbers as ``null``)."""
+        return json_text(self.to_dict())
+
+    def with_model(self, model: dict[str, Any]) -> FitResult:
+        """The same result recording ``model`` (e.g. with paths relative to where it is written)."""
+        return dataclasses.replace(self, model=dict(model))
 
     @classmethod
-    def from_dict(cls, doc: dict[str, Any]) -> FitResult:
-        """Rebuild a result from an ``ident.fit/1`` document.
+    def from_dict(cls, doc: Any) -> FitResult:
+        """Rebuild a result from an ``ident.fit/1`` document (``null`` numbers read as NaN,
+        a ``null`` σ % as infinite).
 
         Raises
         ------
         ValueError
-            Not an ``ident.fit/1`` document or a field is missing.
+            Not an ``ident.fit/1`` document, or a field is missing or malformed (the message
+            names the field, e.g. ``parameters[3].value``).
         """
+        if not isinstance(doc, dict):
+            raise ValueError(f"expected an {SCHEMA} document (a JSON object), got a JSON {_json_kind(doc)}; "
+                             "give a file written by 'ident fit --out'")
         if doc.get("schema") != SCHEMA:
             raise ValueError(f"schema is {doc.get('schema')!r}; expected {SCHEMA!r} (a file written by 'ident fit')")
-        try:
-            params = tuple(
-                Parameter(p["name"], float(p["value"]), float(p["std"]),
-                          float("inf") if p["rsd_percent"] is None else float(p["rsd_percent"]),
-                          float(p["nominal"]), p["unit"], p["expression"])
-                for p in doc["parameters"]
-            )
-            return cls(
-                params, np.array(doc["covariance"], dtype=float), float(doc["cond"]), int(doc["samples"]),
-                doc["estimator"], tuple(doc["joints"]), dict(doc["residual_rms"]),
-                float(doc["relative_error_percent"]),
-                float("nan") if doc.get("relative_error_unfiltered_percent") is None else float(doc["relative_error_unfiltered_percent"]),
-                dict(doc["weights"]), dict(doc["processing"]),
-                dict(doc["model"]), tuple(doc["logs"]), bool(doc["success"]), str(doc["message"]),
-                dict(doc.get("extra", {})),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"not a complete ident.fit/1 document: {exc!r} missing or malformed") from None
+        rd = _Reader(doc)
+        params = []
+        for i, raw in enumerate(rd.get("parameters", list)):
+            p = _Reader(raw, f"parameters[{i}]")
+            rsd = p.number("rsd_percent", null=float("inf"))
+            params.append(Parameter(p.get("name", str), p.number("value"), p.number("std"), rsd,
+                                    p.number("nominal"), p.get("unit", str), p.get("expression", str)))
+        names = [p.name for p in params]
+        if len(set(names)) != len(names):
+            raise ValueError(f"parameters: names repeat ({sorted({n for n in names if names.count(n) > 1})})")
+        covariance = rd.matrix("covariance", len(params))
+        return cls(
+            tuple(params), covariance, rd.number("cond"), int(rd.number("samples")), rd.get("estimator", str),
+            tuple(rd.get("joints", list)), rd.numbers("residual_rms"), rd.number("relative_error_percent"),
+            rd.number("relative_error_unfiltered_percent") if "relative_error_unfiltered_percent" in doc else float("nan"),
+            rd.numbers("weights"), rd.get("processing", dict), rd.get("model", dict), tuple(rd.get("logs", list)),
+            rd.get("success", bool), rd.get("message", str), dict(doc.get("extra") or {}),
+        )
 
 
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
+class _Reader:
+    """Typed reads of one object of a JSON document; errors name the field."""
+
+    def __init__(self, data: Any, where: str = "") -> None:
+        if not isinstance(data, dict):
+            raise ValueError(f"{where or 'document'}: expected a JSON object, got a JSON {_json_kind(data)}")
+        self.data, self.where = data, where
+
+    def _path(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def get(self, key: str, kind: type) -> Any:
+        """A field of JSON type ``kind`` (``str``, ``bool``, ``list``, ``dict``)."""
+        if key not in self.data:
+            raise ValueError(f"{self._path(key)}: missing; the file is not a complete {SCHEMA} document")
+        value = self.data[key]
+        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+            raise ValueError(f"{self._path(key)}: expected a JSON {_json_kind(kind())}, got {_json_kind(value)}")
+        return value
+
+    def number(self, key: str, null: float = float("nan")) -> float:
+        """A number; ``null`` reads as ``null`` (NaN by default)."""
+        if key not in self.data:
+            raise ValueError(f"{self._path(key)}: missing; the file is not a complete {SCHEMA} document")
+        return _to_float(self.data[key], self._path(key), null)
+
+    def numbers(self, key: str) -> dict[str, float]:
+        """An object of numbers, e.g. ``{"A1": 0.3}``."""
+        return {str(k): _to_float(v, f"{self._path(key)}.{k}") for k, v in self.get(key, dict).items()}
+
+    def matrix(self, key: str, n: int) -> NDArray[np.float64]:
+        """An ``n x n`` list of lists of numbers."""
+        rows = self.get(key, list)
+        if len(rows) != n or not all(isinstance(r, list) and len(r) == n for r in rows):
+            raise ValueError(f"{self._path(key)}: expected {n} rows of {n} numbers (one per parameter)")
+        return np.array([[_to_float(v, f"{self._path(key)}[{i}][{j}]") for j, v in enumerate(r)]
+                         for i, r in enumerate(rows)], dtype=float).reshape(n, n)
+
+
+def _to_float(value: Any, where: str, null: float = float("nan")) -> float:
+    if value is None:
+        return null
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{where}: expected a number, got {_json_kind(value)} {str(value)[:40]!r}")
+    return float(value)
+
+
+def _json_kind(value: Any) -> str:
+    names = {dict: "object", list: "array", str: "string", bool: "boolean", int: "number", float: "number"}
+    return "null" if value is None else names.get(type(value), type(value).__name__)
 
 
 def base_rows(regressor: Regressor, base: BaseParameters, prep: Prepared) -> Callable[[slice], NDArray[np.float64]]:

@@ -21,13 +21,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .defaults import FRICTION_TERMS
 from .errors import ModelError
 from .spatial import INERTIAL_NAMES
 
 JointType = Literal["revolute", "prismatic"]
-
-#: Friction / drive terms that can be modelled per joint, in column order.
-FRICTION_TERMS: tuple[str, ...] = ("viscous", "coulomb", "coulomb_positive", "coulomb_negative", "offset")
 
 
 @dataclass(frozen=True)

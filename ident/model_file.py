@@ -64,6 +64,21 @@ def load_model(path: str | Path, friction: frozenset[str] | None = None, rotor_i
     return robot
 
 
+def model_inputs(path: str | Path) -> tuple[Path, ...]:
+    """The files a model file makes the loader read: itself and, for YAML over a URDF, the URDF.
+
+    Never raises: what cannot be read is reported by :func:`load_model`.
+    """
+    files = [Path(path)]
+    try:
+        data = read_yaml(str(path)) if is_file(path) and not _is_urdf(str(path)) else None
+    except ModelError:
+        data = None
+    if isinstance(data, dict) and isinstance(data.get("urdf"), str):
+        files.append(Path(path).parent / data["urdf"])
+    return tuple(files)
+
+
 def is_file(path: str | Path) -> bool:
     """Whether ``path`` is an existing file (``False`` for names the OS rejects, e.g. too long)."""
     try:

@@ -7,6 +7,7 @@ from the ``ident.fit/1`` file alone.
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -18,11 +19,11 @@ from numpy.typing import NDArray
 
 from .base import RTOL, BaseParameters, base_parameters
 from .describe import file_sha256
-from .errors import IdentWarning
+from .errors import IdentWarning, ModelError
 from .fit import LogData
 from .logs import read_log
 from .model import Robot
-from .model_file import load_model
+from .model_file import is_file, load_model
 from .regressor import Regressor, build_regressor
 
 
@@ -56,15 +57,57 @@ def setup_model(path: str | Path, friction: frozenset[str] | None, rotor_inertia
     return ModelSetup(robot, regressor, base, info)
 
 
-def setup_from_fit(model: dict[str, Any]) -> ModelSetup:
-    """Rebuild the model of a fit from its recorded settings (warns if the file changed)."""
-    path = model["path"]
+def model_record(info: dict[str, Any], document: str | Path) -> dict[str, Any]:
+    """``info`` with the model's ``path`` relative to the directory of ``document`` (the file that
+    records it, e.g. ``fit.json``) and its ``absolute_path``, so that it resolves from anywhere."""
+    model = Path(info.get("absolute_path") or info["path"]).resolve()
+    relative = os.path.relpath(model, Path(document).resolve().parent)
+    return {**info, "path": Path(relative).as_posix(), "absolute_path": str(model)}
+
+
+def find_model(model: dict[str, Any], document: str | Path) -> Path:
+    """The model file a document records: its ``path`` relative to the document, else its
+    ``absolute_path``, else ``path`` relative to the working directory (files written before
+    paths were recorded relative to the document).
+
+    Raises
+    ------
+    ModelError
+        None of them is a file; the message says where it looked and how to override.
+    """
+    recorded = model.get("path")
+    if not isinstance(recorded, str):
+        raise ModelError(f"{document}: records no model path; pass --model MODEL")
+    candidates = [Path(document).parent / recorded]
+    if model.get("absolute_path"):
+        candidates.append(Path(model["absolute_path"]))
+    candidates.append(Path(recorded))
+    for candidate in candidates:
+        if is_file(candidate):
+            return candidate
+    tried = ", ".join(dict.fromkeys(str(c) for c in candidates))
+    raise ModelError(f"{document}: its model file is not found (tried {tried}); pass --model MODEL")
+
+
+def setup_from_fit(model: dict[str, Any], document: str | Path, override: str | Path | None = None) -> ModelSetup:
+    """Rebuild the model of a fit from its recorded settings (warns if the file changed).
+
+    Parameters
+    ----------
+    model
+        The ``model`` record of an ``ident.fit/1`` document.
+    document
+        The fit file (its recorded model path is relative to it).
+    override
+        A model file to use instead of the recorded one.
+    """
+    path = Path(override) if override is not None else find_model(model, document)
     friction = None if model.get("friction") is None else frozenset(model["friction"])
     b = model.get("base", {})
     setup = setup_model(path, friction, model.get("rotor_inertia"), b.get("samples"), b.get("seed", 0), b.get("rtol", RTOL))
     if model.get("sha256") and setup.info["sha256"] != model["sha256"]:
-        warnings.warn(f"{path} changed since the fit (sha256 differs); the model is rebuilt from the current file",
-                      ModelChangedWarning, stacklevel=2)
+        warnings.warn(f"{path} differs from the model file the fit was made with (sha256 differs); "
+                      "the model is rebuilt from it", ModelChangedWarning, stacklevel=2)
     return setup
 
 

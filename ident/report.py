@@ -15,6 +15,7 @@ import io
 import re
 from dataclasses import dataclass
 
+from .defaults import FORMATS
 from .fit import FitResult
 
 #: Above this condition number the observation matrix is flagged (seed 001 reports 24.9).
@@ -25,8 +26,6 @@ RSD_WARN = 10.0
 #: rotor inertias, viscous and Coulomb friction standing alone, and regrouped masses (sums of
 #: masses). Regrouped inertias such as ``XX2R = XX2 - YY2 + ...`` may be negative.
 _NON_NEGATIVE = re.compile(r"^((XX|YY|ZZ|Ia|Fv|Fc|Fcp|Fcn)\d+|M\d+R?)$")
-
-FORMATS = ("text", "md", "csv", "tex", "html")
 
 
 @dataclass(frozen=True)

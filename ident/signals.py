@@ -42,6 +42,8 @@ import scipy.ndimage
 import scipy.signal
 from numpy.typing import NDArray
 
+from . import defaults
+
 #: Samples of margin per cut-off period used to pad filters and chunk overlaps.
 _PERIODS_OF_MARGIN = 3.0
 
@@ -54,8 +56,8 @@ class SignalError(ValueError):
 class Processing:
     """Signal-processing settings (see module docstring); SI units, Hz for rates."""
 
-    cutoff_hz: float | None = 10.0
-    order: int = 4
+    cutoff_hz: float | None = defaults.CUTOFF_HZ
+    order: int = defaults.FILTER_ORDER
     rate_hz: float | None = None
     decimate: int | None = None
     trim_rest: bool = True
@@ -63,7 +65,7 @@ class Processing:
     min_speed: float = 0.0
     use_logged_velocity: bool = False
     parallel_filter: bool = True
-    min_speed_guard: float = 2.0
+    min_speed_guard: float = defaults.MIN_SPEED_GUARD
 
     def __post_init__(self) -> None:
         if self.cutoff_hz is not None and not self.cutoff_hz > 0:

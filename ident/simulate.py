@@ -24,9 +24,24 @@ from .spatial import INERTIAL_NAMES
 Reference = Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
 
 
+#: Largest log ``simulate`` writes, in bytes of its sample arrays (time, positions, velocities,
+#: torques in float64, with the working copies of the noise step): beyond it, split the log.
+MAX_LOG_BYTES = 4 * 2**30
+
+
+class SimulationError(ValueError):
+    """A simulation request cannot be met (bad duration, rate or noise setting)."""
+
+
 @dataclass(frozen=True)
 class Noise:
-    """Measurement defects (SI units; zero disables each)."""
+    """Measurement defects (SI units; zero disables each).
+
+    Raises
+    ------
+    SimulationError
+        A negative or non-finite setting, a drop fraction outside [0, 1), negative encoder counts.
+    """
 
     encoder_counts: int = 0          # counts per revolution (or per metre); 0: no quantisation
     position_std: float = 0.0        # rad or m
@@ -35,6 +50,42 @@ class Noise:
     torque_relative: float = 0.0     # fraction of each joint's RMS torque, added to torque_std
     jitter_std: float = 0.0          # s, time-stamp noise (kept monotonic)
     drop_fraction: float = 0.0       # fraction of samples repeated (missed packets)
+
+    def __post_init__(self) -> None:
+        options = {"position_std": "--position-noise", "velocity_std": "velocity noise", "torque_std": "--torque-noise-abs",
+                   "torque_relative": "--torque-noise", "jitter_std": "--jitter"}
+        for name, option in options.items():
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise SimulationError(f"{option} {value}: must be a finite number ≥ 0")
+        if not 0 <= self.drop_fraction < 1:
+            raise SimulationError(f"--drop {self.drop_fraction}: the fraction of dropped samples must be in [0, 1)")
+        if self.encoder_counts < 0:
+            raise SimulationError(f"--encoder-counts {self.encoder_counts}: must be ≥ 0 counts per revolution (0: no quantisation)")
+
+
+def check_length(duration: float, rate_hz: float, dof: int) -> int:
+    """Number of samples of a ``duration`` s log at ``rate_hz``, after checking both.
+
+    Raises
+    ------
+    SimulationError
+        Duration or rate not finite and positive, fewer than 2 samples, or a log too large for
+        memory (:data:`MAX_LOG_BYTES`).
+    """
+    if not (np.isfinite(duration) and duration > 0):
+        raise SimulationError(f"--duration {duration}: must be a finite number of seconds > 0")
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise SimulationError(f"--rate {rate_hz}: must be a finite sample rate in Hz > 0")
+    samples = duration * rate_hz
+    if samples < 1:
+        raise SimulationError(f"--duration {duration} s at --rate {rate_hz} Hz gives fewer than 2 samples; "
+                              "lengthen the log or raise the rate")
+    size = samples * 8 * (1 + 3 * dof) * 3
+    if size > MAX_LOG_BYTES:
+        raise SimulationError(f"--duration {duration} s at {rate_hz} Hz is {samples:.3g} samples ({size / 2**30:.3g} GiB "
+                              f"in memory, more than {MAX_LOG_BYTES / 2**30:g} GiB); simulate several shorter logs")
+    return int(round(samples)) + 1
 
 
 @dataclass(frozen=True)
@@ -93,13 +144,21 @@ def simulate(
     -------
     t, q, dq, tau
         Logged time stamps, positions, velocities and joint torques.
+
+    Raises
+    ------
+    SimulationError
+        Bad duration or rate (:func:`check_length`), or a reference that is not finite.
     """
-    t = np.arange(int(round(duration * rate_hz)) + 1) / rate_hz
+    t = np.arange(check_length(duration, rate_hz, regressor.dof)) / rate_hz
     if controller is None:
         q, dq, ddq = reference(t)
         tau = regressor.torques(q, dq, ddq, params)
     else:
         q, dq, tau = _closed_loop(regressor, params, t, reference, controller)
+    if not (np.isfinite(q).all() and np.isfinite(dq).all() and np.isfinite(tau).all()):
+        raise SimulationError("the simulated positions, velocities or torques are not finite; check the trajectory "
+                              "and, closed loop, that the model's mass matrix is positive definite")
     return measure(t, q, dq, tau, noise, rng)
 
 

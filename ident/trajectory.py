@@ -21,15 +21,37 @@ from scipy.interpolate import CubicSpline
 _LIMIT_USE = 0.9
 
 
+class TrajectoryError(ValueError):
+    """A trajectory cannot be built or used (bad coefficients, frequency or file)."""
+
+
 @dataclass(frozen=True)
 class Multisine:
-    """Multisine coefficients (``a``, ``b``: ``(dof, L)``; ``q0``: ``(dof,)``)."""
+    """Multisine coefficients (``a``, ``b``: ``(dof, L)``; ``q0``: ``(dof,)``).
+
+    Raises
+    ------
+    TrajectoryError
+        A base frequency that is not finite and positive, no harmonics, shapes that disagree
+        or non-finite coefficients.
+    """
 
     joint_names: tuple[str, ...]
     base_frequency: float
     q0: NDArray[np.float64]
     a: NDArray[np.float64]
     b: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.base_frequency) and self.base_frequency > 0):
+            raise TrajectoryError(f"base frequency {self.base_frequency} Hz: must be a finite number > 0")
+        dof = len(self.joint_names)
+        a, b, q0 = (np.asarray(x, dtype=float) for x in (self.a, self.b, self.q0))
+        if a.ndim != 2 or a.shape[0] != dof or a.shape[1] < 1 or b.shape != a.shape or q0.shape != (dof,):
+            raise TrajectoryError(f"multisine of {dof} joints needs q0 ({dof},) and a, b ({dof}, L ≥ 1); "
+                                  f"got {q0.shape}, {a.shape}, {b.shape} (harmonics must be ≥ 1)")
+        if not (np.isfinite(a).all() and np.isfinite(b).all() and np.isfinite(q0).all()):
+            raise TrajectoryError("multisine coefficients must be finite numbers")
 
     @property
     def harmonics(self) -> int:
@@ -59,7 +81,17 @@ class Multisine:
         rng: np.random.Generator,
     ) -> Multisine:
         """Random coefficients scaled per joint to use 90 % of the position, velocity and
-        acceleration limits, centred in the position range."""
+        acceleration limits, centred in the position range.
+
+        Raises
+        ------
+        TrajectoryError
+            ``harmonics`` < 1 or a base frequency that is not finite and positive.
+        """
+        if harmonics < 1:
+            raise TrajectoryError(f"--harmonics {harmonics}: a multisine needs at least 1 harmonic")
+        if not (np.isfinite(base_frequency) and base_frequency > 0):
+            raise TrajectoryError(f"--base-frequency {base_frequency}: must be a finite number of Hz > 0")
         dof = len(joint_names)
         a = rng.normal(size=(dof, harmonics))
         b = rng.normal(size=(dof, harmonics))
@@ -75,7 +107,7 @@ class Multisine:
         return cls(tuple(joint_names), base_frequency, q0, a * scale[:, None], b * scale[:, None])
 
 
-class TrajectoryFileError(ValueError):
+class TrajectoryFileError(TrajectoryError):
     """A trajectory file cannot be used."""
 
 

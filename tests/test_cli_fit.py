@@ -54,7 +54,9 @@ def test_fit_json_contract(fitted) -> None:
     assert 0 < doc["relative_error_percent"] < 5
     for p in doc["parameters"]:
         assert {"name", "value", "std", "rsd_percent", "nominal", "unit", "expression"} <= set(p)
-    assert doc["model"]["path"] == str(MODEL) and len(doc["model"]["sha256"]) == 64
+    # the model path resolves from the fit file's directory, wherever the fit is used from
+    assert (out.parent / doc["model"]["path"]).resolve() == MODEL.resolve() and len(doc["model"]["sha256"]) == 64
+    assert doc["model"]["absolute_path"] == str(MODEL.resolve())
     assert doc["processing"]["cutoff_hz"] == 10.0
     names = [p["name"] for p in doc["parameters"]]
     assert all(n in stdout for n in names)  # the printed table lists every base parameter

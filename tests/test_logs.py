@@ -399,9 +399,11 @@ def test_writer_validates_arrays(tmp_path):
         write_joint_states_mcap(tmp_path / "x.mcap", t, ARM, q, dq, effort, compression="bz2")
     with pytest.raises(ValueError, match="finite and non-negative"):
         write_joint_csv(tmp_path / "x.csv", -t, ARM, q, dq, effort)
-    with pytest.raises(FileNotFoundError, match="does not exist"):
-        write_joint_csv(tmp_path / "no" / "x.csv", t, ARM, q, dq, effort)
     assert list(tmp_path.iterdir()) == []
+    write_joint_csv(tmp_path / "new" / "x.csv", t, ARM, q, dq, effort)  # missing directories are created
+    assert [p.name for p in (tmp_path / "new").iterdir()] == ["x.csv"]
+    with pytest.raises(ValueError, match="is a file, not a directory"):
+        write_joint_csv(tmp_path / "new" / "x.csv" / "y.csv", t, ARM, q, dq, effort)
 
 
 # --- fuzz ------------------------------------------------------------------------------------------

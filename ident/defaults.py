@@ -1,0 +1,25 @@
+"""Default settings and vocabularies shared by the library and the command line.
+
+This module imports nothing beyond the standard library, so that ``ident --help`` and option
+parsing start without loading numpy, scipy or casadi. The modules that use a value re-export it
+(``ident.base.RTOL``, ``ident.model.FRICTION_TERMS``, ``ident.report.FORMATS``,
+``ident.signals.Processing``, ``excitation.design.DesignSettings``).
+"""
+
+from __future__ import annotations
+
+#: Friction / drive terms that can be modelled per joint, in column order.
+FRICTION_TERMS: tuple[str, ...] = ("viscous", "coulomb", "coulomb_positive", "coulomb_negative", "offset")
+#: Relative rank tolerance on unit-norm regressor columns (see :mod:`ident.base`).
+RTOL = 1e-6
+#: Parameter-table formats of ``ident fit`` and ``ident report``.
+FORMATS: tuple[str, ...] = ("text", "md", "csv", "tex", "html")
+#: Estimators of ``ident fit``.
+ESTIMATORS: tuple[str, ...] = ("ols", "wls")
+#: Low-pass cut-off (Hz) and Butterworth order of ``ident fit``'s signal processing.
+CUTOFF_HZ = 10.0
+FILTER_ORDER = 4
+#: Cut-off periods excluded on each side of a joint row slower than ``--min-speed``.
+MIN_SPEED_GUARD = 2.0
+#: Weight of the predicted mean relative σ in ``ident design``'s objective.
+SIGMA_WEIGHT = 0.25
