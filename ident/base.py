@@ -37,6 +37,8 @@ from numpy.typing import NDArray
 from .defaults import RTOL
 from .errors import IdentifiabilityError
 from .spatial import INERTIAL_NAMES
+#: Meaningful rank tolerances: round-off pivots are ~1e-15, pivots of genuine parameters ≥ 1e-3.
+RTOL_RANGE = (1e-12, 1e-2)
 #: Coefficients of the regrouping below this (on unit-norm columns) are round-off.
 _COEF_ROUNDOFF = 1e-10
 
@@ -190,6 +192,9 @@ def reduce_stacked(w: NDArray[np.float64], names: Sequence[str], units: Sequence
     rtol
         Relative rank tolerance on unit-norm columns.
     """
+    if not RTOL_RANGE[0] <= rtol <= RTOL_RANGE[1]:
+        raise ValueError(f"rank tolerance {rtol:g} (--rtol): choose one in [{RTOL_RANGE[0]:g}, {RTOL_RANGE[1]:g}] "
+                         f"(default {RTOL:g}); below, round-off counts as rank; above, real parameters are dropped")
     m, p = w.shape
     if m < p:
         raise IdentifiabilityError(f"{m} stacked rows for {p} parameters; use more samples")

@@ -46,3 +46,7 @@ class LogFormatError(ValueError):
 
 class LogWarning(IdentWarning):
     """A robot log was read only in part (truncated file, corrupt chunk); see the message."""
+
+
+class ImplausibleModelWarning(IdentWarning):
+    """A model's nominal values are physically impossible or implausible (see the message)."""

@@ -170,6 +170,10 @@ class Robot:
 
     def __post_init__(self) -> None:
         names = [j.name for j in self.joints]
+        for name in names:
+            if not name.isprintable() or name != name.strip() or not name:
+                raise ModelError(f"{self.source or self.name}: joint name {name!r} has control characters, line breaks "
+                                 "or surrounding blanks; use printable names (they go into logs and terminals)")
         if len(set(names)) != len(names):
             dup = sorted({n for n in names if names.count(n) > 1})
             raise ModelError(f"{self.source or self.name}: duplicate joint names {dup}; names must be unique")

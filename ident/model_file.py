@@ -12,15 +12,16 @@ rotor inertia, springs, drive gains, couplings, limits).
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import ModelError
+from .errors import ImplausibleModelWarning, ModelError
 from .fields import Fields, read_yaml
 from .model import FRICTION_TERMS, Capsule, Coupling, Drive, Friction, Joint, Limits, Robot, Spring, Tool, move_shapes
-from .spatial import INERTIAL_NAMES, from_com, rot_x, rot_z, snap, snap_angle, transform
+from .spatial import INERTIAL_NAMES, from_com, physical_margin, rot_x, rot_z, snap, snap_angle, transform
 from .urdf import read_urdf
 
 #: Terms a bare URDF models at every actuated joint unless the caller chooses otherwise.
@@ -28,6 +29,8 @@ URDF_DEFAULT_FRICTION = frozenset({"viscous", "coulomb"})
 
 _JOINT_KEYS = {"name", "antecedent", "type", "alpha", "d", "theta", "r", "gamma", "b", "limits", "inertia",
                "drive", "friction", "spring", "coupled", "collision"}
+#: MDH fields every joint must write (a forgotten ``d`` must not silently become 0).
+_MDH_REQUIRED = ("alpha", "d", "theta", "r")
 _EXTRA_KEYS = {"name", "limits", "drive", "friction", "spring", "coupled", "locked", "collision"}
 _TOP_KEYS = {"name", "description", "source", "gravity", "joints", "urdf", "notes", "tool"}
 
@@ -61,7 +64,30 @@ def load_model(path: str | Path, friction: frozenset[str] | None = None, rotor_i
         robot = _read_yaml(file)
     if friction is not None or rotor_inertia is not None:
         robot = robot.with_drive_terms(friction, rotor_inertia)
+    _warn_implausible(robot)
     return robot
+
+
+#: Pseudo-inertia eigenvalues below this (relative) are not round-off: the body cannot exist.
+_PHYSICAL_TOLERANCE = -1e-9
+#: Heavier links are flagged: probably grams or another unit instead of kg.
+_HEAVY_KG = 1e5
+
+
+def _warn_implausible(robot: Robot) -> None:
+    """Warn about nominal inertial values no physical body has (Wensing et al. 2017), or that
+    are implausibly heavy; identification still runs, but simulation and priors use them."""
+    impossible = [j.name for j in robot.joints if physical_margin(j.inertia) < _PHYSICAL_TOLERANCE]
+    heavy = [f"{j.name} ({j.inertia[9]:.3g} kg)" for j in robot.joints if j.inertia[9] > _HEAVY_KG]
+    where = robot.source or robot.name
+    if impossible:
+        warnings.warn(f"{where}: nominal inertial values of {', '.join(impossible)} are physically impossible "
+                      "(negative mass, or principal moments violating the triangle inequality); check the inertia "
+                      "tensor (about the COM or the frame origin, tensor or moment signs)", ImplausibleModelWarning,
+                      stacklevel=3)
+    if heavy:
+        warnings.warn(f"{where}: implausibly heavy links {', '.join(heavy)} (> {_HEAVY_KG:g} kg); check the units "
+                      "(SI: kg, m, kg·m²)", ImplausibleModelWarning, stacklevel=3)
 
 
 def model_inputs(path: str | Path) -> tuple[Path, ...]:
@@ -125,6 +151,10 @@ def _read_yaml(file: str) -> Robot:
         if name in index or name in fixed_frames:
             f.fail(f.path("name"), f"duplicate joint name {name!r}; names must be unique")
         kind = f.string("type", default="revolute", choices=("revolute", "prismatic", "fixed"))
+        missing = [key for key in _MDH_REQUIRED if key not in f.data]
+        if missing:
+            f.fail(f.path(missing[0]), f"missing; every joint of an MDH table gives {', '.join(_MDH_REQUIRED)} "
+                                       "(write 0 where there is none; gamma and b are optional)")
         parent, rot0, pos0 = _antecedent(f, previous, index, fixed_frames)
         previous = name
         rot = snap(rot_z(snap_angle(f.number("gamma", "rad", 0.0))) @ rot_x(snap_angle(f.number("alpha", "rad", 0.0))))

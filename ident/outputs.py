@@ -43,6 +43,8 @@ def _stat(path: Path) -> os.stat_result | None:
         return path.stat()
     except FileNotFoundError:
         return None
+    except NotADirectoryError:
+        raise OutputError(f"{path}: {_existing_parent(path)} is a file, not a directory") from None
     except OSError as exc:
         raise OutputError(f"{path}: cannot be used as an output ({exc.strerror})") from None
 
@@ -128,8 +130,8 @@ def _existing_parent(path: Path) -> Path:
     """The nearest ancestor of ``path`` that exists (``.`` at worst)."""
     for parent in [path.parent, *path.parent.parents]:
         with contextlib.suppress(OSError):
-            if parent.exists():
-                return parent
+            os.stat(parent)
+            return parent
     return Path(".")
 
 

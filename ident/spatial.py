@@ -124,3 +124,27 @@ def axis_rotation(axis: ArrayLike, angle: float) -> NDArray[np.float64]:
     """Rotation by ``angle`` about the unit vector ``axis`` (Rodrigues)."""
     k = skew(axis)
     return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * k @ k
+
+
+def pseudo_inertia(params: ArrayLike) -> NDArray[np.float64]:
+    """4x4 pseudo-inertia ``[[Σ, h], [hᵀ, m]]`` of a body's standard parameters.
+
+    ``Σ = ½ tr(I) 1 − I`` (``I`` about the frame origin), ``h = m c``. The parameters are those of
+    a physical body (a non-negative mass distribution) iff this matrix is positive semidefinite,
+    which implies ``m ≥ 0`` and the triangle inequalities of the principal moments (Wensing, Kim,
+    Slotine, "Linear matrix inequalities for physically consistent inertial parameter
+    identification", IEEE RA-L 2017).
+    """
+    p = np.asarray(params, dtype=float)
+    inertia = inertia_matrix(p)
+    sigma = 0.5 * np.trace(inertia) * np.eye(3) - inertia
+    h = p[6:9]
+    return np.block([[sigma, h[:, None]], [h[None, :], np.array([[p[9]]])]])
+
+
+def physical_margin(params: ArrayLike) -> float:
+    """Smallest eigenvalue of :func:`pseudo_inertia`, relative to its largest magnitude (≥ 0 for
+    physically realisable parameters, up to round-off; 0 for a massless body)."""
+    eig = np.linalg.eigvalsh(pseudo_inertia(params))
+    scale = float(np.max(np.abs(eig)))
+    return float(eig[0] / scale) if scale > 0 else 0.0

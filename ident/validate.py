@@ -64,6 +64,18 @@ class Validation:
         }
 
 
+def _name_difference(model: tuple[str, ...], fit: tuple[str, ...], shown: int = 8) -> str:
+    """Which base parameters the model and the fit do not share, for an error message."""
+    only_model = [n for n in model if n not in fit]
+    only_fit = [n for n in fit if n not in model]
+    if not only_model and not only_fit:
+        return f"the model has the fit's {len(fit)} base parameters in another order"
+    def names(items: list[str]) -> str:
+        return ", ".join(items[:shown]) + (f" and {len(items) - shown} more" if len(items) > shown else "") or "none"
+    return (f"the model's {len(model)} base parameters differ from the fit's {len(fit)}: only in the model "
+            f"{names(only_model)}; only in the fit {names(only_fit)}")
+
+
 def validate(regressor: Regressor, base: BaseParameters, result: FitResult, log: LogData) -> Validation:
     """Predict the torques of ``log`` with the fit's parameters.
 
@@ -73,10 +85,8 @@ def validate(regressor: Regressor, base: BaseParameters, result: FitResult, log:
         The model's base parameters differ from the fit's (the model file changed).
     """
     if base.names != result.names:
-        raise ValueError(
-            f"the model's base parameters {list(base.names)[:5]}... differ from the fit's {list(result.names)[:5]}...; "
-            "validate with the model and settings the fit was made with"
-        )
+        raise ValueError(f"{_name_difference(base.names, result.names)}; validate with the model and settings the fit "
+                         "was made with (--model MODEL)")
     settings = Processing.from_dict(result.processing)
     prep = prepare(log.t, log.q, log.dq, log.tau, settings, log.path)
     prep = dataclasses.replace(prep, decimate=1)  # predict every sample

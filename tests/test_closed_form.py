@@ -150,8 +150,8 @@ def test_planar_2r_nominal_from_mass_com_inertia(tmp_path):
     """``inertia: {mass, com, inertia_com}`` gives the textbook torques with those values."""
     m1, lc1, i1, m2, lc2, i2 = 3.0, 0.31, 0.12, 1.7, 0.22, 0.05
     joints = [
-        {"name": "j1", "alpha": 0.0, "d": 0.0, "inertia": {"mass": m1, "com": [lc1, 0, 0], "inertia_com": [0.2, 0, 0, 0.3, 0, i1]}},
-        {"name": "j2", "alpha": 0.0, "d": L1, "inertia": {"mass": m2, "com": [lc2, 0, 0], "inertia_com": [0.1, 0, 0, 0.2, 0, i2]}},
+        {"name": "j1", "theta": 0.0, "r": 0.0, "alpha": 0.0, "d": 0.0, "inertia": {"mass": m1, "com": [lc1, 0, 0], "inertia_com": [0.2, 0, 0, 0.3, 0, i1]}},
+        {"name": "j2", "theta": 0.0, "r": 0.0, "alpha": 0.0, "d": L1, "inertia": {"mass": m2, "com": [lc2, 0, 0], "inertia_com": [0.1, 0, 0, 0.2, 0, i2]}},
     ]
     robot = load_model(write_model(tmp_path, "planar2r_nominal", joints))
     regressor = build_regressor(robot)
@@ -163,11 +163,11 @@ def test_planar_2r_nominal_from_mass_com_inertia(tmp_path):
 @pytest.fixture
 def planar_2r_drive(tmp_path):
     joints = [
-        {"name": "j1", "alpha": 0.0, "d": 0.0,
+        {"name": "j1", "theta": 0.0, "r": 0.0, "alpha": 0.0, "d": 0.0,
          "friction": {"viscous": 0.3, "coulomb": 0.5, "offset": 0.1},
          "drive": {"rotor_inertia": 0.02},
          "spring": {"stiffness": 5.0, "rest": 0.2}},
-        {"name": "j2", "alpha": 0.0, "d": L1,
+        {"name": "j2", "theta": 0.0, "r": 0.0, "alpha": 0.0, "d": L1,
          "friction": {"coulomb_positive": 0.4, "coulomb_negative": 0.6},
          "drive": {"gear_ratio": 10.0, "motor_inertia": 0.001}},
     ]
@@ -257,8 +257,8 @@ def test_vertical_prismatic(tmp_path, gravity):
 
 def test_polar_rp_arm(tmp_path):
     joints = [
-        {"name": "turn", "type": "revolute", "alpha": 0.0, "d": 0.0},
-        {"name": "reach", "type": "prismatic", "alpha": "pi/2", "d": 0.0, "limits": {"position": [0.2, 1.2]}},
+        {"name": "turn", "theta": 0.0, "r": 0.0, "type": "revolute", "alpha": 0.0, "d": 0.0},
+        {"name": "reach", "theta": 0.0, "r": 0.0, "type": "prismatic", "alpha": "pi/2", "d": 0.0, "limits": {"position": [0.2, 1.2]}},
     ]
     robot = load_model(write_model(tmp_path, "polar", joints, gravity=(0.0, 0.0, -G0)))
     regressor = build_regressor(robot)
@@ -283,7 +283,7 @@ COUPLING_OFFSET = 0.3
 
 
 def _chain(coupled: bool) -> list[dict]:
-    joints = [{"name": f"j{k + 1}", "alpha": 0.0, "d": d} for k, d in enumerate(LENGTHS)]
+    joints = [{"name": f"j{k + 1}", "alpha": 0.0, "d": d, "theta": 0.0, "r": 0.0} for k, d in enumerate(LENGTHS)]
     if coupled:
         joints[2]["coupled"] = {"to": {"j2": -1.0}, "offset": COUPLING_OFFSET}
     return joints

@@ -65,11 +65,11 @@ VALID_MDH: dict[str, Any] = {
          "inertia": {"mass": 3.0, "com": [0.2, 0.0, 0.0], "inertia_com": [0.01, 0.0, 0.0, 0.02, 0.0, 0.02]},
          "spring": {"stiffness": 20.0, "rest": 0.1},
          "friction": {"coulomb_positive": 0.3, "coulomb_negative": 0.4, "offset": 0.0}},
-        {"name": "tool", "antecedent": "j2", "type": "fixed", "d": 0.3, "inertia": {"mass": 0.5}},
-        {"name": "slide", "antecedent": "j2", "type": "prismatic", "alpha": 0.0, "d": 0.5,
+        {"name": "tool", "alpha": 0.0, "theta": 0.0, "r": 0.0, "antecedent": "j2", "type": "fixed", "d": 0.3, "inertia": {"mass": 0.5}},
+        {"name": "slide", "theta": 0.0, "r": 0.0, "antecedent": "j2", "type": "prismatic", "alpha": 0.0, "d": 0.5,
          "limits": {"position": [0.0, 0.3]}, "inertia": {"M": 1.0},
          "drive": {"gear_ratio": 2.0, "motor_inertia": 0.001}},
-        {"name": "j4", "antecedent": "tool", "type": "revolute", "gamma": 0.1, "b": 0.2,
+        {"name": "j4", "alpha": 0.0, "d": 0.0, "theta": 0.0, "r": 0.0, "antecedent": "tool", "type": "revolute", "gamma": 0.1, "b": 0.2,
          "coupled": {"to": {"j2": -1.0}, "offset": 0.2}},
     ],
 }
@@ -480,7 +480,7 @@ def test_yaml_control_character(tmp_path):
 def test_huge_yaml_integer(tmp_path):
     """A YAML integer beyond float range: float() raised OverflowError."""
     path = tmp_path / "bigint.yaml"
-    path.write_text("joints:\n  - name: j1\n    d: " + "9" * 400 + "\n")
+    path.write_text("joints:\n  - name: j1\n    alpha: 0\n    theta: 0\n    r: 0\n    d: " + "9" * 400 + "\n")
     _expect_error(path, "(j1).d")
 
 
@@ -494,7 +494,7 @@ def test_urdf_unknown_encoding(tmp_path):
 def test_overflowing_inertia_from_com(tmp_path):
     """Finite but huge mass and COM: from_com overflowed to inf/NaN and the model loaded."""
     path = tmp_path / "huge.yaml"
-    path.write_text("joints:\n  - name: j1\n    inertia: {mass: 1.0e+300, com: [1.0e+300, 0, 0]}\n")
+    path.write_text("joints:\n  - name: j1\n    alpha: 0\n    d: 0\n    theta: 0\n    r: 0\n    inertia: {mass: 1.0e+300, com: [1.0e+300, 0, 0]}\n")
     with np.errstate(over="ignore", invalid="ignore"):
         _expect_error(path, "(j1).inertia")
     urdf = tmp_path / "huge.urdf"
@@ -506,7 +506,7 @@ def test_overflowing_inertia_from_com(tmp_path):
 
 # -- regressions of defects found by the fuzzing ------------------------------------------------
 FIXED_FAR_AWAY = {
-    "yaml": ("far.yaml", "joints:\n  - name: j1\n  - name: tool\n    type: fixed\n    d: 1.0e+200\n    inertia: {mass: 1.0}\n"),
+    "yaml": ("far.yaml", "joints:\n  - name: j1\n    alpha: 0\n    d: 0\n    theta: 0\n    r: 0\n  - name: tool\n    type: fixed\n    alpha: 0\n    theta: 0\n    r: 0\n    d: 1.0e+200\n    inertia: {mass: 1.0}\n"),
     "urdf": ("far.urdf", '<robot name="far"><link name="b"/><link name="l1"/>'
                          '<link name="t"><inertial><mass value="1"/></inertial></link>'
                          '<joint name="j1" type="revolute"><parent link="b"/><child link="l1"/><axis xyz="0 0 1"/></joint>'
@@ -577,10 +577,10 @@ PLANAR_2R = {
     "name": "planar 2R",
     "gravity": [0.0, -9.81, 0.0],
     "joints": [
-        {"name": "j1", "alpha": 0.0, "d": 0.0, "limits": {"position": [-3.0, 3.0]},
+        {"name": "j1", "theta": 0.0, "r": 0.0, "alpha": 0.0, "d": 0.0, "limits": {"position": [-3.0, 3.0]},
          "inertia": {"mass": 2.0, "com": [0.3, 0.0, 0.0], "inertia_com": [0.01, 0, 0, 0.1, 0, 0.1]},
          "friction": {"viscous": 0.2}},
-        {"name": "j2", "alpha": 0.0, "d": 0.7,
+        {"name": "j2", "theta": 0.0, "r": 0.0, "alpha": 0.0, "d": 0.7,
          "inertia": {"mass": 1.0, "com": [0.25, 0.0, 0.0], "inertia_com": [0.005, 0, 0, 0.05, 0, 0.05]}},
     ],
 }
@@ -608,8 +608,8 @@ def _assert_one_line_error(result, *fragments: str) -> None:
     (None, ["no such model file"]),
     ("joints: [\n  {name: j1\n", ["not valid YAML"]),
     ("joints:\n  - name: j1\n    type: spherical\n", ["(j1).type", "spherical"]),
-    ("joints:\n  - name: j1\n    inertia: {M: -1}\n", ["(j1).inertia.M", "≥ 0"]),
-    ("joints:\n  - name: j1\n  - name: j2\n    antecedent: nowhere\n", ["(j2).antecedent", "nowhere"]),
+    ("joints:\n  - name: j1\n    alpha: 0\n    d: 0\n    theta: 0\n    r: 0\n    inertia: {M: -1}\n", ["(j1).inertia.M", "≥ 0"]),
+    ("joints:\n  - name: j1\n    alpha: 0\n    d: 0\n    theta: 0\n    r: 0\n  - name: j2\n    alpha: 0\n    d: 0\n    theta: 0\n    r: 0\n    antecedent: nowhere\n", ["(j2).antecedent", "nowhere"]),
 ])
 def test_cli_bad_model_file(cli, tmp_path, content, fragments):
     path = tmp_path / "bad.yaml"
@@ -627,7 +627,7 @@ def test_cli_bad_friction_option(cli, planar_file):
 def test_cli_error_brackets_printed_verbatim(cli, tmp_path):
     """Regression: the message was printed as rich markup and '[lower, upper]' vanished."""
     path = tmp_path / "bad.yaml"
-    path.write_text("joints:\n  - name: j1\n    limits: {position: [1.0, 0.5]}\n")
+    path.write_text("joints:\n  - name: j1\n    alpha: 0\n    d: 0\n    theta: 0\n    r: 0\n    limits: {position: [1.0, 0.5]}\n")
     _assert_one_line_error(cli("model", path), "expected [lower, upper] with lower < upper")
 
 
@@ -731,5 +731,5 @@ def test_cli_table_output(cli, planar_file):
 def test_huge_gear_ratio_overflow(tmp_path):
     """Regression (found by the fuzzer): gear_ratio 1e200 with a motor inertia raised OverflowError."""
     path = tmp_path / "gear.yaml"
-    path.write_text(yaml.safe_dump({"joints": [{"name": "j1", "drive": {"gear_ratio": 1e200, "motor_inertia": 1.0}}]}))
+    path.write_text(yaml.safe_dump({"joints": [{"name": "j1", "alpha": 0.0, "d": 0.0, "theta": 0.0, "r": 0.0, "drive": {"gear_ratio": 1e200, "motor_inertia": 1.0}}]}))
     _expect_error(path, "motor_inertia")

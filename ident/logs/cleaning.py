@@ -121,8 +121,8 @@ def check_joint_arrays(
     names = tuple(str(n) for n in names)
     if t.ndim != 1:
         raise ValueError(f"t must be 1-D (one time per sample), got shape {t.shape}")
-    if not names or len(set(names)) != len(names) or not all(names):
-        raise ValueError(f"names must be distinct non-empty joint names, got {list(names)}")
+    if not names or len(set(names)) != len(names) or not all(n.isprintable() and n == n.strip() and n for n in names):
+        raise ValueError(f"names must be distinct, non-empty, printable joint names, got {list(names)}")
     if not np.isfinite(t).all() or (t < 0).any():
         raise ValueError("t must be finite and non-negative (seconds since the log's epoch)")
     arrays = []
