@@ -733,3 +733,26 @@ def test_huge_gear_ratio_overflow(tmp_path):
     path = tmp_path / "gear.yaml"
     path.write_text(yaml.safe_dump({"joints": [{"name": "j1", "alpha": 0.0, "d": 0.0, "theta": 0.0, "r": 0.0, "drive": {"gear_ratio": 1e200, "motor_inertia": 1.0}}]}))
     _expect_error(path, "motor_inertia")
+
+
+def test_bundled_kr15_urdf_is_the_yaml_model(tmp_path) -> None:
+    """datasets/kuka_kr15/model.urdf (for the README's URDF examples) is up to date with
+    model.yaml, and the URDF reader and the MDH reader give the same regressor and nominal values."""
+    import shutil
+    import subprocess
+    import sys
+
+    from ident.regressor import build_regressor
+
+    kr15 = Path(__file__).resolve().parents[1] / "datasets" / "kuka_kr15"
+    copy = tmp_path / "kuka_kr15"
+    shutil.copytree(kr15, copy)
+    subprocess.run([sys.executable, str(copy / "make_urdf.py")], check=True)
+    assert (copy / "model.urdf").read_text() == (kr15 / "model.urdf").read_text()
+    yaml_reg = build_regressor(load_model(kr15 / "model.yaml", frozenset(), False))
+    urdf_reg = build_regressor(load_model(kr15 / "model.urdf", frozenset(), False))
+    rng = np.random.default_rng(3)
+    q, dq, ddq = (rng.uniform(-2, 2, (200, 6)) for _ in range(3))
+    assert urdf_reg.names == yaml_reg.names
+    np.testing.assert_allclose(urdf_reg(q, dq, ddq), yaml_reg(q, dq, ddq), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(urdf_reg.nominal, yaml_reg.nominal, rtol=0, atol=1e-12)
