@@ -37,6 +37,8 @@ from numpy.typing import NDArray
 from .defaults import RTOL
 from .errors import IdentifiabilityError
 from .spatial import INERTIAL_NAMES
+#: Rounds of random states drawn to find enough reachable configurations of a closed chain.
+_MAX_DRAWS = 20
 #: Meaningful rank tolerances: round-off pivots are ~1e-15, pivots of genuine parameters ≥ 1e-3.
 RTOL_RANGE = (1e-12, 1e-2)
 #: Coefficients of the regrouping below this (on unit-norm columns) are round-off.
@@ -174,9 +176,23 @@ def base_parameters(
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     p = len(regressor.names)
-    q, dq, ddq = sample_states(*bounds, n=samples or max(100, 4 * p), rng=rng)
-    w = regressor(q, dq, ddq).reshape(-1, p)
-    return reduce_stacked(w, regressor.names, regressor.units, rtol)
+    n = samples or max(100, 4 * p)
+    independent = getattr(regressor, "independent", None)
+    if independent is None:
+        q, dq, ddq = sample_states(*bounds, n=n, rng=rng)
+        return reduce_stacked(regressor(q, dq, ddq).reshape(-1, p), regressor.names, regressor.units, rtol)
+    blocks, found = [], 0
+    for _ in range(_MAX_DRAWS):  # closed chains: random actuated positions may be unreachable
+        y, ok = independent(*sample_states(*bounds, n=n, rng=rng))
+        blocks.append(y.reshape(-1, p))
+        found += int(ok.sum())
+        if found >= n:
+            break
+    if found < n:
+        raise IdentifiabilityError(f"only {found} of {_MAX_DRAWS * n} random configurations within the joint limits "
+                                   f"are reachable (the loops do not close); narrow the actuated joints' position "
+                                   "limits to the workspace")
+    return reduce_stacked(np.vstack(blocks), regressor.names, regressor.units, rtol)
 
 
 def reduce_stacked(w: NDArray[np.float64], names: Sequence[str], units: Sequence[str],

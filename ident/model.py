@@ -135,6 +135,12 @@ class Joint:
         Unit motion axis in the link frame.
     inertia
         Nominal (CAD) standard parameters of the link, Khalil order, about the link-frame origin.
+    passive
+        Not driven: its position follows from the actuated joints through loop closures
+        (:attr:`Robot.loops`). Coupled joints are passive too (see :attr:`actuated`).
+    home
+        Position (rad or m) in the reference configuration of a closed-chain mechanism, where
+        every loop closes; the start of every passive-joint solve.
     """
 
     name: str
@@ -150,16 +156,59 @@ class Joint:
     spring: Spring | None = None
     coupling: Coupling | None = None
     shapes: tuple[Capsule, ...] = ()
+    passive: bool = False
+    home: float = 0.0
+    compensator: float | None = None
 
     @property
     def actuated(self) -> bool:
-        """True unless the joint is coupled to others."""
+        """True unless the joint is coupled to others or a passive joint of a loop."""
+        return self.coupling is None and not self.passive
+
+    @property
+    def free(self) -> bool:
+        """Not coupled: a coordinate of its own (actuated, or passive in a loop)."""
         return self.coupling is None
+
+
+#: Loop-closure kinds and the number of equations each imposes.
+LOOP_EQUATIONS = {"point": 3, "planar": 2, "revolute": 5, "frame": 6}
+
+
+@dataclass(frozen=True)
+class LoopFrame:
+    """A frame fixed to a body: ``(rotation, translation)`` in the link frame of joint index
+    ``joint`` (``-1``: the base frame)."""
+
+    joint: int
+    rotation: NDArray[np.float64] = field(default_factory=lambda: np.eye(3))
+    translation: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass(frozen=True)
+class Loop:
+    """A loop closure (cut joint): two frames on two bodies that must coincide.
+
+    ``kind`` says how: ``point`` (origins coincide, 3 equations: a spherical or universal cut
+    joint), ``planar`` (origins coincide in the xy plane of frame ``a``, 2 equations: planar
+    mechanisms), ``revolute`` (origins coincide and the z axes are parallel, 5 equations) or
+    ``frame`` (the frames coincide, 6 equations: a rigid cut).
+    """
+
+    name: str
+    kind: str
+    a: LoopFrame
+    b: LoopFrame
+
+    @property
+    def equations(self) -> int:
+        """Number of scalar constraint equations."""
+        return LOOP_EQUATIONS[self.kind]
 
 
 @dataclass(frozen=True)
 class Robot:
-    """A robot model: a tree of joints, gravity and where it came from."""
+    """A robot model: a tree of joints, loop closures (closed chains), gravity and where it came from."""
 
     name: str
     joints: tuple[Joint, ...]
@@ -167,6 +216,7 @@ class Robot:
     source: str = ""
     tool: Tool | None = None
     notes: tuple[str, ...] = ()
+    loops: tuple[Loop, ...] = ()
 
     def __post_init__(self) -> None:
         names = [j.name for j in self.joints]
@@ -190,8 +240,31 @@ class Robot:
                     "antecedents must come earlier in the joint list"
                 )
         _ = self.coupling_matrix  # resolves (and so validates) the couplings now
+        self._check_loops()
         if self.tool is not None and not 0 <= self.tool.joint < len(self.joints):
             raise ModelError(f"{self.source or self.name}: tool joint index {self.tool.joint} out of range")
+
+    def _check_loops(self) -> None:
+        """Structural checks of the loop closures (the numeric ones are in :mod:`ident.closure`)."""
+        where = self.source or self.name
+        names = [loop.name for loop in self.loops]
+        if len(set(names)) != len(names):
+            raise ModelError(f"{where}: loop names repeat {sorted({n for n in names if names.count(n) > 1})}")
+        for loop in self.loops:
+            for frame in (loop.a, loop.b):
+                if not -1 <= frame.joint < len(self.joints):
+                    raise ModelError(f"{where}: loop '{loop.name}' refers to joint index {frame.joint}, out of range")
+            if loop.kind not in LOOP_EQUATIONS:
+                raise ModelError(f"{where}: loop '{loop.name}': kind {loop.kind!r}; choose one of {list(LOOP_EQUATIONS)}")
+            if loop.a.joint == loop.b.joint:
+                raise ModelError(f"{where}: loop '{loop.name}' joins a body to itself; its two frames must be on "
+                                 "different bodies")
+        passive = [j.name for j in self.joints if j.passive]
+        if passive and not self.loops:
+            raise ModelError(f"{where}: joints {passive} are passive but the model has no loops; add the loop "
+                             "closures that determine them, or remove 'passive'")
+        if self.loops and not self.actuated_names:
+            raise ModelError(f"{where}: a mechanism with loops needs at least one actuated joint")
 
     @property
     def tool_point(self) -> Tool:
@@ -227,9 +300,16 @@ class Robot:
         return tuple(j for j in self.joints if j.actuated)
 
     @property
+    def free_names(self) -> tuple[str, ...]:
+        """Joints with a coordinate of their own (not coupled): the actuated ones, and the passive
+        joints of loops; equal to :attr:`actuated_names` for a mechanism without loops."""
+        return tuple(j.name for j in self.joints if j.free)
+
+    @property
     def coupling_matrix(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(G, c)`` with ``q_all = G @ q_actuated + c`` (passive couplings resolved)."""
-        index = {name: k for k, name in enumerate(self.actuated_names)}
+        """``(G, c)`` with ``q_all = G @ q_free + c`` (linear couplings resolved), ``q_free`` the
+        coordinates of :attr:`free_names` (the actuated joints when the model has no loops)."""
+        index = {name: k for k, name in enumerate(self.free_names)}
         where = self.source or self.name
         n_all, n_act = len(self.joints), len(index)
         rows: dict[str, tuple[NDArray[np.float64], float]] = {}

@@ -20,19 +20,21 @@ import numpy as np
 
 from .errors import ImplausibleModelWarning, ModelError
 from .fields import Fields, read_yaml
-from .model import FRICTION_TERMS, Capsule, Coupling, Drive, Friction, Joint, Limits, Robot, Spring, Tool, move_shapes
-from .spatial import INERTIAL_NAMES, from_com, physical_margin, rot_x, rot_z, snap, snap_angle, transform
+from .model import (FRICTION_TERMS, LOOP_EQUATIONS, Capsule, Coupling, Drive, Friction, Joint, Limits, Loop, LoopFrame,
+                    Robot, Spring, Tool, move_shapes)
+from .spatial import INERTIAL_NAMES, from_com, physical_margin, rot_x, rot_z, rpy_matrix, snap, snap_angle, transform
 from .urdf import read_urdf
 
 #: Terms a bare URDF models at every actuated joint unless the caller chooses otherwise.
 URDF_DEFAULT_FRICTION = frozenset({"viscous", "coulomb"})
 
 _JOINT_KEYS = {"name", "antecedent", "type", "alpha", "d", "theta", "r", "gamma", "b", "limits", "inertia",
-               "drive", "friction", "spring", "coupled", "collision"}
+               "drive", "friction", "spring", "coupled", "collision", "passive", "home", "compensator"}
 #: MDH fields every joint must write (a forgotten ``d`` must not silently become 0).
 _MDH_REQUIRED = ("alpha", "d", "theta", "r")
-_EXTRA_KEYS = {"name", "limits", "drive", "friction", "spring", "coupled", "locked", "collision"}
-_TOP_KEYS = {"name", "description", "source", "gravity", "joints", "urdf", "notes", "tool"}
+_EXTRA_KEYS = {"name", "limits", "drive", "friction", "spring", "coupled", "locked", "collision", "passive", "home",
+               "compensator"}
+_TOP_KEYS = {"name", "description", "source", "gravity", "joints", "urdf", "notes", "tool", "loops"}
 
 
 def load_model(path: str | Path, friction: frozenset[str] | None = None, rotor_inertia: bool | None = None) -> Robot:
@@ -179,7 +181,8 @@ def _read_yaml(file: str) -> Robot:
     if not joints:
         top.fail("joints", "no moving joints; at least one joint must be revolute or prismatic")
     tool = _tool(top, index, fixed_frames)
-    return Robot(top.string("name", default=Path(file).stem), tuple(joints), gravity, file, tool)
+    loops = _loops(top, index, fixed_frames)
+    return Robot(top.string("name", default=Path(file).stem), tuple(joints), gravity, file, tool, loops=loops)
 
 
 def _antecedent(f: Fields, previous: str | None, index: dict[str, int],
@@ -270,6 +273,16 @@ def _with_extras(joint: Joint, f: Fields) -> Joint:
         changes["spring"] = Spring(sp.number("stiffness", "N·m/rad" if rev else "N/m"), sp.number("rest", "rad" if rev else "m", 0.0))
     if f.has("collision"):
         changes["shapes"] = joint.shapes + _shapes(f)
+    if f.has("passive"):
+        changes["passive"] = f.boolean("passive", False)
+    if f.has("home"):
+        changes["home"] = f.number("home", "rad" if rev else "m")
+    comp = f.sub("compensator")
+    if comp is not None:
+        comp.unknown({"mass"})
+        if rev:
+            comp.fail(comp.where, "a gravity compensator (a constant force along the axis) needs a prismatic joint")
+        changes["compensator"] = comp.number("mass", "kg")
     cp = f.sub("coupled")
     if cp is not None:
         cp.unknown({"to", "offset"})
@@ -279,6 +292,8 @@ def _with_extras(joint: Joint, f: Fields) -> Joint:
         assert to is not None
         coefs = {str(name): to.number(str(name), "-") for name in to.data}
         changes["coupling"] = Coupling(coefs, cp.number("offset", "rad" if rev else "m", 0.0))
+        if changes.get("passive"):
+            f.fail(f.path("passive"), "a coupled joint is passive already; remove 'passive' (or the coupling)")
     return dataclasses.replace(joint, **changes) if changes else joint
 
 
@@ -335,6 +350,42 @@ def _tool(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.nda
 
 
 
+def _loops(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.ndarray, np.ndarray]]) -> tuple[Loop, ...]:
+    """``loops:`` list of ``{name, type, a: {joint, xyz, rpy}, b: {...}}`` (loop closures)."""
+    raw = top.data.get("loops")
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not raw:
+        top.fail("loops", "expected a non-empty list of loop closures {name, type, a, b}")
+    loops = []
+    for k, item in enumerate(raw):
+        f = Fields(item, top.file, f"loops[{k}]")
+        f.unknown({"name", "type", "a", "b"})
+        name = f.string("name", default=f"loop{k + 1}")
+        kind = f.string("type", choices=tuple(LOOP_EQUATIONS))
+        frames = []
+        for side in ("a", "b"):
+            sub = f.sub(side)
+            if sub is None:
+                f.fail(f.path(side), "missing; expected {joint: NAME or base, xyz: [x, y, z], rpy: [r, p, y]}")
+            assert sub is not None
+            sub.unknown({"joint", "xyz", "rpy"})
+            body = sub.string("joint")
+            xyz = np.array(sub.vector("xyz", 3, "m", default=[0.0, 0.0, 0.0]))
+            rot = rpy_matrix(sub.vector("rpy", 3, "rad", default=[0.0, 0.0, 0.0]))
+            if body == "base":
+                frames.append(LoopFrame(-1, rot, xyz))
+            elif body in index:
+                frames.append(LoopFrame(index[body], rot, xyz))
+            elif body in fixed:
+                parent, r0, p0 = fixed[body]
+                frames.append(LoopFrame(parent, snap(r0 @ rot), r0 @ xyz + p0))
+            else:
+                sub.fail(sub.path("joint"), f"{body!r} is not a joint; expected 'base' or one of {list(index)}")
+        loops.append(Loop(name, kind, frames[0], frames[1]))
+    return tuple(loops)
+
+
 def _yaml_over_urdf(top: Fields, file: str, gravity: np.ndarray) -> Robot:
     """A URDF named by ``urdf:`` (relative to the YAML file) with per-joint extras from YAML."""
     urdf_path = Path(file).parent / top.string("urdf")
@@ -359,5 +410,6 @@ def _yaml_over_urdf(top: Fields, file: str, gravity: np.ndarray) -> Robot:
         if name not in known:
             f.fail(f.path("name"), f"no moving joint {name!r} in {urdf_path.name}; joints are {list(robot.joint_names)}")
     joints = tuple(_with_extras(j, extras[j.name]) if j.name in extras else j for j in robot.joints)
-    tool = _tool(top, {j.name: k for k, j in enumerate(joints)}, {})
-    return Robot(top.string("name", default=robot.name), joints, gravity, file, tool, robot.notes)
+    index = {j.name: k for k, j in enumerate(joints)}
+    tool = _tool(top, index, {})
+    return Robot(top.string("name", default=robot.name), joints, gravity, file, tool, robot.notes, _loops(top, index, {}))

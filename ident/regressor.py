@@ -8,8 +8,12 @@ Columns, in order: per link ``j`` (1-based) the ten standard parameters
 ``XXj XYj XZj YYj YZj ZZj MXj MYj MZj Mj``; then per joint, as modelled, ``Iaj`` (rotor
 inertia, ``Ia*ddq``), ``Fvj`` (viscous, ``Fv*dq``), ``Fcj`` (Coulomb, ``Fc*sign(dq)``),
 ``Fcpj``/``Fcnj`` (asymmetric Coulomb, ``Fcp*[dq>0] - Fcn*[dq<0]``), ``Foj`` (offset) and
-``Kj`` (spring, ``K*(q - q_rest)``). Rows are the actuated joints: passive coupled joints are
-projected with the principle of virtual power, ``Y = G^T Y_all(G q + c, G dq, G ddq)``.
+``Kj`` (spring, ``K*(q - q_rest)``), ``Mcompj`` (gravity compensator of a prismatic axis, seed
+001 eq. 4: a constant force ``Mcomp * (g . axis)``, in kg). Rows are the actuated joints: passive
+joints are projected with the principle of virtual power, ``Y = G^T Y_all(q_all, G dq, ...)``;
+``G`` is constant for linearly coupled joints (``q_all = G q + c``) and follows from the loop
+constraints of a closed chain (:mod:`ident.closure`), whose friction, springs and bodies in
+passive joints thus act on the actuated joints too.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import casadi as cs
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .closure import LoopSystem, loop_system, tree_frames
 from .evaluate import BatchFunction
 from .model import Joint, Robot, standard_names
 from .newton_euler import rigid_body_regressor
@@ -56,6 +61,8 @@ def _drive_columns(index: int, joint: Joint) -> list[tuple[Column, str]]:
     if joint.spring is not None:
         unit = "N·m/rad" if rev else "N/m"
         cols.append((Column(f"K{index}", unit, joint.spring.stiffness, joint.name), "K"))
+    if joint.compensator is not None:
+        cols.append((Column(f"Mcomp{index}", "kg", joint.compensator, joint.name), "Mcomp"))
     return cols
 
 
@@ -96,6 +103,7 @@ class Regressor:
     joint_names: tuple[str, ...]
     function: cs.Function
     _batch: BatchFunction = field(repr=False)
+    loops: LoopSystem | None = field(default=None, repr=False)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -141,8 +149,22 @@ class Regressor:
             if out.shape != shape or not out.flags.c_contiguous or out.dtype != np.float64:
                 raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}")
             flat = out.reshape(len(q), -1)  # a view: out is C-contiguous
-        y = self._batch(q, dq, ddq, out=flat).reshape(shape)
+        positions = q if self.loops is None else self.loops.positions(q)
+        y = self._batch(positions, dq, ddq, out=flat).reshape(shape)
         return y[0] if single else y
+
+    def independent(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """``Y`` at unrelated states (random samples, not a log) and which of them are reachable.
+
+        For a mechanism with loops each configuration is solved on its own from the reference
+        configuration and the unreachable ones are left out; for a tree every state is kept.
+        """
+        q, dq, ddq, _ = self._check(q, dq, ddq)
+        if self.loops is None:
+            return self(q, dq, ddq), np.ones(len(q), bool)
+        q_free, ok = self.loops.feasible(q)
+        y = self._batch(np.ascontiguousarray(q_free[ok]), dq[ok], ddq[ok]).reshape(-1, self.dof, len(self.columns))
+        return y, ok
 
     def chunks(
         self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike, chunk: int = CHUNK
@@ -183,23 +205,9 @@ class Regressor:
         return arrays[0], arrays[1], arrays[2], single
 
 
-def symbolic_regressor(robot: Robot) -> tuple[cs.Function, tuple[Column, ...]]:
-    """Build the CasADi regressor function of a robot and its columns.
-
-    Returns
-    -------
-    function
-        ``Function('Y', [q, dq, ddq], [Y])``, ``Y`` of shape ``(dof, n_params)``.
-    columns
-        The parameter of each column.
-    """
-    g, c = robot.coupling_matrix
-    n_act = robot.dof
-    q, dq, ddq = cs.SX.sym("q", n_act), cs.SX.sym("dq", n_act), cs.SX.sym("ddq", n_act)
-    gs = cs.SX(g)
-    q_all = cs.mtimes(gs, q) + cs.SX(c)
-    dq_all, ddq_all = cs.mtimes(gs, dq), cs.mtimes(gs, ddq)
-
+def tree_regressor(robot: Robot, q_all: cs.SX, dq_all: cs.SX, ddq_all: cs.SX) -> tuple[cs.SX, tuple[Column, ...]]:
+    """Regressor of every joint of the tree (rows: all joints) and its columns, as SX expressions
+    of all joint positions, velocities and accelerations."""
     columns: list[Column] = []
     for k, joint in enumerate(robot.joints, start=1):
         columns += [
@@ -207,15 +215,65 @@ def symbolic_regressor(robot: Robot) -> tuple[cs.Function, tuple[Column, ...]]:
             for name, unit, v in zip(standard_names(k), INERTIAL_UNITS, joint.inertia)
         ]
     blocks = [rigid_body_regressor(robot, q_all, dq_all, ddq_all)]
+    frames = None
     for k, joint in enumerate(robot.joints, start=1):
         for column, kind in _drive_columns(k, joint):
             col = cs.SX.zeros(len(robot.joints), 1)
-            col[k - 1] = _drive_value(kind, joint, q_all[k - 1], dq_all[k - 1], ddq_all[k - 1])
+            if kind == "Mcomp":  # a constant force along the axis: Mcomp · (g · axis in the base frame)
+                frames = frames or tree_frames(robot, q_all)
+                col[k - 1] = cs.dot(cs.SX(robot.gravity), cs.mtimes(frames[k - 1][0], cs.SX(joint.axis)))
+            else:
+                col[k - 1] = _drive_value(kind, joint, q_all[k - 1], dq_all[k - 1], ddq_all[k - 1])
             blocks.append(col)
             columns.append(column)
-    y_all = cs.horzcat(*blocks)
+    return cs.horzcat(*blocks), tuple(columns)
+
+
+def symbolic_regressor(robot: Robot) -> tuple[cs.Function, tuple[Column, ...], LoopSystem | None]:
+    """Build the CasADi regressor function of a robot and its columns.
+
+    Returns
+    -------
+    function
+        ``Function('Y', [q, dq, ddq], [Y])``, ``Y`` of shape ``(dof, n_params)``; for a mechanism
+        with loops, ``q`` holds every free coordinate (actuated and passive, solved beforehand by
+        :meth:`ident.closure.LoopSystem.positions`) and ``dq``, ``ddq`` the actuated ones only.
+    columns
+        The parameter of each column.
+    loops
+        The loop constraints, or ``None`` for a tree.
+    """
+    if robot.loops:
+        system = loop_system(robot)
+        y_all, columns = tree_regressor(robot, *system.all_coordinates())
+        y = cs.mtimes(system.projection(), y_all)
+        inputs = [system.q, system.dq_a, system.ddq_a]
+        return cs.Function("Y", inputs, [y], ["q", "dq", "ddq"], ["Y"]), columns, system
+    g, c = robot.coupling_matrix
+    n_act = robot.dof
+    q, dq, ddq = cs.SX.sym("q", n_act), cs.SX.sym("dq", n_act), cs.SX.sym("ddq", n_act)
+    gs = cs.SX(g)
+    y_all, columns = tree_regressor(robot, cs.mtimes(gs, q) + cs.SX(c), cs.mtimes(gs, dq), cs.mtimes(gs, ddq))
     y = cs.mtimes(gs.T, y_all)
-    return cs.Function("Y", [q, dq, ddq], [y], ["q", "dq", "ddq"], ["Y"]), tuple(columns)
+    return cs.Function("Y", [q, dq, ddq], [y], ["q", "dq", "ddq"], ["Y"]), tuple(columns), None
+
+
+def _actuated_function(system: LoopSystem, function: cs.Function) -> cs.Function:
+    """``Function('Y', [q_a, dq_a, ddq_a], [Y])`` of a mechanism with loops: the passive positions
+    come from a CasADi root finder started at the reference configuration, so the function has
+    exact derivatives (implicit-function theorem) for optimisers."""
+    act, pas = list(system.actuated), list(system.passive)
+    qa_s, qp_s = cs.SX.sym("qa", len(act)), cs.SX.sym("qp", len(pas))
+    q_free = cs.SX.zeros(system.n_free, 1)
+    q_free[act], q_free[pas] = qa_s, qp_s
+    residual = cs.substitute(system.phi[list(system.rows)], system.q, q_free)
+    solver = cs.rootfinder("passive", "newton", cs.Function("loops", [qp_s, qa_s], [residual]),
+                           {"abstol": 1e-12, "max_iter": 50})
+    qa, dqa, ddqa = cs.MX.sym("q", len(act)), cs.MX.sym("dq", len(act)), cs.MX.sym("ddq", len(act))
+    qp = solver(cs.DM(system.home[pas]), qa)
+    q_mx = cs.MX.zeros(system.n_free, 1)
+    q_mx[act], q_mx[pas] = qa, qp
+    return cs.Function("Y", [qa, dqa, ddqa], [function(q_mx, dqa, ddqa)], ["q", "dq", "ddq"], ["Y"])
 
 
 def build_regressor(robot: Robot, compile: bool = True) -> Regressor:
@@ -229,9 +287,10 @@ def build_regressor(robot: Robot, compile: bool = True) -> Regressor:
         Compile the regressor to C for speed (cached on disk); ``False`` evaluates through
         CasADi's virtual machine, which needs no compiler.
     """
-    function, columns = symbolic_regressor(robot)
+    function, columns, loops = symbolic_regressor(robot)
     inputs = function.sx_in()
     (y,) = function.call(inputs)
     # Y^T flattened column-major is Y row-major: one sample's (dof, n_params) block per output row.
     flat = cs.Function("Yrow", inputs, [cs.densify(cs.reshape(y.T, -1, 1))])
-    return Regressor(columns, robot.actuated_names, function, BatchFunction(flat, compile=compile))
+    public = function if loops is None else _actuated_function(loops, function)
+    return Regressor(columns, robot.actuated_names, public, BatchFunction(flat, compile=compile), loops)

@@ -1,0 +1,389 @@
+"""Closed kinematic chains: loop-closure constraints and the passive joints they determine.
+
+A mechanism with loops (a parallel robot, a parallelogram arm) is described as a spanning tree of
+its bodies (the model's joints) plus loop closures, or cut joints (:class:`ident.model.Loop`):
+pairs of frames on two bodies that must coincide. The tree's free coordinates ``q`` (joints that
+are not linearly coupled) split into the actuated ones ``q_a`` and the passive ones ``q_p``; the
+loops give ``m`` equations ``Φ(q) = 0``. With ``J = ∂Φ/∂q = [J_a, J_p]`` (``n_p`` independent
+rows kept, chosen at the reference configuration):
+
+* positions: ``q_p(q_a)`` by Newton's method on ``Φ(q_a, q_p) = 0``, continued along a log;
+* velocities: ``q̇ = G q̇_a`` with ``G = [1; -J_p⁻¹ J_a]``, the admissible motions;
+* accelerations: ``q̈ = G q̈_a + [0; -J_p⁻¹ γ]``, ``γ = (d/dt J) q̇``;
+* dynamics: by the principle of virtual power (Jourdain; seed 000 §3.1, eq. 25-26; seed 001
+  eq. 1), the actuated-joint regressor is ``Y_a = Gᵀ Y_tree(q, q̇, q̈)``, with the tree's named
+  columns, so the numerical base-parameter reduction finds the regroupings the loops add.
+
+Everything is derived once as CasADi SX expressions from the model's own link poses
+(:func:`ident.newton_euler.link_pose`); the numeric paths compile those expressions to C
+(:mod:`ident.evaluate`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as cs
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ModelError
+from .evaluate import BatchFunction
+from .model import Loop, LoopFrame, Robot
+from .newton_euler import link_pose
+
+#: A loop is closed when every constraint residual is below this (m or rad).
+CLOSURE_TOL = 1e-12
+#: A solve that ends above this residual has failed (the loop cannot close there).
+FAIL_TOL = 1e-7
+#: Newton iterations per solve.
+MAX_ITER = 30
+#: Below this Hadamard ratio |det J_p| / prod ||columns||, the passive joints are ill-determined.
+SINGULAR = 1e-8
+#: Largest step of the actuated coordinates between two solves of a continuation (rad or m).
+CONTINUATION_STEP = 0.05
+#: Samples between the solves of a log that are continued one from the other; the samples between
+#: them start from an interpolation and are solved all at once.
+ANCHOR_EVERY = 50
+
+
+class LoopError(ValueError):
+    """The loops cannot close, or close only near a singularity, for the given actuated positions."""
+
+
+def tree_frames(robot: Robot, q_all: cs.SX) -> list[tuple[cs.SX, cs.SX]]:
+    """Rotation and origin of every link frame in the base frame, from all joint positions."""
+    frames: list[tuple[cs.SX, cs.SX]] = []
+    for k, joint in enumerate(robot.joints):
+        rot, pos = link_pose(joint, q_all[k])
+        if joint.parent >= 0:
+            r0, p0 = frames[joint.parent]
+            rot, pos = cs.mtimes(r0, rot), p0 + cs.mtimes(r0, pos)
+        frames.append((rot, pos))
+    return frames
+
+
+def _frame(frames: list[tuple[cs.SX, cs.SX]], frame: LoopFrame) -> tuple[cs.SX, cs.SX]:
+    if frame.joint < 0:
+        return cs.SX(frame.rotation), cs.SX(frame.translation)
+    rot, pos = frames[frame.joint]
+    return cs.mtimes(rot, cs.SX(frame.rotation)), pos + cs.mtimes(rot, cs.SX(frame.translation))
+
+
+def loop_residual(loop: Loop, frames: list[tuple[cs.SX, cs.SX]]) -> cs.SX:
+    """The constraint equations of one loop (zero when it is closed), in frame ``a``'s axes."""
+    ra, pa = _frame(frames, loop.a)
+    rb, pb = _frame(frames, loop.b)
+    gap = cs.mtimes(ra.T, pb - pa)
+    if loop.kind == "planar":
+        return gap[:2]
+    if loop.kind == "point":
+        return gap
+    rel = cs.mtimes(ra.T, rb)  # frame b's axes in frame a
+    if loop.kind == "revolute":
+        return cs.vertcat(gap, rel[0, 2], rel[1, 2])  # b's z axis along a's z axis
+    return cs.vertcat(gap, (rel[2, 1] - rel[1, 2]) / 2, (rel[0, 2] - rel[2, 0]) / 2, (rel[1, 0] - rel[0, 1]) / 2)
+
+
+@dataclass(frozen=True)
+class LoopSystem:
+    """Loop constraints of a robot in its free coordinates, and the maps they induce.
+
+    Attributes
+    ----------
+    robot
+        The model.
+    actuated, passive
+        Indices of the actuated and passive joints among the free coordinates.
+    rows
+        The ``n_p`` independent constraint equations kept (indices into all equations).
+    equation_loop
+        For every equation, the name of its loop.
+    home
+        Free coordinates of the reference configuration, loops closed.
+    q, dq_a, ddq_a
+        The SX symbols of the expressions below.
+    g_free
+        ``G`` (``n_free x n_a``): free-coordinate velocities from actuated ones.
+    ddq_free
+        Free-coordinate accelerations from ``q``, ``dq_a`` and ``ddq_a``.
+    """
+
+    robot: Robot
+    actuated: tuple[int, ...]
+    passive: tuple[int, ...]
+    rows: tuple[int, ...]
+    equation_loop: tuple[str, ...]
+    home: NDArray[np.float64]
+    q: cs.SX
+    dq_a: cs.SX
+    ddq_a: cs.SX
+    phi: cs.SX
+    g_free: cs.SX
+    ddq_free: cs.SX
+    _newton: BatchFunction = field(repr=False, compare=False)
+
+    @property
+    def n_free(self) -> int:
+        """Number of free coordinates."""
+        return len(self.actuated) + len(self.passive)
+
+    def all_coordinates(self) -> tuple[cs.SX, cs.SX, cs.SX]:
+        """``(q, q̇, q̈)`` of every joint of the tree as SX expressions of ``q``, ``dq_a``, ``ddq_a``."""
+        g, c = self.robot.coupling_matrix
+        gs = cs.SX(g)
+        return cs.mtimes(gs, self.q) + cs.SX(c), cs.mtimes(gs, cs.mtimes(self.g_free, self.dq_a)), cs.mtimes(gs, self.ddq_free)
+
+    def projection(self) -> cs.SX:
+        """``Gᵀ`` of the whole tree: all-joint generalized forces to actuated-joint forces."""
+        g, _ = self.robot.coupling_matrix
+        return cs.mtimes(cs.SX(g), self.g_free).T
+
+    # -- numeric ------------------------------------------------------------------------------
+    def newton(self, q_free: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Residuals ``(N, n_p)`` of the kept equations and ``J_p`` ``(N, n_p, n_p)`` at ``q_free``."""
+        n_p = len(self.passive)
+        out = self._newton(np.ascontiguousarray(q_free))
+        # cs.vec flattens column by column: row k of the output holds J_p of sample k transposed
+        return out[:, :n_p], out[:, n_p:].reshape(len(q_free), n_p, n_p).transpose(0, 2, 1)
+
+    def residuals(self, q_free: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Every loop equation's residual at ``q_free`` ``(N, m)`` (also the dependent ones)."""
+        f = cs.Function("phi", [self.q], [self.phi])
+        return np.asarray(f.map(len(q_free))(np.asarray(q_free).T)).T.reshape(len(q_free), -1)
+
+    def solve(self, q_a: NDArray[np.float64], q_p: NDArray[np.float64],
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Newton's method for the passive coordinates of many samples at once.
+
+        Parameters
+        ----------
+        q_a
+            ``(N, n_a)`` actuated positions.
+        q_p
+            ``(N, n_p)`` initial guesses.
+
+        Returns
+        -------
+        q_free, residual, conditioning
+            Free coordinates ``(N, n_free)``, the largest residual per sample, and the Hadamard
+            ratio of ``J_p`` per sample (``|det| / prod ||columns||``: 1 well-conditioned, 0 singular).
+        """
+        q = np.empty((len(q_a), self.n_free))
+        q[:, list(self.actuated)] = q_a
+        q[:, list(self.passive)] = q_p
+        pas = list(self.passive)
+        active = np.arange(len(q))
+        residual = np.full(len(q), np.inf)
+        hadamard = np.ones(len(q))
+        for iteration in range(MAX_ITER + 1):
+            phi, jp = self.newton(q[active])
+            res = np.max(np.abs(phi), axis=1) if phi.shape[1] else np.zeros(len(active))
+            residual[active] = res
+            moving = res > CLOSURE_TOL
+            done = ~moving if iteration < MAX_ITER else np.ones(len(active), bool)
+            hadamard[active[done]] = _hadamard(jp[done])
+            if not moving.any() or iteration == MAX_ITER:
+                break
+            active, phi, jp = active[moving], phi[moving], jp[moving]
+            try:
+                step = np.linalg.solve(jp, phi[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                step = np.stack([np.linalg.lstsq(a, b, rcond=None)[0] for a, b in zip(jp, phi)])
+            limit = np.maximum(np.max(np.abs(step), axis=1, keepdims=True) / 0.5, 1.0)  # at most 0.5 rad/m a step
+            q[np.ix_(active, pas)] -= step / limit
+        return q, residual, hadamard
+
+    def continued(self, q_a: NDArray[np.float64], start: NDArray[np.float64],
+                  samples: NDArray[np.intp] | None = None) -> NDArray[np.float64]:
+        """Solve sample after sample along ``q_a`` ``(N, n_a)``, from the free coordinates ``start``
+        (a solved configuration), in steps of at most :data:`CONTINUATION_STEP`, so that the
+        solution follows the assembly mode of ``start``; ``samples`` numbers the rows in messages.
+
+        Raises
+        ------
+        LoopError
+            A sample cannot be solved (the message names it and the loop).
+        """
+        out = np.empty((len(q_a), self.n_free))
+        current = np.asarray(start, dtype=float).copy()
+        act, pas = list(self.actuated), list(self.passive)
+        for k, target in enumerate(q_a):
+            origin = current[act].copy()
+            gap = target - origin
+            steps = max(1, int(np.ceil(np.max(np.abs(gap)) / CONTINUATION_STEP)))
+            for s in range(1, steps + 1):
+                q, residual, hadamard = self.solve((origin + gap * s / steps)[None], current[pas][None])
+                self._check(q, residual, hadamard, np.array([k if samples is None else samples[k]]))
+                current = q[0]
+            out[k] = current
+        return out
+
+    def positions(self, q_a: NDArray[np.float64], start: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """Free coordinates along a log of actuated positions ``(N, n_a)``.
+
+        Every :data:`ANCHOR_EVERY`-th sample is continued from the previous one (the first from
+        ``start``, default the reference configuration), which keeps the assembly mode; the
+        samples between anchors start from a linear interpolation and are solved together.
+
+        Raises
+        ------
+        LoopError
+            The loops cannot close at a sample, or only near a singularity (the message names
+            the first such sample, the loop and the residual).
+        """
+        q_a = np.atleast_2d(np.asarray(q_a, dtype=float))
+        n = len(q_a)
+        anchors = np.unique(np.r_[np.arange(0, n, ANCHOR_EVERY), n - 1]) if n else np.zeros(0, int)
+        solved = self.continued(q_a[anchors], self.home if start is None else start, anchors)
+        pas = list(self.passive)
+        guess = np.column_stack([np.interp(np.arange(n), anchors, solved[:, j]) for j in pas]) if pas else np.zeros((n, 0))
+        q, residual, hadamard = self.solve(q_a, guess)
+        self._check(q, residual, hadamard, np.arange(n))
+        return q
+
+    def _check(self, q: NDArray[np.float64], residual: NDArray[np.float64], hadamard: NDArray[np.float64],
+               samples: NDArray[np.intp]) -> None:
+        bad = np.flatnonzero(residual > FAIL_TOL)
+        if len(bad):
+            k = int(bad[0])
+            phi = self.residuals(q[k : k + 1])[0]
+            loop = self.equation_loop[int(np.argmax(np.abs(phi)))]
+            raise LoopError(f"sample {int(samples[k])}: loop '{loop}' does not close for the actuated positions "
+                            f"{np.round(q[k, list(self.actuated)], 6).tolist()} (residual {residual[k]:.3g} after "
+                            f"{MAX_ITER} Newton steps, {len(bad)} such samples); the motion leaves the workspace, "
+                            "or the model's geometry does not match the robot")
+        weak = np.flatnonzero(hadamard < SINGULAR)
+        if len(weak):
+            k = int(weak[0])
+            raise LoopError(f"sample {int(samples[k])}: the mechanism is at or near a singularity (conditioning "
+                            f"{hadamard[k]:.2g} < {SINGULAR:g}) for the actuated positions "
+                            f"{np.round(q[k, list(self.actuated)], 6).tolist()}; the passive joints are not "
+                            f"determined there ({len(weak)} such samples)")
+
+    def feasible(self, q_a: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Free coordinates of unrelated candidate configurations ``(N, n_a)``, each continued from
+        the reference configuration along a straight line in actuated coordinates (all at once),
+        and which of them could be reached without a failed solve or a singularity."""
+        act, pas = list(self.actuated), list(self.passive)
+        start = self.home[act]
+        gap = np.asarray(q_a, dtype=float) - start
+        steps = max(1, int(np.ceil(np.max(np.abs(gap), initial=0.0) / CONTINUATION_STEP)))
+        out = np.tile(self.home, (len(gap), 1))
+        ok = np.ones(len(gap), bool)
+        for s in range(1, steps + 1):
+            idx = np.flatnonzero(ok)
+            q, residual, hadamard = self.solve(start + gap[idx] * s / steps, out[np.ix_(idx, pas)])
+            good = (residual <= FAIL_TOL) & (hadamard >= SINGULAR)
+            ok[idx[~good]] = False
+            out[idx[good]] = q[good]
+        return out, ok
+
+
+def _hadamard(jp: NDArray[np.float64]) -> NDArray[np.float64]:
+    if jp.shape[-1] == 0:
+        return np.ones(len(jp))
+    norms = np.prod(np.linalg.norm(jp, axis=1), axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(norms > 0, np.abs(np.linalg.det(jp)) / norms, 0.0)
+
+
+def loop_system(robot: Robot, compile: bool = True) -> LoopSystem:
+    """Derive the loop constraints of ``robot`` and check them at the reference configuration.
+
+    Raises
+    ------
+    ModelError
+        A loop cannot close at the reference configuration; the loops leave the mechanism with
+        a different number of degrees of freedom than it has actuated joints; a passive joint
+        is in no loop, or not determined by the actuated joints there.
+    """
+    where = robot.source or robot.name
+    free = [j for j in robot.joints if j.free]
+    act = tuple(i for i, j in enumerate(free) if j.actuated)
+    pas = tuple(i for i, j in enumerate(free) if not j.actuated)
+    n_f = len(free)
+    q = cs.SX.sym("q", n_f)
+    g, c = robot.coupling_matrix
+    frames = tree_frames(robot, cs.mtimes(cs.SX(g), q) + cs.SX(c))
+    residuals = [loop_residual(loop, frames) for loop in robot.loops]
+    phi = cs.vertcat(*residuals)
+    owner = tuple(loop.name for loop, r in zip(robot.loops, residuals) for _ in range(r.numel()))
+    jac = cs.jacobian(phi, q)
+    home = np.array([j.home for j in free], dtype=float)
+    phi_f = cs.Function("phi", [q], [phi, jac])
+    _check_structure(np.asarray(phi_f(home)[1]), act, pas, [free[i].name for i in pas], where, owner)
+    home = _close_at_home(phi_f, home, act, pas, owner, where)
+    rows = _independent_rows(np.asarray(phi_f(home)[1]), pas, [free[i].name for i in pas], where)
+    js = jac[list(rows), :]
+    j_a, j_p = js[:, list(act)], js[:, list(pas)]
+    dq_a, ddq_a = cs.SX.sym("dq_a", len(act)), cs.SX.sym("ddq_a", len(act))
+    g_free = cs.SX.zeros(n_f, len(act))
+    g_free[list(act), :] = cs.SX.eye(len(act))
+    ddq = cs.SX.zeros(n_f, 1)
+    ddq[list(act)] = ddq_a
+    if pas:
+        g_free[list(pas), :] = -cs.solve(j_p, j_a)
+        v = cs.SX.sym("v", n_f)
+        gamma = cs.substitute(cs.mtimes(cs.jacobian(cs.mtimes(js, v), q), v), v, cs.mtimes(g_free, dq_a))
+        ddq[list(pas)] = -cs.solve(j_p, cs.mtimes(j_a, ddq_a) + gamma)
+    newton = cs.Function("loop_newton", [q], [cs.vertcat(phi[list(rows)], cs.vec(j_p))])
+    return LoopSystem(robot, act, pas, rows, owner, home, q, dq_a, ddq_a, phi, g_free, ddq,
+                      BatchFunction(newton, compile=compile))
+
+
+def _close_at_home(phi_f: cs.Function, home: NDArray[np.float64], act: tuple[int, ...], pas: tuple[int, ...],
+                   owner: tuple[str, ...], where: str) -> NDArray[np.float64]:
+    """The reference configuration with its passive coordinates adjusted (Gauss–Newton) until
+    every loop closes."""
+    q = home.copy()
+    pas_l = list(pas)
+    for _ in range(4 * MAX_ITER):
+        phi, jac = (np.asarray(x) for x in phi_f(q))
+        phi = phi.ravel()
+        if np.max(np.abs(phi), initial=0.0) < CLOSURE_TOL or not pas_l:
+            break
+        step = np.linalg.lstsq(jac[:, pas_l], phi, rcond=None)[0]
+        q[pas_l] -= step / max(np.max(np.abs(step)) / 0.5, 1.0)
+    phi = np.asarray(phi_f(q)[0]).ravel()
+    if phi.size and np.max(np.abs(phi)) > FAIL_TOL:
+        worst = int(np.argmax(np.abs(phi)))
+        raise ModelError(f"{where}: loop '{owner[worst]}' cannot close at the reference configuration (residual "
+                         f"{abs(phi[worst]):.3g} m or rad from the joints' home positions); check the loop's frames "
+                         "and give the passive joints 'home' positions near a closed configuration")
+    return q
+
+
+def _check_structure(jac: NDArray[np.float64], act: tuple[int, ...], pas: tuple[int, ...], pas_names: list[str],
+                     where: str, owner: tuple[str, ...]) -> None:
+    """Passive joints that no loop constrains, and loops that leave the wrong number of degrees
+    of freedom (from the constraint Jacobian near the reference configuration)."""
+    tol = 1e-9 * max(np.abs(jac).max(initial=0.0), 1.0)
+    j_p = jac[:, list(pas)]
+    unconstrained = [name for name, col in zip(pas_names, j_p.T) if np.abs(col).max(initial=0.0) <= tol]
+    if unconstrained:
+        raise ModelError(f"{where}: passive joint(s) {unconstrained} are in no loop: no loop closure determines "
+                         "them; add the loop that does, or make them actuated")
+    rank = int(np.sum(np.linalg.svd(jac, compute_uv=False) > tol)) if jac.size else 0
+    if jac.shape[1] - rank != len(act):
+        raise ModelError(f"{where}: the loops leave the mechanism with {jac.shape[1] - rank} degrees of freedom "
+                         f"at the reference configuration, but it has {len(act)} actuated joints; check the loops "
+                         f"({sorted(set(owner))}) and which joints are passive")
+
+
+def _independent_rows(jac: NDArray[np.float64], pas: tuple[int, ...], pas_names: list[str], where: str,
+                      ) -> tuple[int, ...]:
+    """The ``n_p`` equations that determine the passive joints at the (closed) reference
+    configuration; the others are implied by them (e.g. the out-of-plane equations of a planar
+    loop closed by a 3-D point)."""
+    import scipy.linalg
+
+    n_p = len(pas)
+    tol = 1e-9 * max(np.abs(jac).max(initial=0.0), 1.0)
+    _, r, piv = scipy.linalg.qr(jac[:, list(pas)].T, pivoting=True, mode="economic")
+    rank = int(np.sum(np.abs(np.diag(r)) > tol)) if r.size else 0
+    if rank < n_p:
+        raise ModelError(f"{where}: the actuated joints do not determine the passive joints {pas_names} at the "
+                         "reference configuration (a singular pose, or passive joints that can move freely); "
+                         "choose other home positions or other actuated joints")
+    return tuple(sorted(int(i) for i in piv[:n_p]))

@@ -1,0 +1,340 @@
+"""Closed kinematic chains (issue 9): loop closures, passive joints, the projected regressor.
+
+Independent routes, none of which goes through ident's Jourdain projection:
+
+* a planar five-bar against a closed-form Lagrangian: positions from circle intersection,
+  Jacobians by complex-step differentiation, the mass matrix's derivatives by central
+  differences, friction in the passive elbows through the power balance;
+* the seed 002 4-DOF pick-and-place parallelogram written with a loop closure against the same
+  robot with linearly coupled joints (today's route): torques and base parameters;
+* energy balance for every bundled model with loops: along a motion, actuated power equals the
+  rate of kinetic + potential energy (from link poses differentiated in time) plus friction losses;
+* velocities and accelerations of all joints against time derivatives of the solved positions;
+* one-line errors for loops that do not close, wrong degrees of freedom, unconstrained passive
+  joints, unreachable and singular samples.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import casadi as cs
+import numpy as np
+import pytest
+import yaml
+
+from ident.closure import LoopError, tree_frames
+from ident.errors import ModelError
+from ident.model_file import load_model
+from ident.pipeline import setup_model
+from ident.regressor import build_regressor
+from ident.spatial import inertia_matrix, skew
+
+ROOT = Path(__file__).resolve().parents[1]
+FIVE_BAR = ROOT / "datasets" / "five_bar" / "model.yaml"
+PICK_AND_PLACE = ROOT / "datasets" / "pick_and_place_4dof" / "model.yaml"
+#: Every bundled model with loop closures.
+PARALLEL_MODELS = [FIVE_BAR]
+
+
+# -- five-bar against a closed-form Lagrangian ------------------------------------------------
+L1, L2, BASE2 = 0.2, 0.3, 0.15        # crank and distal lengths, x of the second base joint (m)
+M_C, LC, I_C = 0.6, 0.1, 0.0021       # crank mass, COM distance, inertia about the COM
+M_D, LD, I_D = 0.4, 0.15, 0.003       # distal link
+IA, FV_C, FC_C, FV_D, G0 = 0.002, 0.02, 0.05, 0.005, 9.81
+
+
+def _points(theta: np.ndarray) -> dict[str, np.ndarray]:
+    """Elbows, tip and centres of mass of the five-bar (complex-safe, for complex steps)."""
+    b = [np.array([0.0, 0.0]), np.array([BASE2, 0.0])]
+    e = [b[i] + L1 * np.array([np.cos(theta[i]), np.sin(theta[i])]) for i in range(2)]
+    d = e[1] - e[0]
+    dist = np.sqrt(d[0] ** 2 + d[1] ** 2)
+    h = np.sqrt(L2**2 - (dist / 2) ** 2)
+    tip = (e[0] + e[1]) / 2 + h * np.array([-d[1], d[0]]) / dist  # the upper assembly mode
+    return {"e0": e[0], "e1": e[1], "tip": tip,
+            "c0": b[0] + LC / L1 * (e[0] - b[0]), "c1": b[1] + LC / L1 * (e[1] - b[1]),
+            "d0": e[0] + LD / L2 * (tip - e[0]), "d1": e[1] + LD / L2 * (tip - e[1])}
+
+
+def _jacobians(theta: np.ndarray) -> dict[str, np.ndarray]:
+    """d point / d theta (2 x 2) of every point, by complex steps (exact to round-off)."""
+    out: dict[str, list[np.ndarray]] = {}
+    for k in range(2):
+        step = np.zeros(2, complex)
+        step[k] = 1e-30j
+        for name, value in _points(theta + step).items():
+            out.setdefault(name, []).append(value.imag / 1e-30)
+    return {name: np.column_stack(cols) for name, cols in out.items()}
+
+
+def _distal_rates(theta: np.ndarray) -> list[np.ndarray]:
+    """Rows ``d omega_distal_i / d theta_dot`` (absolute angular rate of each distal link)."""
+    p, j = _points(theta), _jacobians(theta)
+    rows = []
+    for i in range(2):
+        u, ju = p["tip"] - p[f"e{i}"], j["tip"] - j[f"e{i}"]
+        rows.append((u[0] * ju[1] - u[1] * ju[0]) / L2**2)
+    return rows
+
+
+def _mass(theta: np.ndarray) -> np.ndarray:
+    j = _jacobians(theta)
+    w = _distal_rates(theta)
+    m = np.diag([IA + I_C, IA + I_C]) + M_C * (j["c0"].T @ j["c0"] + j["c1"].T @ j["c1"])
+    for i in range(2):
+        m = m + M_D * j[f"d{i}"].T @ j[f"d{i}"] + I_D * np.outer(w[i], w[i])
+    return m
+
+
+def lagrange_torques(theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray) -> np.ndarray:
+    """Actuated torques of the five-bar by Lagrange's equations, with joint friction."""
+    h = 1e-6
+    dm = [(_mass(theta + h * e) - _mass(theta - h * e)) / (2 * h) for e in np.eye(2)]
+    coriolis = sum(dtheta[k] * dm[k] for k in range(2)) @ dtheta - 0.5 * np.array([dtheta @ d @ dtheta for d in dm])
+    j = _jacobians(theta)
+    gravity = G0 * (M_C * (j["c0"][1] + j["c1"][1]) + M_D * (j["d0"][1] + j["d1"][1]))
+    friction = FV_C * dtheta + FC_C * np.sign(dtheta)
+    for i, w in enumerate(_distal_rates(theta)):
+        rate = w - np.eye(2)[i]  # elbow joint rate = distal absolute rate - crank rate
+        friction = friction + FV_D * (rate @ dtheta) * rate
+    return _mass(theta) @ ddtheta + coriolis + gravity + friction
+
+
+def test_five_bar_matches_closed_form_lagrangian() -> None:
+    reg = build_regressor(load_model(FIVE_BAR))
+    rng = np.random.default_rng(0)
+    home = np.array([2.3533, 0.7883])
+    q = home + rng.uniform(-0.3, 0.3, (40, 2))
+    dq, ddq = rng.uniform(-3, 3, (40, 2)), rng.uniform(-20, 20, (40, 2))
+    y, ok = reg.independent(q, dq, ddq)
+    assert ok.all()
+    ours = y @ reg.nominal
+    theirs = np.array([lagrange_torques(*state) for state in zip(q, dq, ddq)])
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-8 * np.abs(theirs).max())
+    # the passive joints matter: without the distal links' dynamics the torques differ a lot
+    no_distal = reg.nominal.copy()
+    no_distal[[reg.names.index(f"{n}{k}") for k in (2, 4) for n in ("ZZ", "MX", "M", "XX", "YY")]] = 0.0
+    assert np.abs(y @ no_distal - theirs).max() > 0.05 * np.abs(theirs).max()
+
+
+# -- the parallelogram with a loop closure equals the coupled joints ----------------------------
+def _parallelogram_with_loop(tmp_path: Path) -> Path:
+    doc = yaml.safe_load(PICK_AND_PLACE.read_text())
+    for joint in doc["joints"]:
+        if joint["name"] in ("coupler", "bar_b"):
+            del joint["coupled"]
+            joint["passive"] = True
+    # the upper bar's tip (0.45 m along its x axis) is the coupler's upper pivot, 0.15 m along the
+    # coupler's y axis (the bars are 0.15 m apart; datasets/pick_and_place_4dof/README.md)
+    doc["loops"] = [{"name": "parallelogram", "type": "planar",
+                     "a": {"joint": "coupler", "xyz": [0.0, 0.15, 0.0]}, "b": {"joint": "bar_b", "xyz": [0.45, 0.0, 0.0]}}]
+    path = tmp_path / "pick_and_place_loop.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def test_loop_closure_reproduces_coupled_joints(tmp_path) -> None:
+    coupled = setup_model(PICK_AND_PLACE, None, None)
+    looped = setup_model(_parallelogram_with_loop(tmp_path), None, None)
+    assert looped.regressor.names == coupled.regressor.names
+    rng = np.random.default_rng(1)
+    lo, hi = np.array(coupled.robot.sampling_bounds()[0]).T
+    t = np.linspace(0, 4, 800)
+    q = lo + (hi - lo) * (0.5 + 0.4 * np.sin(np.outer(t, rng.uniform(0.5, 2, 4)) + rng.uniform(0, 6, 4)))
+    dq, ddq = rng.uniform(-2, 2, q.shape), rng.uniform(-10, 10, q.shape)
+    y_loop, y_coupled = looped.regressor(q, dq, ddq), coupled.regressor(q, dq, ddq)
+    np.testing.assert_allclose(y_loop, y_coupled, rtol=0, atol=1e-9 * np.abs(y_coupled).max())
+    assert looped.base.names == coupled.base.names
+    np.testing.assert_allclose(looped.base.kb, coupled.base.kb, rtol=0, atol=1e-9)
+
+
+# -- energy balance for every model with loops ----------------------------------------------------
+def _energy_terms(robot, q_all: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """Kinetic + potential energy and its time derivative along ``q_all`` (every joint), from
+    link poses differentiated in time (no dynamics code involved)."""
+    n = len(robot.joints)
+    qs = cs.SX.sym("q", n)
+    frames = tree_frames(robot, qs)
+    fk = cs.Function("fk", [qs], [cs.vertcat(*[cs.vertcat(cs.vec(r), p) for r, p in frames])]).map(len(q_all))
+    poses = np.asarray(fk(q_all.T)).T.reshape(len(q_all), n, 12)
+    rot = poses[..., :9].reshape(len(q_all), n, 3, 3, order="F")
+    pos = poses[..., 9:]
+    h = 1.0 / rate
+    drot, dpos = np.gradient(rot, h, axis=0, edge_order=2), np.gradient(pos, h, axis=0, edge_order=2)
+    energy = np.zeros(len(q_all))
+    for k, joint in enumerate(robot.joints):
+        p = joint.inertia
+        mass = p[9]
+        if mass <= 0:
+            continue
+        com = p[6:9] / mass
+        i_com = inertia_matrix(p) + mass * skew(com) @ skew(com)
+        wx = np.einsum("nij,nkj->nik", drot[:, k], rot[:, k])  # skew(omega) in the base frame
+        omega = np.stack([wx[:, 2, 1], wx[:, 0, 2], wx[:, 1, 0]], axis=1)
+        c_base = np.einsum("nij,j->ni", rot[:, k], com)
+        v = dpos[:, k] + np.cross(omega, c_base)
+        i_base = np.einsum("nij,jk,nlk->nil", rot[:, k], i_com, rot[:, k])
+        energy += 0.5 * mass * np.sum(v * v, axis=1) + 0.5 * np.einsum("ni,nij,nj->n", omega, i_base, omega)
+        energy -= mass * (pos[:, k] + c_base) @ robot.gravity
+    return energy, np.gradient(energy, h, edge_order=2)
+
+
+@pytest.mark.parametrize("path", PARALLEL_MODELS, ids=lambda p: p.parent.name)
+def test_energy_balance(path) -> None:
+    robot = load_model(path)
+    reg = build_regressor(robot)
+    system = reg.loops
+    rate = 2000.0
+    t = np.arange(int(2.0 * rate)) / rate
+    home = system.home[list(system.actuated)]
+    w = 2 * np.pi * np.array([0.7, 1.1, 0.9, 1.3, 0.6, 1.7])[: robot.dof]
+    q = home + 0.15 * np.sin(np.outer(t, w))
+    dq = 0.15 * w * np.cos(np.outer(t, w))
+    ddq = -0.15 * w**2 * np.sin(np.outer(t, w))
+    tau = reg.torques(q, dq, ddq, reg.nominal)
+    q_free = system.positions(q)
+    g, c = robot.coupling_matrix
+    q_all = q_free @ g.T + c
+    dq_all = np.gradient(q_all, 1 / rate, axis=0, edge_order=2)
+    energy, power_stored = _energy_terms(robot, q_all, rate)
+    # friction losses and rotor energy, joint by joint, from the model's nominal terms
+    losses = np.zeros(len(t))
+    rotor = np.zeros(len(t))
+    actuated = [j.name for j in robot.joints if j.actuated]
+    for k, joint in enumerate(robot.joints):
+        terms = joint.friction.terms
+        rate_k = dq_all[:, k]
+        losses += terms.get("viscous", 0.0) * rate_k**2 + terms.get("coulomb", 0.0) * np.abs(rate_k)
+        if joint.drive.model_rotor_inertia:
+            a = actuated.index(joint.name)
+            rotor += joint.drive.rotor_inertia * dq[:, a] * ddq[:, a]
+    power = np.sum(tau * dq, axis=1)
+    inner = slice(10, -10)  # away from the one-sided differences at the ends
+    balance = power - power_stored - losses - rotor
+    assert np.abs(power).max() > 0.1
+    assert np.abs(balance[inner]).max() < 1e-4 * np.abs(power).max()
+
+
+# -- kinematics --------------------------------------------------------------------------------
+def test_velocities_and_accelerations_follow_the_positions() -> None:
+    robot = load_model(FIVE_BAR)
+    system = build_regressor(robot).loops
+    rate = 4000.0
+    t = np.arange(4000) / rate
+    home = system.home[list(system.actuated)]
+    w = np.array([3.0, 5.0])
+    q = home + 0.2 * np.sin(np.outer(t, w))
+    dq, ddq = 0.2 * w * np.cos(np.outer(t, w)), -0.2 * w**2 * np.sin(np.outer(t, w))
+    q_free = system.positions(q)
+    f = cs.Function("kin", [system.q, system.dq_a, system.ddq_a], [cs.mtimes(system.g_free, system.dq_a), system.ddq_free])
+    v, a = (np.asarray(x).T for x in f.map(len(t))(q_free.T, dq.T, ddq.T))
+    dv = np.gradient(q_free, 1 / rate, axis=0)
+    da = np.gradient(v, 1 / rate, axis=0)
+    inner = slice(5, -5)
+    np.testing.assert_allclose(v[inner], dv[inner], rtol=0, atol=1e-5 * np.abs(v).max())
+    np.testing.assert_allclose(a[inner], da[inner], rtol=0, atol=1e-4 * np.abs(a).max())
+
+
+# -- errors ---------------------------------------------------------------------------------------
+def _variant(tmp_path: Path, change) -> Path:  # noqa: ANN001
+    doc = yaml.safe_load(FIVE_BAR.read_text())
+    change(doc)
+    path = tmp_path / "variant.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def _set_loop(**fields):  # noqa: ANN003, ANN202
+    def change(doc: dict) -> None:
+        doc["loops"][0].update(copy.deepcopy(fields))
+    return change
+
+
+def _joint(name: str, **fields):  # noqa: ANN003, ANN202
+    def change(doc: dict) -> None:
+        next(j for j in doc["joints"] if j["name"] == name).update(fields)
+    return change
+
+
+@pytest.mark.parametrize("change, fragments", [
+    (_set_loop(b={"joint": "distal2", "xyz": [0.9, 0.0, 0.0]}), ["loop 'tip' cannot close", "home"]),
+    (_joint("distal2", passive=False), ["degrees of freedom", "3 actuated"]),
+    (_set_loop(kind=None), ["loops[0].kind: unknown field"]),
+    (_set_loop(b={"joint": "nowhere"}), ["loops[0].b.joint", "'nowhere' is not a joint"]),
+    (_set_loop(type="hinge"), ["loops[0].type", "hinge"]),
+], ids=["does not close", "dof mismatch", "unknown field", "unknown joint", "unknown type"])
+def test_bad_loops_are_one_line_errors(tmp_path, change, fragments) -> None:
+    with pytest.raises(ModelError) as info:
+        build_regressor(load_model(_variant(tmp_path, change)))
+    message = str(info.value)
+    assert "\n" not in message
+    for fragment in fragments:
+        assert fragment in message, message
+
+
+def test_redundant_equations_are_dropped(tmp_path) -> None:
+    """A 3-D point closure of a planar loop: its z equation is identically zero and is dropped."""
+    planar = build_regressor(load_model(FIVE_BAR))
+    point = build_regressor(load_model(_variant(tmp_path, _set_loop(type="point"))))
+    assert len(point.loops.rows) == 2
+    home = planar.loops.home[list(planar.loops.actuated)]
+    q = home + np.linspace(0, 0.3, 50)[:, None]
+    np.testing.assert_allclose(point(q, q, q), planar(q, q, q), rtol=0, atol=1e-10)
+
+
+def test_passive_joint_in_no_loop(tmp_path) -> None:
+    def change(doc: dict) -> None:
+        extra = {"name": "loose", "antecedent": "crank1", "alpha": 0.0, "d": 0.1, "theta": 0.0, "r": 0.0, "passive": True,
+                 "inertia": {"mass": 0.1}}
+        doc["joints"].append(extra)
+    with pytest.raises(ModelError, match=r"passive joint\(s\) \['loose'\] are in no loop"):
+        build_regressor(load_model(_variant(tmp_path, change)))
+
+
+def _home_angles(base2: float, tip: np.ndarray) -> list[float]:
+    """Crank and elbow angles that put the five-bar's tip at ``tip`` (elbows outwards)."""
+    angles = []
+    for base, side in ((np.zeros(2), 1.0), (np.array([base2, 0.0]), -1.0)):
+        d = np.linalg.norm(tip - base)
+        a = (L1**2 - L2**2 + d**2) / (2 * d)
+        elbow = base + a * (tip - base) / d + side * np.sqrt(L1**2 - a**2) * np.array([-(tip - base)[1], (tip - base)[0]]) / d
+        crank = np.arctan2(*(elbow - base)[::-1])
+        angles += [float(crank), float(np.arctan2(*(tip - elbow)[::-1]) - crank)]
+    return angles
+
+
+def test_unreachable_sample_is_named(tmp_path) -> None:
+    """Cranks pulled apart until the distal links cannot reach each other: the error names the
+    first sample where the loop does not close."""
+    wide = 0.45  # base joints 0.45 m apart: elbows up to 0.85 m apart, the distal links reach 0.6 m
+    home = _home_angles(wide, np.array([wide / 2, 0.3]))
+
+    def change(doc: dict) -> None:
+        doc["joints"][2]["d"] = wide
+        for joint, value in zip(doc["joints"], home):
+            joint["home"] = value
+            joint.pop("limits", None)
+    reg = build_regressor(load_model(_variant(tmp_path, change)))
+    start = np.array(home)[[0, 2]]
+    path = start + np.linspace(0, 1, 300)[:, None] * np.array([0.8, -0.8])
+    with pytest.raises(LoopError, match=r"^sample (\d+): loop 'tip' does not close for the actuated positions") as info:
+        reg(path, np.zeros_like(path), np.zeros_like(path))
+    first = int(str(info.value).split(":")[0].split()[1])
+    assert 0 < first < 299
+    elbows = [np.array([0.0, 0.0]), np.array([wide, 0.0])]
+    e = [b + L1 * np.array([np.cos(a), np.sin(a)]) for b, a in zip(elbows, path[first])]
+    assert np.linalg.norm(e[1] - e[0]) > 2 * L2 - 1e-3  # unreachable there indeed (up to the anchor spacing)
+
+
+def test_singular_sample_is_named() -> None:
+    """Both elbows at one point (cranks crossed): the distal links turn about the same point and
+    the passive joints are not determined."""
+    reg = build_regressor(load_model(FIVE_BAR))
+    home = reg.loops.home[list(reg.loops.actuated)]
+    meet = np.array([0.075, np.sqrt(L1**2 - 0.075**2)])  # the point 0.2 m from both base joints
+    target = np.array([np.arctan2(meet[1], meet[0]), np.arctan2(meet[1], meet[0] - BASE2)])
+    path = home + np.linspace(0, 1, 400)[:, None] * (target - home)
+    with pytest.raises(LoopError, match=r"^sample \d+: (the mechanism is at or near a singularity|loop 'tip' does not close)"):
+        reg(path, np.zeros_like(path), np.zeros_like(path))
