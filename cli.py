@@ -138,10 +138,13 @@ def _render_model(doc: dict[str, Any]) -> None:
         lim = j["limits"]
         rev = j["type"] == "revolute"
         pos = "–" if lim["position"] is None else f"[{lim['position'][0]:.4g}, {lim['position'][1]:.4g}] {'rad' if rev else 'm'}"
-        terms = (["Ia"] if j["rotor_inertia"] else []) + [_TERM_SYMBOL[t] for t in j["friction"]] + (["K"] if j["spring"] else [])
-        if not j["actuated"]:
+        terms = ((["Ia"] if j["rotor_inertia"] else []) + [_TERM_SYMBOL[t] for t in j["friction"]] + (["K"] if j["spring"] else [])
+                 + ([f"Mcomp ({j['compensator']['mass']:g} kg)"] if j.get("compensator") else []))
+        if "coupled" in j:
             coupled = " + ".join(f"{v:g}·{k}" for k, v in j["coupled"]["to"].items())
             terms = [f"coupled: q = {coupled}" + (f" + {j['coupled']['offset']:g}" if j["coupled"]["offset"] else "")] + terms
+        elif j["passive"]:
+            terms = [f"passive (loops), home {j['home']:.4g}"] + terms
         row = [
             str(j["index"]), j["name"], j["type"], j["antecedent"], pos,
             _fmt(lim["velocity"], "rad/s" if rev else "m/s"), _fmt(lim["torque"], "N·m" if rev else "N"),
@@ -149,6 +152,15 @@ def _render_model(doc: dict[str, Any]) -> None:
         cells = [*row, *([_fmt(j["gear_ratio"])] if geared else []), ", ".join(terms) or "–"]
         joints.add_row(*(Text(c) for c in cells))
     out.print(joints)
+    if doc["loops"]:
+        loops = Table(title=f"Loop closures ({doc['degrees_of_freedom']} degrees of freedom, actuated joints only)",
+                      title_justify="left")
+        for col in ("loop", "type", "equations", "frame a (joint, xyz m)", "frame b (joint, xyz m)"):
+            loops.add_column(col)
+        for loop in doc["loops"]:
+            ends = [f"{loop[side]['joint']}, [{', '.join(f'{x:.4g}' for x in loop[side]['xyz'])}]" for side in ("a", "b")]
+            loops.add_row(Text(loop["name"]), loop["type"], str(loop["equations"]), Text(ends[0]), Text(ends[1]))
+        out.print(loops)
     std = Table(title=f"Standard parameters ({len(doc['standard'])})", title_justify="left")
     for col in ("parameter", "nominal", "unit"):
         std.add_column(col, justify="right" if col == "nominal" else "left")

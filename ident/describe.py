@@ -10,6 +10,8 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .base import BaseParameters
 from .model import Robot
 from .regressor import Regressor
@@ -53,13 +55,25 @@ def describe_model(robot: Robot, regressor: Regressor, base: BaseParameters, set
             "rotor_inertia": joint.drive.model_rotor_inertia,
             "friction": sorted(joint.friction.terms),
             "spring": None if joint.spring is None else {"stiffness": joint.spring.stiffness, "rest": joint.spring.rest},
+            "passive": not joint.actuated,
         }
-        if not joint.actuated:
+        if joint.compensator is not None:
+            entry["compensator"] = {"mass": joint.compensator}
+        if joint.coupling is not None:
             entry["coupled"] = {
-                "to": {name: float(g[k, i]) for i, name in enumerate(robot.actuated_names) if g[k, i] != 0},
+                "to": {name: float(g[k, i]) for i, name in enumerate(robot.free_names) if g[k, i] != 0},
                 "offset": float(c[k]),
             }
+        if robot.loops:
+            entry["home"] = joint.home
         joints.append(entry)
+    name_of = {-1: "base", **{k: j.name for k, j in enumerate(robot.joints)}}
+    loops = [
+        {"name": loop.name, "type": loop.kind, "equations": loop.equations,
+         **{side: {"joint": name_of[f.joint], "xyz": [float(x) for x in f.translation],
+                   "rotation": np.asarray(f.rotation, dtype=float).tolist()} for side, f in (("a", loop.a), ("b", loop.b))}}
+        for loop in robot.loops
+    ]
     nominal_beta = base.beta(regressor.nominal)
     source = robot.source
     return {
@@ -71,6 +85,8 @@ def describe_model(robot: Robot, regressor: Regressor, base: BaseParameters, set
             "gravity": [float(x) for x in robot.gravity],
         },
         "joints": joints,
+        "loops": loops,
+        "degrees_of_freedom": robot.dof,
         "standard": [{"name": c.name, "nominal": c.nominal, "unit": c.unit} for c in regressor.columns],
         "base": [
             {"name": name, "expression": base.expression(i), "nominal": float(nominal_beta[i]), "unit": base.units[i]}
