@@ -28,13 +28,13 @@ from .urdf import read_urdf
 #: Terms a bare URDF models at every actuated joint unless the caller chooses otherwise.
 URDF_DEFAULT_FRICTION = frozenset({"viscous", "coulomb"})
 
-_JOINT_KEYS = {"name", "antecedent", "type", "alpha", "d", "theta", "r", "gamma", "b", "limits", "inertia",
-               "drive", "friction", "spring", "coupled", "collision", "passive", "home", "compensator"}
+_JOINT_KEYS = {"name", "antecedent", "type", "alpha", "d", "theta", "r", "gamma", "b", "origin", "axis", "limits",
+               "inertia", "drive", "friction", "spring", "coupled", "collision", "passive", "home", "compensator"}
 #: MDH fields every joint must write (a forgotten ``d`` must not silently become 0).
 _MDH_REQUIRED = ("alpha", "d", "theta", "r")
 _EXTRA_KEYS = {"name", "limits", "drive", "friction", "spring", "coupled", "locked", "collision", "passive", "home",
                "compensator"}
-_TOP_KEYS = {"name", "description", "source", "gravity", "joints", "urdf", "notes", "tool", "loops"}
+_TOP_KEYS = {"name", "description", "source", "gravity", "joints", "urdf", "notes", "tool", "loops", "platform", "legs"}
 
 
 def load_model(path: str | Path, friction: frozenset[str] | None = None, rotor_inertia: bool | None = None) -> Robot:
@@ -135,54 +135,162 @@ def _read_yaml(file: str) -> Robot:
     gravity = np.array(top.vector("gravity", 3, "m/s²", default=[0.0, 0.0, -9.81]))
     if top.has("urdf"):
         return _yaml_over_urdf(top, file, gravity)
-    raw = top.require("joints", "a list of joints (name, antecedent, type, alpha, d, theta, r, ...)")
-    if not isinstance(raw, list) or not raw:
+    tree = _Tree(file)
+    legs = top.has("platform") or top.has("legs")
+    raw = top.data.get("joints") if legs else top.require("joints", "a list of joints (name, antecedent, type, alpha, d, theta, r, ...)")
+    if raw is not None and (not isinstance(raw, list) or not raw):
         top.fail("joints", "expected a non-empty list of joints")
-    joints: list[Joint] = []
-    index: dict[str, int] = {}
-    inertia_of_fixed: list[tuple[int, np.ndarray]] = []
-    shapes_of_fixed: list[tuple[int, tuple[Capsule, ...]]] = []
-    fixed_frames: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}
-    previous: str | None = None
-    for k, item in enumerate(raw):
-        where = f"joints[{k}]"
-        f = Fields(item, file, where)
+    for k, item in enumerate(raw or []):
+        tree.parse(item, f"joints[{k}]")
+    loops = list(_loops(top, tree.index, tree.fixed))
+    if legs:
+        loops += _platform_and_legs(top, tree)
+    joints = _merge_fixed(tree.joints, tree.inertia_of_fixed, tree.shapes_of_fixed)
+    if not joints:
+        top.fail("joints", "no moving joints; at least one joint must be revolute or prismatic")
+    tool = _tool(top, tree.index, tree.fixed)
+    return Robot(top.string("name", default=Path(file).stem), tuple(joints), gravity, file, tool, loops=tuple(loops))
+
+
+class _Tree:
+    """The joints of a model file as they are read: moving joints, fixed frames, merged bodies."""
+
+    def __init__(self, file: str) -> None:
+        self.file = file
+        self.joints: list[Joint] = []
+        self.index: dict[str, int] = {}
+        self.fixed: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}
+        self.inertia_of_fixed: list[tuple[int, np.ndarray]] = []
+        self.shapes_of_fixed: list[tuple[int, tuple[Capsule, ...]]] = []
+        self.previous: str | None = None
+
+    def add(self, joint: Joint) -> None:
+        """Append a moving joint built elsewhere (e.g. a platform's coordinate)."""
+        self.index[joint.name] = len(self.joints)
+        self.joints.append(joint)
+        self.previous = joint.name
+
+    def parse(self, item: Any, where: str, first_antecedent: str = "base") -> str:
+        """Read one joint entry (MDH fields, or ``origin`` + ``axis``); return its name.
+
+        Without an ``antecedent`` field the previous entry is the antecedent, the first one's
+        is ``first_antecedent``.
+        """
+        f = Fields(item, self.file, where)
         name = f.string("name")
-        f = Fields(item, file, f"{where} ({name})")
+        f = Fields(item, self.file, f"{where} ({name})")
         f.unknown(_JOINT_KEYS)
-        if name in index or name in fixed_frames:
+        if name in self.index or name in self.fixed:
             f.fail(f.path("name"), f"duplicate joint name {name!r}; names must be unique")
         kind = f.string("type", default="revolute", choices=("revolute", "prismatic", "fixed"))
-        missing = [key for key in _MDH_REQUIRED if key not in f.data]
-        if missing:
-            f.fail(f.path(missing[0]), f"missing; every joint of an MDH table gives {', '.join(_MDH_REQUIRED)} "
-                                       "(write 0 where there is none; gamma and b are optional)")
-        parent, rot0, pos0 = _antecedent(f, previous, index, fixed_frames)
-        previous = name
-        rot = snap(rot_z(snap_angle(f.number("gamma", "rad", 0.0))) @ rot_x(snap_angle(f.number("alpha", "rad", 0.0))))
-        pos = np.array([0.0, 0.0, f.number("b", "m", 0.0)]) + rot @ np.array([f.number("d", "m", 0.0), 0.0, 0.0])
-        theta, r = snap_angle(f.number("theta", "rad", 0.0)), f.number("r", "m", 0.0)
-        rot = snap(rot @ rot_z(theta))
-        pos = pos + rot @ np.array([0.0, 0.0, r])
+        parent, rot0, pos0 = _antecedent(f, self.previous or first_antecedent, self.index, self.fixed)
+        self.previous = name
+        rot, pos, axis = _joint_frame(f)
         rot, pos = snap(rot0 @ rot), rot0 @ pos + pos0
         inertia = _inertia(f)
         if kind == "fixed":
-            for key in ("drive", "friction", "spring", "coupled", "limits"):
+            for key in ("drive", "friction", "spring", "coupled", "limits", "passive", "home", "compensator"):
                 if f.has(key):
-                    f.fail(f.path(key), "a fixed joint has no drive, friction, spring, coupling or limits; remove it")
-            fixed_frames[name] = (parent, rot, pos)
+                    f.fail(f.path(key), "a fixed joint has no drive, friction, spring, coupling, limits or home; remove it")
+            self.fixed[name] = (parent, rot, pos)
             if parent >= 0:  # bodies fixed to the base carry no dynamics and cannot collide by moving
-                inertia_of_fixed.append((parent, transform(inertia, rot, pos)))
-                shapes_of_fixed.append((parent, move_shapes(_shapes(f), rot, pos)))
-            continue
-        index[name] = len(joints)
-        joints.append(_with_extras(Joint(name, parent, kind, rot, pos, np.array([0.0, 0.0, 1.0]), inertia), f))
-    joints = _merge_fixed(joints, inertia_of_fixed, shapes_of_fixed)
-    if not joints:
-        top.fail("joints", "no moving joints; at least one joint must be revolute or prismatic")
-    tool = _tool(top, index, fixed_frames)
-    loops = _loops(top, index, fixed_frames)
-    return Robot(top.string("name", default=Path(file).stem), tuple(joints), gravity, file, tool, loops=loops)
+                self.inertia_of_fixed.append((parent, transform(inertia, rot, pos)))
+                self.shapes_of_fixed.append((parent, move_shapes(_shapes(f), rot, pos)))
+            return name
+        self.index[name] = len(self.joints)
+        self.joints.append(_with_extras(Joint(name, parent, kind, rot, pos, axis, inertia), f))
+        return name
+
+
+def _joint_frame(f: Fields) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fixed pose of a joint's pre-motion frame in its antecedent's frame, and its motion axis.
+
+    Either the MDH fields ``gamma b alpha d theta r`` (axis z), or ``origin: {xyz, rpy}`` and
+    ``axis`` as in URDF (``T = Trans(xyz) RotZ(yaw) RotY(pitch) RotX(roll)``, default axis z).
+    """
+    mdh = [key for key in (*_MDH_REQUIRED, "gamma", "b") if key in f.data]
+    if f.has("origin") or f.has("axis"):
+        if mdh:
+            f.fail(f.path(mdh[0]), "give either MDH fields (alpha, d, theta, r) or origin/axis, not both")
+        origin = f.sub("origin")
+        xyz, rpy = [0.0] * 3, [0.0] * 3
+        if origin is not None:
+            origin.unknown({"xyz", "rpy"})
+            xyz, rpy = origin.vector("xyz", 3, "m", default=xyz), origin.vector("rpy", 3, "rad", default=rpy)
+        axis = np.array(f.vector("axis", 3, "-", default=[0.0, 0.0, 1.0]))
+        if not np.linalg.norm(axis) > 0:
+            f.fail(f.path("axis"), "must be a non-zero direction [x, y, z]")
+        return rpy_matrix(rpy), np.array(xyz), snap(axis / np.linalg.norm(axis))
+    missing = [key for key in _MDH_REQUIRED if key not in f.data]
+    if missing:
+        f.fail(f.path(missing[0]), f"missing; every joint of an MDH table gives {', '.join(_MDH_REQUIRED)} "
+                                   "(write 0 where there is none; gamma and b are optional), or origin/axis")
+    rot = snap(rot_z(snap_angle(f.number("gamma", "rad", 0.0))) @ rot_x(snap_angle(f.number("alpha", "rad", 0.0))))
+    pos = np.array([0.0, 0.0, f.number("b", "m", 0.0)]) + rot @ np.array([f.number("d", "m", 0.0), 0.0, 0.0])
+    theta, r = snap_angle(f.number("theta", "rad", 0.0)), f.number("r", "m", 0.0)
+    rot = snap(rot @ rot_z(theta))
+    return rot, pos + rot @ np.array([0.0, 0.0, r]), np.array([0.0, 0.0, 1.0])
+
+
+#: Platform coordinates of a legs-and-platform mechanism, in the order of its virtual chain:
+#: translations along the base axes, then yaw (z), pitch (y), roll (x): R = Rz Ry Rx.
+PLATFORM_COORDINATES = {"x": ("prismatic", (1.0, 0.0, 0.0)), "y": ("prismatic", (0.0, 1.0, 0.0)),
+                        "z": ("prismatic", (0.0, 0.0, 1.0)), "yaw": ("revolute", (0.0, 0.0, 1.0)),
+                        "pitch": ("revolute", (0.0, 1.0, 0.0)), "roll": ("revolute", (1.0, 0.0, 0.0))}
+
+
+def _platform_and_legs(top: Fields, tree: _Tree) -> list[Loop]:
+    """``platform:`` and ``legs:``: the platform's pose coordinates become a chain of passive
+    joints from the base (the last carries the platform's body), each leg a serial chain from
+    the base whose last frame meets an anchor on the platform (a loop closure)."""
+    plat = top.sub("platform")
+    if plat is None:
+        top.fail("platform", "missing; legs need a platform: {coordinates: [x, y, z, yaw, pitch, roll], home, inertia}")
+    assert plat is not None
+    plat.unknown({"name", "coordinates", "home", "inertia", "collision"})
+    name = plat.string("name", default="platform")
+    coords = plat.data.get("coordinates", list(PLATFORM_COORDINATES))
+    if not isinstance(coords, list) or not coords or any(c not in PLATFORM_COORDINATES for c in coords) \
+            or len(set(coords)) != len(coords):
+        plat.fail(plat.path("coordinates"), f"expected distinct names among {list(PLATFORM_COORDINATES)}, got {coords!r}")
+    home = plat.sub("home")
+    if home is not None:
+        home.unknown(set(coords))
+    ordered = [c for c in PLATFORM_COORDINATES if c in coords]
+    for k, coord in enumerate(ordered):
+        kind, axis = PLATFORM_COORDINATES[coord]
+        last = k == len(ordered) - 1
+        unit = "m" if kind == "prismatic" else "rad"
+        tree.add(Joint(f"{name}_{coord}", -1 if k == 0 else tree.index[f"{name}_{ordered[k - 1]}"], kind, np.eye(3),  # type: ignore[arg-type]
+                       np.zeros(3), np.array(axis), _inertia(plat) if last else np.zeros(10), passive=True,
+                       home=home.number(coord, unit, 0.0) if home is not None else 0.0,
+                       shapes=_shapes(plat) if last else ()))
+    platform_joint = f"{name}_{ordered[-1]}"
+    raw = top.require("legs", "a list of legs {name, joints, attach, platform, type}")
+    if not isinstance(raw, list) or not raw:
+        top.fail("legs", "expected a non-empty list of legs {name, joints, attach, platform, type}")
+    loops = []
+    for k, item in enumerate(raw):
+        leg = Fields(item, top.file, f"legs[{k}]")
+        leg.unknown({"name", "joints", "attach", "platform", "type"})
+        leg_name = leg.string("name", default=f"leg{k + 1}")
+        joints = leg.require("joints", "a list of the leg's joints, from the base to the platform")
+        if not isinstance(joints, list) or not joints:
+            leg.fail(leg.path("joints"), "expected a non-empty list of joints")
+        tree.previous = None
+        last = ""
+        for i, item_j in enumerate(joints):
+            last = tree.parse(item_j, f"{leg.path('joints')}[{i}]")
+        attach = np.array(leg.vector("attach", 3, "m", default=[0.0, 0.0, 0.0]))
+        anchor = np.array(leg.vector("platform", 3, "m"))
+        kind = leg.string("type", default="point", choices=tuple(LOOP_EQUATIONS))
+        if last in tree.fixed:
+            parent, rot, pos = tree.fixed[last]
+            end = LoopFrame(parent, rot, rot @ attach + pos)
+        else:
+            end = LoopFrame(tree.index[last], np.eye(3), attach)
+        loops.append(Loop(leg_name, kind, LoopFrame(tree.index[platform_joint], np.eye(3), anchor), end))
+    return loops
 
 
 def _antecedent(f: Fields, previous: str | None, index: dict[str, int],
