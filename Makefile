@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/startup.py
 	$(BIN)/python bench/regressor.py
 	$(BIN)/python bench/design.py
+	$(BIN)/python bench/read.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
