@@ -20,7 +20,7 @@ import contextlib
 import json
 import math
 import os
-import tempfile
+import secrets
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -154,8 +154,16 @@ def atomic_output(path: str | Path) -> Iterator[BinaryIO]:
     _make_parent(path)
     st = _stat(path)
     mode = st.st_mode & 0o777 if st is not None else 0o644
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:_TEMP_STEM]}.", suffix=".tmp")
+    # One try block from before the temporary file exists to the rename: an interruption
+    # (SIGTERM raised as an exception) at any point leaves nothing behind.
+    temporary = _temporary_name(path)
     try:
+        while True:
+            try:
+                handle = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+                break
+            except FileExistsError:
+                temporary = _temporary_name(path)
         with os.fdopen(handle, "wb") as stream:
             yield stream
             stream.flush()
@@ -166,6 +174,11 @@ def atomic_output(path: str | Path) -> Iterator[BinaryIO]:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(temporary)
         raise
+
+
+def _temporary_name(path: Path) -> str:
+    """A hidden, random name beside ``path`` for its temporary file."""
+    return str(path.parent / f".{path.name[:_TEMP_STEM]}.{secrets.token_hex(8)}.tmp")
 
 
 def write_atomic(path: str | Path, data: str | bytes, force: bool = False) -> Path:
