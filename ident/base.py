@@ -41,8 +41,10 @@ from .spatial import INERTIAL_NAMES
 _MAX_DRAWS = 20
 #: Meaningful rank tolerances: round-off pivots are ~1e-15, pivots of genuine parameters ≥ 1e-3.
 RTOL_RANGE = (1e-12, 1e-2)
-#: Coefficients of the regrouping below this (on unit-norm columns) are round-off.
-_COEF_ROUNDOFF = 1e-10
+#: Coefficients of the regrouping below this (on unit-norm columns) are round-off: exact models
+#: give ~1e-15, closed chains (Newton to 1e-12, numeric solves) up to ~1e-10; genuine
+#: coefficients are geometric ratios, far above.
+_COEF_ROUNDOFF = 1e-8
 
 _LATE_IN_LINK = ("YY", "MZ", "M")
 

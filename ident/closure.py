@@ -87,7 +87,11 @@ def loop_residual(loop: Loop, frames: list[tuple[cs.SX, cs.SX]]) -> cs.SX:
 
 @dataclass(frozen=True)
 class LoopSystem:
-    """Loop constraints of a robot in its free coordinates, and the maps they induce.
+    """Loop constraints of a robot in its free coordinates, and the motion maps they induce.
+
+    The pieces are SX expressions of the free coordinates ``q`` (and a free-coordinate velocity
+    ``v``), compiled for numeric batches; the solves with ``J_p`` are done numerically
+    (:meth:`motion`) or, for optimisers, as CasADi linear-solve nodes (:meth:`motion_mx`).
 
     Attributes
     ----------
@@ -101,12 +105,14 @@ class LoopSystem:
         For every equation, the name of its loop.
     home
         Free coordinates of the reference configuration, loops closed.
-    q, dq_a, ddq_a
-        The SX symbols of the expressions below.
-    g_free
-        ``G`` (``n_free x n_a``): free-coordinate velocities from actuated ones.
-    ddq_free
-        Free-coordinate accelerations from ``q``, ``dq_a`` and ``ddq_a``.
+    q, v
+        SX symbols: free-coordinate positions and velocities.
+    phi
+        Every loop equation at ``q`` (``m``).
+    jacobian
+        ``J`` of the kept equations (``n_p x n_free``).
+    gamma
+        ``(d/dt J) v`` at ``(q, v)``: the velocity-product term of the accelerations.
     """
 
     robot: Robot
@@ -116,28 +122,56 @@ class LoopSystem:
     equation_loop: tuple[str, ...]
     home: NDArray[np.float64]
     q: cs.SX
-    dq_a: cs.SX
-    ddq_a: cs.SX
+    v: cs.SX
     phi: cs.SX
-    g_free: cs.SX
-    ddq_free: cs.SX
+    jacobian: cs.SX
+    gamma: cs.SX
     _newton: BatchFunction = field(repr=False, compare=False)
+    _jacobian: BatchFunction = field(repr=False, compare=False)
+    _gamma: BatchFunction = field(repr=False, compare=False)
 
     @property
     def n_free(self) -> int:
         """Number of free coordinates."""
         return len(self.actuated) + len(self.passive)
 
-    def all_coordinates(self) -> tuple[cs.SX, cs.SX, cs.SX]:
-        """``(q, q̇, q̈)`` of every joint of the tree as SX expressions of ``q``, ``dq_a``, ``ddq_a``."""
-        g, c = self.robot.coupling_matrix
-        gs = cs.SX(g)
-        return cs.mtimes(gs, self.q) + cs.SX(c), cs.mtimes(gs, cs.mtimes(self.g_free, self.dq_a)), cs.mtimes(gs, self.ddq_free)
+    def motion(self, q_free: NDArray[np.float64], dq_a: NDArray[np.float64], ddq_a: NDArray[np.float64],
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``G`` ``(N, n_free, n_a)``, free velocities and accelerations ``(N, n_free)`` of solved
+        configurations ``q_free`` moving with actuated velocities and accelerations ``dq_a, ddq_a``."""
+        n, n_a, n_p = len(q_free), len(self.actuated), len(self.passive)
+        act, pas = list(self.actuated), list(self.passive)
+        g = np.zeros((n, self.n_free, n_a))
+        g[:, act, :] = np.eye(n_a)
+        dq, ddq = np.empty((n, self.n_free)), np.empty((n, self.n_free))
+        dq[:, act], ddq[:, act] = dq_a, ddq_a
+        if not n_p:
+            return g, dq, ddq
+        jac = self._jacobian(np.ascontiguousarray(q_free)).reshape(n, self.n_free, n_p).transpose(0, 2, 1)
+        j_a, j_p = jac[:, :, act], jac[:, :, pas]
+        g[:, pas, :] = -np.linalg.solve(j_p, j_a)
+        dq[:, pas] = np.einsum("npa,na->np", g[:, pas, :], dq_a)
+        gamma = self._gamma(np.ascontiguousarray(q_free), dq)
+        rhs = np.einsum("npa,na->np", j_a, ddq_a) + gamma
+        ddq[:, pas] = -np.linalg.solve(j_p, rhs[..., None])[..., 0]
+        return g, dq, ddq
 
-    def projection(self) -> cs.SX:
-        """``Gᵀ`` of the whole tree: all-joint generalized forces to actuated-joint forces."""
-        g, _ = self.robot.coupling_matrix
-        return cs.mtimes(cs.SX(g), self.g_free).T
+    def motion_mx(self, q_free: cs.MX, dq_a: cs.MX, ddq_a: cs.MX) -> tuple[cs.MX, cs.MX, cs.MX]:
+        """:meth:`motion` as CasADi MX expressions (exact derivatives for optimisers)."""
+        act, pas = list(self.actuated), list(self.passive)
+        n_a = len(act)
+        jac = cs.Function("J", [self.q], [self.jacobian])(q_free)
+        g = cs.MX(self.n_free, n_a)
+        g[act, :] = cs.MX.eye(n_a)
+        dq, ddq = cs.MX(self.n_free, 1), cs.MX(self.n_free, 1)
+        dq[act], ddq[act] = dq_a, ddq_a
+        if pas:
+            j_a, j_p = jac[:, act], jac[:, pas]
+            g[pas, :] = -cs.solve(j_p, j_a)
+            dq[pas] = cs.mtimes(g[pas, :], dq_a)
+            gamma = cs.Function("gamma", [self.q, self.v], [self.gamma])(q_free, dq)
+            ddq[pas] = -cs.solve(j_p, cs.mtimes(j_a, ddq_a) + gamma)
+        return g, dq, ddq
 
     # -- numeric ------------------------------------------------------------------------------
     def newton(self, q_free: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -316,20 +350,14 @@ def loop_system(robot: Robot, compile: bool = True) -> LoopSystem:
     home = _close_at_home(phi_f, home, act, pas, owner, where)
     rows = _independent_rows(np.asarray(phi_f(home)[1]), pas, [free[i].name for i in pas], where)
     js = jac[list(rows), :]
-    j_a, j_p = js[:, list(act)], js[:, list(pas)]
-    dq_a, ddq_a = cs.SX.sym("dq_a", len(act)), cs.SX.sym("ddq_a", len(act))
-    g_free = cs.SX.zeros(n_f, len(act))
-    g_free[list(act), :] = cs.SX.eye(len(act))
-    ddq = cs.SX.zeros(n_f, 1)
-    ddq[list(act)] = ddq_a
-    if pas:
-        g_free[list(pas), :] = -cs.solve(j_p, j_a)
-        v = cs.SX.sym("v", n_f)
-        gamma = cs.substitute(cs.mtimes(cs.jacobian(cs.mtimes(js, v), q), v), v, cs.mtimes(g_free, dq_a))
-        ddq[list(pas)] = -cs.solve(j_p, cs.mtimes(j_a, ddq_a) + gamma)
-    newton = cs.Function("loop_newton", [q], [cs.vertcat(phi[list(rows)], cs.vec(j_p))])
-    return LoopSystem(robot, act, pas, rows, owner, home, q, dq_a, ddq_a, phi, g_free, ddq,
-                      BatchFunction(newton, compile=compile))
+    v = cs.SX.sym("v", n_f)
+    gamma = cs.jtimes(cs.mtimes(js, v), q, v)
+    dense = cs.densify  # batch functions write every entry of their output
+    newton = cs.Function("loop_newton", [q], [dense(cs.vertcat(phi[list(rows)], cs.vec(js[:, list(pas)])))])
+    return LoopSystem(robot, act, pas, rows, owner, home, q, v, phi, js, gamma,
+                      BatchFunction(newton, compile=compile),
+                      BatchFunction(cs.Function("loop_jacobian", [q], [dense(cs.vec(js))]), compile=compile),
+                      BatchFunction(cs.Function("loop_gamma", [q, v], [dense(gamma)]), compile=compile))
 
 
 def _close_at_home(phi_f: cs.Function, home: NDArray[np.float64], act: tuple[int, ...], pas: tuple[int, ...],

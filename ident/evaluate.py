@@ -78,6 +78,8 @@ class BatchFunction:
     """
 
     def __init__(self, function: cs.Function, compile: bool = True, threads: int | None = None) -> None:
+        if function.n_out() != 1 or not function.sparsity_out(0).is_dense() or function.size2_out(0) != 1:
+            raise ValueError(f"{function.name()}: a batch function needs one dense column-vector output (cs.densify it)")
         self.function = function
         self.in_dims = [function.size1_in(i) for i in range(function.n_in())]
         self.out_dim = function.size1_out(0)

@@ -141,6 +141,12 @@ class Joint:
     home
         Position (rad or m) in the reference configuration of a closed-chain mechanism, where
         every loop closes; the start of every passive-joint solve.
+    compensator
+        Nominal mass (kg) of a gravity compensator on a prismatic axis (seed 001 eq. 4), or
+        ``None``.
+    massless
+        The link carries no body (a virtual link, e.g. between a platform's pose coordinates):
+        it has no inertial parameters.
     """
 
     name: str
@@ -159,6 +165,7 @@ class Joint:
     passive: bool = False
     home: float = 0.0
     compensator: float | None = None
+    massless: bool = False
 
     @property
     def actuated(self) -> bool:
@@ -228,6 +235,8 @@ class Robot:
             dup = sorted({n for n in names if names.count(n) > 1})
             raise ModelError(f"{self.source or self.name}: duplicate joint names {dup}; names must be unique")
         for i, joint in enumerate(self.joints):
+            if joint.massless and np.any(joint.inertia != 0):
+                raise ModelError(f"{self.source or self.name}: joint '{joint.name}' is massless but has inertial values")
             arrays = (joint.rotation, joint.translation, joint.axis, joint.inertia)
             if not all(np.all(np.isfinite(a)) for a in arrays):
                 raise ModelError(

@@ -29,11 +29,11 @@ from .urdf import read_urdf
 URDF_DEFAULT_FRICTION = frozenset({"viscous", "coulomb"})
 
 _JOINT_KEYS = {"name", "antecedent", "type", "alpha", "d", "theta", "r", "gamma", "b", "origin", "axis", "limits",
-               "inertia", "drive", "friction", "spring", "coupled", "collision", "passive", "home", "compensator"}
+               "inertia", "drive", "friction", "spring", "coupled", "collision", "passive", "home", "compensator", "massless"}
 #: MDH fields every joint must write (a forgotten ``d`` must not silently become 0).
 _MDH_REQUIRED = ("alpha", "d", "theta", "r")
 _EXTRA_KEYS = {"name", "limits", "drive", "friction", "spring", "coupled", "locked", "collision", "passive", "home",
-               "compensator"}
+               "compensator", "massless"}
 _TOP_KEYS = {"name", "description", "source", "gravity", "joints", "urdf", "notes", "tool", "loops", "platform", "legs"}
 
 
@@ -264,7 +264,7 @@ def _platform_and_legs(top: Fields, tree: _Tree) -> list[Loop]:
         tree.add(Joint(f"{name}_{coord}", -1 if k == 0 else tree.index[f"{name}_{ordered[k - 1]}"], kind, np.eye(3),  # type: ignore[arg-type]
                        np.zeros(3), np.array(axis), _inertia(plat) if last else np.zeros(10), passive=True,
                        home=home.number(coord, unit, 0.0) if home is not None else 0.0,
-                       shapes=_shapes(plat) if last else ()))
+                       shapes=_shapes(plat) if last else (), massless=not last))
     platform_joint = f"{name}_{ordered[-1]}"
     raw = top.require("legs", "a list of legs {name, joints, attach, platform, type}")
     if not isinstance(raw, list) or not raw:
@@ -383,6 +383,10 @@ def _with_extras(joint: Joint, f: Fields) -> Joint:
         changes["shapes"] = joint.shapes + _shapes(f)
     if f.has("passive"):
         changes["passive"] = f.boolean("passive", False)
+    if f.has("massless"):
+        changes["massless"] = f.boolean("massless", False)
+        if changes["massless"] and np.any(joint.inertia != 0):
+            f.fail(f.path("massless"), "a massless link has no inertia; remove one of them")
     if f.has("home"):
         changes["home"] = f.number("home", "rad" if rev else "m")
     comp = f.sub("compensator")

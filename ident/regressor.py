@@ -149,8 +149,7 @@ class Regressor:
             if out.shape != shape or not out.flags.c_contiguous or out.dtype != np.float64:
                 raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}")
             flat = out.reshape(len(q), -1)  # a view: out is C-contiguous
-        positions = q if self.loops is None else self.loops.positions(q)
-        y = self._batch(positions, dq, ddq, out=flat).reshape(shape)
+        y = self._evaluate(q, dq, ddq, None if self.loops is None else self.loops.positions(q), flat).reshape(shape)
         return y[0] if single else y
 
     def independent(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
@@ -163,8 +162,18 @@ class Regressor:
         if self.loops is None:
             return self(q, dq, ddq), np.ones(len(q), bool)
         q_free, ok = self.loops.feasible(q)
-        y = self._batch(np.ascontiguousarray(q_free[ok]), dq[ok], ddq[ok]).reshape(-1, self.dof, len(self.columns))
+        y = self._evaluate(q[ok], dq[ok], ddq[ok], q_free[ok]).reshape(-1, self.dof, len(self.columns))
         return y, ok
+
+    def _evaluate(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64],
+                  q_free: NDArray[np.float64] | None, out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """Flat ``Y`` rows; for loops from the solved free coordinates ``q_free`` and the motion maps."""
+        if self.loops is None:
+            return self._batch(q, dq, ddq, out=out)
+        assert q_free is not None
+        g, dq_free, ddq_free = self.loops.motion(q_free, dq, ddq)
+        return self._batch(np.ascontiguousarray(q_free), g.transpose(0, 2, 1).reshape(len(q), -1), dq_free, ddq_free,
+                           out=out)
 
     def chunks(
         self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike, chunk: int = CHUNK
@@ -209,12 +218,16 @@ def tree_regressor(robot: Robot, q_all: cs.SX, dq_all: cs.SX, ddq_all: cs.SX) ->
     """Regressor of every joint of the tree (rows: all joints) and its columns, as SX expressions
     of all joint positions, velocities and accelerations."""
     columns: list[Column] = []
+    bodies = []  # links that carry a body: their ten standard parameters are columns
     for k, joint in enumerate(robot.joints, start=1):
+        if joint.massless:
+            continue
+        bodies += range(10 * (k - 1), 10 * k)
         columns += [
             Column(name, unit, float(v), joint.name)
             for name, unit, v in zip(standard_names(k), INERTIAL_UNITS, joint.inertia)
         ]
-    blocks = [rigid_body_regressor(robot, q_all, dq_all, ddq_all)]
+    blocks = [rigid_body_regressor(robot, q_all, dq_all, ddq_all)[:, bodies]]
     frames = None
     for k, joint in enumerate(robot.joints, start=1):
         for column, kind in _drive_columns(k, joint):
@@ -235,24 +248,27 @@ def symbolic_regressor(robot: Robot) -> tuple[cs.Function, tuple[Column, ...], L
     Returns
     -------
     function
-        ``Function('Y', [q, dq, ddq], [Y])``, ``Y`` of shape ``(dof, n_params)``; for a mechanism
-        with loops, ``q`` holds every free coordinate (actuated and passive, solved beforehand by
-        :meth:`ident.closure.LoopSystem.positions`) and ``dq``, ``ddq`` the actuated ones only.
+        ``Function('Y', [q, dq, ddq], [Y])``, ``Y`` of shape ``(dof, n_params)``. For a mechanism
+        with loops, ``Function('Y', [q, G, dq, ddq], [Y])`` of the solved free coordinates,
+        ``G`` (flattened column by column) and the free-coordinate velocities and accelerations
+        (:meth:`ident.closure.LoopSystem.motion`): ``Y = (G_c G)ᵀ Y_tree``.
     columns
         The parameter of each column.
     loops
         The loop constraints, or ``None`` for a tree.
     """
+    gc, c = robot.coupling_matrix
     if robot.loops:
         system = loop_system(robot)
-        y_all, columns = tree_regressor(robot, *system.all_coordinates())
-        y = cs.mtimes(system.projection(), y_all)
-        inputs = [system.q, system.dq_a, system.ddq_a]
-        return cs.Function("Y", inputs, [y], ["q", "dq", "ddq"], ["Y"]), columns, system
-    g, c = robot.coupling_matrix
+        n_f, n_a = system.n_free, len(system.actuated)
+        g_vec, dq, ddq = cs.SX.sym("G", n_f * n_a), cs.SX.sym("dq", n_f), cs.SX.sym("ddq", n_f)
+        gs = cs.SX(gc)
+        y_all, columns = tree_regressor(robot, cs.mtimes(gs, system.q) + cs.SX(c), cs.mtimes(gs, dq), cs.mtimes(gs, ddq))
+        y = cs.mtimes(cs.mtimes(gs, cs.reshape(g_vec, n_f, n_a)).T, y_all)
+        return cs.Function("Y", [system.q, g_vec, dq, ddq], [y], ["q", "G", "dq", "ddq"], ["Y"]), columns, system
     n_act = robot.dof
     q, dq, ddq = cs.SX.sym("q", n_act), cs.SX.sym("dq", n_act), cs.SX.sym("ddq", n_act)
-    gs = cs.SX(g)
+    gs = cs.SX(gc)
     y_all, columns = tree_regressor(robot, cs.mtimes(gs, q) + cs.SX(c), cs.mtimes(gs, dq), cs.mtimes(gs, ddq))
     y = cs.mtimes(gs.T, y_all)
     return cs.Function("Y", [q, dq, ddq], [y], ["q", "dq", "ddq"], ["Y"]), tuple(columns), None
@@ -260,8 +276,8 @@ def symbolic_regressor(robot: Robot) -> tuple[cs.Function, tuple[Column, ...], L
 
 def _actuated_function(system: LoopSystem, function: cs.Function) -> cs.Function:
     """``Function('Y', [q_a, dq_a, ddq_a], [Y])`` of a mechanism with loops: the passive positions
-    come from a CasADi root finder started at the reference configuration, so the function has
-    exact derivatives (implicit-function theorem) for optimisers."""
+    come from a CasADi root finder started at the reference configuration and the motion maps
+    from linear-solve nodes, so the function has exact derivatives for optimisers."""
     act, pas = list(system.actuated), list(system.passive)
     qa_s, qp_s = cs.SX.sym("qa", len(act)), cs.SX.sym("qp", len(pas))
     q_free = cs.SX.zeros(system.n_free, 1)
@@ -270,10 +286,10 @@ def _actuated_function(system: LoopSystem, function: cs.Function) -> cs.Function
     solver = cs.rootfinder("passive", "newton", cs.Function("loops", [qp_s, qa_s], [residual]),
                            {"abstol": 1e-12, "max_iter": 50})
     qa, dqa, ddqa = cs.MX.sym("q", len(act)), cs.MX.sym("dq", len(act)), cs.MX.sym("ddq", len(act))
-    qp = solver(cs.DM(system.home[pas]), qa)
-    q_mx = cs.MX.zeros(system.n_free, 1)
-    q_mx[act], q_mx[pas] = qa, qp
-    return cs.Function("Y", [qa, dqa, ddqa], [function(q_mx, dqa, ddqa)], ["q", "dq", "ddq"], ["Y"])
+    q_mx = cs.MX(system.n_free, 1)
+    q_mx[act], q_mx[pas] = qa, solver(cs.DM(system.home[pas]), qa)
+    g, dq, ddq = system.motion_mx(q_mx, dqa, ddqa)
+    return cs.Function("Y", [qa, dqa, ddqa], [function(q_mx, cs.vec(g), dq, ddq)], ["q", "dq", "ddq"], ["Y"])
 
 
 def build_regressor(robot: Robot, compile: bool = True) -> Regressor:

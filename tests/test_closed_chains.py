@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FIVE_BAR = ROOT / "datasets" / "five_bar" / "model.yaml"
 PICK_AND_PLACE = ROOT / "datasets" / "pick_and_place_4dof" / "model.yaml"
 #: Every bundled model with loop closures.
-PARALLEL_MODELS = [FIVE_BAR]
+PARALLEL_MODELS = [FIVE_BAR, ROOT / "datasets" / "hexapod" / "model.yaml"]
 
 
 # -- five-bar against a closed-form Lagrangian ------------------------------------------------
@@ -189,10 +189,12 @@ def test_energy_balance(path) -> None:
     rate = 2000.0
     t = np.arange(int(2.0 * rate)) / rate
     home = system.home[list(system.actuated)]
+    lo, hi = np.array(robot.sampling_bounds()[0]).T
+    amp = 0.15 * (hi - lo) / 2  # within the workspace around the reference configuration
     w = 2 * np.pi * np.array([0.7, 1.1, 0.9, 1.3, 0.6, 1.7])[: robot.dof]
-    q = home + 0.15 * np.sin(np.outer(t, w))
-    dq = 0.15 * w * np.cos(np.outer(t, w))
-    ddq = -0.15 * w**2 * np.sin(np.outer(t, w))
+    q = home + amp * np.sin(np.outer(t, w))
+    dq = amp * w * np.cos(np.outer(t, w))
+    ddq = -amp * w**2 * np.sin(np.outer(t, w))
     tau = reg.torques(q, dq, ddq, reg.nominal)
     q_free = system.positions(q)
     g, c = robot.coupling_matrix
@@ -228,8 +230,7 @@ def test_velocities_and_accelerations_follow_the_positions() -> None:
     q = home + 0.2 * np.sin(np.outer(t, w))
     dq, ddq = 0.2 * w * np.cos(np.outer(t, w)), -0.2 * w**2 * np.sin(np.outer(t, w))
     q_free = system.positions(q)
-    f = cs.Function("kin", [system.q, system.dq_a, system.ddq_a], [cs.mtimes(system.g_free, system.dq_a), system.ddq_free])
-    v, a = (np.asarray(x).T for x in f.map(len(t))(q_free.T, dq.T, ddq.T))
+    _, v, a = system.motion(q_free, dq, ddq)
     dv = np.gradient(q_free, 1 / rate, axis=0)
     da = np.gradient(v, 1 / rate, axis=0)
     inner = slice(5, -5)
