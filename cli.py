@@ -32,6 +32,7 @@ from ident.outputs import OutputError, OutputExistsError, check_outputs, json_te
 if TYPE_CHECKING:
     import numpy as np
 
+    from ident.closure import LoopSystem
     from ident.model import Robot
 
 app = typer.Typer(
@@ -419,7 +420,7 @@ def simulate(
         robot = load_model(model_file, parse_friction(friction), rotor_inertia)
         check_length(60.0 if duration is None else duration, rate, robot.dof)
         reg = build_regressor(robot)
-        reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng)
+        reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng, reg.loops)
         length = length if duration is None else duration
         ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0]) if closed_loop else None
         with err.status(f"simulating {length:g} s at {rate:g} Hz" + (" (closed loop)" if closed_loop else "")):
@@ -431,14 +432,17 @@ def simulate(
     out.print(f"wrote {output}: {len(t)} samples, {t[-1] - t[0]:.4g} s, joints {', '.join(robot.actuated_names)}")
 
 
-def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, rng: np.random.Generator):  # noqa: ANN202
-    """Reference trajectory ``t -> (q, dq, ddq)`` and its natural length."""
+def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, rng: np.random.Generator,  # noqa: ANN202
+               loops: LoopSystem | None):
+    """Reference trajectory ``t -> (q, dq, ddq)`` and its natural length (a random multisine of a
+    closed chain stays where the mechanism can go)."""
     from excitation.files import read_design
+    from ident.simulate import reachable_multisine
     from ident.trajectory import Multisine, csv_reference
 
     if spec == "multisine":
         traj = Multisine.random_within(robot.actuated_names, *robot.sampling_bounds(), base_frequency, harmonics, rng)
-        return traj.evaluate, 60.0
+        return (traj if loops is None else reachable_multisine(traj, loops)).evaluate, 60.0
     if spec.lower().endswith(".json"):
         traj, duration = read_design(spec)
         if traj.joint_names != robot.actuated_names:

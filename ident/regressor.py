@@ -126,16 +126,22 @@ class Regressor:
         return len(self.joint_names)
 
     def __call__(
-        self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike, out: NDArray[np.float64] | None = None
+        self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike, out: NDArray[np.float64] | None = None,
+        start: NDArray[np.float64] | None = None,
     ) -> NDArray[np.float64]:
         """Evaluate ``Y`` for a batch.
 
         Parameters
         ----------
         q, dq, ddq
-            Arrays of shape ``(N, dof)`` (or ``(dof,)`` for one sample), SI units.
+            Arrays of shape ``(N, dof)`` (or ``(dof,)`` for one sample), SI units; for a
+            mechanism with loops the rows are a motion (passive positions are continued from
+            row to row, see :meth:`coordinates`).
         out
             Optional C-contiguous ``(N, dof, n_params)`` buffer to fill and return.
+        start
+            Closed chains: the solved coordinates of a configuration near ``q[0]`` to continue
+            from (default: the reference configuration).
 
         Returns
         -------
@@ -143,14 +149,39 @@ class Regressor:
             ``(N, dof, n_params)`` (or ``(dof, n_params)`` for one sample).
         """
         q, dq, ddq, single = self._check(q, dq, ddq)
-        shape = (len(q), self.dof, len(self.columns))
+        y = self.at(self.coordinates(q, start), dq, ddq, out)
+        return y[0] if single else y
+
+    def coordinates(self, q: ArrayLike, start: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """The positions :meth:`at` takes: ``q`` itself for a tree; every free coordinate for a
+        mechanism with loops, the passive ones solved along ``q`` ``(N, dof)`` from ``start``
+        (solved coordinates near ``q[0]``; default the reference configuration).
+
+        Raises
+        ------
+        ident.closure.LoopError
+            A loop does not close, or closes only near a singularity, at a sample.
+        """
+        q = np.ascontiguousarray(np.atleast_2d(np.asarray(q, dtype=float)))
+        return q if self.loops is None else self.loops.positions(q, start)
+
+    def at(self, coordinates: NDArray[np.float64], dq: ArrayLike, ddq: ArrayLike,
+           out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """``Y`` ``(N, dof, n_params)`` at solved :meth:`coordinates` with actuated velocities and
+        accelerations ``(N, dof)``."""
+        coordinates = np.ascontiguousarray(coordinates, dtype=float)
+        dq, ddq = (np.ascontiguousarray(np.atleast_2d(np.asarray(a, dtype=float))) for a in (dq, ddq))
+        shape = (len(coordinates), self.dof, len(self.columns))
         flat = None
         if out is not None:
             if out.shape != shape or not out.flags.c_contiguous or out.dtype != np.float64:
                 raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}")
-            flat = out.reshape(len(q), -1)  # a view: out is C-contiguous
-        y = self._evaluate(q, dq, ddq, None if self.loops is None else self.loops.positions(q), flat).reshape(shape)
-        return y[0] if single else y
+            flat = out.reshape(len(coordinates), -1)  # a view: out is C-contiguous
+        if self.loops is None:
+            return self._batch(coordinates, dq, ddq, out=flat).reshape(shape)
+        g, dq_free, ddq_free = self.loops.motion(coordinates, dq, ddq)
+        return self._batch(coordinates, g.transpose(0, 2, 1).reshape(len(coordinates), -1), dq_free, ddq_free,
+                           out=flat).reshape(shape)
 
     def independent(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """``Y`` at unrelated states (random samples, not a log) and which of them are reachable.
@@ -162,42 +193,38 @@ class Regressor:
         if self.loops is None:
             return self(q, dq, ddq), np.ones(len(q), bool)
         q_free, ok = self.loops.feasible(q)
-        y = self._evaluate(q[ok], dq[ok], ddq[ok], q_free[ok]).reshape(-1, self.dof, len(self.columns))
-        return y, ok
-
-    def _evaluate(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64],
-                  q_free: NDArray[np.float64] | None, out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
-        """Flat ``Y`` rows; for loops from the solved free coordinates ``q_free`` and the motion maps."""
-        if self.loops is None:
-            return self._batch(q, dq, ddq, out=out)
-        assert q_free is not None
-        g, dq_free, ddq_free = self.loops.motion(q_free, dq, ddq)
-        return self._batch(np.ascontiguousarray(q_free), g.transpose(0, 2, 1).reshape(len(q), -1), dq_free, ddq_free,
-                           out=out)
+        return self.at(q_free[ok], dq[ok], ddq[ok]), ok
 
     def chunks(
         self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike, chunk: int = CHUNK
     ) -> Iterator[tuple[slice, NDArray[np.float64]]]:
-        """Yield ``(sample_slice, Y_chunk)`` so large batches never hold all of ``Y`` at once."""
+        """Yield ``(sample_slice, Y_chunk)`` so large batches never hold all of ``Y`` at once
+        (closed chains are continued from chunk to chunk)."""
         q, dq, ddq, _ = self._check(q, dq, ddq)
-        for start in range(0, len(q), chunk):
-            sl = slice(start, min(start + chunk, len(q)))
-            yield sl, self(q[sl], dq[sl], ddq[sl])
+        start = None
+        for first in range(0, len(q), chunk):
+            sl = slice(first, min(first + chunk, len(q)))
+            coordinates = self.coordinates(q[sl], start)
+            yield sl, self.at(coordinates, dq[sl], ddq[sl])
+            start = coordinates[-1] if self.loops is not None else None
 
     def torques(
-        self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike, params: ArrayLike, chunk: int = CHUNK
+        self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike, params: ArrayLike, chunk: int = CHUNK,
+        start: NDArray[np.float64] | None = None,
     ) -> NDArray[np.float64]:
-        """Joint torques ``Y @ params`` for a batch, evaluated chunk by chunk, ``(N, dof)``."""
+        """Joint torques ``Y @ params`` for a batch, evaluated chunk by chunk, ``(N, dof)``
+        (``start``: see :meth:`__call__`; closed chains are continued across chunks)."""
         p = np.asarray(params, dtype=float)
         if p.shape != (len(self.columns),):
             raise ValueError(f"params has shape {p.shape}; expected ({len(self.columns)},) in the order of .names")
         q, dq, ddq, _ = self._check(q, dq, ddq)
         out = np.empty((len(q), self.dof))
         buffer = np.empty((min(chunk, len(q)), self.dof, len(self.columns)))
-        for start in range(0, len(q), chunk):
-            sl = slice(start, min(start + chunk, len(q)))
-            y = self(q[sl], dq[sl], ddq[sl], out=buffer[: sl.stop - sl.start])
-            out[sl] = y @ p
+        for first in range(0, len(q), chunk):
+            sl = slice(first, min(first + chunk, len(q)))
+            coordinates = self.coordinates(q[sl], start)
+            out[sl] = self.at(coordinates, dq[sl], ddq[sl], out=buffer[: sl.stop - sl.start]) @ p
+            start = coordinates[-1] if self.loops is not None else None
         return out
 
     def _check(

@@ -12,14 +12,17 @@ time-stamp jitter and dropped samples. Everything random comes from the generato
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .closure import LoopError, LoopSystem
 from .regressor import Regressor
 from .spatial import INERTIAL_NAMES
+from .trajectory import Multisine
 
 Reference = Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
 
@@ -102,11 +105,37 @@ class Controller:
     feedforward: NDArray[np.float64]
 
 
+def reachable_multisine(traj: Multisine, loops: LoopSystem, attempts: int = 12) -> Multisine:
+    """A multisine a closed-chain mechanism can follow: ``traj`` moved to the reference
+    configuration and shrunk (amplitudes × 0.7 per attempt) until every sample of a period,
+    checked at 200 points, solves away from singularities.
+
+    Raises
+    ------
+    SimulationError
+        No shrunk version is reachable (the reference configuration itself is too close to the
+        workspace's border).
+    """
+    home = loops.home[list(loops.actuated)]
+    t = np.linspace(0.0, 1.0 / traj.base_frequency, 200, endpoint=False)
+    offset = traj.q0 - home
+    for k in range(attempts):
+        scale = 0.7**k
+        candidate = dataclasses.replace(traj, q0=home + scale * offset, a=scale * traj.a, b=scale * traj.b)
+        try:
+            loops.positions(candidate.evaluate(t)[0])
+            return candidate
+        except LoopError:
+            continue
+    raise SimulationError("no multisine around the reference configuration is reachable; check the loops' home "
+                          "positions and the actuated joints' limits")
+
+
 def default_controller(regressor: Regressor, params: NDArray[np.float64], q: NDArray[np.float64],
                        bandwidth_hz: float = 5.0) -> Controller:
     """PD gains giving each joint about ``bandwidth_hz`` with the inertia it sees at ``q``."""
     dof = regressor.dof
-    mass = _mass_and_bias(regressor, params, q, np.zeros(dof))[0]
+    mass = _mass_and_bias(regressor, params, regressor.coordinates(q)[0], np.zeros(dof))[0]
     w = 2 * np.pi * bandwidth_hz
     inertia = np.maximum(np.diag(mass), 1e-3)
     rigid = np.array([c.name.rstrip("0123456789") in INERTIAL_NAMES for c in regressor.columns])
@@ -177,17 +206,21 @@ def _closed_loop(regressor: Regressor, params: NDArray[np.float64], t: NDArray[n
     n, dof = len(t), r_q.shape[1]
     q, dq, tau = np.empty((n, dof)), np.empty((n, dof)), np.empty((n, dof))
     x, v = r_q[0].copy(), r_dq[0].copy()
+    solved = regressor.coordinates(x)[0]  # closed chains: every stage continues from the last step
 
     def command(i: int, x_: NDArray[np.float64], v_: NDArray[np.float64]) -> NDArray[np.float64]:
         return ff[i] + ctl.kp * (r_q[i] - x_) + ctl.kd * (r_dq[i] - v_)
 
     def accel(i: int, x_: NDArray[np.float64], v_: NDArray[np.float64]) -> NDArray[np.float64]:
-        return _accel(regressor, params, x_, v_, command(i, x_, v_))
+        mass, bias = _mass_and_bias(regressor, params, regressor.coordinates(x_, solved)[0], v_)
+        return np.linalg.solve(mass, command(i, x_, v_) - bias)
 
     for k in range(n):
         q[k], dq[k], tau[k] = x, v, command(k, x, v)
         if k == n - 1:
             break
+        if regressor.loops is not None:
+            solved = regressor.coordinates(x, solved)[0]
         mid = n + k
         a1 = accel(k, x, v)
         a2 = accel(mid, x + h / 2 * v, v + h / 2 * a1)
@@ -198,23 +231,16 @@ def _closed_loop(regressor: Regressor, params: NDArray[np.float64], t: NDArray[n
     return q, dq, tau
 
 
-def _accel(regressor: Regressor, params: NDArray[np.float64], q: NDArray[np.float64], dq: NDArray[np.float64],
-           tau: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Forward dynamics ``M(q)^{-1} (tau - h(q, dq))``."""
-    mass, bias = _mass_and_bias(regressor, params, q, dq)
-    return np.linalg.solve(mass, tau - bias)
-
-
-def _mass_and_bias(regressor: Regressor, params: NDArray[np.float64], q: NDArray[np.float64], dq: NDArray[np.float64],
-                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``M(q)`` and ``h(q, dq)`` from one regressor batch of ``dof + 2`` samples."""
-    dof = len(q)
-    qs = np.repeat(q[None], dof + 2, axis=0)
+def _mass_and_bias(regressor: Regressor, params: NDArray[np.float64], coordinates: NDArray[np.float64],
+                   dq: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``M(q)`` and ``h(q, dq)`` from one regressor batch of ``dof + 2`` samples at the solved
+    :meth:`~ident.regressor.Regressor.coordinates` of ``q``."""
+    dof = len(dq)
     dqs = np.zeros((dof + 2, dof))
     dqs[0] = dq
     acc = np.zeros((dof + 2, dof))
     acc[2:] = np.eye(dof)
-    out = regressor.torques(qs, dqs, acc, params)
+    out = regressor.at(np.repeat(coordinates[None], dof + 2, axis=0), dqs, acc) @ params
     return (out[2:] - out[1]).T, out[0]
 
 

@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FIVE_BAR = ROOT / "datasets" / "five_bar" / "model.yaml"
 PICK_AND_PLACE = ROOT / "datasets" / "pick_and_place_4dof" / "model.yaml"
 #: Every bundled model with loop closures.
-PARALLEL_MODELS = [FIVE_BAR, ROOT / "datasets" / "hexapod" / "model.yaml"]
+PARALLEL_MODELS = [ROOT / "datasets" / name / "model.yaml" for name in ("five_bar", "delta", "hexapod", "isoglide4_t3r1")]
 
 
 # -- five-bar against a closed-form Lagrangian ------------------------------------------------
@@ -212,6 +212,9 @@ def test_energy_balance(path) -> None:
         if joint.drive.model_rotor_inertia:
             a = actuated.index(joint.name)
             rotor += joint.drive.rotor_inertia * dq[:, a] * ddq[:, a]
+        if joint.compensator is not None:  # a constant force along an axis fixed to the base
+            assert joint.parent < 0
+            losses += joint.compensator * (robot.gravity @ joint.rotation @ joint.axis) * rate_k
     power = np.sum(tau * dq, axis=1)
     inner = slice(10, -10)  # away from the one-sided differences at the ends
     balance = power - power_stored - losses - rotor
