@@ -62,14 +62,30 @@ class JointFactor:
             cross = y.T @ tau_raw
             self.raw_cross = cross if self.raw_cross is None else self.raw_cross + cross
             self.raw_sq += float(tau_raw @ tau_raw)
+        self._fold(y, tau)
+        self.rows += len(tau)
+        self.tau_sq += float(tau @ tau)
+
+    def _fold(self, y: NDArray[np.float64], tau: NDArray[np.float64]) -> None:
+        """Update ``R``, ``z`` and the residual outside the column space with rows ``y``, ``tau``."""
         stacked = np.vstack([self.r, y])
         rhs = np.concatenate([self.z, tau])
         q, r = np.linalg.qr(stacked, mode="reduced")
         z = q.T @ rhs
         self.outside += max(float(rhs @ rhs - z @ z), 0.0)
         self.r, self.z = r, z
-        self.rows += len(tau)
-        self.tau_sq += float(tau @ tau)
+
+    def merge(self, other: JointFactor) -> None:
+        """Fold another factor's observations into this one (as if its rows had been added here)."""
+        if other.rows == 0:
+            return
+        if other.raw_cross is not None:
+            self.raw_cross = other.raw_cross.copy() if self.raw_cross is None else self.raw_cross + other.raw_cross
+            self.raw_sq += other.raw_sq
+        self._fold(other.r, other.z)
+        self.outside += other.outside
+        self.rows += other.rows
+        self.tau_sq += other.tau_sq
 
     def raw_residual_sq(self, beta: NDArray[np.float64]) -> float:
         """``||tau_raw_j - Y_j beta||^2`` (``Y^T Y = R^T R``); nan without raw torques."""
@@ -126,6 +142,14 @@ class Accumulator:
             rows = slice(None) if keep is None else keep[:, j]
             factor.add(yb[rows, j, :], tau[rows, j], None if tau_raw is None else tau_raw[rows, j])
         self.count += n
+
+    def merge(self, other: Accumulator) -> None:
+        """Fold the observations of another accumulator of the same parameters and joints."""
+        if other.names != self.names or other.joints != self.joints:
+            raise ValueError("cannot merge observations of different parameters or joints")
+        for mine, theirs in zip(self.factors, other.factors):
+            mine.merge(theirs)
+        self.count += other.count
 
 
 @dataclass(frozen=True)

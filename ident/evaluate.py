@@ -64,6 +64,38 @@ def _compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 
 
+def compile_library(source: str, optimisation: list[str], fallback: str) -> ctypes.CDLL | None:
+    """Compile C ``source`` into a shared library cached by hash, and load it.
+
+    Returns ``None`` with a :class:`~ident.errors.CompilerWarning` (ending in ``fallback``,
+    what the caller does instead) when no compiler is found or compiling fails.
+    """
+    cc = _compiler()
+    if cc is None:
+        warnings.warn(f"no C compiler found (set CC); {fallback}", CompilerWarning, stacklevel=4)
+        return None
+    flags = [*optimisation, "-shared", "-fPIC", "-fno-math-errno"]
+    key = hashlib.sha256((source + cc + " ".join(flags)).encode()).hexdigest()[:24]
+    lib_path = cache_dir() / f"model_{key}.so"
+    if not lib_path.exists():
+        try:
+            lib_path.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=lib_path.parent) as tmp:
+                src, tmp_lib = Path(tmp) / "model.c", Path(tmp) / "model.so"
+                src.write_text(source)
+                subprocess.run([cc, *flags, str(src), "-o", str(tmp_lib), "-lm"], check=True, capture_output=True, text=True)
+                os.replace(tmp_lib, lib_path)
+        except (OSError, subprocess.CalledProcessError) as exc:
+            detail = getattr(exc, "stderr", "") or str(exc)
+            warnings.warn(
+                f"compiling with {cc} failed ({detail.strip().splitlines()[-1] if detail.strip() else exc}); {fallback}",
+                CompilerWarning,
+                stacklevel=4,
+            )
+            return None
+    return ctypes.CDLL(str(lib_path))
+
+
 class BatchFunction:
     """Evaluate a CasADi function over many samples at once.
 
@@ -105,34 +137,10 @@ class BatchFunction:
         )
 
     def _load_compiled(self) -> ctypes.CDLL | None:
-        cc = _compiler()
-        if cc is None:
-            warnings.warn("no C compiler found (set CC); evaluating the model with CasADi's slower VM", CompilerWarning, stacklevel=3)
-            return None
-        source = self._source()
-        flags = ["-O2", "-shared", "-fPIC", "-fno-math-errno"]
-        key = hashlib.sha256((source + cc + " ".join(flags)).encode()).hexdigest()[:24]
-        lib_path = cache_dir() / f"model_{key}.so"
-        if not lib_path.exists():
-            try:
-                lib_path.parent.mkdir(parents=True, exist_ok=True)
-                with tempfile.TemporaryDirectory(dir=lib_path.parent) as tmp:
-                    src, tmp_lib = Path(tmp) / "model.c", Path(tmp) / "model.so"
-                    src.write_text(source)
-                    subprocess.run([cc, *flags, str(src), "-o", str(tmp_lib), "-lm"], check=True, capture_output=True, text=True)
-                    os.replace(tmp_lib, lib_path)
-            except (OSError, subprocess.CalledProcessError) as exc:
-                detail = getattr(exc, "stderr", "") or str(exc)
-                warnings.warn(
-                    f"compiling the model with {cc} failed ({detail.strip().splitlines()[-1] if detail.strip() else exc}); "
-                    "evaluating with CasADi's slower VM",
-                    CompilerWarning,
-                    stacklevel=3,
-                )
-                return None
-        lib = ctypes.CDLL(str(lib_path))
-        lib.ident_batch.argtypes = [ctypes.POINTER(ctypes.c_void_p), ctypes.c_void_p, ctypes.c_longlong]
-        lib.ident_batch.restype = ctypes.c_int
+        lib = compile_library(self._source(), ["-O2"], "evaluating the model with CasADi's slower VM")
+        if lib is not None:
+            lib.ident_batch.argtypes = [ctypes.POINTER(ctypes.c_void_p), ctypes.c_void_p, ctypes.c_longlong]
+            lib.ident_batch.restype = ctypes.c_int
         return lib
 
     # -- evaluation -------------------------------------------------------------------------

@@ -1,34 +1,42 @@
 """Identification of base parameters from processed joint logs: ``ident fit``.
 
-:func:`fit` takes one or more logs (time, positions, optional velocities, joint torques),
-processes each with :func:`ident.signals.prepare`, evaluates the base regressor chunk by chunk,
-parallel-filters and decimates it (:func:`ident.signals.filtered_chunks`), folds the rows into
-per-joint QR factors (:class:`ident.estimate.Accumulator`) and solves by OLS or WLS. The
-result is a frozen :class:`FitResult` that serialises to ``ident.fit/1`` JSON.
+:func:`fit` takes one or more logs (time, positions, optional velocities, joint torques), in
+memory (:class:`LogData`) or read block by block from files, processes each block by block
+with :class:`ident.signals.LogProcessor` (resampling, filtering, differentiation, base
+regressor, parallel filter, decimation), folds the rows into per-joint QR factors
+(:class:`ident.estimate.Accumulator`) and solves by OLS or WLS: memory stays bounded whatever
+the logs' length. The result is a frozen :class:`FitResult` that serialises to ``ident.fit/1``
+JSON.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from queue import Empty, Queue
+from typing import Any, Protocol
 
+import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from .base import BaseParameters
 from .estimate import Accumulator, solve
+from .evaluate import BatchFunction
 from .outputs import json_text
 from .regressor import Regressor
-from .signals import Prepared, Processing, filtered_chunks, prepare
+from .logs import NotStreamable
+from .signals import BLOCK, Block, Evaluate, LogProcessor, Processing
 
 SCHEMA = "ident.fit/1"
 
 
 @dataclass(frozen=True)
 class LogData:
-    """One log's signals in model joint order, joint torques already in SI units."""
+    """One log's signals in memory, in model joint order, joint torques already in SI units."""
 
     path: str
     t: NDArray[np.float64]
@@ -36,6 +44,16 @@ class LogData:
     dq: NDArray[np.float64] | None
     tau: NDArray[np.float64]
     notes: tuple[str, ...] = ()
+
+    def blocks(self, whole: bool = False, size: int = BLOCK) -> Iterator[Block]:
+        """The samples in blocks of ``size``."""
+        for s in range(0, len(self.t), size):
+            sl = slice(s, s + size)
+            yield Block(self.t[sl], self.q[sl], None if self.dq is None else self.dq[sl], self.tau[sl])
+
+    def read_fraction(self) -> float:
+        """In memory: all of it."""
+        return 1.0
 
 
 @dataclass(frozen=True)
@@ -209,25 +227,120 @@ def _json_kind(value: Any) -> str:
     return "null" if value is None else names.get(type(value), type(value).__name__)
 
 
-def base_rows(regressor: Regressor, base: BaseParameters, prep: Prepared) -> Callable[[slice], NDArray[np.float64]]:
-    """Base-regressor rows ``(m, dof, r)`` of a slice of a prepared log, for :func:`filtered_chunks`."""
-    cols = list(base.independent)
-    return lambda sl: regressor(prep.q[sl], prep.dq[sl], prep.ddq[sl])[..., cols]
+class LogSource(Protocol):
+    """A log read block by block (e.g. :class:`ident.pipeline.LogFile`); :class:`LogData` is one too.
+
+    ``notes`` and ``path`` describe it; ``notes`` is complete once ``blocks`` is exhausted.
+    ``read_fraction`` tells how much of it was read so far (for progress reports).
+    """
+
+    path: str
+
+    @property
+    def notes(self) -> tuple[str, ...]: ...
+
+    def blocks(self, whole: bool = False) -> Iterator[Block]: ...
+
+    def read_fraction(self) -> float: ...
 
 
-def _observe(acc: Accumulator, prep: Prepared, regressor: Regressor, base: BaseParameters, settings: Processing) -> None:
-    """Fold one prepared log into the accumulator (parallel filtering, decimation, masks)."""
-    for idx, yb in filtered_chunks(base_rows(regressor, base, prep), len(prep.t), prep, settings):
-        acc.add(yb, prep.tau[idx], prep.keep[idx], prep.tau_raw[idx])
+#: ``progress(fraction_done, message)``, called as the logs are processed.
+Progress = Callable[[float, str], None]
+
+
+class BaseRows:
+    """Base-regressor rows of filtered samples (:class:`ident.signals.Evaluate`).
+
+    For the parallel filter, the entries of the base rows that are not the constant zero in the
+    regressor's expression graph (a link's parameters seen from a joint beyond it are: 135 of
+    the UR5's 288) are evaluated by a function of their own (generated C, see
+    :mod:`ident.evaluate`) straight into the filter's buffer; the zeros need no filtering.
+    """
+
+    def __init__(self, regressor: Regressor, base: BaseParameters) -> None:
+        self.regressor = regressor
+        self.columns = np.asarray(base.independent)
+        function = regressor.function
+        inputs = function.sx_in()
+        (y,) = function.call(inputs)
+        y = y[:, self.columns.tolist()]
+        rows = cs.reshape(y.T, -1, 1)  # (dof, r) row-major, as a column
+        self.order = np.array([k for k in range(rows.numel()) if not rows[k].is_zero()], dtype=np.intp)
+        self._batch = BatchFunction(cs.Function("Yb", inputs, [cs.densify(rows[self.order.tolist()])]))
+
+    def __call__(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Rows ``(N, dof, r)``."""
+        return np.take(self.regressor(q, dq, ddq), self.columns, axis=2)
+
+    def active(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64],
+               out: Callable[[int], NDArray[np.float64]]) -> NDArray[np.intp]:
+        """See :meth:`ident.signals.Evaluate.active`."""
+        self._batch(q, dq, ddq, out=out(len(self.order)))
+        return self.order
+
+
+def base_rows(regressor: Regressor, base: BaseParameters) -> BaseRows:
+    """Base-regressor rows of filtered samples, for :class:`ident.signals.LogProcessor`."""
+    return BaseRows(regressor, base)
+
+
+def prefetched(items: Iterator[Block], depth: int = 2) -> Iterator[Block]:
+    """The same items, produced by a background thread up to ``depth`` ahead (reading and
+    decompressing overlap with processing; exceptions are re-raised here)."""
+    queue: Queue[tuple[bool, Any]] = Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def produce() -> None:
+        try:
+            for item in items:
+                if stop.is_set():
+                    return
+                queue.put((True, item))
+            queue.put((False, None))
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
+            queue.put((False, exc))
+
+    worker = threading.Thread(target=produce, name="ident-read", daemon=True)
+    worker.start()
+    try:
+        while True:
+            more, item = queue.get()
+            if not more:
+                if item is not None:
+                    raise item
+                return
+            yield item
+    finally:
+        stop.set()
+        while worker.is_alive():  # unblock a producer waiting on a full queue
+            try:
+                queue.get_nowait()
+            except Empty:
+                worker.join(0.01)
+
+
+def _observe(log: LogSource, processor: LogProcessor, acc: Accumulator, whole: bool,
+             report: Callable[[], None]) -> None:
+    """Fold one log's rows into ``acc``; trailing-rest rows (tentative) wait in a second accumulator."""
+    pending = Accumulator(acc.names, acc.joints)
+    for rows in processor.rows(prefetched(log.blocks(whole))):
+        target = pending if rows.tentative else acc
+        if not rows.tentative and pending.samples:
+            acc.merge(pending)
+            pending = Accumulator(acc.names, acc.joints)
+        target.add(rows.yb, rows.tau, rows.keep, rows.tau_raw)
+        report()
 
 
 def fit(
     regressor: Regressor,
     base: BaseParameters,
-    logs: Sequence[LogData],
+    logs: Sequence[LogSource],
     settings: Processing,
     estimator: str = "ols",
     model_info: dict[str, Any] | None = None,
+    progress: Progress | None = None,
+    block: int = BLOCK,
 ) -> FitResult:
     """Identify the base parameters from logs.
 
@@ -236,13 +349,18 @@ def fit(
     regressor, base
         The model's regressor and its base parameters (the columns to estimate).
     logs
-        Logs in the regressor's joint order, torques in SI.
+        Logs in the regressor's joint order, torques in SI: :class:`LogData` in memory, or
+        sources read block by block (memory stays bounded whatever their length).
     settings
         Signal processing (recorded in the result).
     estimator
         ``"ols"`` or ``"wls"``.
     model_info
         What to record about the model (path, hash, drive terms).
+    progress
+        Called with the fraction done and a message as the logs are processed.
+    block
+        Resampled samples processed at once.
 
     Raises
     ------
@@ -251,15 +369,37 @@ def fit(
     ident.signals.SignalError
         A log is too short or does not move.
     """
+    if estimator not in ("ols", "wls"):
+        raise ValueError(f"estimator {estimator!r}: choose 'ols' or 'wls'")
+    with threadpool_limits(1, user_api="blas"):  # its threads only spin on these small QR factors
+        return _fit(regressor, base, logs, settings, estimator, model_info, progress, block)
+
+
+def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], settings: Processing,
+         estimator: str, model_info: dict[str, Any] | None, progress: Progress | None, block: int) -> FitResult:
     acc = Accumulator(base.names, regressor.joint_names)
+    evaluate = base_rows(regressor, base)
     log_info = []
-    for log in logs:
-        prep = prepare(log.t, log.q, log.dq, log.tau, settings, log.path)
-        _observe(acc, prep, regressor, base, settings)
+    for i, log in enumerate(logs):
+        def report(i: int = i, log: LogSource = log) -> None:
+            if progress is not None:
+                progress((i + min(log.read_fraction(), 1.0)) / len(logs), f"fitting {log.path}")
+
+        processor = LogProcessor(settings, evaluate, log.path, block=block)
+        mine = Accumulator(base.names, regressor.joint_names)
+        try:
+            _observe(log, processor, mine, False, report)
+        except NotStreamable:  # the log needs reading whole (e.g. samples far out of time order)
+            processor = LogProcessor(settings, evaluate, log.path, block=block)
+            mine = Accumulator(base.names, regressor.joint_names)
+            _observe(log, processor, mine, True, report)
+        acc.merge(mine)
         log_info.append({
-            "path": log.path, "duration_s": float(log.t[-1] - log.t[0]), "rate_hz": prep.rate_hz,
-            "decimate": prep.decimate, "notes": list(log.notes + prep.notes),
+            "path": log.path, "duration_s": processor.duration_s, "rate_hz": processor.rate_hz, "decimate": processor.decimate,
+            "notes": list(log.notes) + processor.notes,
         })
+    if progress is not None:
+        progress(1.0, "estimating")
     est = solve(acc, estimator)
     nominal = base.beta(regressor.nominal)
     params = tuple(

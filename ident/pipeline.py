@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,8 +20,8 @@ from numpy.typing import NDArray
 from .base import RTOL, BaseParameters, base_parameters
 from .describe import file_sha256
 from .errors import IdentWarning, ModelError
-from .fit import LogData
-from .logs import read_log
+from .logs import LogBlocks
+from .signals import Block
 from .model import Robot
 from .model_file import is_file, load_model
 from .regressor import Regressor, build_regressor
@@ -146,17 +146,43 @@ def effort_gains(text: str | None, robot: Robot) -> NDArray[np.float64]:
     return joint_values(text, robot, "--effort-gain", broadcast=True)
 
 
+@dataclass
+class LogFile:
+    """A log file read block by block for :func:`ident.fit.fit`: the requested time window, effort
+    converted to joint torque. ``notes`` is complete once :meth:`blocks` is exhausted."""
+
+    path: str
+    reader: LogBlocks
+    gains: NDArray[np.float64]
+    fraction: tuple[float, float] = (0.0, 1.0)
+    notes: tuple[str, ...] = ()
+
+    def blocks(self, whole: bool = False) -> Iterator[Block]:
+        """Cleaned samples of the window in time order (see :meth:`ident.logs.LogBlocks.blocks`)."""
+        lo, hi, note = -np.inf, np.inf, ()
+        if self.fraction != (0.0, 1.0):  # a first pass finds where the cleaned log starts and ends
+            t0 = t1 = None
+            for samples in self.reader.blocks(whole):
+                t0 = samples.t[0] if t0 is None else t0
+                t1 = samples.t[-1]
+            lo, hi = t0 + self.fraction[0] * (t1 - t0), t0 + self.fraction[1] * (t1 - t0)
+            note = (f"used {self.fraction[0]:g}..{self.fraction[1]:g} of the log ({lo - t0:.3g} s to {hi - t0:.3g} s)",)
+        for samples in self.reader.blocks(whole):
+            sel = (samples.t >= lo) & (samples.t <= hi)
+            if sel.any():
+                yield Block(samples.t[sel], samples.q[sel], None if samples.dq is None else samples.dq[sel],
+                            samples.effort[sel] * self.gains)
+        self.notes = self.reader.notes + note
+
+    def read_fraction(self) -> float:
+        """Share of the file read so far (by the current pass)."""
+        return self.reader.read_fraction()
+
+
 def load_logs(paths: Sequence[str | Path], robot: Robot, topic: str, gains: NDArray[np.float64],
-              fraction: tuple[float, float] = (0.0, 1.0)) -> list[LogData]:
-    """Read logs, keep the time window, convert effort to joint torque."""
-    out = []
-    for path in paths:
-        log = read_log(path, robot.actuated_names, topic)
-        t0, t1 = log.t[0], log.t[-1]
-        lo, hi = t0 + fraction[0] * (t1 - t0), t0 + fraction[1] * (t1 - t0)
-        sel = (log.t >= lo) & (log.t <= hi)
-        notes = log.notes + ((f"used {fraction[0]:g}..{fraction[1]:g} of the log ({lo - t0:.3g} s to {hi - t0:.3g} s)",)
-                             if fraction != (0.0, 1.0) else ())
-        out.append(LogData(str(path), log.t[sel], log.q[sel], None if log.dq is None else log.dq[sel],
-                           log.effort[sel] * gains, notes))
-    return out
+              fraction: tuple[float, float] = (0.0, 1.0)) -> list[LogFile]:
+    """Open logs to be read block by block: the time window, effort to joint torque.
+
+    The arguments and each file's format are checked here; the samples are read while fitting.
+    """
+    return [LogFile(str(path), LogBlocks(path, robot.actuated_names, topic), gains, fraction) for path in paths]

@@ -1,22 +1,24 @@
-"""Signal processing of joint logs before estimation.
+"""Signal processing of joint logs before estimation, streamed in blocks of bounded size.
 
 Pipeline (all settings in :class:`Processing`, recorded in every result):
 
-1. **Uniform resampling** at ``rate_hz`` (default: the log's median rate) by linear
-   interpolation on the real time stamps, so irregular intervals and dropped packets do not
-   distort derivatives.
-2. **Zero-phase Butterworth low-pass** (``sosfiltfilt``, order ``order``, cut-off
+1. **Uniform resampling** at ``rate_hz`` (default: the log's median rate over its first
+   :data:`RATE_SAMPLES` intervals, rounded to 1 Hz) by linear interpolation on the real time
+   stamps, so irregular intervals and dropped packets do not distort derivatives.
+2. **Zero-phase Butterworth low-pass** (forward-backward, order ``order``, cut-off
    ``cutoff_hz``; ``None`` disables filtering, for noise-free data) of the positions;
-   velocities and accelerations by fourth-order central differences of the filtered positions (or the logged velocities, filtered, with ``use_logged_velocity``). The
-   ends are padded by odd reflection over several filter time constants so that the first and
-   last seconds of a log stay usable.
+   velocities and accelerations by fourth-order central differences of the filtered positions
+   (or the logged velocities, filtered, with ``use_logged_velocity``). The ends of the log are
+   padded by odd reflection over several filter time constants so that the first and last
+   seconds of a log stay usable.
 3. The **same low-pass on the torques and on every regressor column** ("parallel filtering",
-   Gautier 1997): ``tau`` and ``Y`` see the same filter, so the equation ``tau = Y beta`` still
-   holds after filtering; then **decimation** by ``decimate`` (default: 2.5 samples per
-   cut-off period, i.e. the cut-off at 0.8 times the decimated Nyquist frequency as in
-   Gautier's procedure). Denser samples of the filtered signals have correlated residuals and
-   make the least-squares σ optimistic: on the KR15 round trip, keeping 5 samples per period
-   put the truth within ±3σ for only 94 % of the parameters, 2.5 samples for 99 %.
+   Gautier 1997), both over the whole resampled log: ``tau`` and ``Y`` see the same filter, so
+   the equation ``tau = Y beta`` still holds after filtering; then **decimation** by
+   ``decimate`` (default: 2.5 samples per cut-off period, i.e. the cut-off at 0.8 times the
+   decimated Nyquist frequency as in Gautier's procedure). Denser samples of the filtered
+   signals have correlated residuals and make the least-squares σ optimistic: on the KR15
+   round trip, keeping 5 samples per period put the truth within ±3σ for only 94 % of the
+   parameters, 2.5 samples for 99 %.
 4. **Trimming of rest** at the start and end (all joints slower than ``rest_speed``) and
    optional exclusion, per joint, of samples slower than ``min_speed`` (Coulomb friction is
    ill-defined near zero velocity). A joint that stops sticks: its friction balances whatever
@@ -28,24 +30,41 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    largest noise-free bias in units of σ: no guard 88 % (bias 6σ, Coulomb and wrist inertia
    terms); 1 period 98.7 % (2.7σ); 2 periods 99.4 % (0.9σ); 3 periods 99.2 % (0.3σ) with a
    25 % larger median σ. The default is 2.
+
+**Streaming.** :class:`LogProcessor` takes a log as blocks of cleaned samples and yields
+estimation rows (:class:`Rows`) block by block; memory is bounded by the block size whatever
+the log's length. Every stage works on a window of the resampled log that reaches
+:func:`settle_samples` beyond the block on each side (plus the derivative stencils and the
+guard): a zero-phase filter's response to what lies beyond the window decays below
+``exp(-30)`` (1e-13) of the signal within that reach (the slowest Butterworth pole decays at
+``2π·cutoff·sin(π/(2·order))``), so a streamed log gives the rows of the whole log processed at
+once up to round-off. Where a log ends is only known at its end: rows after the last moving
+sample seen so far are marked ``tentative`` (they belong to the trailing rest if nothing moves
+again) and become final when a later block moves.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import scipy.ndimage
-import scipy.signal
 from numpy.typing import NDArray
 
 from . import defaults
+from .lowpass import butterworth, zero_phase, zero_phase_inplace
 
-#: Samples of margin per cut-off period used to pad filters and chunk overlaps.
+#: Samples of margin per cut-off period used to pad the filters at the ends of a log.
 _PERIODS_OF_MARGIN = 3.0
+#: A filter's response to samples beyond a block's window is ``exp(-_SETTLE)`` of the signal.
+_SETTLE = 30.0
+#: The default resampling rate is the median rate of the log's first intervals (or all of them).
+RATE_SAMPLES = 1 << 17
+#: Default block of resampled samples processed at once.
+BLOCK = 1 << 15
 
 
 class SignalError(ValueError):
@@ -68,16 +87,22 @@ class Processing:
     min_speed_guard: float = defaults.MIN_SPEED_GUARD
 
     def __post_init__(self) -> None:
-        if self.cutoff_hz is not None and not self.cutoff_hz > 0:
-            raise SignalError(f"cutoff {self.cutoff_hz} Hz: must be > 0 (or None for no filtering)")
+        if self.cutoff_hz is not None and not (np.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
+            raise SignalError(f"cutoff {self.cutoff_hz} Hz: must be a finite number > 0 (or None for no filtering)")
         if not 1 <= self.order <= 10:
             raise SignalError(f"filter order {self.order}: choose 1..10")
+        if self.rate_hz is not None and not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise SignalError(f"rate {self.rate_hz} Hz: must be a finite number > 0")
         if self.rate_hz is not None and self.cutoff_hz is not None and not self.rate_hz > 2 * self.cutoff_hz:
             raise SignalError(f"rate {self.rate_hz} Hz must exceed twice the cut-off ({self.cutoff_hz} Hz)")
         if self.decimate is not None and self.decimate < 1:
             raise SignalError(f"decimate {self.decimate}: must be ≥ 1")
-        if not self.min_speed_guard >= 0:
-            raise SignalError(f"min-speed guard {self.min_speed_guard}: must be ≥ 0 cut-off periods")
+        if not (np.isfinite(self.rest_speed) and self.rest_speed >= 0):
+            raise SignalError(f"rest speed {self.rest_speed}: must be a finite number ≥ 0")
+        if not (np.isfinite(self.min_speed) and self.min_speed >= 0):
+            raise SignalError(f"min speed {self.min_speed}: must be a finite number ≥ 0 (rad/s or m/s)")
+        if not (np.isfinite(self.min_speed_guard) and self.min_speed_guard >= 0):
+            raise SignalError(f"min-speed guard {self.min_speed_guard}: must be a finite number ≥ 0 cut-off periods")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dictionary (for JSON)."""
@@ -93,130 +118,37 @@ class Processing:
         return cls(**data)
 
 
-@dataclass(frozen=True)
-class Prepared:
-    """Processed full-rate signals of one log, trimmed; rows are samples at ``rate_hz``.
-
-    ``keep`` marks, per sample and joint, the rows to use for estimation (``min_speed``).
-    ``decimate`` is the factor the estimation applies after parallel filtering.
-    """
-
-    t: NDArray[np.float64]
-    q: NDArray[np.float64]
-    dq: NDArray[np.float64]
-    ddq: NDArray[np.float64]
-    tau: NDArray[np.float64]
-    tau_raw: NDArray[np.float64]
-    keep: NDArray[np.bool_]
-    rate_hz: float
-    decimate: int
-    notes: tuple[str, ...]
-
-
 def margin_samples(settings: Processing, rate_hz: float) -> int:
-    """Padding / overlap length: a few cut-off periods, in samples (2 without filtering)."""
+    """Padding at the ends of a log: a few cut-off periods, in samples (2 without filtering)."""
     if settings.cutoff_hz is None:
         return 2
     return int(np.ceil(_PERIODS_OF_MARGIN * settings.order * rate_hz / settings.cutoff_hz))
 
 
-def lowpass(x: NDArray[np.float64], rate_hz: float, settings: Processing) -> NDArray[np.float64]:
-    """Zero-phase Butterworth low-pass along axis 0, padded by odd reflection (identity if no cut-off)."""
+def settle_samples(settings: Processing, rate_hz: float) -> int:
+    """Reach of the zero-phase filter beyond a block (module docstring), in samples."""
     if settings.cutoff_hz is None:
-        return x
-    sos = scipy.signal.butter(settings.order, settings.cutoff_hz, fs=rate_hz, output="sos")
-    pad = min(margin_samples(settings, rate_hz), len(x) - 1)
-    return scipy.signal.sosfiltfilt(sos, x, axis=0, padtype="odd", padlen=pad)
+        return 0
+    decay = 2 * np.pi * settings.cutoff_hz * np.sin(np.pi / (2 * settings.order))  # 1/s, slowest pole
+    return int(np.ceil(_SETTLE / decay * rate_hz))
 
 
-def resample(t: NDArray[np.float64], rate_hz: float, *arrays: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
-    """Linear interpolation of ``(N, k)`` arrays onto a uniform grid starting at ``t[0]``."""
-    n = int(np.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
-    grid = t[0] + np.arange(n) / rate_hz
-    out = [grid]
-    for a in arrays:
-        out.append(np.column_stack([np.interp(grid, t, a[:, j]) for j in range(a.shape[1])]))
-    return tuple(out)
+def edge_samples(settings: Processing, rate_hz: float) -> int:
+    """Samples dropped at an end of a log that starts or ends in motion (filter transient,
+    measured ≤ 1e-4 rad/s² beyond it), or the stencil's reach without a filter."""
+    return 4 if settings.cutoff_hz is None else int(np.ceil(settings.order * rate_hz / settings.cutoff_hz))
+
+
+def guard_samples(settings: Processing, rate_hz: float) -> int:
+    """Half-width of the exclusion around a slow row, in samples."""
+    reach = 2 if settings.cutoff_hz is None else rate_hz / settings.cutoff_hz  # stencil, or one cut-off period
+    return int(np.ceil(settings.min_speed_guard * reach)) if settings.min_speed > 0 else 0
 
 
 def log_rate(t: NDArray[np.float64]) -> float:
     """Median sample rate of a time column, Hz."""
     dt = np.diff(t)
     return float(1.0 / np.median(dt[dt > 0]))
-
-
-def prepare(t: NDArray[np.float64], q: NDArray[np.float64], dq: NDArray[np.float64] | None,
-            tau: NDArray[np.float64], settings: Processing, source: str = "log") -> Prepared:
-    """Resample, filter, differentiate and trim one log (steps 1, 2 and 4 of the module doc).
-
-    Parameters
-    ----------
-    t, q, dq, tau
-        Time stamps ``(N,)``, positions, velocities (or ``None``) and joint torques ``(N, dof)``.
-    settings
-        Processing settings.
-    source
-        Name of the log, for messages.
-
-    Raises
-    ------
-    SignalError
-        The log is too short for the filter, or nothing moves.
-    """
-    rate = settings.rate_hz or float(np.round(log_rate(t)))
-    if settings.cutoff_hz is not None and not rate > 2 * settings.cutoff_hz:
-        raise SignalError(
-            f"{source}: sample rate {rate:g} Hz is too low for a {settings.cutoff_hz:g} Hz cut-off; lower --cutoff below {rate / 2:g} Hz"
-        )
-    notes = []
-    gaps = np.diff(t) > 5.0 / rate
-    if np.any(gaps):
-        notes.append(f"{int(gaps.sum())} gaps longer than 5 samples bridged by interpolation (longest {np.diff(t).max():.3g} s)")
-    use_dq = settings.use_logged_velocity and dq is not None
-    arrays = (q, tau) + ((dq,) if use_dq else ())
-    grid, *res = resample(t - t[0], rate, *arrays)  # relative times: full precision for epoch stamps
-    grid = grid + t[0]
-    q_u, tau_u = res[0], res[1]
-    need = 2 * margin_samples(settings, rate)
-    if len(grid) < need:
-        raise SignalError(
-            f"{source}: {len(grid)} samples ({grid[-1] - grid[0]:.3g} s) are fewer than the {need} the filter needs "
-            f"at {settings.cutoff_hz:g} Hz; record a longer log or raise --cutoff"
-        )
-    qf = lowpass(q_u, rate, settings)
-    dqf = lowpass(res[2], rate, settings) if use_dq else derivative(qf, rate)
-    ddqf = derivative(dqf, rate)
-    tauf = lowpass(tau_u, rate, settings)
-    lo, hi = 0, len(grid)
-    if settings.trim_rest:
-        moving = np.flatnonzero(np.any(np.abs(dqf) > settings.rest_speed, axis=1))
-        if len(moving) == 0:
-            raise SignalError(f"{source}: no joint moves faster than {settings.rest_speed:g} rad/s; nothing to identify")
-        lo, hi = int(moving[0]), int(moving[-1]) + 1
-        if lo > 0 or hi < len(grid):
-            notes.append(f"trimmed {lo / rate:.3g} s of rest at the start and {(len(grid) - hi) / rate:.3g} s at the end")
-    # filter transient (measured ≤ 1e-4 rad/s² beyond it), or the stencil's reach without a filter
-    edge = 4 if settings.cutoff_hz is None else int(np.ceil(settings.order * rate / settings.cutoff_hz))
-    if lo < edge or hi > len(grid) - edge:
-        notes.append(f"dropped up to {edge / rate:.3g} s at each end where the log starts or ends in motion (filter transient)")
-        lo, hi = max(lo, edge), min(hi, len(grid) - edge)
-    sl = slice(lo, hi)
-    keep = _fast_rows(dqf, rate, settings)[sl]
-    if settings.min_speed > 0:
-        notes.append(f"excluded {100 * (1 - keep.mean()):.1f} % of joint rows slower than {settings.min_speed:g} "
-                     f"or within {settings.min_speed_guard:g} cut-off periods of such a row")
-    decimate = settings.decimate or (1 if settings.cutoff_hz is None else max(1, int(rate // (2.5 * settings.cutoff_hz))))
-    return Prepared(grid[sl], qf[sl], dqf[sl], ddqf[sl], tauf[sl], tau_u[sl], keep, rate, decimate, tuple(notes))
-
-
-def _fast_rows(dq: NDArray[np.float64], rate_hz: float, settings: Processing) -> NDArray[np.bool_]:
-    """Per sample and joint: at least ``min_speed`` and no slower sample within the guard."""
-    slow = np.abs(dq) < settings.min_speed
-    if settings.min_speed <= 0:
-        return ~slow
-    reach = 2 if settings.cutoff_hz is None else rate_hz / settings.cutoff_hz  # stencil, or one cut-off period
-    guard = int(np.ceil(settings.min_speed_guard * reach))
-    return ~scipy.ndimage.maximum_filter1d(slow, size=2 * guard + 1, axis=0, mode="nearest")
 
 
 def derivative(x: NDArray[np.float64], rate_hz: float) -> NDArray[np.float64]:
@@ -232,38 +164,336 @@ def derivative(x: NDArray[np.float64], rate_hz: float) -> NDArray[np.float64]:
     return out
 
 
-def filtered_chunks(
-    evaluate: Callable[[slice], NDArray[np.float64]], n: int, prepared: Prepared, settings: Processing, chunk: int = 20_000,
-) -> Iterator[tuple[NDArray[np.intp], NDArray[np.float64]]]:
-    """Parallel-filter and decimate a long signal computed chunk by chunk.
+@dataclass(frozen=True)
+class Block:
+    """Cleaned samples of one stretch of a log: times ``(N,)`` strictly increasing across blocks,
+    positions, velocities (or ``None``) and joint torques ``(N, dof)``."""
+
+    t: NDArray[np.float64]
+    q: NDArray[np.float64]
+    dq: NDArray[np.float64] | None
+    tau: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Estimation rows of one block: resampled-grid indices, times, base-regressor rows
+    ``(m, dof, r)`` (parallel-filtered), filtered and unfiltered torques, the per-joint row mask
+    (``min_speed``) and whether the rows may still turn out to be trailing rest."""
+
+    index: NDArray[np.intp]
+    t: NDArray[np.float64]
+    yb: NDArray[np.float64]
+    tau: NDArray[np.float64]
+    tau_raw: NDArray[np.float64]
+    keep: NDArray[np.bool_]
+    tentative: bool
+
+
+class Evaluate(Protocol):
+    """Base-regressor rows at filtered positions, velocities and accelerations (e.g.
+    :class:`ident.fit.BaseRows`)."""
+
+    def __call__(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Rows ``(N, dof, r)``."""
+
+    def active(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64],
+               out: Callable[[int], NDArray[np.float64]]) -> NDArray[np.intp]:
+        """Write the columns of the flattened rows ``(N, dof * r)`` that may be non-zero into
+        ``out(width)`` (an ``(N, width)`` array) and return their indices; the others are zero."""
+
+
+class LogProcessor:
+    """Process one log block by block (module docstring): :meth:`rows` yields :class:`Rows`.
 
     Parameters
     ----------
-    evaluate
-        Returns the signal (e.g. regressor rows ``(m, dof, r)``) for a slice of samples.
-    n
-        Number of samples.
-    prepared
-        Gives the rate and decimation.
     settings
-        Filter settings; without ``parallel_filter`` chunks are only decimated.
-    chunk
-        Samples per chunk (memory is bounded by ``chunk`` plus two margins).
+        Processing settings.
+    evaluate
+        Base-regressor rows of filtered samples.
+    source
+        Names the log in messages.
+    decimate
+        Overrides the decimation (1 for validation: every sample).
+    block
+        Resampled samples per block.
 
-    Yields
-    ------
-    indices, values
-        Sample indices kept after decimation (multiples of the factor) and the filtered values.
+    After :meth:`rows` is exhausted, ``rate_hz``, ``decimate``, ``duration_s`` (first to last
+    sample) and ``notes`` describe what was done.
     """
-    k = prepared.decimate
-    margin = margin_samples(settings, prepared.rate_hz) if settings.parallel_filter else 0
-    chunk = max(chunk - chunk % k, k)
-    for start in range(0, n, chunk):
-        stop = min(start + chunk, n)
-        lo, hi = max(0, start - margin), min(n, stop + margin)
-        values = evaluate(slice(lo, hi))
-        if settings.parallel_filter:
-            shape = values.shape
-            values = lowpass(values.reshape(len(values), -1), prepared.rate_hz, settings).reshape(shape)
-        idx = np.arange(start + (-start) % k, stop, k)
-        yield idx, values[idx - lo]
+
+    def __init__(self, settings: Processing, evaluate: Evaluate, source: str = "log",
+                 decimate: int | None = None, block: int = BLOCK) -> None:
+        self.settings, self.evaluate, self.source = settings, evaluate, source
+        self._decimate_override, self.block = decimate, max(int(block), 1)
+        self.rate_hz = self.duration_s = 0.0
+        self.decimate = 1
+        self.notes: list[str] = []
+
+    # -- driver -------------------------------------------------------------------------------
+    def rows(self, blocks: Iterable[Block]) -> Iterator[Rows]:
+        """Yield the estimation rows of a log given as blocks of cleaned samples.
+
+        Raises
+        ------
+        SignalError
+            The log is too short for the filter, has a rate too low for the cut-off, changes
+            its set of logged velocities, or nothing moves.
+        """
+        blocks = iter(blocks)
+        head, count = [], 0
+        for blk in blocks:  # the first intervals give the default rate
+            if len(blk.t):
+                head.append(blk)
+                count += len(blk.t)
+            if count > RATE_SAMPLES:
+                break
+        if count < 2:
+            raise SignalError(f"{self.source}: {count} sample(s); need at least 2")
+        self._start(head)
+        for blk in head:
+            yield from self._push(blk)
+        for blk in blocks:
+            if len(blk.t):
+                yield from self._push(blk)
+        yield from self._finish()
+
+    def _start(self, head: list[Block]) -> None:
+        s = self.settings
+        t = np.concatenate([b.t for b in head])[: RATE_SAMPLES + 1]
+        rate = s.rate_hz or float(np.round(log_rate(t)))
+        if s.cutoff_hz is not None and not rate > 2 * s.cutoff_hz:
+            raise SignalError(
+                f"{self.source}: sample rate {rate:g} Hz is too low for a {s.cutoff_hz:g} Hz cut-off; "
+                f"lower --cutoff below {rate / 2:g} Hz"
+            )
+        self.rate_hz = rate
+        self.decimate = self._decimate_override or s.decimate or (
+            1 if s.cutoff_hz is None else max(1, int(rate // (2.5 * s.cutoff_hz))))
+        self._logged_dq = s.use_logged_velocity and head[0].dq is not None
+        if s.use_logged_velocity and not self._logged_dq:
+            raise SignalError(f"{self.source} has no velocities; fit with --differentiate (the default) "
+                              "to differentiate the positions")
+        self._sos = None if s.cutoff_hz is None else butterworth(s.order, s.cutoff_hz, rate)
+        self._margin = margin_samples(s, rate)
+        self._settle = settle_samples(s, rate)
+        self._edge = edge_samples(s, rate)
+        self._guard = guard_samples(s, rate)
+        self._reach = max(self._settle + 4, self._guard + 2)  # filtered positions needed beyond a block
+        self._context = max(self._reach + self._settle, self._edge)
+        # resampler state: first time, last raw sample (relative time, values), next grid index
+        self._t0 = float(head[0].t[0])
+        self._last: tuple[float, NDArray[np.float64]] | None = None
+        self._next = 0
+        self._gaps, self._longest = 0, 0.0
+        # resampled grid buffer: rows [self._buf0, self._buf0 + len) of q | tau | dq
+        self._buf = np.empty((0, self._width(head[0])))
+        self._buf0 = 0
+        self._done = 0  # grid index where the next block starts
+        self._n: int | None = None  # grid length, known at the end
+        self._first_moving: int | None = None
+        self._last_moving = -1
+        self._keep_counts = np.zeros(2)  # kept joint rows, joint rows: final
+        self._pending_counts = np.zeros(2)  # the same for tentative rows
+        self._work = np.empty(0)  # parallel-filter workspace
+        self._dof = self._row_width = 0
+
+    def _width(self, blk: Block) -> int:
+        dof = blk.q.shape[1]
+        return dof * (3 if self._logged_dq else 2)
+
+    # -- resampling ---------------------------------------------------------------------------
+    def _push(self, blk: Block) -> Iterator[Rows]:
+        if self._logged_dq and blk.dq is None:
+            raise SignalError(f"{self.source}: velocities stop at t = {blk.t[0]:.6g} s; "
+                              "fit with --differentiate (the default) to differentiate the positions")
+        rel = blk.t - self._t0
+        values = self._values(blk)
+        if self._last is not None:
+            rel = np.concatenate([[self._last[0]], rel])
+            values = np.vstack([self._last[1], values])
+        dt = np.diff(rel)
+        gaps = dt > 5.0 / self.rate_hz
+        if gaps.any():
+            self._gaps += int(gaps.sum())
+            self._longest = max(self._longest, float(dt.max()))
+        self._last = (float(rel[-1]), values[-1])
+        stop = int(np.floor(rel[-1] * self.rate_hz)) + 2
+        grid = np.arange(self._next, stop) / self.rate_hz
+        grid = grid[grid <= rel[-1]]
+        self._append(rel, values, grid)
+        yield from self._process(final=False)
+
+    def _values(self, blk: Block) -> NDArray[np.float64]:
+        parts = [blk.q, blk.tau] + ([blk.dq] if self._logged_dq else [])
+        return np.hstack(parts)
+
+    def _append(self, rel: NDArray[np.float64], values: NDArray[np.float64], grid: NDArray[np.float64]) -> None:
+        if not len(grid):
+            return
+        new = np.column_stack([np.interp(grid, rel, values[:, j]) for j in range(values.shape[1])])
+        self._buf = np.vstack([self._buf, new])
+        self._next += len(grid)
+
+    def _finish(self) -> Iterator[Rows]:
+        s = self.settings
+        last = self._last
+        assert last is not None
+        self.duration_s = last[0]
+        n = int(np.floor(last[0] * self.rate_hz + 1e-9)) + 1
+        grid = np.arange(self._next, n) / self.rate_hz
+        self._append(np.array([last[0]]), last[1][None, :], grid)  # beyond the last sample: its value
+        self._n = n
+        need = 2 * self._margin
+        if n < need:
+            raise SignalError(
+                f"{self.source}: {n} samples ({(n - 1) / self.rate_hz:.3g} s) are fewer than the {need} the filter "
+                f"needs at {s.cutoff_hz:g} Hz; record a longer log or raise --cutoff"
+            )
+        yield from self._process(final=True)
+        if s.trim_rest and self._first_moving is None:
+            raise SignalError(f"{self.source}: no joint moves faster than {s.rest_speed:g} rad/s; nothing to identify")
+        self._write_notes()
+
+    # -- blocks of the resampled log ----------------------------------------------------------
+    def _process(self, final: bool) -> Iterator[Rows]:
+        end = self._buf0 + len(self._buf)
+        while self._done < end:
+            a = self._done
+            b = min(a + self.block, end)
+            if not final and b + self._context > end:
+                return
+            yield from self._block(a, b)
+            self._done = b
+            keep_from = max(0, b - 2 * self._context - 8)
+            if keep_from > self._buf0:
+                self._buf = self._buf[keep_from - self._buf0 :].copy()
+                self._buf0 = keep_from
+
+    def _grid(self, lo: int, hi: int) -> NDArray[np.float64]:
+        return self._buf[lo - self._buf0 : hi - self._buf0]
+
+    def _block(self, a: int, b: int) -> Iterator[Rows]:
+        s, n_end = self.settings, self._buf0 + len(self._buf)
+        dof = self._buf.shape[1] // (3 if self._logged_dq else 2)
+        reach = self._reach
+        wa, wb = max(0, a - reach - self._settle), min(n_end, b + reach + self._settle)
+        window = self._lowpass(self._grid(wa, wb))
+        fa, fb = max(0, a - reach), min(n_end, b + reach)  # filtered positions valid here
+        qf = window[fa - wa : fb - wa, :dof]
+        dqf = (window[fa - wa : fb - wa, 2 * dof :] if self._logged_dq else derivative(qf, self.rate_hz))
+        ddqf = derivative(dqf, self.rate_hz)
+        tauf = window[a - wa : b - wa, dof : 2 * dof]
+        tau_raw = self._grid(a, b)[:, dof : 2 * dof]
+        inner = slice(a - fa, b - fa)
+        lo, hi = self._bounds(a, b, dqf[inner])
+        k = self.decimate
+        start = max(a, lo)
+        index = np.arange(start + (lo - start) % k, min(b, hi), k) if start < min(b, hi) else np.zeros(0, np.intp)
+        keep_all = self._keep(dqf, a - fa, b - a)
+        used = keep_all[max(a, lo) - a : max(min(b, hi), max(a, lo)) - a]
+        tentative_from = self._last_moving + 1 if s.trim_rest and self._n is None else hi
+        self._count(used, max(a, lo), tentative_from)
+        if not len(index):
+            return
+        yb = self._regressor(qf, dqf, ddqf, fa, index)
+        rows = index - a
+        keep = keep_all[rows]
+        final_mask = index < tentative_from
+        for mask, tentative in ((final_mask, False), (~final_mask, True)):
+            if mask.any():
+                yield Rows(index[mask], self._t0 + index[mask] / self.rate_hz, yb[mask], tauf[rows[mask]],
+                           tau_raw[rows[mask]], keep[mask], tentative)
+
+    def _lowpass(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self._sos is None:
+            return x
+        return zero_phase(x, self._sos, min(self._margin, len(x) - 1))
+
+    def _bounds(self, a: int, b: int, dq: NDArray[np.float64]) -> tuple[int, int]:
+        """Rows ``[lo, hi)`` of the log to use, as far as known after block ``[a, b)``."""
+        s, edge = self.settings, self._edge
+        n = self._n
+        if s.trim_rest:
+            moving = np.flatnonzero(np.any(np.abs(dq) > s.rest_speed, axis=1))
+            if len(moving):
+                if self._first_moving is None:
+                    self._first_moving = a + int(moving[0])
+                self._last_moving = a + int(moving[-1])
+            lo = np.iinfo(np.intp).max if self._first_moving is None else self._first_moving
+            hi = (self._last_moving + 1) if n is not None else np.iinfo(np.intp).max
+        else:
+            lo, hi = 0, (n if n is not None else np.iinfo(np.intp).max)
+        lo = max(lo, edge)
+        if n is not None:
+            hi = min(hi, n - edge)
+        return lo, hi
+
+    def _keep(self, dq: NDArray[np.float64], offset: int, count: int) -> NDArray[np.bool_]:
+        """Per sample and joint of the block: at least ``min_speed`` and no slower sample within the guard."""
+        s = self.settings
+        if s.min_speed <= 0:
+            return np.ones((count, dq.shape[1]), bool)
+        g = self._guard
+        lo, hi = max(0, offset - g), min(len(dq), offset + count + g)
+        slow = np.abs(dq[lo:hi]) < s.min_speed
+        near = scipy.ndimage.maximum_filter1d(slow, size=2 * g + 1, axis=0, mode="nearest")
+        return ~near[offset - lo : offset - lo + count]
+
+    def _count(self, used: NDArray[np.bool_], first: int, tentative_from: int) -> None:
+        """Count kept joint rows for the note; rows from ``tentative_from`` on are pending."""
+        if self.settings.min_speed <= 0:
+            return
+        split = max(0, min(len(used), tentative_from - first))
+        if split > 0:  # final rows: pending rows before them are final too
+            self._keep_counts += self._pending_counts + [used[:split].sum(), used[:split].size]
+            self._pending_counts[:] = 0
+        self._pending_counts += [used[split:].sum(), used[split:].size]
+
+    def _regressor(self, qf: NDArray[np.float64], dqf: NDArray[np.float64], ddqf: NDArray[np.float64],
+                   fa: int, index: NDArray[np.intp]) -> NDArray[np.float64]:
+        """Parallel-filtered base-regressor rows at grid ``index`` (filtered signals start at ``fa``)."""
+        if not self.settings.parallel_filter or self._sos is None:
+            r = index - fa
+            return self.evaluate(qf[r], dqf[r], ddqf[r])
+        if not self._row_width:
+            probe = self.evaluate(qf[:1], dqf[:1], ddqf[:1])
+            self._dof, self._row_width = probe.shape[1], probe.shape[1] * probe.shape[2]
+        lo, hi = max(0, index[0] - self._settle) - fa, min(fa + len(qf), index[-1] + 1 + self._settle) - fa
+        pad = min(self._margin, hi - lo - 1)
+        work: list[NDArray[np.float64]] = []
+
+        def buffer(width: int) -> NDArray[np.float64]:  # reused between blocks: no page faults
+            size = (hi - lo + 2 * pad) * width
+            if self._work.size < size:
+                self._work = np.empty(size)
+            work[:] = [self._work[:size].reshape(hi - lo + 2 * pad, width)]
+            return work[0][pad : pad + hi - lo]
+
+        active = self.evaluate.active(qf[lo:hi], dqf[lo:hi], ddqf[lo:hi], buffer)
+        filtered = zero_phase_inplace(work[0], pad, self._sos, threads=2)
+        out = np.zeros((len(index), self._row_width))
+        out[:, active] = filtered[index - fa - lo]
+        return out.reshape(len(index), self._dof, -1)
+
+    # -- notes --------------------------------------------------------------------------------
+    def _write_notes(self) -> None:
+        s, n, rate = self.settings, self._n, self.rate_hz
+        assert n is not None
+        if self._gaps:
+            self.notes.append(f"{self._gaps} gaps longer than 5 samples bridged by interpolation "
+                              f"(longest {self._longest:.3g} s)")
+        lo, hi = 0, n
+        if s.trim_rest:
+            lo, hi = int(self._first_moving), self._last_moving + 1
+            if lo > 0 or hi < n:
+                self.notes.append(f"trimmed {lo / rate:.3g} s of rest at the start and {(n - hi) / rate:.3g} s at the end")
+        edge = self._edge
+        if lo < edge or hi > n - edge:
+            self.notes.append(f"dropped up to {edge / rate:.3g} s at each end where the log starts or ends in motion "
+                              "(filter transient)")
+        if s.min_speed > 0:
+            kept, total = self._keep_counts
+            self.notes.append(f"excluded {100 * (1 - kept / max(total, 1)):.1f} % of joint rows slower than "
+                              f"{s.min_speed:g} or within {s.min_speed_guard:g} cut-off periods of such a row")

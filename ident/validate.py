@@ -9,7 +9,6 @@ NRMS % (RMS error over the measured torque's range, ``100 rms / (max - min)``).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,9 +16,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .base import BaseParameters
-from .fit import FitResult, LogData, base_rows
+from .fit import FitResult, LogSource, base_rows
+from .logs import NotStreamable
 from .regressor import Regressor
-from .signals import Processing, filtered_chunks, prepare
+from .signals import LogProcessor, Processing, Rows
 
 SCHEMA = "ident.validation/1"
 
@@ -76,7 +76,7 @@ def _name_difference(model: tuple[str, ...], fit: tuple[str, ...], shown: int = 
             f"{names(only_model)}; only in the fit {names(only_fit)}")
 
 
-def validate(regressor: Regressor, base: BaseParameters, result: FitResult, log: LogData) -> Validation:
+def validate(regressor: Regressor, base: BaseParameters, result: FitResult, log: LogSource) -> Validation:
     """Predict the torques of ``log`` with the fit's parameters.
 
     Raises
@@ -88,10 +88,23 @@ def validate(regressor: Regressor, base: BaseParameters, result: FitResult, log:
         raise ValueError(f"{_name_difference(base.names, result.names)}; validate with the model and settings the fit "
                          "was made with (--model MODEL)")
     settings = Processing.from_dict(result.processing)
-    prep = prepare(log.t, log.q, log.dq, log.tau, settings, log.path)
-    prep = dataclasses.replace(prep, decimate=1)  # predict every sample
+    evaluate = base_rows(regressor, base)
     beta = result.values
-    predicted = np.empty_like(prep.tau)
-    for idx, yb in filtered_chunks(base_rows(regressor, base, prep), len(prep.t), prep, settings):
-        predicted[idx] = yb @ beta
-    return Validation(log.path, regressor.joint_names, prep.t, prep.tau, predicted, log.notes + prep.notes)
+    for whole in (False, True):
+        processor = LogProcessor(settings, evaluate, log.path, decimate=1)  # predict every sample
+        kept: list[Rows] = []
+        pending: list[Rows] = []
+        try:
+            for rows in processor.rows(log.blocks(whole)):
+                if rows.tentative:
+                    pending.append(rows)
+                else:
+                    kept += pending + [rows]
+                    pending = []
+            break
+        except NotStreamable:
+            continue
+    t = np.concatenate([r.t for r in kept])
+    measured = np.concatenate([r.tau for r in kept])
+    predicted = np.concatenate([r.yb @ beta for r in kept])
+    return Validation(log.path, regressor.joint_names, t, measured, predicted, tuple(log.notes) + tuple(processor.notes))

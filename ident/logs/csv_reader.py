@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import csv
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +18,10 @@ from ..outputs import atomic_output
 _EXACT_FLOATS = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 
 
+#: Rows of a CSV log read at once.
+CSV_ROWS = 1 << 16
+
+
 def read_csv(path: Path, joints: tuple[str, ...]) -> Samples:
     """Read the requested joints from a CSV log; extra columns are ignored.
 
@@ -30,34 +34,72 @@ def read_csv(path: Path, joints: tuple[str, ...]) -> Samples:
         The file is not a readable CSV, or required columns are missing (the message lists them
         and the columns present).
     """
-    try:
-        present = list(pd.read_csv(path, nrows=0, skipinitialspace=True).columns)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError) as exc:
-        raise LogFormatError(f"{path.name} is not a readable CSV log: {str(exc).splitlines()[0]}") from None
-    required = ["t"] + [f"q_{j}" for j in joints] + [f"tau_{j}" for j in joints]
-    missing = [c for c in required if c not in present]
-    if missing:
-        raise LogFormatError(f"{path.name} lacks column(s) {listing(missing)}; columns present: {listing(present)}")
-    velocities = [f"dq_{j}" for j in joints]
-    found = [c for c in velocities if c in present]
-    notes = []
-    if found and len(found) < len(velocities):
-        notes.append(f"dq columns only for some joints ({listing(found)}): dq omitted")
-    use = required + (velocities if len(found) == len(velocities) else [])
-    try:
-        table = pd.read_csv(path, usecols=use, skipinitialspace=True, low_memory=False, **_EXACT_FLOATS)
-    except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
-        raise LogFormatError(f"{path.name} is not a readable CSV log: {str(exc).splitlines()[0]}") from None
-    numbers = table.apply(pd.to_numeric, errors="coerce")
-    coerced = int((numbers.isna() & table.notna()).to_numpy().sum())
-    if coerced:
-        notes.append(f"read {coerced} entries that are not numbers as NaN")
+    reader = CsvBlocks(path, joints)
+    parts = list(reader.blocks())
+    dq = None if parts[0].dq is None else np.concatenate([p.dq for p in parts])
+    return Samples(*(np.concatenate([getattr(p, a) for p in parts]) for a in ("t", "q")), dq,
+                   np.concatenate([p.effort for p in parts]), reader.notes)
 
-    def block(prefix: str) -> np.ndarray:
-        return numbers[[f"{prefix}_{j}" for j in joints]].to_numpy(np.float64)
 
-    dq = block("dq") if velocities[0] in use else None
-    return Samples(numbers["t"].to_numpy(np.float64), block("q"), dq, block("tau"), notes)
+class CsvBlocks:
+    """Read a CSV log :data:`CSV_ROWS` rows at a time (see :func:`read_csv`); ``notes`` is
+    complete once :meth:`blocks` is exhausted, ``position`` is the byte offset read so far."""
+
+    def __init__(self, path: Path, joints: tuple[str, ...]) -> None:
+        self.path, self.joints = path, joints
+        self.notes: list[str] = []
+        self.position = 0
+        self.size = 1
+
+    def blocks(self, rows: int = CSV_ROWS) -> Iterator[Samples]:
+        """Uncleaned samples, ``rows`` at a time (at least one block, maybe empty).
+
+        Raises
+        ------
+        LogFormatError
+            As :func:`read_csv`.
+        """
+        path, joints = self.path, self.joints
+        try:
+            present = list(pd.read_csv(path, nrows=0, skipinitialspace=True).columns)
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError) as exc:
+            raise LogFormatError(f"{path.name} is not a readable CSV log: {str(exc).splitlines()[0]}") from None
+        required = ["t"] + [f"q_{j}" for j in joints] + [f"tau_{j}" for j in joints]
+        missing = [c for c in required if c not in present]
+        if missing:
+            raise LogFormatError(f"{path.name} lacks column(s) {listing(missing)}; columns present: {listing(present)}")
+        velocities = [f"dq_{j}" for j in joints]
+        found = [c for c in velocities if c in present]
+        notes = []
+        if found and len(found) < len(velocities):
+            notes.append(f"dq columns only for some joints ({listing(found)}): dq omitted")
+        use = required + (velocities if len(found) == len(velocities) else [])
+        coerced, empty = 0, True
+        with open(path, "rb") as stream:
+            self.size = max(stream.seek(0, 2), 1)
+            stream.seek(0)
+            try:
+                chunks = pd.read_csv(stream, usecols=use, skipinitialspace=True, chunksize=rows, **_EXACT_FLOATS)
+                for table in chunks:
+                    numbers = table.apply(pd.to_numeric, errors="coerce")
+                    coerced += int((numbers.isna() & table.notna()).to_numpy().sum())
+                    self.position = stream.tell()
+                    empty = False
+                    yield self._samples(numbers, velocities[0] in use)
+            except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
+                raise LogFormatError(f"{path.name} is not a readable CSV log: {str(exc).splitlines()[0]}") from None
+        if empty:
+            yield self._samples(pd.DataFrame(columns=use, dtype=float), velocities[0] in use)
+        if coerced:
+            notes.append(f"read {coerced} entries that are not numbers as NaN")
+        self.position = self.size
+        self.notes = notes
+
+    def _samples(self, numbers: pd.DataFrame, with_dq: bool) -> Samples:
+        def block(prefix: str) -> np.ndarray:
+            return numbers[[f"{prefix}_{j}" for j in self.joints]].to_numpy(np.float64)
+
+        return Samples(numbers["t"].to_numpy(np.float64), block("q"), block("dq") if with_dq else None, block("tau"))
 
 
 def write_joint_csv(path: str | Path, t: ArrayLike, names: Sequence[str], q: ArrayLike, dq: ArrayLike | None,

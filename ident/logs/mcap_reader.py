@@ -10,12 +10,15 @@ messages, are decoded one by one.
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import io
 import json
 import struct
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Callable, Iterator
 from typing import Any, BinaryIO
 
 import numpy as np
@@ -28,7 +31,7 @@ from numpy.typing import NDArray
 
 from ..errors import LogFormatError
 from . import cdr
-from .cleaning import Samples, listing
+from .cleaning import NotStreamable, Samples, listing
 
 MAGIC = b"\x89MCAP0\r\n"
 JOINT_STATE_TYPES = frozenset({"sensor_msgs/msg/JointState", "sensor_msgs/JointState"})
@@ -182,8 +185,9 @@ class _McapScan:
 
     # --- file level -------------------------------------------------------------------------
 
-    def run(self, stream: BinaryIO, size: int) -> None:
-        """Scan top-level records until the data section ends, the file ends or a record is cut."""
+    def run(self, stream: BinaryIO, size: int) -> Iterator[None]:
+        """Scan top-level records until the data section ends, the file ends or a record is cut;
+        yields whenever decoded samples wait in ``parts``."""
         stream.seek(len(MAGIC))
         position, pending = len(MAGIC), bytearray()  # pending: un-chunked message records
         while True:
@@ -197,15 +201,18 @@ class _McapScan:
                 if len(pending) > _TOPLEVEL_BATCH:
                     self._chunk_records(bytes(pending), position, complete_chunk=False)
                     pending = bytearray()
+                    yield
                 position += 9 + length
                 continue
             if pending:
                 self._chunk_records(bytes(pending), position, complete_chunk=False)
                 pending = bytearray()
+                yield
             if opcode in (Opcode.DATA_END, Opcode.FOOTER):
                 return
             if opcode == Opcode.CHUNK:
                 self._chunk(stream.read(length), position)
+                yield
             elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
                 body = stream.read(length)
                 try:
@@ -221,6 +228,7 @@ class _McapScan:
             position += 9 + length
         if pending:
             self._chunk_records(bytes(pending), position, complete_chunk=False)
+            yield
 
     def read_summary(self, stream: BinaryIO, size: int) -> None:
         """Learn schemas and channels from the summary section, if the file has an intact footer.
@@ -448,25 +456,7 @@ class _McapScan:
 
     def samples(self) -> Samples:
         """Assemble the kept samples in file order, or explain why there are none."""
-        if not any(c.topic == self.topic for c in self.channels.values()):
-            raise LogFormatError(f"topic '{self.topic}' not in {self.path.name}; topics present: "
-                                 f"{listing(sorted(self.tally.topics))}")
-        if not self.parts:
-            raise LogFormatError(self._why_empty())
-        tally, topic = self.tally, self.topic
-        for names, count in tally.other_names.items():
-            self.notes.append(f"ignored {count} messages on {topic} without all requested joints "
-                              f"(they name {listing(names, 10)})")
-        if tally.no_effort:
-            self.notes.append(f"ignored {tally.no_effort} messages on {topic} without effort values")
-        if tally.malformed:
-            self.notes.append(f"skipped {tally.malformed} messages on {topic} that could not be decoded "
-                              f"(e.g. {tally.malformed_reason})")
-        if tally.zero_stamp:
-            self.notes.append(f"used the MCAP log time for {tally.zero_stamp} messages whose header.stamp is 0")
-        if tally.unknown_records:
-            codes = ", ".join(f"0x{op:02x}" for op in sorted(tally.unknown_records))
-            self.notes.append(f"skipped {sum(tally.unknown_records.values())} records of unknown type ({codes})")
+        notes = self.finish_notes()
         order = np.concatenate([p.order for p in self.parts])
         order = None if (np.diff(order) > 0).all() else np.argsort(order, kind="stable")
 
@@ -477,13 +467,71 @@ class _McapScan:
                 setattr(p, attribute, None)
             return values if order is None else values[order]
 
+        tally = self.tally
         dq = None
         if 0 < tally.no_velocity < tally.used:
-            self.notes.append(f"velocity missing in {tally.no_velocity} of {tally.used} messages: dq omitted "
-                              "(differentiate q instead)")
+            notes.append(f"velocity missing in {tally.no_velocity} of {tally.used} messages: dq omitted "
+                         "(differentiate q instead)")
         elif tally.no_velocity == 0:
             dq = stack("dq")
-        return Samples(stack("t"), stack("q"), dq, stack("effort"), self.notes)
+        return Samples(stack("t"), stack("q"), dq, stack("effort"), notes)
+
+    def take_block(self) -> Samples | None:
+        """The samples decoded since the last call, in file order (``None`` if there are none).
+
+        Raises
+        ------
+        NotStreamable
+            Some messages carry velocities and others do not (decided over the whole file).
+        """
+        if not self.parts:
+            return None
+        parts = sorted(self.parts, key=lambda p: int(p.order[0]))
+        self.parts = []
+        order = np.concatenate([p.order for p in parts])
+        if (np.diff(order) <= 0).any():
+            sort = np.argsort(order, kind="stable")
+        else:
+            sort = None
+        with_dq = {p.dq is not None for p in parts}
+        if len(with_dq) > 1 or (self.tally.no_velocity and self.tally.no_velocity < self.tally.used):
+            raise NotStreamable(f"{self.path.name}: velocities in some messages only")
+
+        def stack(attribute: str) -> NDArray[np.float64]:
+            values = np.concatenate([getattr(p, attribute) for p in parts])
+            return values if sort is None else values[sort]
+
+        return Samples(stack("t"), stack("q"), stack("dq") if True in with_dq else None, stack("effort"))
+
+    def finish_notes(self) -> list[str]:
+        """Notes on what the scan met besides the samples it kept, or why it kept none.
+
+        Raises
+        ------
+        LogFormatError
+            The topic is missing or no message could be used.
+        """
+        if not any(c.topic == self.topic for c in self.channels.values()):
+            raise LogFormatError(f"topic '{self.topic}' not in {self.path.name}; topics present: "
+                                 f"{listing(sorted(self.tally.topics))}")
+        if not self.tally.used:
+            raise LogFormatError(self._why_empty())
+        tally, topic = self.tally, self.topic
+        notes = list(self.notes)
+        for names, count in tally.other_names.items():
+            notes.append(f"ignored {count} messages on {topic} without all requested joints "
+                         f"(they name {listing(names, 10)})")
+        if tally.no_effort:
+            notes.append(f"ignored {tally.no_effort} messages on {topic} without effort values")
+        if tally.malformed:
+            notes.append(f"skipped {tally.malformed} messages on {topic} that could not be decoded "
+                         f"(e.g. {tally.malformed_reason})")
+        if tally.zero_stamp:
+            notes.append(f"used the MCAP log time for {tally.zero_stamp} messages whose header.stamp is 0")
+        if tally.unknown_records:
+            codes = ", ".join(f"0x{op:02x}" for op in sorted(tally.unknown_records))
+            notes.append(f"skipped {sum(tally.unknown_records.values())} records of unknown type ({codes})")
+        return notes
 
     def _why_empty(self) -> str:
         where = f"topic '{self.topic}' in {self.path.name}"
@@ -621,17 +669,65 @@ def read_mcap(path: Path, joints: tuple[str, ...], topic: str) -> tuple[Samples,
     LogFormatError
         Not an MCAP file, the topic or a joint is missing, or no message could be used.
     """
-    scan = _McapScan(path, joints, topic)
-    with open(path, "rb") as stream:
-        size = stream.seek(0, io.SEEK_END)
-        stream.seek(0)
-        if stream.read(len(MAGIC)) != MAGIC:
-            raise LogFormatError(f"{path.name} is not an MCAP file (it does not start with the MCAP magic bytes)")
+    scan = McapBlocks(path, joints, topic)
+    with scan.open() as stream:
+        scan.wrap(lambda: collections.deque(scan.scan.run(stream, scan.size), maxlen=0))
+        return scan.wrap(scan.scan.samples), scan.scan.warnings
+
+
+class McapBlocks:
+    """Read an MCAP log chunk by chunk: :meth:`blocks` yields uncleaned samples in file order;
+    afterwards ``notes`` and ``warnings`` are complete (as :func:`read_mcap` gives them)."""
+
+    def __init__(self, path: Path, joints: tuple[str, ...], topic: str) -> None:
+        self.path = path
+        self.scan = _McapScan(path, joints, topic)
+        self.size = 0
+        self.position = 0
+        self.notes: list[str] = []
+        self.warnings: list[str] = []
+
+    @contextlib.contextmanager
+    def open(self) -> Iterator[BinaryIO]:
+        """The file, checked to be MCAP, its summary read."""
+        with open(self.path, "rb") as stream:
+            self.size = stream.seek(0, io.SEEK_END)
+            stream.seek(0)
+            if stream.read(len(MAGIC)) != MAGIC:
+                raise LogFormatError(f"{self.path.name} is not an MCAP file (it does not start with the MCAP magic bytes)")
+            self.wrap(lambda: self.scan.read_summary(stream, self.size))
+            yield stream
+
+    def wrap(self, work: Callable[[], Any]) -> Any:
+        """Run ``work``; a format error also names the parts of the file that could not be read."""
         try:
-            scan.read_summary(stream, size)
-            scan.run(stream, size)
-            return scan.samples(), scan.warnings
+            return work()
         except LogFormatError as exc:
-            if scan.warnings:
-                raise LogFormatError(f"{exc} ({'; '.join(scan.warnings)})") from None
+            if self.scan.warnings:
+                raise LogFormatError(f"{exc} ({'; '.join(self.scan.warnings)})") from None
             raise
+
+    def blocks(self) -> Iterator[Samples]:
+        """Uncleaned samples, one block per chunk that held any.
+
+        Raises
+        ------
+        LogFormatError
+            As :func:`read_mcap`, once the file is read.
+        NotStreamable
+            Velocities are logged in some messages only.
+        """
+        with self.open() as stream:
+            steps = self.scan.run(stream, self.size)
+            while True:
+                try:
+                    self.wrap(lambda: next(steps))
+                except StopIteration:
+                    break
+                self.position = stream.tell()
+                block = self.scan.take_block()
+                if block is not None:
+                    yield block
+            self.position = self.size
+            self.notes = self.wrap(self.scan.finish_notes)
+            self.warnings = self.scan.warnings

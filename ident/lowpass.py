@@ -1,0 +1,117 @@
+"""Zero-phase Butterworth low-pass of many signals at once, fast.
+
+:func:`zero_phase` gives what ``scipy.signal.sosfiltfilt(sos, x, axis=0, padtype="odd",
+padlen=pad)`` gives (same odd extension, same initial states, same recursion, bit for bit),
+for ``x`` laid out as ``(samples, signals)`` in C order, the layout of regressor rows. scipy
+runs the recursion one signal at a time along a strided axis and copies the data several
+times; here a small C loop (compiled once with the system compiler and cached, like the
+regressor, see :mod:`ident.evaluate`) runs every biquad section of a sample over all signals
+before the next sample, so the inner loop is contiguous and vectorised and a row stays in
+cache through every section. Measured on 20 000 x 288 UR5 base-regressor values: scipy along
+axis 0 28.6 ns/value, scipy along the contiguous axis 19.5, this loop 3.0 (both passes).
+Without a compiler, scipy runs on a transposed (contiguous) copy, with a warning.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from concurrent.futures import ThreadPoolExecutor
+from functools import cache
+
+import numpy as np
+import scipy.signal
+from numpy.typing import NDArray
+
+from .evaluate import compile_library
+
+_SOURCE = """
+/* Biquad cascade (rows of scipy's sos: b0 b1 b2 a0 a1 a2, a0 = 1), transposed direct form II
+   as in scipy's sosfilt, along the n rows (stride: elements from one row to the next) of m
+   columns, in place, last row first when reverse != 0; z: (sections, 2, m) states, updated. */
+void ident_sosfilt(const double* sos, long long sections, double* x, long long n, long long m,
+                   long long stride, long long reverse, double* z) {
+  for (long long k = 0; k < n; ++k) {
+    double* restrict row = x + (reverse ? n - 1 - k : k) * stride;
+    for (long long s = 0; s < sections; ++s) {
+      const double b0 = sos[6 * s], b1 = sos[6 * s + 1], b2 = sos[6 * s + 2];
+      const double a1 = sos[6 * s + 4], a2 = sos[6 * s + 5];
+      double* restrict z1 = z + (2 * s) * m;
+      double* restrict z2 = z + (2 * s + 1) * m;
+      for (long long c = 0; c < m; ++c) {
+        const double xi = row[c];
+        const double y = b0 * xi + z1[c];
+        z1[c] = b1 * xi - a1 * y + z2[c];
+        z2[c] = b2 * xi - a2 * y;
+        row[c] = y;
+      }
+    }
+  }
+}
+"""
+
+
+@cache
+def _kernel() -> ctypes.CDLL | None:
+    lib = compile_library(_SOURCE, ["-O3"], "low-pass filtering with scipy (slower)")
+    if lib is not None:
+        p, n = ctypes.c_void_p, ctypes.c_longlong
+        lib.ident_sosfilt.argtypes = [p, n, p, n, n, n, n, p]
+        lib.ident_sosfilt.restype = None
+    return lib
+
+
+@cache
+def butterworth(order: int, cutoff_hz: float, rate_hz: float) -> NDArray[np.float64]:
+    """Second-order sections of a digital Butterworth low-pass (read-only)."""
+    sos = scipy.signal.butter(order, cutoff_hz, fs=rate_hz, output="sos")
+    sos.flags.writeable = False
+    return sos
+
+
+def zero_phase(x: NDArray[np.float64], sos: NDArray[np.float64], pad: int) -> NDArray[np.float64]:
+    """Forward-backward filter ``x`` ``(n, m)`` along axis 0, odd extension of ``pad`` samples.
+
+    Equals ``scipy.signal.sosfiltfilt(sos, x, axis=0, padtype="odd", padlen=pad)``; ``pad``
+    must be below ``n``. Returns a new C-contiguous array.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    ext = np.empty((len(x) + 2 * pad, x.shape[1]))
+    ext[pad : pad + len(x)] = x
+    return zero_phase_inplace(ext, pad, sos)
+
+
+def zero_phase_inplace(ext: NDArray[np.float64], pad: int, sos: NDArray[np.float64], columns: int | None = None,
+                       threads: int = 1) -> NDArray[np.float64]:
+    """:func:`zero_phase` of ``ext[pad:-pad, :columns]``, computed in ``ext`` (C-contiguous
+    ``(n + 2 pad, m)``), whose first and last ``pad`` rows are overwritten; returns the view of
+    the ``n`` filtered rows. ``threads`` share the columns."""
+    n, m = len(ext) - 2 * pad, ext.shape[1] if columns is None else columns
+    x = ext[pad : pad + n, :m]
+    lib = _kernel()
+    if lib is None:
+        x[:] = scipy.signal.sosfiltfilt(np.array(sos), np.ascontiguousarray(x.T), axis=-1, padtype="odd", padlen=pad).T
+        return x
+    if pad:
+        ext[:pad, :m] = 2 * x[0] - x[pad:0:-1]
+        ext[pad + n :, :m] = 2 * x[-1] - x[-2 : -pad - 2 : -1]
+    zi = scipy.signal.sosfilt_zi(sos)[:, :, None]
+    coefficients = np.ascontiguousarray(sos, dtype=np.float64)
+    bounds = np.linspace(0, m, min(threads, max(m // 8, 1)) + 1).astype(int)
+
+    def run(lo: int, hi: int) -> None:
+        for reverse in (0, 1):
+            state = np.ascontiguousarray(zi * ext[-1 if reverse else 0, lo:hi])
+            lib.ident_sosfilt(coefficients.ctypes.data, len(sos), ext[:, lo:].ctypes.data, len(ext), hi - lo,
+                              ext.shape[1], reverse, state.ctypes.data)
+
+    if len(bounds) == 2:
+        run(0, m)
+    else:
+        list(_pool().map(run, bounds[:-1], bounds[1:]))
+    return x
+
+
+@cache
+def _pool() -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max(os.cpu_count() or 1, 1), thread_name_prefix="ident-lowpass")
