@@ -284,10 +284,14 @@ def fit(
             setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
         window = parse_fraction(fraction)
         gains = effort_gains(effort_gain, setup.robot)
-        with err.status(f"reading {len(logs)} log(s)"):
-            data = load_logs(logs, setup.robot, topic, gains, window)
-        with err.status("filtering and estimating"):
-            result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info)
+        data = load_logs(logs, setup.robot, topic, gains, window)
+        from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
+
+        columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
+        with Progress(*columns, console=err, transient=True) as bar:
+            task = bar.add_task("fitting", total=1.0)
+            result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info,
+                             progress=lambda done, what: bar.update(task, completed=done, description=what))
     for log in result.logs:
         for note in log["notes"]:
             err.print(Text(f"note: {log['path']}: {note}"), highlight=False, soft_wrap=True)

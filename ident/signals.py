@@ -85,6 +85,7 @@ class Processing:
     use_logged_velocity: bool = False
     parallel_filter: bool = True
     min_speed_guard: float = defaults.MIN_SPEED_GUARD
+    guard_reversals: bool = True
 
     def __post_init__(self) -> None:
         if self.cutoff_hz is not None and not (np.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
@@ -142,7 +143,12 @@ def edge_samples(settings: Processing, rate_hz: float) -> int:
 def guard_samples(settings: Processing, rate_hz: float) -> int:
     """Half-width of the exclusion around a slow row, in samples."""
     reach = 2 if settings.cutoff_hz is None else rate_hz / settings.cutoff_hz  # stencil, or one cut-off period
-    return int(np.ceil(settings.min_speed_guard * reach)) if settings.min_speed > 0 else 0
+    return int(np.ceil(settings.min_speed_guard * reach)) if _guarded(settings) else 0
+
+
+def _guarded(settings: Processing) -> bool:
+    """Whether some rows are excluded around slow rows or velocity reversals."""
+    return settings.min_speed > 0 or settings.guard_reversals
 
 
 def log_rate(t: NDArray[np.float64]) -> float:
@@ -280,7 +286,7 @@ class LogProcessor:
         self._settle = settle_samples(s, rate)
         self._edge = edge_samples(s, rate)
         self._guard = guard_samples(s, rate)
-        self._reach = max(self._settle + 4, self._guard + 2)  # filtered positions needed beyond a block
+        self._reach = max(self._settle + 4, self._guard + 3)  # filtered positions needed beyond a block
         self._context = max(self._reach + self._settle, self._edge)
         # resampler state: first time, last raw sample (relative time, values), next grid index
         self._t0 = float(head[0].t[0])
@@ -431,19 +437,24 @@ class LogProcessor:
         return lo, hi
 
     def _keep(self, dq: NDArray[np.float64], offset: int, count: int) -> NDArray[np.bool_]:
-        """Per sample and joint of the block: at least ``min_speed`` and no slower sample within the guard."""
+        """Per sample and joint of the block: at least ``min_speed``, and no slower sample and no
+        velocity reversal (with ``guard_reversals``) within the guard."""
         s = self.settings
-        if s.min_speed <= 0:
+        if not _guarded(s):
             return np.ones((count, dq.shape[1]), bool)
         g = self._guard
-        lo, hi = max(0, offset - g), min(len(dq), offset + count + g)
+        lo, hi = max(0, offset - g - 1), min(len(dq), offset + count + g + 1)
         slow = np.abs(dq[lo:hi]) < s.min_speed
+        if s.guard_reversals:  # both samples around a change of sign
+            flips = np.signbit(dq[lo + 1 : hi]) != np.signbit(dq[lo : hi - 1])
+            slow[1:] |= flips
+            slow[:-1] |= flips
         near = scipy.ndimage.maximum_filter1d(slow, size=2 * g + 1, axis=0, mode="nearest")
         return ~near[offset - lo : offset - lo + count]
 
     def _count(self, used: NDArray[np.bool_], first: int, tentative_from: int) -> None:
         """Count kept joint rows for the note; rows from ``tentative_from`` on are pending."""
-        if self.settings.min_speed <= 0:
+        if not _guarded(self.settings):
             return
         split = max(0, min(len(used), tentative_from - first))
         if split > 0:  # final rows: pending rows before them are final too
@@ -493,7 +504,9 @@ class LogProcessor:
         if lo < edge or hi > n - edge:
             self.notes.append(f"dropped up to {edge / rate:.3g} s at each end where the log starts or ends in motion "
                               "(filter transient)")
-        if s.min_speed > 0:
+        if _guarded(s):
             kept, total = self._keep_counts
-            self.notes.append(f"excluded {100 * (1 - kept / max(total, 1)):.1f} % of joint rows slower than "
-                              f"{s.min_speed:g} or within {s.min_speed_guard:g} cut-off periods of such a row")
+            around = " or ".join((["a velocity reversal"] if s.guard_reversals else [])
+                                 + ([f"a row slower than {s.min_speed:g}"] if s.min_speed > 0 else []))
+            self.notes.append(f"excluded {100 * (1 - kept / max(total, 1)):.1f} % of joint rows within "
+                              f"{s.min_speed_guard:g} cut-off periods of {around}")
