@@ -259,7 +259,7 @@ def fit(
     order: Annotated[int, typer.Option(help="Butterworth filter order.")] = defaults.FILTER_ORDER,
     rate: Annotated[Optional[float], typer.Option(help="Resampling rate (Hz); default: the log's median rate.", show_default=False)] = None,
     decimate: Annotated[Optional[int], typer.Option(help="Decimation factor after filtering; default: 2.5 samples per cut-off period.", show_default=False)] = None,
-    min_speed: Annotated[float, typer.Option(help="Exclude joint rows slower than this (rad/s or m/s; Coulomb friction).")] = 0.0,
+    min_speed: Annotated[float, typer.Option(help="Exclude joint rows slower than this (rad/s or m/s): a stopping joint sticks and its friction is not Fc·sign(dq); 0 keeps every row.")] = defaults.MIN_SPEED,
     min_speed_guard: Annotated[float, typer.Option(help="Also exclude this many cut-off periods on each side of a slow row (the filter's reach).")] = defaults.MIN_SPEED_GUARD,
     trim_rest: Annotated[bool, typer.Option("--trim-rest/--no-trim-rest", help="Drop rest at the start and end of each log.")] = True,
     logged_velocity: Annotated[bool, typer.Option("--logged-velocity/--differentiate", help="Use the logged velocities instead of differentiating positions.")] = False,

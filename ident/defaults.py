@@ -19,6 +19,9 @@ ESTIMATORS: tuple[str, ...] = ("ols", "wls")
 #: Low-pass cut-off (Hz) and Butterworth order of ``ident fit``'s signal processing.
 CUTOFF_HZ = 10.0
 FILTER_ORDER = 4
+#: Joint rows slower than this (rad/s or m/s) are excluded from ``ident fit``'s estimation (see
+#: :mod:`ident.signals`: a stopping joint sticks).
+MIN_SPEED = 0.05
 #: Cut-off periods excluded on each side of a joint row slower than ``--min-speed``.
 MIN_SPEED_GUARD = 2.0
 #: Weight of the predicted mean relative σ in ``ident design``'s objective.

@@ -20,16 +20,37 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    round trip, keeping 5 samples per period put the truth within ±3σ for only 94 % of the
    parameters, 2.5 samples for 99 %.
 4. **Trimming of rest** at the start and end (all joints slower than ``rest_speed``) and
-   optional exclusion, per joint, of samples slower than ``min_speed`` (Coulomb friction is
-   ill-defined near zero velocity). A joint that stops sticks: its friction balances whatever
-   torque is applied and the model's ``Fc·sign(dq)`` does not hold. The position filter and
-   the parallel filter spread that error over neighbouring samples, so ``min_speed_guard``
-   cut-off periods on each side of a slow sample are excluded too. KR15 closed-loop round trip
-   (5 Hz PD servo, rigid-body feedforward, 1 % torque noise, 10 Hz cut-off, ``min_speed``
-   0.05 rad/s, WLS, 10 noise seeds), share of base parameters whose truth is within ±3σ and
-   largest noise-free bias in units of σ: no guard 88 % (bias 6σ, Coulomb and wrist inertia
-   terms); 1 period 98.7 % (2.7σ); 2 periods 99.4 % (0.9σ); 3 periods 99.2 % (0.3σ) with a
-   25 % larger median σ. The default is 2.
+   exclusion, per joint, of rows slower than ``min_speed`` (default 0.05 rad/s or m/s; 0 keeps
+   every row). A joint that stops sticks: its friction balances whatever torque is applied and
+   the model's ``Fc·sign(dq)`` does not hold; the position filter and the parallel filter
+   spread that error over neighbouring samples, so ``min_speed_guard`` cut-off periods on each
+   side of a slow row are excluded too. Every velocity reversal passes through such slow rows.
+
+   How the defaults were chosen: KR15 closed-loop round trip along the designed excitation of
+   ``tests/data/kr15_cell_design.json`` (``ident design`` in the KR15 cell, 30 s, 5 Hz PD servo
+   with rigid-body feedforward, 1 % torque noise, 20-bit encoders), 16 noise seeds, default OLS
+   unless said; share of base parameters whose truth is within ±3σ, largest noise-free bias in
+   units of σ, median σ %:
+
+   ==========================================  ========  =======  ========
+   setting                                     ±3σ       bias     σ %
+   ==========================================  ========  =======  ========
+   every row kept (``min_speed`` 0)            57.7 %    12.0     16.8
+   0.05 rad/s, guard 1 period                  97.8 %    1.6      1.36
+   0.05 rad/s, guard 2 periods (default)       98.4 %    1.0      1.52
+   the same, WLS                               99.4 %    0.5      0.96
+   guard 3 periods, WLS (8 seeds)              99.8 %    0.5      1.36
+   default at a 20 Hz cut-off, WLS (8 seeds)   99.0 %    0.3      1.57
+   2 periods around sign changes of the
+   filtered velocity only (8 seeds)            54.6 %    8.6      6.9
+   2 periods around stops ≥ 0.3 s only         82.7 %    7.1      13.2
+   ==========================================  ========  =======  ========
+
+   Slow rows matter, not only reversals or long stops; a 20 Hz cut-off gives the same coverage
+   with larger σ, so the cut-off stays at 10 Hz (20 times the designed excitation's highest
+   harmonic, 0.5 Hz). On the real Panda log (README), the default raises the relative error on
+   the validation part from 1.54 % (``min_speed`` 0) to 1.57 % (every exclusion tried gave
+   1.55–1.57 %); ``--min-speed 0`` keeps every row.
 
 **Streaming.** :class:`LogProcessor` takes a log as blocks of cleaned samples and yields
 estimation rows (:class:`Rows`) block by block; memory is bounded by the block size whatever
@@ -81,11 +102,10 @@ class Processing:
     decimate: int | None = None
     trim_rest: bool = True
     rest_speed: float = 0.02
-    min_speed: float = 0.0
+    min_speed: float = defaults.MIN_SPEED
     use_logged_velocity: bool = False
     parallel_filter: bool = True
     min_speed_guard: float = defaults.MIN_SPEED_GUARD
-    guard_reversals: bool = True
 
     def __post_init__(self) -> None:
         if self.cutoff_hz is not None and not (np.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
@@ -143,12 +163,7 @@ def edge_samples(settings: Processing, rate_hz: float) -> int:
 def guard_samples(settings: Processing, rate_hz: float) -> int:
     """Half-width of the exclusion around a slow row, in samples."""
     reach = 2 if settings.cutoff_hz is None else rate_hz / settings.cutoff_hz  # stencil, or one cut-off period
-    return int(np.ceil(settings.min_speed_guard * reach)) if _guarded(settings) else 0
-
-
-def _guarded(settings: Processing) -> bool:
-    """Whether some rows are excluded around slow rows or velocity reversals."""
-    return settings.min_speed > 0 or settings.guard_reversals
+    return int(np.ceil(settings.min_speed_guard * reach)) if settings.min_speed > 0 else 0
 
 
 def log_rate(t: NDArray[np.float64]) -> float:
@@ -286,7 +301,7 @@ class LogProcessor:
         self._settle = settle_samples(s, rate)
         self._edge = edge_samples(s, rate)
         self._guard = guard_samples(s, rate)
-        self._reach = max(self._settle + 4, self._guard + 3)  # filtered positions needed beyond a block
+        self._reach = max(self._settle + 4, self._guard + 2)  # filtered positions needed beyond a block
         self._context = max(self._reach + self._settle, self._edge)
         # resampler state: first time, last raw sample (relative time, values), next grid index
         self._t0 = float(head[0].t[0])
@@ -437,24 +452,19 @@ class LogProcessor:
         return lo, hi
 
     def _keep(self, dq: NDArray[np.float64], offset: int, count: int) -> NDArray[np.bool_]:
-        """Per sample and joint of the block: at least ``min_speed``, and no slower sample and no
-        velocity reversal (with ``guard_reversals``) within the guard."""
+        """Per sample and joint of the block: at least ``min_speed`` and no slower sample within the guard."""
         s = self.settings
-        if not _guarded(s):
+        if s.min_speed <= 0:
             return np.ones((count, dq.shape[1]), bool)
         g = self._guard
-        lo, hi = max(0, offset - g - 1), min(len(dq), offset + count + g + 1)
+        lo, hi = max(0, offset - g), min(len(dq), offset + count + g)
         slow = np.abs(dq[lo:hi]) < s.min_speed
-        if s.guard_reversals:  # both samples around a change of sign
-            flips = np.signbit(dq[lo + 1 : hi]) != np.signbit(dq[lo : hi - 1])
-            slow[1:] |= flips
-            slow[:-1] |= flips
         near = scipy.ndimage.maximum_filter1d(slow, size=2 * g + 1, axis=0, mode="nearest")
         return ~near[offset - lo : offset - lo + count]
 
     def _count(self, used: NDArray[np.bool_], first: int, tentative_from: int) -> None:
         """Count kept joint rows for the note; rows from ``tentative_from`` on are pending."""
-        if not _guarded(self.settings):
+        if self.settings.min_speed <= 0:
             return
         split = max(0, min(len(used), tentative_from - first))
         if split > 0:  # final rows: pending rows before them are final too
@@ -504,9 +514,7 @@ class LogProcessor:
         if lo < edge or hi > n - edge:
             self.notes.append(f"dropped up to {edge / rate:.3g} s at each end where the log starts or ends in motion "
                               "(filter transient)")
-        if _guarded(s):
+        if s.min_speed > 0:
             kept, total = self._keep_counts
-            around = " or ".join((["a velocity reversal"] if s.guard_reversals else [])
-                                 + ([f"a row slower than {s.min_speed:g}"] if s.min_speed > 0 else []))
-            self.notes.append(f"excluded {100 * (1 - kept / max(total, 1)):.1f} % of joint rows within "
-                              f"{s.min_speed_guard:g} cut-off periods of {around}")
+            self.notes.append(f"excluded {100 * (1 - kept / max(total, 1)):.1f} % of joint rows slower than "
+                              f"{s.min_speed:g} or within {s.min_speed_guard:g} cut-off periods of such a row")

@@ -7,8 +7,9 @@
   multisine, 20 seeds, default processing and WLS: the truth lies within ±3σ for ≥ 95 % of the
   base parameters, so the reported σ % are honest.
 * Closed-loop tracking (PD + rigid-body feedforward, RK4 forward dynamics): the measured path
-  deviates from the reference, and the logged samples are consistent with the model; with
-  realistic noise and default processing every base parameter's truth is within ±3σ.
+  deviates from the reference, and the logged samples are consistent with the model; along a
+  designed excitation with realistic noise and default fit options, the truth is within ±3σ
+  for ≥ 97 % of the base parameters.
 """
 
 from __future__ import annotations
@@ -23,8 +24,11 @@ from ident.fit import LogData, fit
 from ident.signals import Processing
 from ident.simulate import Noise, default_controller, measure, simulate
 from ident.trajectory import Multisine
+from excitation.files import read_design
 
 KR15 = Path(__file__).resolve().parents[1] / "datasets" / "kuka_kr15" / "model.yaml"
+#: ``ident design datasets/kuka_kr15/model.yaml --obstacles datasets/kuka_kr15/obstacles.yaml --starts 1``
+DESIGN = Path(__file__).resolve().parent / "data" / "kr15_cell_design.json"
 REALISTIC = Noise(encoder_counts=2**20, position_std=1e-5, torque_relative=0.01)
 
 
@@ -75,25 +79,28 @@ def test_closed_loop_tracking(kr15) -> None:
     assert np.linalg.norm(res.values - truth) <= 1e-4 * np.linalg.norm(truth)
 
 
-def test_closed_loop_round_trip_with_noise(kr15) -> None:
-    """Closed loop (5 Hz PD, rigid-body feedforward), default filtering, WLS, rows slower than
-    0.05 rad/s excluded. Stopping joints stick and the filters spread that over neighbouring
-    rows; the guard around slow rows keeps the bias (noise-free fit minus truth) below the σ of
-    the realistic-noise fit: measured at most 0.88σ, against 5.5σ (Fc5) with no guard. With noise,
-    the truth is within ±3σ for ≥ 95 % of the base parameters (measured 98.8 % over 5 seeds)."""
-    robot, reg, base, traj = kr15
+def test_closed_loop_design_round_trip_with_default_options(kr15) -> None:
+    """Design -> closed loop (5 Hz PD, rigid-body feedforward) -> fit with DEFAULT options (OLS,
+    10 Hz, rows slower than 0.05 rad/s and two cut-off periods around them excluded), 8 noise
+    seeds: the truth is within ±3σ for ≥ 97 % of the base parameters (measured 98.4 % over 16
+    seeds; WLS 99.4 %). Stopping joints stick and the filters spread that over neighbouring
+    rows: the guard keeps the noise-free bias near 1σ (measured 1.0σ), against 12σ (Fc1) and
+    58 % within ±3σ when every row is kept (``min_speed`` 0)."""
+    robot, reg, base, _ = kr15
+    traj, _ = read_design(DESIGN)
     ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0])
-    t, q, dq, tau = simulate(reg, reg.nominal, traj.evaluate, 30.0, 1000.0, np.random.default_rng(3), controller=ctl)
-    t_n, q_n, _, tau_n = measure(t, q, dq, tau, REALISTIC, np.random.default_rng(3))
-    noisy_log = LogData("noisy", t_n, q_n, None, tau_n)
+    t, q, dq, tau = simulate(reg, reg.nominal, traj.evaluate, 30.0, 1000.0, np.random.default_rng(1), controller=ctl)
     truth = base.beta(reg.nominal)
+    inside = []
+    for seed in range(8):
+        t_n, q_n, _, tau_n = measure(t, q, dq, tau, REALISTIC, np.random.default_rng(100 + seed))
+        noisy = fit(reg, base, [LogData("noisy", t_n, q_n, None, tau_n)], Processing())
+        inside.append(np.abs(noisy.values - truth) <= 3 * noisy.std)
+    coverage = np.mean(inside)
+    assert coverage >= 0.97, f"truth within ±3σ for only {100 * coverage:.1f} % of the parameters"
     bias = {}
-    for guard in (Processing.min_speed_guard, 0.0):
-        settings = Processing(min_speed=0.05, min_speed_guard=guard)
-        noisy = fit(reg, base, [noisy_log], settings, "wls")
-        clean = fit(reg, base, [LogData("clean", t, q, None, tau)], settings, "wls")
-        bias[guard] = np.abs(clean.values - truth) / noisy.std
-        if guard:
-            assert np.mean(np.abs(noisy.values - truth) <= 3 * noisy.std) >= 0.95
-    assert bias[Processing.min_speed_guard].max() <= 1.5, dict(zip(base.names, bias[Processing.min_speed_guard].round(2)))
+    for min_speed in (Processing.min_speed, 0.0):
+        clean = fit(reg, base, [LogData("clean", t, q, None, tau)], Processing(min_speed=min_speed))
+        bias[min_speed] = np.abs(clean.values - truth) / noisy.std
+    assert bias[Processing.min_speed].max() <= 1.5, dict(zip(base.names, bias[Processing.min_speed].round(2)))
     assert bias[0.0].max() > 3, bias[0.0].max()

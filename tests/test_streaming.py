@@ -88,9 +88,6 @@ def _whole_log_fit(reg, base, log: LogData, s: Processing) -> tuple[np.ndarray, 
     edge = int(np.ceil(s.order * rate / s.cutoff_hz))
     lo, hi = max(moving[0], edge), min(moving[-1] + 1, n - edge)
     slow = np.abs(dqf) < s.min_speed
-    flips = np.signbit(dqf[1:]) != np.signbit(dqf[:-1])
-    slow[1:] |= flips
-    slow[:-1] |= flips
     guard = int(np.ceil(s.min_speed_guard * rate / s.cutoff_hz))
     keep = ~scipy.ndimage.maximum_filter1d(slow, size=2 * guard + 1, axis=0, mode="nearest")
     y = reg(qf, dqf, ddqf)[..., list(base.independent)]
@@ -109,7 +106,7 @@ def _whole_log_fit(reg, base, log: LogData, s: Processing) -> tuple[np.ndarray, 
 def test_streamed_fit_equals_whole_log(robot) -> None:
     robot_, reg, base = robot
     log = _log(robot_, reg)
-    settings = Processing(min_speed=0.02)
+    settings = Processing()
     streamed = fit(reg, base, [log], settings, block=2048)  # ~40 blocks of the resampled log
     one_block = fit(reg, base, [log], settings, block=10**6)
     beta, std = _whole_log_fit(reg, base, log, settings)
