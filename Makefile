@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/regressor.py
 	$(BIN)/python bench/design.py
 	$(BIN)/python bench/read.py
+	$(BIN)/python bench/fit.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -163,13 +163,14 @@ def stages(log: Path) -> dict[str, float]:
         return sum(v[3] for k, v in stats.items() if k[2] == name and k[0].endswith(file))
 
     regressor = cumulative("_regressor", "signals.py")
-    block = cumulative("_block", "signals.py")
+    rows = cumulative("rows", "signals.py")  # the processing, waiting for the reader included
     waiting = cumulative("get", "queue.py")
-    estimation = cumulative("add", "estimate.py") + cumulative("merge", "estimate.py") + cumulative("solve", "estimate.py")
-    return {"fit (in process, profiled)": total, "reading alone (overlaps the rest in the fit)": reading,
-            "regressor + parallel filter": regressor, "resampling, position/torque filters, derivatives, masks":
-            total - regressor - waiting - estimation - (total - cumulative("rows", "signals.py")) + (block - block),
-            "waiting for the reader": waiting, "QR folding and solve": estimation}
+    estimation = sum(cumulative(name, "estimate.py") for name in ("add", "merge", "solve"))
+    return {"fit (in process, profiled)": total, "reading alone (overlaps the fit's processing)": reading,
+            "regressor + parallel filter": regressor,
+            "resampling, position/torque filters, derivatives, masks": rows - regressor - waiting,
+            "waiting for the reader": waiting, "QR folding and solve": estimation,
+            "set-up (row function, threads)": total - rows - estimation}
 
 
 def main() -> None:
