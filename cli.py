@@ -288,7 +288,7 @@ def fit(
         from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 
         columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
-        with Progress(*columns, console=err, transient=True) as bar:
+        with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
             task = bar.add_task("fitting", total=1.0)
             result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info,
                              progress=lambda done, what: bar.update(task, completed=done, description=what))

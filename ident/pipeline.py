@@ -7,6 +7,7 @@ from the ``ident.fit/1`` file alone.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import warnings
 from collections.abc import Iterator, Sequence
@@ -21,10 +22,10 @@ from .base import RTOL, BaseParameters, base_parameters
 from .describe import file_sha256
 from .errors import IdentWarning, ModelError
 from .logs import LogBlocks
-from .signals import Block
 from .model import Robot
 from .model_file import is_file, load_model
 from .regressor import Regressor, build_regressor
+from .signals import Block
 
 
 class ModelChangedWarning(IdentWarning):
@@ -184,5 +185,38 @@ def load_logs(paths: Sequence[str | Path], robot: Robot, topic: str, gains: NDAr
     """Open logs to be read block by block: the time window, effort to joint torque.
 
     The arguments and each file's format are checked here; the samples are read while fitting.
+
+    Raises
+    ------
+    ValueError
+        A gain is zero or not finite, or two logs are the same file or have the same content
+        (their samples would count twice and every σ would shrink by √2).
     """
-    return [LogFile(str(path), LogBlocks(path, robot.actuated_names, topic), gains, fraction) for path in paths]
+    bad = [f"{name} ({g:g})" for name, g in zip(robot.actuated_names, gains) if not (np.isfinite(g) and g != 0)]
+    if bad:
+        raise ValueError(f"--effort-gain for {', '.join(bad)}: a gain must be a finite number other than 0")
+    files = [LogFile(str(path), LogBlocks(path, robot.actuated_names, topic), gains, fraction) for path in paths]
+    _refuse_duplicates([f.reader.file for f in files])
+    return files
+
+
+def _refuse_duplicates(files: Sequence[Path]) -> None:
+    """Refuse the same log twice: the same file (by device and inode, through links) or the same bytes."""
+    seen: dict[tuple[int, int], Path] = {}
+    by_size: dict[int, list[Path]] = {}
+    for file in files:
+        stat = file.stat()
+        key = (stat.st_dev, stat.st_ino)
+        if key in seen:
+            raise ValueError(f"{file} and {seen[key]} are the same file; give each log once")
+        seen[key] = file
+        by_size.setdefault(stat.st_size, []).append(file)
+    for same_size in by_size.values():
+        digests: dict[str, Path] = {}
+        for file in same_size if len(same_size) > 1 else ():
+            with open(file, "rb") as stream:
+                digest = hashlib.file_digest(stream, "sha256").hexdigest()  # read in blocks
+            if digest in digests:
+                raise ValueError(f"{file} has the same content as {digests[digest]} (sha256 {digest[:12]}...); "
+                                 "give each log once")
+            digests[digest] = file

@@ -88,6 +88,9 @@ RATE_SAMPLES = 1 << 17
 BLOCK = 1 << 15
 
 
+_UNITS = {"nanoseconds": 1e9, "microseconds": 1e6, "milliseconds": 1e3}
+
+
 class SignalError(ValueError):
     """A log cannot be processed with the requested settings."""
 
@@ -283,7 +286,15 @@ class LogProcessor:
     def _start(self, head: list[Block]) -> None:
         s = self.settings
         t = np.concatenate([b.t for b in head])[: RATE_SAMPLES + 1]
-        rate = s.rate_hz or float(np.round(log_rate(t)))
+        measured = log_rate(t)
+        if measured < 1.0:  # a robot log samples far faster: the time column is not in seconds
+            step = 1 / measured
+            unit = next((name for name, size in (("nanoseconds", 1e5), ("microseconds", 1e2), ("milliseconds", 0.5))
+                         if step >= size), "seconds")
+            raise SignalError(f"{self.source}: the median time step is {step:.6g}; times must be in seconds"
+                              + (f" and these look like {unit}: divide t by {_UNITS[unit]:g}" if unit != "seconds"
+                                 else " (is this a log of joint samples?)"))
+        rate = s.rate_hz or float(np.round(measured))
         if s.cutoff_hz is not None and not rate > 2 * s.cutoff_hz:
             raise SignalError(
                 f"{self.source}: sample rate {rate:g} Hz is too low for a {s.cutoff_hz:g} Hz cut-off; "

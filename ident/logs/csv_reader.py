@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -66,6 +67,10 @@ class CsvBlocks:
             raise LogFormatError(f"{path.name} is not a readable CSV log: {str(exc).splitlines()[0]}") from None
         required = ["t"] + [f"q_{j}" for j in joints] + [f"tau_{j}" for j in joints]
         missing = [c for c in required if c not in present]
+        if missing and len(present) == 1 and (separator := next((c for c in ";\t|" if c in present[0]), None)):
+            shown = {";": "';'", "\t": "tabs", "|": "'|'"}[separator]
+            raise LogFormatError(f"{path.name} separates its columns with {shown}; ident reads comma-separated "
+                                 "CSV with '.' as the decimal point: write the log with ',' between columns")
         if missing:
             raise LogFormatError(f"{path.name} lacks column(s) {listing(missing)}; columns present: {listing(present)}")
         velocities = [f"dq_{j}" for j in joints]
@@ -75,17 +80,25 @@ class CsvBlocks:
             notes.append(f"dq columns only for some joints ({listing(found)}): dq omitted")
         use = required + (velocities if len(found) == len(velocities) else [])
         coerced, empty = 0, True
-        with open(path, "rb") as stream:
+        with open(path, "rb") as stream, warnings.catch_warnings():
+            # index_col=False: a first row with a field too many must not become an index (shifting
+            # every column); pandas then cuts it with this warning, which must be an error instead
+            warnings.simplefilter("error", pd.errors.ParserWarning)
             self.size = max(stream.seek(0, 2), 1)
             stream.seek(0)
             try:
-                chunks = pd.read_csv(stream, usecols=use, skipinitialspace=True, chunksize=rows, **_EXACT_FLOATS)
+                # every column is read: with usecols, pandas also accepts rows with extra fields silently
+                chunks = pd.read_csv(stream, index_col=False, skipinitialspace=True, chunksize=rows, **_EXACT_FLOATS)
                 for table in chunks:
+                    table = table[use]
                     numbers = table.apply(pd.to_numeric, errors="coerce")
                     coerced += int((numbers.isna() & table.notna()).to_numpy().sum())
                     self.position = stream.tell()
                     empty = False
                     yield self._samples(numbers, velocities[0] in use)
+            except pd.errors.ParserWarning:
+                raise LogFormatError(f"{path.name} is not a readable CSV log: a row has more fields than the header "
+                                     f"({len(present)}); a decimal comma?") from None
             except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
                 raise LogFormatError(f"{path.name} is not a readable CSV log: {str(exc).splitlines()[0]}") from None
         if empty:
