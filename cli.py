@@ -267,6 +267,8 @@ def fit(
     force: Force = False,
 ) -> None:
     """Identify the base parameters from recorded logs and print the parameter table."""
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
+
     from ident.fit import fit as run_fit
     from ident.pipeline import effort_gains, load_logs, model_record, parse_fraction, setup_model
     from ident.report import summarize
@@ -285,8 +287,6 @@ def fit(
         window = parse_fraction(fraction)
         gains = effort_gains(effort_gain, setup.robot)
         data = load_logs(logs, setup.robot, topic, gains, window)
-        from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
-
         columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
         with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
             task = bar.add_task("fitting", total=1.0)

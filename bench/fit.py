@@ -165,7 +165,7 @@ def stages(log: Path) -> dict[str, float]:
     regressor = cumulative("_regressor", "signals.py")
     rows = cumulative("rows", "signals.py")  # the processing, waiting for the reader included
     waiting = cumulative("get", "queue.py")
-    estimation = sum(cumulative(name, "estimate.py") for name in ("add", "merge", "solve"))
+    estimation = cumulative("_fold", "estimate.py") + cumulative("solve", "estimate.py")
     return {"fit (in process, profiled)": total, "reading alone (overlaps the fit's processing)": reading,
             "regressor + parallel filter": regressor,
             "resampling, position/torque filters, derivatives, masks": rows - regressor - waiting,
