@@ -254,19 +254,23 @@ class BaseRows:
     For the parallel filter, the entries of the base rows that are not the constant zero in the
     regressor's expression graph (a link's parameters seen from a joint beyond it are: 135 of
     the UR5's 288) are evaluated by a function of their own (generated C, see
-    :mod:`ident.evaluate`) straight into the filter's buffer; the zeros need no filtering.
+    :mod:`ident.evaluate`) straight into the filter's buffer; the zeros need no filtering. A
+    mechanism with loops (passive positions solved numerically) is evaluated through the
+    regressor itself, every entry.
     """
 
     def __init__(self, regressor: Regressor, base: BaseParameters) -> None:
         self.regressor = regressor
         self.columns = np.asarray(base.independent)
-        function = regressor.function
-        inputs = function.sx_in()
-        (y,) = function.call(inputs)
-        y = y[:, self.columns.tolist()]
-        rows = cs.reshape(y.T, -1, 1)  # (dof, r) row-major, as a column
-        self.order = np.array([k for k in range(rows.numel()) if not rows[k].is_zero()], dtype=np.intp)
-        self._batch = BatchFunction(cs.Function("Yb", inputs, [cs.densify(rows[self.order.tolist()])]))
+        self._batch: BatchFunction | None = None
+        self.order = np.arange(regressor.dof * len(self.columns))
+        if regressor.loops is None:
+            function = regressor.function
+            inputs = function.sx_in()
+            (y,) = function.call(inputs)
+            rows = cs.reshape(y[:, self.columns.tolist()].T, -1, 1)  # (dof, r) row-major, as a column
+            self.order = np.array([k for k in range(rows.numel()) if not rows[k].is_zero()], dtype=np.intp)
+            self._batch = BatchFunction(cs.Function("Yb", inputs, [cs.densify(rows[self.order.tolist()])]))
 
     def __call__(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> NDArray[np.float64]:
         """Rows ``(N, dof, r)``."""
@@ -275,7 +279,11 @@ class BaseRows:
     def active(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64],
                out: Callable[[int], NDArray[np.float64]]) -> NDArray[np.intp]:
         """See :meth:`ident.signals.Evaluate.active`."""
-        self._batch(q, dq, ddq, out=out(len(self.order)))
+        target = out(len(self.order))
+        if self._batch is None:
+            target[:] = self(q, dq, ddq).reshape(len(q), -1)
+        else:
+            self._batch(q, dq, ddq, out=target)
         return self.order
 
 

@@ -187,3 +187,26 @@ def test_block_reader_equals_whole_read(tmp_path, suffix) -> None:
     for name, ref in (("t", whole.t), ("q", whole.q), ("dq", whole.dq), ("effort", whole.effort)):
         np.testing.assert_array_equal(np.concatenate([getattr(b, name) for b in blocks]), ref)
     assert reader.notes == whole.notes and reader.read_fraction() == 1.0
+
+
+def test_mechanism_with_loops_is_fitted() -> None:
+    """The planar five-bar (passive positions from the loop closure), noise-free, every row kept:
+    unfiltered with logged velocities the base parameters come back to 1e-6; with the default
+    filters and parallel filter (regressor rows through the loop solution) to 1e-3."""
+    robot = load_model(Path(__file__).resolve().parents[1] / "datasets" / "five_bar" / "model.yaml")
+    reg = build_regressor(robot)
+    base = base_parameters(reg, robot.sampling_bounds(), rng=np.random.default_rng(0))
+    t = np.arange(20_001) / RATE
+    w = 2 * np.pi * np.array([0.1, 0.2, 0.3])
+    home = np.array([2.3533, 0.7883])
+    amplitude = np.array([[0.15, 0.08, 0.04], [0.12, -0.07, 0.05]])
+    q = home + np.sin(np.outer(t, w)) @ amplitude.T
+    dq = (np.cos(np.outer(t, w)) * w) @ amplitude.T
+    ddq = (-np.sin(np.outer(t, w)) * w**2) @ amplitude.T
+    tau = reg.torques(q, dq, ddq, reg.nominal)
+    settings = Processing(cutoff_hz=None, use_logged_velocity=True, min_speed=0.0)
+    res = fit(reg, base, [LogData("five-bar", t, q, dq, tau)], settings, block=4096)
+    truth = base.beta(reg.nominal)
+    np.testing.assert_allclose(res.values, truth, rtol=0, atol=1e-6 * np.abs(truth).max())
+    filtered = fit(reg, base, [LogData("five-bar", t, q, None, tau)], Processing(min_speed=0.0), block=4096)
+    assert np.linalg.norm(filtered.values - truth) <= 1e-3 * np.linalg.norm(truth)  # parallel filter through the loops
