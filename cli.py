@@ -260,7 +260,7 @@ def fit(
     order: Annotated[int, typer.Option(help="Butterworth filter order.")] = defaults.FILTER_ORDER,
     rate: Annotated[Optional[float], typer.Option(help="Resampling rate (Hz); default: the log's median rate.", show_default=False)] = None,
     decimate: Annotated[Optional[int], typer.Option(help="Decimation factor after filtering; default: 2.5 samples per cut-off period.", show_default=False)] = None,
-    min_speed: Annotated[float, typer.Option(help="Exclude joint rows slower than this (rad/s or m/s; Coulomb friction).")] = 0.0,
+    min_speed: Annotated[float, typer.Option(help="Exclude joint rows slower than this (rad/s or m/s): a stopping joint sticks and its friction is not Fc·sign(dq); 0 keeps every row.")] = defaults.MIN_SPEED,
     min_speed_guard: Annotated[float, typer.Option(help="Also exclude this many cut-off periods on each side of a slow row (the filter's reach).")] = defaults.MIN_SPEED_GUARD,
     trim_rest: Annotated[bool, typer.Option("--trim-rest/--no-trim-rest", help="Drop rest at the start and end of each log.")] = True,
     logged_velocity: Annotated[bool, typer.Option("--logged-velocity/--differentiate", help="Use the logged velocities instead of differentiating positions.")] = False,
@@ -268,6 +268,8 @@ def fit(
     force: Force = False,
 ) -> None:
     """Identify the base parameters from recorded logs and print the parameter table."""
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
+
     from ident.fit import fit as run_fit
     from ident.pipeline import effort_gains, load_logs, model_record, parse_fraction, setup_model
     from ident.report import summarize
@@ -285,10 +287,12 @@ def fit(
             setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
         window = parse_fraction(fraction)
         gains = effort_gains(effort_gain, setup.robot)
-        with err.status(f"reading {len(logs)} log(s)"):
-            data = load_logs(logs, setup.robot, topic, gains, window)
-        with err.status("filtering and estimating"):
-            result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info)
+        data = load_logs(logs, setup.robot, topic, gains, window)
+        columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
+        with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
+            task = bar.add_task("fitting", total=1.0)
+            result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info,
+                             progress=lambda done, what: bar.update(task, completed=done, description=what))
     for log in result.logs:
         for note in log["notes"]:
             err.print(Text(f"note: {log['path']}: {note}"), highlight=False, soft_wrap=True)
