@@ -424,7 +424,7 @@ def simulate(
         robot = load_model(model_file, parse_friction(friction), rotor_inertia)
         check_length(60.0 if duration is None else duration, rate, robot.dof)
         reg = build_regressor(robot)
-        reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng, reg.loops)
+        reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng, reg.loops, duration, rate)
         length = length if duration is None else duration
         ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0]) if closed_loop else None
         with err.status(f"simulating {length:g} s at {rate:g} Hz" + (" (closed loop)" if closed_loop else "")):
@@ -437,21 +437,34 @@ def simulate(
 
 
 def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, rng: np.random.Generator,  # noqa: ANN202
-               loops: LoopSystem | None):
-    """Reference trajectory ``t -> (q, dq, ddq)`` and its natural length (a random multisine of a
-    closed chain stays where the mechanism can go)."""
+               loops: LoopSystem | None, duration: float | None, rate: float):
+    """Reference trajectory ``t -> (q, dq, ddq)`` of the actuated joints and its natural length.
+
+    A random multisine of a closed chain stays where the mechanism can go; for a platform robot
+    it moves the platform (task space) and inverse kinematics gives the actuated motion, as does
+    a CSV of platform coordinates.
+    """
     from excitation.files import read_design
-    from ident.simulate import reachable_multisine
-    from ident.trajectory import Multisine, csv_reference
+    from ident.simulate import platform_multisine, platform_reference, reachable_multisine
+    from ident.trajectory import Multisine, csv_reference, csv_spline
 
     if spec == "multisine":
+        if loops is not None and robot.platform:
+            pose = platform_multisine(robot, loops, base_frequency, harmonics, rng)
+            length = 60.0 if duration is None else duration
+            return platform_reference(robot, loops, lambda t: pose.evaluate(t)[0], length, rate), length
         traj = Multisine.random_within(robot.actuated_names, *robot.sampling_bounds(), base_frequency, harmonics, rng)
         return (traj if loops is None else reachable_multisine(traj, loops)).evaluate, 60.0
     if spec.lower().endswith(".json"):
-        traj, duration = read_design(spec)
+        traj, length = read_design(spec)
         if traj.joint_names != robot.actuated_names:
             raise ValueError(f"{spec}: designed for joints {list(traj.joint_names)}, the model has {list(robot.actuated_names)}")
-        return traj.evaluate, duration
+        return traj.evaluate, length
+    if loops is not None and robot.platform:
+        spline, length = csv_spline(spec, robot.platform, required=False)
+        if spline is not None:  # platform coordinates: inverse kinematics
+            length = length if duration is None else duration
+            return platform_reference(robot, loops, spline, length, rate), length
     return csv_reference(spec, robot.actuated_names)
 
 

@@ -186,75 +186,100 @@ class LoopSystem:
         f = cs.Function("phi", [self.q], [self.phi])
         return np.asarray(f.map(len(q_free))(np.asarray(q_free).T)).T.reshape(len(q_free), -1)
 
-    def solve(self, q_a: NDArray[np.float64], q_p: NDArray[np.float64],
+    def _split(self, known: tuple[int, ...] | None) -> tuple[list[int], list[int], str]:
+        """Known and unknown free coordinates, and how messages name the known ones."""
+        if known is None:
+            return list(self.actuated), list(self.passive), "actuated positions"
+        unknown = [i for i in range(self.n_free) if i not in set(known)]
+        if len(unknown) != len(self.passive):
+            raise ValueError(f"{len(known)} known coordinates; the mechanism needs {len(self.actuated)}")
+        return list(known), unknown, "given positions"
+
+    def _residual_and_jacobian(self, q: NDArray[np.float64], unknown: list[int]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        phi, jp = self.newton(q)
+        if unknown == list(self.passive):
+            return phi, jp
+        n = len(q)
+        jac = self._jacobian(np.ascontiguousarray(q)).reshape(n, self.n_free, len(self.passive)).transpose(0, 2, 1)
+        return phi, jac[:, :, unknown]
+
+    def solve(self, q_k: NDArray[np.float64], q_u: NDArray[np.float64], known: tuple[int, ...] | None = None,
               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Newton's method for the passive coordinates of many samples at once.
+        """Newton's method for many samples at once.
 
         Parameters
         ----------
-        q_a
-            ``(N, n_a)`` actuated positions.
-        q_p
-            ``(N, n_p)`` initial guesses.
+        q_k
+            ``(N, n_a)`` known coordinates: the actuated positions (``known`` None, forward
+            kinematics) or the free coordinates of indices ``known`` (e.g. a platform's pose:
+            inverse kinematics).
+        q_u
+            ``(N, n_p)`` initial guesses of the others.
+        known
+            Indices of the known free coordinates (default: the actuated ones).
 
         Returns
         -------
         q_free, residual, conditioning
             Free coordinates ``(N, n_free)``, the largest residual per sample, and the Hadamard
-            ratio of ``J_p`` per sample (``|det| / prod ||columns||``: 1 well-conditioned, 0 singular).
+            ratio of the unknowns' Jacobian per sample (``|det| / prod ||columns||``: 1
+            well-conditioned, 0 singular).
         """
-        q = np.empty((len(q_a), self.n_free))
-        q[:, list(self.actuated)] = q_a
-        q[:, list(self.passive)] = q_p
-        pas = list(self.passive)
+        k_idx, u_idx, _ = self._split(known)
+        q = np.empty((len(q_k), self.n_free))
+        q[:, k_idx] = q_k
+        q[:, u_idx] = q_u
         active = np.arange(len(q))
         residual = np.full(len(q), np.inf)
         hadamard = np.ones(len(q))
         for iteration in range(MAX_ITER + 1):
-            phi, jp = self.newton(q[active])
+            phi, jac = self._residual_and_jacobian(q[active], u_idx)
             res = np.max(np.abs(phi), axis=1) if phi.shape[1] else np.zeros(len(active))
             residual[active] = res
             moving = res > CLOSURE_TOL
             done = ~moving if iteration < MAX_ITER else np.ones(len(active), bool)
-            hadamard[active[done]] = _hadamard(jp[done])
+            hadamard[active[done]] = _hadamard(jac[done])
             if not moving.any() or iteration == MAX_ITER:
                 break
-            active, phi, jp = active[moving], phi[moving], jp[moving]
+            active, phi, jac = active[moving], phi[moving], jac[moving]
             try:
-                step = np.linalg.solve(jp, phi[..., None])[..., 0]
+                step = np.linalg.solve(jac, phi[..., None])[..., 0]
             except np.linalg.LinAlgError:
-                step = np.stack([np.linalg.lstsq(a, b, rcond=None)[0] for a, b in zip(jp, phi)])
+                step = np.stack([np.linalg.lstsq(a, b, rcond=None)[0] for a, b in zip(jac, phi)])
             limit = np.maximum(np.max(np.abs(step), axis=1, keepdims=True) / 0.5, 1.0)  # at most 0.5 rad/m a step
-            q[np.ix_(active, pas)] -= step / limit
+            q[np.ix_(active, u_idx)] -= step / limit
         return q, residual, hadamard
 
-    def continued(self, q_a: NDArray[np.float64], start: NDArray[np.float64],
-                  samples: NDArray[np.intp] | None = None) -> NDArray[np.float64]:
-        """Solve sample after sample along ``q_a`` ``(N, n_a)``, from the free coordinates ``start``
-        (a solved configuration), in steps of at most :data:`CONTINUATION_STEP`, so that the
-        solution follows the assembly mode of ``start``; ``samples`` numbers the rows in messages.
+    def continued(self, q_k: NDArray[np.float64], start: NDArray[np.float64],
+                  samples: NDArray[np.intp] | None = None, known: tuple[int, ...] | None = None) -> NDArray[np.float64]:
+        """Solve sample after sample along the known coordinates ``q_k`` (see :meth:`solve`),
+        from the free coordinates ``start`` (a solved configuration), in steps of at most
+        :data:`CONTINUATION_STEP`, so that the solution follows the assembly mode of ``start``;
+        ``samples`` numbers the rows in messages.
 
         Raises
         ------
         LoopError
             A sample cannot be solved (the message names it and the loop).
         """
-        out = np.empty((len(q_a), self.n_free))
+        k_idx, u_idx, _ = self._split(known)
+        out = np.empty((len(q_k), self.n_free))
         current = np.asarray(start, dtype=float).copy()
-        act, pas = list(self.actuated), list(self.passive)
-        for k, target in enumerate(q_a):
-            origin = current[act].copy()
+        for k, target in enumerate(q_k):
+            origin = current[k_idx].copy()
             gap = target - origin
             steps = max(1, int(np.ceil(np.max(np.abs(gap)) / CONTINUATION_STEP)))
             for s in range(1, steps + 1):
-                q, residual, hadamard = self.solve((origin + gap * s / steps)[None], current[pas][None])
-                self._check(q, residual, hadamard, np.array([k if samples is None else samples[k]]))
+                q, residual, hadamard = self.solve((origin + gap * s / steps)[None], current[u_idx][None], known)
+                self._check(q, residual, hadamard, np.array([k if samples is None else samples[k]]), known)
                 current = q[0]
             out[k] = current
         return out
 
-    def positions(self, q_a: NDArray[np.float64], start: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
-        """Free coordinates along a log of actuated positions ``(N, n_a)``.
+    def positions(self, q_k: NDArray[np.float64], start: NDArray[np.float64] | None = None,
+                  known: tuple[int, ...] | None = None) -> NDArray[np.float64]:
+        """Free coordinates along a motion of the known coordinates ``(N, n_a)``: the actuated
+        positions of a log, or (``known``) e.g. a platform's pose for inverse kinematics.
 
         Every :data:`ANCHOR_EVERY`-th sample is continued from the previous one (the first from
         ``start``, default the reference configuration), which keeps the assembly mode; the
@@ -266,33 +291,35 @@ class LoopSystem:
             The loops cannot close at a sample, or only near a singularity (the message names
             the first such sample, the loop and the residual).
         """
-        q_a = np.atleast_2d(np.asarray(q_a, dtype=float))
-        n = len(q_a)
+        q_k = np.atleast_2d(np.asarray(q_k, dtype=float))
+        n = len(q_k)
+        _, u_idx, _ = self._split(known)
         anchors = np.unique(np.r_[np.arange(0, n, ANCHOR_EVERY), n - 1]) if n else np.zeros(0, int)
-        solved = self.continued(q_a[anchors], self.home if start is None else start, anchors)
-        pas = list(self.passive)
-        guess = np.column_stack([np.interp(np.arange(n), anchors, solved[:, j]) for j in pas]) if pas else np.zeros((n, 0))
-        q, residual, hadamard = self.solve(q_a, guess)
-        self._check(q, residual, hadamard, np.arange(n))
+        solved = self.continued(q_k[anchors], self.home if start is None else start, anchors, known)
+        guess = (np.column_stack([np.interp(np.arange(n), anchors, solved[:, j]) for j in u_idx]) if u_idx
+                 else np.zeros((n, 0)))
+        q, residual, hadamard = self.solve(q_k, guess, known)
+        self._check(q, residual, hadamard, np.arange(n), known)
         return q
 
     def _check(self, q: NDArray[np.float64], residual: NDArray[np.float64], hadamard: NDArray[np.float64],
-               samples: NDArray[np.intp]) -> None:
+               samples: NDArray[np.intp], known: tuple[int, ...] | None = None) -> None:
+        k_idx, _, what = self._split(known)
         bad = np.flatnonzero(residual > FAIL_TOL)
         if len(bad):
             k = int(bad[0])
             phi = self.residuals(q[k : k + 1])[0]
             loop = self.equation_loop[int(np.argmax(np.abs(phi)))]
-            raise LoopError(f"sample {int(samples[k])}: loop '{loop}' does not close for the actuated positions "
-                            f"{np.round(q[k, list(self.actuated)], 6).tolist()} (residual {residual[k]:.3g} after "
+            raise LoopError(f"sample {int(samples[k])}: loop '{loop}' does not close for the {what} "
+                            f"{np.round(q[k, k_idx], 6).tolist()} (residual {residual[k]:.3g} after "
                             f"{MAX_ITER} Newton steps, {len(bad)} such samples); the motion leaves the workspace, "
                             "or the model's geometry does not match the robot")
         weak = np.flatnonzero(hadamard < SINGULAR)
         if len(weak):
             k = int(weak[0])
             raise LoopError(f"sample {int(samples[k])}: the mechanism is at or near a singularity (conditioning "
-                            f"{hadamard[k]:.2g} < {SINGULAR:g}) for the actuated positions "
-                            f"{np.round(q[k, list(self.actuated)], 6).tolist()}; the passive joints are not "
+                            f"{hadamard[k]:.2g} < {SINGULAR:g}) for the {what} "
+                            f"{np.round(q[k, k_idx], 6).tolist()}; the other joints are not "
                             f"determined there ({len(weak)} such samples)")
 
     def feasible(self, q_a: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from .base import BaseParameters
+from .errors import IdentifiabilityError
 from .estimate import Accumulator, solve
 from .evaluate import BatchFunction
 from .outputs import json_text
@@ -383,6 +384,10 @@ def fit(
         return _fit(regressor, base, logs, settings, estimator, model_info, progress, block)
 
 
+#: A joint that keeps fewer rows than this share of the samples is named when the fit fails.
+_STARVED = 0.2
+
+
 def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], settings: Processing,
          estimator: str, model_info: dict[str, Any] | None, progress: Progress | None, block: int) -> FitResult:
     acc = Accumulator(base.names, regressor.joint_names)
@@ -408,7 +413,15 @@ def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], 
         })
     if progress is not None:
         progress(1.0, "estimating")
-    est = solve(acc, estimator)
+    try:
+        est = solve(acc, estimator)
+    except IdentifiabilityError as exc:
+        starved = [f"{name} ({100 * f.rows / max(acc.samples, 1):.0f} % of its rows kept)"
+                   for name, f in zip(acc.joints, acc.factors) if f.rows < _STARVED * acc.samples]
+        if settings.min_speed > 0 and starved:
+            raise IdentifiabilityError(f"{exc}; --min-speed {settings.min_speed:g} excluded most rows of slow joints: "
+                                       f"{', '.join(starved)}; lower it (0 keeps every row) or move them faster") from None
+        raise
     nominal = base.beta(regressor.nominal)
     params = tuple(
         Parameter(name, float(est.values[i]), float(est.std[i]), float(est.rsd_percent[i]), float(nominal[i]),

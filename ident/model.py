@@ -215,7 +215,11 @@ class Loop:
 
 @dataclass(frozen=True)
 class Robot:
-    """A robot model: a tree of joints, loop closures (closed chains), gravity and where it came from."""
+    """A robot model: a tree of joints, loop closures (closed chains), gravity and where it came from.
+
+    ``platform`` names the passive joints that are a parallel robot's platform pose coordinates
+    (task space), when the model was written as a platform and legs.
+    """
 
     name: str
     joints: tuple[Joint, ...]
@@ -224,6 +228,7 @@ class Robot:
     tool: Tool | None = None
     notes: tuple[str, ...] = ()
     loops: tuple[Loop, ...] = ()
+    platform: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         names = [j.name for j in self.joints]
@@ -268,6 +273,9 @@ class Robot:
             if loop.a.joint == loop.b.joint:
                 raise ModelError(f"{where}: loop '{loop.name}' joins a body to itself; its two frames must be on "
                                  "different bodies")
+        unknown = sorted(set(self.platform) - {j.name for j in self.joints if j.passive})
+        if unknown:
+            raise ModelError(f"{where}: platform coordinates {unknown} are not passive joints of the model")
         passive = [j.name for j in self.joints if j.passive]
         if passive and not self.loops:
             raise ModelError(f"{where}: joints {passive} are passive but the model has no loops; add the loop "

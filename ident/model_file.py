@@ -143,13 +143,16 @@ def _read_yaml(file: str) -> Robot:
     for k, item in enumerate(raw or []):
         tree.parse(item, f"joints[{k}]")
     loops = list(_loops(top, tree.index, tree.fixed))
+    platform: tuple[str, ...] = ()
     if legs:
-        loops += _platform_and_legs(top, tree)
+        platform, leg_loops = _platform_and_legs(top, tree)
+        loops += leg_loops
     joints = _merge_fixed(tree.joints, tree.inertia_of_fixed, tree.shapes_of_fixed)
     if not joints:
         top.fail("joints", "no moving joints; at least one joint must be revolute or prismatic")
     tool = _tool(top, tree.index, tree.fixed)
-    return Robot(top.string("name", default=Path(file).stem), tuple(joints), gravity, file, tool, loops=tuple(loops))
+    return Robot(top.string("name", default=Path(file).stem), tuple(joints), gravity, file, tool, loops=tuple(loops),
+                 platform=platform)
 
 
 class _Tree:
@@ -239,10 +242,11 @@ PLATFORM_COORDINATES = {"x": ("prismatic", (1.0, 0.0, 0.0)), "y": ("prismatic", 
                         "pitch": ("revolute", (0.0, 1.0, 0.0)), "roll": ("revolute", (1.0, 0.0, 0.0))}
 
 
-def _platform_and_legs(top: Fields, tree: _Tree) -> list[Loop]:
+def _platform_and_legs(top: Fields, tree: _Tree) -> tuple[tuple[str, ...], list[Loop]]:
     """``platform:`` and ``legs:``: the platform's pose coordinates become a chain of passive
     joints from the base (the last carries the platform's body), each leg a serial chain from
-    the base whose last frame meets an anchor on the platform (a loop closure)."""
+    the base whose last frame meets an anchor on the platform (a loop closure). Returns the
+    platform coordinates' joint names and the legs' loops."""
     plat = top.sub("platform")
     if plat is None:
         top.fail("platform", "missing; legs need a platform: {coordinates: [x, y, z, yaw, pitch, roll], home, inertia}")
@@ -290,7 +294,7 @@ def _platform_and_legs(top: Fields, tree: _Tree) -> list[Loop]:
         else:
             end = LoopFrame(tree.index[last], np.eye(3), attach)
         loops.append(Loop(leg_name, kind, LoopFrame(tree.index[platform_joint], np.eye(3), anchor), end))
-    return loops
+    return tuple(f"{name}_{coord}" for coord in ordered), loops
 
 
 def _antecedent(f: Fields, previous: str | None, index: dict[str, int],

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .closure import LoopError, LoopSystem
+from .model import Robot
 from .regressor import Regressor
 from .spatial import INERTIAL_NAMES
 from .trajectory import Multisine
@@ -129,6 +130,85 @@ def reachable_multisine(traj: Multisine, loops: LoopSystem, attempts: int = 12) 
             continue
     raise SimulationError("no multisine around the reference configuration is reachable; check the loops' home "
                           "positions and the actuated joints' limits")
+
+
+#: Reach of a random platform multisine before it is shrunk to the workspace: m for translations,
+#: rad for rotations, and the speeds and accelerations per unit (the actuated limits are checked).
+PLATFORM_REACH = {"prismatic": (0.1, 0.5, 5.0), "revolute": (0.2, 1.0, 10.0)}
+
+
+def platform_reference(robot: Robot, loops: LoopSystem, pose: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+                       duration: float, rate_hz: float) -> Reference:
+    """Actuated reference of a platform motion (task space): inverse kinematics on a grid at
+    ``rate_hz`` over ``duration`` (continued from the reference configuration), then cubic splines
+    of the actuated positions, whose derivatives are the velocities and accelerations.
+
+    Parameters
+    ----------
+    robot, loops
+        A model written as a platform and legs, and its loop system.
+    pose
+        ``t -> (N, n)`` platform coordinates (:attr:`ident.model.Robot.platform` order).
+
+    Raises
+    ------
+    ident.closure.LoopError
+        The platform leaves the workspace (the message names the sample).
+    SimulationError
+        The actuated joints leave their position limits.
+    """
+    from scipy.interpolate import CubicSpline
+
+    free = [j.name for j in robot.joints if j.free]
+    known = tuple(free.index(name) for name in robot.platform)
+    t = np.arange(int(np.ceil(duration * rate_hz)) + 3) / rate_hz
+    q = loops.positions(pose(t), known=known)[:, list(loops.actuated)]
+    for j, joint in enumerate(robot.actuated_joints):
+        lim = joint.limits.position
+        if lim is not None and (q[:, j].min() < lim[0] or q[:, j].max() > lim[1]):
+            raise SimulationError(f"the platform motion drives {joint.name} to [{q[:, j].min():.4g}, {q[:, j].max():.4g}], "
+                                  f"outside its limits [{lim[0]:g}, {lim[1]:g}]; reduce the platform motion")
+    spline = CubicSpline(t, q, axis=0)
+
+    def reference(times: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        tt = np.clip(np.asarray(times, dtype=float), 0.0, t[-1])
+        return spline(tt), spline(tt, 1), spline(tt, 2)
+
+    return reference
+
+
+def platform_multisine(robot: Robot, loops: LoopSystem, base_frequency: float, harmonics: int,
+                       rng: np.random.Generator, attempts: int = 12) -> Multisine:
+    """A random multisine of a platform's pose coordinates about the reference configuration,
+    shrunk (× 0.7 per attempt) until a period is reachable with the actuated joints inside their
+    position limits (checked at 200 points).
+
+    Raises
+    ------
+    SimulationError
+        No shrunk version is reachable.
+    """
+    joints = {j.name: j for j in robot.joints}
+    free = [j.name for j in robot.joints if j.free]
+    known = tuple(free.index(name) for name in robot.platform)
+    reach = [PLATFORM_REACH[joints[name].type] for name in robot.platform]
+    home = loops.home[list(known)]
+    traj = Multisine.random_within(robot.platform, [(h - r[0], h + r[0]) for h, r in zip(home, reach)],
+                                   [r[1] for r in reach], [r[2] for r in reach], base_frequency, harmonics, rng)
+    t = np.linspace(0.0, 1.0 / base_frequency, 200, endpoint=False)
+    limits = [j.limits.position or (-np.inf, np.inf) for j in robot.actuated_joints]
+    lo, hi = np.array(limits, dtype=float).T
+    for k in range(attempts):
+        scale = 0.7**k
+        candidate = dataclasses.replace(traj, q0=home + scale * (traj.q0 - home), a=scale * traj.a, b=scale * traj.b)
+        try:
+            q = loops.positions(candidate.evaluate(t)[0], known=known)[:, list(loops.actuated)]
+        except LoopError:
+            continue
+        if np.all(q >= lo) and np.all(q <= hi):
+            return candidate
+    raise SimulationError("no platform multisine around the reference configuration keeps the actuated joints within "
+                          "their limits; check the platform's home pose and the limits")
 
 
 def default_controller(regressor: Regressor, params: NDArray[np.float64], q: NDArray[np.float64],

@@ -111,12 +111,19 @@ class TrajectoryFileError(TrajectoryError):
     """A trajectory file cannot be used."""
 
 
-def csv_reference(path: str, joint_names: Sequence[str]) -> tuple[
-        Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]], float]:
-    """Reference ``t -> (q, dq, ddq)`` from a CSV of positions, through a cubic spline.
+def csv_spline(path: str, names: Sequence[str], required: bool = True,
+               ) -> tuple[Callable[[NDArray[np.float64]], NDArray[np.float64]] | None, float]:
+    """Cubic spline ``t -> (N, n)`` of the columns of ``names`` in a CSV with a ``t`` column (s),
+    each named ``q_<name>`` or ``<name>``, and the trajectory's duration; times are clipped to
+    the file's range.
 
-    The CSV has a header with ``t`` (s) and one column per joint, named ``q_<joint>`` or
-    ``<joint>``. Returns the function and the trajectory's duration.
+    With ``required`` false, a file without those columns gives ``(None, duration)``.
+
+    Raises
+    ------
+    TrajectoryFileError
+        Unreadable file, no ``t`` column, a missing column (when required), fewer than 4 rows,
+        non-finite values or times that do not increase.
     """
     import pandas as pd  # local: only this reader needs pandas
 
@@ -127,9 +134,11 @@ def csv_reference(path: str, joint_names: Sequence[str]) -> tuple[
     if "t" not in frame.columns:
         raise TrajectoryFileError(f"{path}: no 't' column; columns are {list(frame.columns)}")
     cols = []
-    for name in joint_names:
+    for name in names:
         col = f"q_{name}" if f"q_{name}" in frame.columns else name if name in frame.columns else None
         if col is None:
+            if not required:
+                return None, 0.0
             raise TrajectoryFileError(f"{path}: no column 'q_{name}' (or '{name}'); columns are {list(frame.columns)}")
         cols.append(col)
     try:
@@ -137,12 +146,24 @@ def csv_reference(path: str, joint_names: Sequence[str]) -> tuple[
         q = frame[cols].to_numpy(float)
     except ValueError:
         raise TrajectoryFileError(f"{path}: non-numeric values in t or the joint columns") from None
-    if len(t) < 4 or not np.all(np.isfinite(q)) or not np.all(np.diff(t) > 0):
+    if len(t) < 4 or not np.all(np.isfinite(q)) or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
         raise TrajectoryFileError(f"{path}: need ≥ 4 rows, finite values and strictly increasing t")
     spline = CubicSpline(t - t[0], q, axis=0)
+    end = float(t[-1] - t[0])
+    return (lambda times, nu=0: spline(np.clip(np.asarray(times, dtype=float), 0.0, end), nu)), end
+
+
+def csv_reference(path: str, joint_names: Sequence[str]) -> tuple[
+        Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]], float]:
+    """Reference ``t -> (q, dq, ddq)`` from a CSV of positions, through a cubic spline.
+
+    The CSV has a header with ``t`` (s) and one column per joint, named ``q_<joint>`` or
+    ``<joint>``. Returns the function and the trajectory's duration.
+    """
+    spline, end = csv_spline(path, joint_names)
+    assert spline is not None
 
     def reference(times: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        tt = np.clip(np.asarray(times, dtype=float), 0.0, t[-1] - t[0])
-        return spline(tt), spline(tt, 1), spline(tt, 2)
+        return spline(times), spline(times, 1), spline(times, 2)
 
-    return reference, float(t[-1] - t[0])
+    return reference, end

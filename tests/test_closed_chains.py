@@ -342,3 +342,75 @@ def test_singular_sample_is_named() -> None:
     path = home + np.linspace(0, 1, 400)[:, None] * (target - home)
     with pytest.raises(LoopError, match=r"^sample \d+: (the mechanism is at or near a singularity|loop 'tip' does not close)"):
         reg(path, np.zeros_like(path), np.zeros_like(path))
+
+
+# -- every command on parallel robots ----------------------------------------------------------
+def _cli(*args: object):
+    from typer.testing import CliRunner
+
+    from cli import app
+
+    res = CliRunner().invoke(app, [str(a) for a in args])
+    assert res.exit_code == 0, res.output
+    return res
+
+
+@pytest.mark.parametrize("name", ["delta", "hexapod"])
+def test_cli_round_trip(name, tmp_path) -> None:
+    """simulate a platform multisine (inverse kinematics; noise, encoder quantisation), open
+    loop -> fit the first half -> validate on the second half (the same periodic excitation, other noise):
+    the truth lies within ±3σ and the validation error is that of the true parameters (the noise
+    floor). A designed excitation would also generalise to other motions; with a random one the
+    weakly excited combinations do not."""
+    import json
+
+    model = ROOT / "datasets" / name / "model.yaml"
+    log = tmp_path / "log.mcap"
+    _cli("simulate", model, "--trajectory", "multisine", "--duration", 80, "--base-frequency", 0.25, "--seed", 1,
+         "--torque-noise", "0.01", "--encoder-counts", 2**20, "--out", log)
+    # Open loop the friction model holds at reversals too: every row is kept (--min-speed 0). One
+    # sample per 80 (1.25 per cut-off period, not the default 2.5): the default leaves correlated
+    # residuals and σ too small (RMS of error/σ 2.2 on the Delta, 1.1 here; see the strict xfail of
+    # tests/test_calibration.py), which an autocorrelation-consistent covariance is to fix.
+    _cli("fit", log, "--model", model, "--estimator", "wls", "--fraction", "0:0.5", "--min-speed", 0,
+         "--decimate", 80, "--out", tmp_path / "fit.json")
+    doc = json.loads((tmp_path / "fit.json").read_text())
+    z = np.array([(p["value"] - p["nominal"]) / p["std"] for p in doc["parameters"]])
+    assert np.mean(np.abs(z) <= 3) >= 0.95 and np.abs(z).max() < 5, sorted(np.abs(z))[-5:]
+    truth = dict(doc)
+    truth["parameters"] = [{**p, "value": p["nominal"]} for p in doc["parameters"]]
+    (tmp_path / "truth.json").write_text(json.dumps(truth))
+    errors = []
+    for fit in ("fit.json", "truth.json"):
+        _cli("validate", tmp_path / fit, log, "--fraction", "0.5:1", "--out", tmp_path / f"val_{fit}")
+        errors.append(json.loads((tmp_path / f"val_{fit}").read_text())["relative_error_percent"])
+    assert errors[0] <= 1.1 * errors[1], errors
+
+
+def test_model_json_describes_loops() -> None:
+    import json
+
+    doc = json.loads(_cli("model", ROOT / "datasets" / "delta" / "model.yaml", "--json").stdout)
+    assert doc["degrees_of_freedom"] == 3
+    assert [loop["name"] for loop in doc["loops"]] == ["leg1", "leg2", "leg3"]
+    assert {loop["type"] for loop in doc["loops"]} == {"point"} and doc["loops"][0]["a"]["joint"] == "platform_z"
+    passive = [j["name"] for j in doc["joints"] if j["passive"]]
+    assert passive[:3] == ["platform_x", "platform_y", "platform_z"] and len(passive) == 9
+    assert not any(s["name"].endswith(("1", "2")) and s["name"][:2] in ("XX", "MX", "M1") for s in doc["standard"][:3])
+
+
+@pytest.mark.parametrize("change, fragment", [
+    (lambda d: d["platform"].update(coordinates=["x", "y", "spin"]), "platform.coordinates"),
+    (lambda d: d.pop("platform"), "platform: missing"),
+    (lambda d: d["legs"][0].pop("platform"), "legs[0].platform: missing"),
+    (lambda d: d["legs"][1]["joints"][0].update(alpha=0.0), "either MDH fields"),
+    (lambda d: d["legs"][2]["joints"][1].update(inertia={"mass": 1.0}), "massless link has no inertia"),
+], ids=["unknown coordinate", "no platform", "no anchor", "mdh and origin", "massless with inertia"])
+def test_bad_platform_and_legs(tmp_path, change, fragment) -> None:
+    doc = yaml.safe_load((ROOT / "datasets" / "delta" / "model.yaml").read_text())
+    change(doc)
+    path = tmp_path / "delta.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    with pytest.raises(ModelError) as info:
+        load_model(path)
+    assert fragment in str(info.value) and "\n" not in str(info.value)
