@@ -42,9 +42,10 @@ MAX_ITER = 30
 SINGULAR = 1e-8
 #: Largest step of the actuated coordinates between two solves of a continuation (rad or m).
 CONTINUATION_STEP = 0.05
-#: Samples between the solves of a log that are continued one from the other; the samples between
-#: them start from an interpolation and are solved all at once.
-ANCHOR_EVERY = 50
+#: Most samples between the solves of a log that are continued one from the other (they are
+#: also placed wherever the motion has moved by CONTINUATION_STEP); the samples between them
+#: start from an interpolation and are solved all at once.
+ANCHOR_EVERY = 1000
 
 
 class LoopError(ValueError):
@@ -281,9 +282,10 @@ class LoopSystem:
         """Free coordinates along a motion of the known coordinates ``(N, n_a)``: the actuated
         positions of a log, or (``known``) e.g. a platform's pose for inverse kinematics.
 
-        Every :data:`ANCHOR_EVERY`-th sample is continued from the previous one (the first from
-        ``start``, default the reference configuration), which keeps the assembly mode; the
-        samples between anchors start from a linear interpolation and are solved together.
+        Anchor samples (:func:`_anchors`: one per :data:`CONTINUATION_STEP` of motion) are
+        continued from one to the next (the first from ``start``, default the reference
+        configuration), which keeps the assembly mode; the samples between anchors start from a
+        linear interpolation and are solved together.
 
         Raises
         ------
@@ -294,7 +296,7 @@ class LoopSystem:
         q_k = np.atleast_2d(np.asarray(q_k, dtype=float))
         n = len(q_k)
         _, u_idx, _ = self._split(known)
-        anchors = np.unique(np.r_[np.arange(0, n, ANCHOR_EVERY), n - 1]) if n else np.zeros(0, int)
+        anchors = _anchors(q_k)
         solved = self.continued(q_k[anchors], self.home if start is None else start, anchors, known)
         guess = (np.column_stack([np.interp(np.arange(n), anchors, solved[:, j]) for j in u_idx]) if u_idx
                  else np.zeros((n, 0)))
@@ -339,6 +341,18 @@ class LoopSystem:
             ok[idx[~good]] = False
             out[idx[good]] = q[good]
         return out, ok
+
+
+def _anchors(q: NDArray[np.float64]) -> NDArray[np.intp]:
+    """Samples of a motion that are solved one after the other: the first, the last, and one
+    each time the known coordinates have moved by :data:`CONTINUATION_STEP` since the previous
+    anchor (at most :data:`ANCHOR_EVERY` samples apart)."""
+    n = len(q)
+    if n == 0:
+        return np.zeros(0, np.intp)
+    travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1, initial=0.0))])
+    steps = np.flatnonzero(np.diff(np.floor(travel / CONTINUATION_STEP)) > 0) + 1
+    return np.unique(np.r_[0, steps, np.arange(0, n, ANCHOR_EVERY), n - 1])
 
 
 def _hadamard(jp: NDArray[np.float64]) -> NDArray[np.float64]:
