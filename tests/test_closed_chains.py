@@ -414,3 +414,30 @@ def test_bad_platform_and_legs(tmp_path, change, fragment) -> None:
     with pytest.raises(ModelError) as info:
         load_model(path)
     assert fragment in str(info.value) and "\n" not in str(info.value)
+
+
+def test_delta_regressor_matches_pinocchio_projection(pin) -> None:
+    """The Delta's actuated-joint regressor against an independent route: pinocchio's tree
+    regressor projected through the loop-constraint Jacobian, passive joints solved and the
+    acceleration term taken from pinocchio's frame accelerations (bench/parallel.py's peer)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_parallel", ROOT / "bench" / "parallel.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    robot = load_model(ROOT / "datasets" / "delta" / "model.yaml")
+    reg = build_regressor(robot)
+    loops = reg.loops
+    rng = np.random.default_rng(4)
+    t = np.arange(300) / 100.0
+    home = loops.home[list(loops.actuated)]
+    w = rng.uniform(0.5, 2.0, 3)
+    q = home + 0.2 * np.sin(np.outer(t, w))
+    dq, ddq = 0.2 * w * np.cos(np.outer(t, w)), -0.2 * w**2 * np.sin(np.outer(t, w))
+    model, frames = bench.pinocchio_tree(robot)
+    peer = bench.peer(model, frames, list(loops.actuated), list(loops.passive), loops.home, q, dq, ddq)
+    rigid = [i for i, c in enumerate(reg.columns) if not c.name.startswith(("Ia", "Fv", "Fc"))]
+    p = np.zeros(len(reg.columns))
+    p[rigid] = reg.nominal[rigid]
+    theirs = peer @ np.concatenate([model.inertias[i].toDynamicParameters() for i in range(1, model.njoints)])
+    np.testing.assert_allclose(reg(q, dq, ddq) @ p, theirs, rtol=0, atol=1e-9 * np.abs(theirs).max())
