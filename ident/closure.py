@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from .errors import ModelError
 from .evaluate import BatchFunction
 from .model import Loop, LoopFrame, Robot
+from .newton import MotionBatch, NewtonBatch
 from .newton_euler import link_pose
 
 #: A loop is closed when every constraint residual is below this (m or rad).
@@ -130,6 +131,8 @@ class LoopSystem:
     _newton: BatchFunction = field(repr=False, compare=False)
     _jacobian: BatchFunction = field(repr=False, compare=False)
     _gamma: BatchFunction = field(repr=False, compare=False)
+    _compiled_newton: NewtonBatch = field(repr=False, compare=False)
+    _compiled_motion: MotionBatch = field(repr=False, compare=False)
 
     @property
     def n_free(self) -> int:
@@ -140,6 +143,9 @@ class LoopSystem:
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``G`` ``(N, n_free, n_a)``, free velocities and accelerations ``(N, n_free)`` of solved
         configurations ``q_free`` moving with actuated velocities and accelerations ``dq_a, ddq_a``."""
+        compiled = self._compiled_motion(q_free, dq_a, ddq_a)
+        if compiled is not None:
+            return compiled
         n, n_a, n_p = len(q_free), len(self.actuated), len(self.passive)
         act, pas = list(self.actuated), list(self.passive)
         g = np.zeros((n, self.n_free, n_a))
@@ -229,6 +235,10 @@ class LoopSystem:
         k_idx, u_idx, _ = self._split(known)
         q = np.empty((len(q_k), self.n_free))
         q[:, k_idx] = q_k
+        compiled = self._compiled_newton.solve(q_u, q_k, max_iter=MAX_ITER, tol=CLOSURE_TOL) if known is None else None
+        if compiled is not None:
+            q[:, u_idx] = compiled[0]
+            return q, compiled[1], compiled[2]
         q[:, u_idx] = q_u
         active = np.arange(len(q))
         residual = np.full(len(q), np.inf)
@@ -297,12 +307,31 @@ class LoopSystem:
         n = len(q_k)
         _, u_idx, _ = self._split(known)
         anchors = _anchors(q_k)
-        solved = self.continued(q_k[anchors], self.home if start is None else start, anchors, known)
+        solved = self._chain(q_k, anchors, self.home if start is None else np.asarray(start, dtype=float), known)
         guess = (np.column_stack([np.interp(np.arange(n), anchors, solved[:, j]) for j in u_idx]) if u_idx
                  else np.zeros((n, 0)))
         q, residual, hadamard = self.solve(q_k, guess, known)
         self._check(q, residual, hadamard, np.arange(n), known)
         return q
+
+    def _chain(self, q_k: NDArray[np.float64], anchors: NDArray[np.intp], start: NDArray[np.float64],
+               known: tuple[int, ...] | None) -> NDArray[np.float64]:
+        """Free coordinates at the anchor samples, each continued from the one before (the first
+        from ``start`` along a straight line in steps of :data:`CONTINUATION_STEP`): one call of
+        the compiled chain when there is one, :meth:`continued` otherwise."""
+        k_idx, u_idx, _ = self._split(known)
+        if known is not None or not self._compiled_newton.compiled or not len(anchors):
+            return self.continued(q_k[anchors], start, anchors, known)
+        origin = start[k_idx]
+        gap = q_k[0] - origin
+        lead = max(1, int(np.ceil(np.max(np.abs(gap), initial=0.0) / CONTINUATION_STEP)))
+        path = np.vstack([origin + gap * (np.arange(1, lead)[:, None] / lead), q_k[anchors]])
+        x, residual, hadamard = self._compiled_newton.solve(start[u_idx][None], path, chain=True, max_iter=MAX_ITER,
+                                                            tol=CLOSURE_TOL)
+        q = np.empty((len(path), self.n_free))
+        q[:, k_idx], q[:, u_idx] = path, x
+        self._check(q, residual, hadamard, np.r_[np.zeros(lead - 1, np.intp), anchors], known)
+        return q[lead - 1 :]
 
     def _check(self, q: NDArray[np.float64], residual: NDArray[np.float64], hadamard: NDArray[np.float64],
                samples: NDArray[np.intp], known: tuple[int, ...] | None = None) -> None:
@@ -394,11 +423,18 @@ def loop_system(robot: Robot, compile: bool = True) -> LoopSystem:
     v = cs.SX.sym("v", n_f)
     gamma = cs.jtimes(cs.mtimes(js, v), q, v)
     dense = cs.densify  # batch functions write every entry of their output
-    newton = cs.Function("loop_newton", [q], [dense(cs.vertcat(phi[list(rows)], cs.vec(js[:, list(pas)])))])
+    step = dense(cs.vertcat(phi[list(rows)], cs.vec(js[:, list(pas)])))
+    newton = cs.Function("loop_newton", [q], [step])
+    q_p, q_a = cs.SX.sym("qp", len(pas)), cs.SX.sym("qa", len(act))
+    q_split = cs.SX.zeros(n_f, 1)
+    q_split[list(act)], q_split[list(pas)] = q_a, q_p
+    split = cs.Function("loop_newton_split", [q_p, q_a], [cs.substitute(step, q, q_split)])
+    jacobian = cs.Function("loop_jacobian", [q], [dense(cs.vec(js))])
+    gamma_f = cs.Function("loop_gamma", [q, v], [dense(gamma)])
     return LoopSystem(robot, act, pas, rows, owner, home, q, v, phi, js, gamma,
-                      BatchFunction(newton, compile=compile),
-                      BatchFunction(cs.Function("loop_jacobian", [q], [dense(cs.vec(js))]), compile=compile),
-                      BatchFunction(cs.Function("loop_gamma", [q, v], [dense(gamma)]), compile=compile))
+                      BatchFunction(newton, compile=compile), BatchFunction(jacobian, compile=compile),
+                      BatchFunction(gamma_f, compile=compile), NewtonBatch(split, compile=compile),
+                      MotionBatch(jacobian, gamma_f, act, pas, compile=compile))
 
 
 def _close_at_home(phi_f: cs.Function, home: NDArray[np.float64], act: tuple[int, ...], pas: tuple[int, ...],
