@@ -10,7 +10,7 @@ is checked on the 1 kHz grid (``Designer.fine_check``) and only feasible ones co
   Draws violating a limit on a 10 Hz or 100 Hz subset of the 1 kHz grid are rejected without the
   full check: a subset violation is a fine-grid violation, so the result is that of checking all.
 - Peer 2, ``scipy.optimize.differential_evolution`` over the Designer's scaled decision vector
-  (``problem.pack``/``unpack``, bounds [-1, 1]), started from a population of random multisines,
+  (``Designer.pack``/``unpack``, bounds [-1, 1]), started from a population of random multisines,
   objective the cond at 100 Hz plus a large penalty for any violated limit, stopped after our wall
   time; its population is then checked on the 1 kHz grid and the best feasible member counts.
 
@@ -86,7 +86,7 @@ def de_search(designer: Designer, budget: float, rng: np.random.Generator) -> tu
     """Differential evolution for ``budget`` seconds; (best fine-grid feasible cond, evaluations,
     generations)."""
     t = designer.fine_times()[:: int(round(designer.s.fine_rate / DE_RATE))]
-    unpack, evaluations = designer.problem.unpack, 0
+    unpack, evaluations = designer.unpack, 0
     deadline = time.perf_counter() + budget
 
     def objective(x: NDArray[np.float64]) -> float:
@@ -101,7 +101,7 @@ def de_search(designer: Designer, budget: float, rng: np.random.Generator) -> tu
     def out_of_time(intermediate_result: object) -> bool:
         return time.perf_counter() > deadline
 
-    init = np.array([designer.problem.pack(random_draw(designer, rng)) for _ in range(DE_POPULATION)])
+    init = np.array([designer.pack(random_draw(designer, rng)) for _ in range(DE_POPULATION)])
     res = differential_evolution(objective, [(-1.0, 1.0)] * init.shape[1], init=np.clip(init, -1, 1),
                                  callback=out_of_time, polish=False, maxiter=10**6, tol=0, rng=rng)
     for k in np.argsort(res.population_energies):

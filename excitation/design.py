@@ -1,15 +1,15 @@
 """Excitation design: a multisine that minimises the condition number of the base regressor.
 
 Decision variables: the multisine's ``q0``, ``a`` and ``b`` (:class:`ident.trajectory.Multisine`),
-scaled to order one. The objective is built in CasADi from the model's own regressor (the one
-derivation of the dynamics), evaluated on a time grid over one period and stacked into
-``W`` (``K*dof x r``, the base columns ``ident fit`` will estimate). IPOPT minimises a smooth
-surrogate of ``log cond(W)``: with ``M = W^T W / s`` (``s = tr(M)/r``),
+scaled to order one. The objective comes from the model's own regressor (the one derivation of
+the dynamics), evaluated on a time grid over one period and stacked into ``W`` (``K*dof x r``,
+the base columns ``ident fit`` will estimate). IPOPT minimises a smooth surrogate of
+``log cond(W)``: with the singular values ``s_i`` of ``W``,
 
-    f = (1/p) log tr(M^p) + (1/p) log tr(M^-p)   >=   log(lambda_max / lambda_min) = 2 log cond(W),
+    f = (1/p) log sum s^2p + (1/p) log sum s^-2p   >=   2 log(s_max / s_min) = 2 log cond(W),
 
 which tends to ``2 log cond(W)`` as ``p`` grows and, unlike log-det or Frobenius surrogates, acts on
-the extreme eigenvalues only (``--criterion logdet`` minimises ``-log det M`` instead).
+the extreme singular values only (``--criterion logdet`` minimises ``-log det`` instead).
 
 A well-conditioned ``W`` does not by itself give small *relative* standard deviations: cond
 weighs a parameter of 1 kg·m² like one of 0.01 N·m and ignores how much of each joint's torque
@@ -22,29 +22,38 @@ relative standard deviation
 over the base parameters whose nominal value ``beta_i`` is not zero, ``F`` being the information
 matrix of weighted least squares when each joint's torque error is proportional to its RMS
 torque ``rms_j`` along the trajectory (what Gautier's weights estimate when model errors scale
-with the load). Since ``cond`` is minimal where its gradient vanishes, a moderate weight buys a
-large σ reduction for little cond (measured in :class:`DesignSettings`). The true condition
-number is what is reported.
+with the load); it is computed from factors of the weighted ``W``, never from ``F`` itself. Since
+``cond`` is minimal where its gradient vanishes, a moderate weight buys a large σ reduction for
+little cond (measured in :class:`DesignSettings`). The true condition number is what is reported.
 
-Constraints on the grid: joint position, velocity and acceleration limits (linear in the
-variables); joint torques under the nominal parameters, the tool-point speed and the clearance of
-every collision sphere to every obstacle box and to the floor, each aggregated over the grid by a
-conservative soft maximum (a log-sum-exp that over-estimates the largest violation by at most
-``log(K) / beta``). After solving, everything is checked exactly on a fine grid (default 1 kHz);
-a violated limit is tightened by the violation and the problem solved again from the solution.
+Constraints on the grid (:mod:`excitation.problem`): joint position, velocity and acceleration
+limits, joint torques under the nominal parameters, the tool-point speed, the clearance of every
+link (its collision spheres) to every obstacle box and to the floor, and between links
+(self-collision), each aggregated over the grid by a conservative soft maximum. Collision pairs
+that are in contact at every configuration within the limits are disabled and pairs that never
+come close are skipped before solving (:mod:`excitation.collision`). After solving, everything is
+checked exactly on a fine grid (default 1 kHz); a violated limit is tightened by the violation
+and the problem solved again from the solution. Starts run in parallel processes.
+
+IPOPT's Hessian is its limited-memory approximation; with it the KKT tolerance is seldom met on
+this non-convex problem, so a solve also ends when its best feasible objective (a log) has
+improved by less than ``ftol`` over ``patience`` iterations, and the best feasible iterate is kept.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from ident import defaults
 from ident.base import BaseParameters
@@ -53,18 +62,18 @@ from ident.model import Robot
 from ident.regressor import Regressor
 from ident.trajectory import Multisine
 
+from .collision import ACTIVE, DISABLED, SAMPLES, SKIP_DISTANCE, SKIPPED, CollisionPairs, screen_pairs, self_clearance
 from .environment import Environment
 from .kinematics import Spheres, collision_spheres, kinematics_function
+from .problem import Basis, Bounds, GridProblem, PointFunctions
+from .solver import CONVERGED, FEASIBILITY_TOL, STALLED, IpoptSolver
 
-#: Exponent of the eigenvalue p-norms of the surrogate.
-P_NORM = 8
 #: Beyond this condition number a design is refused: the weakest base parameter's σ would be
 #: 1e5 times the strongest's, so the limits leave too little motion for the chosen harmonics.
 MAX_DESIGN_COND = 1e5
-#: Threads of the mapped regressor and kinematics over the grid (and their derivatives).
-_THREADS = max(1, min(4, os.cpu_count() or 1))
-#: Sharpness of the soft maxima, per unit of each constraint's scale.
-_BETA = 200.0
+#: Largest fine grid (samples over the duration) a design is checked on.
+MAX_FINE_SAMPLES = 10_000_000
+CRITERIA = ("cond", "logdet")
 
 
 class DesignError(ValueError):
@@ -73,7 +82,13 @@ class DesignError(ValueError):
 
 @dataclass(frozen=True)
 class DesignSettings:
-    """What to design (SI units; see ``ident design --help``)."""
+    """What to design (SI units; see ``ident design --help``).
+
+    Raises
+    ------
+    DesignError
+        A setting is out of range (one line naming it and the accepted range).
+    """
 
     duration: float = 10.0
     harmonics: int = 5
@@ -85,13 +100,61 @@ class DesignSettings:
     fine_rate: float = 1000.0
     tool_speed: float | None = None
     rest: NDArray[np.float64] | None = None
-    max_iter: int = 150
+    max_iter: int = 500
     retightenings: int = 3
     #: Weight of the predicted mean relative σ next to the condition number (module doc): 0
     #: minimises cond alone; larger values trade some cond for lower σ %. KR15 cell, seed 0, mean
     #: σ % of bench/design.py's closed-loop round trip: 0 → cond 26.7, σ 0.84 %; 0.25 → 27.2,
     #: 0.53 %; 0.5 → 28.7-29.0, 0.38 % (random-best multisine: 72.0, 0.87 %).
     sigma_weight: float = defaults.SIGMA_WEIGHT
+    #: A solve ends when its best feasible objective improved by less than ``ftol`` over the
+    #: last ``patience`` iterations (module doc).
+    ftol: float = 1e-3
+    patience: int = 50
+    #: Processes running the starts (0: one per start, at most one per CPU core).
+    workers: int = 0
+
+    def __post_init__(self) -> None:
+        def need(ok: bool, what: str) -> None:
+            if not ok:
+                raise DesignError(what)
+
+        def positive(name: str, value: float | None, option: str) -> None:
+            need(value is not None and bool(np.isfinite(value)) and value > 0,
+                 f"{option} {value!r}: {name} must be a finite number > 0")
+
+        positive("the duration (s)", self.duration, "--duration")
+        need(isinstance(self.harmonics, (int, np.integer)) and self.harmonics >= 1,
+             f"--harmonics {self.harmonics!r}: need at least 1 harmonic")
+        if self.base_frequency is not None:
+            positive("the base frequency (Hz)", self.base_frequency, "--base-frequency")
+        need(self.criterion in CRITERIA, f"--criterion {self.criterion!r}: choose {' or '.join(CRITERIA)}")
+        need(self.starts >= 1, f"--starts {self.starts!r}: need at least 1 start")
+        need(self.seed >= 0, f"--seed {self.seed!r}: seeds are integers ≥ 0")
+        need(self.grid >= max(10, 4 * self.harmonics),
+             f"--grid {self.grid!r}: {self.harmonics} harmonics need at least {max(10, 4 * self.harmonics)} grid points "
+             "per period (4 per period of the highest harmonic); raise --grid or lower --harmonics")
+        positive("the fine-grid rate (Hz)", self.fine_rate, "fine rate")
+        samples = self.duration * self.fine_rate
+        need(samples <= MAX_FINE_SAMPLES, f"--duration {self.duration:g}: the design is checked at {self.fine_rate:g} Hz, "
+             f"at most {MAX_FINE_SAMPLES:.0e} samples ({MAX_FINE_SAMPLES / self.fine_rate:g} s); shorten it and "
+             "repeat it with --periods")
+        need(self.fine_rate >= 4 * self.harmonics * self.frequency,
+             f"--base-frequency {self.frequency:g}: the highest harmonic ({self.harmonics * self.frequency:g} Hz) needs "
+             f"a check rate of at least {4 * self.harmonics * self.frequency:g} Hz (have {self.fine_rate:g}); lower "
+             "--base-frequency or --harmonics")
+        need(samples >= 2, f"--duration {self.duration:g}: shorter than two samples of the {self.fine_rate:g} Hz check")
+        if self.tool_speed is not None:
+            positive("the tool-speed limit (m/s)", self.tool_speed, "--tool-speed")
+        need(self.max_iter >= 1, f"--max-iter {self.max_iter!r}: need at least 1 iteration")
+        need(self.retightenings >= 0, f"retightenings {self.retightenings!r}: must be ≥ 0")
+        need(bool(np.isfinite(self.sigma_weight)) and self.sigma_weight >= 0,
+             f"--sigma-weight {self.sigma_weight!r}: must be a finite number ≥ 0")
+        need(bool(np.isfinite(self.ftol)) and self.ftol >= 0, f"ftol {self.ftol!r}: must be ≥ 0")
+        need(self.patience >= 1, f"patience {self.patience!r}: must be ≥ 1")
+        need(self.workers >= 0, f"--workers {self.workers!r}: must be ≥ 0 (0: automatic)")
+        if self.rest is not None:
+            need(bool(np.all(np.isfinite(np.asarray(self.rest, dtype=float)))), "--rest-at: values must be finite")
 
     @property
     def frequency(self) -> float:
@@ -118,7 +181,11 @@ class Margins:
 
 @dataclass(frozen=True)
 class Design:
-    """A designed trajectory with its achieved criterion and fine-grid margins."""
+    """A designed trajectory with its achieved criterion and fine-grid margins.
+
+    ``status`` says what the kept start's solve achieved, in words; ``starts`` keeps IPOPT's
+    raw return status of every start (``ipopt_status``).
+    """
 
     trajectory: Multisine
     duration: float
@@ -132,19 +199,36 @@ class Design:
     starts: tuple[dict[str, Any], ...] = field(default_factory=tuple)
     notes: tuple[str, ...] = ()
     predicted_rsd: float = float("nan")
+    collision_pairs: dict[str, list[str]] = field(default_factory=dict)
 
 
-@dataclass
-class _Problem:
-    """The CasADi NLP, built once; limits change through parameters."""
+@dataclass(frozen=True)
+class _StartResult:
+    """What one start returns from its worker."""
 
-    solver: cs.Function
-    polisher: cs.Function
-    lbg: NDArray[np.float64]
-    ubg: NDArray[np.float64]
-    unpack: Callable[[NDArray[np.float64]], Multisine]
-    pack: Callable[[Multisine], NDArray[np.float64]]
-    params: dict[str, NDArray[np.float64]]
+    index: int
+    seed: int
+    x: NDArray[np.float64]
+    ipopt_status: str
+    iterations: int
+    margins: Margins
+    cond: float
+    messages: tuple[str, ...]
+    activated: tuple[str, ...]
+    seconds: float
+
+
+def solve_status(ipopt_status: str, feasible: bool) -> str:
+    """What a solve achieved, in words, from IPOPT's return status and the fine-grid check."""
+    if not feasible:
+        return f"infeasible on the fine grid (IPOPT: {ipopt_status})"
+    if ipopt_status in CONVERGED:
+        return CONVERGED[ipopt_status]
+    if ipopt_status == STALLED:
+        return "converged: the objective stopped improving"
+    if ipopt_status == "Maximum_Iterations_Exceeded":
+        return "stopped at the iteration limit; the result is feasible on the fine grid and is the best found"
+    return f"stopped early (IPOPT: {ipopt_status}); the result is feasible on the fine grid and is the best found"
 
 
 class Designer:
@@ -175,138 +259,57 @@ class Designer:
         self.torque = np.array([j.limits.torque or np.inf for j in robot.actuated_joints])
         self.relative_weights = relative_weights(base.beta(regressor.nominal))
         centers, _, speed = self.kin.call(self.kin.sx_in())
-        self._kin_batch = BatchFunction(cs.Function("kinflat", self.kin.sx_in(), [cs.vertcat(cs.vec(centers), speed)]))
+        self._kin_batch = BatchFunction(cs.Function("kinflat", self.kin.sx_in(), [cs.densify(cs.vertcat(cs.vec(centers), speed))]))
+        self.pairs: CollisionPairs = screen_pairs(robot, self.spheres, env, self._centers, np.random.default_rng(settings.seed))
         self._check_static()
-        self.problem = self._build()
-
-    # -- problem ------------------------------------------------------------------------------
-    def _grid(self, n: int) -> NDArray[np.float64]:
-        return np.arange(n) / (n * self.s.frequency)
-
-    def _build(self) -> _Problem:
-        s, dof, L = self.s, self.dof, self.s.harmonics
-        w = 2 * np.pi * s.frequency
-        wl = w * np.arange(1, L + 1)
-        t = self._grid(s.grid)
-        sin, cos = np.sin(np.outer(t, wl)), np.cos(np.outer(t, wl))
+        s = settings
         mid, half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
-        x = cs.MX.sym("x", dof * (1 + 2 * L))
-        q0 = mid + half * x[:dof]
-        amp = cs.DM(np.repeat(self.vel[:, None], L, axis=1))
-        a = cs.reshape(x[dof : dof + dof * L], dof, L) * amp
-        b = cs.reshape(x[dof + dof * L :], dof, L) * amp
-        inv_wl = cs.DM(np.tile(1 / wl, (dof, 1)))
-        q = cs.repmat(q0, 1, s.grid) + cs.mtimes(a * inv_wl, cs.DM(sin.T)) - cs.mtimes(b * inv_wl, cs.DM(cos.T))
-        dq = cs.mtimes(a, cs.DM(cos.T)) + cs.mtimes(b, cs.DM(sin.T))
-        wl_m = cs.DM(np.tile(wl, (dof, 1)))
-        ddq = -cs.mtimes(a * wl_m, cs.DM(sin.T)) + cs.mtimes(b * wl_m, cs.DM(cos.T))
-
-        # objective: stacked base regressor over the grid
-        qs, dqs, ddqs = (cs.SX.sym(n, dof) for n in ("q", "dq", "ddq"))
-        (y,) = self.regressor.function.call([qs, dqs, ddqs])
-        yb = y[:, list(self.base.independent)]
-        tau = cs.mtimes(y, cs.DM(self.regressor.nominal))
-        # separate functions: derivatives of a call are taken for all its outputs
-        wt = cs.Function("yb", [qs, dqs, ddqs], [yb.T]).map(s.grid, "thread", _THREADS)(q, dq, ddq)  # r x (dof*K) = W^T
-        taus = cs.Function("tau", [qs, dqs, ddqs], [tau]).map(s.grid, "thread", _THREADS)(q, dq, ddq)
-        m_raw = cs.mtimes(wt, wt.T)
-        r = len(self.base.names)
-        scale = cs.trace(m_raw) / r
-        m = m_raw / scale
-        if s.criterion == "logdet":
-            objective = -_logdet_function(r)(m) / r
-        else:
-            minv = cs.solve(m, cs.DM.eye(r))
-            surrogate = (cs.log(cs.trace(_matrix_power(m, P_NORM))) + cs.log(cs.trace(_matrix_power(minv, P_NORM)))) / P_NORM
-            # information for a torque noise proportional to each joint's RMS torque (module doc)
-            rms = cs.sqrt(cs.sum2(taus**2) / s.grid + 1e-12)
-            weighted = wt / cs.repmat(cs.repmat(rms, s.grid, 1).T, r, 1)
-            fisher = cs.mtimes(weighted, weighted.T)
-            relative_sigma = cs.log(cs.dot(cs.sqrt(cs.diag(cs.solve(fisher, cs.DM.eye(r)))), cs.DM(self.relative_weights)))
-            objective = surrogate + s.sigma_weight * relative_sigma
-
-        g, lbg, ubg, names = [], [], [], []
-
-        def add(expr: cs.MX, lo: float | NDArray[np.float64], hi: float | NDArray[np.float64], label: str) -> None:
-            g.append(cs.vec(expr))
-            n = expr.numel()
-            lbg.append(np.broadcast_to(lo, n).astype(float))
-            ubg.append(np.broadcast_to(hi, n).astype(float))
-            names.append(label)
-
-        lim = {k: cs.MX.sym(k, dof) for k in ("qlo", "qhi", "vel", "acc")}
-        add(q - cs.repmat(lim["qlo"], 1, s.grid), 0.0, np.inf, "position lower")
-        add(cs.repmat(lim["qhi"], 1, s.grid) - q, 0.0, np.inf, "position upper")
-        for sign in (1, -1):
-            add(cs.repmat(lim["vel"], 1, s.grid) - sign * dq, 0.0, np.inf, "velocity")
-            add(cs.repmat(lim["acc"], 1, s.grid) - sign * ddq, 0.0, np.inf, "acceleration")
-        extra_p: dict[str, cs.MX] = {}
-        limited = np.flatnonzero(np.isfinite(self.torque))
-        if len(limited):
-            extra_p["torque"] = cs.MX.sym("torque", len(limited))
-            tl = taus[limited.tolist(), :] / cs.repmat(extra_p["torque"], 1, s.grid)
-            add(1.0 - _softmax_rows(cs.horzcat(tl, -tl), _BETA), 0.0, np.inf, "torque")
-        centers, _, speed = self.kin.map(s.grid, "thread", _THREADS)(q, dq)
-        if s.tool_speed is not None:
-            extra_p["tool_speed"] = cs.MX.sym("tool_speed")
-            add(1.0 - _softmax_rows(speed / extra_p["tool_speed"], _BETA), 0.0, np.inf, "tool speed")
-        n_s = len(self.spheres.link)
-        radius = cs.DM(np.tile(self.spheres.radius, s.grid)).T
-        extra_p["clearance"] = cs.MX.sym("clearance")
-        for box in self.env.boxes:
-            sd = _box_distance(centers, box.center, box.size, box.rotation) - radius
-            clear = cs.reshape(sd, n_s, s.grid)
-            add(-_softmax_rows(-(clear - extra_p["clearance"]) / 0.01, _BETA) * 0.01, 0.0, np.inf, f"clearance {box.name}")
-        if self.env.floor is not None:
-            z = centers[2, :] - radius - self.env.floor
-            clear = cs.reshape(z, n_s, s.grid)
-            add(-_softmax_rows(-(clear - extra_p["clearance"]) / 0.01, _BETA) * 0.01, 0.0, np.inf, "clearance floor")
-        if s.rest is not None:
-            add(q0 - cs.mtimes(b * inv_wl, cs.DM.ones(L, 1)) - cs.DM(s.rest), 0.0, 0.0, "start position")
-            add(cs.mtimes(a, cs.DM.ones(L, 1)), 0.0, 0.0, "start velocity")
-            add(cs.mtimes(b * wl_m, cs.DM.ones(L, 1)), 0.0, 0.0, "start acceleration")
-
-        p_syms = [lim["qlo"], lim["qhi"], lim["vel"], lim["acc"], *extra_p.values()]
-        opts = {
-            "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": s.max_iter,
-            "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 10,
-        }
-        nlp = {"x": x, "f": objective, "g": cs.vertcat(*g), "p": cs.vertcat(*p_syms)}
-        solver = cs.nlpsol("design", "ipopt", nlp, opts)
-        # re-solves after tightening start next to the solution and only need to shift it slightly
-        # (IPOPT warm-started with the previous multipliers, so it stays next to the solution)
-        polisher = cs.nlpsol("polish", "ipopt", nlp, {
-            **opts, "ipopt.max_iter": max(10, s.max_iter // 7), "ipopt.warm_start_init_point": "yes",
-            "ipopt.mu_init": 1e-5, "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9})
-        self._constraint_names = names
+        self.basis = Basis(np.arange(s.grid) / (s.grid * s.frequency), s.frequency, s.harmonics, mid, half, self.vel)
+        n_obs = len(self.pairs.obstacles)
+        self.scales = Bounds(self.lo, self.hi, self.vel, self.acc, self.torque, s.tool_speed,
+                             np.full(n_obs, env.margin), env.self_margin)
         # A grid of K points per period under-samples the peaks of the L-th harmonic by at most
         # 1 - cos(pi L / K); start with limits tightened by that much so the fine grid agrees.
-        shrink = float(np.cos(np.pi * L / s.grid))
-        params = {"qlo": mid - shrink * half, "qhi": mid + shrink * half, "vel": shrink * self.vel, "acc": shrink * self.acc}
-        if "torque" in extra_p:
-            params["torque"] = self.torque[limited].copy()
-        if "tool_speed" in extra_p:
-            params["tool_speed"] = np.array([s.tool_speed])
-        params["clearance"] = np.array([self.env.margin])
+        shrink = float(np.cos(np.pi * s.harmonics / s.grid))
+        self.initial_bounds = Bounds(mid - shrink * half, mid + shrink * half, shrink * self.vel, shrink * self.acc,
+                                     self.torque.copy(), s.tool_speed, np.full(n_obs, env.margin), env.self_margin)
+        self.points = PointFunctions(regressor, base, self.kin)
+        self.problem = self._problem(self.pairs)
 
-        def unpack(xv: NDArray[np.float64]) -> Multisine:
-            xv = np.asarray(xv, dtype=float).ravel()
-            av = xv[dof : dof + dof * L].reshape(L, dof).T * self.vel[:, None]
-            bv = xv[dof + dof * L :].reshape(L, dof).T * self.vel[:, None]
-            return Multisine(self.robot.actuated_names, s.frequency, mid + half * xv[:dof], av, bv)
+    def _problem(self, pairs: CollisionPairs) -> GridProblem:
+        return GridProblem(self.points, self.basis, self.initial_bounds.copy(), self.scales, self.spheres, pairs,
+                           self.s.criterion, self.s.sigma_weight, self.relative_weights, self.s.rest)
 
-        def pack(traj: Multisine) -> NDArray[np.float64]:
-            return np.concatenate([(traj.q0 - mid) / half, (traj.a / self.vel[:, None]).T.ravel(),
-                                   (traj.b / self.vel[:, None]).T.ravel()])
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["progress"] = None  # callables of the caller stay in the caller's process
+        return state
 
-        return _Problem(solver, polisher, np.concatenate(lbg), np.concatenate(ubg), unpack, pack, params)
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.progress = lambda _msg: None
+
+    # -- trajectories and decision vectors -----------------------------------------------------
+    def unpack(self, x: NDArray[np.float64]) -> Multisine:
+        """The multisine of a scaled decision vector."""
+        u = self.basis.coefficients(x)
+        L = self.s.harmonics
+        return Multisine(self.robot.actuated_names, self.s.frequency, self.basis.mid + u[:, 0], u[:, 1 : 1 + L], u[:, 1 + L :])
+
+    def pack(self, traj: Multisine) -> NDArray[np.float64]:
+        """The scaled decision vector of a multisine (inverse of :meth:`unpack`)."""
+        u = np.hstack([(traj.q0 - self.basis.mid)[:, None], traj.a, traj.b])
+        x = np.empty(self.basis.size)
+        x[self.basis.index] = u / self.basis.scale
+        return x
 
     # -- checks --------------------------------------------------------------------------------
     def _check_static(self) -> None:
         """Requests that no trajectory can satisfy, named before any solving."""
         if self.s.rest is not None:
             rest = np.asarray(self.s.rest, dtype=float)
+            if rest.shape != (self.dof,):
+                raise DesignError(f"--rest-at: {rest.size} values for {self.dof} joints {list(self.robot.actuated_names)}")
             bad = np.flatnonzero((rest < self.lo) | (rest > self.hi))
             if len(bad):
                 j = bad[0]
@@ -318,8 +321,39 @@ class Designer:
                 raise DesignError(f"the start configuration already violates '{name}' by {-value:.4g}; "
                                   "choose another start pose or relax the limit")
 
+    def _centers(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Collision-sphere centres (N, n_spheres, 3) at positions ``q`` (N, dof)."""
+        out = self._kin_batch(q, np.zeros_like(q))
+        return out[:, : 3 * len(self.spheres.link)].reshape(len(q), -1, 3)
+
+    def _clearances(self, centers: NDArray[np.float64]) -> tuple[list[NDArray[np.float64]], NDArray[np.float64]]:
+        """Clearance beyond the margin of every sphere to every obstacle, (N, n_spheres) each, and
+        of every candidate self pair, (N, n_pairs)."""
+        obstacles = [o.distance(centers) - self.spheres.radius - self.env.margin for o in self.pairs.obstacles]
+        return obstacles, self_clearance(centers, self.spheres, self.pairs.self_pairs) - self.env.self_margin
+
+    def _collision_margins(self, clearances: tuple[list[NDArray[np.float64]], NDArray[np.float64]],
+                           pairs: CollisionPairs, states: tuple[int, ...]) -> dict[str, float]:
+        """Worst clearance per obstacle and between links over the pairs in ``states``."""
+        obstacles, own = clearances
+        out = {}
+        for o, obstacle in enumerate(pairs.obstacles):
+            keep = np.isin(pairs.obstacle_state[o], states)
+            if keep.any():
+                out[f"clearance {obstacle.name}"] = float(obstacles[o][:, keep].min())
+        keep = np.isin(pairs.self_state, states)
+        if keep.any():
+            out["self-collision"] = float(own[:, keep].min())
+        return out
+
     def margins_at(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> Margins:
-        """Worst margin of every constraint over the given samples (exact, no soft maxima)."""
+        """Worst margin of every constraint over the given samples (exact, no soft maxima); the
+        collision pairs disabled before solving are left out."""
+        return self._margins(q, dq, ddq, self.pairs)[0]
+
+    def _margins(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64],
+                 pairs: CollisionPairs) -> tuple[Margins, Margins, tuple[list[NDArray[np.float64]], NDArray[np.float64]]]:
+        """Margins over every pair not disabled, margins over the active pairs only, clearances."""
         vals: dict[str, float] = {
             "position": float(np.min(np.minimum(q - self.lo, self.hi - q))),
             "velocity": float(np.min(self.vel - np.abs(dq))),
@@ -330,17 +364,11 @@ class Designer:
             tau = self.regressor.torques(q, dq, ddq, self.regressor.nominal)
             vals["torque"] = float(np.min(self.torque[limited] - np.abs(tau[:, limited])))
         out = self._kin_batch(q, dq)
-        n_s = len(self.spheres.link)
-        centers = out[:, : 3 * n_s].reshape(len(q), n_s, 3)
         if self.s.tool_speed is not None:
             vals["tool speed"] = float(self.s.tool_speed - out[:, -1].max())
-        for box in self.env.boxes:
-            d = _box_distance_np(centers, box) - self.spheres.radius
-            vals[f"clearance {box.name}"] = float(d.min() - self.env.margin)
-        if self.env.floor is not None:
-            z = centers[..., 2] - self.spheres.radius - self.env.floor
-            vals["clearance floor"] = float(z.min() - self.env.margin)
-        return Margins(vals)
+        clearances = self._clearances(out[:, : 3 * len(self.spheres.link)].reshape(len(q), -1, 3))
+        return (Margins({**vals, **self._collision_margins(clearances, pairs, (ACTIVE, SKIPPED))}),
+                Margins({**vals, **self._collision_margins(clearances, pairs, (ACTIVE,))}), clearances)
 
     def fine_times(self) -> NDArray[np.float64]:
         """Times of the fine verification grid (``fine_rate`` over ``duration``)."""
@@ -372,38 +400,95 @@ class Designer:
         return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
 
     # -- solving -------------------------------------------------------------------------------
-    def solve_from(self, start: Multisine, warm: dict[str, cs.DM] | None = None,
-                   ) -> tuple[Multisine, str, int, dict[str, cs.DM]]:
-        """One IPOPT solve from ``start``; returns the solution, IPOPT's status, iterations and
-        multipliers.
+    def _solver(self, problem: GridProblem, warm: bool) -> IpoptSolver:
+        """IPOPT on ``problem``; ``warm``: a re-solve next to the previous solution, started with
+        its multipliers (IPOPT's warm start keeps it there), which only needs to shift it slightly
+        and so stops after a fifth of the patience without improvement."""
+        options: dict[str, Any] = {"max_iter": self.s.max_iter, "tol": 1e-6, "acceptable_tol": 1e-4,
+                                   "acceptable_iter": 10}
+        if warm:
+            options.update({"warm_start_init_point": "yes", "mu_init": 1e-5, "warm_start_bound_push": 1e-9,
+                            "warm_start_mult_bound_push": 1e-9})
+        return IpoptSolver(problem, options, self.s.ftol, max(1, self.s.patience // 5) if warm else self.s.patience)
 
-        ``warm``: the multipliers of a solve that ended at ``start``; then a shorter, warm-started
-        solve (a seventh of ``max_iter``) that stays next to it.
-        """
-        prob = self.problem
-        p = np.concatenate([np.atleast_1d(v) for v in prob.params.values()])
-        solver = prob.solver if warm is None else prob.polisher
-        res = solver(x0=prob.pack(start), p=p, lbg=prob.lbg, ubg=prob.ubg, **(warm or {}))
-        stats = solver.stats()
-        return (prob.unpack(np.array(res["x"])), str(stats.get("return_status")), int(stats.get("iter_count", 0)),
-                {"lam_g0": res["lam_g"], "lam_x0": res["lam_x"]})
+    def random_start(self, seed: int) -> Multisine:
+        """The seeded random multisine a start begins from (half the velocity and acceleration limits)."""
+        return Multisine.random_within(self.robot.actuated_names, list(zip(self.lo, self.hi)), self.vel * 0.5,
+                                       self.acc * 0.5, self.s.frequency, self.s.harmonics, np.random.default_rng(seed))
 
-    def _solve_verified(self, start: Multisine, label: str) -> tuple[Multisine, str, int, Margins, float]:
-        """Solve, check on the fine grid, tighten violated limits and re-solve (limits restored after)."""
-        saved = {key: v.copy() for key, v in self.problem.params.items()}
-        traj, status, iters, margins, cond = start, "not run", 0, Margins({}), float("inf")
-        warm = None
+    def _run_start(self, index: int) -> _StartResult:
+        """One start: solve, check on the fine grid, tighten violated limits (or constrain a
+        skipped collision pair found violated) and re-solve."""
+        t0 = time.perf_counter()
+        seed = self.s.seed + index
+        label = f"start {index + 1}"
+        x, pairs, problem = self.pack(self.random_start(seed)), self.pairs, self.problem
+        problem.bounds = self.initial_bounds.copy()
+        warm: dict[str, NDArray[np.float64]] | None = None
+        status, iterations, messages, activated = "not run", 0, [], []
+        margins, cond = Margins({}), float("inf")
         for round_ in range(self.s.retightenings + 1):
-            traj, status, n_it, warm = self.solve_from(traj, warm)
-            iters += n_it
-            margins, cond = self.fine_check(traj)
-            if margins.feasible:
+            b = problem.bounds
+            box = self.basis.box((b.qhi - b.qlo) / 2, b.velocity, b.acceleration)
+            x, status, n_it, mult = self._solver(problem, warm is not None).solve(x, box, warm)
+            warm = mult
+            iterations += n_it
+            q, dq, ddq = self._fine_samples(self.unpack(x))
+            margins, active_margins, clearances = self._margins(q, dq, ddq, pairs)
+            cond = self.condition(q, dq, ddq)
+            if margins.feasible or round_ == self.s.retightenings:
                 break
-            self._tighten(margins)
-            self.progress(f"{label}: fine grid violates {margins.worst()[0]} by {-margins.worst()[1]:.3g}; "
-                          f"tightened and re-solving ({round_ + 1}/{self.s.retightenings})")
-        self.problem.params = saved
-        return traj, status, iters, margins, cond
+            obstacle_hit = np.zeros(pairs.obstacle_state.shape, dtype=bool)
+            for o, clearance in enumerate(clearances[0]):
+                obstacle_hit[o] = (clearance < 0).any(axis=0)
+            self_hit = (clearances[1] < 0).any(axis=0)
+            skipped_hit = (obstacle_hit & (pairs.obstacle_state == SKIPPED)).any() or (self_hit & (pairs.self_state == SKIPPED)).any()
+            if skipped_hit:
+                before = set(pairs.summary(self.robot, self.spheres)["skipped"])
+                pairs = pairs.activate(obstacle_hit, self_hit)
+                newly = sorted(before - set(pairs.summary(self.robot, self.spheres)["skipped"]))
+                activated += newly
+                bounds = problem.bounds
+                problem = self._problem(pairs)
+                problem.bounds = bounds
+                warm = None  # new rows: no multipliers to start from
+                messages.append(f"{label}: fine grid violates pairs skipped before solving ({', '.join(newly) or 'partly'}); "
+                                f"constraining them and re-solving ({round_ + 1}/{self.s.retightenings})")
+            _tighten(problem.bounds, self.scales, active_margins, [o.name for o in pairs.obstacles])
+            name, value = margins.worst()
+            if not skipped_hit:
+                messages.append(f"{label}: fine grid violates {name} by {-value:.3g}; tightened and re-solving "
+                                f"({round_ + 1}/{self.s.retightenings})")
+        return _StartResult(index, seed, x, status, iterations, margins, cond, tuple(messages), tuple(activated),
+                            time.perf_counter() - t0)
+
+    def _workers(self) -> int:
+        wanted = self.s.workers or (os.cpu_count() or 1)
+        return max(1, min(wanted, self.s.starts))
+
+    def _results(self) -> list[_StartResult]:
+        """Every start's result, in start order (parallel processes when more than one worker)."""
+        workers = self._workers()
+        results: list[_StartResult] = []
+
+        def report(res: _StartResult) -> None:
+            for message in res.messages:
+                self.progress(message)
+            self.progress(f"start {res.index + 1}/{self.s.starts} (seed {res.seed}): cond {res.cond:.4g}, "
+                          f"{solve_status(res.ipopt_status, res.margins.feasible)}, {res.iterations} iterations, "
+                          f"{res.seconds:.1f} s")
+            results.append(res)
+
+        if workers == 1:
+            with threadpool_limits(1):
+                for k in range(self.s.starts):
+                    report(self._run_start(k))
+        else:
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(workers, mp_context=context, initializer=_single_threaded_blas) as pool:
+                for res in pool.map(_run_start, [self] * self.s.starts, range(self.s.starts)):
+                    report(res)
+        return results
 
     def design(self) -> Design:
         """Run every start, verify on the fine grid, tighten where needed, keep the best feasible.
@@ -414,44 +499,51 @@ class Designer:
             No start ends feasible on the fine grid; names the constraint and its violation.
         """
         t0 = time.perf_counter()
-        best: tuple[float, Multisine, Margins, str] | None = None
-        runs = []
-        worst_seen: tuple[str, float] | None = None
-        for k in range(self.s.starts):
-            seed = self.s.seed + k
-            rng = np.random.default_rng(seed)
-            start = Multisine.random_within(self.robot.actuated_names, list(zip(self.lo, self.hi)), self.vel * 0.5,
-                                            self.acc * 0.5, self.s.frequency, self.s.harmonics, rng)
-            traj, status, iters, margins, cond = self._solve_verified(start, f"start {k + 1}")
-            feasible = margins.feasible
-            runs.append({"seed": seed, "status": status, "iterations": iters, "cond": cond, "feasible": feasible,
-                         "worst_margin": margins.worst()[1] if margins.values else None})
-            self.progress(f"start {k + 1}/{self.s.starts} (seed {seed}): cond {cond:.4g}, "
-                          f"{'feasible' if feasible else 'infeasible'}, {status}, {iters} iterations, "
-                          f"{time.perf_counter() - t0:.0f} s")
-            if feasible and (best is None or cond < best[0]):
-                best = (cond, traj, margins, status)
-            if not feasible and (worst_seen is None or margins.worst()[1] > worst_seen[1]):
-                worst_seen = margins.worst()
-        if best is None:
-            name, value = worst_seen or ("unknown", float("nan"))
-            raise DesignError(f"no feasible trajectory in {self.s.starts} starts: '{name}' violated by {-value:.4g} "
+        results = self._results()
+        feasible = [r for r in results if r.margins.feasible]
+        if not feasible:
+            worst = max((r.margins.worst() for r in results if r.margins.values), key=lambda item: item[1],
+                        default=("unknown", float("nan")))
+            raise DesignError(f"no feasible trajectory in {self.s.starts} starts: '{worst[0]}' violated by {-worst[1]:.4g} "
                               "on the fine grid; relax that limit, lower --harmonics or move the obstacles")
-        cond, traj, margins, status = best
-        if not cond <= MAX_DESIGN_COND:
-            tight = ", ".join(f"{name} {100 * v:.0f} %" for name, v in self._relative_margins(margins))
+        best = min(feasible, key=lambda r: r.cond)
+        if not best.cond <= MAX_DESIGN_COND:
+            tight = ", ".join(f"{name} {100 * v:.0f} %" for name, v in self._relative_margins(best.margins))
             raise DesignError(
-                f"the limits leave too little motion to excite every base parameter: best cond {cond:.3g} "
+                f"the limits leave too little motion to excite every base parameter: best cond {best.cond:.3g} "
                 f"(> {MAX_DESIGN_COND:.0e}); margins left as a share of each limit: {tight}; relax the tightest "
                 "limits, or lower --base-frequency / --harmonics where acceleration limits bind")
-        value = cond if self.s.criterion == "cond" else self._logdet(traj)
-        notes = ()
+        traj = self.unpack(best.x)
+        value = best.cond if self.s.criterion == "cond" else self._logdet(traj)
+        starts = tuple({"seed": r.seed, "ipopt_status": r.ipopt_status,
+                        "status": solve_status(r.ipopt_status, r.margins.feasible), "iterations": r.iterations,
+                        "cond": r.cond, "feasible": r.margins.feasible,
+                        "worst_margin": r.margins.worst()[1] if r.margins.values else None, "time_s": r.seconds}
+                       for r in results)
+        status = solve_status(best.ipopt_status, True)
+        if len(results) > 1:
+            status += f" (best of {len(results)} starts, {len(feasible)} feasible)"
+        activated = sorted({name for r in results for name in r.activated})
+        return Design(traj, self.s.duration, best.cond, self.s.criterion, value, best.margins,
+                      tuple(r.seed for r in results), status, time.perf_counter() - t0, starts,
+                      self._notes(activated) + self.robot.notes, self.predicted_rsd(traj),
+                      self.pairs.summary(self.robot, self.spheres))
+
+    def _notes(self, activated: list[str]) -> tuple[str, ...]:
+        notes = []
         if self.spheres.defaulted:
-            notes = (f"links without collision shapes ({', '.join(self.spheres.defaulted)}) use capsules between joint "
-                     f"origins of radius {self.spheres.radius.min():.3g}+ m",)
-        return Design(traj, self.s.duration, cond, self.s.criterion, value, margins,
-                      tuple(r["seed"] for r in runs), status, time.perf_counter() - t0, tuple(runs),
-                      notes + self.robot.notes, self.predicted_rsd(traj))
+            notes.append(f"links without collision shapes ({', '.join(self.spheres.defaulted)}) use capsules between joint "
+                         f"origins of radius {self.spheres.radius.min():.3g}+ m")
+        summary = self.pairs.summary(self.robot, self.spheres)
+        if summary["disabled"]:
+            notes.append(f"collision pairs in contact at all {SAMPLES} configurations sampled within the joint limits are "
+                         f"not checked (no motion separates them): {', '.join(summary['disabled'])}; "
+                         f"{len(summary['skipped'])} pairs never within {SKIP_DISTANCE:g} m of their margin were only "
+                         "verified on the fine grid")
+        if activated:
+            notes.append(f"collision pairs skipped before solving but violated on the fine grid were constrained: "
+                         f"{', '.join(activated)}")
+        return tuple(notes)
 
     def predicted_rsd(self, traj: Multisine) -> float:
         """Mean σ % (module doc) predicted for white torque noise of 1 % of each joint's RMS torque
@@ -471,77 +563,48 @@ class Designer:
         shares = [(name, margins.values[name] / scale[name]) for name in scale if name in margins.values]
         return sorted(shares, key=lambda item: item[1])
 
-    def _tighten(self, margins: Margins) -> None:
-        """Shrink the limits whose fine-grid margin is negative by 1.1 times the violation."""
-        p = self.problem.params
-        for name, value in margins.values.items():
-            if value >= 0:
-                continue
-            v = 1.1 * -value
-            if name == "position":
-                p["qlo"] += v
-                p["qhi"] -= v
-            elif name in ("velocity", "acceleration"):
-                key = "vel" if name == "velocity" else "acc"
-                p[key] = np.maximum(p[key] - v, 1e-3 * p[key])
-            elif name == "torque":
-                p["torque"] = np.maximum(p["torque"] - v, 1e-3 * p["torque"])
-            elif name == "tool speed":
-                p["tool_speed"] = np.maximum(p["tool_speed"] - v, 1e-3)
-            else:
-                p["clearance"] = p["clearance"] + v
-
     def _logdet(self, traj: Multisine) -> float:
         return float(2 * np.sum(np.log(np.abs(np.diag(self._stacked_r(*self._fine_samples(traj)))))))
 
 
-def _softmax_rows(x: cs.MX, beta: float) -> cs.MX:
-    """Per row, ``(1/beta) log sum exp(beta x)``: smooth, ≥ the row maximum by ≤ log(n)/beta.
-
-    Each row is shifted by its own maximum so that no exponential underflows.
-    """
-    shift = cs.vertcat(*[cs.mmax(x[i, :]) for i in range(x.shape[0])])
-    return shift + cs.log(cs.sum2(cs.exp(beta * (x - cs.repmat(shift, 1, x.shape[1]))))) / beta
-
-
-def _logdet_function(n: int) -> cs.Function:
-    """``log det M`` of a symmetric positive definite ``n x n`` matrix through a Cholesky factor."""
-    m = cs.SX.sym("m", n, n)
-    low = [[cs.SX(0)] * n for _ in range(n)]
-    logdet = cs.SX(0)
-    for j in range(n):
-        diag = m[j, j] - sum((low[j][k] ** 2 for k in range(j)), cs.SX(0))
-        low[j][j] = cs.sqrt(diag)
-        logdet += cs.log(diag)
-        for i in range(j + 1, n):
-            low[i][j] = (m[i, j] - sum((low[i][k] * low[j][k] for k in range(j)), cs.SX(0))) / low[j][j]
-    return cs.Function("logdet", [m], [logdet])
-
-
-def _box_distance(points: cs.MX, center: NDArray[np.float64], size: NDArray[np.float64],
-                  rotation: NDArray[np.float64]) -> cs.MX:
-    """Signed distance (row vector) of points ``(3, n)`` to a box: negative inside."""
-    local = cs.mtimes(cs.DM(rotation.T), points - cs.repmat(cs.DM(center), 1, points.shape[1]))
-    d = cs.fabs(local) - cs.repmat(cs.DM(size / 2), 1, points.shape[1])
-    outside = cs.sqrt(cs.sum1(cs.fmax(d, 0) ** 2) + 1e-12)
-    inside = cs.fmin(cs.fmax(cs.fmax(d[0, :], d[1, :]), d[2, :]), 0)
-    return outside + inside
+def _tighten(bounds: Bounds, scales: Bounds, margins: Margins, obstacles: list[str]) -> None:
+    """Shrink the limits whose fine-grid margin is negative by 1.5 times the violation plus
+    :data:`~excitation.solver.FEASIBILITY_TOL` in the row's unit (what a kept iterate may violate
+    its rows by: a share of the limit, or metres of clearance); ``obstacles``: the names in the
+    order of ``bounds.clearance``."""
+    unit = {"position": float(np.min(scales.qhi - scales.qlo) / 2), "velocity": float(np.min(scales.velocity)),
+            "acceleration": float(np.min(scales.acceleration)), "tool speed": scales.tool_speed or 1.0}
+    finite = scales.torque[np.isfinite(scales.torque)]
+    unit["torque"] = float(finite.min()) if len(finite) else 1.0
+    for name, value in margins.values.items():
+        if value >= 0:
+            continue
+        v = 1.5 * -value + FEASIBILITY_TOL * unit.get(name, 1.0)
+        if name == "position":
+            bounds.qlo += v
+            bounds.qhi -= v
+        elif name == "velocity":
+            bounds.velocity = np.maximum(bounds.velocity - v, 1e-3 * bounds.velocity)
+        elif name == "acceleration":
+            bounds.acceleration = np.maximum(bounds.acceleration - v, 1e-3 * bounds.acceleration)
+        elif name == "torque":
+            bounds.torque = np.maximum(bounds.torque - v, 1e-3 * bounds.torque)
+        elif name == "tool speed" and bounds.tool_speed is not None:
+            bounds.tool_speed = max(bounds.tool_speed - v, 1e-3)
+        elif name == "self-collision":
+            bounds.self_clearance += v
+        elif name.startswith("clearance "):
+            bounds.clearance[obstacles.index(name[len("clearance ") :])] += v
 
 
-def _box_distance_np(points: NDArray[np.float64], box: Any) -> NDArray[np.float64]:
-    """Exact signed distance of points ``(..., 3)`` to a box."""
-    local = (points - box.center) @ box.rotation
-    d = np.abs(local) - box.size / 2
-    outside = np.linalg.norm(np.maximum(d, 0), axis=-1)
-    inside = np.minimum(d.max(axis=-1), 0)
-    return outside + inside
+def _single_threaded_blas() -> None:
+    """Worker initializer: BLAS threads would only spin next to the other workers."""
+    threadpool_limits(1)
 
 
-def _matrix_power(m: cs.MX, p: int) -> cs.MX:
-    """``m**p`` for ``p`` a power of two, by repeated squaring."""
-    for _ in range(int(np.log2(p))):
-        m = cs.mtimes(m, m)
-    return m
+def _run_start(designer: Designer, index: int) -> _StartResult:
+    """One start in a worker process."""
+    return designer._run_start(index)
 
 
 def relative_weights(beta: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -8,7 +8,8 @@ Obstacles (YAML)::
         size: [0.5, 0.8, 0.5]     # m, full edge lengths
         rpy: [0.0, 0.0, 0.0]      # rad, optional orientation
     floor: 0.0                    # optional: z of a floor plane in the base frame
-    margin: 0.05                  # m, minimum clearance
+    margin: 0.05                  # m, minimum clearance to the boxes and the floor
+    self_margin: 0.0              # m, minimum clearance between the robot's own links
 
 Limits (YAML), overriding the model's per joint or for all joints::
 
@@ -50,6 +51,7 @@ class Environment:
     boxes: tuple[Box, ...] = ()
     floor: float | None = None
     margin: float = 0.05
+    self_margin: float = 0.0
 
 
 def _load_yaml(path: str | Path, what: str) -> Fields:
@@ -69,7 +71,7 @@ def load_environment(path: str | Path) -> Environment:
         One-line message naming the file and the field.
     """
     top = _load_yaml(path, "obstacle")
-    top.unknown({"boxes", "floor", "margin"})
+    top.unknown({"boxes", "floor", "margin", "self_margin"})
     raw = top.data.get("boxes") or []
     if not isinstance(raw, list):
         top.fail("boxes", "expected a list of boxes {name, center, size, rpy}")
@@ -83,7 +85,8 @@ def load_environment(path: str | Path) -> Environment:
         boxes.append(Box(f.string("name", default=f"box{k + 1}"), np.array(f.vector("center", 3, "m")), size,
                          rpy_matrix(f.vector("rpy", 3, "rad", default=[0.0, 0.0, 0.0]))))
     floor = top.number("floor", "m") if top.has("floor") else None
-    return Environment(tuple(boxes), floor, top.number("margin", "m", 0.05, minimum=0.0))
+    return Environment(tuple(boxes), floor, top.number("margin", "m", 0.05, minimum=0.0),
+                       top.number("self_margin", "m", 0.0, minimum=0.0))
 
 
 def apply_limits(robot: Robot, path: str | Path) -> Robot:

@@ -1,0 +1,460 @@
+"""The design problem on the optimisation grid: objective, constraints and their exact derivatives.
+
+The decision vector ``x`` holds, per joint, the multisine's ``q0``, ``a_l`` and ``b_l`` scaled to
+order one. On the grid ``t_k`` the samples ``z_k = (q_k, dq_k, ddq_k)`` are linear in ``x``
+(:class:`Basis`), so every derivative is a per-point derivative pulled back through that linear
+map. The per-point work (base regressor, joint torques, collision-sphere centres, tool speed,
+their Jacobians with respect to ``z_k``, and the objective's vector-Jacobian product through the
+regressor) is generated from the model's own CasADi expressions and compiled to C
+(:class:`ident.evaluate.BatchFunction`); NumPy does the rest. Forward-mode AD through the whole
+grid would instead propagate one direction per decision variable through every point.
+
+Objective (see :mod:`excitation.design`): with the singular values ``s_i`` of the stacked base
+regressor ``W``, ``(1/p) log sum s^2p + (1/p) log sum s^-2p`` (or ``-(2/r) sum log s + log
+mean s^2`` for log-det), plus ``sigma_weight`` times the log of the predicted mean relative σ,
+computed from the singular value decomposition of ``W`` with each joint's rows divided by its RMS
+torque (no normal equations are formed).
+
+Constraints: every limit is aggregated over the grid (and, for collisions, over the spheres of a
+link) by a soft maximum ``smax(u) = max u + log(sum exp(beta (u - max u))) / beta`` of the
+normalised excess ``u`` (≤ 0 when the limit holds), which over-estimates the largest excess by at
+most ``log(n) / beta``; each row is ``-smax(u) ≥ 0``. A few hundred dense rows instead of one row
+per grid point keep IPOPT's linear algebra small.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as cs
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import solve_triangular
+
+from ident.base import BaseParameters
+from ident.evaluate import BatchFunction
+from ident.regressor import Regressor
+
+from .collision import ACTIVE, CollisionPairs, Obstacle
+from .kinematics import Spheres
+
+#: Exponent of the eigenvalue p-norms of the condition-number surrogate.
+P_NORM = 8
+#: Sharpness of the soft maxima, per unit of each constraint's scale.
+BETA = 200.0
+#: Scale of clearances in the soft maxima, m.
+CLEARANCE_SCALE = 0.01
+
+
+class PointFunctions:
+    """Compiled per-point functions of ``(q, dq, ddq)``: values, Jacobians and the objective's VJP.
+
+    Parameters
+    ----------
+    regressor, base
+        The regressor and the base columns of ``W``.
+    kinematics
+        ``Function(q, dq) -> [centres (3, n_spheres), tool position, tool speed]``.
+    """
+
+    def __init__(self, regressor: Regressor, base: BaseParameters, kinematics: cs.Function) -> None:
+        dof = regressor.dof
+        q, dq, ddq = (cs.SX.sym(n, dof) for n in ("q", "dq", "ddq"))
+        z = cs.vertcat(q, dq, ddq)
+        (y,) = regressor.function.call([q, dq, ddq])
+        yb = y[:, list(base.independent)]
+        tau = cs.mtimes(y, cs.DM(regressor.nominal))
+        centers, _, speed = kinematics.call([q, dq])
+        self.dof, self.r, self.n_spheres = dof, yb.shape[1], centers.shape[1]
+        self._values = BatchFunction(cs.Function("design_values", [q, dq, ddq],
+                                                 [cs.densify(cs.vertcat(cs.vec(yb.T), tau, cs.vec(centers), speed))]))
+        jac_tau = cs.jacobian(tau, z)
+        jac_centers = cs.jacobian(cs.vec(centers), q)
+        jac_speed = cs.jacobian(speed, cs.vertcat(q, dq))
+        self._jacobians = BatchFunction(cs.Function("design_jacobians", [q, dq, ddq], [
+            cs.densify(cs.vertcat(cs.vec(jac_tau.T), cs.vec(jac_centers.T), cs.vec(jac_speed.T)))]))
+        gw, gt = cs.SX.sym("gw", yb.numel()), cs.SX.sym("gt", dof)
+        self._vjp = BatchFunction(cs.Function("design_vjp", [q, dq, ddq, gw, gt], [
+            cs.densify(cs.gradient(cs.dot(cs.vec(yb.T), gw) + cs.dot(tau, gt), z))]))
+
+    def values(self, z: tuple[NDArray[np.float64], ...]) -> dict[str, NDArray[np.float64]]:
+        """``W`` (K, dof, r), torques (K, dof), sphere centres (K, n_s, 3), tool speed (K,)."""
+        out = self._values(*z)
+        k, dof, r, n_s = len(out), self.dof, self.r, self.n_spheres
+        sizes = np.cumsum([dof * r, dof, 3 * n_s])
+        return {"W": out[:, : sizes[0]].reshape(k, dof, r), "tau": out[:, sizes[0] : sizes[1]],
+                "centers": out[:, sizes[1] : sizes[2]].reshape(k, n_s, 3), "speed": out[:, -1]}
+
+    def jacobians(self, z: tuple[NDArray[np.float64], ...]) -> dict[str, NDArray[np.float64]]:
+        """d tau/dz (K, dof, 3 dof), d centres/dq (K, n_s, 3, dof), d speed/d(q, dq) (K, 2 dof)."""
+        out = self._jacobians(*z)
+        k, dof, n_s = len(out), self.dof, self.n_spheres
+        sizes = np.cumsum([3 * dof * dof, 3 * n_s * dof])
+        return {"tau": out[:, : sizes[0]].reshape(k, dof, 3 * dof),
+                "centers": out[:, sizes[0] : sizes[1]].reshape(k, n_s, 3, dof), "speed": out[:, sizes[1] :]}
+
+    def vjp(self, z: tuple[NDArray[np.float64], ...], g_w: NDArray[np.float64], g_tau: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Per point, the gradient with respect to ``z_k`` of ``<g_w[k], W_k> + <g_tau[k], tau_k>``, (K, 3 dof)."""
+        return self._vjp(*z, g_w.reshape(len(g_w), -1), g_tau)
+
+
+class Basis:
+    """The linear map from the scaled decision vector to ``q, dq, ddq`` on a grid.
+
+    Per joint ``j`` the coefficients are ``U_j = (q0_j, a_j1..a_jL, b_j1..b_jL) = X_j * scale_j``
+    with ``X_j`` read from ``x`` (``x[:dof]`` the ``q0``, then ``a`` and ``b`` harmonic-major).
+    """
+
+    def __init__(self, times: NDArray[np.float64], frequency: float, harmonics: int, mid: NDArray[np.float64],
+                 half: NDArray[np.float64], velocity: NDArray[np.float64]) -> None:
+        dof, L = len(mid), harmonics
+        wl = 2 * np.pi * frequency * np.arange(1, L + 1)
+        s, c = np.sin(np.outer(times, wl)), np.cos(np.outer(times, wl))
+        one, zero = np.ones((len(times), 1)), np.zeros((len(times), 1))
+        self.phi = (np.hstack([one, s / wl, -c / wl]), np.hstack([zero, c, s]), np.hstack([zero, -wl * s, wl * c]))
+        self.scale = np.hstack([half[:, None], np.repeat(velocity[:, None], 2 * L, axis=1)])
+        self.mid, self.wl = mid, wl
+        j = np.arange(dof)[:, None]
+        lag = np.arange(L)[None, :]
+        self.index = np.hstack([j, dof + lag * dof + j, dof * (1 + L) + lag * dof + j])
+        self.size = dof * (1 + 2 * L)
+
+    def box(self, half: NDArray[np.float64], velocity: NDArray[np.float64],
+            acceleration: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Bounds on ``|x|`` implied by the limits: a Fourier coefficient of a signal is at most its
+        peak, so ``|q0 - mid| <= half``, ``|a_l|, |b_l| <= min(vel, acc / (w l), half w l)``."""
+        wl = self.wl[None, :]
+        peak = np.minimum(np.minimum(velocity[:, None], acceleration[:, None] / wl), half[:, None] * wl)
+        bound = np.hstack([np.ones((len(half), 1)), np.tile(peak / velocity[:, None], 2)])
+        out = np.empty(self.size)
+        out[self.index] = bound
+        return out
+
+    def coefficients(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``U`` (dof, 1 + 2L) from ``x``."""
+        return np.asarray(x, dtype=float)[self.index] * self.scale
+
+    def samples(self, x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``q, dq, ddq`` on the grid, each (K, dof)."""
+        u = self.coefficients(x)
+        q, dq, ddq = (phi @ u.T for phi in self.phi)
+        return q + self.mid, dq, ddq
+
+    def pullback(self, g: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Gradient with respect to ``x`` from the gradient ``g`` (K, 3 dof) with respect to the samples."""
+        dof = len(self.mid)
+        gu = sum(g[:, k * dof : (k + 1) * dof].T @ phi for k, phi in enumerate(self.phi))
+        out = np.empty(self.size)
+        out[self.index] = gu * self.scale
+        return out
+
+    def pullback_rows(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Jacobian (rows, n) with respect to ``x`` from ``a`` (K, rows, 3 dof), the rows' derivatives
+        with respect to the samples."""
+        dof = len(self.mid)
+        ju = sum(np.einsum("krj,km->rjm", a[..., k * dof : (k + 1) * dof], phi) for k, phi in enumerate(self.phi))
+        out = np.empty((a.shape[1], self.size))
+        out[:, self.index] = ju * self.scale
+        return out
+
+
+@dataclass
+class Bounds:
+    """The limits the optimisation enforces (tightened between re-solves), SI units."""
+
+    qlo: NDArray[np.float64]
+    qhi: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    acceleration: NDArray[np.float64]
+    torque: NDArray[np.float64]
+    tool_speed: float | None
+    clearance: NDArray[np.float64]
+    self_clearance: float
+
+    def copy(self) -> Bounds:
+        """An independent copy."""
+        return Bounds(self.qlo.copy(), self.qhi.copy(), self.velocity.copy(), self.acceleration.copy(),
+                      self.torque.copy(), self.tool_speed, self.clearance.copy(), self.self_clearance)
+
+
+@dataclass(frozen=True)
+class _Group:
+    """Rows of one kind: normalised excess ``u`` (K, E), first element of each row, ``du/dz``
+    (K, E, 3 dof) computed on demand, and the unit of the rows (``-scale * smax(u)``)."""
+
+    kind: str
+    u: NDArray[np.float64]
+    starts: NDArray[np.int64]
+    du: Callable[[], NDArray[np.float64]]
+    scale: float = 1.0
+
+
+class GridProblem:
+    """Objective and constraints of a design on the optimisation grid, with exact derivatives.
+
+    Parameters
+    ----------
+    points, basis
+        Per-point functions and the grid's linear map.
+    bounds
+        The enforced limits (mutable: :attr:`bounds` may be replaced between solves).
+    scales
+        Each limit's original value (``Bounds`` of the model), the normalisation of the rows.
+    spheres, pairs
+        Collision spheres and the pairs to constrain (only :data:`~excitation.collision.ACTIVE`).
+    criterion, sigma_weight, weights
+        ``"cond"`` or ``"logdet"``; weight of the σ term and ``1/|beta_i|`` per base parameter.
+    rest
+        Start (and, by periodicity, end) at rest at this configuration: equality rows
+        ``q(0) = rest, dq(0) = 0, ddq(0) = 0`` after the inequality rows.
+    """
+
+    def __init__(self, points: PointFunctions, basis: Basis, bounds: Bounds, scales: Bounds, spheres: Spheres,
+                 pairs: CollisionPairs, criterion: str, sigma_weight: float, weights: NDArray[np.float64],
+                 rest: NDArray[np.float64] | None = None) -> None:
+        self.points, self.basis, self.bounds, self.scales = points, basis, bounds, scales
+        self.spheres, self.pairs = spheres, pairs
+        self.criterion, self.sigma_weight, self.weights = criterion, sigma_weight, weights
+        self._cache: dict[str, object] = {}
+        link = np.asarray(spheres.link)
+        self._obstacle_spheres = [np.flatnonzero(state == ACTIVE) for state in pairs.obstacle_state]
+        active = pairs.self_pairs[pairs.self_state == ACTIVE]
+        la, lb = link[active[:, 0]], link[active[:, 1]]
+        order = np.lexsort((lb, la))
+        self._self_pairs = active[order]
+        self._self_links = np.column_stack([la[order], lb[order]])
+        dof = points.dof
+        self._equality_rows, self._equality_target = np.zeros((0, basis.size)), np.zeros(0)
+        if rest is not None:  # grid point 0 is t = 0
+            rows = np.zeros((3, dof, basis.size))
+            for slot, phi in enumerate(basis.phi):
+                for j in range(dof):
+                    rows[slot, j, basis.index[j]] = phi[0] * basis.scale[j]
+            self._equality_rows = rows.reshape(3 * dof, -1)
+            self._equality_target = np.concatenate([np.asarray(rest, dtype=float) - basis.mid, np.zeros(2 * dof)])
+        self.equalities = len(self._equality_target)
+        groups = self._groups(self._at(np.zeros(basis.size)))
+        self.kinds = [g.kind for g in groups for _ in g.starts]
+        #: Unit of each row (1 for normalised rows, m for clearances).
+        self.units = np.concatenate([np.full(len(g.starts), g.scale) for g in groups] + [np.ones(self.equalities)])
+        self.kinds += [f"start {name}" for name in ("position", "velocity", "acceleration") for _ in range(dof if rest is not None else 0)]
+
+    # -- evaluation at x -----------------------------------------------------------------------
+    def _at(self, x: NDArray[np.float64]) -> dict[str, object]:
+        key = np.asarray(x, dtype=float).tobytes()
+        if self._cache.get("key") != key:
+            z = self.basis.samples(x)
+            self._cache = {"key": key, "z": z, **self.points.values(z)}
+        return self._cache
+
+    def _jac_at(self, state: dict[str, object]) -> dict[str, NDArray[np.float64]]:
+        if "jac" not in state:
+            state["jac"] = self.points.jacobians(state["z"])  # type: ignore[arg-type]
+        return state["jac"]  # type: ignore[return-value]
+
+    def objective(self, x: NDArray[np.float64]) -> float:
+        """The objective at ``x``."""
+        state = self._at(x)
+        if "f" not in state:
+            state["f"] = objective_value(state["W"], state["tau"], self.criterion, self.sigma_weight, self.weights)  # type: ignore[arg-type]
+        return float(state["f"])  # type: ignore[arg-type]
+
+    def gradient(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The objective's gradient with respect to ``x``."""
+        state = self._at(x)
+        if "grad" not in state:
+            state["f"], g_w, g_tau = objective_and_gradient(state["W"], state["tau"], self.criterion,  # type: ignore[arg-type]
+                                                            self.sigma_weight, self.weights)
+            state["grad"] = self.basis.pullback(self.points.vjp(state["z"], g_w, g_tau))  # type: ignore[arg-type]
+        return state["grad"]  # type: ignore[return-value]
+
+    def constraints(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Constraint rows at ``x`` (each ≥ 0 when its limit holds; equality rows last, = 0)."""
+        state = self._at(x)
+        if "g" not in state:
+            rows = [-g.scale * _soft_max(g.u, g.starts)[0] for g in self._groups_at(state)]
+            state["g"] = np.concatenate(rows + [self._equality_rows @ x - self._equality_target])
+        return state["g"]  # type: ignore[return-value]
+
+    def jacobian(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Jacobian (rows, n) of :meth:`constraints`."""
+        state = self._at(x)
+        if "J" not in state:
+            blocks = []
+            for g in self._groups_at(state):
+                _, w = _soft_max(g.u, g.starts)
+                blocks.append(-g.scale * np.add.reduceat(w[..., None] * g.du(), g.starts, axis=1))
+            state["J"] = np.vstack([self.basis.pullback_rows(np.concatenate(blocks, axis=1)), self._equality_rows])
+        return state["J"]  # type: ignore[return-value]
+
+    def _groups_at(self, state: dict[str, object]) -> list[_Group]:
+        if "groups" not in state:
+            state["groups"] = self._groups(state)
+        return state["groups"]  # type: ignore[return-value]
+
+    # -- constraint rows -----------------------------------------------------------------------
+    def _groups(self, state: dict[str, object]) -> list[_Group]:
+        b, s, dof = self.bounds, self.scales, self.points.dof
+        q, dq, ddq = state["z"]  # type: ignore[misc]
+        k = len(q)
+        half = (s.qhi - s.qlo) / 2
+        eye = np.eye(3 * dof)
+        one_row = np.arange(2 * dof)
+
+        def joint_rows(kind: str, slot: int, upper: NDArray[np.float64], lower: NDArray[np.float64],
+                       scale: NDArray[np.float64], values: NDArray[np.float64]) -> _Group:
+            u = np.hstack([(values - upper) / scale, (lower - values) / scale])
+            sign = np.concatenate([1 / scale, -1 / scale])
+            du = eye[slot * dof : (slot + 1) * dof][np.tile(np.arange(dof), 2)] * sign[:, None]
+            return _Group(kind, u, one_row, lambda: np.broadcast_to(du, (k, *du.shape)))
+
+        groups = [joint_rows("position", 0, b.qhi, b.qlo, half, q),
+                  joint_rows("velocity", 1, b.velocity, -b.velocity, s.velocity, dq),
+                  joint_rows("acceleration", 2, b.acceleration, -b.acceleration, s.acceleration, ddq)]
+        limited = np.flatnonzero(np.isfinite(s.torque))
+        if len(limited):
+            tau = state["tau"][:, limited]  # type: ignore[index]
+            scale = np.concatenate([s.torque[limited], s.torque[limited]])
+            u = np.hstack([tau - b.torque[limited], -tau - b.torque[limited]]) / scale
+            sign = np.concatenate([np.ones(len(limited)), -np.ones(len(limited))]) / scale
+
+            def du_tau() -> NDArray[np.float64]:
+                jt = self._jac_at(state)["tau"][:, np.concatenate([limited, limited])]
+                return jt * sign[None, :, None]
+            groups.append(_Group("torque", u, np.arange(2 * len(limited)), du_tau))
+        if b.tool_speed is not None and s.tool_speed is not None:
+            scale_v = s.tool_speed
+
+            def du_speed() -> NDArray[np.float64]:
+                js = self._jac_at(state)["speed"]
+                return np.concatenate([js, np.zeros((k, dof))], axis=1)[:, None, :] / scale_v
+            groups.append(_Group("tool speed", ((state["speed"] - b.tool_speed) / scale_v)[:, None],  # type: ignore[operator]
+                                 np.zeros(1, dtype=np.int64), du_speed))
+        centers = state["centers"]
+        link = np.asarray(self.spheres.link)
+        for o, idx in enumerate(self._obstacle_spheres):
+            if not len(idx):
+                continue
+            points = centers[:, idx]  # type: ignore[index]
+            obstacle = self.pairs.obstacles[o]
+            u = (b.clearance[o] - (obstacle.distance(points) - self.spheres.radius[idx])) / CLEARANCE_SCALE
+            starts = np.flatnonzero(np.r_[True, link[idx][1:] != link[idx][:-1]])
+
+            def du_obstacle(points: NDArray[np.float64] = points, obstacle: Obstacle = obstacle,
+                            idx: NDArray[np.int64] = idx) -> NDArray[np.float64]:
+                grad = obstacle.distance_and_gradient(points)[1]
+                jc = self._jac_at(state)["centers"][:, idx]
+                return _pad(-np.einsum("kec,kecd->ked", grad, jc) / CLEARANCE_SCALE, dof)
+            groups.append(_Group(f"clearance {self.pairs.obstacles[o].name}", u, starts, du_obstacle, CLEARANCE_SCALE))
+        if len(self._self_pairs):
+            a, c = self._self_pairs[:, 0], self._self_pairs[:, 1]
+            diff = centers[:, a] - centers[:, c]  # type: ignore[index]
+            gap = np.linalg.norm(diff, axis=-1)
+            u = (b.self_clearance - (gap - self.spheres.radius[a] - self.spheres.radius[c])) / CLEARANCE_SCALE
+            links = self._self_links
+            starts = np.flatnonzero(np.r_[True, np.any(links[1:] != links[:-1], axis=1)])
+
+            def du_self() -> NDArray[np.float64]:
+                jc = self._jac_at(state)["centers"]
+                normal = diff / np.maximum(gap, 1e-12)[..., None]
+                return _pad(-np.einsum("kec,kecd->ked", normal, jc[:, a] - jc[:, c]) / CLEARANCE_SCALE, dof)
+            groups.append(_Group("self-collision", u, starts, du_self, CLEARANCE_SCALE))
+        return groups
+
+
+def _pad(dq: NDArray[np.float64], dof: int) -> NDArray[np.float64]:
+    """Derivatives with respect to ``q`` only, padded with zeros for ``dq`` and ``ddq``."""
+    return np.concatenate([dq, np.zeros((*dq.shape[:2], 2 * dof))], axis=2)
+
+
+def _soft_max(u: NDArray[np.float64], starts: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per row (elements ``starts[i]:starts[i+1]`` of axis 1, all grid points), the soft maximum
+    of ``u`` and its weights (the derivative of the row's soft maximum with respect to ``u``)."""
+    counts = np.diff(np.append(starts, u.shape[1]))
+    row_of = np.repeat(np.arange(len(starts)), counts)
+    top = np.maximum.reduceat(u.max(axis=0), starts)
+    e = np.exp(BETA * (u - top[row_of]))
+    total = np.add.reduceat(e.sum(axis=0), starts)
+    return top + np.log(total) / BETA, e / total[row_of]
+
+
+def objective_and_gradient(w: NDArray[np.float64], tau: NDArray[np.float64], criterion: str, sigma_weight: float,
+                           weights: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+    """The design objective of the stacked base regressor and its gradients.
+
+    Parameters
+    ----------
+    w
+        Base regressor on the grid, (K, dof, r).
+    tau
+        Joint torques under the nominal parameters, (K, dof).
+    criterion, sigma_weight, weights
+        As for :class:`GridProblem`.
+
+    Returns
+    -------
+    value, d value / d w, d value / d tau
+    """
+    k, dof, r = w.shape
+    flat = w.reshape(k * dof, r)
+    u, s, vt = _svd(flat)
+    if criterion == "logdet":
+        total = float(np.sum(s**2))
+        value = float(-2 / r * np.sum(np.log(s)) + np.log(total / r))
+        grad = (u * (-2 / r / s)) @ vt + 2 * flat / total
+        return value, grad.reshape(w.shape), np.zeros_like(tau)
+    log_s = np.log(s)
+    up, down = 2 * P_NORM * log_s, -2 * P_NORM * log_s
+    value = float((_log_sum_exp(up) + _log_sum_exp(down)) / P_NORM)
+    d_s = 2 / s * (_soft(up) - _soft(down))
+    grad = ((u * d_s) @ vt).reshape(w.shape)
+    g_tau = np.zeros_like(tau)
+    if sigma_weight > 0:
+        rho = np.sqrt(np.mean(tau**2, axis=0) + 1e-12)
+        scaled = (w / rho[None, :, None]).reshape(k * dof, r)
+        u2, s2, vt2 = _svd(scaled)
+        sigma = np.sqrt(np.sum((vt2.T / s2) ** 2, axis=1))
+        phi = float(weights @ sigma)
+        value += sigma_weight * float(np.log(phi))
+        d = weights / (2 * sigma * phi)
+        b = (vt2 * d) @ vt2.T
+        g_scaled = (-2 * (u2 / s2) @ (b / s2**2) @ vt2).reshape(w.shape)
+        grad += sigma_weight * g_scaled / rho[None, :, None]
+        g_rho = -np.einsum("kjc,kjc->j", g_scaled, scaled.reshape(w.shape)) / rho
+        g_tau = sigma_weight * g_rho * tau / (k * rho)
+    return value, grad, g_tau
+
+
+def objective_value(w: NDArray[np.float64], tau: NDArray[np.float64], criterion: str, sigma_weight: float,
+                    weights: NDArray[np.float64]) -> float:
+    """The value of :func:`objective_and_gradient` alone (singular values and a QR factor only)."""
+    k, dof, r = w.shape
+    s = np.linalg.svd(np.linalg.qr(w.reshape(k * dof, r), mode="r"), compute_uv=False)
+    if criterion == "logdet":
+        return float(-2 / r * np.sum(np.log(s)) + np.log(np.sum(s**2) / r))
+    log_s = np.log(s)
+    value = (_log_sum_exp(2 * P_NORM * log_s) + _log_sum_exp(-2 * P_NORM * log_s)) / P_NORM
+    if sigma_weight > 0:
+        rho = np.sqrt(np.mean(tau**2, axis=0) + 1e-12)
+        factor = np.linalg.qr((w / rho[None, :, None]).reshape(k * dof, r), mode="r")
+        inverse = solve_triangular(factor, np.eye(r))
+        value += sigma_weight * float(np.log(weights @ np.sqrt(np.sum(inverse**2, axis=1))))
+    return float(value)
+
+
+def _svd(a: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Thin SVD of a tall matrix through its QR factors (faster than a direct SVD here)."""
+    q, r = np.linalg.qr(a)
+    u, s, vt = np.linalg.svd(r)
+    return q @ u, s, vt
+
+
+def _log_sum_exp(v: NDArray[np.float64]) -> float:
+    top = float(v.max())
+    return top + float(np.log(np.sum(np.exp(v - top))))
+
+
+def _soft(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    e = np.exp(v - v.max())
+    return e / e.sum()
