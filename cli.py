@@ -472,45 +472,54 @@ def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, r
 def design(
     model_file: Annotated[Path, typer.Argument(metavar="MODEL", help="YAML model file or URDF.", show_default=False)],
     output: Annotated[Path, typer.Option("--out", help="Write the ident.design/1 document here.", show_default=False)],
-    duration: Annotated[float, typer.Option(help="Trajectory length, s.")] = 10.0,
-    harmonics: Annotated[int, typer.Option(help="Harmonics L of the multisine.", min=1)] = 5,
-    base_frequency: Annotated[Optional[float], typer.Option(help="Base frequency f, Hz (default: periods / duration).", show_default=False)] = None,
-    periods: Annotated[int, typer.Option(help="Periods in the duration (repeat for averaging).", min=1)] = 1,
-    obstacles: Annotated[Optional[Path], typer.Option(help="Obstacle file (boxes, floor, margin).", show_default=False)] = None,
+    duration: Annotated[float, typer.Option(help="Trajectory length, s (> 0).")] = 10.0,
+    harmonics: Annotated[int, typer.Option(help="Harmonics L of the multisine (≥ 1).")] = 5,
+    base_frequency: Annotated[Optional[float], typer.Option(help="Base frequency f, Hz (> 0; default: periods / duration).", show_default=False)] = None,
+    periods: Annotated[int, typer.Option(help="Periods in the duration (repeat for averaging, ≥ 1).")] = 1,
+    obstacles: Annotated[Optional[Path], typer.Option(help="Obstacle file (boxes, floor, margin, self_margin, self_collision).", show_default=False)] = None,
     limits: Annotated[Optional[Path], typer.Option(help="Limit file overriding the model's limits.", show_default=False)] = None,
-    tool_speed: Annotated[Optional[float], typer.Option("--tool-speed", help="Cartesian speed limit of the tool point, m/s.", show_default=False)] = None,
+    tool_speed: Annotated[Optional[float], typer.Option("--tool-speed", help="Cartesian speed limit of the tool point, m/s (> 0).", show_default=False)] = None,
     rest_at: Annotated[Optional[str], typer.Option(help="Start and end at rest at this configuration: comma list, one value per joint.", show_default=False)] = None,
     criterion: Annotated[str, typer.Option(help="cond (condition number) or logdet (D-optimality).")] = "cond",
-    sigma_weight: Annotated[float, typer.Option(help="Weight of the predicted mean relative σ next to the condition number (--criterion cond): 0 minimises cond alone, larger values trade cond for lower σ %.", min=0.0)] = defaults.SIGMA_WEIGHT,
-    seed: Annotated[int, typer.Option(help="Seed of the first start.")] = 0,
-    starts: Annotated[int, typer.Option(help="Seeded starts; the best feasible is kept.", min=1)] = 3,
-    grid: Annotated[int, typer.Option(help="Optimisation grid points per period.", min=10)] = 100,
-    max_iter: Annotated[int, typer.Option(help="IPOPT iterations per solve.", min=1)] = 150,
+    sigma_weight: Annotated[float, typer.Option(help="Weight of the predicted mean relative σ next to the condition number (--criterion cond): 0 minimises cond alone, larger values trade cond for lower σ %.")] = defaults.SIGMA_WEIGHT,
+    seed: Annotated[int, typer.Option(help="Seed of the first start (≥ 0).")] = 0,
+    starts: Annotated[int, typer.Option(help="Seeded starts; the best feasible is kept (≥ 1).")] = 3,
+    workers: Annotated[int, typer.Option(help="Processes running the starts in parallel (0: one per start, at most one per CPU core).")] = 0,
+    grid: Annotated[int, typer.Option(help="Optimisation grid points per period (≥ 10 and ≥ 4 per harmonic).")] = 100,
+    max_iter: Annotated[int, typer.Option(help="IPOPT iterations per solve (≥ 1).")] = 500,
     trajectory: Annotated[Optional[Path], typer.Option(help="Also write t, q, dq, ddq per joint as CSV at --rate.", show_default=False)] = None,
-    rate: Annotated[float, typer.Option(help="Controller rate for --trajectory, Hz.")] = 1000.0,
+    rate: Annotated[float, typer.Option(help="Controller rate for --trajectory, Hz (> 0).")] = 1000.0,
     plot: Annotated[Optional[Path], typer.Option(help="Write a PNG: joint trajectories and the 3-D tool path.", show_default=False)] = None,
     friction: Friction = None,
     rotor_inertia: RotorInertia = None,
     force: Force = False,
 ) -> None:
     """Design an exciting multisine trajectory within joint, torque, speed and collision limits."""
-    from excitation.design import Designer, DesignSettings
+    import dataclasses
+    import math
+
+    from excitation.design import Designer, DesignError, DesignSettings
     from excitation.environment import Environment, apply_limits, load_environment
-    from excitation.files import design_document, write_trajectory_csv
+    from excitation.files import check_trajectory_rate, design_document, write_trajectory_csv
     from excitation.plots import plot_design
     from ident.pipeline import joint_values, setup_model
 
     _check_outputs([output, trajectory, plot], [*_model_inputs(model_file), obstacles, limits], force)
-    if criterion not in ("cond", "logdet"):
-        _fail(f"--criterion {criterion!r}: choose cond or logdet")
     with _reported():
+        if periods < 1:
+            raise DesignError(f"--periods {periods}: need at least 1 period")
+        if not (math.isfinite(duration) and duration > 0):
+            raise DesignError(f"--duration {duration!r}: the duration (s) must be a finite number > 0")
+        if trajectory is not None:
+            check_trajectory_rate(duration, rate)
+        frequency = base_frequency if base_frequency is not None else periods / duration
+        settings = DesignSettings(duration / periods, harmonics, frequency, criterion, starts, seed, grid, 1000.0,
+                                  tool_speed, None, max_iter, sigma_weight=sigma_weight, workers=workers)
         setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
         robot = apply_limits(setup.robot, limits) if limits is not None else setup.robot
         env = load_environment(obstacles) if obstacles is not None else Environment()
-        rest = None if rest_at is None else joint_values(rest_at, robot, "--rest-at")
-        settings = DesignSettings(duration / periods, harmonics, base_frequency or periods / duration, criterion,
-                                  starts, seed, grid, 1000.0, tool_speed, rest, max_iter,
-                                  sigma_weight=sigma_weight)
+        if rest_at is not None:
+            settings = dataclasses.replace(settings, rest=joint_values(rest_at, robot, "--rest-at"))
         with err.status("building the design problem"):
             designer = Designer(robot, setup.regressor, setup.base, env, settings,
                                 progress=lambda m: err.print(Text(m), highlight=False))
@@ -518,13 +527,15 @@ def design(
             result = designer.design()
     for note in result.notes:
         err.print(Text(f"note: {note}"), highlight=False)
-    doc = design_document(result, {"model": setup.info, "periods": periods, "total_duration": duration,
+    doc = design_document(result, {"model": setup.info, "base_parameters": list(setup.base.names), "periods": periods,
+                                   "total_duration": duration,
                                    "obstacles": None if obstacles is None else str(obstacles),
                                    "limits": None if limits is None else str(limits), "tool_speed": tool_speed})
     doc["duration"] = duration
     _write(output, json_text(doc), force)
     table = Table(title=f"Design: condition number {result.cond:.4g} ({len(setup.base.names)} base parameters), "
-                        f"predicted mean σ {result.predicted_rsd:.3g} % at 1 % torque noise, {result.solve_time:.0f} s",
+                        f"predicted mean σ {result.predicted_rsd:.3g} % at 1 % torque noise, {result.solve_time:.0f} s; "
+                        f"{result.status}",
                   title_justify="left")
     table.add_column("constraint")
     table.add_column("worst margin on the 1 kHz grid", justify="right")

@@ -170,6 +170,9 @@ def screen_pairs(robot: Robot, spheres: Spheres, env: Environment,
         ``q (N, dof) -> sphere centres (N, n_spheres, 3)`` in the base frame.
     rng
         Source of the sampled configurations.
+
+    Self pairs are only formed when ``env.self_collision`` says so (by default, when no link
+    uses default capsules).
     samples
         Number of sampled configurations.
     """
@@ -180,7 +183,8 @@ def screen_pairs(robot: Robot, spheres: Spheres, env: Environment,
     state = np.full((len(obstacles), len(spheres.link)), ACTIVE, dtype=np.int8)
     for o, obstacle in enumerate(obstacles):
         state[o] = _classify(obstacle.distance(centers) - spheres.radius - env.margin)
-    pairs = candidate_self_pairs(robot, spheres)
+    enabled = env.self_collision if env.self_collision is not None else not spheres.defaulted
+    pairs = candidate_self_pairs(robot, spheres) if enabled else np.zeros((0, 2), dtype=np.int64)
     own = _classify(self_clearance(centers, spheres, pairs) - env.self_margin) if len(pairs) else np.zeros(0, np.int8)
     return CollisionPairs(obstacles, state, pairs, own)
 

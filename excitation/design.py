@@ -74,6 +74,10 @@ MAX_DESIGN_COND = 1e5
 #: Largest fine grid (samples over the duration) a design is checked on.
 MAX_FINE_SAMPLES = 10_000_000
 CRITERIA = ("cond", "logdet")
+#: Configurations a start's centre is chosen from, and the shares of the velocity and
+#: acceleration limits its random multisine tries in turn (:meth:`Designer.random_start`).
+START_CANDIDATES = 200
+START_SHARES = (0.5, 0.3, 0.2, 0.12, 0.08, 0.05)
 
 
 class DesignError(ValueError):
@@ -412,9 +416,38 @@ class Designer:
         return IpoptSolver(problem, options, self.s.ftol, max(1, self.s.patience // 5) if warm else self.s.patience)
 
     def random_start(self, seed: int) -> Multisine:
-        """The seeded random multisine a start begins from (half the velocity and acceleration limits)."""
-        return Multisine.random_within(self.robot.actuated_names, list(zip(self.lo, self.hi)), self.vel * 0.5,
-                                       self.acc * 0.5, self.s.frequency, self.s.harmonics, np.random.default_rng(seed))
+        """The seeded random multisine a start begins from: centred on the sampled configuration
+        farthest from any collision, using half the velocity and acceleration limits, or less
+        until it is collision-free on a 100 Hz grid (a start deep in collision leaves IPOPT far
+        from any feasible point)."""
+        rng = np.random.default_rng(seed)
+        q = self.lo + (self.hi - self.lo) * rng.random((START_CANDIDATES, self.dof))
+        centre = q[np.argmax(self._collision_clearance(q, np.zeros_like(q)))]
+        reach = np.minimum(centre - self.lo, self.hi - centre)
+        box = list(zip(centre - reach, centre + reach))
+        t = self.fine_times()[:: max(1, int(round(self.s.fine_rate / 100.0)))]
+        traj = None
+        for share in START_SHARES:
+            traj = Multisine.random_within(self.robot.actuated_names, box, self.vel * share, self.acc * share,
+                                           self.s.frequency, self.s.harmonics, rng)
+            q, dq, _ = traj.evaluate(t)
+            if self._collision_clearance(q, dq).min() >= 0:
+                break
+        assert traj is not None
+        return traj
+
+    def _collision_clearance(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Per sample, the smallest clearance beyond its margin over the pairs not disabled."""
+        obstacles, own = self._clearances(self._kin_batch(q, dq)[:, : 3 * len(self.spheres.link)].reshape(len(q), -1, 3))
+        worst = np.full(len(q), np.inf)
+        for o, clearance in enumerate(obstacles):
+            keep = self.pairs.obstacle_state[o] != DISABLED
+            if keep.any():
+                worst = np.minimum(worst, clearance[:, keep].min(axis=1))
+        keep = self.pairs.self_state != DISABLED
+        if keep.any():
+            worst = np.minimum(worst, own[:, keep].min(axis=1))
+        return worst
 
     def _run_start(self, index: int) -> _StartResult:
         """One start: solve, check on the fine grid, tighten violated limits (or constrain a
@@ -534,6 +567,9 @@ class Designer:
         if self.spheres.defaulted:
             notes.append(f"links without collision shapes ({', '.join(self.spheres.defaulted)}) use capsules between joint "
                          f"origins of radius {self.spheres.radius.min():.3g}+ m")
+        if self.env.self_collision is None and self.spheres.defaulted:
+            notes.append("self-collision is not checked because links use default capsules; set self_collision: true "
+                         "in the obstacle file to check it")
         summary = self.pairs.summary(self.robot, self.spheres)
         if summary["disabled"]:
             notes.append(f"collision pairs in contact at all {SAMPLES} configurations sampled within the joint limits are "
@@ -581,8 +617,9 @@ def _tighten(bounds: Bounds, scales: Bounds, margins: Margins, obstacles: list[s
             continue
         v = 1.5 * -value + FEASIBILITY_TOL * unit.get(name, 1.0)
         if name == "position":
-            bounds.qlo += v
-            bounds.qhi -= v
+            mid, half = (bounds.qhi + bounds.qlo) / 2, (bounds.qhi - bounds.qlo) / 2
+            half = np.maximum(half - v, 1e-3 * (scales.qhi - scales.qlo) / 2)
+            bounds.qlo, bounds.qhi = mid - half, mid + half
         elif name == "velocity":
             bounds.velocity = np.maximum(bounds.velocity - v, 1e-3 * bounds.velocity)
         elif name == "acceleration":

@@ -10,6 +10,7 @@ Obstacles (YAML)::
     floor: 0.0                    # optional: z of a floor plane in the base frame
     margin: 0.05                  # m, minimum clearance to the boxes and the floor
     self_margin: 0.0              # m, minimum clearance between the robot's own links
+    self_collision: true          # optional; default: only if every link has collision shapes
 
 Limits (YAML), overriding the model's per joint or for all joints::
 
@@ -52,6 +53,9 @@ class Environment:
     floor: float | None = None
     margin: float = 0.05
     self_margin: float = 0.0
+    #: Constrain the clearance between links; ``None``: only when every link declares its
+    #: collision shapes (the default capsules are a guess that can make a request infeasible).
+    self_collision: bool | None = None
 
 
 def _load_yaml(path: str | Path, what: str) -> Fields:
@@ -71,7 +75,7 @@ def load_environment(path: str | Path) -> Environment:
         One-line message naming the file and the field.
     """
     top = _load_yaml(path, "obstacle")
-    top.unknown({"boxes", "floor", "margin", "self_margin"})
+    top.unknown({"boxes", "floor", "margin", "self_margin", "self_collision"})
     raw = top.data.get("boxes") or []
     if not isinstance(raw, list):
         top.fail("boxes", "expected a list of boxes {name, center, size, rpy}")
@@ -85,8 +89,11 @@ def load_environment(path: str | Path) -> Environment:
         boxes.append(Box(f.string("name", default=f"box{k + 1}"), np.array(f.vector("center", 3, "m")), size,
                          rpy_matrix(f.vector("rpy", 3, "rad", default=[0.0, 0.0, 0.0]))))
     floor = top.number("floor", "m") if top.has("floor") else None
+    own = top.data.get("self_collision")
+    if own is not None and not isinstance(own, bool):
+        top.fail("self_collision", f"expected true or false, got {own!r}")
     return Environment(tuple(boxes), floor, top.number("margin", "m", 0.05, minimum=0.0),
-                       top.number("self_margin", "m", 0.0, minimum=0.0))
+                       top.number("self_margin", "m", 0.0, minimum=0.0), own)
 
 
 def apply_limits(robot: Robot, path: str | Path) -> Robot:

@@ -15,6 +15,8 @@ from ident.trajectory import Multisine
 from .design import Design
 
 SCHEMA = "ident.design/1"
+#: Most rows a trajectory CSV may have.
+TRAJECTORY_ROWS = 10_000_000
 
 
 def design_document(design: Design, extra: dict[str, Any]) -> dict[str, Any]:
@@ -39,6 +41,7 @@ def design_document(design: Design, extra: dict[str, Any]) -> dict[str, Any]:
         "solve_time_s": design.solve_time,
         "starts": list(design.starts),
         "notes": list(design.notes),
+        "collision_pairs": design.collision_pairs,
         **extra,
     }
 
@@ -68,8 +71,16 @@ def read_design(path: str | Path) -> tuple[Multisine, float]:
         raise ValueError(f"{path}: incomplete {SCHEMA} document ({exc!r})") from None
 
 
+def check_trajectory_rate(duration: float, rate_hz: float) -> None:
+    """Raise ``ValueError`` unless ``rate_hz`` is > 0 and gives at most :data:`TRAJECTORY_ROWS` rows."""
+    if not (np.isfinite(rate_hz) and rate_hz > 0 and duration * rate_hz <= TRAJECTORY_ROWS):
+        raise ValueError(f"--rate {rate_hz:g}: the trajectory CSV needs a rate > 0 Hz giving at most "
+                         f"{TRAJECTORY_ROWS:.0e} rows over {duration:g} s")
+
+
 def write_trajectory_csv(path: str | Path, traj: Multisine, duration: float, rate_hz: float, force: bool = False) -> Path:
     """``t`` and per joint ``q_``, ``dq_``, ``ddq_`` at the controller rate, atomically."""
+    check_trajectory_rate(duration, rate_hz)
     t = np.arange(int(round(duration * rate_hz)) + 1) / rate_hz
     q, dq, ddq = traj.evaluate(t)
     names = traj.joint_names

@@ -22,6 +22,9 @@ STALLED = "User_Requested_Stop"
 #: Constraint rows down to minus this (row units: normalised, or m for clearances) count as
 #: satisfied for the best iterate (the fine-grid check that follows is exact).
 FEASIBILITY_TOL = 1e-3
+#: Iterates this close to feasibility count for the progress of a solve (IPOPT's interior
+#: iterates approach the constraints from both sides).
+PROGRESS_TOL = 1e-2
 
 
 class _Jacobian(cs.Callback):
@@ -83,9 +86,10 @@ class _Oracle(cs.Callback):
 
 
 class _Monitor(cs.Callback):
-    """IPOPT's iteration callback: keeps the best nearly feasible iterate after the start and
-    stops the solve when the objective of the iterates has improved by less than ``ftol`` over
-    the last ``patience`` iterations."""
+    """IPOPT's iteration callback: keeps the best nearly feasible iterate after the start and,
+    once there is one, stops the solve when the objective of the iterates within
+    :data:`PROGRESS_TOL` of feasibility has improved by less than ``ftol`` over the last
+    ``patience`` iterations."""
 
     def __init__(self, n: int, m: int, equalities: int, ftol: float, patience: int) -> None:
         cs.Callback.__init__(self)
@@ -117,13 +121,13 @@ class _Monitor(cs.Callback):
     def eval(self, arg: list[cs.DM]) -> list[int]:
         self.iteration += 1
         f, g = float(arg[1]), np.asarray(arg[2]).ravel()
-        if f < self.lowest - self.ftol:
-            self.lowest, self.lowest_iteration = f, self.iteration
         k = self.m - self.equalities
-        feasible = np.all(g[:k] >= -FEASIBILITY_TOL) and np.all(np.abs(g[k:]) <= FEASIBILITY_TOL)
-        if self.iteration > 0 and feasible and f < self.best_f:
+        violation = max(float(np.max(-g[:k], initial=0.0)), float(np.max(np.abs(g[k:]), initial=0.0)))
+        if violation <= PROGRESS_TOL and f < self.lowest - self.ftol:
+            self.lowest, self.lowest_iteration = f, self.iteration
+        if self.iteration > 0 and violation <= FEASIBILITY_TOL and f < self.best_f:
             self.best_f, self.best_x = f, np.asarray(arg[0]).ravel().copy()
-        self.stalled = self.iteration - self.lowest_iteration >= self.patience
+        self.stalled = self.best_x is not None and self.iteration - self.lowest_iteration >= self.patience
         return [1 if self.stalled else 0]
 
 
