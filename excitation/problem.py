@@ -15,11 +15,12 @@ mean s^2`` for log-det), plus ``sigma_weight`` times the log of the predicted me
 computed from the singular value decomposition of ``W`` with each joint's rows divided by its RMS
 torque (no normal equations are formed).
 
-Constraints: every limit is aggregated over the grid (and, for collisions, over the spheres of a
-link) by a soft maximum ``smax(u) = max u + log(sum exp(beta (u - max u))) / beta`` of the
-normalised excess ``u`` (≤ 0 when the limit holds), which over-estimates the largest excess by at
-most ``log(n) / beta``; each row is ``-smax(u) ≥ 0``. A few hundred dense rows instead of one row
-per grid point keep IPOPT's linear algebra small.
+Constraints: joint position, velocity and acceleration limits at every grid point (linear in
+``x``: one sparse row each). The nonlinear limits are aggregated over the grid (and, for
+collisions, over the spheres of a link) by a soft maximum
+``smax(u) = max u + log(sum exp(beta (u - max u))) / beta`` of the normalised excess ``u`` (≤ 0
+when the limit holds), which over-estimates the largest excess by at most ``log(n) / beta``;
+each such row is ``-smax(u) ≥ 0`` (a few dozen dense rows instead of one per grid point).
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ P_NORM = 8
 BETA = 200.0
 #: Scale of clearances in the soft maxima, m.
 CLEARANCE_SCALE = 0.01
+#: Grid points per harmonic (of one period) where the joint limits are also linear rows.
+LINEAR_POINTS_PER_HARMONIC = 2
 
 
 class PointFunctions:
@@ -234,11 +237,56 @@ class GridProblem:
             self._equality_rows = rows.reshape(3 * dof, -1)
             self._equality_target = np.concatenate([np.asarray(rest, dtype=float) - basis.mid, np.zeros(2 * dof)])
         self.equalities = len(self._equality_target)
+        self._step = max(1, len(basis.phi[0]) // (LINEAR_POINTS_PER_HARMONIC * ((basis.scale.shape[1] - 1) // 2)))
+        self._linear_rows = self._joint_limit_rows()
         groups = self._groups(self._at(np.zeros(basis.size)))
-        self.kinds = [g.kind for g in groups for _ in g.starts]
-        #: Unit of each row (1 for normalised rows, m for clearances).
-        self.units = np.concatenate([np.full(len(g.starts), g.scale) for g in groups] + [np.ones(self.equalities)])
+        k = len(basis.phi[0][:: self._step])
+        self.kinds = [kind for kind in ("position", "velocity", "acceleration") for _ in range(2 * k * dof)]
+        self.kinds += [g.kind for g in groups for _ in g.starts]
         self.kinds += [f"start {name}" for name in ("position", "velocity", "acceleration") for _ in range(dof if rest is not None else 0)]
+        #: Structural non-zeros of :meth:`jacobian`: the joint-limit and start rows of a joint
+        #: depend on that joint's coefficients only.
+        self.pattern = np.ones((len(self.kinds), basis.size), dtype=bool)
+        own = np.zeros((dof, basis.size), dtype=bool)
+        for j in range(dof):
+            own[j, basis.index[j]] = True
+        n_lin = len(self._linear_rows)
+        self.pattern[:n_lin] = np.tile(own, (n_lin // dof, 1))
+        if self.equalities:
+            self.pattern[-self.equalities :] = np.tile(own, (3, 1))
+
+    def _joint_limit_rows(self) -> NDArray[np.float64]:
+        """Position, velocity and acceleration limits at every grid point, linear in ``x``:
+        rows (slot, upper/lower, k, joint), each ``(upper - z) / scale`` or ``(z - lower) / scale``."""
+        basis, dof = self.basis, self.points.dof
+        blocks = []
+        for slot, scale in enumerate(self._limit_scales()):
+            phi = basis.phi[slot][:: self._step]
+            rows = np.zeros((len(phi), dof, basis.size))
+            for j in range(dof):
+                rows[:, j, basis.index[j]] = phi * basis.scale[j] / scale[j]
+            rows = rows.reshape(-1, basis.size)
+            blocks += [-rows, rows]
+        return np.vstack(blocks)
+
+    def _limit_scales(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        s = self.scales
+        return (s.qhi - s.qlo) / 2, s.velocity, s.acceleration
+
+    def _linear_offset(self) -> NDArray[np.float64]:
+        """The constant part of the joint-limit rows under the current bounds."""
+        b, k = self.bounds, len(self.basis.phi[0][:: self._step])
+        mids = (self.basis.mid, 0.0, 0.0)
+        limits = ((b.qlo, b.qhi), (-b.velocity, b.velocity), (-b.acceleration, b.acceleration))
+        out = []
+        for (lower, upper), mid, scale in zip(limits, mids, self._limit_scales()):
+            out += [np.tile((upper - mid) / scale, k), np.tile((mid - lower) / scale, k)]
+        return np.concatenate(out)
+
+    def __getstate__(self) -> dict[str, object]:
+        state = dict(self.__dict__)
+        state["_cache"] = {}  # values at the last x, with closures: recomputed on demand
+        return state
 
     # -- evaluation at x -----------------------------------------------------------------------
     def _at(self, x: NDArray[np.float64]) -> dict[str, object]:
@@ -274,7 +322,8 @@ class GridProblem:
         state = self._at(x)
         if "g" not in state:
             rows = [-g.scale * _soft_max(g.u, g.starts)[0] for g in self._groups_at(state)]
-            state["g"] = np.concatenate(rows + [self._equality_rows @ x - self._equality_target])
+            state["g"] = np.concatenate([self._linear_rows @ x + self._linear_offset(), *rows,
+                                         self._equality_rows @ x - self._equality_target])
         return state["g"]  # type: ignore[return-value]
 
     def jacobian(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -285,7 +334,9 @@ class GridProblem:
             for g in self._groups_at(state):
                 _, w = _soft_max(g.u, g.starts)
                 blocks.append(-g.scale * np.add.reduceat(w[..., None] * g.du(), g.starts, axis=1))
-            state["J"] = np.vstack([self.basis.pullback_rows(np.concatenate(blocks, axis=1)), self._equality_rows])
+            nonlinear = (self.basis.pullback_rows(np.concatenate(blocks, axis=1)) if blocks
+                         else np.zeros((0, self.basis.size)))
+            state["J"] = np.vstack([self._linear_rows, nonlinear, self._equality_rows])
         return state["J"]  # type: ignore[return-value]
 
     def _groups_at(self, state: dict[str, object]) -> list[_Group]:

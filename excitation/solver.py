@@ -28,11 +28,15 @@ PROGRESS_TOL = 1e-2
 
 
 class _Jacobian(cs.Callback):
-    """``(x, out) -> d out / d x`` of a :class:`_Oracle`."""
+    """``(x, out) -> d out / d x`` of a :class:`_Oracle`, with the structural non-zeros ``pattern``."""
 
-    def __init__(self, name: str, n: int, m: int, fun: Callable[[NDArray[np.float64]], NDArray[np.float64]]) -> None:
+    def __init__(self, name: str, n: int, m: int, fun: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+                 pattern: NDArray[np.bool_]) -> None:
         cs.Callback.__init__(self)
         self.n, self.m, self.fun = n, m, fun
+        rows, cols = np.nonzero(pattern.T)  # column-major order of the non-zeros
+        self.sparsity = cs.Sparsity.triplet(m, n, cols.tolist(), rows.tolist())
+        self.flat = pattern.flatten(order="F")
         self.construct(name, {})
 
     def get_n_in(self) -> int:
@@ -45,19 +49,20 @@ class _Jacobian(cs.Callback):
         return cs.Sparsity.dense(self.n, 1) if i == 0 else cs.Sparsity(self.m, 1)
 
     def get_sparsity_out(self, i: int) -> cs.Sparsity:
-        return cs.Sparsity.dense(self.m, self.n)
+        return self.sparsity
 
-    def eval(self, arg: list[cs.DM]) -> list[NDArray[np.float64]]:
-        return [np.atleast_2d(self.fun(np.asarray(arg[0]).ravel()))]
+    def eval(self, arg: list[cs.DM]) -> list[cs.DM]:
+        jac = np.atleast_2d(self.fun(np.asarray(arg[0]).ravel()))
+        return [cs.DM(self.sparsity, jac.flatten(order="F")[self.flat])]
 
 
 class _Oracle(cs.Callback):
     """``x -> out`` evaluated in NumPy, with an exact Jacobian."""
 
     def __init__(self, name: str, n: int, m: int, fun: Callable[[NDArray[np.float64]], NDArray[np.float64]],
-                 jac: Callable[[NDArray[np.float64]], NDArray[np.float64]]) -> None:
+                 jac: Callable[[NDArray[np.float64]], NDArray[np.float64]], pattern: NDArray[np.bool_]) -> None:
         cs.Callback.__init__(self)
-        self.n, self.m, self.fun, self.jac = n, m, fun, jac
+        self.n, self.m, self.fun, self.jac, self.pattern = n, m, fun, jac, pattern
         self._keep: list[_Jacobian] = []  # CasADi holds no reference to the Python objects
         self.construct(name, {})
 
@@ -80,7 +85,7 @@ class _Oracle(cs.Callback):
         return True
 
     def get_jacobian(self, name: str, inames: Any, onames: Any, opts: Any) -> cs.Function:
-        jac = _Jacobian(name, self.n, self.m, self.jac)
+        jac = _Jacobian(name, self.n, self.m, self.jac, self.pattern)
         self._keep.append(jac)
         return jac
 
@@ -149,8 +154,9 @@ class IpoptSolver:
         self.problem = problem
         n, m = problem.basis.size, len(problem.kinds)
         self._monitor = _Monitor(n, m, problem.equalities, ftol, patience)
-        self._f = _Oracle("design_f", n, 1, problem.objective, lambda x: problem.gradient(x)[None, :])
-        self._g = _Oracle("design_g", n, m, problem.constraints, problem.jacobian)
+        self._f = _Oracle("design_f", n, 1, problem.objective, lambda x: problem.gradient(x)[None, :],
+                          np.ones((1, n), dtype=bool))
+        self._g = _Oracle("design_g", n, m, problem.constraints, problem.jacobian, problem.pattern)
         x = cs.MX.sym("x", n)
         opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                 "ipopt.hessian_approximation": "limited-memory", "iteration_callback": self._monitor,
