@@ -1,8 +1,9 @@
 """Excitation design (:mod:`excitation`) on the bundled 2-DOF pick-and-place robot.
 
 * A design with a box and the floor satisfies every limit on the 1 kHz grid and has a lower
-  condition number than the best of 30 random feasible multisines of the same family (measured:
-  54.8 vs 82.1 on this 9-parameter robot; the 2.5x target on the KR15 is ``bench/design.py``'s).
+  condition number than the best of 30 random feasible multisines of the same family (the 2.5x
+  target on the KR15 is ``bench/design.py``'s). The independent check of a design with
+  pinocchio is ``tests/test_design_ur5.py``.
 * Round trip: design → closed-loop simulation (5 Hz PD servo, rigid-body feedforward) with
   noise → fit puts the truth within ±3σ for every base parameter and gives a lower mean σ % (over
   base parameters whose truth is not zero) than the random-best trajectory.
@@ -67,7 +68,7 @@ def _random_best(designer: Designer, n: int) -> tuple[Multisine, float]:
 def test_design_is_feasible_and_better_than_random(setup) -> None:
     robot, reg, base, designer, design = setup
     assert design.margins.feasible, design.margins.values
-    margins, cond = designer.fine_check(design.trajectory)  # independent re-check on the 1 kHz grid
+    margins, cond = designer.fine_check(design.trajectory)  # consistency (tests/test_design_ur5.py: independent)
     assert margins.feasible and cond == pytest.approx(design.cond)
     _, random_cond = _random_best(designer, 30)
     assert design.cond < random_cond, (design.cond, random_cond)
@@ -136,9 +137,10 @@ def test_start_pose_inside_obstacle_is_named(setup) -> None:
 
 
 def test_limits_too_tight_for_the_harmonics(setup) -> None:
-    """Acceleration limits of 0.01 rad/s² leave the 4 harmonics almost no motion: refused, not returned."""
+    """Acceleration limits of 0.001 rad/s² leave the 4 harmonics almost no motion: refused, not returned
+    (measured: best cond 6.5e6; at 0.01 rad/s² the design reaches 8.4e4, under the 1e5 refusal)."""
     robot, reg, base, _, _ = setup
-    joints = tuple(dataclasses.replace(j, limits=dataclasses.replace(j.limits, acceleration=0.01)) for j in robot.joints)
+    joints = tuple(dataclasses.replace(j, limits=dataclasses.replace(j.limits, acceleration=0.001)) for j in robot.joints)
     with pytest.raises(DesignError, match="too little motion.*acceleration"):
         Designer(dataclasses.replace(robot, joints=joints), reg, base, Environment(),
                  dataclasses.replace(SETTINGS, max_iter=40)).design()
