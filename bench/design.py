@@ -5,14 +5,16 @@ friction and rotor terms and limits, a multisine of L = 5 harmonics over one 10 
 in front of the robot, a pillar beside it and the floor (z = 0), clearance 0.05 m; every result
 is checked on the 1 kHz grid (``Designer.fine_check``) and only feasible ones count.
 
-- Ours: ``Designer(...).design()`` (3 starts, default settings), timed.
+- Ours: ``Designer(...).design()`` (3 starts in parallel processes, default settings), timed
+  end to end (problem set-up included) for each seed of ``--seeds``; min and median printed.
 - Peer 1, random search: ``Multisine.random_within`` draws until 200 are feasible; best cond.
   Draws violating a limit on a 10 Hz or 100 Hz subset of the 1 kHz grid are rejected without the
   full check: a subset violation is a fine-grid violation, so the result is that of checking all.
 - Peer 2, ``scipy.optimize.differential_evolution`` over the Designer's scaled decision vector
   (``Designer.pack``/``unpack``, bounds [-1, 1]), started from a population of random multisines,
-  objective the cond at 100 Hz plus a large penalty for any violated limit, stopped after our wall
-  time; its population is then checked on the 1 kHz grid and the best feasible member counts.
+  objective the cond at 100 Hz plus a large penalty for any violated limit, stopped after our
+  median wall time; its population is then checked on the 1 kHz grid and the best feasible
+  member counts. Both peers' ratios are taken against our worst cond over the seeds.
 
 Round trip (the issue's σ criterion): our design and the random-best multisine are each run in a
 30 s closed-loop simulation (``ident.simulate``: 5 Hz PD servo with a rigid-body feedforward,
@@ -21,7 +23,7 @@ joint rows slower than 0.05 rad/s excluded); printed: the mean σ % over the bas
 whose truth is not zero, the share of parameters whose truth is within ±3σ, and the ratio of
 the mean σ %.
 
-Run: ``.venv/bin/python bench/design.py [--quick] [--seed N]``. Prints one ``ratio X`` line per
+Run: ``.venv/bin/python bench/design.py [--quick] [--seeds 0,3,6]``. Prints one ``ratio X`` line per
 comparison, X = peer cond / our cond, or peer σ / our σ (X > 1: ident's design is better).
 """
 
@@ -35,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import differential_evolution
+from threadpoolctl import threadpool_limits
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -127,39 +130,53 @@ def round_trip(setup: ModelSetup, traj: Multisine) -> tuple[float, float]:
 
 
 def main() -> None:
-    """Design once, run both peers with the same problem and print the ratios."""
+    """Design for every seed, run both peers with the same problem and print the ratios."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="smoke run: 1 start of 50 iterations, 20 feasible random draws")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the design starts and of both peers")
+    parser.add_argument("--quick", action="store_true", help="smoke run: seed 0 only, 1 start of 50 iterations, "
+                                                               "20 feasible random draws")
+    parser.add_argument("--seeds", default="0,3,6", help="comma list of design seeds (the first also seeds both peers)")
     args = parser.parse_args()
+    seeds = [0] if args.quick else [int(v) for v in args.seeds.split(",")]
     setup = setup_model(MODEL, None, None)
     quick = {"starts": 1, "max_iter": 50} if args.quick else {}
-    settings = DesignSettings(duration=10.0, harmonics=5, seed=args.seed, **quick)
-    designer = Designer(setup.robot, setup.regressor, setup.base, ENV, settings)
-    label = (f"{setup.robot.name}, {setup.base.count} base parameters, L = {settings.harmonics}, "
-             f"{settings.duration:g} s, checked at {settings.fine_rate:g} Hz")
-
-    t0 = time.perf_counter()
-    ours = designer.design()
-    elapsed = time.perf_counter() - t0
-    print(f"{label}: ident Designer (starts={settings.starts}) cond {ours.cond:.4g} in {elapsed:.1f} s")
+    runs = []
+    for seed in seeds:
+        t0 = time.perf_counter()
+        settings = DesignSettings(duration=10.0, harmonics=5, seed=seed, **quick)
+        designer = Designer(setup.robot, setup.regressor, setup.base, ENV, settings)
+        ours = designer.design()
+        runs.append((time.perf_counter() - t0, ours, designer))
+        label = (f"{setup.robot.name}, {setup.base.count} base parameters, L = {settings.harmonics}, "
+                 f"{settings.duration:g} s, checked at {settings.fine_rate:g} Hz")
+        print(f"{label}: ident Designer (seed {seed}, starts={settings.starts}, {designer._workers()} processes) cond "
+              f"{ours.cond:.4g} in {runs[-1][0]:.1f} s; {ours.status}; IPOPT per start: "
+              f"{', '.join(s['ipopt_status'] for s in ours.starts)}", flush=True)
+    times = np.array([r[0] for r in runs])
+    conds = np.array([r[1].cond for r in runs])
+    elapsed, worst = float(np.median(times)), float(conds.max())
+    print(f"{label}: wall time over seeds {','.join(map(str, seeds))}: min {times.min():.1f} s, median {elapsed:.1f} s "
+          f"(target <= 30 s); cond min {conds.min():.4g}, median {np.median(conds):.4g}, max {worst:.4g}")
+    _, ours, designer = runs[0]
 
     target = 20 if args.quick else 200
-    drawn, feasible, best, best_traj = random_search(designer, target, np.random.default_rng(args.seed), 1000 * target)
+    drawn, feasible, best, best_traj = random_search(designer, target, np.random.default_rng(seeds[0]), 1000 * target)
     print(f"{label}: random search (Multisine.random_within) {drawn} drawn, {feasible} feasible, "
-          f"best cond {best:.4g}; ratio {best / ours.cond:.2f} (target >= 2.5)")
+          f"best cond {best:.4g}; ratio {best / worst:.2f} against our worst cond over the seeds (target >= 2.5)",
+          flush=True)
 
-    de_cond, evaluations, generations = de_search(designer, elapsed, np.random.default_rng(args.seed))
-    print(f"{label}: scipy differential_evolution ({elapsed:.1f} s, {evaluations} evaluations at {DE_RATE:g} Hz, "
-          f"{generations} generations) best feasible cond {de_cond:.4g}; ratio {de_cond / ours.cond:.2f} "
-          "(target > 1)")
+    de_cond, evaluations, generations = de_search(designer, elapsed, np.random.default_rng(seeds[0]))
+    print(f"{label}: scipy differential_evolution ({elapsed:.1f} s = our median, {evaluations} evaluations at "
+          f"{DE_RATE:g} Hz, {generations} generations) best feasible cond {de_cond:.4g}; ratio {de_cond / worst:.2f} "
+          "against our worst cond over the seeds (target >= 2.5)", flush=True)
 
     if best_traj is not None:
         ours_rsd, ours_in = round_trip(setup, ours.trajectory)
         rand_rsd, rand_in = round_trip(setup, best_traj)
-        print(f"{label}: closed-loop round trip, mean σ {ours_rsd:.3g} % (truth within ±3σ: {100 * ours_in:.0f} %) "
-              f"vs random best {rand_rsd:.3g} % ({100 * rand_in:.0f} %); ratio {rand_rsd / ours_rsd:.2f} (target > 1)")
+        print(f"{label}: closed-loop round trip (seed {seeds[0]} design), mean σ {ours_rsd:.3g} % (truth within ±3σ: "
+              f"{100 * ours_in:.0f} %) vs random best {rand_rsd:.3g} % ({100 * rand_in:.0f} %); ratio "
+              f"{rand_rsd / ours_rsd:.2f} (target > 1)")
 
 
 if __name__ == "__main__":
-    main()
+    with threadpool_limits(1):  # BLAS threads only spin on this 2-core machine (every method alike)
+        main()
