@@ -107,14 +107,15 @@ class DesignSettings:
     max_iter: int = 500
     retightenings: int = 3
     #: Weight of the predicted mean relative σ next to the condition number (module doc): 0
-    #: minimises cond alone; larger values trade some cond for lower σ %. KR15 cell, seed 0, mean
-    #: σ % of bench/design.py's closed-loop round trip: 0 → cond 26.7, σ 0.84 %; 0.25 → 27.2,
-    #: 0.53 %; 0.5 → 28.7-29.0, 0.38 % (random-best multisine: 72.0, 0.87 %).
+    #: minimises cond alone; larger values trade some cond for lower σ %. Measured with the
+    #: previous solver (CasADi forward AD, commit a6d653e), KR15 cell, seed 0, mean σ % of
+    #: bench/design.py's closed-loop round trip: 0 → cond 26.7, σ 0.84 %; 0.25 → 27.2, 0.53 %;
+    #: 0.5 → 28.7-29.0, 0.38 % (random-best multisine: 72.0, 0.87 %).
     sigma_weight: float = defaults.SIGMA_WEIGHT
     #: A solve ends when its best feasible objective improved by less than ``ftol`` over the
     #: last ``patience`` iterations (module doc).
     ftol: float = 1e-3
-    patience: int = 50
+    patience: int = 30
     #: Processes running the starts (0: one per start, at most one per CPU core).
     workers: int = 0
 

@@ -75,7 +75,8 @@ def test_design_is_feasible_and_better_than_random(setup) -> None:
 
 
 def test_round_trip_design_beats_random(setup) -> None:
-    """Measured with the default σ weight (0.25): design mean σ 0.14 % (cond 54.8), random-best
+    """Measured with the previous solver (commit a6d653e) and the default σ weight (0.25): design
+    mean σ 0.14 % (cond 54.8), random-best
     0.16 % (cond 82.1); weight 0.5 gives 0.10 % (cond 65). Over 8 noise seeds the design's truth
     was within ±3σ for 98.6 % of the parameters. (KR15: ``bench/design.py``.)"""
     robot, reg, base, designer, design = setup
