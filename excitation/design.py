@@ -405,16 +405,12 @@ class Designer:
         return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
 
     # -- solving -------------------------------------------------------------------------------
-    def _solver(self, problem: GridProblem, warm: bool) -> IpoptSolver:
-        """IPOPT on ``problem``; ``warm``: a re-solve next to the previous solution, started with
-        its multipliers (IPOPT's warm start keeps it there), which only needs to shift it slightly
-        and so stops after a fifth of the patience without improvement."""
+    def _solver(self, problem: GridProblem) -> IpoptSolver:
+        """IPOPT on ``problem``. Re-solves after tightening start cold from the previous solution:
+        warm-started with its multipliers they were measured to run away from it (UR5)."""
         options: dict[str, Any] = {"max_iter": self.s.max_iter, "tol": 1e-6, "acceptable_tol": 1e-4,
                                    "acceptable_iter": 10}
-        if warm:
-            options.update({"warm_start_init_point": "yes", "mu_init": 1e-5, "warm_start_bound_push": 1e-9,
-                            "warm_start_mult_bound_push": 1e-9})
-        return IpoptSolver(problem, options, self.s.ftol, max(1, self.s.patience // 5) if warm else self.s.patience)
+        return IpoptSolver(problem, options, self.s.ftol, self.s.patience)
 
     def random_start(self, seed: int) -> Multisine:
         """The seeded random multisine a start begins from: centred on the sampled configuration
@@ -458,14 +454,12 @@ class Designer:
         label = f"start {index + 1}"
         x, pairs, problem = self.pack(self.random_start(seed)), self.pairs, self.problem
         problem.bounds = self.initial_bounds.copy()
-        warm: dict[str, NDArray[np.float64]] | None = None
         status, iterations, messages, activated = "not run", 0, [], []
         margins, cond = Margins({}), float("inf")
         for round_ in range(self.s.retightenings + 1):
             b = problem.bounds
             box = self.basis.box((b.qhi - b.qlo) / 2, b.velocity, b.acceleration)
-            x, status, n_it, mult = self._solver(problem, warm is not None).solve(x, box, warm)
-            warm = mult
+            x, status, n_it = self._solver(problem).solve(x, box)
             iterations += n_it
             q, dq, ddq = self._fine_samples(self.unpack(x))
             margins, active_margins, clearances = self._margins(q, dq, ddq, pairs)
@@ -485,7 +479,6 @@ class Designer:
                 bounds = problem.bounds
                 problem = self._problem(pairs)
                 problem.bounds = bounds
-                warm = None  # new rows: no multipliers to start from
                 messages.append(f"{label}: fine grid violates pairs skipped before solving ({', '.join(newly) or 'partly'}); "
                                 f"constraining them and re-solving ({round_ + 1}/{self.s.retightenings})")
             _tighten(problem.bounds, self.scales, active_margins, [o.name for o in pairs.obstacles])

@@ -92,9 +92,9 @@ class _Oracle(cs.Callback):
 
 class _Monitor(cs.Callback):
     """IPOPT's iteration callback: keeps the best nearly feasible iterate after the start and,
-    once there is one, stops the solve when the objective of the iterates within
-    :data:`PROGRESS_TOL` of feasibility has improved by less than ``ftol`` over the last
-    ``patience`` iterations."""
+    once there is one, stops the solve when the objective has improved by less than ``ftol``
+    over the last ``patience`` iterates within :data:`PROGRESS_TOL` of feasibility (iterates
+    farther outside do not count: IPOPT is still restoring feasibility there)."""
 
     def __init__(self, n: int, m: int, equalities: int, ftol: float, patience: int) -> None:
         cs.Callback.__init__(self)
@@ -105,7 +105,7 @@ class _Monitor(cs.Callback):
     def reset(self) -> None:
         """Forget the previous solve."""
         self.best_f, self.best_x, self.iteration = np.inf, None, -1
-        self.lowest, self.lowest_iteration, self.stalled = np.inf, 0, False
+        self.lowest, self.since, self.stalled = np.inf, 0, False
 
     def get_n_in(self) -> int:
         return cs.nlpsol_n_out()
@@ -128,11 +128,14 @@ class _Monitor(cs.Callback):
         f, g = float(arg[1]), np.asarray(arg[2]).ravel()
         k = self.m - self.equalities
         violation = max(float(np.max(-g[:k], initial=0.0)), float(np.max(np.abs(g[k:]), initial=0.0)))
-        if violation <= PROGRESS_TOL and f < self.lowest - self.ftol:
-            self.lowest, self.lowest_iteration = f, self.iteration
+        if violation <= PROGRESS_TOL:
+            if f < self.lowest - self.ftol:
+                self.lowest, self.since = f, 0
+            else:
+                self.since += 1
         if self.iteration > 0 and violation <= FEASIBILITY_TOL and f < self.best_f:
             self.best_f, self.best_x = f, np.asarray(arg[0]).ravel().copy()
-        self.stalled = self.best_x is not None and self.iteration - self.lowest_iteration >= self.patience
+        self.stalled = self.best_x is not None and self.since >= self.patience
         return [1 if self.stalled else 0]
 
 
@@ -164,19 +167,17 @@ class IpoptSolver:
         self._solver = cs.nlpsol("design", "ipopt", {"x": x, "f": self._f(x), "g": self._g(x)}, opts)
         self.m = m
 
-    def solve(self, x0: NDArray[np.float64], box: NDArray[np.float64], warm: dict[str, NDArray[np.float64]] | None = None,
-              ) -> tuple[NDArray[np.float64], str, int, dict[str, NDArray[np.float64]]]:
-        """Solve from ``x0`` (and multipliers ``warm``) with ``|x| <= box``.
+    def solve(self, x0: NDArray[np.float64], box: NDArray[np.float64]) -> tuple[NDArray[np.float64], str, int]:
+        """Solve from ``x0`` with ``|x| <= box``.
 
         Returns the best nearly feasible iterate after the start (the last one if there is
-        none), IPOPT's status, the iterations and the final multipliers.
+        none), IPOPT's status and the iterations.
         """
         self._monitor.reset()
         ubg = np.full(self.m, np.inf)
         ubg[self.m - self.problem.equalities :] = 0.0
         x0 = np.clip(x0, -box, box)
-        res = self._solver(x0=x0, lbx=-box, ubx=box, lbg=np.zeros(self.m), ubg=ubg, **(warm or {}))
+        res = self._solver(x0=x0, lbx=-box, ubx=box, lbg=np.zeros(self.m), ubg=ubg)
         stats = self._solver.stats()
-        mult = {"lam_g0": np.asarray(res["lam_g"]).ravel(), "lam_x0": np.asarray(res["lam_x"]).ravel()}
         x = self._monitor.best_x if self._monitor.best_x is not None else np.asarray(res["x"]).ravel()
-        return x, str(stats.get("return_status")), int(stats.get("iter_count", 0)), mult
+        return x, str(stats.get("return_status")), int(stats.get("iter_count", 0))
