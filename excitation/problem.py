@@ -44,6 +44,10 @@ from .kinematics import Spheres
 P_NORM = 8
 #: Sharpness of the soft maxima, per unit of each constraint's scale.
 BETA = 200.0
+#: Sharpness of the soft maxima of the joint limits, which are also linear rows at a few points
+#: (KR15 cell, starts 0-5: cond 27.2, 29.1, 32.0, 26.7, 26.9, 27.1 against 30.0, 29.5, 27.2, 28.2,
+#: 28.1, 29.7 with 200 and 27.8, 29.6, 28.7, 27.4, 32.3, 28.3 with 3000).
+JOINT_BETA = 1000.0
 #: Scale of clearances in the soft maxima, m.
 CLEARANCE_SCALE = 0.01
 #: Grid points per harmonic (of one period) where the joint limits are also linear rows.
@@ -191,6 +195,7 @@ class _Group:
     starts: NDArray[np.int64]
     du: Callable[[], NDArray[np.float64]]
     scale: float = 1.0
+    beta: float = BETA
 
 
 class GridProblem:
@@ -321,7 +326,7 @@ class GridProblem:
         """Constraint rows at ``x`` (each ≥ 0 when its limit holds; equality rows last, = 0)."""
         state = self._at(x)
         if "g" not in state:
-            rows = [-g.scale * _soft_max(g.u, g.starts)[0] for g in self._groups_at(state)]
+            rows = [-g.scale * _soft_max(g.u, g.starts, g.beta)[0] for g in self._groups_at(state)]
             state["g"] = np.concatenate([self._linear_rows @ x + self._linear_offset(), *rows,
                                          self._equality_rows @ x - self._equality_target])
         return state["g"]  # type: ignore[return-value]
@@ -332,7 +337,7 @@ class GridProblem:
         if "J" not in state:
             blocks = []
             for g in self._groups_at(state):
-                _, w = _soft_max(g.u, g.starts)
+                _, w = _soft_max(g.u, g.starts, g.beta)
                 blocks.append(-g.scale * np.add.reduceat(w[..., None] * g.du(), g.starts, axis=1))
             nonlinear = (self.basis.pullback_rows(np.concatenate(blocks, axis=1)) if blocks
                          else np.zeros((0, self.basis.size)))
@@ -358,7 +363,7 @@ class GridProblem:
             u = np.hstack([(values - upper) / scale, (lower - values) / scale])
             sign = np.concatenate([1 / scale, -1 / scale])
             du = eye[slot * dof : (slot + 1) * dof][np.tile(np.arange(dof), 2)] * sign[:, None]
-            return _Group(kind, u, one_row, lambda: np.broadcast_to(du, (k, *du.shape)))
+            return _Group(kind, u, one_row, lambda: np.broadcast_to(du, (k, *du.shape)), beta=JOINT_BETA)
 
         groups = [joint_rows("position", 0, b.qhi, b.qlo, half, q),
                   joint_rows("velocity", 1, b.velocity, -b.velocity, s.velocity, dq),
@@ -419,15 +424,15 @@ def _pad(dq: NDArray[np.float64], dof: int) -> NDArray[np.float64]:
     return np.concatenate([dq, np.zeros((*dq.shape[:2], 2 * dof))], axis=2)
 
 
-def _soft_max(u: NDArray[np.float64], starts: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _soft_max(u: NDArray[np.float64], starts: NDArray[np.int64], beta: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per row (elements ``starts[i]:starts[i+1]`` of axis 1, all grid points), the soft maximum
     of ``u`` and its weights (the derivative of the row's soft maximum with respect to ``u``)."""
     counts = np.diff(np.append(starts, u.shape[1]))
     row_of = np.repeat(np.arange(len(starts)), counts)
     top = np.maximum.reduceat(u.max(axis=0), starts)
-    e = np.exp(BETA * (u - top[row_of]))
+    e = np.exp(beta * (u - top[row_of]))
     total = np.add.reduceat(e.sum(axis=0), starts)
-    return top + np.log(total) / BETA, e / total[row_of]
+    return top + np.log(total) / beta, e / total[row_of]
 
 
 def objective_and_gradient(w: NDArray[np.float64], tau: NDArray[np.float64], criterion: str, sigma_weight: float,
