@@ -45,8 +45,9 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -74,6 +75,8 @@ MAX_DESIGN_COND = 1e5
 #: Largest fine grid (samples over the duration) a design is checked on.
 MAX_FINE_SAMPLES = 10_000_000
 CRITERIA = ("cond", "logdet")
+#: Environment variables that set the thread count of BLAS libraries when they load.
+_BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: Configurations a start's centre is chosen from, and the shares of the velocity and
 #: acceleration limits its random multisine tries in turn (:meth:`Designer.random_start`).
 START_CANDIDATES = 200
@@ -512,7 +515,8 @@ class Designer:
                     report(self._run_start(k))
         else:
             context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(workers, mp_context=context, initializer=_single_threaded_blas) as pool:
+            with _worker_environment(), ProcessPoolExecutor(workers, mp_context=context,
+                                                            initializer=_single_threaded_blas) as pool:
                 for res in pool.map(_run_start, [self] * self.s.starts, range(self.s.starts)):
                     report(res)
         return results
@@ -626,6 +630,24 @@ def _tighten(bounds: Bounds, scales: Bounds, margins: Margins, obstacles: list[s
             bounds.self_clearance += v
         elif name.startswith("clearance "):
             bounds.clearance[obstacles.index(name[len("clearance ") :])] += v
+
+
+@contextmanager
+def _worker_environment() -> Iterator[None]:
+    """While the worker processes start: BLAS libraries single-threaded from their loading.
+
+    Limiting them only afterwards (:func:`_single_threaded_blas` alone) was measured 1.5-2x
+    slower per start on the KR15, with different round-off."""
+    saved = {name: os.environ.get(name) for name in _BLAS_VARIABLES}
+    os.environ.update({name: "1" for name in _BLAS_VARIABLES})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 def _single_threaded_blas() -> None:
