@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.model import Capsule, Robot
-from ident.newton_euler import link_pose
+from ident.closure import tree_frames
 
 #: Radius of the capsules assumed for links without collision shapes, m.
 DEFAULT_RADIUS = 0.06
@@ -36,17 +36,10 @@ class Spheres:
 
 
 def link_frames(robot: Robot, q: cs.SX) -> list[tuple[cs.SX, cs.SX]]:
-    """Rotation and origin of every link frame in the base frame, from actuated positions ``q``."""
+    """Rotation and origin of every link frame in the base frame, from actuated positions ``q``
+    (linearly coupled joints resolved; the tree's poses are :func:`ident.closure.tree_frames`)."""
     g, c = robot.coupling_matrix
-    q_all = cs.mtimes(cs.SX(g), q) + cs.SX(c)
-    frames: list[tuple[cs.SX, cs.SX]] = []
-    for k, joint in enumerate(robot.joints):
-        rot, pos = link_pose(joint, q_all[k])
-        if joint.parent >= 0:
-            r0, p0 = frames[joint.parent]
-            rot, pos = cs.mtimes(r0, rot), p0 + cs.mtimes(r0, pos)
-        frames.append((rot, pos))
-    return frames
+    return tree_frames(robot, cs.mtimes(cs.SX(g), q) + cs.SX(c))
 
 
 def _cover(capsule: Capsule) -> list[tuple[NDArray[np.float64], float]]:

@@ -108,7 +108,44 @@ int ident_newton(const casadi_real* x0, const casadi_real* p, casadi_real* x_out
 _BLOCK = 2_048
 
 
-class NewtonBatch:
+class _Driver:
+    """A compiled C driver (``_lib``, ``None`` without a compiler) with a thread pool; pickles
+    without them and compiles again (from the disk cache) when unpickled."""
+
+    _lib: ctypes.CDLL | None
+    _pool: ThreadPoolExecutor | None
+    threads: int
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the driver is compiled (otherwise calls return ``None``)."""
+        return self._lib is not None
+
+    def _compile(self) -> ctypes.CDLL | None:
+        raise NotImplementedError
+
+    def _blocks(self, n: int, run, chain: bool = False) -> None:  # noqa: ANN001
+        """``run(lo, hi)`` over ``n`` samples: at once, or in threaded blocks."""
+        if chain or n <= _BLOCK or self.threads == 1:
+            run(0, n)
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="ident-loops")
+        list(self._pool.map(lambda lo: run(lo, min(lo + _BLOCK, n)), range(0, n, _BLOCK)))
+
+    def __getstate__(self) -> dict[str, object]:
+        state = dict(self.__dict__)
+        state["_recompile"] = state.pop("_lib") is not None
+        state["_pool"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        recompile = state.pop("_recompile", False)
+        self.__dict__.update(state)
+        self._lib = self._compile() if recompile else None
+
+
+class NewtonBatch(_Driver):
     """Newton's method over many samples for ``F(x, p) -> [phi; vec(J)]`` (module docstring).
 
     Parameters
@@ -127,11 +164,6 @@ class NewtonBatch:
         self.threads = threads
         self._pool: ThreadPoolExecutor | None = None
         self._lib = self._compile() if compile and self.n else None
-
-    @property
-    def compiled(self) -> bool:
-        """Whether the driver is compiled (otherwise :meth:`solve` returns ``None``)."""
-        return self._lib is not None
 
     def _compile(self) -> ctypes.CDLL | None:
         f = self.function
@@ -167,24 +199,9 @@ class NewtonBatch:
                                 hi - lo, int(chain), max_iter, tol, max_step):
                 raise RuntimeError(f"evaluation of {self.function.name()} failed")
 
-        if chain or n <= _BLOCK or self.threads == 1:
-            run(0, n)
-        else:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="ident-newton")
-            list(self._pool.map(lambda lo: run(lo, min(lo + _BLOCK, n)), range(0, n, _BLOCK)))
+        self._blocks(n, run, chain)
         return x, info[:, 0], info[:, 1]
 
-    def __getstate__(self) -> dict[str, object]:
-        state = dict(self.__dict__)
-        state["_recompile"] = state.pop("_lib") is not None
-        state["_pool"] = None
-        return state
-
-    def __setstate__(self, state: dict[str, object]) -> None:
-        recompile = state.pop("_recompile", False)
-        self.__dict__.update(state)
-        self._lib = self._compile() if recompile else None
 
 
 _MOTION = """
@@ -238,7 +255,7 @@ int ident_motion(const casadi_real* q, const casadi_real* dqa, const casadi_real
 """
 
 
-class MotionBatch:
+class MotionBatch(_Driver):
     """``G``, free velocities and accelerations of solved closed-chain configurations, in C.
 
     ``jacobian(q) -> vec(J)`` (kept loop equations by free coordinates, column by column) and
@@ -254,11 +271,6 @@ class MotionBatch:
         self.jacobian, self.gamma, self.threads = jacobian, gamma, threads
         self._pool: ThreadPoolExecutor | None = None
         self._lib = self._compile() if compile and passive else None
-
-    @property
-    def compiled(self) -> bool:
-        """Whether the driver is compiled."""
-        return self._lib is not None
 
     def _compile(self) -> ctypes.CDLL | None:
         j, g = self.jacobian, self.gamma
@@ -294,21 +306,6 @@ class MotionBatch:
             if status:
                 raise RuntimeError("evaluation of the loop Jacobian failed")
 
-        if n <= _BLOCK or self.threads == 1:
-            run(0, n)
-        else:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="ident-motion")
-            list(self._pool.map(lambda lo: run(lo, min(lo + _BLOCK, n)), range(0, n, _BLOCK)))
+        self._blocks(n, run)
         return g, dq, ddq
 
-    def __getstate__(self) -> dict[str, object]:
-        state = dict(self.__dict__)
-        state["_recompile"] = state.pop("_lib") is not None
-        state["_pool"] = None
-        return state
-
-    def __setstate__(self, state: dict[str, object]) -> None:
-        recompile = state.pop("_recompile", False)
-        self.__dict__.update(state)
-        self._lib = self._compile() if recompile else None
