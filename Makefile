@@ -39,6 +39,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/design.py
 	$(BIN)/python bench/read.py
 	$(BIN)/python bench/fit.py
+	$(BIN)/python bench/parallel.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

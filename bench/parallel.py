@@ -153,7 +153,7 @@ def regressor_comparison(samples: int, peer_samples: int, repeat: int) -> None:
 
 def log(model: Path, minutes: float, name: str) -> Path:
     """A simulated 1 kHz log of ``model``, written once."""
-    path = CACHE / f"{name}_{int(minutes * 60)}s.mcap"
+    path = CACHE / f"parallel_{name}_{int(minutes * 60)}s.mcap"  # not bench/fit.py's UR5 logs
     if not path.exists():
         CACHE.mkdir(parents=True, exist_ok=True)
         subprocess.run([str(BIN / "ident"), "simulate", str(model), "--trajectory", "multisine", "--base-frequency", "0.25",

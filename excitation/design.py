@@ -256,6 +256,10 @@ class Designer:
 
     def __init__(self, robot: Robot, regressor: Regressor, base: BaseParameters, env: Environment,
                  settings: DesignSettings, progress: Callable[[str], None] | None = None) -> None:
+        if robot.loops:
+            raise DesignError(f"{robot.source or robot.name}: ident design does not handle closed kinematic chains yet "
+                              f"(loops {[loop.name for loop in robot.loops]}); excite the robot with 'ident simulate "
+                              "--trajectory multisine' or a trajectory of your own")
         self.robot, self.regressor, self.base, self.env, self.s = robot, regressor, base, env, settings
         self.progress = progress or (lambda _msg: None)
         self.dof = robot.dof

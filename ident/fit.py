@@ -255,23 +255,20 @@ class BaseRows:
     For the parallel filter, the entries of the base rows that are not the constant zero in the
     regressor's expression graph (a link's parameters seen from a joint beyond it are: 135 of
     the UR5's 288) are evaluated by a function of their own (generated C, see
-    :mod:`ident.evaluate`) straight into the filter's buffer; the zeros need no filtering. A
-    mechanism with loops (passive positions solved numerically) is evaluated through the
-    regressor itself, every entry.
+    :mod:`ident.evaluate`, of the regressor's batch inputs, so closed chains too) straight into
+    the filter's buffer; the zeros need no filtering.
     """
 
     def __init__(self, regressor: Regressor, base: BaseParameters) -> None:
         self.regressor = regressor
         self.columns = np.asarray(base.independent)
-        self._batch: BatchFunction | None = None
-        self.order = np.arange(regressor.dof * len(self.columns))
-        if regressor.loops is None:
-            function = regressor.function
-            inputs = function.sx_in()
-            (y,) = function.call(inputs)
-            rows = cs.reshape(y[:, self.columns.tolist()].T, -1, 1)  # (dof, r) row-major, as a column
-            self.order = np.array([k for k in range(rows.numel()) if not rows[k].is_zero()], dtype=np.intp)
-            self._batch = BatchFunction(cs.Function("Yb", inputs, [cs.densify(rows[self.order.tolist()])]))
+        function = regressor.batch_function
+        inputs = function.sx_in()
+        (flat,) = function.call(inputs)  # one sample's Y, row-major
+        p = len(regressor.columns)
+        rows = cs.vertcat(*[flat[j * p + int(c)] for j in range(regressor.dof) for c in self.columns])
+        self.order = np.array([k for k in range(rows.numel()) if not rows[k].is_zero()], dtype=np.intp)
+        self._batch = BatchFunction(cs.Function("Yb", inputs, [cs.densify(rows[self.order.tolist()])]))
 
     def __call__(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> NDArray[np.float64]:
         """Rows ``(N, dof, r)``."""
@@ -281,10 +278,8 @@ class BaseRows:
                out: Callable[[int], NDArray[np.float64]]) -> NDArray[np.intp]:
         """See :meth:`ident.signals.Evaluate.active`."""
         target = out(len(self.order))
-        if self._batch is None:
-            target[:] = self(q, dq, ddq).reshape(len(q), -1)
-        else:
-            self._batch(q, dq, ddq, out=target)
+        reg = self.regressor
+        self._batch(*reg.batch_inputs(reg.coordinates(q), np.ascontiguousarray(dq), np.ascontiguousarray(ddq)), out=target)
         return self.order
 
 

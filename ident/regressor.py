@@ -177,11 +177,24 @@ class Regressor:
             if out.shape != shape or not out.flags.c_contiguous or out.dtype != np.float64:
                 raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}")
             flat = out.reshape(len(coordinates), -1)  # a view: out is C-contiguous
+        return self._batch(*self.batch_inputs(coordinates, dq, ddq), out=flat).reshape(shape)
+
+    @property
+    def batch_function(self) -> cs.Function:
+        """The SX function the batches evaluate: one sample's ``Y`` row-major as a column, of the
+        inputs :meth:`batch_inputs` gives (for other batch functions of the same inputs, e.g.
+        only some entries)."""
+        return self._batch.function
+
+    def batch_inputs(self, coordinates: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64],
+                     ) -> tuple[NDArray[np.float64], ...]:
+        """Inputs of :attr:`batch_function` at solved :meth:`coordinates`: ``(q, dq, ddq)`` for a
+        tree; free positions, ``G`` (column by column), free velocities and accelerations for a
+        mechanism with loops."""
         if self.loops is None:
-            return self._batch(coordinates, dq, ddq, out=flat).reshape(shape)
+            return coordinates, dq, ddq
         g, dq_free, ddq_free = self.loops.motion(coordinates, dq, ddq)
-        return self._batch(coordinates, g.transpose(0, 2, 1).reshape(len(coordinates), -1), dq_free, ddq_free,
-                           out=flat).reshape(shape)
+        return coordinates, g.transpose(0, 2, 1).reshape(len(coordinates), -1), dq_free, ddq_free
 
     def independent(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """``Y`` at unrelated states (random samples, not a log) and which of them are reachable.
