@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo demo-parallel test bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,19 @@ demo: $(STAMP)
 	$(BIN)/ident simulate $(KR15) --trajectory multisine --seed 2 $(NOISE) --out $(DEMO)/kr15_val.mcap --force
 	$(BIN)/ident fit $(DEMO)/kr15_fit.mcap --model $(KR15) --min-speed 0.05 --out $(DEMO)/fit.json --force
 	$(BIN)/ident validate $(DEMO)/fit.json $(DEMO)/kr15_val.mcap --out $(DEMO)/validation.json --plot $(DEMO)/validation.png --force
+
+DELTA := datasets/delta/model.yaml
+PDEMO := build/demo-parallel
+
+# A parallel robot end to end: the Delta's loops and base parameters; a closed-loop run along a
+# platform multisine (inverse kinematics to the arm angles) identified and validated on a second run.
+demo-parallel: $(STAMP)
+	$(BIN)/ident model $(DELTA)
+	mkdir -p $(PDEMO)
+	$(BIN)/ident simulate $(DELTA) --trajectory multisine --base-frequency 0.25 --closed-loop --duration 40 --seed 1 $(NOISE) --out $(PDEMO)/delta_fit.mcap --force
+	$(BIN)/ident simulate $(DELTA) --trajectory multisine --base-frequency 0.25 --closed-loop --duration 20 --seed 2 $(NOISE) --out $(PDEMO)/delta_val.mcap --force
+	$(BIN)/ident fit $(PDEMO)/delta_fit.mcap --model $(DELTA) --estimator wls --out $(PDEMO)/fit.json --force
+	$(BIN)/ident validate $(PDEMO)/fit.json $(PDEMO)/delta_val.mcap --out $(PDEMO)/validation.json --plot $(PDEMO)/validation.png --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
