@@ -422,7 +422,8 @@ def simulate(
     with _reported():
         noise = Noise(encoder_counts, position_noise, 0.0, torque_noise_abs, torque_noise, jitter, drop)
         robot = load_model(model_file, parse_friction(friction), rotor_inertia)
-        check_length(60.0 if duration is None else duration, rate, robot.dof)
+        if duration is not None:  # refuse nonsense before any work; a trajectory's own length is checked later
+            check_length(duration, rate, robot.dof)
         reg = build_regressor(robot)
         reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng, reg.loops, duration, rate)
         length = length if duration is None else duration

@@ -306,6 +306,8 @@ class LoopSystem:
         q_k = np.atleast_2d(np.asarray(q_k, dtype=float))
         n = len(q_k)
         _, u_idx, _ = self._split(known)
+        if n == 0:
+            return np.zeros((0, self.n_free))
         anchors = _anchors(q_k)
         solved = self._chain(q_k, anchors, self.home if start is None else np.asarray(start, dtype=float), known)
         guess = (np.column_stack([np.interp(np.arange(n), anchors, solved[:, j]) for j in u_idx]) if u_idx
@@ -322,16 +324,18 @@ class LoopSystem:
         k_idx, u_idx, _ = self._split(known)
         if known is not None or not self._compiled_newton.compiled or not len(anchors):
             return self.continued(q_k[anchors], start, anchors, known)
-        origin = start[k_idx]
-        gap = q_k[0] - origin
-        lead = max(1, int(np.ceil(np.max(np.abs(gap), initial=0.0) / CONTINUATION_STEP)))
-        path = np.vstack([origin + gap * (np.arange(1, lead)[:, None] / lead), q_k[anchors]])
+        # from the start to every anchor in turn, in steps of at most CONTINUATION_STEP
+        targets = np.vstack([start[k_idx][None], q_k[anchors]])
+        steps = np.maximum(1, np.ceil(np.max(np.abs(np.diff(targets, axis=0)), axis=1) / CONTINUATION_STEP)).astype(int)
+        path = np.vstack([targets[i] + (targets[i + 1] - targets[i]) * (np.arange(1, m + 1)[:, None] / m)
+                          for i, m in enumerate(steps)])
+        ends = np.cumsum(steps) - 1  # the rows of the path that are the anchors
         x, residual, hadamard = self._compiled_newton.solve(start[u_idx][None], path, chain=True, max_iter=MAX_ITER,
                                                             tol=CLOSURE_TOL)
         q = np.empty((len(path), self.n_free))
         q[:, k_idx], q[:, u_idx] = path, x
-        self._check(q, residual, hadamard, np.r_[np.zeros(lead - 1, np.intp), anchors], known)
-        return q[lead - 1 :]
+        self._check(q, residual, hadamard, np.repeat(anchors, steps), known)
+        return q[ends]
 
     def _check(self, q: NDArray[np.float64], residual: NDArray[np.float64], hadamard: NDArray[np.float64],
                samples: NDArray[np.intp], known: tuple[int, ...] | None = None) -> None:
@@ -379,9 +383,11 @@ def _anchors(q: NDArray[np.float64]) -> NDArray[np.intp]:
     n = len(q)
     if n == 0:
         return np.zeros(0, np.intp)
-    travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1, initial=0.0))])
+    jumps = np.max(np.abs(np.diff(q, axis=0)), axis=1, initial=0.0)
+    travel = np.concatenate([[0.0], np.cumsum(jumps)])
     steps = np.flatnonzero(np.diff(np.floor(travel / CONTINUATION_STEP)) > 0) + 1
-    return np.unique(np.r_[0, steps, np.arange(0, n, ANCHOR_EVERY), n - 1])
+    big = np.flatnonzero(jumps > CONTINUATION_STEP)  # a jump: both its ends are anchors (no interpolation across)
+    return np.unique(np.r_[0, steps, big, big + 1, np.arange(0, n, ANCHOR_EVERY), n - 1])
 
 
 def _hadamard(jp: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -504,6 +504,10 @@ def _loops(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.nd
 
 def _yaml_over_urdf(top: Fields, file: str, gravity: np.ndarray) -> Robot:
     """A URDF named by ``urdf:`` (relative to the YAML file) with per-joint extras from YAML."""
+    for key in ("platform", "legs"):
+        if top.has(key):
+            top.fail(key, "a platform and legs are written in an MDH/origin model file, not on top of a URDF; "
+                          "use loops: to close chains of a URDF")
     urdf_path = Path(file).parent / top.string("urdf")
     if not is_file(urdf_path):
         top.fail("urdf", f"{str(urdf_path)!r} does not exist; give the URDF path relative to the YAML file")

@@ -49,6 +49,20 @@ def _stat(path: Path) -> os.stat_result | None:
         raise OutputError(f"{path}: cannot be used as an output ({exc.strerror})") from None
 
 
+def _with_contents(inputs: Iterable[str | Path | None]) -> list[Path]:
+    """The inputs, and the files directly inside those that are directories (a rosbag2
+    directory's ``.mcap``)."""
+    out = []
+    for p in inputs:
+        if p is None:
+            continue
+        out.append(Path(p))
+        with contextlib.suppress(OSError):
+            if Path(p).is_dir():
+                out += [child for child in Path(p).iterdir() if child.is_file()]
+    return out
+
+
 def _input_stat(path: Path) -> os.stat_result | None:
     """``os.stat`` of an input, ``None`` if it cannot be read (its reader reports that)."""
     try:
@@ -77,12 +91,13 @@ def check_outputs(outputs: Iterable[str | Path | None], inputs: Iterable[str | P
     Raises
     ------
     OutputError
-        An output is an input (same file, through links too), two outputs are the same path, an
+        An output is an input (same file, through links too, or a file inside an input
+        directory), two outputs are the same path, an
         output is a directory, its parent is not a directory, or its name is too long.
     OutputExistsError
         An output exists and ``force`` is false.
     """
-    inputs_stat = [(Path(p), s) for p in inputs if p is not None and (s := _input_stat(Path(p))) is not None]
+    inputs_stat = [(Path(p), s) for p in _with_contents(inputs) if (s := _input_stat(Path(p))) is not None]
     seen: list[tuple[Path, Path]] = []
     for out in (Path(p) for p in outputs if p is not None):
         _check_name(out)

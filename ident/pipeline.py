@@ -163,9 +163,11 @@ class LogFile:
         lo, hi, note = -np.inf, np.inf, ()
         if self.fraction != (0.0, 1.0):  # a first pass finds where the cleaned log starts and ends
             t0 = t1 = None
-            for samples in self.reader.blocks(whole):
-                t0 = samples.t[0] if t0 is None else t0
-                t1 = samples.t[-1]
+            with warnings.catch_warnings():  # the second pass warns about a damaged file
+                warnings.simplefilter("ignore", IdentWarning)
+                for samples in self.reader.blocks(whole):
+                    t0 = samples.t[0] if t0 is None else t0
+                    t1 = samples.t[-1]
             lo, hi = t0 + self.fraction[0] * (t1 - t0), t0 + self.fraction[1] * (t1 - t0)
             note = (f"used {self.fraction[0]:g}..{self.fraction[1]:g} of the log ({lo - t0:.3g} s to {hi - t0:.3g} s)",)
         for samples in self.reader.blocks(whole):

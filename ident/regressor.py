@@ -282,7 +282,7 @@ def tree_regressor(robot: Robot, q_all: cs.SX, dq_all: cs.SX, ddq_all: cs.SX) ->
     return cs.horzcat(*blocks), tuple(columns)
 
 
-def symbolic_regressor(robot: Robot) -> tuple[cs.Function, tuple[Column, ...], LoopSystem | None]:
+def symbolic_regressor(robot: Robot, compile: bool = True) -> tuple[cs.Function, tuple[Column, ...], LoopSystem | None]:
     """Build the CasADi regressor function of a robot and its columns.
 
     Returns
@@ -295,11 +295,11 @@ def symbolic_regressor(robot: Robot) -> tuple[cs.Function, tuple[Column, ...], L
     columns
         The parameter of each column.
     loops
-        The loop constraints, or ``None`` for a tree.
+        The loop constraints (their solvers compiled to C if ``compile``), or ``None`` for a tree.
     """
     gc, c = robot.coupling_matrix
     if robot.loops:
-        system = loop_system(robot)
+        system = loop_system(robot, compile)
         n_f, n_a = system.n_free, len(system.actuated)
         g_vec, dq, ddq = cs.SX.sym("G", n_f * n_a), cs.SX.sym("dq", n_f), cs.SX.sym("ddq", n_f)
         gs = cs.SX(gc)
@@ -343,7 +343,7 @@ def build_regressor(robot: Robot, compile: bool = True) -> Regressor:
         Compile the regressor to C for speed (cached on disk); ``False`` evaluates through
         CasADi's virtual machine, which needs no compiler.
     """
-    function, columns, loops = symbolic_regressor(robot)
+    function, columns, loops = symbolic_regressor(robot, compile)
     inputs = function.sx_in()
     (y,) = function.call(inputs)
     # Y^T flattened column-major is Y row-major: one sample's (dof, n_params) block per output row.

@@ -380,8 +380,9 @@ class LogProcessor:
         need = 2 * self._margin
         if n < need:
             raise SignalError(
-                f"{self.source}: {n} samples ({(n - 1) / self.rate_hz:.3g} s) are fewer than the {need} the filter "
-                f"needs at {s.cutoff_hz:g} Hz; record a longer log or raise --cutoff"
+                f"{self.source}: {n} samples ({(n - 1) / self.rate_hz:.3g} s) are fewer than the {need} the "
+                + (f"filter needs at {s.cutoff_hz:g} Hz; record a longer log or raise --cutoff" if s.cutoff_hz is not None
+                   else "differentiation needs; record a longer log")
             )
         yield from self._process(final=True)
         if s.trim_rest and self._first_moving is None:

@@ -282,7 +282,9 @@ def _closed_loop(regressor: Regressor, params: NDArray[np.float64], t: NDArray[n
     h = t[1] - t[0]
     grid = np.concatenate([t, t[:-1] + h / 2])  # sample instants and step midpoints
     r_q, r_dq, r_ddq = reference(grid)
-    ff = regressor.torques(r_q, r_dq, r_ddq, ctl.feedforward)
+    n = len(t)  # the instants and the midpoints are two motions (not one that jumps back)
+    ff = np.vstack([regressor.torques(r_q[part], r_dq[part], r_ddq[part], ctl.feedforward)
+                    for part in (slice(0, n), slice(n, None))])
     n, dof = len(t), r_q.shape[1]
     q, dq, tau = np.empty((n, dof)), np.empty((n, dof)), np.empty((n, dof))
     x, v = r_q[0].copy(), r_dq[0].copy()

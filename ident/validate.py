@@ -19,7 +19,7 @@ from .base import BaseParameters
 from .fit import FitResult, LogSource, base_rows
 from .logs import NotStreamable
 from .regressor import Regressor
-from .signals import LogProcessor, Processing, Rows
+from .signals import LogProcessor, Processing
 
 SCHEMA = "ident.validation/1"
 
@@ -92,19 +92,19 @@ def validate(regressor: Regressor, base: BaseParameters, result: FitResult, log:
     beta = result.values
     for whole in (False, True):
         processor = LogProcessor(settings, evaluate, log.path, decimate=1)  # predict every sample
-        kept: list[Rows] = []
-        pending: list[Rows] = []
+        # per block only time, measured and predicted torque are kept: memory stays small
+        kept: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = []
+        pending: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = []
         try:
             for rows in processor.rows(log.blocks(whole)):
+                entry = (rows.t, rows.tau, rows.yb @ beta)
                 if rows.tentative:
-                    pending.append(rows)
+                    pending.append(entry)
                 else:
-                    kept += pending + [rows]
+                    kept += pending + [entry]
                     pending = []
             break
         except NotStreamable:
             continue
-    t = np.concatenate([r.t for r in kept])
-    measured = np.concatenate([r.tau for r in kept])
-    predicted = np.concatenate([r.yb @ beta for r in kept])
+    t, measured, predicted = (np.concatenate(part) for part in zip(*kept))
     return Validation(log.path, regressor.joint_names, t, measured, predicted, tuple(log.notes) + tuple(processor.notes))

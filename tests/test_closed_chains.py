@@ -451,3 +451,43 @@ def test_design_refuses_loops_in_one_line(tmp_path) -> None:
     res = CliRunner().invoke(app, ["design", str(FIVE_BAR), "--out", str(tmp_path / "d.json")])
     assert res.exit_code == 2 and res.stderr.startswith("error:") and "closed kinematic chains" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "d.json").exists()
+
+
+def test_compiled_and_numpy_solvers_agree_across_jumps() -> None:
+    """A motion that jumps (two unrelated configurations in a row): the compiled chain continues
+    through the gap in small steps like the NumPy path and stays in the same assembly mode; an
+    empty motion is empty; build_regressor(compile=False) compiles nothing."""
+    from ident.closure import loop_system
+
+    robot = load_model(FIVE_BAR)
+    compiled, numpy_only = loop_system(robot), loop_system(robot, compile=False)
+    assert compiled._compiled_newton.compiled and not numpy_only._compiled_newton.compiled
+    home = compiled.home[list(compiled.actuated)]
+    path = np.array([home, home + [0.119, -1.134], home, home + [-0.5, 0.4]])
+    np.testing.assert_allclose(compiled.positions(path), numpy_only.positions(path), atol=1e-9)
+    assert compiled.positions(np.zeros((0, 2))).shape == (0, 4)
+    reg = build_regressor(robot, compile=False)
+    assert not (reg._batch.compiled or reg.loops._compiled_newton.compiled or reg.loops._compiled_motion.compiled)
+
+
+def test_rosbag_directory_contents_are_inputs(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from cli import app
+
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    runner = CliRunner()
+    model = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
+    assert runner.invoke(app, ["simulate", str(model), "--trajectory", "multisine", "--duration", "5",
+                               "--out", str(bag / "bag_0.mcap")]).exit_code == 0
+    before = (bag / "bag_0.mcap").read_bytes()
+    res = runner.invoke(app, ["fit", str(bag), "--model", str(model), "--out", str(bag / "bag_0.mcap"), "--force"])
+    assert res.exit_code == 2 and "input" in res.stderr and (bag / "bag_0.mcap").read_bytes() == before
+
+
+def test_platform_on_top_of_a_urdf_is_refused(tmp_path, ur5_urdf) -> None:
+    path = tmp_path / "legs.yaml"
+    path.write_text(yaml.safe_dump({"urdf": str(ur5_urdf), "platform": {"coordinates": ["x"]}, "legs": []}))
+    with pytest.raises(ModelError, match="platform: a platform and legs are written in an MDH"):
+        load_model(path)
