@@ -18,7 +18,7 @@ import warnings
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Optional
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn, Optional
 
 import typer
 from rich.console import Console
@@ -57,7 +57,7 @@ RotorInertia = Annotated[
 ]
 
 
-def _fail(message: str, code: int = 2) -> None:
+def _fail(message: str, code: int = 2) -> NoReturn:
     err.print(Text.assemble(("error:", "bold red"), " ", message), highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
@@ -318,7 +318,6 @@ def _read_fit(path: Path):  # noqa: ANN202 - FitResult, imported lazily
         return FitResult.from_dict(doc)
     except ValueError as exc:
         _fail(f"{path}: {exc}")
-    raise AssertionError  # _fail exits
 
 
 @app.command()

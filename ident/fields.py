@@ -10,7 +10,7 @@ import ast
 import math
 import operator
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, NoReturn
 
 import yaml
 
@@ -74,7 +74,7 @@ class Fields:
             self.fail(where or "top level", f"expected a mapping of fields, got {_kind(data)}")
         self.data: Mapping[str, Any] = data
 
-    def fail(self, field: str, message: str) -> None:
+    def fail(self, field: str, message: str) -> NoReturn:
         """Raise a :class:`ModelError` located at ``field``."""
         raise ModelError(f"{self.file}: {field}: {message}")
 

@@ -312,7 +312,6 @@ def _antecedent(f: Fields, previous: str | None, index: dict[str, int],
     if text in index:
         return index[text], np.eye(3), np.zeros(3)
     f.fail(f.path("antecedent"), f"{text!r} is not an earlier joint; expected one of {['base', *index, *fixed]}")
-    raise AssertionError  # f.fail raises
 
 
 def _inertia(f: Fields) -> np.ndarray:
@@ -460,7 +459,6 @@ def _tool(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.nda
         parent, rot, pos = fixed[name]
         return Tool(parent, tuple(float(v) for v in rot @ xyz + pos))  # type: ignore[arg-type]
     sub.fail(sub.path("joint"), f"{name!r} is not a joint that moves with the robot; expected one of {list(index)}")
-    raise AssertionError  # fail raises
 
 
 
