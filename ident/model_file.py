@@ -288,11 +288,8 @@ def _platform_and_legs(top: Fields, tree: _Tree) -> tuple[tuple[str, ...], list[
         attach = np.array(leg.vector("attach", 3, "m", default=[0.0, 0.0, 0.0]))
         anchor = np.array(leg.vector("platform", 3, "m"))
         kind = leg.string("type", default="point", choices=tuple(LOOP_EQUATIONS))
-        if last in tree.fixed:
-            parent, rot, pos = tree.fixed[last]
-            end = LoopFrame(parent, rot, rot @ attach + pos)
-        else:
-            end = LoopFrame(tree.index[last], np.eye(3), attach)
+        end = _frame_on(last, np.eye(3), attach, tree.index, tree.fixed)
+        assert end is not None  # the leg's own last joint
         loops.append(Loop(leg_name, kind, LoopFrame(tree.index[platform_joint], np.eye(3), anchor), end))
     return tuple(f"{name}_{coord}" for coord in ordered), loops
 
@@ -445,6 +442,21 @@ def _shapes(f: Fields) -> tuple[Capsule, ...]:
     return tuple(out)
 
 
+def _frame_on(body: str, rot: np.ndarray, xyz: np.ndarray, index: dict[str, int],
+              fixed: dict[str, tuple[int, np.ndarray, np.ndarray]]) -> LoopFrame | None:
+    """A frame ``(rot, xyz)`` given in the frame of ``body`` (``base``, a moving joint's link or a
+    fixed joint's frame) as a frame of the moving link (or base) that carries it; ``None`` if
+    ``body`` is none of these."""
+    if body == "base":
+        return LoopFrame(-1, rot, xyz)
+    if body in index:
+        return LoopFrame(index[body], rot, xyz)
+    if body in fixed:
+        parent, r0, p0 = fixed[body]
+        return LoopFrame(parent, snap(r0 @ rot), r0 @ xyz + p0)
+    return None
+
+
 def _tool(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.ndarray, np.ndarray]]) -> Tool | None:
     """``tool: {joint: NAME, xyz: [x, y, z]}``: a point in the frame of a moving or fixed joint."""
     sub = top.sub("tool")
@@ -453,15 +465,10 @@ def _tool(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.nda
     sub.unknown({"joint", "xyz"})
     name = sub.string("joint")
     xyz = np.array(sub.vector("xyz", 3, "m", default=[0.0, 0.0, 0.0]))
-    if name in index:
-        return Tool(index[name], tuple(float(v) for v in xyz))  # type: ignore[arg-type]
-    if name in fixed and fixed[name][0] >= 0:
-        parent, rot, pos = fixed[name]
-        return Tool(parent, tuple(float(v) for v in rot @ xyz + pos))  # type: ignore[arg-type]
-    sub.fail(sub.path("joint"), f"{name!r} is not a joint that moves with the robot; expected one of {list(index)}")
-
-
-
+    frame = None if name == "base" else _frame_on(name, np.eye(3), xyz, index, fixed)
+    if frame is None or frame.joint < 0:
+        sub.fail(sub.path("joint"), f"{name!r} is not a joint that moves with the robot; expected one of {list(index)}")
+    return Tool(frame.joint, tuple(float(v) for v in frame.translation))  # type: ignore[arg-type]
 
 
 def _loops(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.ndarray, np.ndarray]]) -> tuple[Loop, ...]:
@@ -487,15 +494,10 @@ def _loops(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.nd
             body = sub.string("joint")
             xyz = np.array(sub.vector("xyz", 3, "m", default=[0.0, 0.0, 0.0]))
             rot = rpy_matrix(sub.vector("rpy", 3, "rad", default=[0.0, 0.0, 0.0]))
-            if body == "base":
-                frames.append(LoopFrame(-1, rot, xyz))
-            elif body in index:
-                frames.append(LoopFrame(index[body], rot, xyz))
-            elif body in fixed:
-                parent, r0, p0 = fixed[body]
-                frames.append(LoopFrame(parent, snap(r0 @ rot), r0 @ xyz + p0))
-            else:
+            frame = _frame_on(body, rot, xyz, index, fixed)
+            if frame is None:
                 sub.fail(sub.path("joint"), f"{body!r} is not a joint; expected 'base' or one of {list(index)}")
+            frames.append(frame)
         loops.append(Loop(name, kind, frames[0], frames[1]))
     return tuple(loops)
 
