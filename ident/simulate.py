@@ -106,6 +106,28 @@ class Controller:
     feedforward: NDArray[np.float64]
 
 
+def _shrunk(traj: Multisine, home: NDArray[np.float64], reachable: Callable[[NDArray[np.float64]], bool],
+            attempts: int) -> Multisine | None:
+    """``traj`` moved to ``home`` and shrunk (offset and amplitudes × 0.7 per attempt) until
+    ``reachable`` accepts its positions at 200 points of a period; ``None`` if none does."""
+    t = np.linspace(0.0, 1.0 / traj.base_frequency, 200, endpoint=False)
+    for k in range(attempts):
+        scale = 0.7**k
+        candidate = dataclasses.replace(traj, q0=home + scale * (traj.q0 - home), a=scale * traj.a, b=scale * traj.b)
+        try:
+            if reachable(candidate.evaluate(t)[0]):
+                return candidate
+        except LoopError:
+            continue
+    return None
+
+
+def platform_indices(robot: Robot) -> tuple[int, ...]:
+    """Indices of a platform robot's pose coordinates among its free coordinates."""
+    free = list(robot.free_names)
+    return tuple(free.index(name) for name in robot.platform)
+
+
 def reachable_multisine(traj: Multisine, loops: LoopSystem, attempts: int = 12) -> Multisine:
     """A multisine a closed-chain mechanism can follow: ``traj`` moved to the reference
     configuration and shrunk (amplitudes × 0.7 per attempt) until every sample of a period,
@@ -117,19 +139,11 @@ def reachable_multisine(traj: Multisine, loops: LoopSystem, attempts: int = 12) 
         No shrunk version is reachable (the reference configuration itself is too close to the
         workspace's border).
     """
-    home = loops.home[list(loops.actuated)]
-    t = np.linspace(0.0, 1.0 / traj.base_frequency, 200, endpoint=False)
-    offset = traj.q0 - home
-    for k in range(attempts):
-        scale = 0.7**k
-        candidate = dataclasses.replace(traj, q0=home + scale * offset, a=scale * traj.a, b=scale * traj.b)
-        try:
-            loops.positions(candidate.evaluate(t)[0])
-            return candidate
-        except LoopError:
-            continue
-    raise SimulationError("no multisine around the reference configuration is reachable; check the loops' home "
-                          "positions and the actuated joints' limits")
+    found = _shrunk(traj, loops.home[list(loops.actuated)], lambda q: loops.positions(q) is not None, attempts)
+    if found is None:
+        raise SimulationError("no multisine around the reference configuration is reachable; check the loops' home "
+                              "positions and the actuated joints' limits")
+    return found
 
 
 #: Reach of a random platform multisine before it is shrunk to the workspace: m for translations,
@@ -159,8 +173,7 @@ def platform_reference(robot: Robot, loops: LoopSystem, pose: Callable[[NDArray[
     """
     from scipy.interpolate import CubicSpline
 
-    free = [j.name for j in robot.joints if j.free]
-    known = tuple(free.index(name) for name in robot.platform)
+    known = platform_indices(robot)
     t = np.arange(int(np.ceil(duration * rate_hz)) + 3) / rate_hz
     q = loops.positions(pose(t), known=known)[:, list(loops.actuated)]
     for j, joint in enumerate(robot.actuated_joints):
@@ -189,26 +202,22 @@ def platform_multisine(robot: Robot, loops: LoopSystem, base_frequency: float, h
         No shrunk version is reachable.
     """
     joints = {j.name: j for j in robot.joints}
-    free = [j.name for j in robot.joints if j.free]
-    known = tuple(free.index(name) for name in robot.platform)
+    known = platform_indices(robot)
     reach = [PLATFORM_REACH[joints[name].type] for name in robot.platform]
     home = loops.home[list(known)]
     traj = Multisine.random_within(robot.platform, [(h - r[0], h + r[0]) for h, r in zip(home, reach)],
                                    [r[1] for r in reach], [r[2] for r in reach], base_frequency, harmonics, rng)
-    t = np.linspace(0.0, 1.0 / base_frequency, 200, endpoint=False)
-    limits = [j.limits.position or (-np.inf, np.inf) for j in robot.actuated_joints]
-    lo, hi = np.array(limits, dtype=float).T
-    for k in range(attempts):
-        scale = 0.7**k
-        candidate = dataclasses.replace(traj, q0=home + scale * (traj.q0 - home), a=scale * traj.a, b=scale * traj.b)
-        try:
-            q = loops.positions(candidate.evaluate(t)[0], known=known)[:, list(loops.actuated)]
-        except LoopError:
-            continue
-        if np.all(q >= lo) and np.all(q <= hi):
-            return candidate
-    raise SimulationError("no platform multisine around the reference configuration keeps the actuated joints within "
-                          "their limits; check the platform's home pose and the limits")
+    lo, hi = np.array([j.limits.position or (-np.inf, np.inf) for j in robot.actuated_joints], dtype=float).T
+
+    def within_limits(pose: NDArray[np.float64]) -> bool:
+        q = loops.positions(pose, known=known)[:, list(loops.actuated)]
+        return bool(np.all(q >= lo) and np.all(q <= hi))
+
+    found = _shrunk(traj, home, within_limits, attempts)
+    if found is None:
+        raise SimulationError("no platform multisine around the reference configuration keeps the actuated joints "
+                              "within their limits; check the platform's home pose and the limits")
+    return found
 
 
 def default_controller(regressor: Regressor, params: NDArray[np.float64], q: NDArray[np.float64],
