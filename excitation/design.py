@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import pickle
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -58,14 +59,17 @@ from threadpoolctl import threadpool_limits
 
 from ident import defaults
 from ident.base import BaseParameters
+from ident.closure import LoopError
 from ident.evaluate import BatchFunction
 from ident.model import Robot
 from ident.regressor import Regressor
+from ident.simulate import SimulationError, reachable_multisine
 from ident.trajectory import Multisine
 
 from .collision import ACTIVE, DISABLED, SAMPLES, SKIP_DISTANCE, SKIPPED, CollisionPairs, screen_pairs, self_clearance
 from .environment import Environment
 from .kinematics import Spheres, collision_spheres, kinematics_function
+from .loops import LoopGrid
 from .problem import Basis, Bounds, GridProblem, PointFunctions
 from .solver import CONVERGED, FEASIBILITY_TOL, STALLED, IpoptSolver
 
@@ -81,6 +85,8 @@ _BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: acceleration limits its random multisine tries in turn (:meth:`Designer.random_start`).
 START_CANDIDATES = 200
 START_SHARES = (0.5, 0.3, 0.2, 0.12, 0.08, 0.05)
+#: Margins a closed chain's start keeps (besides the clearances): :meth:`Designer._reachable_start`.
+_START_MARGINS = ("singularity", "passive position", "self-collision")
 
 
 class DesignError(ValueError):
@@ -121,6 +127,12 @@ class DesignSettings:
     patience: int = 30
     #: Processes running the starts (0: one per start, at most one per CPU core).
     workers: int = 0
+    #: Closed chains: the lowest singularity measure allowed on the grid (``σ_min / σ_max`` of the
+    #: passive-joint Jacobian scaled at the reference configuration, :mod:`excitation.loops`), as
+    #: a share of its value at the reference configuration (measured there: five-bar 0.96, Delta
+    #: 0.23, hexapod 0.13, Isoglide-4 0.14; the lowest along random reachable multisines of
+    #: ``ident simulate``: 0.15, 0.11, 0.05, 0.02).
+    singularity: float = 0.3
 
     def __post_init__(self) -> None:
         def need(ok: bool, what: str) -> None:
@@ -161,6 +173,8 @@ class DesignSettings:
         need(bool(np.isfinite(self.ftol)) and self.ftol >= 0, f"ftol {self.ftol!r}: must be ≥ 0")
         need(self.patience >= 1, f"patience {self.patience!r}: must be ≥ 1")
         need(self.workers >= 0, f"--workers {self.workers!r}: must be ≥ 0 (0: automatic)")
+        need(bool(np.isfinite(self.singularity)) and 0 < self.singularity < 1,
+             f"singularity {self.singularity!r}: the share of the reference configuration's conditioning must be in (0, 1)")
         if self.rest is not None:
             need(bool(np.all(np.isfinite(np.asarray(self.rest, dtype=float)))), "--rest-at: values must be finite")
 
@@ -256,13 +270,10 @@ class Designer:
 
     def __init__(self, robot: Robot, regressor: Regressor, base: BaseParameters, env: Environment,
                  settings: DesignSettings, progress: Callable[[str], None] | None = None) -> None:
-        if robot.loops:
-            raise DesignError(f"{robot.source or robot.name}: ident design does not handle closed kinematic chains yet "
-                              f"(loops {[loop.name for loop in robot.loops]}); excite the robot with 'ident simulate "
-                              "--trajectory multisine' or a trajectory of your own")
         self.robot, self.regressor, self.base, self.env, self.s = robot, regressor, base, env, settings
         self.progress = progress or (lambda _msg: None)
         self.dof = robot.dof
+        self.loops = regressor.loops
         self.spheres: Spheres = collision_spheres(robot)
         self.kin = kinematics_function(robot, self.spheres)
         pos, vel, acc = robot.sampling_bounds()
@@ -272,33 +283,53 @@ class Designer:
         self.relative_weights = relative_weights(base.beta(regressor.nominal))
         centers, _, speed = self.kin.call(self.kin.sx_in())
         self._kin_batch = BatchFunction(cs.Function("kinflat", self.kin.sx_in(), [cs.densify(cs.vertcat(cs.vec(centers), speed))]))
+        s = settings
+        free = [j for j in robot.joints if j.free]
+        limited = tuple(i for i in (self.loops.passive if self.loops is not None else ()) if free[i].limits.position)
+        self.passive_names = tuple(free[i].name for i in limited)
+        self.passive_lo, self.passive_hi = np.array([free[i].limits.position for i in limited], dtype=float).reshape(-1, 2).T
+        self.grid_loops = LoopGrid(self.loops, limited, s.grid) if self.loops is not None else None
+        #: Closed chains: the lowest singularity measure allowed (``settings.singularity`` times its
+        #: value at the reference configuration).
+        self.singularity_bound = s.singularity * self.grid_loops.reference if self.grid_loops is not None else 0.0
         self.pairs: CollisionPairs = screen_pairs(robot, self.spheres, env, self._centers, np.random.default_rng(settings.seed))
         self._check_static()
-        s = settings
         mid, half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
         self.basis = Basis(np.arange(s.grid) / (s.grid * s.frequency), s.frequency, s.harmonics, mid, half, self.vel)
         n_obs = len(self.pairs.obstacles)
         self.scales = Bounds(self.lo, self.hi, self.vel, self.acc, self.torque, s.tool_speed,
-                             np.full(n_obs, env.margin), env.self_margin)
+                             np.full(n_obs, env.margin), env.self_margin, self.singularity_bound,
+                             self.passive_lo, self.passive_hi)
         # A grid of K points per period under-samples the peaks of the L-th harmonic by at most
         # 1 - cos(pi L / K); start with limits tightened by that much so the fine grid agrees.
         shrink = float(np.cos(np.pi * s.harmonics / s.grid))
+        p_mid, p_half = (self.passive_lo + self.passive_hi) / 2, (self.passive_hi - self.passive_lo) / 2
         self.initial_bounds = Bounds(mid - shrink * half, mid + shrink * half, shrink * self.vel, shrink * self.acc,
-                                     self.torque.copy(), s.tool_speed, np.full(n_obs, env.margin), env.self_margin)
-        self.points = PointFunctions(regressor, base, self.kin)
+                                     self.torque.copy(), s.tool_speed, np.full(n_obs, env.margin), env.self_margin,
+                                     self.singularity_bound, p_mid - shrink * p_half, p_mid + shrink * p_half)
+        self.points = PointFunctions(regressor, base, self.kin, self.grid_loops)
         self.problem = self._problem(self.pairs)
 
     def _problem(self, pairs: CollisionPairs) -> GridProblem:
+        probe = None
+        if self.loops is not None:  # a motion the loops can follow: at rest at the reference configuration
+            home = self.loops.home[list(self.loops.actuated)]
+            zero = np.zeros((self.dof, self.s.harmonics))
+            probe = self.pack(Multisine(self.robot.actuated_names, self.s.frequency, home, zero, zero))
         return GridProblem(self.points, self.basis, self.initial_bounds.copy(), self.scales, self.spheres, pairs,
-                           self.s.criterion, self.s.sigma_weight, self.relative_weights, self.s.rest)
+                           self.s.criterion, self.s.sigma_weight, self.relative_weights, self.s.rest, probe)
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["progress"] = None  # callables of the caller stay in the caller's process
-        return state
+        # the loop constraints of a closed chain hold SX expressions, which pickle only in one
+        # CasADi context (symbols shared between them stay shared)
+        with cs.global_pickle_context():
+            return {"pickled": pickle.dumps(state)}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
+        with cs.global_unpickle_context():
+            self.__dict__.update(pickle.loads(state["pickled"]))
         self.progress = lambda _msg: None
 
     # -- trajectories and decision vectors -----------------------------------------------------
@@ -318,6 +349,14 @@ class Designer:
     # -- checks --------------------------------------------------------------------------------
     def _check_static(self) -> None:
         """Requests that no trajectory can satisfy, named before any solving."""
+        if self.loops is not None:
+            home = self.loops.home[list(self.passive_index)]
+            bad = np.flatnonzero((home < self.passive_lo) | (home > self.passive_hi))
+            if len(bad):
+                j = bad[0]
+                raise DesignError(f"{self.robot.source or self.robot.name}: passive joint {self.passive_names[j]} = "
+                                  f"{home[j]:.4g} at the reference configuration is outside its position limits "
+                                  f"[{self.passive_lo[j]:g}, {self.passive_hi[j]:g}]; fix its home or its limits")
         if self.s.rest is not None:
             rest = np.asarray(self.s.rest, dtype=float)
             if rest.shape != (self.dof,):
@@ -333,10 +372,33 @@ class Designer:
                 raise DesignError(f"the start configuration already violates '{name}' by {-value:.4g}; "
                                   "choose another start pose or relax the limit")
 
+    @property
+    def passive_index(self) -> tuple[int, ...]:
+        """Indices among the free coordinates of the passive joints with position limits."""
+        return self.grid_loops.limited if self.grid_loops is not None else ()
+
     def _centers(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Collision-sphere centres (N, n_spheres, 3) at positions ``q`` (N, dof)."""
+        """Collision-sphere centres (M, n_spheres, 3) at positions ``q`` (N, dof) of unrelated
+        configurations (for a closed chain, of those reachable from the reference configuration)."""
+        if self.loops is not None:
+            q_free, ok = self.loops.feasible(q)
+            q = q_free[ok]
         out = self._kin_batch(q, np.zeros_like(q))
         return out[:, : 3 * len(self.spheres.link)].reshape(len(q), -1, 3)
+
+    def free_motion(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Free coordinates and their velocities along a motion of the actuated joints (the same
+        for a tree; for a closed chain the passive joints solved from the reference configuration).
+
+        Raises
+        ------
+        ident.closure.LoopError
+            A loop does not close, or closes only near a singularity, along the motion.
+        """
+        if self.loops is None:
+            return q, dq
+        q_free = self.loops.positions(q)
+        return q_free, self.loops.motion(q_free, dq, np.zeros_like(dq))[1]
 
     def _clearances(self, centers: NDArray[np.float64]) -> tuple[list[NDArray[np.float64]], NDArray[np.float64]]:
         """Clearance beyond the margin of every sphere to every obstacle, (N, n_spheres) each, and
@@ -365,17 +427,34 @@ class Designer:
 
     def _margins(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64],
                  pairs: CollisionPairs) -> tuple[Margins, Margins, tuple[list[NDArray[np.float64]], NDArray[np.float64]]]:
-        """Margins over every pair not disabled, margins over the active pairs only, clearances."""
+        """Margins over every pair not disabled, margins over the active pairs only, clearances.
+
+        For a closed chain also the singularity margin (lowest ``c`` minus its bound) and the
+        passive joints' position margin; where the loops cannot be solved along the samples
+        (from the reference configuration, as ``ident simulate`` does) only the joint margins are
+        computed, and the singularity margin is minus its bound (``c`` = 0 there)."""
         vals: dict[str, float] = {
             "position": float(np.min(np.minimum(q - self.lo, self.hi - q))),
             "velocity": float(np.min(self.vel - np.abs(dq))),
             "acceleration": float(np.min(self.acc - np.abs(ddq))),
         }
+        try:
+            q_free, v_free = self.free_motion(q, dq)
+        except LoopError:
+            vals["singularity"] = -self.singularity_bound
+            none = Margins(vals)
+            n_s = len(self.spheres.link)
+            return none, none, ([np.zeros((0, n_s)) for _ in pairs.obstacles], np.zeros((0, len(pairs.self_pairs))))
+        if self.grid_loops is not None:
+            vals["singularity"] = float(self.grid_loops.ratio(q_free).min() - self.singularity_bound)
+            if len(self.passive_lo):
+                passive = q_free[:, list(self.passive_index)]
+                vals["passive position"] = float(np.min(np.minimum(passive - self.passive_lo, self.passive_hi - passive)))
         limited = np.isfinite(self.torque)
         if limited.any():
             tau = self.regressor.torques(q, dq, ddq, self.regressor.nominal)
             vals["torque"] = float(np.min(self.torque[limited] - np.abs(tau[:, limited])))
-        out = self._kin_batch(q, dq)
+        out = self._kin_batch(q_free, v_free)
         if self.s.tool_speed is not None:
             vals["tool speed"] = float(self.s.tool_speed - out[:, -1].max())
         clearances = self._clearances(out[:, : 3 * len(self.spheres.link)].reshape(len(q), -1, 3))
@@ -407,8 +486,12 @@ class Designer:
         return r
 
     def condition(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> float:
-        """2-norm condition number of the stacked base regressor over the samples."""
-        sv = np.linalg.svd(self._stacked_r(q, dq, ddq), compute_uv=False)
+        """2-norm condition number of the stacked base regressor over the samples (infinite where
+        the loops of a closed chain cannot be solved along them)."""
+        try:
+            sv = np.linalg.svd(self._stacked_r(q, dq, ddq), compute_uv=False)
+        except LoopError:
+            return float("inf")
         return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
 
     # -- solving -------------------------------------------------------------------------------
@@ -423,8 +506,10 @@ class Designer:
         """The seeded random multisine a start begins from: centred on the sampled configuration
         farthest from any collision, using half the velocity and acceleration limits, or less
         until it is collision-free on a 100 Hz grid (a start deep in collision leaves IPOPT far
-        from any feasible point)."""
+        from any feasible point). For a closed chain, see :meth:`_reachable_start`."""
         rng = np.random.default_rng(seed)
+        if self.loops is not None:
+            return self._reachable_start(rng)
         q = self.lo + (self.hi - self.lo) * rng.random((START_CANDIDATES, self.dof))
         centre = q[np.argmax(self._collision_clearance(q, np.zeros_like(q)))]
         reach = np.minimum(centre - self.lo, self.hi - centre)
@@ -439,6 +524,52 @@ class Designer:
                 break
         assert traj is not None
         return traj
+
+    def _reachable_start(self, rng: np.random.Generator) -> Multisine:
+        """A closed chain's start: a random multisine about the reference configuration, shrunk
+        until the loops can follow it (:func:`ident.simulate.reachable_multisine`), with half the
+        velocity and acceleration limits or less until, on a 100 Hz grid, it also keeps its
+        singularity, passive-joint and collision margins.
+
+        Raises
+        ------
+        DesignError
+            No random multisine about the reference configuration is reachable.
+        """
+        assert self.loops is not None
+        centre = self.loops.home[list(self.loops.actuated)]
+        reach = np.minimum(centre - self.lo, self.hi - centre)
+        box = list(zip(centre - reach, centre + reach))
+        t = self.fine_times()[:: max(1, int(round(self.s.fine_rate / 100.0)))]
+        kept = None
+        for share in START_SHARES:
+            traj = Multisine.random_within(self.robot.actuated_names, box, self.vel * share, self.acc * share,
+                                           self.s.frequency, self.s.harmonics, rng)
+            try:
+                kept = reachable_multisine(traj, self.loops)
+            except SimulationError:
+                continue
+            margins = self.margins_at(*kept.evaluate(t)).values
+            if all(v >= 0 for name, v in margins.items() if name in _START_MARGINS or name.startswith("clearance ")):
+                break
+        if kept is None:
+            raise DesignError("no random multisine about the reference configuration is reachable for the loops; check "
+                              "the loops' home positions and the actuated joints' limits")
+        return kept
+
+    def _warm_loops(self, problem: GridProblem, x: NDArray[np.float64]) -> None:
+        """Closed chains: the passive joints at the grid points of ``x``'s motion, continued from the
+        reference configuration along it (8 samples per grid interval), where the solve's
+        continuation starts (if the loops cannot follow it, from the last evaluation's solutions)."""
+        if problem.points.loops is None:
+            return
+        sub = 8
+        t = np.arange(self.s.grid * sub) / (self.s.grid * sub * self.s.frequency)
+        try:
+            q_free = self.loops.positions(self.unpack(x).evaluate(t)[0])  # type: ignore[union-attr]
+        except LoopError:
+            return
+        problem.points.loops.reset(q_free[::sub])
 
     def _collision_clearance(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> NDArray[np.float64]:
         """Per sample, the smallest clearance beyond its margin over the pairs not disabled."""
@@ -466,6 +597,7 @@ class Designer:
         for round_ in range(self.s.retightenings + 1):
             b = problem.bounds
             box = self.basis.box((b.qhi - b.qlo) / 2, b.velocity, b.acceleration)
+            self._warm_loops(problem, x)
             x, status, n_it = self._solver(problem).solve(x, box)
             iterations += n_it
             q, dq, ddq = self._fine_samples(self.unpack(x))
@@ -581,6 +713,13 @@ class Designer:
         if activated:
             notes.append(f"collision pairs skipped before solving but violated on the fine grid were constrained: "
                          f"{', '.join(activated)}")
+        if self.grid_loops is not None:
+            limited = (f"; passive joints kept within their position limits: {', '.join(self.passive_names)}"
+                       if self.passive_names else "")
+            notes.append(f"closed chain: designed on the actuated joints, the passive ones solved at every grid point; "
+                         f"singularity measure (sigma_min/sigma_max of the passive-joint Jacobian scaled at the reference "
+                         f"configuration) kept >= {self.singularity_bound:.3g} ({self.s.singularity:g} of its reference "
+                         f"value {self.grid_loops.reference:.3g}){limited}")
         return tuple(notes)
 
     def predicted_rsd(self, traj: Multisine) -> float:
@@ -597,7 +736,8 @@ class Designer:
         finite = self.torque[np.isfinite(self.torque)]
         scale = {"position": float(np.min(self.hi - self.lo) / 2), "velocity": float(self.vel.min()),
                  "acceleration": float(self.acc.min()), "torque": float(finite.min()) if len(finite) else np.inf,
-                 "tool speed": self.s.tool_speed or np.inf}
+                 "tool speed": self.s.tool_speed or np.inf, "singularity": self.singularity_bound or np.inf,
+                 "passive position": float(np.min(self.passive_hi - self.passive_lo, initial=np.inf) / 2)}
         shares = [(name, margins.values[name] / scale[name]) for name in scale if name in margins.values]
         return sorted(shares, key=lambda item: item[1])
 
@@ -614,14 +754,18 @@ def _tighten(bounds: Bounds, scales: Bounds, margins: Margins, obstacles: list[s
             "acceleration": float(np.min(scales.acceleration)), "tool speed": scales.tool_speed or 1.0}
     finite = scales.torque[np.isfinite(scales.torque)]
     unit["torque"] = float(finite.min()) if len(finite) else 1.0
+    unit["passive position"] = float(np.min(scales.passive_hi - scales.passive_lo, initial=2.0) / 2)
     for name, value in margins.values.items():
         if value >= 0:
             continue
         v = 1.5 * -value + FEASIBILITY_TOL * unit.get(name, 1.0)
         if name == "position":
-            mid, half = (bounds.qhi + bounds.qlo) / 2, (bounds.qhi - bounds.qlo) / 2
-            half = np.maximum(half - v, 1e-3 * (scales.qhi - scales.qlo) / 2)
-            bounds.qlo, bounds.qhi = mid - half, mid + half
+            bounds.qlo, bounds.qhi = _shrink(bounds.qlo, bounds.qhi, v, scales.qhi - scales.qlo)
+        elif name == "passive position":
+            bounds.passive_lo, bounds.passive_hi = _shrink(bounds.passive_lo, bounds.passive_hi, v,
+                                                           scales.passive_hi - scales.passive_lo)
+        elif name == "singularity":
+            bounds.singularity = min(bounds.singularity + v, 0.99)
         elif name == "velocity":
             bounds.velocity = np.maximum(bounds.velocity - v, 1e-3 * bounds.velocity)
         elif name == "acceleration":
@@ -634,6 +778,14 @@ def _tighten(bounds: Bounds, scales: Bounds, margins: Margins, obstacles: list[s
             bounds.self_clearance += v
         elif name.startswith("clearance "):
             bounds.clearance[obstacles.index(name[len("clearance ") :])] += v
+
+
+def _shrink(lo: NDArray[np.float64], hi: NDArray[np.float64], by: float,
+            span: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A position range ``[lo, hi]`` narrowed by ``by`` on each side, keeping at least 1e-3 of ``span``."""
+    mid, half = (hi + lo) / 2, (hi - lo) / 2
+    half = np.maximum(half - by, 1e-3 * span / 2)
+    return mid - half, mid + half
 
 
 @contextmanager

@@ -26,7 +26,8 @@ each such row is ``-smax(u) ≥ 0`` (a few dozen dense rows instead of one per g
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import casadi as cs
 import numpy as np
@@ -39,6 +40,9 @@ from ident.regressor import Regressor
 
 from .collision import ACTIVE, CollisionPairs, Obstacle
 from .kinematics import Spheres
+
+if TYPE_CHECKING:
+    from .loops import LoopGrid
 
 #: Exponent of the eigenvalue p-norms of the condition-number surrogate.
 P_NORM = 8
@@ -55,55 +59,103 @@ LINEAR_POINTS_PER_HARMONIC = 2
 
 
 class PointFunctions:
-    """Compiled per-point functions of ``(q, dq, ddq)``: values, Jacobians and the objective's VJP.
+    """Compiled per-point functions of the samples ``z = (q, dq, ddq)``: values, Jacobians and the
+    objective's VJP.
+
+    They are generated as functions of the regressor's batch inputs
+    (:attr:`ident.regressor.Regressor.batch_function`): ``z`` itself for a tree; for a closed
+    chain the free coordinates, ``G`` and the free velocities and accelerations, from which
+    ``loops`` (:class:`excitation.loops.LoopGrid`) solves the passive joints at the grid points
+    and pulls the derivatives back to the actuated samples.
 
     Parameters
     ----------
     regressor, base
         The regressor and the base columns of ``W``.
     kinematics
-        ``Function(q, dq) -> [centres (3, n_spheres), tool position, tool speed]``.
+        ``Function(q, dq) -> [centres (3, n_spheres), tool position, tool speed]`` of the free
+        coordinates and their velocities.
+    loops
+        The closed chain's grid solver, ``None`` for a tree.
     """
 
-    def __init__(self, regressor: Regressor, base: BaseParameters, kinematics: cs.Function) -> None:
-        dof = regressor.dof
-        q, dq, ddq = (cs.SX.sym(n, dof) for n in ("q", "dq", "ddq"))
-        z = cs.vertcat(q, dq, ddq)
-        (y,) = regressor.function.call([q, dq, ddq])
+    def __init__(self, regressor: Regressor, base: BaseParameters, kinematics: cs.Function,
+                 loops: LoopGrid | None = None) -> None:
+        dof, n_params = regressor.dof, len(regressor.columns)
+        inputs = regressor.batch_function.sx_in()
+        (row,) = regressor.batch_function.call(inputs)
+        y = cs.reshape(row, n_params, dof).T  # the batch output is Y row by row
+        x = cs.vertcat(*inputs)
+        pos, vel = inputs[0], inputs[1 if loops is None else 2]
         yb = y[:, list(base.independent)]
         tau = cs.mtimes(y, cs.DM(regressor.nominal))
-        centers, _, speed = kinematics.call([q, dq])
-        self.dof, self.r, self.n_spheres = dof, yb.shape[1], centers.shape[1]
-        self._values = BatchFunction(cs.Function("design_values", [q, dq, ddq],
+        centers, _, speed = kinematics.call([pos, vel])
+        self.dof, self.r, self.n_spheres, self.loops = dof, yb.shape[1], centers.shape[1], loops
+        self._values = BatchFunction(cs.Function("design_values", inputs,
                                                  [cs.densify(cs.vertcat(cs.vec(yb.T), tau, cs.vec(centers), speed))]))
-        jac_tau = cs.jacobian(tau, z)
-        jac_centers = cs.jacobian(cs.vec(centers), q)
-        jac_speed = cs.jacobian(speed, cs.vertcat(q, dq))
-        self._jacobians = BatchFunction(cs.Function("design_jacobians", [q, dq, ddq], [
+        jac_tau = cs.jacobian(tau, x)
+        jac_centers = cs.jacobian(cs.vec(centers), pos)
+        jac_speed = cs.jacobian(speed, cs.vertcat(pos, vel))
+        self._jacobians = BatchFunction(cs.Function("design_jacobians", inputs, [
             cs.densify(cs.vertcat(cs.vec(jac_tau.T), cs.vec(jac_centers.T), cs.vec(jac_speed.T)))]))
         gw, gt = cs.SX.sym("gw", yb.numel()), cs.SX.sym("gt", dof)
-        self._vjp = BatchFunction(cs.Function("design_vjp", [q, dq, ddq, gw, gt], [
-            cs.densify(cs.gradient(cs.dot(cs.vec(yb.T), gw) + cs.dot(tau, gt), z))]))
+        self._vjp = BatchFunction(cs.Function("design_vjp", [*inputs, gw, gt], [
+            cs.densify(cs.gradient(cs.dot(cs.vec(yb.T), gw) + cs.dot(tau, gt), x))]))
+        self.sizes = [int(a.numel()) for a in inputs]
 
-    def values(self, z: tuple[NDArray[np.float64], ...]) -> dict[str, NDArray[np.float64]]:
-        """``W`` (K, dof, r), torques (K, dof), sphere centres (K, n_s, 3), tool speed (K,)."""
-        out = self._values(*z)
+    def _inputs(self, z: tuple[NDArray[np.float64], ...]) -> tuple[NDArray[np.float64], ...] | None:
+        """The batch inputs at the samples ``z``; ``None`` where the loops cannot be solved."""
+        if self.loops is None:
+            return z
+        return self.loops.inputs() if self.loops.evaluate(z) else None
+
+    def values(self, z: tuple[NDArray[np.float64], ...]) -> dict[str, NDArray[np.float64]] | None:
+        """``W`` (K, dof, r), torques (K, dof), sphere centres (K, n_s, 3), tool speed (K,); for a
+        closed chain also ``singularity`` (``log c_p``, K) and ``passive`` (limited passive joints'
+        positions, K x n). ``None`` when a loop cannot be solved at a grid point."""
+        inputs = self._inputs(z)
+        if inputs is None:
+            return None
+        out = self._values(*inputs)
         k, dof, r, n_s = len(out), self.dof, self.r, self.n_spheres
         sizes = np.cumsum([dof * r, dof, 3 * n_s])
-        return {"W": out[:, : sizes[0]].reshape(k, dof, r), "tau": out[:, sizes[0] : sizes[1]],
-                "centers": out[:, sizes[1] : sizes[2]].reshape(k, n_s, 3), "speed": out[:, -1]}
+        values = {"W": out[:, : sizes[0]].reshape(k, dof, r), "tau": out[:, sizes[0] : sizes[1]],
+                  "centers": out[:, sizes[1] : sizes[2]].reshape(k, n_s, 3), "speed": out[:, -1]}
+        if self.loops is not None:
+            values["singularity"] = self.loops.singularity()[0]
+            values["passive"] = self.loops.passive()[0]
+        return values
 
     def jacobians(self, z: tuple[NDArray[np.float64], ...]) -> dict[str, NDArray[np.float64]]:
-        """d tau/dz (K, dof, 3 dof), d centres/dq (K, n_s, 3, dof), d speed/d(q, dq) (K, 2 dof)."""
-        out = self._jacobians(*z)
+        """d tau/dz (K, dof, 3 dof), d centres/dq (K, n_s, 3, dof), d speed/d(q, dq) (K, 2 dof); for
+        a closed chain also d singularity/dq (K, dof) and d passive/dq (K, n, dof). Call after
+        :meth:`values` at the same ``z``."""
+        inputs = self._inputs(z)
+        assert inputs is not None, "jacobians of samples the loops cannot solve"
+        out = self._jacobians(*inputs)
         k, dof, n_s = len(out), self.dof, self.n_spheres
-        sizes = np.cumsum([3 * dof * dof, 3 * n_s * dof])
-        return {"tau": out[:, : sizes[0]].reshape(k, dof, 3 * dof),
-                "centers": out[:, sizes[0] : sizes[1]].reshape(k, n_s, 3, dof), "speed": out[:, sizes[1] :]}
+        n_in, n_pos = sum(self.sizes), self.sizes[0]
+        sizes = np.cumsum([dof * n_in, 3 * n_s * n_pos])
+        tau = out[:, : sizes[0]].reshape(k, dof, n_in)
+        centers = out[:, sizes[0] : sizes[1]].reshape(k, 3 * n_s, n_pos)
+        speed = out[:, sizes[1] :]
+        if self.loops is None:
+            return {"tau": tau, "centers": centers.reshape(k, n_s, 3, dof), "speed": speed}
+        n_f = n_pos
+        grad_speed = np.zeros((k, 1, n_in))
+        grad_speed[:, 0, :n_f] = speed[:, :n_f]
+        grad_speed[:, 0, self.sizes[0] + self.sizes[1] : self.sizes[0] + self.sizes[1] + n_f] = speed[:, n_f:]
+        return {"tau": self.loops.pull(tau),
+                "centers": self.loops.positions(centers).reshape(k, n_s, 3, dof),
+                "speed": self.loops.pull(grad_speed)[:, 0, : 2 * dof],
+                "singularity": self.loops.singularity()[1], "passive": self.loops.passive()[1]}
 
     def vjp(self, z: tuple[NDArray[np.float64], ...], g_w: NDArray[np.float64], g_tau: NDArray[np.float64]) -> NDArray[np.float64]:
         """Per point, the gradient with respect to ``z_k`` of ``<g_w[k], W_k> + <g_tau[k], tau_k>``, (K, 3 dof)."""
-        return self._vjp(*z, g_w.reshape(len(g_w), -1), g_tau)
+        inputs = self._inputs(z)
+        assert inputs is not None, "gradient at samples the loops cannot solve"
+        grad = self._vjp(*inputs, g_w.reshape(len(g_w), -1), g_tau)
+        return grad if self.loops is None else self.loops.pull(grad[:, None])[:, 0]
 
 
 class Basis:
@@ -168,7 +220,9 @@ class Basis:
 
 @dataclass
 class Bounds:
-    """The limits the optimisation enforces (tightened between re-solves), SI units."""
+    """The limits the optimisation enforces (tightened between re-solves), SI units; for a closed
+    chain also the lowest singularity measure ``c`` (:mod:`excitation.loops`; 0: not constrained)
+    and the position ranges of the passive joints with limits."""
 
     qlo: NDArray[np.float64]
     qhi: NDArray[np.float64]
@@ -178,11 +232,15 @@ class Bounds:
     tool_speed: float | None
     clearance: NDArray[np.float64]
     self_clearance: float
+    singularity: float = 0.0
+    passive_lo: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    passive_hi: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     def copy(self) -> Bounds:
         """An independent copy."""
         return Bounds(self.qlo.copy(), self.qhi.copy(), self.velocity.copy(), self.acceleration.copy(),
-                      self.torque.copy(), self.tool_speed, self.clearance.copy(), self.self_clearance)
+                      self.torque.copy(), self.tool_speed, self.clearance.copy(), self.self_clearance,
+                      self.singularity, self.passive_lo.copy(), self.passive_hi.copy())
 
 
 @dataclass(frozen=True)
@@ -216,11 +274,17 @@ class GridProblem:
     rest
         Start (and, by periodicity, end) at rest at this configuration: equality rows
         ``q(0) = rest, dq(0) = 0, ddq(0) = 0`` after the inequality rows.
+    probe
+        A decision vector where the problem can be evaluated (default zeros; for a closed chain a
+        reachable motion), evaluated once for the structure of the rows.
+
+    Where the loops of a closed chain cannot be solved at a grid point, every value is NaN, which
+    IPOPT treats as an evaluation error: it shortens the step.
     """
 
     def __init__(self, points: PointFunctions, basis: Basis, bounds: Bounds, scales: Bounds, spheres: Spheres,
                  pairs: CollisionPairs, criterion: str, sigma_weight: float, weights: NDArray[np.float64],
-                 rest: NDArray[np.float64] | None = None) -> None:
+                 rest: NDArray[np.float64] | None = None, probe: NDArray[np.float64] | None = None) -> None:
         self.points, self.basis, self.bounds, self.scales = points, basis, bounds, scales
         self.spheres, self.pairs = spheres, pairs
         self.criterion, self.sigma_weight, self.weights = criterion, sigma_weight, weights
@@ -244,7 +308,10 @@ class GridProblem:
         self.equalities = len(self._equality_target)
         self._step = max(1, len(basis.phi[0]) // (LINEAR_POINTS_PER_HARMONIC * ((basis.scale.shape[1] - 1) // 2)))
         self._linear_rows = self._joint_limit_rows()
-        groups = self._groups(self._at(np.zeros(basis.size)))
+        state = self._at(np.zeros(basis.size) if probe is None else probe)
+        if state["failed"]:
+            raise ValueError("the probe of the design problem's structure is not reachable")
+        groups = self._groups(state)
         k = len(basis.phi[0][:: self._step])
         self.kinds = [kind for kind in ("position", "velocity", "acceleration") for _ in range(2 * k * dof)]
         self.kinds += [g.kind for g in groups for _ in g.starts]
@@ -298,7 +365,8 @@ class GridProblem:
         key = np.asarray(x, dtype=float).tobytes()
         if self._cache.get("key") != key:
             z = self.basis.samples(x)
-            self._cache = {"key": key, "z": z, **self.points.values(z)}
+            values = self.points.values(z)
+            self._cache = {"key": key, "z": z, "failed": values is None, **(values or {})}
         return self._cache
 
     def _jac_at(self, state: dict[str, object]) -> dict[str, NDArray[np.float64]]:
@@ -309,6 +377,8 @@ class GridProblem:
     def objective(self, x: NDArray[np.float64]) -> float:
         """The objective at ``x``."""
         state = self._at(x)
+        if state["failed"]:
+            return float("nan")
         if "f" not in state:
             state["f"] = objective_value(state["W"], state["tau"], self.criterion, self.sigma_weight, self.weights)  # type: ignore[arg-type]
         return float(state["f"])  # type: ignore[arg-type]
@@ -316,6 +386,8 @@ class GridProblem:
     def gradient(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """The objective's gradient with respect to ``x``."""
         state = self._at(x)
+        if state["failed"]:
+            return np.full(self.basis.size, np.nan)
         if "grad" not in state:
             state["f"], g_w, g_tau = objective_and_gradient(state["W"], state["tau"], self.criterion,  # type: ignore[arg-type]
                                                             self.sigma_weight, self.weights)
@@ -325,6 +397,8 @@ class GridProblem:
     def constraints(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Constraint rows at ``x`` (each ≥ 0 when its limit holds; equality rows last, = 0)."""
         state = self._at(x)
+        if state["failed"]:
+            return np.full(len(self.kinds), np.nan)
         if "g" not in state:
             rows = [-g.scale * _soft_max(g.u, g.starts, g.beta)[0] for g in self._groups_at(state)]
             state["g"] = np.concatenate([self._linear_rows @ x + self._linear_offset(), *rows,
@@ -334,6 +408,8 @@ class GridProblem:
     def jacobian(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Jacobian (rows, n) of :meth:`constraints`."""
         state = self._at(x)
+        if state["failed"]:
+            return np.full((len(self.kinds), self.basis.size), np.nan)
         if "J" not in state:
             blocks = []
             for g in self._groups_at(state):
@@ -368,6 +444,21 @@ class GridProblem:
         groups = [joint_rows("position", 0, b.qhi, b.qlo, half, q),
                   joint_rows("velocity", 1, b.velocity, -b.velocity, s.velocity, dq),
                   joint_rows("acceleration", 2, b.acceleration, -b.acceleration, s.acceleration, ddq)]
+        if "singularity" in state and b.singularity > 0:
+            def du_singular() -> NDArray[np.float64]:
+                return _pad(-self._jac_at(state)["singularity"][:, None, :], dof)
+            groups.append(_Group("singularity", (np.log(b.singularity) - state["singularity"])[:, None],  # type: ignore[operator]
+                                 np.zeros(1, dtype=np.int64), du_singular))
+        if len(s.passive_lo):
+            p_half = (s.passive_hi - s.passive_lo) / 2
+            p_scale = np.concatenate([p_half, p_half])
+            passive = state["passive"]
+            p_u = np.hstack([passive - b.passive_hi, b.passive_lo - passive]) / p_scale  # type: ignore[operator]
+
+            def du_passive() -> NDArray[np.float64]:
+                d = self._jac_at(state)["passive"]
+                return _pad(np.concatenate([d, -d], axis=1) / p_scale[None, :, None], dof)
+            groups.append(_Group("passive position", p_u, np.arange(len(p_scale)), du_passive, beta=JOINT_BETA))
         limited = np.flatnonzero(np.isfinite(s.torque))
         if len(limited):
             tau = state["tau"][:, limited]  # type: ignore[index]
@@ -462,8 +553,8 @@ def objective_and_gradient(w: NDArray[np.float64], tau: NDArray[np.float64], cri
         return value, grad.reshape(w.shape), np.zeros_like(tau)
     log_s = np.log(s)
     up, down = 2 * P_NORM * log_s, -2 * P_NORM * log_s
-    value = float((_log_sum_exp(up) + _log_sum_exp(down)) / P_NORM)
-    d_s = 2 / s * (_soft(up) - _soft(down))
+    value = float((log_sum_exp(up) + log_sum_exp(down)) / P_NORM)
+    d_s = 2 / s * (softmax(up) - softmax(down))
     grad = ((u * d_s) @ vt).reshape(w.shape)
     g_tau = np.zeros_like(tau)
     if sigma_weight > 0:
@@ -490,7 +581,7 @@ def objective_value(w: NDArray[np.float64], tau: NDArray[np.float64], criterion:
     if criterion == "logdet":
         return float(-2 / r * np.sum(np.log(s)) + np.log(np.sum(s**2) / r))
     log_s = np.log(s)
-    value = (_log_sum_exp(2 * P_NORM * log_s) + _log_sum_exp(-2 * P_NORM * log_s)) / P_NORM
+    value = (log_sum_exp(2 * P_NORM * log_s) + log_sum_exp(-2 * P_NORM * log_s)) / P_NORM
     if sigma_weight > 0:
         rho = np.sqrt(np.mean(tau**2, axis=0) + 1e-12)
         factor = np.linalg.qr((w / rho[None, :, None]).reshape(k * dof, r), mode="r")
@@ -506,11 +597,13 @@ def _svd(a: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float6
     return q @ u, s, vt
 
 
-def _log_sum_exp(v: NDArray[np.float64]) -> float:
-    top = float(v.max())
-    return top + float(np.log(np.sum(np.exp(v - top))))
+def log_sum_exp(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``log sum exp(v)`` along the last axis, without overflow."""
+    top = v.max(axis=-1, keepdims=True)
+    return top[..., 0] + np.log(np.sum(np.exp(v - top), axis=-1))
 
 
-def _soft(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    e = np.exp(v - v.max())
-    return e / e.sum()
+def softmax(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``exp(v) / sum exp(v)`` along the last axis (the gradient of :func:`log_sum_exp`)."""
+    e = np.exp(v - v.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)

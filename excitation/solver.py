@@ -161,7 +161,9 @@ class IpoptSolver:
                           np.ones((1, n), dtype=bool))
         self._g = _Oracle("design_g", n, m, problem.constraints, problem.jacobian, problem.pattern)
         x = cs.MX.sym("x", n)
-        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+        # show_eval_warnings: NaN values (loops that cannot be solved, an evaluation error that
+        # makes IPOPT shorten its step) are not printed
+        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "show_eval_warnings": False,
                 "ipopt.hessian_approximation": "limited-memory", "iteration_callback": self._monitor,
                 **{f"ipopt.{k}": v for k, v in options.items()}}
         self._solver = cs.nlpsol("design", "ipopt", {"x": x, "f": self._f(x), "g": self._g(x)}, opts)
