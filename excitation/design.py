@@ -222,6 +222,9 @@ class Design:
     notes: tuple[str, ...] = ()
     predicted_rsd: float = float("nan")
     collision_pairs: dict[str, list[str]] = field(default_factory=dict)
+    #: Closed chains: the lowest singularity measure allowed (the ``singularity`` margin is the
+    #: lowest measure on the fine grid minus this); ``None`` for a tree.
+    singularity_bound: float | None = None
 
 
 @dataclass(frozen=True)
@@ -694,7 +697,8 @@ class Designer:
         return Design(traj, self.s.duration, best.cond, self.s.criterion, value, best.margins,
                       tuple(r.seed for r in results), status, time.perf_counter() - t0, starts,
                       self._notes(activated) + self.robot.notes, self.predicted_rsd(traj),
-                      self.pairs.summary(self.robot, self.spheres))
+                      self.pairs.summary(self.robot, self.spheres),
+                      self.singularity_bound if self.loops is not None else None)
 
     def _notes(self, activated: list[str]) -> tuple[str, ...]:
         notes = []

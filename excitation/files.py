@@ -42,6 +42,7 @@ def design_document(design: Design, extra: dict[str, Any]) -> dict[str, Any]:
         "starts": list(design.starts),
         "notes": list(design.notes),
         "collision_pairs": design.collision_pairs,
+        **({} if design.singularity_bound is None else {"singularity_bound": design.singularity_bound}),
         **extra,
     }
 

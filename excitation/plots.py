@@ -25,7 +25,7 @@ def plot_design(designer: Designer, design: Design, path: str | Path, force: boo
     t = np.linspace(0, design.duration, 2000)
     q, dq, _ = traj.evaluate(t)
     kin = designer.kin.map(len(t), "serial")
-    _, tool, speed = kin(q.T, dq.T)
+    _, tool, speed = kin(*(a.T for a in designer.free_motion(q, dq)))
     tool, speed = np.asarray(tool).T, np.asarray(speed).ravel()
     fig = plt.figure(figsize=(13, 6))
     ax = fig.add_subplot(1, 2, 1)

@@ -1,0 +1,279 @@
+"""``ident design`` on closed chains (issue 9): the planar five-bar and the Delta.
+
+* Derivatives of the grid problem (passive joints solved at the grid points, derivatives through
+  the loops by the implicit-function theorem, :mod:`excitation.loops`) against central finite
+  differences of the values, with every kind of row: joint limits, torques, tool speed,
+  clearance to a box, self-collision (Delta), the singularity measure, passive-joint position
+  limits and a start at rest (five-bar).
+* CLI designs (one start) are feasible on the 1 kHz grid with a positive singularity margin, and
+  their condition number is less than half the best of 10 random reachable multisines (those of
+  ``ident simulate``: ``Multisine.random_within`` shrunk by ``reachable_multisine``, feasible on
+  the 1 kHz grid). Measured, best of 30 random: five-bar cond 20.0 against 47.7, Delta 45.9
+  against 232.
+* ``design.json`` checked with separate code: q(t) rebuilt from the coefficients with the
+  README's convention; the five-bar's passive joints from its closed-form geometry (circle
+  intersection, ``tests/test_closed_chains.py``) within their limits; the Delta's singularity
+  margin from ``J_p`` by central differences of the loop residuals (not the compiled Jacobian).
+* Round trip on the Delta: design -> ``ident simulate --closed-loop`` with noise -> ``ident fit``
+  -> ``ident validate`` on another motion (a platform multisine, inverse kinematics); the
+  validation error is that of the true parameters (the noise floor), the truth within ±3σ.
+* A passive joint whose reference position is outside its limits is a one-line error.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from cli import app
+from excitation.design import Designer, DesignError, DesignSettings
+from excitation.environment import Box, Environment
+from ident.model_file import load_model
+from ident.pipeline import setup_model
+from ident.regressor import build_regressor
+from ident.simulate import SimulationError, reachable_multisine
+from ident.trajectory import Multisine
+from test_closed_chains import _home_angles, _points
+
+ROOT = Path(__file__).resolve().parents[1]
+FIVE_BAR = ROOT / "datasets" / "five_bar" / "model.yaml"
+DELTA = ROOT / "datasets" / "delta" / "model.yaml"
+#: Passive-joint limits of the five-bar variant: narrower than the distal joints' travel in a
+#: design without them ([-2.87, 0.02] and [0.01, 2.92] rad), so they bind.
+DISTAL_LIMITS = {"distal1": [-2.4, -0.4], "distal2": [0.4, 2.4]}
+
+
+def _cli(*args: object):
+    res = CliRunner().invoke(app, [str(a) for a in args])
+    assert res.exit_code == 0, res.output
+    return res
+
+
+def _five_bar_limited(folder: Path, limits: dict[str, list[float]] = DISTAL_LIMITS) -> Path:
+    doc = yaml.safe_load(FIVE_BAR.read_text())
+    for joint in doc["joints"]:
+        if joint["name"] in limits:
+            joint["limits"] = {"position": limits[joint["name"]]}
+    path = folder / "five_bar_limited.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def _delta_limited(folder: Path) -> Path:
+    doc = yaml.safe_load(DELTA.read_text())
+    for leg in doc["legs"]:
+        leg["joints"][1]["limits"] = {"position": [-0.6, 1.2]}
+        leg["joints"][2]["limits"] = {"position": [-0.5, 0.5]}
+    path = folder / "delta_limited.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+# -- derivatives --------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["five_bar", "delta"])
+def test_derivatives_match_finite_differences(name, tmp_path) -> None:
+    if name == "five_bar":
+        path = _five_bar_limited(tmp_path, {"distal1": [-2.5, -0.5]})
+        env = Environment((Box("wall", np.array([0.45, 0.1, 0.0]), np.array([0.1, 0.1, 0.1]), np.eye(3)),), None, 0.02)
+        rest = np.array([2.3, 0.8])
+        expected = {"clearance wall", "start position"}
+    else:
+        path = _delta_limited(tmp_path)
+        env = Environment((Box("bin", np.array([0.0, 0.45, -0.9]), np.array([0.3, 0.3, 0.3]), np.eye(3)),), -1.2, 0.02,
+                          0.0, True)
+        rest = None
+        expected = {"clearance bin", "self-collision"}
+    setup = setup_model(path, None, None)
+    settings = DesignSettings(harmonics=3, grid=40, starts=1, tool_speed=2.0, rest=rest)
+    designer = Designer(setup.robot, setup.regressor, setup.base, env, settings)
+    problem = designer.problem
+    assert expected | {"position", "torque", "tool speed", "singularity", "passive position"} <= set(problem.kinds)
+    x = designer.pack(designer.random_start(4))
+    designer._warm_loops(problem, x)
+    grad, jac = problem.gradient(x).copy(), problem.jacobian(x).copy()
+    assert np.all(np.isfinite(jac)) and np.all(np.isfinite(grad))
+    eps = 1e-6
+    grad_fd, jac_fd = np.zeros_like(grad), np.zeros_like(jac)
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = eps
+        grad_fd[i] = (problem.objective(x + e) - problem.objective(x - e)) / (2 * eps)
+        jac_fd[:, i] = (problem.constraints(x + e) - problem.constraints(x - e)) / (2 * eps)
+    np.testing.assert_allclose(grad, grad_fd, rtol=1e-5, atol=1e-6 * np.abs(grad).max())
+    tolerance = 1e-5 * np.abs(jac).max(axis=1, keepdims=True) + 1e-8  # + finite-difference round-off
+    bad = np.abs(jac - jac_fd) > tolerance
+    assert not bad.any(), sorted({problem.kinds[i] for i in np.flatnonzero(bad.any(axis=1))})
+    assert np.all(jac[~problem.pattern] == 0)
+
+
+def test_unsolvable_grid_points_are_nan(tmp_path) -> None:
+    """A five-bar with its base joints 0.45 m apart (elbows up to 0.85 m apart, the distal links
+    reach 0.6 m; ``tests/test_closed_chains.py``): coefficients that pull the cranks apart give
+    NaN everywhere (IPOPT's evaluation error: it shortens the step), and the grid keeps the
+    previous solution."""
+    wide = 0.45
+    home = _home_angles(wide, np.array([wide / 2, 0.3]))
+    doc = yaml.safe_load(FIVE_BAR.read_text())
+    doc["joints"][2]["d"] = wide
+    for joint, value in zip(doc["joints"], home):
+        joint["home"] = value
+        joint.pop("limits", None)
+    path = tmp_path / "wide.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    setup = setup_model(path, None, None)
+    designer = Designer(setup.robot, setup.regressor, setup.base, Environment(), DesignSettings(harmonics=3, grid=40))
+    problem = designer.problem
+    x = designer.pack(designer.random_start(1))
+    designer._warm_loops(problem, x)
+    before = problem.constraints(x).copy()
+    zero = np.zeros((2, 3))
+    apart = designer.pack(Multisine(setup.robot.actuated_names, designer.s.frequency, np.array([3.0, 0.0]), zero, zero))
+    assert np.isnan(problem.objective(apart)) and np.isnan(problem.constraints(apart)).all()
+    assert np.isnan(problem.gradient(apart)).all() and np.isnan(problem.jacobian(apart)).all()
+    np.testing.assert_allclose(problem.constraints(x), before, rtol=0, atol=1e-9)
+
+
+# -- designs from the command line ----------------------------------------------------------------
+def _random_reachable_best(designer: Designer, n: int) -> float:
+    rng = np.random.default_rng(123)
+    conds: list[float] = []
+    while len(conds) < n:
+        traj = Multisine.random_within(designer.robot.actuated_names, list(zip(designer.lo, designer.hi)), designer.vel,
+                                       designer.acc, designer.s.frequency, designer.s.harmonics, rng)
+        try:
+            traj = reachable_multisine(traj, designer.loops)
+        except SimulationError:
+            continue
+        margins, cond = designer.fine_check(traj)
+        if margins.feasible:
+            conds.append(cond)
+    return min(conds)
+
+
+def _rebuilt(doc: dict, t: np.ndarray) -> np.ndarray:
+    """q(t) from design.json's coefficients with the README's convention."""
+    w = 2 * np.pi * doc["base_frequency"]
+    q = []
+    for name in doc["joints"]:
+        c = doc["coefficients"][name]
+        wl = w * np.arange(1, len(c["a"]) + 1)
+        q.append(c["q0"] + np.sin(np.outer(t, wl)) @ (np.array(c["a"]) / wl) - np.cos(np.outer(t, wl)) @ (np.array(c["b"]) / wl))
+    return np.column_stack(q)
+
+
+@pytest.fixture(scope="module")
+def delta_design(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("delta")
+    out = folder / "design.json"
+    _cli("design", DELTA, "--out", out, "--starts", 1, "--plot", folder / "design.png")
+    return folder, out
+
+
+def test_delta_design_is_feasible_and_better_than_random(delta_design) -> None:
+    folder, out = delta_design
+    doc = json.loads(out.read_text())
+    margins = doc["margins"]
+    assert {"position", "velocity", "acceleration", "torque", "singularity"} <= set(margins)
+    assert all(v >= 0 for v in margins.values()) and margins["singularity"] > 0, margins
+    assert (folder / "design.png").read_bytes()[:4] == b"\x89PNG"
+    setup = setup_model(DELTA, None, None)
+    designer = Designer(setup.robot, setup.regressor, setup.base, Environment(), DesignSettings(starts=1))
+    assert doc["singularity_bound"] == pytest.approx(0.3 * designer.grid_loops.reference)
+    best = _random_reachable_best(designer, 10)
+    assert 2 * doc["cond"] < best, (doc["cond"], best)
+    # the singularity margin from J_p by central differences of the loop residuals at 1 kHz
+    loops = setup.regressor.loops
+    t = np.arange(int(doc["duration"] * 1000)) / 1000.0
+    q_a = _rebuilt(doc, t)
+    lo, hi = np.array(setup.robot.sampling_bounds()[0]).T
+    assert np.all(q_a >= lo) and np.all(q_a <= hi)
+    q = loops.positions(q_a)
+    rows, pas = list(loops.rows), list(loops.passive)
+
+    def j_p(q: np.ndarray) -> np.ndarray:
+        cols = []
+        for i in pas:
+            e = np.zeros(loops.n_free)
+            e[i] = 1e-6
+            cols.append((loops.residuals(q + e)[:, rows] - loops.residuals(q - e)[:, rows]) / 2e-6)
+        return np.stack(cols, axis=-1)
+
+    home = j_p(loops.home[None])[0]
+    scale_r, scale_c = 1 / np.linalg.norm(home, axis=1), 1 / np.linalg.norm(home, axis=0)
+
+    def ratio(q: np.ndarray) -> np.ndarray:
+        sv = np.linalg.svd(j_p(q) * scale_r[:, None] * scale_c[None, :], compute_uv=False)
+        return sv[:, -1] / sv[:, 0]
+
+    assert doc["singularity_bound"] == pytest.approx(0.3 * ratio(loops.home[None])[0], rel=1e-6)
+    assert ratio(q).min() - doc["singularity_bound"] == pytest.approx(margins["singularity"], rel=1e-4, abs=1e-7)
+
+
+def test_five_bar_design_keeps_passive_limits(tmp_path) -> None:
+    model = _five_bar_limited(tmp_path)
+    out = tmp_path / "design.json"
+    _cli("design", model, "--out", out, "--starts", 1)
+    doc = json.loads(out.read_text())
+    assert all(v >= 0 for v in doc["margins"].values()) and doc["margins"]["singularity"] > 0, doc["margins"]
+    assert doc["margins"]["passive position"] < 0.05  # the limits bind
+    t = np.arange(int(doc["duration"] * 1000)) / 1000.0
+    theta = _rebuilt(doc, t)
+    points = [_points(th) for th in theta]  # closed form: the tip from circle intersection
+    for k, (joint, (lower, upper)) in enumerate(DISTAL_LIMITS.items()):
+        distal = np.array([np.arctan2(*(p["tip"] - p[f"e{k}"])[::-1]) for p in points]) - theta[:, k]
+        distal = np.angle(np.exp(1j * distal))  # the elbow angles stay within (-pi, pi) here
+        assert np.all(distal >= lower - 1e-9) and np.all(distal <= upper + 1e-9), (joint, distal.min(), distal.max())
+    setup = setup_model(model, None, None)
+    designer = Designer(setup.robot, setup.regressor, setup.base, Environment(), DesignSettings(starts=1))
+    best = _random_reachable_best(designer, 10)
+    assert 2 * doc["cond"] < best, (doc["cond"], best)
+
+
+def test_passive_home_outside_its_limits_is_one_line(tmp_path) -> None:
+    model = _five_bar_limited(tmp_path, {"distal1": [-1.0, -0.4]})  # home -1.5864
+    assert load_model(model).joints[1].limits.position == (-1.0, -0.4)
+    res = CliRunner().invoke(app, ["design", str(model), "--out", str(tmp_path / "d.json")])
+    assert res.exit_code == 2 and res.stderr.startswith("error:") and "distal1" in res.stderr, res.output
+    assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "d.json").exists()
+    reg = build_regressor(load_model(model))
+    with pytest.raises(DesignError, match="passive joint distal1 = -1.586"):
+        Designer(load_model(model), reg, setup_model(model, None, None).base, Environment(), DesignSettings())
+
+
+# -- round trip ---------------------------------------------------------------------------------
+def test_delta_round_trip(delta_design) -> None:
+    """design -> 10 s closed-loop simulation (5 Hz PD servo, rigid-body feedforward; 1 % torque
+    noise, 20-bit encoders) -> fit -> validation on a platform multisine of other frequencies.
+
+    The validation uses ``ident fit``'s default processing: its error is within 20 % of the true
+    parameters' (measured over noise seeds 0-2: 12-14 %). The truth-within-±3σ check uses a fit
+    with ``--decimate 80`` (1.25 samples per cut-off period), as ``tests/test_closed_chains.py``
+    does, because the default decimation's residuals stay correlated and its σ can be too small
+    (README, "Known limitation of σ"); unlike there, rows slower than ``--min-speed`` stay out:
+    in closed loop the rows about velocity reversals bias the Coulomb terms (measured with
+    ``--min-speed 0``: Fc of arm 3 at -4.7σ)."""
+    folder, design = delta_design
+    log, other = folder / "run.mcap", folder / "other.mcap"
+    _cli("simulate", DELTA, "--trajectory", design, "--closed-loop", "--torque-noise", 0.01, "--encoder-counts", 2**20,
+         "--seed", 0, "--out", log)
+    _cli("simulate", DELTA, "--trajectory", "multisine", "--duration", 20, "--base-frequency", 0.25, "--seed", 5,
+         "--torque-noise", 0.01, "--encoder-counts", 2**20, "--out", other)
+    _cli("fit", log, "--model", DELTA, "--estimator", "wls", "--decimate", 80, "--out", folder / "fit80.json")
+    doc = json.loads((folder / "fit80.json").read_text())
+    z = np.array([(p["value"] - p["nominal"]) / p["std"] for p in doc["parameters"]])
+    assert np.mean(np.abs(z) <= 3) >= 0.95 and np.abs(z).max() < 5, sorted(np.abs(z))[-5:]
+    _cli("fit", log, "--model", DELTA, "--estimator", "wls", "--out", folder / "fit.json")
+    doc = json.loads((folder / "fit.json").read_text())
+    truth = dict(doc)
+    truth["parameters"] = [{**p, "value": p["nominal"]} for p in doc["parameters"]]
+    (folder / "truth.json").write_text(json.dumps(truth))
+    errors = []
+    for fit in ("fit.json", "truth.json"):
+        _cli("validate", folder / fit, other, "--out", folder / f"val_{fit}")
+        errors.append(json.loads((folder / f"val_{fit}").read_text())["relative_error_percent"])
+    assert errors[0] <= 1.2 * errors[1], errors
