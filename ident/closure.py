@@ -308,6 +308,11 @@ class LoopSystem:
         _, u_idx, _ = self._split(known)
         if n == 0:
             return np.zeros((0, self.n_free))
+        if n == 1 and start is not None and known is None and self._near(q_k[0], start):
+            # one sample next to a solved configuration (a simulation step): one solve from it
+            q, residual, hadamard = self.solve(q_k, np.asarray(start, dtype=float)[None, u_idx])
+            self._check(q, residual, hadamard, np.zeros(1, np.intp))
+            return q
         anchors = _anchors(q_k)
         solved = self._chain(q_k, anchors, self.home if start is None else np.asarray(start, dtype=float), known)
         guess = (np.column_stack([np.interp(np.arange(n), anchors, solved[:, j]) for j in u_idx]) if u_idx
@@ -315,6 +320,11 @@ class LoopSystem:
         q, residual, hadamard = self.solve(q_k, guess, known)
         self._check(q, residual, hadamard, np.arange(n), known)
         return q
+
+    def _near(self, q_a: NDArray[np.float64], start: NDArray[np.float64]) -> bool:
+        """Whether actuated positions ``q_a`` are within one :data:`CONTINUATION_STEP` of the
+        solved configuration ``start``."""
+        return bool(np.max(np.abs(q_a - np.asarray(start)[list(self.actuated)]), initial=0.0) <= CONTINUATION_STEP)
 
     def _chain(self, q_k: NDArray[np.float64], anchors: NDArray[np.intp], start: NDArray[np.float64],
                known: tuple[int, ...] | None) -> NDArray[np.float64]:

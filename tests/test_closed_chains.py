@@ -443,16 +443,6 @@ def test_delta_regressor_matches_pinocchio_projection(pin) -> None:
     np.testing.assert_allclose(reg(q, dq, ddq) @ p, theirs, rtol=0, atol=1e-9 * np.abs(theirs).max())
 
 
-def test_design_refuses_loops_in_one_line(tmp_path) -> None:
-    from typer.testing import CliRunner
-
-    from cli import app
-
-    res = CliRunner().invoke(app, ["design", str(FIVE_BAR), "--out", str(tmp_path / "d.json")])
-    assert res.exit_code == 2 and res.stderr.startswith("error:") and "closed kinematic chains" in res.stderr
-    assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "d.json").exists()
-
-
 def test_compiled_and_numpy_solvers_agree_across_jumps() -> None:
     """A motion that jumps (two unrelated configurations in a row): the compiled chain continues
     through the gap in small steps like the NumPy path and stays in the same assembly mode; an

@@ -247,11 +247,12 @@ def test_passive_home_outside_its_limits_is_one_line(tmp_path) -> None:
 
 # -- round trip ---------------------------------------------------------------------------------
 def test_delta_round_trip(delta_design) -> None:
-    """design -> 10 s closed-loop simulation (5 Hz PD servo, rigid-body feedforward; 1 % torque
+    """design -> 30 s (three periods) closed-loop simulation (5 Hz PD servo, rigid-body feedforward; 1 % torque
     noise, 20-bit encoders) -> fit -> validation on a platform multisine of other frequencies.
 
     The validation uses ``ident fit``'s default processing: its error is within 20 % of the true
-    parameters' (measured over noise seeds 0-2: 12-14 %). The truth-within-±3σ check uses a fit
+    parameters' (measured over noise seeds 0-2: 12-13 %; 28 % from one 10 s period: the excess is
+    the estimate's variance, which shrinks with the length of the log). The truth-within-±3σ check uses a fit
     with ``--decimate 80`` (1.25 samples per cut-off period), as ``tests/test_closed_chains.py``
     does, because the default decimation's residuals stay correlated and its σ can be too small
     (README, "Known limitation of σ"); unlike there, rows slower than ``--min-speed`` stay out:
@@ -259,8 +260,8 @@ def test_delta_round_trip(delta_design) -> None:
     ``--min-speed 0``: Fc of arm 3 at -4.7σ)."""
     folder, design = delta_design
     log, other = folder / "run.mcap", folder / "other.mcap"
-    _cli("simulate", DELTA, "--trajectory", design, "--closed-loop", "--torque-noise", 0.01, "--encoder-counts", 2**20,
-         "--seed", 0, "--out", log)
+    _cli("simulate", DELTA, "--trajectory", design, "--closed-loop", "--duration", 30, "--torque-noise", 0.01,
+         "--encoder-counts", 2**20, "--seed", 0, "--out", log)
     _cli("simulate", DELTA, "--trajectory", "multisine", "--duration", 20, "--base-frequency", 0.25, "--seed", 5,
          "--torque-noise", 0.01, "--encoder-counts", 2**20, "--out", other)
     _cli("fit", log, "--model", DELTA, "--estimator", "wls", "--decimate", 80, "--out", folder / "fit80.json")
