@@ -33,12 +33,14 @@ demo: $(STAMP)
 DELTA := datasets/delta/model.yaml
 PDEMO := build/demo-parallel
 
-# A parallel robot end to end: the Delta's loops and base parameters; a closed-loop run along a
-# platform multisine (inverse kinematics to the arm angles) identified and validated on a second run.
+# A parallel robot end to end: the Delta's loops and base parameters; an excitation designed on
+# its arms (away from singularities); a closed-loop run along it identified and validated on a
+# platform multisine (inverse kinematics to the arm angles).
 demo-parallel: $(STAMP)
 	$(BIN)/ident model $(DELTA)
 	mkdir -p $(PDEMO)
-	$(BIN)/ident simulate $(DELTA) --trajectory multisine --base-frequency 0.25 --closed-loop --duration 40 --seed 1 $(NOISE) --out $(PDEMO)/delta_fit.mcap --force
+	$(BIN)/ident design $(DELTA) --starts 1 --out $(PDEMO)/design.json --plot $(PDEMO)/design.png --force
+	$(BIN)/ident simulate $(DELTA) --trajectory $(PDEMO)/design.json --closed-loop --duration 30 --seed 1 $(NOISE) --out $(PDEMO)/delta_fit.mcap --force
 	$(BIN)/ident simulate $(DELTA) --trajectory multisine --base-frequency 0.25 --closed-loop --duration 20 --seed 2 $(NOISE) --out $(PDEMO)/delta_val.mcap --force
 	$(BIN)/ident fit $(PDEMO)/delta_fit.mcap --model $(DELTA) --estimator wls --out $(PDEMO)/fit.json --force
 	$(BIN)/ident validate $(PDEMO)/fit.json $(PDEMO)/delta_val.mcap --out $(PDEMO)/validation.json --plot $(PDEMO)/validation.png --force

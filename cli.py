@@ -160,7 +160,8 @@ def _render_model(doc: dict[str, Any]) -> None:
             loops.add_column(col)
         for loop in doc["loops"]:
             ends = [f"{loop[side]['joint']}, [{', '.join(f'{x:.4g}' for x in loop[side]['xyz'])}]" for side in ("a", "b")]
-            loops.add_row(Text(loop["name"]), loop["type"], str(loop["equations"]), Text(ends[0]), Text(ends[1]))
+            kind = loop["type"] + (f", cone {loop['cone']['angle']:.4g} rad" if "cone" in loop else "")
+            loops.add_row(Text(loop["name"]), kind, str(loop["equations"]), Text(ends[0]), Text(ends[1]))
         out.print(loops)
     std = Table(title=f"Standard parameters ({len(doc['standard'])})", title_justify="left")
     for col in ("parameter", "nominal", "unit"):
@@ -482,6 +483,7 @@ def design(
     rest_at: Annotated[Optional[str], typer.Option(help="Start and end at rest at this configuration: comma list, one value per joint.", show_default=False)] = None,
     criterion: Annotated[str, typer.Option(help="cond (condition number) or logdet (D-optimality).")] = "cond",
     sigma_weight: Annotated[float, typer.Option(help="Weight of the predicted mean relative σ next to the condition number (--criterion cond): 0 minimises cond alone, larger values trade cond for lower σ %.")] = defaults.SIGMA_WEIGHT,
+    singularity: Annotated[float, typer.Option(help="Closed chains: keep the singularity measure (σ_min/σ_max of the scaled passive-joint Jacobian) above this share of its value at the reference configuration, in (0, 1).")] = defaults.SINGULARITY,
     seed: Annotated[int, typer.Option(help="Seed of the first start (≥ 0).")] = 0,
     starts: Annotated[int, typer.Option(help="Seeded starts; the best feasible is kept (≥ 1).")] = 3,
     workers: Annotated[int, typer.Option(help="Processes running the starts in parallel (0: one per start, at most one per CPU core).")] = 0,
@@ -514,7 +516,8 @@ def design(
             check_trajectory_rate(duration, rate)
         frequency = base_frequency if base_frequency is not None else periods / duration
         settings = DesignSettings(duration / periods, harmonics, frequency, criterion, starts, seed, grid, 1000.0,
-                                  tool_speed, None, max_iter, sigma_weight=sigma_weight, workers=workers)
+                                  tool_speed, None, max_iter, sigma_weight=sigma_weight, workers=workers,
+                                  singularity=singularity)
         setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
         robot = apply_limits(setup.robot, limits) if limits is not None else setup.robot
         env = load_environment(obstacles) if obstacles is not None else Environment()

@@ -86,7 +86,7 @@ _BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 START_CANDIDATES = 200
 START_SHARES = (0.5, 0.3, 0.2, 0.12, 0.08, 0.05)
 #: Margins a closed chain's start keeps (besides the clearances): :meth:`Designer._reachable_start`.
-_START_MARGINS = ("singularity", "passive position", "self-collision")
+_START_MARGINS = ("singularity", "passive position", "cone", "self-collision")
 
 
 class DesignError(ValueError):
@@ -132,7 +132,7 @@ class DesignSettings:
     #: a share of its value at the reference configuration (measured there: five-bar 0.96, Delta
     #: 0.23, hexapod 0.13, Isoglide-4 0.14; the lowest along random reachable multisines of
     #: ``ident simulate``: 0.15, 0.11, 0.05, 0.02).
-    singularity: float = 0.3
+    singularity: float = defaults.SINGULARITY
 
     def __post_init__(self) -> None:
         def need(ok: bool, what: str) -> None:
@@ -291,6 +291,10 @@ class Designer:
         limited = tuple(i for i in (self.loops.passive if self.loops is not None else ()) if free[i].limits.position)
         self.passive_names = tuple(free[i].name for i in limited)
         self.passive_lo, self.passive_hi = np.array([free[i].limits.position for i in limited], dtype=float).reshape(-1, 2).T
+        coned = self.loops.cone_loops if self.loops is not None else ()
+        self.cone_names = tuple(loop.name for loop in coned)
+        #: The ball joints' largest angles (rad).
+        self.cone_max = np.array([loop.cone.angle for loop in coned if loop.cone is not None])
         self.grid_loops = LoopGrid(self.loops, limited, s.grid) if self.loops is not None else None
         #: Closed chains: the lowest singularity measure allowed (``settings.singularity`` times its
         #: value at the reference configuration).
@@ -302,14 +306,15 @@ class Designer:
         n_obs = len(self.pairs.obstacles)
         self.scales = Bounds(self.lo, self.hi, self.vel, self.acc, self.torque, s.tool_speed,
                              np.full(n_obs, env.margin), env.self_margin, self.singularity_bound,
-                             self.passive_lo, self.passive_hi)
+                             self.passive_lo, self.passive_hi, 1 - np.cos(self.cone_max))
         # A grid of K points per period under-samples the peaks of the L-th harmonic by at most
         # 1 - cos(pi L / K); start with limits tightened by that much so the fine grid agrees.
         shrink = float(np.cos(np.pi * s.harmonics / s.grid))
         p_mid, p_half = (self.passive_lo + self.passive_hi) / 2, (self.passive_hi - self.passive_lo) / 2
         self.initial_bounds = Bounds(mid - shrink * half, mid + shrink * half, shrink * self.vel, shrink * self.acc,
                                      self.torque.copy(), s.tool_speed, np.full(n_obs, env.margin), env.self_margin,
-                                     self.singularity_bound, p_mid - shrink * p_half, p_mid + shrink * p_half)
+                                     self.singularity_bound, p_mid - shrink * p_half, p_mid + shrink * p_half,
+                                     1 - np.cos(shrink * self.cone_max))
         self.points = PointFunctions(regressor, base, self.kin, self.grid_loops)
         self.problem = self._problem(self.pairs)
 
@@ -360,6 +365,13 @@ class Designer:
                 raise DesignError(f"{self.robot.source or self.robot.name}: passive joint {self.passive_names[j]} = "
                                   f"{home[j]:.4g} at the reference configuration is outside its position limits "
                                   f"[{self.passive_lo[j]:g}, {self.passive_hi[j]:g}]; fix its home or its limits")
+            angles = self.loops.cone_angles(self.loops.home)[0]
+            bad = np.flatnonzero(angles > self.cone_max)
+            if len(bad):
+                j = bad[0]
+                raise DesignError(f"{self.robot.source or self.robot.name}: the ball joint of loop {self.cone_names[j]} is at "
+                                  f"{angles[j]:.4g} rad at the reference configuration, outside its cone of "
+                                  f"{self.cone_max[j]:g} rad; fix its home or its cone")
         if self.s.rest is not None:
             rest = np.asarray(self.s.rest, dtype=float)
             if rest.shape != (self.dof,):
@@ -453,6 +465,8 @@ class Designer:
             if len(self.passive_lo):
                 passive = q_free[:, list(self.passive_index)]
                 vals["passive position"] = float(np.min(np.minimum(passive - self.passive_lo, self.passive_hi - passive)))
+            if len(self.cone_max):
+                vals["cone"] = float(np.min(self.cone_max - self.loops.cone_angles(q_free)))  # type: ignore[union-attr]
         limited = np.isfinite(self.torque)
         if limited.any():
             tau = self.regressor.torques(q, dq, ddq, self.regressor.nominal)
@@ -720,6 +734,7 @@ class Designer:
         if self.grid_loops is not None:
             limited = (f"; passive joints kept within their position limits: {', '.join(self.passive_names)}"
                        if self.passive_names else "")
+            limited += (f"; ball joints kept within their cones: {', '.join(self.cone_names)}" if self.cone_names else "")
             notes.append(f"closed chain: designed on the actuated joints, the passive ones solved at every grid point; "
                          f"singularity measure (sigma_min/sigma_max of the passive-joint Jacobian scaled at the reference "
                          f"configuration) kept >= {self.singularity_bound:.3g} ({self.s.singularity:g} of its reference "
@@ -741,7 +756,8 @@ class Designer:
         scale = {"position": float(np.min(self.hi - self.lo) / 2), "velocity": float(self.vel.min()),
                  "acceleration": float(self.acc.min()), "torque": float(finite.min()) if len(finite) else np.inf,
                  "tool speed": self.s.tool_speed or np.inf, "singularity": self.singularity_bound or np.inf,
-                 "passive position": float(np.min(self.passive_hi - self.passive_lo, initial=np.inf) / 2)}
+                 "passive position": float(np.min(self.passive_hi - self.passive_lo, initial=np.inf) / 2),
+                 "cone": float(np.min(self.cone_max, initial=np.inf))}
         shares = [(name, margins.values[name] / scale[name]) for name in scale if name in margins.values]
         return sorted(shares, key=lambda item: item[1])
 
@@ -759,6 +775,7 @@ def _tighten(bounds: Bounds, scales: Bounds, margins: Margins, obstacles: list[s
     finite = scales.torque[np.isfinite(scales.torque)]
     unit["torque"] = float(finite.min()) if len(finite) else 1.0
     unit["passive position"] = float(np.min(scales.passive_hi - scales.passive_lo, initial=2.0) / 2)
+    unit["cone"] = float(np.min(np.arccos(1 - scales.cone), initial=1.0))
     for name, value in margins.values.items():
         if value >= 0:
             continue
@@ -768,6 +785,9 @@ def _tighten(bounds: Bounds, scales: Bounds, margins: Margins, obstacles: list[s
         elif name == "passive position":
             bounds.passive_lo, bounds.passive_hi = _shrink(bounds.passive_lo, bounds.passive_hi, v,
                                                            scales.passive_hi - scales.passive_lo)
+        elif name == "cone":  # v in rad: narrow every cone's angle by it
+            largest = np.arccos(1 - bounds.cone)
+            bounds.cone = 1 - np.cos(np.maximum(largest - v, 1e-3 * np.arccos(1 - scales.cone)))
         elif name == "singularity":
             bounds.singularity = min(bounds.singularity + v, 0.99)
         elif name == "velocity":

@@ -78,6 +78,9 @@ class LoopGrid:
         s = cs.dot(mu, system.gamma)
         self._gamma_adjoint = BatchFunction(cs.Function("loop_gamma_adjoint", [q, v, mu], [
             cs.densify(cs.vertcat(cs.gradient(s, q), cs.gradient(s, v)))]))
+        cones = system.cones
+        self._cones = BatchFunction(cs.Function("loop_cone_grid", [q], [
+            cs.densify(cs.vertcat(cones, cs.vec(cs.jacobian(cones, q).T)))]))
         j_p = self.jacobians(system.home[None])[0][:, self.pas]
         self.row_scale = 1.0 / np.linalg.norm(j_p, axis=1)
         self.col_scale = 1.0 / np.linalg.norm(j_p, axis=0)
@@ -182,6 +185,13 @@ class LoopGrid:
         m = np.zeros_like(self.j)
         m[:, :, self.pas] = d_scaled * self.row_scale[None, :, None] * self.col_scale[None, None, :]
         return value, self.positions(self._contract_rows(m[:, None]))[:, 0]
+
+    def cones(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``1 - cos`` of the ball joints' cone angles at the grid points ``(K, n)`` and their
+        derivatives with respect to ``q_a`` ``(K, n, n_a)``."""
+        k, n = len(self.q), len(self.system.cone_loops)
+        out = self._cones(self.q)
+        return out[:, :n], self.positions(out[:, n:].reshape(k, n, self.system.n_free))
 
     def passive(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Positions of the limited passive joints at the grid points ``(K, n)`` and their derivatives

@@ -111,8 +111,8 @@ class PointFunctions:
 
     def values(self, z: tuple[NDArray[np.float64], ...]) -> dict[str, NDArray[np.float64]] | None:
         """``W`` (K, dof, r), torques (K, dof), sphere centres (K, n_s, 3), tool speed (K,); for a
-        closed chain also ``singularity`` (``log c_p``, K) and ``passive`` (limited passive joints'
-        positions, K x n). ``None`` when a loop cannot be solved at a grid point."""
+        closed chain also ``singularity`` (``log c_p``, K), ``passive`` (limited passive joints'
+        positions, K x n) and ``cone`` (``1 - cos`` of the coned ball joints' angles, K x n). ``None`` when a loop cannot be solved at a grid point."""
         inputs = self._inputs(z)
         if inputs is None:
             return None
@@ -124,11 +124,12 @@ class PointFunctions:
         if self.loops is not None:
             values["singularity"] = self.loops.singularity()[0]
             values["passive"] = self.loops.passive()[0]
+            values["cone"] = self.loops.cones()[0]
         return values
 
     def jacobians(self, z: tuple[NDArray[np.float64], ...]) -> dict[str, NDArray[np.float64]]:
         """d tau/dz (K, dof, 3 dof), d centres/dq (K, n_s, 3, dof), d speed/d(q, dq) (K, 2 dof); for
-        a closed chain also d singularity/dq (K, dof) and d passive/dq (K, n, dof). Call after
+        a closed chain also d singularity/dq (K, dof), d passive/dq and d cone/dq (K, n, dof). Call after
         :meth:`values` at the same ``z``."""
         inputs = self._inputs(z)
         assert inputs is not None, "jacobians of samples the loops cannot solve"
@@ -148,7 +149,8 @@ class PointFunctions:
         return {"tau": self.loops.pull(tau),
                 "centers": self.loops.positions(centers).reshape(k, n_s, 3, dof),
                 "speed": self.loops.pull(grad_speed)[:, 0, : 2 * dof],
-                "singularity": self.loops.singularity()[1], "passive": self.loops.passive()[1]}
+                "singularity": self.loops.singularity()[1], "passive": self.loops.passive()[1],
+                "cone": self.loops.cones()[1]}
 
     def vjp(self, z: tuple[NDArray[np.float64], ...], g_w: NDArray[np.float64], g_tau: NDArray[np.float64]) -> NDArray[np.float64]:
         """Per point, the gradient with respect to ``z_k`` of ``<g_w[k], W_k> + <g_tau[k], tau_k>``, (K, 3 dof)."""
@@ -221,8 +223,9 @@ class Basis:
 @dataclass
 class Bounds:
     """The limits the optimisation enforces (tightened between re-solves), SI units; for a closed
-    chain also the lowest singularity measure ``c`` (:mod:`excitation.loops`; 0: not constrained)
-    and the position ranges of the passive joints with limits."""
+    chain also the lowest singularity measure ``c`` (:mod:`excitation.loops`; 0: not constrained),
+    the position ranges of the passive joints with limits and the ball joints' cones (the largest
+    ``1 - cos`` of their angles)."""
 
     qlo: NDArray[np.float64]
     qhi: NDArray[np.float64]
@@ -235,12 +238,13 @@ class Bounds:
     singularity: float = 0.0
     passive_lo: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     passive_hi: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    cone: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     def copy(self) -> Bounds:
         """An independent copy."""
         return Bounds(self.qlo.copy(), self.qhi.copy(), self.velocity.copy(), self.acceleration.copy(),
                       self.torque.copy(), self.tool_speed, self.clearance.copy(), self.self_clearance,
-                      self.singularity, self.passive_lo.copy(), self.passive_hi.copy())
+                      self.singularity, self.passive_lo.copy(), self.passive_hi.copy(), self.cone.copy())
 
 
 @dataclass(frozen=True)
@@ -459,6 +463,12 @@ class GridProblem:
                 d = self._jac_at(state)["passive"]
                 return _pad(np.concatenate([d, -d], axis=1) / p_scale[None, :, None], dof)
             groups.append(_Group("passive position", p_u, np.arange(len(p_scale)), du_passive, beta=JOINT_BETA))
+        if len(s.cone):
+            c_u = (state["cone"] - b.cone) / s.cone  # type: ignore[operator]
+
+            def du_cone() -> NDArray[np.float64]:
+                return _pad(self._jac_at(state)["cone"] / s.cone[None, :, None], dof)
+            groups.append(_Group("cone", c_u, np.arange(len(s.cone)), du_cone, beta=JOINT_BETA))
         limited = np.flatnonzero(np.isfinite(s.torque))
         if len(limited):
             tau = state["tau"][:, limited]  # type: ignore[index]

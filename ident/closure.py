@@ -72,6 +72,14 @@ def _frame(frames: list[tuple[cs.SX, cs.SX]], frame: LoopFrame) -> tuple[cs.SX, 
     return cs.mtimes(rot, cs.SX(frame.rotation)), pos + cs.mtimes(rot, cs.SX(frame.translation))
 
 
+def cone_measure(loop: Loop, frames: list[tuple[cs.SX, cs.SX]]) -> cs.SX:
+    """``1 - cos`` of the angle between the two directions of a loop's :class:`ident.model.Cone`."""
+    assert loop.cone is not None
+    ra, _ = _frame(frames, loop.a)
+    rb, _ = _frame(frames, loop.b)
+    return 1 - cs.dot(cs.mtimes(ra, cs.SX(loop.cone.axis_a)), cs.mtimes(rb, cs.SX(loop.cone.axis_b)))
+
+
 def loop_residual(loop: Loop, frames: list[tuple[cs.SX, cs.SX]]) -> cs.SX:
     """The constraint equations of one loop (zero when it is closed), in frame ``a``'s axes."""
     ra, pa = _frame(frames, loop.a)
@@ -115,6 +123,11 @@ class LoopSystem:
         ``J`` of the kept equations (``n_p x n_free``).
     gamma
         ``(d/dt J) v`` at ``(q, v)``: the velocity-product term of the accelerations.
+    cones
+        ``1 - cos`` of the angle of every ball joint with a cone (:class:`ident.model.Cone`), in
+        the order of ``cone_loops``.
+    cone_loops
+        The loops with a cone.
     """
 
     robot: Robot
@@ -128,16 +141,24 @@ class LoopSystem:
     phi: cs.SX
     jacobian: cs.SX
     gamma: cs.SX
+    cones: cs.SX
+    cone_loops: tuple[Loop, ...]
     _newton: BatchFunction = field(repr=False, compare=False)
     _jacobian: BatchFunction = field(repr=False, compare=False)
     _gamma: BatchFunction = field(repr=False, compare=False)
     _compiled_newton: NewtonBatch = field(repr=False, compare=False)
     _compiled_motion: MotionBatch = field(repr=False, compare=False)
+    _cones: BatchFunction = field(repr=False, compare=False)
 
     @property
     def n_free(self) -> int:
         """Number of free coordinates."""
         return len(self.actuated) + len(self.passive)
+
+    def cone_angles(self, q_free: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Angles (rad) of the ball joints with a cone ``(N, n_cones)`` at free coordinates ``q_free``."""
+        q_free = np.ascontiguousarray(np.atleast_2d(q_free), dtype=float)
+        return np.arccos(np.clip(1.0 - self._cones(q_free), -1.0, 1.0))
 
     def motion(self, q_free: NDArray[np.float64], dq_a: NDArray[np.float64], ddq_a: NDArray[np.float64],
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -456,10 +477,13 @@ def loop_system(robot: Robot, compile: bool = True) -> LoopSystem:
     split = cs.Function("loop_newton_split", [q_p, q_a], [cs.substitute(step, q, q_split)])
     jacobian = cs.Function("loop_jacobian", [q], [dense(cs.vec(js))])
     gamma_f = cs.Function("loop_gamma", [q, v], [dense(gamma)])
-    return LoopSystem(robot, act, pas, rows, owner, home, q, v, phi, js, gamma,
+    coned = tuple(loop for loop in robot.loops if loop.cone is not None)
+    cones = cs.vertcat(*[cone_measure(loop, frames) for loop in coned]) if coned else cs.SX(0, 1)
+    return LoopSystem(robot, act, pas, rows, owner, home, q, v, phi, js, gamma, cones, coned,
                       BatchFunction(newton, compile=compile), BatchFunction(jacobian, compile=compile),
                       BatchFunction(gamma_f, compile=compile), NewtonBatch(split, compile=compile),
-                      MotionBatch(jacobian, gamma_f, act, pas, compile=compile))
+                      MotionBatch(jacobian, gamma_f, act, pas, compile=compile),
+                      BatchFunction(cs.Function("loop_cones", [q], [dense(cones)]), compile=compile and bool(coned)))
 
 
 def _close_at_home(phi_f: cs.Function, home: NDArray[np.float64], act: tuple[int, ...], pas: tuple[int, ...],

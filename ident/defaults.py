@@ -26,3 +26,6 @@ MIN_SPEED = 0.05
 MIN_SPEED_GUARD = 2.0
 #: Weight of the predicted mean relative σ in ``ident design``'s objective.
 SIGMA_WEIGHT = 0.25
+#: ``ident design --singularity``: closed chains keep the singularity measure above this share of
+#: its value at the reference configuration (:class:`excitation.design.DesignSettings`).
+SINGULARITY = 0.3

@@ -71,7 +71,9 @@ def describe_model(robot: Robot, regressor: Regressor, base: BaseParameters, set
     loops = [
         {"name": loop.name, "type": loop.kind, "equations": loop.equations,
          **{side: {"joint": name_of[f.joint], "xyz": [float(x) for x in f.translation],
-                   "rotation": np.asarray(f.rotation, dtype=float).tolist()} for side, f in (("a", loop.a), ("b", loop.b))}}
+                   "rotation": np.asarray(f.rotation, dtype=float).tolist()} for side, f in (("a", loop.a), ("b", loop.b))},
+         **({} if loop.cone is None else {"cone": {"angle": loop.cone.angle, "a": loop.cone.axis_a.tolist(),
+                                                   "b": loop.cone.axis_b.tolist()}})}
         for loop in robot.loops
     ]
     nominal_beta = base.beta(regressor.nominal)

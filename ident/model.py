@@ -193,19 +193,32 @@ class LoopFrame:
 
 
 @dataclass(frozen=True)
+class Cone:
+    """The range of a ball (point) cut joint: the angle between the direction ``axis_a`` of frame
+    ``a`` and ``axis_b`` of frame ``b`` (unit vectors in those frames) stays at most ``angle``
+    (rad). Only ``ident design`` enforces it (like the passive joints' position limits)."""
+
+    angle: float
+    axis_a: NDArray[np.float64] = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    axis_b: NDArray[np.float64] = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+
+
+@dataclass(frozen=True)
 class Loop:
     """A loop closure (cut joint): two frames on two bodies that must coincide.
 
     ``kind`` says how: ``point`` (origins coincide, 3 equations: a spherical or universal cut
     joint), ``planar`` (origins coincide in the xy plane of frame ``a``, 2 equations: planar
     mechanisms), ``revolute`` (origins coincide and the z axes are parallel, 5 equations) or
-    ``frame`` (the frames coincide, 6 equations: a rigid cut).
+    ``frame`` (the frames coincide, 6 equations: a rigid cut). A ``point`` loop may limit the
+    angle of its ball joint (``cone``).
     """
 
     name: str
     kind: str
     a: LoopFrame
     b: LoopFrame
+    cone: Cone | None = None
 
     @property
     def equations(self) -> int:

@@ -20,7 +20,7 @@ import numpy as np
 
 from .errors import ImplausibleModelWarning, ModelError
 from .fields import Fields, read_yaml
-from .model import (FRICTION_TERMS, LOOP_EQUATIONS, Capsule, Coupling, Drive, Friction, Joint, Limits, Loop, LoopFrame,
+from .model import (FRICTION_TERMS, LOOP_EQUATIONS, Capsule, Cone, Coupling, Drive, Friction, Joint, Limits, Loop, LoopFrame,
                     Robot, Spring, Tool, move_shapes)
 from .spatial import INERTIAL_NAMES, from_com, physical_margin, rot_x, rot_z, rpy_matrix, snap, snap_angle, transform
 from .urdf import read_urdf
@@ -276,7 +276,7 @@ def _platform_and_legs(top: Fields, tree: _Tree) -> tuple[tuple[str, ...], list[
     loops = []
     for k, item in enumerate(raw):
         leg = Fields(item, top.file, f"legs[{k}]")
-        leg.unknown({"name", "joints", "attach", "platform", "type"})
+        leg.unknown({"name", "joints", "attach", "platform", "type", "cone"})
         leg_name = leg.string("name", default=f"leg{k + 1}")
         joints = leg.require("joints", "a list of the leg's joints, from the base to the platform")
         if not isinstance(joints, list) or not joints:
@@ -290,7 +290,8 @@ def _platform_and_legs(top: Fields, tree: _Tree) -> tuple[tuple[str, ...], list[
         kind = leg.string("type", default="point", choices=tuple(LOOP_EQUATIONS))
         end = _frame_on(last, np.eye(3), attach, tree.index, tree.fixed)
         assert end is not None  # the leg's own last joint
-        loops.append(Loop(leg_name, kind, LoopFrame(tree.index[platform_joint], np.eye(3), anchor), end))
+        loops.append(Loop(leg_name, kind, LoopFrame(tree.index[platform_joint], np.eye(3), anchor), end,
+                          _cone(leg, kind)))
     return tuple(f"{name}_{coord}" for coord in ordered), loops
 
 
@@ -481,7 +482,7 @@ def _loops(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.nd
     loops = []
     for k, item in enumerate(raw):
         f = Fields(item, top.file, f"loops[{k}]")
-        f.unknown({"name", "type", "a", "b"})
+        f.unknown({"name", "type", "a", "b", "cone"})
         name = f.string("name", default=f"loop{k + 1}")
         kind = f.string("type", choices=tuple(LOOP_EQUATIONS))
         frames = []
@@ -498,8 +499,29 @@ def _loops(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.nd
             if frame is None:
                 sub.fail(sub.path("joint"), f"{body!r} is not a joint; expected 'base' or one of {list(index)}")
             frames.append(frame)
-        loops.append(Loop(name, kind, frames[0], frames[1]))
+        loops.append(Loop(name, kind, frames[0], frames[1], _cone(f, kind)))
     return tuple(loops)
+
+
+def _cone(f: Fields, kind: str) -> Cone | None:
+    """``cone: {angle, a: [x, y, z], b: [x, y, z]}`` of a point loop (directions in frames a and
+    b, default their z axes), or ``None``."""
+    sub = f.sub("cone")
+    if sub is None:
+        return None
+    if kind != "point":
+        f.fail(f.path("cone"), f"a cone limits a ball joint: only 'point' loops have one, this one is {kind!r}")
+    sub.unknown({"angle", "a", "b"})
+    angle = sub.number("angle", "rad", positive=True)
+    if angle >= np.pi:
+        sub.fail(sub.path("angle"), f"must be < pi rad, got {angle:g}")
+    axes = []
+    for side in ("a", "b"):
+        axis = np.array(sub.vector(side, 3, "", default=[0.0, 0.0, 1.0]))
+        if not np.linalg.norm(axis) > 0:
+            sub.fail(sub.path(side), "the direction must not be zero")
+        axes.append(axis / np.linalg.norm(axis))
+    return Cone(angle, axes[0], axes[1])
 
 
 def _yaml_over_urdf(top: Fields, file: str, gravity: np.ndarray) -> Robot:
