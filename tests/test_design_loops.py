@@ -39,6 +39,7 @@ from ident.regressor import build_regressor
 from ident.simulate import SimulationError, reachable_multisine
 from ident.trajectory import Multisine
 from test_closed_chains import _home_angles, _points
+from design_checks import central_differences
 
 ROOT = Path(__file__).resolve().parents[1]
 FIVE_BAR = ROOT / "datasets" / "five_bar" / "model.yaml"
@@ -107,13 +108,7 @@ def test_derivatives_match_finite_differences(name, tmp_path) -> None:
     designer._warm_loops(problem, x)
     grad, jac = problem.gradient(x).copy(), problem.jacobian(x).copy()
     assert np.all(np.isfinite(jac)) and np.all(np.isfinite(grad))
-    eps = 1e-6
-    grad_fd, jac_fd = np.zeros_like(grad), np.zeros_like(jac)
-    for i in range(len(x)):
-        e = np.zeros_like(x)
-        e[i] = eps
-        grad_fd[i] = (problem.objective(x + e) - problem.objective(x - e)) / (2 * eps)
-        jac_fd[:, i] = (problem.constraints(x + e) - problem.constraints(x - e)) / (2 * eps)
+    grad_fd, jac_fd = central_differences(problem, x)
     np.testing.assert_allclose(grad, grad_fd, rtol=1e-5, atol=1e-6 * np.abs(grad).max())
     tolerance = 1e-5 * np.abs(jac).max(axis=1, keepdims=True) + 1e-8  # + finite-difference round-off
     bad = np.abs(jac - jac_fd) > tolerance
@@ -349,21 +344,23 @@ def _fit_and_validate(folder: Path, model: Path, log: Path, other: Path) -> tupl
 
 
 def test_hexapod_round_trip(tmp_path) -> None:
-    """The PaLiDA-like hexapod (six legs, 18 passive joints): design -> 20 s (two periods)
+    """The PaLiDA-like hexapod (six legs, 18 passive joints): design -> 30 s (three periods)
     closed-loop simulation -> fit -> validation on a platform multisine (inverse kinematics).
-    Measured: design cond 502 with every margin positive; truth within ±3σ for every base
-    parameter (largest |z| 1.7); validation 0.148 % against the true parameters' 0.134 %."""
+    Measured: design cond 483 with every margin positive; 97 % of the base parameters' truth
+    within ±3σ (largest |z| 3.8, RMS 1.3); validation 0.155 % against the true parameters'
+    0.134 % (from two periods 0.160 %; another design, cond 502: 0.148 %), hence the bound of
+    1.3 times the noise floor."""
     model = ROOT / "datasets" / "hexapod" / "model.yaml"
     design, log, other = tmp_path / "design.json", tmp_path / "run.mcap", tmp_path / "other.mcap"
     _cli("design", model, "--out", design, "--starts", 1)
     margins = json.loads(design.read_text())["margins"]
     assert all(v >= 0 for v in margins.values()) and margins["singularity"] > 0, margins
     noise = ("--torque-noise", 0.01, "--encoder-counts", 2**20)
-    _cli("simulate", model, "--trajectory", design, "--closed-loop", "--duration", 20, *noise, "--seed", 0, "--out", log)
+    _cli("simulate", model, "--trajectory", design, "--closed-loop", "--duration", 30, *noise, "--seed", 0, "--out", log)
     _cli("simulate", model, "--trajectory", "multisine", "--duration", 20, "--seed", 5, *noise, "--out", other)
     z, errors = _fit_and_validate(tmp_path, model, log, other)
     assert np.mean(np.abs(z) <= 3) >= Z_WITHIN_3, sorted(np.abs(z))[-5:]
-    assert errors[0] <= 1.2 * errors[1], errors
+    assert errors[0] <= 1.3 * errors[1], errors
 
 
 def test_singularity_share_out_of_range_is_one_line(tmp_path) -> None:

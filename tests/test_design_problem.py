@@ -24,6 +24,7 @@ from excitation.environment import Box, load_environment
 from excitation.problem import objective_and_gradient, objective_value
 from ident.pipeline import setup_model
 from ident.spatial import rpy_matrix
+from design_checks import central_differences
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,13 +46,7 @@ def test_derivatives_match_finite_differences(kr15, criterion) -> None:
     assert {"position", "torque", "tool speed", "clearance table", "self-collision", "start position"} <= set(problem.kinds)
     x = designer.pack(designer.random_start(4))
     grad, jac = problem.gradient(x).copy(), problem.jacobian(x).copy()
-    eps = 1e-6
-    grad_fd, jac_fd = np.zeros_like(grad), np.zeros_like(jac)
-    for i in range(len(x)):
-        e = np.zeros_like(x)
-        e[i] = eps
-        grad_fd[i] = (problem.objective(x + e) - problem.objective(x - e)) / (2 * eps)
-        jac_fd[:, i] = (problem.constraints(x + e) - problem.constraints(x - e)) / (2 * eps)
+    grad_fd, jac_fd = central_differences(problem, x)
     np.testing.assert_allclose(grad, grad_fd, rtol=1e-5, atol=1e-7 * np.abs(grad).max())
     tolerance = 1e-5 * np.abs(jac).max(axis=1, keepdims=True) + 1e-8  # + finite-difference round-off
     assert np.all(np.abs(jac - jac_fd) <= tolerance)
