@@ -305,6 +305,11 @@ def fit(
 
 def _read_fit(path: Path):  # noqa: ANN202 - FitResult, imported lazily
     """The fit result in ``path``, or a one-line error."""
+    return _read_fit_document(path)[0]
+
+
+def _read_fit_document(path: Path):  # noqa: ANN202 - (FitResult, dict), imported lazily
+    """The fit result in ``path`` and its JSON document, or a one-line error."""
     import json
 
     from ident.fit import FitResult
@@ -316,7 +321,7 @@ def _read_fit(path: Path):  # noqa: ANN202 - FitResult, imported lazily
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         _fail(f"{path}: not a JSON file ({exc}); give a file written by 'ident fit --out'")
     try:
-        return FitResult.from_dict(doc)
+        return FitResult.from_dict(doc), doc
     except ValueError as exc:
         _fail(f"{path}: {exc}")
 
@@ -445,9 +450,8 @@ def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, r
     it moves the platform (task space) and inverse kinematics gives the actuated motion, as does
     a CSV of platform coordinates.
     """
-    from excitation.files import read_design
     from ident.simulate import platform_multisine, platform_reference, reachable_multisine
-    from ident.trajectory import Multisine, csv_reference, csv_spline
+    from ident.trajectory import Multisine
 
     if spec == "multisine":
         if loops is not None and robot.platform:
@@ -456,6 +460,16 @@ def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, r
             return platform_reference(robot, loops, lambda t: pose.evaluate(t)[0], length, rate), length
         traj = Multisine.random_within(robot.actuated_names, *robot.sampling_bounds(), base_frequency, harmonics, rng)
         return (traj if loops is None else reachable_multisine(traj, loops)).evaluate, 60.0
+    return _file_reference(spec, robot, loops, duration, rate)
+
+
+def _file_reference(spec: str, robot: Robot, loops: LoopSystem | None, duration: float | None, rate: float):  # noqa: ANN202
+    """Reference ``t -> (q, dq, ddq)`` of the actuated joints from a design.json or a trajectory
+    CSV (actuated joints, or a platform's coordinates: inverse kinematics), and its length."""
+    from excitation.files import read_design
+    from ident.simulate import platform_reference
+    from ident.trajectory import csv_reference, csv_spline
+
     if spec.lower().endswith(".json"):
         traj, length = read_design(spec)
         if traj.joint_names != robot.actuated_names:
@@ -554,6 +568,93 @@ def design(
         with _reported():
             plot_design(designer, result, plot, force)
         err.print(Text(f"wrote {plot}"))
+
+
+FitFile = Annotated[Path, typer.Argument(metavar="FIT.json", help="Result written by 'ident fit --out'.", show_default=False)]
+ModelOverride = Annotated[Optional[Path], typer.Option("--model", help="Model file to use instead of the one the fit records (found relative to FIT.json, then by its absolute path).", show_default=False)]
+
+
+@app.command()
+def export(
+    fit_file: FitFile,
+    urdf: Annotated[Path, typer.Option("--urdf", help="The robot's URDF: the fit's model's own, or one with the same moving joints and link frames.", show_default=False)],
+    output: Annotated[Path, typer.Option("--out", help="Write the identified URDF here.", show_default=False)],
+    model_file: ModelOverride = None,
+    tolerance: Annotated[float, typer.Option(help="Accept pseudo-inertia eigenvalues down to minus this times the body's largest (solver round-off).")] = defaults.PHYSICAL_TOLERANCE,
+    force: Force = False,
+) -> None:
+    """Write the robot's URDF with a physically consistent fit's link inertials and joint friction."""
+    from ident.export import body_parameters, check_physical, export_urdf, read_standard_parameters
+    from ident.pipeline import setup_from_fit
+
+    _check_outputs([output], [fit_file, urdf, *(_model_inputs(model_file) if model_file else ())], force)
+    if not 0 <= tolerance < 1:
+        _fail(f"--tolerance {tolerance:g}: give a relative tolerance in [0, 1)")
+    result, doc = _read_fit_document(fit_file)
+    with _reported():
+        standard = read_standard_parameters(doc)
+    with _reported():
+        setup = setup_from_fit(result.model, fit_file, model_file)
+        _check_outputs([output], _model_inputs(Path(setup.info["path"])), force)
+        margins = check_physical(setup.regressor, setup.base, result, standard, tolerance)
+        data = export_urdf(setup.robot, setup.regressor, standard, urdf, f"{fit_file.name} (estimator {result.estimator})")
+    _write(output, data, force)
+    table = Table(title=f"Identified bodies written to {output}", title_justify="left")
+    for col in ("joint", "mass", "smallest pseudo-inertia eigenvalue / largest"):
+        table.add_column(col, justify="left" if col == "joint" else "right")
+    bodies = body_parameters(setup.regressor, standard)
+    for joint, margin in margins.items():
+        table.add_row(Text(joint), f"{bodies[joint][9]:.6g} kg", f"{margin:.3g}")
+    out.print(table)
+    err.print(Text(f"wrote {output}"))
+
+
+@app.command()
+def torque(
+    fit_file: FitFile,
+    trajectory: Annotated[Path, typer.Option(help="design.json (exact multisine derivatives, on a --rate grid) or a CSV: t (s), per actuated joint q_<joint> (or <joint>), optionally dq_<joint> and ddq_<joint> (used if given for every joint; else a cubic spline through the positions).", show_default=False)],
+    output: Annotated[Path, typer.Option("--out", help="Write the torques here (.csv): t, tau_<joint>.", show_default=False)],
+    rate: Annotated[float, typer.Option(help="Sample rate for a design.json (or a CSV of platform coordinates), Hz.")] = 1000.0,
+    duration: Annotated[Optional[float], typer.Option(help="Length for a design.json, s (default: its duration).", show_default=False)] = None,
+    split: Annotated[bool, typer.Option("--split/--no-split", help="Also write tau_rigid_<joint> (all but friction) and tau_friction_<joint>.")] = False,
+    model_file: ModelOverride = None,
+    force: Force = False,
+) -> None:
+    """Feedforward (computed-torque) joint torques of a trajectory from a fit, friction included."""
+    import numpy as np
+
+    from ident.feedforward import feedforward
+    from ident.logs.csv_reader import write_columns_csv
+    from ident.pipeline import setup_from_fit
+    from ident.simulate import check_length
+    from ident.trajectory import csv_motion, read_trajectory_csv
+    from ident.validate import check_base_names
+
+    _check_outputs([output], [fit_file, trajectory, *(_model_inputs(model_file) if model_file else ())], force)
+    if output.suffix.lower() != ".csv":
+        _fail(f"--out {output}: use a .csv file name")
+    result = _read_fit(fit_file)
+    with _reported():
+        setup = setup_from_fit(result.model, fit_file, model_file)
+        _check_outputs([output], _model_inputs(Path(setup.info["path"])), force)
+        check_base_names(setup.base, result, "compute torques")
+        robot, reg, spec = setup.robot, setup.regressor, str(trajectory)
+        design = spec.lower().endswith(".json")
+        if design or (reg.loops is not None and robot.platform and read_trajectory_csv(spec, robot.platform, required=False)):
+            reference, length = _file_reference(spec, robot, reg.loops, duration, rate)
+            t = np.arange(check_length(length if duration is None else duration, rate, robot.dof)) / rate
+            q, dq, ddq = reference(t)
+            how = "exact multisine derivatives" if design else "inverse kinematics of the platform coordinates, cubic spline"
+        else:
+            if duration is not None:
+                raise ValueError(f"--duration: applies to a design.json; the rows of {spec} give the times")
+            rows, given = csv_motion(spec, robot.actuated_names)
+            t, q, dq, ddq = rows.t, rows.q, rows.dq, rows.ddq
+            how = "velocities and accelerations from the file" if given else "velocities and accelerations from a cubic spline"
+        ff = feedforward(reg, setup.base, result.values, t, q, dq, ddq, split)
+        write_columns_csv(output, ff.columns())
+    peak = ", ".join(f"{n} {v:.4g}" for n, v in zip(robot.actuated_names, np.abs(ff.total).max(axis=0)))
+    out.print(Text(f"wrote {output}: {len(t)} samples over {t[-1] - t[0]:.4g} s ({how}); peak |torque|: {peak}"))
 
 
 class Terminated(SystemExit):

@@ -29,3 +29,7 @@ SIGMA_WEIGHT = 0.25
 #: ``ident design --singularity``: closed chains keep the singularity measure above this share of
 #: its value at the reference configuration (:class:`excitation.design.DesignSettings`).
 SINGULARITY = 0.3
+#: ``ident export`` accepts pseudo-inertia eigenvalues down to minus this times the body's largest
+#: (round-off and the SDP solver's tolerance), and rotor inertias and friction coefficients down
+#: to minus this times the largest of their kind.
+PHYSICAL_TOLERANCE = 1e-6

@@ -111,19 +111,29 @@ class TrajectoryFileError(TrajectoryError):
     """A trajectory file cannot be used."""
 
 
-def csv_spline(path: str, names: Sequence[str], required: bool = True,
-               ) -> tuple[Callable[[NDArray[np.float64]], NDArray[np.float64]] | None, float]:
-    """Cubic spline ``t -> (N, n)`` of the columns of ``names`` in a CSV with a ``t`` column (s),
-    each named ``q_<name>`` or ``<name>``, and the trajectory's duration; times are clipped to
-    the file's range.
+@dataclass(frozen=True)
+class CsvTrajectory:
+    """A trajectory CSV's rows: times as in the file (s), positions ``(N, n)`` and, where the file
+    gives ``dq_<name>`` and ``ddq_<name>`` for every column, velocities and accelerations."""
 
-    With ``required`` false, a file without those columns gives ``(None, duration)``.
+    t: NDArray[np.float64]
+    q: NDArray[np.float64]
+    dq: NDArray[np.float64] | None = None
+    ddq: NDArray[np.float64] | None = None
+
+
+def read_trajectory_csv(path: str, names: Sequence[str], required: bool = True) -> CsvTrajectory | None:
+    """The rows of a CSV with a ``t`` column (s) and per name a position column ``q_<name>`` or
+    ``<name>``, optionally ``dq_<name>`` and ``ddq_<name>`` (used only if given for every name).
+
+    With ``required`` false, a file without the position columns gives ``None``.
 
     Raises
     ------
     TrajectoryFileError
-        Unreadable file, no ``t`` column, a missing column (when required), fewer than 4 rows,
-        non-finite values or times that do not increase.
+        Unreadable file, no ``t`` column, a missing column (when required), non-numeric or
+        non-finite values, fewer than 4 rows, or times that do not increase (the message names
+        the first offending line).
     """
     import pandas as pd  # local: only this reader needs pandas
 
@@ -138,19 +148,64 @@ def csv_spline(path: str, names: Sequence[str], required: bool = True,
         col = f"q_{name}" if f"q_{name}" in frame.columns else name if name in frame.columns else None
         if col is None:
             if not required:
-                return None, 0.0
+                return None
             raise TrajectoryFileError(f"{path}: no column 'q_{name}' (or '{name}'); columns are {list(frame.columns)}")
         cols.append(col)
+    given = all(f"{p}_{n}" in frame.columns for p in ("dq", "ddq") for n in names)
+    derivatives = [[f"{p}_{n}" for n in names] for p in ("dq", "ddq")] if given else []
     try:
         t = frame["t"].to_numpy(float)
-        q = frame[cols].to_numpy(float)
+        blocks = [frame[c].to_numpy(float) for c in [cols, *derivatives]]
     except ValueError:
         raise TrajectoryFileError(f"{path}: non-numeric values in t or the joint columns") from None
-    if len(t) < 4 or not np.all(np.isfinite(q)) or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
-        raise TrajectoryFileError(f"{path}: need ≥ 4 rows, finite values and strictly increasing t")
-    spline = CubicSpline(t - t[0], q, axis=0)
-    end = float(t[-1] - t[0])
+    if len(t) < 4:
+        raise TrajectoryFileError(f"{path}: {len(t)} rows; a trajectory needs at least 4")
+    bad = np.flatnonzero(~np.isfinite(t) | ~np.all([np.isfinite(b).all(axis=1) for b in blocks], axis=0))
+    if bad.size:
+        raise TrajectoryFileError(f"{path}: line {bad[0] + 2}: a value is empty or not finite")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        raise TrajectoryFileError(f"{path}: line {back[0] + 3}: t = {t[back[0] + 1]:g} s does not increase "
+                                  f"(previous {t[back[0]]:g} s); sort the rows and remove repeated times")
+    return CsvTrajectory(t, *blocks)
+
+
+def csv_spline(path: str, names: Sequence[str], required: bool = True,
+               ) -> tuple[Callable[[NDArray[np.float64]], NDArray[np.float64]] | None, float]:
+    """Cubic spline ``t -> (N, n)`` of the positions of :func:`read_trajectory_csv` (time from
+    the first row) and the trajectory's duration; times are clipped to the file's range.
+
+    With ``required`` false, a file without those columns gives ``(None, duration)``.
+    """
+    rows = read_trajectory_csv(path, names, required)
+    return (None, 0.0) if rows is None else _spline(rows)
+
+
+def _spline(rows: CsvTrajectory) -> tuple[Callable[..., NDArray[np.float64]], float]:
+    """Cubic spline ``(t, nu=0) -> (N, n)`` (``nu``-th derivative) through the positions, time
+    from the first row, clipped to the rows' range; and that range's length."""
+    spline = CubicSpline(rows.t - rows.t[0], rows.q, axis=0)
+    end = float(rows.t[-1] - rows.t[0])
     return (lambda times, nu=0: spline(np.clip(np.asarray(times, dtype=float), 0.0, end), nu)), end
+
+
+def csv_motion(path: str, names: Sequence[str]) -> tuple[CsvTrajectory, bool]:
+    """The motion at a trajectory CSV's rows: velocities and accelerations as the file gives
+    them (``True``), else from the cubic spline through the positions (as :func:`csv_reference`;
+    ``False``).
+
+    Raises
+    ------
+    TrajectoryFileError
+        As :func:`read_trajectory_csv`.
+    """
+    rows = read_trajectory_csv(path, names)
+    assert rows is not None
+    if rows.dq is not None:
+        return rows, True
+    spline, _ = _spline(rows)
+    x = rows.t - rows.t[0]
+    return CsvTrajectory(rows.t, rows.q, spline(x, 1), spline(x, 2)), False
 
 
 def csv_reference(path: str, joint_names: Sequence[str]) -> tuple[

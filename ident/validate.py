@@ -76,6 +76,14 @@ def _name_difference(model: tuple[str, ...], fit: tuple[str, ...], shown: int = 
             f"{names(only_model)}; only in the fit {names(only_fit)}")
 
 
+def check_base_names(base: BaseParameters, result: FitResult, action: str) -> None:
+    """Raise ``ValueError`` unless the model's base parameters are the fit's (``action``: the
+    command, for the message)."""
+    if base.names != result.names:
+        raise ValueError(f"{_name_difference(base.names, result.names)}; {action} with the model and settings the fit "
+                         "was made with (--model MODEL)")
+
+
 def validate(regressor: Regressor, base: BaseParameters, result: FitResult, log: LogSource) -> Validation:
     """Predict the torques of ``log`` with the fit's parameters.
 
@@ -84,9 +92,7 @@ def validate(regressor: Regressor, base: BaseParameters, result: FitResult, log:
     ValueError
         The model's base parameters differ from the fit's (the model file changed).
     """
-    if base.names != result.names:
-        raise ValueError(f"{_name_difference(base.names, result.names)}; validate with the model and settings the fit "
-                         "was made with (--model MODEL)")
+    check_base_names(base, result, "validate")
     settings = Processing.from_dict(result.processing)
     evaluate = base_rows(regressor, base)
     beta = result.values

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import csv
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -131,6 +131,12 @@ def write_joint_csv(path: str | Path, t: ArrayLike, names: Sequence[str], q: Arr
     for prefix, values in (("q", q), ("dq", dq), ("tau", effort)):
         if values is not None:
             columns.update({f"{prefix}_{name}": values[:, i] for i, name in enumerate(names)})
-    table = pd.DataFrame(columns)
+    write_columns_csv(path, columns)
+
+
+def write_columns_csv(path: str | Path, columns: Mapping[str, ArrayLike]) -> None:
+    """Write named columns of equal length as a CSV with a header, atomically; floats in their
+    shortest exact form, so reading them back is exact."""
+    table = pd.DataFrame(dict(columns))
     with atomic_output(path) as stream:
         table.to_csv(stream, index=False, quoting=csv.QUOTE_MINIMAL, lineterminator="\n")
