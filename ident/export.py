@@ -193,7 +193,12 @@ def export_urdf(robot: Robot, regressor: Regressor, standard: StandardParameters
     except OSError as exc:
         raise ModelError(f"{file}: cannot read the file ({exc.strerror})") from None
     doc = locate(data, file)
-    extra = [n for n, j in doc.joints.items() if j.attributes.get("type") in _MOVING and n not in robot.joint_names]
+    moving = [n for n, j in doc.joints.items() if j.attributes.get("type") in _MOVING]
+    missing = [n for n in robot.joint_names if n not in moving]
+    if missing:
+        raise ExportError(f"{file} has no moving joint(s) {missing} of the fit's model; its moving joints are "
+                          f"{moving}: give the URDF of the robot the fit was made with")
+    extra = [n for n in moving if n not in robot.joint_names]
     _check_frames(robot, read_urdf(file, locked={n: 0.0 for n in extra}), file)
     owner = _link_bodies(doc, set(robot.joint_names))
     bodies = body_parameters(regressor, standard)
@@ -216,10 +221,6 @@ def export_urdf(robot: Robot, regressor: Regressor, standard: StandardParameters
 
 def _check_frames(robot: Robot, urdf: Robot, file: str) -> None:
     """Refuse a URDF whose moving joints differ from the model's."""
-    missing = [n for n in robot.joint_names if n not in urdf.joint_names]
-    if missing:
-        raise ExportError(f"{file} has no moving joint(s) {missing} of the fit's model; its moving joints are "
-                          f"{list(urdf.joint_names)}: give the URDF of the robot the fit was made with")
     theirs = {j.name: j for j in urdf.joints}
     for joint in robot.joints:
         other = theirs[joint.name]

@@ -71,7 +71,8 @@ def test_help_imports_no_numerical_library() -> None:
     code = (
         "import sys, cli\n"
         "for args in (['--help'], ['model', '--help'], ['fit', '--help'], ['report', '--help'],\n"
-        "             ['validate', '--help'], ['simulate', '--help'], ['design', '--help'], ['--version']):\n"
+        "             ['validate', '--help'], ['simulate', '--help'], ['design', '--help'], ['export', '--help'],\n"
+        "             ['torque', '--help'], ['--version']):\n"
         "    try:\n"
         "        cli.app(args)\n"
         "    except SystemExit:\n"
