@@ -591,8 +591,10 @@ def export(
     if not 0 <= tolerance < 1:
         _fail(f"--tolerance {tolerance:g}: give a relative tolerance in [0, 1)")
     result, doc = _read_fit_document(fit_file)
-    with _reported():
+    try:
         standard = read_standard_parameters(doc)
+    except ValueError as exc:
+        _fail(f"{fit_file}: {exc}")
     with _reported():
         setup = setup_from_fit(result.model, fit_file, model_file)
         _check_outputs([output], _model_inputs(Path(setup.info["path"])), force)

@@ -199,7 +199,7 @@ def export_urdf(robot: Robot, regressor: Regressor, standard: StandardParameters
         raise ExportError(f"{file} has no moving joint(s) {missing} of the fit's model; its moving joints are "
                           f"{moving}: give the URDF of the robot the fit was made with")
     extra = [n for n in moving if n not in robot.joint_names]
-    _check_frames(robot, read_urdf(file, locked={n: 0.0 for n in extra}), file)
+    _check_frames(robot, read_urdf(file, locked=dict.fromkeys(extra, 0.0)), file, extra)
     owner = _link_bodies(doc, set(robot.joint_names))
     bodies = body_parameters(regressor, standard)
     edits = [_header(doc, provenance, file)]
@@ -219,8 +219,9 @@ def export_urdf(robot: Robot, regressor: Regressor, standard: StandardParameters
     return splice(data, edits)
 
 
-def _check_frames(robot: Robot, urdf: Robot, file: str) -> None:
-    """Refuse a URDF whose moving joints differ from the model's."""
+def _check_frames(robot: Robot, urdf: Robot, file: str, extra: Sequence[str]) -> None:
+    """Refuse a URDF whose moving joints differ from the model's (``urdf`` read with the joints
+    ``extra``, which the model does not move, fixed at 0)."""
     theirs = {j.name: j for j in urdf.joints}
     for joint in robot.joints:
         other = theirs[joint.name]
@@ -234,7 +235,8 @@ def _check_frames(robot: Robot, urdf: Robot, file: str) -> None:
         elif not all(np.allclose(a, b, rtol=0, atol=FRAME_TOLERANCE) for a, b in (
                 (other.rotation, joint.rotation), (other.translation, joint.translation), (other.axis, joint.axis))):
             what = ("has another pre-motion frame or axis in the URDF than in the model, so its link frame differs "
-                    "and the identified inertials would be in the wrong frame")
+                    "and the identified inertials would be in the wrong frame"
+                    + (f" (the URDF's joints {list(extra)}, which the model does not move, are read at 0)" if extra else ""))
         elif (other.coupling is None) != (joint.coupling is None) or (
                 joint.coupling is not None and other.coupling != joint.coupling):
             what = "is coupled (mimic) differently in the URDF and in the model"
@@ -300,4 +302,4 @@ def _header(doc: Document, provenance: str, file: str) -> tuple[int, int, bytes]
                    f"everything else as in {Path(file).name}")
     first = min((c for children in robot.children.values() for c in children), key=lambda c: c.start, default=None)
     indent = None if first is None else doc.indent(first.start)
-    return robot.tag_end, robot.tag_end, b"\n" + (indent if indent is not None else b"  ") + text.encode()
+    return robot.tag_end, robot.tag_end, doc.newline + (indent if indent is not None else b"  ") + text.encode()

@@ -40,12 +40,14 @@ class Element:
 
 @dataclass(frozen=True)
 class Document:
-    """A URDF's bytes and its elements: the ``<robot>`` root, its links and joints by name."""
+    """A URDF's bytes and its elements: the ``<robot>`` root, its links and joints by name, and
+    the line break it uses (new lines are written with it)."""
 
     data: bytes
     robot: Element
     links: dict[str, Element]
     joints: dict[str, Element]
+    newline: bytes = b"\n"
 
     def joint_links(self, name: str) -> tuple[str, str]:
         """``(parent link, child link)`` of a joint."""
@@ -73,20 +75,19 @@ class Document:
             body = self._block(lines, None if indent is None else indent + step.encode())
             if indent is None:
                 return parent.start, parent.end, opening + body + f"</{parent.tag}>".encode()
-            return parent.start, parent.end, (opening + b"\n" + indent + step.encode() + body + b"\n" + indent
-                                              + f"</{parent.tag}>".encode())
+            return parent.start, parent.end, (opening + self.newline + indent + step.encode() + body + self.newline
+                                              + indent + f"</{parent.tag}>".encode())
         indent = self.indent(parent.close)
         if indent is None:
             return parent.close, parent.close, self._block(lines, None)
-        return parent.close, parent.close, step.encode() + self._block(lines, indent + step.encode()) + b"\n" + indent
+        return parent.close, parent.close, step.encode() + self._block(lines, indent + step.encode()) + self.newline + indent
 
-    @staticmethod
-    def _block(lines: list[str], indent: bytes | None) -> bytes:
+    def _block(self, lines: list[str], indent: bytes | None) -> bytes:
         """``lines`` on lines of their own after ``indent`` (the first continues the current
         line), or on one line if ``indent`` is ``None``."""
         if indent is None:
             return "".join(line.strip() for line in lines).encode()
-        return (b"\n" + indent).join(line.encode() for line in lines)
+        return (self.newline + indent).join(line.encode() for line in lines)
 
 
 def _tag_end(data: bytes, start: int) -> int:
@@ -145,7 +146,8 @@ def locate(data: bytes, file: str) -> Document:
     robot = top[0]
     if robot.tag != "robot":
         raise ModelError(f"{file}: top element is <{robot.tag}>; a URDF starts with <robot>")
-    return Document(data, robot, _named(robot, "link", file), _named(robot, "joint", file))
+    newline = b"\r\n" if b"\r\n" in data else b"\n"
+    return Document(data, robot, _named(robot, "link", file), _named(robot, "joint", file), newline)
 
 
 def _named(robot: Element, tag: str, file: str) -> dict[str, Element]:

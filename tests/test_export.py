@@ -270,6 +270,14 @@ def test_handmade_urdf_structure_and_torques(handmade) -> None:
     assert relative(pin_torques(model, robot.actuated_names, q, dq, ddq, friction=True), ours) <= TOL
 
 
+def test_crlf_line_breaks_are_kept(handmade, tmp_path) -> None:
+    _, _, fit, d = handmade
+    (tmp_path / "crlf.urdf").write_bytes(HANDMADE.replace("\n", "\r\n").encode())
+    data = export(fit, tmp_path / "crlf.urdf", tmp_path / "identified.urdf")
+    assert data.count(b"\n") == data.count(b"\r\n") > HANDMADE.count("\n")
+    assert without_identified(data) == without_identified((tmp_path / "crlf.urdf").read_bytes())
+
+
 def test_refuses_a_fit_without_standard_parameters(handmade, tmp_path) -> None:
     setup, p, _, d = handmade
     fit = ols_fit(setup, p, tmp_path / "ols.json")
