@@ -140,8 +140,8 @@ def check_physical(regressor: Regressor, base: BaseParameters, result: FitResult
         if margins[joint] < -tolerance:
             bad.append(f"{joint} (smallest pseudo-inertia eigenvalue {eig[0]:.3g}, {margins[joint]:.2g} of the largest)")
     if bad:
-        raise ExportError(f"standard parameters are not physically consistent: {', '.join(bad)}; no body has them "
-                          "(fit with --estimator physical)")
+        raise ExportError(f"standard parameters not physically consistent: {', '.join(bad)}: no mass distribution has "
+                          "them; export needs a fit with --estimator physical")
     for kind in _NON_NEGATIVE:
         values = {n: v for n, v in zip(standard.names, standard.values) if _kind(n) == kind}
         scale = max((abs(v) for v in values.values()), default=0.0) or 1.0

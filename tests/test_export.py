@@ -9,8 +9,9 @@ inertia) with the base parameters they imply, as ``ident fit --estimator physica
 (a) pinocchio's own URDF parser loads the exported file; its ``rnea`` (armature 0) equals our
     rigid-body torques ``Y @ p`` (friction and rotor columns zeroed) within 1e-9 of the largest
     torque, on the UR5 (bare URDF), the Panda (YAML over the URDF, fingers locked; pinocchio
-    locks them at two positions: their links carry no mass any more) and the KR15 (MDH model
-    exported onto the URDF generated from it).
+    locks them at two positions: their links carry no mass any more), the KR15 (MDH model
+    exported onto the URDF generated from it), a hand-written URDF and a URDF with a mimic joint
+    (pinocchio's ``mimic=True`` projects it onto the actuated joints).
 (b) The issue's check: pinocchio's inverse dynamics of the exported URDF, with the joint
     ``damping``/``friction`` it parsed (``damping·dq + friction·sign(dq)``) and the armature
     noted in the file, equal ``ident torque`` of the same fit (1e-9).
@@ -75,7 +76,7 @@ def pin_torques(model, names, q, dq, ddq, armature=None, friction=False) -> np.n
     friction are added; ``armature`` (our order) goes into ``model.armature``."""
     joints = [model.joints[model.getJointId(n)] for n in names]
     idx = np.array([j.idx_v for j in joints])
-    assert len(idx) == model.nv
+    assert len(idx) == model.nv  # every other joint is locked (or a mimic of one of these)
     data = model.createData()
     if armature is not None:
         model.armature[idx] = armature
@@ -278,6 +279,37 @@ def test_crlf_line_breaks_are_kept(handmade, tmp_path) -> None:
     assert without_identified(data) == without_identified((tmp_path / "crlf.urdf").read_bytes())
 
 
+MIMIC = """<robot name="coupled">
+  <link name="base"/>
+  <joint name="a" type="revolute"><parent link="base"/><child link="la"/><axis xyz="0 1 0"/><origin xyz="0 0 0.2"/>
+    <limit lower="-2" upper="2" effort="10" velocity="2"/></joint>
+  <link name="la"><inertial><origin xyz="0.1 0 0"/><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="b" type="revolute"><parent link="la"/><child link="lb"/><axis xyz="0 1 0"/><origin xyz="0.3 0 0"/>
+    <mimic joint="a" multiplier="-1.5" offset="0.2"/><limit lower="-3" upper="3" effort="10" velocity="2"/></joint>
+  <link name="lb"><inertial><origin xyz="0.15 0 0"/><mass value="0.5"/><inertia ixx="0.005" iyy="0.005" izz="0.005" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="c" type="revolute"><parent link="lb"/><child link="lc"/><axis xyz="0 0 1"/><origin xyz="0.3 0 0"/>
+    <limit lower="-3" upper="3" effort="10" velocity="2"/></joint>
+  <link name="lc"><inertial><origin xyz="0.05 0.02 0"/><mass value="0.3"/><inertia ixx="0.002" iyy="0.002" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial></link>
+</robot>
+"""
+
+
+def test_coupled_mimic_joint(tmp_path) -> None:
+    """A mimic joint's body is exported like any other; pinocchio (``mimic=True``) projects it
+    onto the actuated joints as our coupled regressor does."""
+    (tmp_path / "coupled.urdf").write_text(MIMIC)
+    setup = setup_model(tmp_path / "coupled.urdf", None, None)
+    assert setup.robot.actuated_names == ("a", "c")
+    p = consistent_parameters(setup, np.random.default_rng(13))
+    export(physical_fit(setup, p, tmp_path / "fit.json"), tmp_path / "coupled.urdf", tmp_path / "identified.urdf")
+    model = pin.buildModelFromUrdf(str(tmp_path / "identified.urdf"), mimic=True)
+    model.gravity.linear = np.asarray(setup.robot.gravity, dtype=float)
+    robot, reg = setup.robot, setup.regressor
+    q, dq, ddq = states(robot, 200, 6)
+    ours = reg.torques(q, dq, ddq, np.where(rigid(reg), p, 0.0))
+    assert relative(pin_torques(model, robot.actuated_names, q, dq, ddq), ours) <= TOL
+
+
 def test_refuses_a_fit_without_standard_parameters(handmade, tmp_path) -> None:
     setup, p, _, d = handmade
     fit = ols_fit(setup, p, tmp_path / "ols.json")
@@ -287,8 +319,8 @@ def test_refuses_a_fit_without_standard_parameters(handmade, tmp_path) -> None:
 
 
 @pytest.mark.parametrize(("body", "fragment"), [
-    (from_com(-0.5, [0.1, 0, 0], np.diag([0.01, 0.01, 0.01])), "not physically consistent: j2"),
-    (from_com(1.0, [0.1, 0, 0], np.diag([0.01, 0.01, 0.05])), "not physically consistent: j2"),  # triangle inequality
+    (from_com(-0.5, [0.1, 0, 0], np.diag([0.01, 0.01, 0.01])), "not physically consistent: j2 (smallest pseudo-inertia eigenvalue"),
+    (from_com(1.0, [0.1, 0, 0], np.diag([0.01, 0.01, 0.05])), "not physically consistent: j2 (smallest pseudo-inertia eigenvalue"),  # triangle inequality
 ])
 def test_refuses_inconsistent_bodies(handmade, tmp_path, body, fragment) -> None:
     setup, p, _, d = handmade
@@ -296,7 +328,7 @@ def test_refuses_inconsistent_bodies(handmade, tmp_path, body, fragment) -> None
     bad[[setup.regressor.names.index(f"{n}2") for n in INERTIAL_NAMES]] = body
     fit = physical_fit(setup, bad, tmp_path / "bad.json")
     one_line_error(run("export", fit, "--urdf", d / "arm.urdf", "--out", tmp_path / "x.urdf"), fragment,
-                   "smallest pseudo-inertia eigenvalue")
+                   "no mass distribution has them")
 
 
 def test_refuses_negative_friction_and_edited_documents(handmade, tmp_path) -> None:
