@@ -32,9 +32,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
 from fit_builders import consistent_parameters, ols_fit, physical_fit
 from test_cli_safety import one_line_error, run
 
+from ident.errors import ModelError
+from ident.export import ExportError, export_urdf, read_standard_parameters
 from ident.logs.csv_reader import write_columns_csv
 from ident.model_file import load_model
 from ident.pipeline import setup_model
@@ -108,12 +112,20 @@ def without_identified(data: bytes) -> str:
     root = ET.fromstring(data)
     for element in root:
         for child in [c for c in element if c.tag in ("inertial", "dynamics")]:
+            index = list(element).index(child)
+            if child.tail:  # text after the element stays where it was
+                if index:
+                    element[index - 1].tail = (element[index - 1].tail or "") + child.tail
+                else:
+                    element.text = (element.text or "") + child.tail
             element.remove(child)
     return ET.canonicalize(ET.tostring(root), strip_text=True)
 
 
 def comments(data: bytes) -> list[bytes]:
-    return re.findall(rb"<!--.*?-->", data, flags=re.S)
+    """The comments outside ``<inertial>`` and ``<dynamics>`` elements (those go with the element)."""
+    outside = re.sub(rb"<inertial\b.*?</inertial>|<dynamics\b.*?/>", b"", data, flags=re.S)
+    return re.findall(rb"<!--.*?-->", outside, flags=re.S)
 
 
 @pytest.fixture(scope="module")
@@ -373,3 +385,52 @@ def test_refuses_a_model_with_loops(tmp_path) -> None:
     setup = setup_model(ROOT / "datasets" / "five_bar" / "model.yaml", None, None)
     fit = physical_fit(setup, setup.regressor.nominal, tmp_path / "fit.json")
     one_line_error(run("export", fit, "--urdf", KR15 / "model.urdf", "--out", tmp_path / "x.urdf"), "loop closures")
+
+
+# -- the text edits on odd but valid (or broken) URDF text -------------------------------------------
+_SNIPPETS = ("<!-- a > b - c -->", "<?tool hint?>", "<![CDATA[ <inertial> ]]>", " ", "\n\t\t", "", "<x/>")
+
+
+@st.composite
+def reformatted(draw) -> str:
+    """The hand-written URDF with its formatting changed: blanks between tags, quotes, comments,
+    processing instructions and CDATA where a tag ends, self-closing links opened, an attribute
+    holding '>', sometimes a stray byte."""
+    text = HANDMADE
+    if draw(st.booleans()):
+        text = text.replace('"', "'")
+    if draw(st.booleans()):
+        text = text.replace('<link name="l1"/>', draw(st.sampled_from(['<link name="l1"></link>', "<link name='l1' ></link>",
+                                                                       '<link note="a>b" name="l1"/>'])))
+    inside = text.index(">", text.index("<robot")) + 1, text.index("</robot>")
+    ends = [k + 1 for k, c in enumerate(text) if c == ">" and inside[0] <= k + 1 <= inside[1]]
+    for at in sorted(draw(st.lists(st.sampled_from(ends), max_size=4, unique=True)), reverse=True):
+        text = text[:at] + draw(st.sampled_from(_SNIPPETS)) + text[at:]
+    if draw(st.integers(0, 9)) == 0:
+        at = draw(st.integers(0, len(text)))
+        text = text[:at] + draw(st.sampled_from(["<", "&", '"', ">", "\x00"])) + text[at:]
+    return text
+
+
+@settings(max_examples=120, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(text=reformatted())
+def test_edits_keep_any_formatting(handmade, tmp_path, text) -> None:
+    """Whatever the formatting, the export is well-formed, changes only inertials and dynamics,
+    and reads back as the identified bodies; broken XML is a one-line error."""
+    setup, p, fit, _ = handmade
+    path = tmp_path / "reformatted.urdf"
+    path.write_text(text, encoding="utf-8")
+    standard = read_standard_parameters(json.loads(fit.read_text()))
+    try:
+        data = export_urdf(setup.robot, setup.regressor, standard, path, "fit.json")
+    except (ModelError, ExportError) as exc:
+        assert len(str(exc).splitlines()) == 1 and str(path) in str(exc), str(exc)
+        event("refused")
+        return
+    event("exported")
+    assert without_identified(data) == without_identified(path.read_bytes())
+    assert all(c in data for c in comments(path.read_bytes()))
+    (tmp_path / "out.urdf").write_bytes(data)
+    back = load_model(tmp_path / "out.urdf", frozenset(), False)
+    assert np.allclose(np.concatenate([j.inertia for j in back.joints]), p[rigid(setup.regressor)], rtol=0, atol=1e-12)
