@@ -614,7 +614,7 @@ def export(
 @app.command()
 def torque(
     fit_file: FitFile,
-    trajectory: Annotated[Path, typer.Option(help="design.json (exact multisine derivatives, on a --rate grid) or a CSV: t (s), per actuated joint q_<joint> (or <joint>), optionally dq_<joint> and ddq_<joint> (used if given for every joint; else a cubic spline through the positions).", show_default=False)],
+    trajectory: Annotated[Path, typer.Option(help="design.json (exact multisine derivatives, on a --rate grid) or a CSV: t (s), per actuated joint q_<joint> (or <joint>), optionally dq_<joint> and ddq_<joint> (used if both are given for every joint; else a cubic spline through the positions).", show_default=False)],
     output: Annotated[Path, typer.Option("--out", help="Write the torques here (.csv): t, tau_<joint>.", show_default=False)],
     rate: Annotated[float, typer.Option(help="Sample rate for a design.json (or a CSV of platform coordinates), Hz.")] = 1000.0,
     duration: Annotated[Optional[float], typer.Option(help="Length for a design.json, s (default: its duration).", show_default=False)] = None,
