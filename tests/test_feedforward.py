@@ -27,12 +27,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import event, given, settings
+from hypothesis import strategies as st
 from fit_builders import physical_fit
 from test_cli_safety import one_line_error, run
 
 from excitation.files import read_design, write_trajectory_csv
 from ident.logs.csv_reader import write_columns_csv
 from ident.pipeline import setup_model
+from ident.trajectory import TrajectoryFileError, csv_motion
 
 ROOT = Path(__file__).resolve().parents[1]
 KR15 = ROOT / "datasets" / "kuka_kr15" / "model.yaml"
@@ -174,7 +177,8 @@ def test_ols_fit_predicts_the_truth(tmp_path) -> None:
 def test_bad_input(kr15, tmp_path) -> None:
     setup, fit, _ = kr15
     out = tmp_path / "tau.csv"
-    pp2 = physical_fit(setup_model(PP2, None, None), setup_model(PP2, None, None).regressor.nominal, tmp_path / "pp2.json")
+    other = setup_model(PP2, None, None)
+    pp2 = physical_fit(other, other.regressor.nominal, tmp_path / "pp2.json")
     one_line_error(run("torque", pp2, "--trajectory", DESIGN, "--out", out), "designed for joints", "'A1'")
     rows = "t,q_z0b,q_alpha\n0,0,0\n0.1,0.1,x\n0.2,0.2,0.1\n0.3,0.2,0.1\n0.4,0.1,0.2\n"
     (tmp_path / "text.csv").write_text(rows)
@@ -188,3 +192,41 @@ def test_bad_input(kr15, tmp_path) -> None:
     res = run("torque", fit, "--trajectory", DESIGN, "--out", out, "--model", PP2)  # warns that the model changed
     assert res.exit_code == 2 and res.stderr.splitlines()[-1].startswith("error: the model's 9 base parameters differ")
     assert not out.exists()
+
+
+_GOOD = st.sampled_from(["0", "0.5", "-1e-3", "3", " 2", "1e3"])
+_BAD = st.sampled_from(["1e999", "nan", "", "x", "1,5", "inf"])
+_HEADERS = ["t,q_a,q_b", "t,a,b", "t,q_a,q_b,dq_a,dq_b,ddq_a,ddq_b"]
+
+
+@st.composite
+def trajectory_csv(draw) -> tuple[str, list[str], list[str]]:
+    """Header, time cells and value cells: half of them a clean file, the others anything."""
+    if draw(st.booleans()):
+        n = draw(st.integers(4, 8))
+        return draw(st.sampled_from(_HEADERS)), [f"{0.1 * k:g}" for k in range(n)], draw(st.lists(_GOOD, min_size=56, max_size=56))
+    header = draw(st.sampled_from([*_HEADERS, "t,q_a,dq_a,ddq_a", "q_a,q_b"]))
+    times = draw(st.lists(st.sampled_from(["0", "0.1", "0.2", "0.3", "0.35", "0.5", "0.5", "x", ""]), max_size=8))
+    return header, times, draw(st.lists(st.one_of(_GOOD, _BAD), min_size=56, max_size=56))
+
+
+@settings(max_examples=150, deadline=None, derandomize=True, database=None)
+@given(case=trajectory_csv())
+def test_trajectory_csv_reader_fuzz(tmp_path_factory, case) -> None:
+    """A trajectory CSV gives a clean motion or one one-line error naming the file."""
+    header, times, cells = case
+    path = tmp_path_factory.getbasetemp() / "fuzz_traj.csv"
+    width = header.count(",")
+    rows = [",".join([t, *cells[k * 7:k * 7 + width]]) for k, t in enumerate(times)]
+    path.write_text("\n".join([header, *rows]) + "\n")
+    try:
+        motion, given_ = csv_motion(str(path), ("a", "b"))
+    except TrajectoryFileError as exc:
+        assert len(str(exc).splitlines()) == 1 and str(path) in str(exc), str(exc)
+        event("refused")
+        return
+    event("read")
+    assert len(motion.t) >= 4 and np.all(np.diff(motion.t) > 0)
+    for values in (motion.q, motion.dq, motion.ddq):
+        assert values.shape == (len(motion.t), 2) and np.isfinite(values).all()
+    assert given_ == ("ddq_b" in header)
