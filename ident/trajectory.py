@@ -133,7 +133,7 @@ def read_trajectory_csv(path: str, names: Sequence[str], required: bool = True) 
     TrajectoryFileError
         Unreadable file, no ``t`` column, a missing column (when required), non-numeric or
         non-finite values, fewer than 4 rows, or times that do not increase (the message names
-        the first offending line).
+        the first offending data row, counted from 1 after the header).
     """
     import pandas as pd  # local: only this reader needs pandas
 
@@ -162,10 +162,10 @@ def read_trajectory_csv(path: str, names: Sequence[str], required: bool = True) 
         raise TrajectoryFileError(f"{path}: {len(t)} rows; a trajectory needs at least 4")
     bad = np.flatnonzero(~np.isfinite(t) | ~np.all([np.isfinite(b).all(axis=1) for b in blocks], axis=0))
     if bad.size:
-        raise TrajectoryFileError(f"{path}: line {bad[0] + 2}: a value is empty or not finite")
+        raise TrajectoryFileError(f"{path}: data row {bad[0] + 1}: a value is empty or not finite")
     back = np.flatnonzero(np.diff(t) <= 0)
     if back.size:
-        raise TrajectoryFileError(f"{path}: line {back[0] + 3}: t = {t[back[0] + 1]:g} s does not increase "
+        raise TrajectoryFileError(f"{path}: data row {back[0] + 2}: t = {t[back[0] + 1]:g} s does not increase "
                                   f"(previous {t[back[0]]:g} s); sort the rows and remove repeated times")
     return CsvTrajectory(t, *blocks)
 

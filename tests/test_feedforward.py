@@ -184,7 +184,7 @@ def test_bad_input(kr15, tmp_path) -> None:
     (tmp_path / "text.csv").write_text(rows)
     one_line_error(run("torque", pp2, "--trajectory", tmp_path / "text.csv", "--out", out), "non-numeric")
     (tmp_path / "back.csv").write_text(rows.replace("x", "0.1").replace("0.3,", "0.15,"))
-    one_line_error(run("torque", pp2, "--trajectory", tmp_path / "back.csv", "--out", out), "line 5", "does not increase")
+    one_line_error(run("torque", pp2, "--trajectory", tmp_path / "back.csv", "--out", out), "data row 4: t = 0.15 s does not increase")
     one_line_error(run("torque", fit, "--trajectory", tmp_path / "back.csv", "--out", out), "no column 'q_A1'")
     one_line_error(run("torque", pp2, "--trajectory", tmp_path / "back.csv", "--out", out, "--duration", "1"),
                    "--duration", "design.json")
