@@ -41,7 +41,7 @@ demo-parallel: $(STAMP)
 	mkdir -p $(PDEMO)
 	$(BIN)/ident design $(DELTA) --starts 1 --out $(PDEMO)/design.json --plot $(PDEMO)/design.png --force
 	$(BIN)/ident simulate $(DELTA) --trajectory $(PDEMO)/design.json --closed-loop --duration 30 --seed 1 $(NOISE) --out $(PDEMO)/delta_fit.mcap --force
-	$(BIN)/ident simulate $(DELTA) --trajectory multisine --base-frequency 0.25 --closed-loop --duration 20 --seed 2 $(NOISE) --out $(PDEMO)/delta_val.mcap --force
+	$(BIN)/ident simulate $(DELTA) --trajectory multisine --base-frequency 0.25 --duration 20 --seed 2 $(NOISE) --out $(PDEMO)/delta_val.mcap --force
 	$(BIN)/ident fit $(PDEMO)/delta_fit.mcap --model $(DELTA) --estimator wls --out $(PDEMO)/fit.json --force
 	$(BIN)/ident validate $(PDEMO)/fit.json $(PDEMO)/delta_val.mcap --out $(PDEMO)/validation.json --plot $(PDEMO)/validation.png --force
 
