@@ -12,6 +12,7 @@ interrupted run, Ctrl-C or SIGTERM, leaves no partial or temporary file behind).
 
 from __future__ import annotations
 
+import math
 import shutil
 import signal
 import warnings
@@ -391,7 +392,7 @@ def validate(
 @app.command()
 def simulate(
     model_file: Annotated[Path, typer.Argument(metavar="MODEL", help="YAML model file or URDF (nominal parameters are the truth).", show_default=False)],
-    trajectory: Annotated[str, typer.Option(help="design.json (from 'ident design'), a CSV (t + one position column per joint, named q_<joint> or <joint>) or 'multisine'.")],
+    trajectory: Annotated[str, typer.Option(help="design.json (from 'ident design'), a CSV (t + one position column per joint, named q_<joint> or <joint>), 'multisine', or a rest-to-rest move 'ptp:q_start;q_end;duration' (comma lists per joint, minimum-jerk profile).")],
     output: Annotated[Path, typer.Option("--out", help="Log to write: .mcap (rosbag2-style) or .csv.", show_default=False)],
     rate: Annotated[float, typer.Option(help="Sample rate of the log, Hz.")] = 1000.0,
     seed: Annotated[int, typer.Option(help="Seed of every random choice (trajectory and noise).")] = 0,
@@ -419,7 +420,7 @@ def simulate(
     from ident.simulate import Noise, check_length, default_controller
     from ident.simulate import simulate as run_simulation
 
-    trajectory_file = None if trajectory == "multisine" else Path(trajectory)
+    trajectory_file = None if trajectory == "multisine" or trajectory.startswith("ptp:") else Path(trajectory)
     _check_outputs([output], [*_model_inputs(model_file), trajectory_file], force)
     if output.suffix.lower() not in (".mcap", ".csv"):
         _fail(f"--out {output}: use a .mcap or .csv file name")
@@ -450,9 +451,13 @@ def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, r
     it moves the platform (task space) and inverse kinematics gives the actuated motion, as does
     a CSV of platform coordinates.
     """
+    from ident.ptp import PREFIX, parse_ptp
     from ident.simulate import platform_multisine, platform_reference, reachable_multisine
     from ident.trajectory import Multisine
 
+    if spec.startswith(PREFIX):
+        move = parse_ptp(spec, robot.actuated_names)
+        return move.evaluate, move.duration
     if spec == "multisine":
         if loops is not None and robot.platform:
             pose = platform_multisine(robot, loops, base_frequency, harmonics, rng)
@@ -512,7 +517,6 @@ def design(
 ) -> None:
     """Design an exciting multisine trajectory within joint, torque, speed and collision limits."""
     import dataclasses
-    import math
 
     from excitation.design import Designer, DesignError, DesignSettings
     from excitation.environment import Environment, apply_limits, load_environment
@@ -657,6 +661,114 @@ def torque(
         write_columns_csv(output, ff.columns())
     peak = ", ".join(f"{n} {v:.4g}" for n, v in zip(robot.actuated_names, np.abs(ff.total).max(axis=0)))
     out.print(Text(f"wrote {output}: {len(t)} samples over {t[-1] - t[0]:.4g} s ({how}); peak |torque|: {peak}"))
+
+
+@app.command()
+def size(
+    model_file: Annotated[Path, typer.Argument(metavar="MODEL", help="YAML model file or URDF.", show_default=False)],
+    trajectory: Annotated[str, typer.Option(help="The motion: 'ptp:q_start;q_end;duration' (rest to rest, minimum-jerk), a design.json or a CSV (t + q_<joint> per joint, cubic spline).", show_default=False)],
+    payload: Annotated[float, typer.Option(help="Mass held by the tool, kg (a point mass at --payload-at).")] = 0.0,
+    payload_at: Annotated[Optional[str], typer.Option(help="Where the payload sits: JOINT:x,y,z (m, in that joint's link frame); default the model's tool point.", show_default=False)] = None,
+    motors: Annotated[Optional[Path], typer.Option(help="Motor datasheets per axis (YAML; see the README): checks each axis.", show_default=False)] = None,
+    fit_file: Annotated[Optional[Path], typer.Option("--fit", help="Use this fit's identified parameters instead of the model's nominal ones.", show_default=False)] = None,
+    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.sizing/1 document here.", show_default=False)] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Write a PNG: speed, torque and power per axis against the limits.", show_default=False)] = None,
+    curves: Annotated[Optional[Path], typer.Option(help="Write the motor-side curves as CSV: t, speed_<joint>, torque_<joint>, power_<joint>.", show_default=False)] = None,
+    rate: Annotated[float, typer.Option(help="Sample rate of the motion, Hz (> 0).")] = 1000.0,
+    duration: Annotated[Optional[float], typer.Option(help="Length in s (default: the motion's own).", show_default=False)] = None,
+    friction: Friction = None,
+    rotor_inertia: RotorInertia = None,
+    force: Force = False,
+) -> None:
+    """Motor speed, torque and power per axis along a motion, checked against motor datasheets."""
+    import numpy as np
+
+    from ident.logs.csv_reader import write_columns_csv
+    from ident.pipeline import setup_from_fit, setup_model
+    from ident.plots import plot_sizing
+    from ident.ptp import PREFIX
+    from ident.simulate import check_length
+    from ident.sizing import load_motors, payload_parameters, size_axes, sizing_document
+    from ident.validate import check_base_names
+
+    trajectory_file = None if trajectory.startswith(PREFIX) else Path(trajectory)
+    _check_outputs([output, plot, curves], [*_model_inputs(model_file), trajectory_file, motors, fit_file], force)
+    if not (math.isfinite(rate) and rate > 0):
+        _fail(f"--rate {rate!r}: the sample rate (Hz) must be a finite number > 0")
+    result = _read_fit(fit_file) if fit_file is not None else None
+    with _reported():
+        if result is not None:
+            if friction is not None or rotor_inertia is not None:
+                raise ValueError("--friction/--rotor-inertia: a fit's model settings are used with --fit; leave them out")
+            setup = setup_from_fit(result.model, fit_file, model_file)
+            check_base_names(setup.base, result, "size")
+        else:
+            setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
+        robot, reg, base = setup.robot, setup.regressor, setup.base
+        table = load_motors(motors, robot.actuated_names) if motors is not None else None
+        where = _payload_place(payload_at, robot)
+        delta = payload_parameters(reg, robot.joint_names[where[0]], payload, where[1])
+        beta = (result.values if result is not None else base.beta(reg.nominal)) + base.beta(delta)
+        reference, length = _reference(trajectory, robot, 1, 1.0, np.random.default_rng(0), reg.loops, duration, rate)
+        length = length if duration is None else duration
+        t = np.arange(check_length(length, rate, robot.dof)) / rate
+        q, dq, ddq = reference(t)
+        tau = reg.torques(q, dq, ddq, base.standard_vector(beta))
+        axes = size_axes(robot, dq, tau, table)
+    doc = sizing_document(axes, {
+        "model": setup.info, "trajectory": trajectory, "duration": float(length), "rate": rate,
+        "parameters": "nominal" if fit_file is None else str(fit_file), "motors": None if motors is None else str(motors),
+        "payload": {"mass": payload, "joint": robot.joint_names[where[0]], "xyz": [float(x) for x in where[1]]}})
+    _print_sizing(axes, table is not None)
+    if output is not None:
+        _write(output, json_text(doc), force)
+        err.print(Text(f"wrote {output}"))
+    with _reported():
+        if curves is not None:
+            write_columns_csv(curves, {"t": t} | {f"{kind}_{a.joint}": getattr(a, kind) for kind in ("speed", "torque", "power")
+                                                  for a in axes})
+            err.print(Text(f"wrote {curves}"))
+        if plot is not None:
+            plot_sizing(t, axes, table, plot, force)
+            err.print(Text(f"wrote {plot}"))
+
+
+def _payload_place(text: str | None, robot: Robot) -> tuple[int, tuple[float, float, float]]:
+    """Joint index and point of ``--payload-at JOINT:x,y,z`` (default: the model's tool point)."""
+    if text is None:
+        tool = robot.tool_point
+        return tool.joint, tool.point
+    name, _, xyz = text.partition(":")
+    if name not in robot.joint_names:
+        raise ValueError(f"--payload-at {text!r}: no joint {name!r}; expected JOINT:x,y,z with JOINT one of {list(robot.joint_names)}")
+    try:
+        point = tuple(float(v) for v in xyz.split(","))
+    except ValueError:
+        point = ()
+    if len(point) != 3 or not all(math.isfinite(v) for v in point):
+        raise ValueError(f"--payload-at {text!r}: expected JOINT:x,y,z with three finite numbers (m)")
+    return robot.joint_names.index(name), point  # type: ignore[return-value]
+
+
+def _print_sizing(axes, checked: bool) -> None:  # noqa: ANN001 - AxisSizing, imported lazily
+    table = Table(title="Motor sizing (motor side: speed rad/s, torque N·m, power W)", title_justify="left")
+    for col in ("axis", "gear ratio", "peak speed", "peak torque", "RMS torque", "peak power", "mean power"):
+        table.add_column(col, justify="left" if col == "axis" else "right")
+    if checked:
+        table.add_column("checks (margin = 1 - value/limit)")
+    for a in axes:
+        st = a.stats()
+        row = [Text(a.joint), f"{a.gear_ratio:g}", f"{st['speed']['peak']:.4g}", f"{st['torque']['peak']:.4g}",
+               f"{st['torque']['rms']:.4g}", f"{st['power']['peak']:.4g}", f"{st['power']['mean']:.4g}"]
+        if checked:
+            row.append(Text("; ".join(f"{c.name} {'pass' if c.passed else 'FAIL'} {100 * c.margin:.0f} %" for c in a.checks),
+                            style=None if a.passed else "bold red"))
+        table.add_row(*row)
+    out.print(table)
+    if checked:
+        failed = [f"{a.joint} ({', '.join(c.name for c in a.checks if not c.passed)})" for a in axes if not a.passed]
+        out.print(Text("every axis passes" if not failed else "FAILS: " + "; ".join(failed),
+                       style="bold green" if not failed else "bold red"))
 
 
 class Terminated(SystemExit):
