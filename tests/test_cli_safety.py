@@ -69,10 +69,10 @@ def work(tmp_path_factory):
 # -- 1. first run --------------------------------------------------------------------------------
 def test_help_imports_no_numerical_library() -> None:
     code = (
-        "import sys, cli\n"
-        "for args in (['--help'], ['model', '--help'], ['fit', '--help'], ['report', '--help'],\n"
-        "             ['validate', '--help'], ['simulate', '--help'], ['design', '--help'], ['export', '--help'],\n"
-        "             ['torque', '--help'], ['--version']):\n"
+        "import sys, cli, typer\n"
+        "names = list(typer.main.get_command(cli.app).commands)\n"
+        "assert {'model', 'fit', 'design', 'size'} <= set(names), names\n"
+        "for args in [['--help'], ['--version']] + [[name, '--help'] for name in names]:\n"
         "    try:\n"
         "        cli.app(args)\n"
         "    except SystemExit:\n"

@@ -148,3 +148,84 @@ def test_motors_file_errors(tmp_path, text: str, message: str) -> None:
     path.write_text(text)
     with pytest.raises(ModelError, match=message):
         load_motors(path, ("z0b", "alpha", "beta", "gamma"))
+
+
+# -- command line ---------------------------------------------------------------------------------
+def _cli(*args: object):
+    from typer.testing import CliRunner
+
+    from cli import app
+
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def test_size_equals_simulate_and_flags_an_undersized_motor(tmp_path) -> None:
+    """``ident size``'s motor-side curves are ``ident simulate``'s joint speeds and torques of the
+    same motion through the gear ratios; a motors file with a too weak z0b motor fails on z0b's
+    peak torque and RMS torque, and only there."""
+    import json
+
+    import pandas as pd
+    import yaml
+
+    log, curves, out = tmp_path / "log.csv", tmp_path / "curves.csv", tmp_path / "sizing.json"
+    assert _cli("simulate", PP, "--trajectory", MOVE, "--out", log).exit_code == 0
+    res = _cli("size", PP, "--trajectory", MOVE, "--motors", MOTORS, "--curves", curves, "--out", out)
+    assert res.exit_code == 0, res.output
+    assert "every axis passes" in res.output
+    sim, ours = pd.read_csv(log), pd.read_csv(curves)
+    np.testing.assert_allclose(ours["t"], sim["t"], atol=1e-12)
+    robot = setup_model(PP, None, None).robot
+    for joint in robot.joints:
+        if joint.actuated:
+            ratio = joint.drive.gear_ratio
+            np.testing.assert_allclose(ours[f"speed_{joint.name}"], ratio * sim[f"dq_{joint.name}"], rtol=1e-12, atol=1e-9)
+            np.testing.assert_allclose(ours[f"torque_{joint.name}"], sim[f"tau_{joint.name}"] / ratio, rtol=1e-12, atol=1e-9)
+            np.testing.assert_allclose(ours[f"power_{joint.name}"], ours[f"torque_{joint.name}"] * ours[f"speed_{joint.name}"],
+                                       rtol=1e-12, atol=1e-12)
+    doc = json.loads(out.read_text())
+    assert doc["schema"] == "ident.sizing/1" and doc["pass"] is True
+    weak = yaml.safe_load(MOTORS.read_text())
+    weak["motors"]["z0b"].update(nominal_torque=1.0, peak_torque=2.0)  # needs 2.47 N·m peak, 1.47 RMS
+    small = tmp_path / "weak.yaml"
+    small.write_text(yaml.safe_dump(weak))
+    res = _cli("size", PP, "--trajectory", MOVE, "--motors", small, "--out", out, "--force")
+    assert res.exit_code == 0 and "FAILS: z0b (peak torque, RMS torque)" in res.output, res.output
+    doc = json.loads(out.read_text())
+    failed = [(a["joint"], c["name"]) for a in doc["axes"] for c in a["checks"] if not c["pass"]]
+    assert failed == [("z0b", "peak torque"), ("z0b", "RMS torque")] and doc["pass"] is False
+
+
+def test_size_with_a_fit_of_the_true_parameters_equals_the_nominal_sizing(tmp_path) -> None:
+    import json
+
+    log, fit = tmp_path / "log.mcap", tmp_path / "fit.json"
+    assert _cli("simulate", PP, "--trajectory", "multisine", "--duration", 20, "--out", log).exit_code == 0
+    assert _cli("fit", log, "--model", PP, "--out", fit).exit_code == 0
+    doc = json.loads(fit.read_text())
+    doc["parameters"] = [{**p, "value": p["nominal"]} for p in doc["parameters"]]
+    fit.write_text(json.dumps(doc))
+    docs = []
+    for extra in ((), ("--fit", fit)):
+        out = tmp_path / f"sizing{len(extra)}.json"
+        res = _cli("size", PP, "--trajectory", MOVE, "--payload", 2.0, *extra, "--out", out)
+        assert res.exit_code == 0, res.output
+        docs.append(json.loads(out.read_text()))
+    for a, b in zip(docs[0]["axes"], docs[1]["axes"]):
+        for kind in ("speed", "torque", "power"):
+            for stat in ("peak", "rms", "mean"):
+                assert b[kind][stat] == pytest.approx(a[kind][stat], rel=1e-9, abs=1e-12), (a["joint"], kind, stat)
+    assert docs[1]["parameters"] == str(fit) and docs[1]["payload"] == {"mass": 2.0, "joint": "gamma", "xyz": [0.0, 0.0, -0.25]}
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--trajectory", "ptp:0,0;1,1;1"), "q_start has 2 values for 4 joints"),
+    (("--trajectory", MOVE, "--payload", 1, "--payload-at", "nope:0,0,0"), "--payload-at 'nope:0,0,0': no joint 'nope'"),
+    (("--trajectory", MOVE, "--payload", 1, "--payload-at", "gamma:0,0"), "expected JOINT:x,y,z with three finite numbers"),
+    (("--trajectory", MOVE, "--rate", 0), "--rate 0.0: the sample rate"),
+    (("--trajectory", "missing.json"), "missing.json"),
+])
+def test_size_bad_input_is_one_line(args, message: str) -> None:
+    res = _cli("size", PP, *args)
+    assert res.exit_code == 2 and res.stderr.startswith("error:") and message in res.stderr, res.output
+    assert len(res.stderr.strip().splitlines()) == 1
