@@ -251,7 +251,8 @@ def fit(
     logs: Annotated[list[Path], typer.Argument(metavar="LOG...", help="Logs (MCAP or CSV) to fit together.", show_default=False)],
     model_file: Annotated[Path, typer.Option("--model", help="YAML model file or URDF.", show_default=False)],
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.fit/1 result here.", show_default=False)] = None,
-    estimator: Annotated[str, typer.Option(help="ols or wls (per-joint weights from residual variances).")] = "ols",
+    estimator: Annotated[str, typer.Option(help="ols, wls (per-joint weights from residual variances) or physical (physically consistent standard parameters: an SDP with WLS weights; bounds from the model file).")] = "ols",
+    prior_weight: Annotated[float, typer.Option(help="--estimator physical: weight W ≥ 0 of the pull towards the nominal (CAD) parameters, like W extra observations of each parameter (0: none).")] = 0.0,
     topic: Topic = "/joint_states",
     fmt: Annotated[str, typer.Option("--format", help="Table format: text, md, csv, tex or html.")] = "text",
     friction: Friction = None,
@@ -281,7 +282,9 @@ def fit(
     if fmt not in defaults.FORMATS:
         _fail(f"--format {fmt!r}: choose one of {', '.join(defaults.FORMATS)}")
     if estimator not in defaults.ESTIMATORS:
-        _fail(f"--estimator {estimator!r}: choose ols or wls")
+        _fail(f"--estimator {estimator!r}: choose one of {', '.join(defaults.ESTIMATORS)}")
+    if prior_weight != 0 and estimator != "physical":
+        _fail(f"--prior-weight {prior_weight:g}: only --estimator physical has a prior")
     with _reported():
         settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
                               parallel_filter, min_speed_guard)
@@ -290,11 +293,17 @@ def fit(
         window = parse_fraction(fraction)
         gains = effort_gains(effort_gain, setup.robot)
         data = load_logs(logs, setup.robot, topic, gains, window)
+        physical = None
+        if estimator == "physical":
+            from ident.physical import PhysicalOptions
+
+            physical = PhysicalOptions.from_robot(setup.robot, prior_weight)
         columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
         with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
             task = bar.add_task("fitting", total=1.0)
             result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info,
-                             progress=lambda done, what: bar.update(task, completed=done, description=what))
+                             progress=lambda done, what: bar.update(task, completed=done, description=what),
+                             physical=physical)
     for log in result.logs:
         for note in log["notes"]:
             err.print(Text(f"note: {log['path']}: {note}"), highlight=False, soft_wrap=True)

@@ -15,7 +15,7 @@ RTOL = 1e-6
 #: Parameter-table formats of ``ident fit`` and ``ident report``.
 FORMATS: tuple[str, ...] = ("text", "md", "csv", "tex", "html")
 #: Estimators of ``ident fit``.
-ESTIMATORS: tuple[str, ...] = ("ols", "wls")
+ESTIMATORS: tuple[str, ...] = ("ols", "wls", "physical")
 #: Low-pass cut-off (Hz) and Butterworth order of ``ident fit``'s signal processing.
 CUTOFF_HZ = 10.0
 FILTER_ORDER = 4

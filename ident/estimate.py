@@ -198,22 +198,29 @@ def _stack(factors: Sequence[JointFactor], scales: Sequence[float]) -> tuple[NDA
     return r, z
 
 
-def _solve_stacked(acc: Accumulator, scales: Sequence[float]) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
-    """Solve the scaled stacked problem; return beta, R^{-1} and the condition number."""
+def stacked_factor(acc: Accumulator, scales: Sequence[float]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Triangular factor ``R`` and projected torques ``z`` of all joints' rows, joint ``j``'s rows
+    divided by ``scales[j]``: ``||W (tau - Y_b beta)||^2 = ||z - R beta||^2 + const``."""
     r_all, z_all = _stack(acc.factors, scales)
     q, r = np.linalg.qr(r_all, mode="reduced")
+    return r, q.T @ z_all
+
+
+def _solve_stacked(acc: Accumulator, scales: Sequence[float]) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Solve the scaled stacked problem; return beta, R^{-1} and the condition number."""
+    r, z = stacked_factor(acc, scales)
     sv = scipy.linalg.svdvals(r)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
     if not np.isfinite(cond) or cond > MAX_CONDITION:
-        _, _, piv = scipy.linalg.qr(r_all, mode="economic", pivoting=True)
-        diag = np.abs(np.diag(scipy.linalg.qr(r_all[:, piv], mode="r")[0]))
+        _, _, piv = scipy.linalg.qr(r, mode="economic", pivoting=True)  # r has the Gram matrix of the rows
+        diag = np.abs(np.diag(scipy.linalg.qr(r[:, piv], mode="r")[0]))
         weak = [acc.names[piv[k]] for k in range(len(piv)) if diag[k] <= diag[0] / MAX_CONDITION]
         raise IdentifiabilityError(
             f"the data do not excite every base parameter (condition number {cond:.3g}); "
             f"not identifiable from this data: {', '.join(weak) or 'several combined'}; "
             "use a more exciting trajectory or fix these parameters"
         )
-    beta = scipy.linalg.solve_triangular(r, q.T @ z_all)
+    beta = scipy.linalg.solve_triangular(r, z)
     r_inv = scipy.linalg.solve_triangular(r, np.eye(len(beta)))
     return beta, r_inv, cond
 
@@ -254,16 +261,26 @@ def solve(acc: Accumulator, estimator: str = "ols") -> Estimate:
     sigma_sq = weighted_sq / (n_rows - p)
     cov = sigma_sq * (r_inv @ r_inv.T)
     std = np.sqrt(np.diag(cov))
-    with np.errstate(divide="ignore"):
-        rsd = np.where(beta != 0, 100.0 * std / np.abs(beta), np.inf)
+    res, rel, rel_raw = residual_statistics(acc, beta)
+    return Estimate(
+        acc.names, beta, std, relative_std(std, beta), cov, cond, acc.samples, res, rel, rel_raw,
+        estimator, {name: float(s) for name, s in zip(acc.joints, scales)},
+    )
+
+
+def relative_std(std: NDArray[np.float64], beta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Relative standard deviation % ``100 std / |beta|`` (infinite where ``beta`` is 0)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(beta != 0, 100.0 * std / np.abs(beta), np.inf)
+
+
+def residual_statistics(acc: Accumulator, beta: NDArray[np.float64]) -> tuple[dict[str, float], float, float]:
+    """Residual RMS per joint and relative errors % against the filtered and the unfiltered
+    torques (nan without them) of the parameters ``beta`` on the accumulated rows."""
     res = {name: float(np.sqrt(f.residual_sq(beta) / max(f.rows, 1))) for name, f in zip(acc.joints, acc.factors)}
     total_sq = sum(f.residual_sq(beta) for f in acc.factors)
     tau_sq = sum(f.tau_sq for f in acc.factors)
     raw_sq = sum(f.raw_sq for f in acc.factors)
     raw_res = sum(f.raw_residual_sq(beta) for f in acc.factors)
-    return Estimate(
-        acc.names, beta, std, rsd, cov, cond, acc.samples, res,
-        float(100.0 * np.sqrt(total_sq / tau_sq)) if tau_sq > 0 else float("nan"),
-        float(100.0 * np.sqrt(raw_res / raw_sq)) if raw_sq > 0 else float("nan"),
-        estimator, {name: float(s) for name, s in zip(acc.joints, scales)},
-    )
+    return (res, float(100.0 * np.sqrt(total_sq / tau_sq)) if tau_sq > 0 else float("nan"),
+            float(100.0 * np.sqrt(raw_res / raw_sq)) if raw_sq > 0 else float("nan"))

@@ -16,7 +16,7 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from queue import Empty, Queue
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import casadi as cs
 import numpy as np
@@ -31,6 +31,9 @@ from .outputs import json_text
 from .regressor import Regressor
 from .logs import NotStreamable
 from .signals import BLOCK, Block, Evaluate, LogProcessor, Processing
+
+if TYPE_CHECKING:
+    from .physical import PhysicalOptions
 
 SCHEMA = "ident.fit/1"
 
@@ -71,6 +74,16 @@ class Parameter:
 
 
 @dataclass(frozen=True)
+class StandardParameter:
+    """One standard parameter of a physically consistent fit (``standard_parameters`` in fit.json)."""
+
+    name: str
+    value: float
+    nominal: float
+    unit: str
+
+
+@dataclass(frozen=True)
 class FitResult:
     """Frozen result of a fit (see :func:`fit`); ``to_json``/``from_json`` round-trip it."""
 
@@ -90,6 +103,8 @@ class FitResult:
     success: bool = True
     message: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    standard_parameters: tuple[StandardParameter, ...] = ()
+    physical: dict[str, Any] | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -130,6 +145,8 @@ class FitResult:
             "model": self.model,
             "logs": list(self.logs),
             **({"extra": self.extra} if self.extra else {}),
+            **({"standard_parameters": [dataclasses.asdict(p) for p in self.standard_parameters],
+                "physical": self.physical} if self.physical is not None else {}),
         }
 
     def to_json(self) -> str:
@@ -167,12 +184,17 @@ class FitResult:
         if len(set(names)) != len(names):
             raise ValueError(f"parameters: names repeat ({sorted({n for n in names if names.count(n) > 1})})")
         covariance = rd.matrix("covariance", len(params))
+        physical = rd.get("physical", dict) if "physical" in doc else None
+        standard = []
+        for i, raw in enumerate(rd.get("standard_parameters", list) if physical is not None else []):
+            p = _Reader(raw, f"standard_parameters[{i}]")
+            standard.append(StandardParameter(p.get("name", str), p.number("value"), p.number("nominal"), p.get("unit", str)))
         return cls(
             tuple(params), covariance, rd.number("cond"), int(rd.number("samples")), rd.get("estimator", str),
             tuple(rd.get("joints", list)), rd.numbers("residual_rms"), rd.number("relative_error_percent"),
             rd.number("relative_error_unfiltered_percent") if "relative_error_unfiltered_percent" in doc else float("nan"),
             rd.numbers("weights"), rd.get("processing", dict), rd.get("model", dict), tuple(rd.get("logs", list)),
-            rd.get("success", bool), rd.get("message", str), dict(doc.get("extra") or {}),
+            rd.get("success", bool), rd.get("message", str), dict(doc.get("extra") or {}), tuple(standard), physical,
         )
 
 
@@ -345,6 +367,7 @@ def fit(
     model_info: dict[str, Any] | None = None,
     progress: Progress | None = None,
     block: int = BLOCK,
+    physical: PhysicalOptions | None = None,
 ) -> FitResult:
     """Identify the base parameters from logs.
 
@@ -358,13 +381,16 @@ def fit(
     settings
         Signal processing (recorded in the result).
     estimator
-        ``"ols"`` or ``"wls"``.
+        ``"ols"``, ``"wls"`` or ``"physical"`` (physically consistent standard parameters,
+        :mod:`ident.physical`, with WLS weights and WLS as the reference fit).
     model_info
         What to record about the model (path, hash, drive terms).
     progress
         Called with the fraction done and a message as the logs are processed.
     block
         Resampled samples processed at once.
+    physical
+        Prior weight, bounds and solver of ``"physical"`` (default: no prior, no bounds).
 
     Raises
     ------
@@ -372,11 +398,13 @@ def fit(
         The data do not excite every base parameter (the message names them).
     ident.signals.SignalError
         A log is too short or does not move.
+    ident.physical.PhysicalFitError
+        ``"physical"``: bad bounds or prior, or the solver failed.
     """
-    if estimator not in ("ols", "wls"):
-        raise ValueError(f"estimator {estimator!r}: choose 'ols' or 'wls'")
+    if estimator not in ("ols", "wls", "physical"):
+        raise ValueError(f"estimator {estimator!r}: choose 'ols', 'wls' or 'physical'")
     with threadpool_limits(1, user_api="blas"):  # its threads only spin on these small QR factors
-        return _fit(regressor, base, logs, settings, estimator, model_info, progress, block)
+        return _fit(regressor, base, logs, settings, estimator, model_info, progress, block, physical)
 
 
 #: A joint that keeps fewer rows than this share of the samples is named when the fit fails.
@@ -384,7 +412,8 @@ _STARVED = 0.2
 
 
 def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], settings: Processing,
-         estimator: str, model_info: dict[str, Any] | None, progress: Progress | None, block: int) -> FitResult:
+         estimator: str, model_info: dict[str, Any] | None, progress: Progress | None, block: int,
+         physical: PhysicalOptions | None) -> FitResult:
     acc = Accumulator(base.names, regressor.joint_names)
     evaluate = base_rows(regressor, base)
     log_info = []
@@ -409,7 +438,7 @@ def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], 
     if progress is not None:
         progress(1.0, "estimating")
     try:
-        est = solve(acc, estimator)
+        est = solve(acc, "wls" if estimator == "physical" else estimator)
     except IdentifiabilityError as exc:
         starved = [f"{name} ({100 * f.rows / max(acc.samples, 1):.0f} % of its rows kept)"
                    for name, f in zip(acc.joints, acc.factors) if f.rows < _STARVED * acc.samples]
@@ -417,6 +446,17 @@ def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], 
             raise IdentifiabilityError(f"{exc}; --min-speed {settings.min_speed:g} excluded most rows of slow joints: "
                                        f"{', '.join(starved)}; lower it (0 keeps every row) or move them faster") from None
         raise
+    standard: tuple[StandardParameter, ...] = ()
+    record = None
+    if estimator == "physical":
+        from .physical import solve_physical
+
+        if progress is not None:
+            progress(1.0, "solving the physically consistent fit")
+        solution = solve_physical(acc, est, regressor.columns, base, physical)
+        est, record = solution.estimate, solution.record
+        standard = tuple(StandardParameter(c.name, float(v), c.nominal, c.unit)
+                         for c, v in zip(regressor.columns, solution.standard))
     nominal = base.beta(regressor.nominal)
     params = tuple(
         Parameter(name, float(est.values[i]), float(est.std[i]), float(est.rsd_percent[i]), float(nominal[i]),
@@ -426,5 +466,5 @@ def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], 
     return FitResult(
         params, est.covariance, est.cond, est.samples, est.estimator, regressor.joint_names, est.residual_rms,
         est.relative_error_percent, est.relative_error_unfiltered_percent, est.weights, settings.to_dict(), dict(model_info or {}), tuple(log_info),
-        True, f"identified {len(params)} base parameters from {est.samples} samples",
+        True, f"identified {len(params)} base parameters from {est.samples} samples", {}, standard, record,
     )

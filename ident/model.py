@@ -110,6 +110,24 @@ class Capsule:
 
 
 @dataclass(frozen=True)
+class InertialBounds:
+    """Bounds on a link's inertial parameters for physically consistent fits (``bounds:`` in a
+    model file; see :mod:`ident.physical`).
+
+    Attributes
+    ----------
+    mass_percent
+        The mass stays within ± this percentage of the nominal (CAD) mass, or ``None``.
+    com_min, com_max
+        The centre of mass stays inside this box (m, link frame), or ``None``.
+    """
+
+    mass_percent: float | None = None
+    com_min: tuple[float, float, float] | None = None
+    com_max: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
 class Tool:
     """Tool point: ``point`` (m) in the frame of the link moved by joint index ``joint``."""
 
@@ -147,6 +165,8 @@ class Joint:
     massless
         The link carries no body (a virtual link, e.g. between a platform's pose coordinates):
         it has no inertial parameters.
+    bounds
+        Bounds on the link's inertial parameters for physically consistent fits, or ``None``.
     """
 
     name: str
@@ -166,6 +186,7 @@ class Joint:
     home: float = 0.0
     compensator: float | None = None
     massless: bool = False
+    bounds: InertialBounds | None = None
 
     @property
     def actuated(self) -> bool:

@@ -20,8 +20,8 @@ import numpy as np
 
 from .errors import ImplausibleModelWarning, ModelError
 from .fields import Fields, read_yaml
-from .model import (FRICTION_TERMS, LOOP_EQUATIONS, Capsule, Cone, Coupling, Drive, Friction, Joint, Limits, Loop, LoopFrame,
-                    Robot, Spring, Tool, move_shapes)
+from .model import (FRICTION_TERMS, LOOP_EQUATIONS, Capsule, Cone, Coupling, Drive, Friction, InertialBounds, Joint,
+                    Limits, Loop, LoopFrame, Robot, Spring, Tool, move_shapes)
 from .spatial import INERTIAL_NAMES, from_com, physical_margin, rot_x, rot_z, rpy_matrix, snap, snap_angle, transform
 from .urdf import read_urdf
 
@@ -29,11 +29,12 @@ from .urdf import read_urdf
 URDF_DEFAULT_FRICTION = frozenset({"viscous", "coulomb"})
 
 _JOINT_KEYS = {"name", "antecedent", "type", "alpha", "d", "theta", "r", "gamma", "b", "origin", "axis", "limits",
-               "inertia", "drive", "friction", "spring", "coupled", "collision", "passive", "home", "compensator", "massless"}
+               "inertia", "drive", "friction", "spring", "coupled", "collision", "passive", "home", "compensator", "massless",
+               "bounds"}
 #: MDH fields every joint must write (a forgotten ``d`` must not silently become 0).
 _MDH_REQUIRED = ("alpha", "d", "theta", "r")
 _EXTRA_KEYS = {"name", "limits", "drive", "friction", "spring", "coupled", "locked", "collision", "passive", "home",
-               "compensator", "massless"}
+               "compensator", "massless", "bounds"}
 _TOP_KEYS = {"name", "description", "source", "gravity", "joints", "urdf", "notes", "tool", "loops", "platform", "legs"}
 
 
@@ -192,9 +193,10 @@ class _Tree:
         rot, pos = snap(rot0 @ rot), rot0 @ pos + pos0
         inertia = _inertia(f)
         if kind == "fixed":
-            for key in ("drive", "friction", "spring", "coupled", "limits", "passive", "home", "compensator"):
+            for key in ("drive", "friction", "spring", "coupled", "limits", "passive", "home", "compensator", "bounds"):
                 if f.has(key):
-                    f.fail(f.path(key), "a fixed joint has no drive, friction, spring, coupling, limits or home; remove it")
+                    f.fail(f.path(key), "a fixed joint has no drive, friction, spring, coupling, limits, home or bounds "
+                                       "(its body merges into the moving link that carries it); remove it")
             self.fixed[name] = (parent, rot, pos)
             if parent >= 0:  # bodies fixed to the base carry no dynamics and cannot collide by moving
                 self.inertia_of_fixed.append((parent, transform(inertia, rot, pos)))
@@ -390,6 +392,10 @@ def _with_extras(joint: Joint, f: Fields) -> Joint:
             f.fail(f.path("massless"), "a massless link has no inertia; remove one of them")
     if f.has("home"):
         changes["home"] = f.number("home", "rad" if rev else "m")
+    if f.has("bounds"):
+        if changes.get("massless", joint.massless):
+            f.fail(f.path("bounds"), "a massless link has no inertial parameters to bound; remove 'bounds'")
+        changes["bounds"] = _bounds(f)
     comp = f.sub("compensator")
     if comp is not None:
         comp.unknown({"mass"})
@@ -408,6 +414,25 @@ def _with_extras(joint: Joint, f: Fields) -> Joint:
         if changes.get("passive"):
             f.fail(f.path("passive"), "a coupled joint is passive already; remove 'passive' (or the coupling)")
     return dataclasses.replace(joint, **changes) if changes else joint
+
+
+def _bounds(f: Fields) -> InertialBounds:
+    """``bounds: {mass_percent: X, com_min: [x, y, z], com_max: [x, y, z]}`` (physical fits)."""
+    sub = f.sub("bounds")
+    assert sub is not None
+    sub.unknown({"mass_percent", "com_min", "com_max"})
+    if not sub.data:
+        f.fail(f.path("bounds"), "empty; give mass_percent and/or com_min with com_max")
+    mass = sub.number("mass_percent", "%", minimum=0.0) if sub.has("mass_percent") else None
+    if sub.has("com_min") != sub.has("com_max"):
+        sub.fail(sub.path("com_max" if sub.has("com_min") else "com_min"), "missing; a COM box needs both com_min and com_max")
+    box = None
+    if sub.has("com_min"):
+        lo, hi = (tuple(sub.vector(key, 3, "m")) for key in ("com_min", "com_max"))
+        if not all(a <= b for a, b in zip(lo, hi)):
+            sub.fail(sub.path("com_max"), f"expected com_min ≤ com_max in x, y and z, got {list(lo)} and {list(hi)}")
+        box = (lo, hi)
+    return InertialBounds(mass, *(box or (None, None)))  # type: ignore[arg-type]
 
 
 def _merge_fixed(joints: list[Joint], inertia: list[tuple[int, np.ndarray]],

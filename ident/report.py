@@ -91,6 +91,19 @@ def _num(x: float) -> str:
     return f"{x:.4g}"
 
 
+def _physical_lines(record: dict) -> tuple[str, ...]:
+    """Footer lines of a physically consistent fit (see :mod:`ident.physical`)."""
+    eig = ", ".join(f"{body} {value:.3g}" for body, value in record["min_pseudo_inertia_eigenvalue"].items())
+    prior = "none" if not record["prior_weight"] else f"{record['prior']}, weight {record['prior_weight']:g}"
+    return (
+        f"physically consistent (SDP): solver {record['solver']}, status {record['status']}; prior {prior}; "
+        f"residual increase {record['residual_increase_percent']:+.3g} points of torque % over "
+        f"{record['reference_estimator'].upper()}; σ % are the unconstrained {record['reference_estimator'].upper()} fit's",
+        f"active constraints: {', '.join(record['active_constraints']) or 'none'}",
+        f"smallest pseudo-inertia eigenvalue per body (SI, ≥ 0: physically consistent): {eig or 'no bodies'}",
+    )
+
+
 def summarize(result: FitResult) -> Summary:
     """Parameter table, footer and notes of a fit result."""
     notes: list[str] = []
@@ -117,6 +130,7 @@ def summarize(result: FitResult) -> Summary:
         f"relative error {result.relative_error_percent:.3g} % against the filtered torque, "
         f"{result.relative_error_unfiltered_percent:.3g} % against the unfiltered torque (‖τ − Yβ‖/‖τ‖)",
         f"residual RMS per joint (N·m or N): {res}",
+        *(_physical_lines(result.physical) if result.physical is not None else ()),
     )
     header = ("parameter", "nominal", "identified", "unit", "σ %")
     return Summary(header, tuple(rows), footer, tuple(notes))

@@ -77,7 +77,7 @@ def test_help_imports_no_numerical_library() -> None:
         "        cli.app(args)\n"
         "    except SystemExit:\n"
         "        pass\n"
-        "print(sorted(m for m in ('numpy', 'scipy', 'casadi', 'pandas', 'matplotlib', 'mcap') if m in sys.modules))\n"
+        "print(sorted(m for m in ('numpy', 'scipy', 'casadi', 'pandas', 'matplotlib', 'mcap', 'cvxpy') if m in sys.modules))\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert proc.stdout.strip().splitlines()[-1] == "[]"

@@ -236,3 +236,38 @@ def test_identified_coefficients_agree_with_published_cls(whole_log_fit) -> None
     within3 = sum(abs(v) <= 3 for v in z.values())
     assert within3 >= len(names) / 2, f"only {within3} of {len(names)} within ±3σ: {report}"
     assert max(abs(v) for v in z.values()) <= 15, report
+
+
+def test_physical_fit_panda(panda_csv: Path, tmp_path: Path) -> None:
+    """``--estimator physical`` on the first 60 %: every body consistent (checked independently,
+    :mod:`physical_checks`), friction ≥ 0, a residual increase over WLS of a few hundredths to
+    tenths of a point (measured +0.044), validation on the last 40 % within 0.2 points of WLS
+    (measured 1.63 % against 1.59 %); the same with a prior of weight 1 (a friction nominal is
+    negative here, ``Fv6``: only the bodies' nominal values must be consistent for a prior)."""
+    from physical_checks import check_document
+
+    runner = CliRunner()
+    errors, docs = {}, {}
+    for label, extra in (("wls", ["--estimator", "wls"]), ("physical", ["--estimator", "physical"]),
+                         ("prior", ["--estimator", "physical", "--prior-weight", "1"])):
+        fit_json, val_json = tmp_path / f"{label}.json", tmp_path / f"{label}_val.json"
+        res = runner.invoke(app, ["fit", str(panda_csv), "--model", str(MODEL), "--friction", "viscous,coulomb,offset",
+                                  "--fraction", "0:0.6", *extra, "--out", str(fit_json)])
+        assert res.exit_code == 0, res.output
+        res = runner.invoke(app, ["validate", str(fit_json), str(panda_csv), "--fraction", "0.6:1", "--out", str(val_json)])
+        assert res.exit_code == 0, res.output
+        docs[label] = json.loads(fit_json.read_text())
+        errors[label] = json.loads(val_json.read_text())["relative_error_percent"]
+    setup = setup_model(MODEL, FRICTION, None)
+    for label in ("physical", "prior"):
+        doc = docs[label]
+        check_document(doc, setup.base.kb)
+        increase = doc["physical"]["residual_increase_percent"]
+        assert increase == pytest.approx(doc["relative_error_percent"] - docs["wls"]["relative_error_percent"], abs=1e-12)
+        assert 0 < increase <= 0.5, increase
+        assert errors[label] <= errors["wls"] + 0.2, errors
+        assert doc["physical"]["active_constraints"]  # the WLS fit is not consistent: constraints act
+    assert docs["prior"]["physical"]["prior"] == "weighted_euclidean"
+    masses = {p["name"]: p["value"] for p in docs["prior"]["standard_parameters"] if re.fullmatch(r"M\d", p["name"])}
+    nominal = {p["name"]: p["nominal"] for p in docs["prior"]["standard_parameters"] if re.fullmatch(r"M\d", p["name"])}
+    assert all(0.5 * nominal[n] < masses[n] < 2 * nominal[n] for n in masses), masses  # the prior keeps them near CAD
