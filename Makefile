@@ -55,6 +55,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/read.py
 	$(BIN)/python bench/fit.py
 	$(BIN)/python bench/parallel.py
+	$(BIN)/python bench/physical.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -50,6 +50,7 @@ Solved by cvxpy with Clarabel, or SCS if Clarabel fails; anything but an optimal
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -72,16 +73,17 @@ PRIOR = "weighted_euclidean"
 #: A constraint is reported active when its slack, in the problem's scaled units (chi-square
 #: units for friction and bounds; relative to the largest eigenvalue for a pseudo-inertia), is
 #: below this.
-ACTIVE_TOLERANCE = 1e-5
-#: Each scaled pseudo-inertia ``S J S`` (entries of order one) is kept ⪰ this times the identity, so
-#: that the solution is semidefinite beyond the solver's tolerance (about 1e-8), not only up to it.
-PSD_MARGIN = 1e-7
+ACTIVE_TOLERANCE = 1e-4
+#: Each scaled pseudo-inertia ``S J S`` (entries of order one) is kept ⪰ this times the identity
+#: (and friction ≥ this times ``D_k``), so that the solution is semidefinite beyond the solvers'
+#: tolerance (Clarabel about 1e-8, SCS about 1e-6 here), not only up to it.
+PSD_MARGIN = 1e-5
 #: Without a prior, the second solve keeps the chi-square within this of the best (statistically
 #: indistinguishable fits: the one-σ confidence region) and takes the one closest to the nominal.
 #: (Tighter values leave the interior-point solver too thin a feasible set: Clarabel then stops
 #: at ``infeasible_inaccurate`` on the Panda log.)
 TIE_BREAK = 1.0
-#: Slack (scaled units) a bound may lack in an ``optimal_inaccurate`` solution that is accepted.
+#: Slack (scaled units) a model-file bound may lack in a solution that is accepted.
 _BOUND_TOLERANCE = 1e-6
 #: Nominal pseudo-inertia eigenvalues below this (relative to the largest) make a prior inconsistent.
 _NOMINAL_TOLERANCE = -1e-9
@@ -279,7 +281,7 @@ def solve_physical(acc: Accumulator, est: Estimate, columns: Sequence[Column], b
     distance = cp.sum_squares(delta + (centre - nominal) / d)
 
     def feasible(x: NDArray[np.float64]) -> bool:
-        return all(slack(centre + d * x) >= -_BOUND_TOLERANCE for _, slack in checks)
+        return all(slack(centre + d * x) >= floor for _, slack, floor in checks)
 
     if options.prior_weight > 0:
         objective = chi_square + options.prior_weight / rows * distance
@@ -287,7 +289,7 @@ def solve_physical(acc: Accumulator, est: Estimate, columns: Sequence[Column], b
     else:  # the best fit first; then, among (nearly) equally good fits, the closest to the nominal
         _solve(cp, cp.Problem(cp.Minimize(chi_square), constraints), delta, options.solver, feasible)
         best = float(chi_square.value)
-        within = chi_square <= best + TIE_BREAK
+        within = cp.norm(a @ delta, 2) <= np.sqrt(best + TIE_BREAK)  # a second-order cone, well scaled
         solver, status = _solve(cp, cp.Problem(cp.Minimize(distance), [*constraints, within]), delta, options.solver,
                                 feasible)
         objective = chi_square
@@ -302,7 +304,7 @@ def solve_physical(acc: Accumulator, est: Estimate, columns: Sequence[Column], b
         "solver": solver, "status": status, "prior": PRIOR if options.prior_weight > 0 else "none",
         "prior_weight": float(options.prior_weight), "reference_estimator": est.estimator,
         "residual_increase_percent": rel - est.relative_error_percent,
-        "active_constraints": [label for label, slack in checks if slack(standard) <= ACTIVE_TOLERANCE],
+        "active_constraints": [label for label, slack, _ in checks if slack(standard) <= ACTIVE_TOLERANCE],
         "min_pseudo_inertia_eigenvalue": eigen,
         "chi_square_increase": float(chi_square.value),
     }
@@ -320,8 +322,9 @@ def _check_bounds(bounds: dict[str, InertialBounds], body_list: Sequence[Body], 
 
 
 def _constraints(cp: Any, p: Any, body_list: Sequence[Body], names: Sequence[str], nominal: NDArray[np.float64],
-                 d: NDArray[np.float64], bounds: dict[str, InertialBounds]) -> tuple[list[Any], list[tuple[str, Any]]]:
-    """cvxpy constraints, and per constraint a label with its scaled slack at a numeric ``p``."""
+                 d: NDArray[np.float64], bounds: dict[str, InertialBounds]) -> tuple[list[Any], list[tuple[str, Any, float]]]:
+    """cvxpy constraints, and per constraint a label, its scaled slack at a numeric ``p`` and the
+    least slack a solution may have (0 where a margin is imposed: semidefinite, friction ≥ 0)."""
     constraints: list[Any] = []
     checks: list[tuple[str, Any]] = []
     for b, (mass, length) in zip(body_list, _body_scales(nominal, body_list)):
@@ -329,7 +332,7 @@ def _constraints(cp: Any, p: Any, body_list: Sequence[Body], names: Sequence[str
         lmap = _pseudo_map(mass, length)
         j = cp.reshape(lmap @ p[idx], (4, 4), order="C")
         constraints.append((j + j.T) / 2 >> PSD_MARGIN * np.eye(4))
-        checks.append((f"pseudo-inertia of {b.name} ⪰ 0", lambda x, lmap=lmap, idx=idx: _relative_min_eig(lmap @ x[idx])))
+        checks.append((f"pseudo-inertia of {b.name} ⪰ 0", lambda x, lmap=lmap, idx=idx: _relative_min_eig(lmap @ x[idx]), 0.0))
         bound = bounds.get(b.name)
         if bound is None:
             continue
@@ -338,19 +341,21 @@ def _constraints(cp: Any, p: Any, body_list: Sequence[Body], names: Sequence[str
             m0 = nominal[idx[9]]
             lo, hi = m0 * (1 - bound.mass_percent / 100), m0 * (1 + bound.mass_percent / 100)
             constraints += [(m - lo) / mass >= 0, (hi - m) / mass >= 0]
-            checks += [(f"mass of {b.name} ≥ {lo:.6g} kg", lambda x, k=idx[9], lo=lo, s=mass: (x[k] - lo) / s),
-                       (f"mass of {b.name} ≤ {hi:.6g} kg", lambda x, k=idx[9], hi=hi, s=mass: (hi - x[k]) / s)]
+            checks += [(f"mass of {b.name} ≥ {lo:.6g} kg", lambda x, k=idx[9], lo=lo, s=mass: (x[k] - lo) / s, -_BOUND_TOLERANCE),
+                       (f"mass of {b.name} ≤ {hi:.6g} kg", lambda x, k=idx[9], hi=hi, s=mass: (hi - x[k]) / s, -_BOUND_TOLERANCE)]
         if bound.com_min is not None and bound.com_max is not None:
             for axis, (k, lo, hi) in enumerate(zip(idx[6:9], bound.com_min, bound.com_max)):
                 s = mass * length
                 constraints += [(p[k] - lo * m) / s >= 0, (hi * m - p[k]) / s >= 0]
                 label = f"COM of {b.name} {'xyz'[axis]}"
-                checks += [(f"{label} ≥ {lo:g} m", lambda x, k=k, lo=lo, km=idx[9], s=s: (x[k] - lo * x[km]) / s),
-                           (f"{label} ≤ {hi:g} m", lambda x, k=k, hi=hi, km=idx[9], s=s: (hi * x[km] - x[k]) / s)]
+                checks += [(f"{label} ≥ {lo:g} m", lambda x, k=k, lo=lo, km=idx[9], s=s: (x[k] - lo * x[km]) / s,
+                            -_BOUND_TOLERANCE),
+                           (f"{label} ≤ {hi:g} m", lambda x, k=k, hi=hi, km=idx[9], s=s: (hi * x[km] - x[k]) / s,
+                            -_BOUND_TOLERANCE)]
     for k, name in enumerate(names):
         if _kind(name) in NON_NEGATIVE:
             constraints.append(p[k] / d[k] >= PSD_MARGIN)
-            checks.append((f"{name} ≥ 0", lambda x, k=k: x[k] / d[k]))
+            checks.append((f"{name} ≥ 0", lambda x, k=k: x[k] / d[k], 0.0))
     return constraints, checks
 
 
@@ -363,22 +368,26 @@ def _solve(cp: Any, problem: Any, variable: Any, only: str | None,
            feasible: Callable[[NDArray[np.float64]], bool]) -> tuple[str, str]:
     """Solve with Clarabel, else SCS (or ``only`` that one); the solver and status used.
 
-    An ``optimal_inaccurate`` solution is accepted only if ``feasible`` (checked with numpy on
-    the solution: every constraint holds); the status then says so.
+    A solution (``optimal``, or ``optimal_inaccurate``: the status then says so) is accepted
+    only if ``feasible`` (every constraint checked with numpy on the solution).
     """
     failures = []
     for solver in (only,) if only else SOLVERS:
         try:
-            if solver == "SCS":
-                problem.solve(solver=solver, eps_abs=1e-7, eps_rel=1e-7, max_iters=100_000)
-            else:
-                problem.solve(solver=solver)
+            with warnings.catch_warnings():  # cvxpy warns of inaccurate solutions: the status says it
+                warnings.simplefilter("ignore", UserWarning)
+                if solver == "SCS":
+                    problem.solve(solver=solver, eps_abs=1e-7, eps_rel=1e-7, max_iters=100_000)
+                else:
+                    problem.solve(solver=solver)
         except cp.error.SolverError as exc:
             failures.append(f"{solver}: {str(exc).splitlines()[0] if str(exc) else 'solver error'}")
             continue
-        if problem.status == cp.OPTIMAL or (problem.status == cp.OPTIMAL_INACCURATE and variable.value is not None
-                                            and feasible(np.asarray(variable.value, dtype=float))):
-            return solver, problem.status
+        if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and variable.value is not None:
+            if feasible(np.asarray(variable.value, dtype=float)):
+                return solver, problem.status
+            failures.append(f"{solver}: {problem.status} but a constraint is violated at its solution")
+            continue
         failures.append(f"{solver}: {problem.status}")
     infeasible = any(s in f for f in failures for s in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE))
     raise PhysicalFitError(
