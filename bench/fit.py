@@ -47,12 +47,12 @@ SIMULATE = ["--trajectory", "multisine", "--seed", "1", "--torque-noise", "0.01"
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def log_file(minutes: int) -> Path:
-    """The simulated log of that length, written once."""
-    path = CACHE / f"ur5_{minutes * 60}s.mcap"
+def log_file(minutes: int, model: Path = URDF, stem: str = "ur5") -> Path:
+    """The simulated log of ``model`` of that length, written once (``build/bench/STEM_<s>s.mcap``)."""
+    path = CACHE / f"{stem}_{minutes * 60}s.mcap"
     if not path.exists():
         CACHE.mkdir(parents=True, exist_ok=True)
-        subprocess.run([str(BIN / "ident"), "simulate", str(URDF), *SIMULATE, "--duration", str(minutes * 60),
+        subprocess.run([str(BIN / "ident"), "simulate", str(model), *SIMULATE, "--duration", str(minutes * 60),
                         "--out", str(path)], check=True, stdout=subprocess.DEVNULL, env=ENV)
     return path
 

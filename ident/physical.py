@@ -62,7 +62,7 @@ from .base import BaseParameters
 from .estimate import Accumulator, Estimate, relative_std, residual_statistics, stacked_factor
 from .model import InertialBounds, Robot
 from .regressor import Column
-from .spatial import INERTIAL_NAMES, pseudo_inertia
+from .spatial import INERTIAL_NAMES, physical_margin, pseudo_inertia
 
 #: Drive and friction columns constrained to be ≥ 0, by name prefix.
 NON_NEGATIVE = ("Ia", "Fv", "Fc", "Fcp", "Fcn")
@@ -222,11 +222,9 @@ def check_prior(columns: Sequence[Column], body_list: Sequence[Body]) -> None:
     ``≥ 0`` keeps the estimate from reaching.
     """
     nominal = np.array([c.nominal for c in columns])
-    bad = []
-    for b in body_list:
-        eig = np.linalg.eigvalsh(pseudo_inertia(nominal[list(b.columns)]))
-        if eig[0] < _NOMINAL_TOLERANCE * max(abs(eig[-1]), np.finfo(float).tiny):
-            bad.append(f"{b.name} (pseudo-inertia eigenvalue {eig[0]:.3g})")
+    margins = {b.name: physical_margin(nominal[list(b.columns)]) for b in body_list}
+    bad = [f"{name} (smallest pseudo-inertia eigenvalue {m:.3g} × the largest)"
+           for name, m in margins.items() if m < _NOMINAL_TOLERANCE]
     if bad:
         raise PhysicalFitError(f"--prior-weight: the nominal (CAD) inertial parameters are not physically consistent: {', '.join(bad)}; "
                                "fix them in the model file or use --prior-weight 0")

@@ -51,7 +51,8 @@ def run(*args: object):
 
 
 # -- bundled robots through the command line ---------------------------------------------------
-BUNDLED = [("kuka_kr15", ()), ("five_bar", ()), ("delta", ()), ("isoglide4_t3r1", ("--min-speed", "0"))]
+BUNDLED = [("kuka_kr15", ()), ("pick_and_place_4dof", ()), ("five_bar", ()), ("delta", ()),
+           ("isoglide4_t3r1", ("--min-speed", "0"))]
 
 
 @pytest.mark.parametrize(("name", "options"), BUNDLED, ids=[b[0] for b in BUNDLED])
