@@ -184,7 +184,7 @@ class FitResult:
         if len(set(names)) != len(names):
             raise ValueError(f"parameters: names repeat ({sorted({n for n in names if names.count(n) > 1})})")
         covariance = rd.matrix("covariance", len(params))
-        physical = rd.get("physical", dict) if "physical" in doc else None
+        physical = _physical_record(rd.get("physical", dict)) if "physical" in doc else None
         standard = []
         for i, raw in enumerate(rd.get("standard_parameters", list) if physical is not None else []):
             p = _Reader(raw, f"standard_parameters[{i}]")
@@ -196,6 +196,18 @@ class FitResult:
             rd.numbers("weights"), rd.get("processing", dict), rd.get("model", dict), tuple(rd.get("logs", list)),
             rd.get("success", bool), rd.get("message", str), dict(doc.get("extra") or {}), tuple(standard), physical,
         )
+
+
+def _physical_record(raw: dict[str, Any]) -> dict[str, Any]:
+    """The ``physical`` record of a fit.json, its fields checked (:mod:`ident.physical`)."""
+    rd = _Reader(raw, "physical")
+    for key in ("solver", "status", "prior", "reference_estimator"):
+        rd.get(key, str)
+    for key in ("prior_weight", "residual_increase_percent"):
+        rd.number(key)
+    if not all(isinstance(c, str) for c in rd.get("active_constraints", list)):
+        raise ValueError("physical.active_constraints: expected a JSON array of strings")
+    return {**raw, "min_pseudo_inertia_eigenvalue": rd.numbers("min_pseudo_inertia_eigenvalue")}
 
 
 class _Reader:

@@ -42,10 +42,14 @@ Scaling (Clarabel needs it on real data): the variable is ``delta`` with
 along the base columns), ``D_k = sigma / ||R K e_k||`` (unit data columns), so the objective is
 the chi-square increase over the reference fit, of order the number of active constraints; each
 body's pseudo-inertia is scaled by a congruence ``S J S`` (``S = diag(1/l, 1/l, 1/l, 1)/√m_s``,
-mass and length scales of the nominal body), which keeps it semidefinite.
+mass and length scales of the nominal body), which keeps it semidefinite; it is kept
+⪰ :data:`PSD_MARGIN` times the identity (friction ≥ that times ``D_k``) so that solutions are
+consistent beyond the solvers' tolerance.
 
-Solved by cvxpy with Clarabel, or SCS if Clarabel fails; anything but an optimal status raises
-:class:`PhysicalFitError` (never a silent fallback to least squares).
+Solved by cvxpy with Clarabel, or SCS if Clarabel fails. A solution is accepted only if its
+status is ``optimal`` (or ``optimal_inaccurate``, then recorded) and every constraint holds on
+it, checked with numpy; otherwise :class:`PhysicalFitError` (never a silent fallback to least
+squares). The σ reported with the result are the reference (unconstrained) fit's.
 """
 
 from __future__ import annotations
@@ -70,9 +74,9 @@ NON_NEGATIVE = ("Ia", "Fv", "Fc", "Fcp", "Fcn")
 SOLVERS = ("CLARABEL", "SCS")
 #: Name of the distance to the nominal parameters (``physical.prior`` in fit.json).
 PRIOR = "weighted_euclidean"
-#: A constraint is reported active when its slack, in the problem's scaled units (chi-square
-#: units for friction and bounds; relative to the largest eigenvalue for a pseudo-inertia), is
-#: below this.
+#: A constraint is reported active when its slack, in the problem's scaled units (friction: in
+#: ``D_k``, the change that moves the chi-square by one; bounds: in the body's mass and length
+#: scales; a pseudo-inertia: relative to its largest scaled eigenvalue), is below this.
 ACTIVE_TOLERANCE = 1e-4
 #: Each scaled pseudo-inertia ``S J S`` (entries of order one) is kept ⪰ this times the identity
 #: (and friction ≥ this times ``D_k``), so that the solution is semidefinite beyond the solvers'

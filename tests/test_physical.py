@@ -308,3 +308,22 @@ def test_bounds_on_a_massless_link_are_refused(tmp_path: Path) -> None:
     model.write_text(yaml.safe_dump(data, sort_keys=False))
     with pytest.raises(ModelError, match="massless link has no inertial parameters to bound"):
         load_model(model)
+
+
+
+def test_damaged_physical_record_is_a_one_line_error(small_log: Path, tmp_path: Path) -> None:
+    fit_json = tmp_path / "fit.json"
+    res = run("fit", small_log, "--model", ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml",
+              "--estimator", "physical", "--out", fit_json)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(fit_json.read_text())
+    for damage, message in ((lambda d: d["physical"].pop("status"), "physical.status: missing"),
+                            (lambda d: d["physical"].update(min_pseudo_inertia_eigenvalue={"z0b": "x"}),
+                             "physical.min_pseudo_inertia_eigenvalue.z0b: expected a number"),
+                            (lambda d: d.pop("standard_parameters"), "standard_parameters: missing")):
+        broken = json.loads(json.dumps(doc))
+        damage(broken)
+        path = tmp_path / "broken.json"
+        path.write_text(json.dumps(broken))
+        res = run("report", path)
+        assert res.exit_code == 2 and message in res.output and "Traceback" not in res.output, res.output
