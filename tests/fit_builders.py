@@ -82,5 +82,6 @@ def ols_fit(setup: ModelSetup, params: np.ndarray, path: Path) -> Path:
     """The same document without ``standard_parameters`` and ``physical``: what an OLS fit writes."""
     physical_fit(setup, params, path)
     result = FitResult.from_dict(json.loads(path.read_text()))
-    write_atomic(path, dataclasses.replace(result, estimator="ols").to_json(), force=True)
+    write_atomic(path, dataclasses.replace(result, estimator="ols", standard_parameters=(), physical=None).to_json(),
+                 force=True)
     return path

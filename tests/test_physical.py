@@ -84,6 +84,10 @@ def test_bundled_robot_physical_fit(name: str, options: tuple[str, ...], tmp_pat
     report = run("report", tmp_path / "physical.json")
     assert report.exit_code == 0 and "smallest pseudo-inertia eigenvalue per body" in report.output
     assert "status optimal" in report.output and "residual increase" in report.output
+    urdf = model.parent / "model.urdf"
+    if urdf.is_file():  # the consistent fit is what ident export takes (ident/export.py checks it again)
+        res = run("export", tmp_path / "physical.json", "--urdf", urdf, "--out", tmp_path / "identified.urdf")
+        assert res.exit_code == 0, res.output
 
 
 # -- KR15 in memory: poor excitation, optimality, bounds ----------------------------------------
