@@ -780,6 +780,158 @@ def _print_sizing(axes, checked: bool) -> None:  # noqa: ANN001 - AxisSizing, im
                        style="bold green" if not failed else "bold red"))
 
 
+@app.command()
+def frame(
+    points: Annotated[Optional[Path], typer.Argument(metavar="[POINTS.csv]", help="Point pairs: x0,y0,z0 (or q_<joint> per actuated joint, with --model) and xc,yc,zc; m, rad.", show_default=False)] = None,
+    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.frame/1 result here; with --design the poses (.csv, or .json for ident.frame_design/1).", show_default=False)] = None,
+    model_file: Annotated[Optional[Path], typer.Option("--model", help="Model whose forward kinematics gives the marker's robot-frame positions (q_<joint> columns, --log, --design).", show_default=False)] = None,
+    marker: Annotated[Optional[str], typer.Option(help="The marker: JOINT:x,y,z (m, in that joint's link frame) or JOINT (its origin). Default: the model's tool point.", show_default=False)] = None,
+    log: Annotated[Optional[Path], typer.Option(help="Joint log (MCAP or CSV): joint positions at the --camera time stamps, interpolated.", show_default=False)] = None,
+    camera: Annotated[Optional[Path], typer.Option(help="Camera samples of the marker for --log: CSV t,xc,yc,zc (s on the log's clock, m).", show_default=False)] = None,
+    topic: Topic = "/joint_states",
+    design_count: Annotated[Optional[int], typer.Option("--design", metavar="N", help="Instead of fitting, choose N poses within the joint limits that the camera sees and that minimise the condition number.", show_default=False)] = None,
+    view: Annotated[Optional[Path], typer.Option(help="View file for --design: the camera's approximate pose, field of view, blind boxes.", show_default=False)] = None,
+    candidates: Annotated[int, typer.Option(help="--design: random configurations sampled within the joint limits.")] = 2000,
+    seed: Annotated[int, typer.Option(help="Seed of the random draws (--design candidates; four-point subsets above 20000).")] = 0,
+    force: Force = False,
+) -> None:
+    """Identify the camera-to-robot frame H_c0 (P0 = H_c0 Pc) from marker positions, or design the poses."""
+    sources = {"POINTS.csv": points, "--log": log}
+    given = [k for k, v in sources.items() if v is not None]
+    if design_count is not None:
+        given = [k for k, v in {**sources, "--camera": camera}.items() if v is not None]
+        if given:
+            _fail(f"--design chooses poses and reads no measurements; drop {', '.join(given)}")
+        if model_file is None or view is None:
+            _fail("--design needs --model MODEL and --view VIEW.yaml (the camera's approximate pose)")
+        if output is not None and output.suffix.lower() not in (".csv", ".json"):
+            _fail(f"--out {output}: with --design use a .csv or .json file name")
+    elif len(given) != 1:
+        _fail("give the point pairs: POINTS.csv, or --log LOG with --camera CAMERA.csv" if not given
+              else "give POINTS.csv or --log, not both")
+    elif (log is None) != (camera is None):
+        _fail("--log and --camera go together: the camera's samples are matched with the log by time stamp")
+    elif log is not None and model_file is None:
+        _fail("--log needs --model MODEL: the marker's robot-frame positions come from its forward kinematics")
+    if view is not None and design_count is None:
+        _fail("--view is for --design")
+    if marker is not None and model_file is None:
+        _fail("--marker needs --model MODEL")
+    _check_outputs([output], [points, log, camera, view, *(_model_inputs(model_file) if model_file else ())], force)
+    if design_count is not None:
+        _frame_design(model_file, view, marker, design_count, candidates, seed, output, force)  # type: ignore[arg-type]
+        return
+
+    import numpy as np
+
+    from ident.describe import file_sha256
+    from ident.frame import FrameError, fit_frame
+    from ident.frame_inputs import marker_positions, match_log, parse_marker, read_camera, read_points
+    from ident.logs import read_log
+    from ident.model_file import load_model
+
+    inputs: dict[str, Any] = {"points": None if points is None else str(points), "log": None if log is None else str(log),
+                              "camera": None if camera is None else str(camera), "model": None, "marker": None}
+    with _reported():
+        if model_file is None:
+            p0, pc = read_points(points)  # type: ignore[arg-type]
+        else:
+            robot = load_model(model_file)
+            spot = parse_marker(marker, robot)
+            inputs.update(model={"path": str(model_file), "sha256": file_sha256(model_file)}, marker=spot.to_dict())
+            if log is None:
+                q, pc = read_points(points, robot.actuated_names)  # type: ignore[arg-type]
+                p0, ok = marker_positions(robot, spot, q)
+                if not ok.all():
+                    raise FrameError(f"{points}: the mechanism's loops do not close at the joint positions of line(s) "
+                                     f"{', '.join(str(k + 2) for k in np.flatnonzero(~ok)[:10])}; check the q_ columns")
+            else:
+                joints = read_log(log, robot.actuated_names, topic)
+                t, pc = read_camera(camera)  # type: ignore[arg-type]
+                q = match_log(joints.t, joints.q, t, str(camera), str(log))
+                p0, _ = marker_positions(robot, spot, q, motion=True)
+                inputs["topic"] = topic
+        result = fit_frame(p0, pc, np.random.default_rng(seed))
+    doc = result.to_dict(inputs)
+    _render_frame(doc)
+    if output is not None:
+        _write(output, json_text(doc), force)
+        err.print(Text(f"wrote {output}"))
+
+
+def _render_frame(doc: dict[str, Any]) -> None:
+    lin, rig, spread = doc["linear"], doc["rigid"], doc["four_point_subsets"]
+    table = Table(title=f"H_c0 from {doc['points']} point pairs (P0 = H_c0 Pc): linear least squares, cond "
+                        f"{lin['cond']:.4g}, and rigid motion (rotation orthonormal)", title_justify="left")
+    cols = ["element", "linear", "σ", "σ %", "rigid", "rigid − linear (σ)"]
+    if spread is not None:
+        cols += ["4-point mean", "4-point std", "std / σ"]
+    for col in cols:
+        table.add_column(col, justify="left" if col == "element" else "right")
+    for k, e in enumerate(doc["elements"]):
+        diff = (e["rigid"] - e["linear"]) / e["std"] if e["std"] else math.nan
+        row = [e["name"], f"{e['linear']:.6g}", *map(_finite, (e["std"], e["rsd_percent"])), f"{e['rigid']:.6g}",
+               _finite(diff)]
+        if spread is not None:
+            row += [f"{spread['mean'][k]:.6g}", *map(_finite, (spread["std"][k], spread["std_over_sigma"][k]))]
+        table.add_row(*row)
+    out.print(table)
+    mm = [f"{1000 * v:.3g}" for v in lin["residual_rms"]], [f"{1000 * v:.3g}" for v in rig["residual_rms"]]
+    out.print(Text(f"residual RMS x, y, z: linear {', '.join(mm[0])} mm (largest {1000 * lin['residual_max']:.3g} mm); "
+                   f"rigid {', '.join(mm[1])} mm (largest {1000 * rig['residual_max']:.3g} mm)"))
+    out.print(Text(f"rigid rotation: det {rig['det']:.12f}, ‖RᵀR − 1‖ {rig['orthonormality_error']:.2g}; linear 3x3 "
+                   f"block singular values {', '.join(f'{v:.5g}' for v in lin['block_singular_values'])} (1 for a rotation)"))
+    if spread is None:
+        out.print(Text("4 points determine the 12 elements exactly: no residual, so no σ; measure at least 5 poses."))
+        return
+    ratio = sorted(r for r in spread["std_over_sigma"] if math.isfinite(r))
+    drawn = (f"{spread['drawn']} random four-point subsets of the C({doc['points']}, 4) = {spread['total']}"
+             if spread["sampled"] else f"all C({doc['points']}, 4) = {spread['total']} four-point subsets")
+    out.print(Text(f"exact solutions of {drawn} ({spread['degenerate']} coplanar, skipped) scatter "
+                   f"{ratio[0]:.3g} to {ratio[-1]:.3g} times the σ of the fit over all points (median "
+                   f"{ratio[len(ratio) // 2]:.3g}): fit all the points at once (seed 002, Fig. 9)"))
+
+
+def _finite(value: float) -> str:
+    return f"{value:.4g}" if math.isfinite(value) else "–"
+
+
+def _frame_design(model_file: Path, view_file: Path, marker: str | None, count: int, candidates: int, seed: int,
+                  output: Path | None, force: bool) -> None:
+    """``ident frame --design N``: choose the poses, print them, write them as CSV or JSON."""
+    import numpy as np
+
+    from excitation.poses import design_document, design_poses, load_view, poses_csv
+    from ident.describe import file_sha256
+    from ident.frame_inputs import parse_marker
+    from ident.model_file import load_model
+
+    with _reported():
+        robot = load_model(model_file)
+        spot = parse_marker(marker, robot)
+        view = load_view(view_file)
+        with err.status(f"choosing {count} poses among {candidates} candidates"):
+            result = design_poses(robot, spot, view, count, np.random.default_rng(seed), candidates)
+    table = Table(title=f"{count} poses for H_c0: cond {result.cond:.4g}; best of 200 random sets of {count} visible "
+                        f"poses {result.random_cond:.4g} (ratio {result.random_cond / result.cond:.3g}); "
+                        f"the camera sees {result.visible} of {result.candidates} candidates", title_justify="left")
+    for col in ("pose", *result.joints, "x0", "y0", "z0", "xc predicted", "yc predicted", "zc predicted"):
+        table.add_column(col, justify="right")
+    for k, row in enumerate(np.hstack([result.q, result.p0, result.pc])):
+        table.add_row(str(k + 1), *(f"{v:.4f}" for v in row))
+    out.print(table)
+    if output is None:
+        return
+    if output.suffix.lower() == ".csv":
+        text = poses_csv(result)
+    else:
+        text = json_text(design_document(result, {
+            "model": {"path": str(model_file), "sha256": file_sha256(model_file)}, "marker": spot.to_dict(),
+            "view": {"path": str(view_file), **view.to_dict()}, "seed": seed}))
+    _write(output, text, force)
+    err.print(Text(f"wrote {output}"))
+
+
 class Terminated(SystemExit):
     """Raised in the main thread when the process receives SIGTERM or SIGHUP."""
 

@@ -58,12 +58,30 @@ class Environment:
     self_collision: bool | None = None
 
 
-def _load_yaml(path: str | Path, what: str) -> Fields:
+def load_yaml(path: str | Path, what: str) -> Fields:
+    """The top level of a YAML ``what`` file (an empty one reads as no fields)."""
     file = str(path)
     if not is_file(file):
         raise ModelError(f"{file}: no such {what} file")
     data = read_yaml(file)
     return Fields({} if data is None else data, file)
+
+
+def read_boxes(top: Fields, key: str) -> tuple[Box, ...]:
+    """The list of boxes ``{name, center, size, rpy}`` under ``key`` (none if absent)."""
+    raw = top.data.get(key) or []
+    if not isinstance(raw, list):
+        top.fail(key, "expected a list of boxes {name, center, size, rpy}")
+    boxes = []
+    for k, item in enumerate(raw):
+        f = Fields(item, top.file, f"{key}[{k}]")
+        f.unknown({"name", "center", "size", "rpy"})
+        size = np.array(f.vector("size", 3, "m"))
+        if np.any(size <= 0):
+            f.fail(f.path("size"), f"edge lengths must be > 0 m, got {size.tolist()}")
+        boxes.append(Box(f.string("name", default=f"box{k + 1}"), np.array(f.vector("center", 3, "m")), size,
+                         rpy_matrix(f.vector("rpy", 3, "rad", default=[0.0, 0.0, 0.0]))))
+    return tuple(boxes)
 
 
 def load_environment(path: str | Path) -> Environment:
@@ -74,31 +92,20 @@ def load_environment(path: str | Path) -> Environment:
     ident.errors.ModelError
         One-line message naming the file and the field.
     """
-    top = _load_yaml(path, "obstacle")
+    top = load_yaml(path, "obstacle")
     top.unknown({"boxes", "floor", "margin", "self_margin", "self_collision"})
-    raw = top.data.get("boxes") or []
-    if not isinstance(raw, list):
-        top.fail("boxes", "expected a list of boxes {name, center, size, rpy}")
-    boxes = []
-    for k, item in enumerate(raw):
-        f = Fields(item, top.file, f"boxes[{k}]")
-        f.unknown({"name", "center", "size", "rpy"})
-        size = np.array(f.vector("size", 3, "m"))
-        if np.any(size <= 0):
-            f.fail(f.path("size"), f"edge lengths must be > 0 m, got {size.tolist()}")
-        boxes.append(Box(f.string("name", default=f"box{k + 1}"), np.array(f.vector("center", 3, "m")), size,
-                         rpy_matrix(f.vector("rpy", 3, "rad", default=[0.0, 0.0, 0.0]))))
+    boxes = read_boxes(top, "boxes")
     floor = top.number("floor", "m") if top.has("floor") else None
     own = top.data.get("self_collision")
     if own is not None and not isinstance(own, bool):
         top.fail("self_collision", f"expected true or false, got {own!r}")
-    return Environment(tuple(boxes), floor, top.number("margin", "m", 0.05, minimum=0.0),
+    return Environment(boxes, floor, top.number("margin", "m", 0.05, minimum=0.0),
                        top.number("self_margin", "m", 0.0, minimum=0.0), own)
 
 
 def apply_limits(robot: Robot, path: str | Path) -> Robot:
     """A copy of ``robot`` with the limits of a limit file (schema in the module docstring)."""
-    top = _load_yaml(path, "limits")
+    top = load_yaml(path, "limits")
     top.unknown({"default", "joints"})
     default = top.sub("default")
     joints_f = top.sub("joints")
