@@ -56,6 +56,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/fit.py
 	$(BIN)/python bench/parallel.py
 	$(BIN)/python bench/physical.py
+	$(BIN)/python bench/frame.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -124,8 +124,9 @@ def load_view(path: str | Path) -> View:
 class PoseDesign:
     """Designed poses: joint positions ``q`` ``(N, dof)``, marker positions ``p0`` (base frame)
     and ``pc`` (camera frame, predicted with the view's camera pose), ``cond`` of the linear
-    problem; ``random_cond`` the best of :data:`RANDOM_SETS` random sets of as many visible
-    poses; ``candidates`` sampled, ``visible`` of them seen by the camera."""
+    problem; ``random_cond`` and ``random_median_cond`` the best and the median of
+    :data:`RANDOM_SETS` random sets of as many visible poses, ``random_p0`` the best set's marker
+    positions; ``candidates`` sampled, ``visible`` of them seen by the camera."""
 
     joints: tuple[str, ...]
     q: NDArray[np.float64]
@@ -133,6 +134,8 @@ class PoseDesign:
     pc: NDArray[np.float64]
     cond: float
     random_cond: float
+    random_median_cond: float
+    random_p0: NDArray[np.float64]
     candidates: int
     visible: int
 
@@ -206,10 +209,12 @@ def design_poses(robot: Robot, marker: Marker, view: View, count: int, rng: np.r
         if cond < best_cond:
             best, best_cond = chosen, cond
     assert best is not None
-    random_cond = min(frame_cond(a[rng.choice(len(visible), count, replace=False), :3]) for _ in range(RANDOM_SETS))
+    draws = [rng.choice(len(visible), count, replace=False) for _ in range(RANDOM_SETS)]
+    conds = [frame_cond(a[rows, :3]) for rows in draws]
+    lucky = visible[draws[int(np.argmin(conds))]]
     rows = visible[best]
     return PoseDesign(robot.actuated_names, q[rows], p0[rows], view.camera_points(p0[rows]), best_cond,
-                      random_cond, candidates, len(visible))
+                      min(conds), float(np.median(conds)), p0[lucky], candidates, len(visible))
 
 
 def design_document(design: PoseDesign, info: dict) -> dict:
@@ -217,7 +222,8 @@ def design_document(design: PoseDesign, info: dict) -> dict:
     poses = [{"q": dict(zip(design.joints, map(float, q))), "p0": p0.tolist(), "pc_predicted": pc.tolist()}
              for q, p0, pc in zip(design.q, design.p0, design.pc)]
     return {"schema": "ident.frame_design/1", "poses": poses, "cond": design.cond,
-            "random_cond": design.random_cond, "random_sets": RANDOM_SETS, "candidates": design.candidates,
+            "random_cond": design.random_cond, "random_median_cond": design.random_median_cond,
+            "random_sets": RANDOM_SETS, "candidates": design.candidates,
             "visible": design.visible, **info}
 
 
