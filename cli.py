@@ -782,7 +782,7 @@ def _print_sizing(axes, checked: bool) -> None:  # noqa: ANN001 - AxisSizing, im
 
 @app.command()
 def frame(
-    points: Annotated[Optional[Path], typer.Argument(metavar="[POINTS.csv]", help="Point pairs: x0,y0,z0 (or q_<joint> per actuated joint, with --model) and xc,yc,zc; m, rad.", show_default=False)] = None,
+    points: Annotated[Optional[Path], typer.Argument(metavar="POINTS.csv", help="Point pairs: x0,y0,z0 (or q_<joint> per actuated joint, with --model) and xc,yc,zc; m, rad.", show_default=False)] = None,
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.frame/1 result here; with --design the poses (.csv, or .json for ident.frame_design/1).", show_default=False)] = None,
     model_file: Annotated[Optional[Path], typer.Option("--model", help="Model whose forward kinematics gives the marker's robot-frame positions (q_<joint> columns, --log, --design).", show_default=False)] = None,
     marker: Annotated[Optional[str], typer.Option(help="The marker: JOINT:x,y,z (m, in that joint's link frame) or JOINT (its origin). Default: the model's tool point.", show_default=False)] = None,
@@ -850,9 +850,11 @@ def frame(
                 t, pc = read_camera(camera)  # type: ignore[arg-type]
                 q = match_log(joints.t, joints.q, t, str(camera), str(log))
                 p0, _ = marker_positions(robot, spot, q, motion=True)
-                inputs["topic"] = topic
+                inputs.update(topic=topic, log_notes=list(joints.notes))
         result = fit_frame(p0, pc, np.random.default_rng(seed))
     doc = result.to_dict(inputs)
+    for note in inputs.get("log_notes", ()):
+        err.print(Text(f"note: {log}: {note}"), highlight=False)
     _render_frame(doc)
     if output is not None:
         _write(output, json_text(doc), force)

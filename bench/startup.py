@@ -46,7 +46,7 @@ def main() -> None:
     peer = wall_times([sys.executable, "-c", EAGER], args.repeat)
     print(f"peer (every module imported at start, then --help): min {min(peer):.3f} s, "
           f"median {statistics.median(peer):.3f} s")
-    for command in ([], ["model"], ["fit"], ["report"], ["validate"], ["simulate"], ["design"]):
+    for command in ([], ["model"], ["fit"], ["report"], ["validate"], ["simulate"], ["design"], ["frame"]):
         ours = wall_times([*lazy, *command, "--help"], args.repeat)
         label = " ".join(["ident", *command, "--help"])
         print(f"{label}: min {min(ours):.3f} s, median {statistics.median(ours):.3f} s (target <= 0.5 s); "

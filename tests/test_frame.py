@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.stats import binom, t as student
 
 from excitation.poses import View, design_poses, load_view
@@ -418,3 +420,23 @@ def test_view_file_errors(tmp_path: Path) -> None:
     (tmp_path / "v.yaml").write_text("camera: {xyz: [0, 0, 2]}\nfov: 1\n")
     one_line_error(run("frame", "--design", 6, "--model", MODEL, "--view", tmp_path / "v.yaml"), "fov: unknown field")
     assert math.isfinite(load_view(VIEW).half_angle)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cell=st.text(max_size=12), raw=st.binary(max_size=60))
+def test_points_reader_fuzz(tmp_path: Path, cell: str, raw: bytes) -> None:
+    """Any entry in a points file, or any bytes as a points file: the numbers, or one FrameError line."""
+    from ident.frame_inputs import read_points
+
+    path = write_points(tmp_path / "p.csv")
+    table = pd.read_csv(path, dtype=str)
+    table.loc[1, "xc"] = cell
+    table.to_csv(path, index=False)
+    for source in (path, tmp_path / "raw.csv"):
+        (tmp_path / "raw.csv").write_bytes(raw)
+        try:
+            p0, pc = read_points(source)
+        except FrameError as exc:
+            assert "\n" not in str(exc)
+        else:
+            assert np.all(np.isfinite(pc)) and p0.shape == pc.shape
