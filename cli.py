@@ -865,7 +865,7 @@ def _render_frame(doc: dict[str, Any]) -> None:
     lin, rig, spread = doc["linear"], doc["rigid"], doc["four_point_subsets"]
     table = Table(title=f"H_c0 from {doc['points']} point pairs (P0 = H_c0 Pc): linear least squares, cond "
                         f"{lin['cond']:.4g}, and rigid motion (rotation orthonormal)", title_justify="left")
-    cols = ["element", "linear", "σ", "σ %", "rigid", "rigid − linear (σ)"]
+    cols = ["element", "linear", "σ", "σ %", "rigid", "σ rigid", "rigid − linear (σ)"]
     if spread is not None:
         cols += ["4-point mean", "4-point std", "std / σ"]
     for col in cols:
@@ -873,7 +873,7 @@ def _render_frame(doc: dict[str, Any]) -> None:
     for k, e in enumerate(doc["elements"]):
         diff = (e["rigid"] - e["linear"]) / e["std"] if e["std"] else math.nan
         row = [e["name"], f"{e['linear']:.6g}", *map(_finite, (e["std"], e["rsd_percent"])), f"{e['rigid']:.6g}",
-               _finite(diff)]
+               _finite(e["rigid_std"]), _finite(diff)]
         if spread is not None:
             row += [f"{spread['mean'][k]:.6g}", *map(_finite, (spread["std"][k], spread["std_over_sigma"][k]))]
         table.add_row(*row)

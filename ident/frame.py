@@ -103,12 +103,17 @@ class LinearFrame:
 class RigidFrame:
     """The rigid-motion solution ``P0 = R Pc + t`` (rotation constrained orthonormal).
 
-    ``residuals`` are ``P0 − (R Pc + t)`` per point, ``(N, 3)``, m.
+    ``residuals`` are ``P0 − (R Pc + t)`` per point, ``(N, 3)``, m. ``std`` are the standard
+    deviations of the 12 elements of ``H_c0`` (:data:`ELEMENT_NAMES` order) to first order, from
+    the covariance of the 6 pose coordinates (a small rotation ``δ``, ``R → exp([δ]×) R``, and
+    ``t``), ``s² (JᵀJ)⁻¹`` by QR, with ``s²`` the residual variance pooled over the three axes
+    (``3N − 6`` degrees of freedom): isotropic noise is assumed.
     """
 
     rotation: NDArray[np.float64]
     translation: NDArray[np.float64]
     residuals: NDArray[np.float64]
+    std: NDArray[np.float64]
 
     @property
     def matrix(self) -> NDArray[np.float64]:
@@ -158,8 +163,10 @@ class FrameFit:
             "inputs": inputs or {},
             "points": self.points,
             "elements": [
-                {"name": name, "linear": float(v), "std": float(s), "rsd_percent": float(r), "rigid": float(g)}
-                for name, v, s, r, g in zip(ELEMENT_NAMES, lin.elements, lin.std, lin.rsd_percent, rig.matrix[:3].ravel())
+                {"name": name, "linear": float(v), "std": float(s), "rsd_percent": float(r), "rigid": float(g),
+                 "rigid_std": float(gs)}
+                for name, v, s, r, g, gs in zip(ELEMENT_NAMES, lin.elements, lin.std, lin.rsd_percent,
+                                                rig.matrix[:3].ravel(), rig.std)
             ],
             "linear": {
                 "H_c0": lin.matrix.tolist(), "cond": lin.cond, "covariance": lin.covariance.tolist(),
@@ -279,7 +286,35 @@ def rigid_motion(p0: ArrayLike, pc: ArrayLike) -> RigidFrame:
     uu, _, vv = np.linalg.svd(rotation)
     rotation = uu @ vv
     translation = c0 - rotation @ cc
-    return RigidFrame(rotation, translation, p0 - pc @ rotation.T - translation)
+    residuals = p0 - pc @ rotation.T - translation
+    return RigidFrame(rotation, translation, residuals, _rigid_std(rotation, pc, residuals))
+
+
+def _skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``[v]×`` for every row of ``v`` ``(N, 3)``: ``(N, 3, 3)``."""
+    z = np.zeros(len(v))
+    return np.stack([np.stack([z, -v[:, 2], v[:, 1]], 1), np.stack([v[:, 2], z, -v[:, 0]], 1),
+                     np.stack([-v[:, 1], v[:, 0], z], 1)], 1)
+
+
+def _rigid_std(rotation: NDArray[np.float64], pc: NDArray[np.float64], residuals: NDArray[np.float64]
+               ) -> NDArray[np.float64]:
+    """First-order σ of the rigid solution's 12 elements (see :class:`RigidFrame`)."""
+    n = len(pc)
+    dof = 3 * n - 6
+    if dof <= 0:
+        return np.full(12, np.nan)
+    # residual r = P0 - (exp([δ]×) R Pc + t): ∂r/∂δ = [R Pc]×, ∂r/∂t = -1
+    jac = np.concatenate([_skew(pc @ rotation.T), -np.broadcast_to(np.eye(3), (n, 3, 3))], axis=2).reshape(3 * n, 6)
+    r = np.linalg.qr(jac, mode="r")
+    r_inv = solve_triangular(r, np.eye(6))
+    cov = (residuals**2).sum() / dof * (r_inv @ r_inv.T)
+    # elements: ∂R/∂δ_m = [e_m]× R (rows i, columns 1-3), ∂h_i4/∂t_m = [i = m]
+    gain = np.zeros((3, 4, 6))
+    gain[:, :3, :3] = np.moveaxis(_skew(np.eye(3)) @ rotation, 0, -1)
+    gain[:, 3, 3:] = np.eye(3)
+    g = gain.reshape(12, 6)
+    return np.sqrt(np.einsum("ij,jk,ik->i", g, cov, g))
 
 
 def four_point_spread(p0: ArrayLike, pc: ArrayLike, rng: np.random.Generator,

@@ -66,21 +66,24 @@ def test_truth_within_three_sigma_over_20_seeds() -> None:
     1 - P(|t16| ≤ 3) = 0.85 %. A per-element bound that fails by chance with probability below
     0.1 % for all 12 elements together (binomial tail, 20 trials) allows 3 misses of 20 (85 %);
     over all 240 checks, ≥ 95 % (2 misses expected). The share within ±1σ (t16: 66.8 %) must lie
-    in [50, 85] %: an inflated σ fails it."""
+    in [50, 85] %: an inflated σ fails it. The rigid solution's first-order σ (isotropic noise,
+    3N - 6 = 54 degrees of freedom: 0.3 % outside ±3σ, so 2 misses of 20 allowed) the same way."""
     n, seeds = 20, 20
-    p3 = 2 * student.cdf(3, n - 4) - 1
-    allowed = int(binom.isf(1e-3 / 12, seeds, 1 - p3))
-    assert allowed == 3
-    z = np.empty((seeds, 12))
+    z = {"linear": np.empty((seeds, 12)), "rigid": np.empty((seeds, 12))}
     for seed in range(seeds):
         h, p0, pc = camera_case(np.random.default_rng(seed), n)
         fit = fit_frame(p0, pc)
-        z[seed] = (fit.linear.elements - h[:3].ravel()) / fit.linear.std
-    within = np.abs(z) <= 3
-    misses = (~within).sum(axis=0)
-    assert np.all(misses <= allowed), dict(zip(ELEMENT_NAMES, misses))
-    assert within.mean() >= 0.95, within.mean()
-    assert 0.5 <= (np.abs(z) <= 1).mean() <= 0.85, (np.abs(z) <= 1).mean()
+        z["linear"][seed] = (fit.linear.elements - h[:3].ravel()) / fit.linear.std
+        z["rigid"][seed] = (fit.rigid.matrix[:3].ravel() - h[:3].ravel()) / fit.rigid.std
+    for kind, dof, expected in (("linear", n - 4, 3), ("rigid", 3 * n - 6, 2)):
+        p3 = 2 * student.cdf(3, dof) - 1
+        allowed = int(binom.isf(1e-3 / 12, seeds, 1 - p3))
+        assert allowed == expected
+        within = np.abs(z[kind]) <= 3
+        misses = (~within).sum(axis=0)
+        assert np.all(misses <= allowed), (kind, dict(zip(ELEMENT_NAMES, misses)))
+        assert within.mean() >= 0.95, (kind, within.mean())
+        assert 0.5 <= (np.abs(z[kind]) <= 1).mean() <= 0.85, (kind, (np.abs(z[kind]) <= 1).mean())
 
 
 def test_rigid_rotation_orthonormal_with_det_plus_one() -> None:
