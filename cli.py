@@ -677,7 +677,7 @@ def size(
     model_file: Annotated[Path, typer.Argument(metavar="MODEL", help="YAML model file or URDF.", show_default=False)],
     trajectory: Annotated[str, typer.Option(help="The motion: 'ptp:q_start;q_end;duration' (rest to rest, minimum-jerk), a design.json or a CSV (t + q_<joint> per joint, cubic spline).", show_default=False)],
     payload: Annotated[float, typer.Option(help="Mass held by the tool, kg (a point mass at --payload-at).")] = 0.0,
-    payload_at: Annotated[Optional[str], typer.Option(help="Where the payload sits: JOINT:x,y,z (m, in that joint's link frame); default the model's tool point.", show_default=False)] = None,
+    payload_at: Annotated[Optional[str], typer.Option(help="Where the payload sits: JOINT:x,y,z (m, in that joint's link frame) or JOINT (its origin); default the tool point (as ident design's).", show_default=False)] = None,
     motors: Annotated[Optional[Path], typer.Option(help="Motor datasheets per axis (YAML; see the README): checks each axis.", show_default=False)] = None,
     fit_file: Annotated[Optional[Path], typer.Option("--fit", help="Use this fit's identified parameters instead of the model's nominal ones.", show_default=False)] = None,
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.sizing/1 document here.", show_default=False)] = None,
@@ -692,6 +692,7 @@ def size(
     """Motor speed, torque and power per axis along a motion, checked against motor datasheets."""
     import numpy as np
 
+    from ident.frame_inputs import parse_marker
     from ident.logs.csv_reader import write_columns_csv
     from ident.pipeline import setup_from_fit, setup_model
     from ident.plots import plot_sizing
@@ -715,8 +716,8 @@ def size(
             setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
         robot, reg, base = setup.robot, setup.regressor, setup.base
         table = load_motors(motors, robot.actuated_names) if motors is not None else None
-        where = _payload_place(payload_at, robot)
-        delta = payload_parameters(reg, robot.joint_names[where[0]], payload, where[1])
+        where = parse_marker(payload_at, robot, "--payload-at")
+        delta = payload_parameters(reg, where.name, payload, where.xyz)
         beta = (result.values if result is not None else base.beta(reg.nominal)) + base.beta(delta)
         reference, length = _reference(trajectory, robot, 1, 1.0, np.random.default_rng(0), reg.loops, duration, rate)
         length = length if duration is None else duration
@@ -727,7 +728,7 @@ def size(
     doc = sizing_document(axes, {
         "model": setup.info, "trajectory": trajectory, "duration": float(length), "rate": rate,
         "parameters": "nominal" if fit_file is None else str(fit_file), "motors": None if motors is None else str(motors),
-        "payload": {"mass": payload, "joint": robot.joint_names[where[0]], "xyz": [float(x) for x in where[1]]}})
+        "payload": {"mass": payload, "joint": where.name, "xyz": [float(x) for x in where.xyz]}})
     _print_sizing(axes, table is not None)
     if output is not None:
         _write(output, json_text(doc), force)
@@ -740,23 +741,6 @@ def size(
         if plot is not None:
             plot_sizing(t, axes, table, plot, force)
             err.print(Text(f"wrote {plot}"))
-
-
-def _payload_place(text: str | None, robot: Robot) -> tuple[int, tuple[float, float, float]]:
-    """Joint index and point of ``--payload-at JOINT:x,y,z`` (default: the model's tool point)."""
-    if text is None:
-        tool = robot.tool_point
-        return tool.joint, tool.point
-    name, _, xyz = text.partition(":")
-    if name not in robot.joint_names:
-        raise ValueError(f"--payload-at {text!r}: no joint {name!r}; expected JOINT:x,y,z with JOINT one of {list(robot.joint_names)}")
-    try:
-        point = tuple(float(v) for v in xyz.split(","))
-    except ValueError:
-        point = ()
-    if len(point) != 3 or not all(math.isfinite(v) for v in point):
-        raise ValueError(f"--payload-at {text!r}: expected JOINT:x,y,z with three finite numbers (m)")
-    return robot.joint_names.index(name), point  # type: ignore[return-value]
 
 
 def _print_sizing(axes, checked: bool) -> None:  # noqa: ANN001 - AxisSizing, imported lazily

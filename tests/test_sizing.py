@@ -220,8 +220,8 @@ def test_size_with_a_fit_of_the_true_parameters_equals_the_nominal_sizing(tmp_pa
 
 @pytest.mark.parametrize("args, message", [
     (("--trajectory", "ptp:0,0;1,1;1"), "q_start has 2 values for 4 joints"),
-    (("--trajectory", MOVE, "--payload", 1, "--payload-at", "nope:0,0,0"), "--payload-at 'nope:0,0,0': no joint 'nope'"),
-    (("--trajectory", MOVE, "--payload", 1, "--payload-at", "gamma:0,0"), "expected JOINT:x,y,z with three finite numbers"),
+    (("--trajectory", MOVE, "--payload", 1, "--payload-at", "nope:0,0,0"), "--payload-at 'nope:0,0,0': 'nope' is not a joint of the model"),
+    (("--trajectory", MOVE, "--payload", 1, "--payload-at", "gamma:0,0"), "expected JOINT:x,y,z with three numbers in m"),
     (("--trajectory", MOVE, "--rate", 0), "--rate 0.0: the sample rate"),
     (("--trajectory", "missing.json"), "missing.json"),
 ])
