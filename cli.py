@@ -251,8 +251,13 @@ def fit(
     logs: Annotated[list[Path], typer.Argument(metavar="LOG...", help="Logs (MCAP or CSV) to fit together.", show_default=False)],
     model_file: Annotated[Path, typer.Option("--model", help="YAML model file or URDF.", show_default=False)],
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.fit/1 result here.", show_default=False)] = None,
-    estimator: Annotated[str, typer.Option(help="ols, wls (per-joint weights from residual variances) or physical (physically consistent standard parameters: an SDP with WLS weights; bounds from the model file).")] = "ols",
+    estimator: Annotated[str, typer.Option(help="ols, wls (per-joint weights from residual variances), physical (physically consistent standard parameters: an SDP with WLS weights; bounds from the model file) or irls (outlier-robust, Huber weights).")] = "ols",
     prior_weight: Annotated[float, typer.Option(help="--estimator physical: weight W ≥ 0 of the pull towards the nominal (CAD) parameters, like W extra observations of each parameter (0: none).")] = 0.0,
+    uncertainty: Annotated[str, typer.Option(help="How σ are computed: classical (rows uncorrelated), hac (Newey–West, correlated residuals) or bootstrap (moving blocks).")] = defaults.UNCERTAINTY,
+    lags: Annotated[Optional[int], typer.Option(help="HAC: lags of the Bartlett window, in used samples; default: Andrews' AR(1) rule, at most 64.", show_default=False)] = None,
+    draws: Annotated[int, typer.Option(help="Bootstrap: number of draws.")] = defaults.BOOTSTRAP_DRAWS,
+    block_length: Annotated[Optional[float], typer.Option(help="Bootstrap: block length in seconds; default T^(1/3) used samples per log.", show_default=False)] = None,
+    seed: Annotated[int, typer.Option(help="Bootstrap: seed of the random draws.")] = 0,
     topic: Topic = "/joint_states",
     fmt: Annotated[str, typer.Option("--format", help="Table format: text, md, csv, tex or html.")] = "text",
     friction: Friction = None,
@@ -277,6 +282,7 @@ def fit(
     from ident.pipeline import effort_gains, load_logs, model_record, parse_fraction, setup_model
     from ident.report import summarize
     from ident.signals import Processing
+    from ident.uncertainty import UncertaintySettings
 
     _check_outputs([output], [*logs, *_model_inputs(model_file)], force)
     if fmt not in defaults.FORMATS:
@@ -285,7 +291,15 @@ def fit(
         _fail(f"--estimator {estimator!r}: choose one of {', '.join(defaults.ESTIMATORS)}")
     if prior_weight != 0 and estimator != "physical":
         _fail(f"--prior-weight {prior_weight:g}: only --estimator physical has a prior")
+    if uncertainty not in defaults.UNCERTAINTY_METHODS:
+        _fail(f"--uncertainty {uncertainty!r}: choose one of {', '.join(defaults.UNCERTAINTY_METHODS)}")
+    given = (("--lags", lags is not None, "hac"), ("--draws", draws != defaults.BOOTSTRAP_DRAWS, "bootstrap"),
+             ("--block-length", block_length is not None, "bootstrap"))
+    for option, value, method in given:
+        if value and uncertainty != method:
+            _fail(f"{option} applies to --uncertainty {method}, not {uncertainty}")
     with _reported():
+        covariance_settings = UncertaintySettings(uncertainty, lags, draws, block_length, seed)
         settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
                               parallel_filter, min_speed_guard)
         with err.status("building the model"):
@@ -303,7 +317,7 @@ def fit(
             task = bar.add_task("fitting", total=1.0)
             result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info,
                              progress=lambda done, what: bar.update(task, completed=done, description=what),
-                             physical=physical)
+                             physical=physical, uncertainty=covariance_settings)
     for log in result.logs:
         for note in log["notes"]:
             err.print(Text(f"note: {log['path']}: {note}"), highlight=False, soft_wrap=True)

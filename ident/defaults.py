@@ -15,7 +15,13 @@ RTOL = 1e-6
 #: Parameter-table formats of ``ident fit`` and ``ident report``.
 FORMATS: tuple[str, ...] = ("text", "md", "csv", "tex", "html")
 #: Estimators of ``ident fit``.
-ESTIMATORS: tuple[str, ...] = ("ols", "wls", "physical")
+ESTIMATORS: tuple[str, ...] = ("ols", "wls", "physical", "irls")
+#: Covariance methods of ``ident fit --uncertainty`` (:mod:`ident.uncertainty`) and the default,
+#: the one whose σ cover the truth in ``tests/test_uncertainty.py`` and ``tests/test_calibration.py``.
+UNCERTAINTY_METHODS: tuple[str, ...] = ("classical", "hac", "bootstrap")
+UNCERTAINTY = "hac"
+#: Draws of the moving-block bootstrap.
+BOOTSTRAP_DRAWS = 200
 #: Low-pass cut-off (Hz) and Butterworth order of ``ident fit``'s signal processing.
 CUTOFF_HZ = 10.0
 FILTER_ORDER = 4

@@ -176,6 +176,9 @@ class Estimate:
         ``"ols"`` or ``"wls"``.
     weights
         Per joint name, the standard deviation used as weight (WLS) or 1 (OLS).
+    r_inv
+        ``R^{-1}`` of the (weighted) stacked observations, ``(W^T W)^{-1} = R^{-1} R^{-T}``:
+        the "bread" of the sandwich covariances of :mod:`ident.uncertainty`.
     """
 
     names: tuple[str, ...]
@@ -190,6 +193,7 @@ class Estimate:
     relative_error_unfiltered_percent: float
     estimator: str
     weights: dict[str, float]
+    r_inv: NDArray[np.float64] | None = None
 
 
 def _stack(factors: Sequence[JointFactor], scales: Sequence[float]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -264,7 +268,7 @@ def solve(acc: Accumulator, estimator: str = "ols") -> Estimate:
     res, rel, rel_raw = residual_statistics(acc, beta)
     return Estimate(
         acc.names, beta, std, relative_std(std, beta), cov, cond, acc.samples, res, rel, rel_raw,
-        estimator, {name: float(s) for name, s in zip(acc.joints, scales)},
+        estimator, {name: float(s) for name, s in zip(acc.joints, scales)}, r_inv,
     )
 
 

@@ -5,7 +5,10 @@ memory (:class:`LogData`) or read block by block from files, processes each bloc
 with :class:`ident.signals.LogProcessor` (resampling, filtering, differentiation, base
 regressor, parallel filter, decimation), folds the rows into per-joint QR factors
 (:class:`ident.estimate.Accumulator`) and solves by OLS or WLS: memory stays bounded whatever
-the logs' length. The result is a frozen :class:`FitResult` that serialises to ``ident.fit/1``
+the logs' length. The covariance is then computed by the chosen method of
+:mod:`ident.uncertainty` and ``--estimator irls`` reweights by :mod:`ident.robust`; both visit the
+used rows again (:mod:`ident.replay`: kept in memory up to 64 MiB, else the logs processed
+again). The result is a frozen :class:`FitResult` that serialises to ``ident.fit/1``
 JSON.
 """
 
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from queue import Empty, Queue
@@ -23,14 +27,18 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
+from . import defaults
 from .base import BaseParameters
-from .errors import IdentifiabilityError
-from .estimate import Accumulator, solve
+from .errors import IdentifiabilityError, IdentWarning
+from .estimate import Accumulator, relative_std, solve
 from .evaluate import BatchFunction
 from .outputs import json_text
 from .regressor import Regressor
 from .logs import NotStreamable
-from .signals import BLOCK, Block, Evaluate, LogProcessor, Processing
+from .replay import Budget, Forward, Passes, RowStore, Sink, observe
+from .robust import irls
+from .signals import BLOCK, Block, Evaluate, LogProcessor, Processing, Rows
+from .uncertainty import JointWeights, UncertaintySettings, covariance
 
 if TYPE_CHECKING:
     from .physical import PhysicalOptions
@@ -105,6 +113,8 @@ class FitResult:
     extra: dict[str, Any] = field(default_factory=dict)
     standard_parameters: tuple[StandardParameter, ...] = ()
     physical: dict[str, Any] | None = None
+    uncertainty: dict[str, Any] = field(default_factory=lambda: {"method": "classical"})
+    robust: dict[str, Any] = field(default_factory=dict)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -141,6 +151,8 @@ class FitResult:
                 for p in self.parameters
             ],
             "covariance": self.covariance.tolist(),
+            "uncertainty": self.uncertainty,
+            **({"robust": self.robust} if self.robust else {}),
             "processing": self.processing,
             "model": self.model,
             "logs": list(self.logs),
@@ -185,6 +197,9 @@ class FitResult:
             raise ValueError(f"parameters: names repeat ({sorted({n for n in names if names.count(n) > 1})})")
         covariance = rd.matrix("covariance", len(params))
         physical = _physical_record(rd.get("physical", dict)) if "physical" in doc else None
+        uncertainty = rd.get("uncertainty", dict) if "uncertainty" in doc else {"method": "classical"}  # older files
+        if not isinstance(uncertainty.get("method"), str):
+            raise ValueError("uncertainty.method: expected a string such as 'hac'")
         standard = []
         for i, raw in enumerate(rd.get("standard_parameters", list) if physical is not None else []):
             p = _Reader(raw, f"standard_parameters[{i}]")
@@ -195,6 +210,7 @@ class FitResult:
             rd.number("relative_error_unfiltered_percent") if "relative_error_unfiltered_percent" in doc else float("nan"),
             rd.numbers("weights"), rd.get("processing", dict), rd.get("model", dict), tuple(rd.get("logs", list)),
             rd.get("success", bool), rd.get("message", str), dict(doc.get("extra") or {}), tuple(standard), physical,
+            uncertainty=dict(uncertainty), robust=rd.get("robust", dict) if "robust" in doc else {},
         )
 
 
@@ -357,17 +373,29 @@ def prefetched(items: Iterator[Block], depth: int = 2) -> Iterator[Block]:
                 worker.join(0.01)
 
 
-def _observe(log: LogSource, processor: LogProcessor, acc: Accumulator, whole: bool,
-             report: Callable[[], None]) -> None:
-    """Fold one log's rows into ``acc``; trailing-rest rows (tentative) wait in a second accumulator."""
-    pending = Accumulator(acc.names, acc.joints)
-    for rows in processor.rows(prefetched(log.blocks(whole))):
-        target = pending if rows.tentative else acc
-        if not rows.tentative and pending.samples:
-            acc.merge(pending)
-            pending = Accumulator(acc.names, acc.joints)
-        target.add(rows.yb, rows.tau, rows.keep, rows.tau_raw)
-        report()
+@dataclass
+class _Fold:
+    """A :class:`~ident.replay.Sink` folding rows into an accumulator."""
+
+    acc: Accumulator
+
+    def add(self, rows: Rows) -> None:
+        """Fold ``rows``."""
+        self.acc.add(rows.yb, rows.tau, rows.keep, rows.tau_raw)
+
+    def fork(self) -> _Fold:
+        """An empty accumulator for pending rows."""
+        return _Fold(Accumulator(self.acc.names, self.acc.joints))
+
+    def merge(self, other: Sink) -> None:
+        """Fold a fork's rows."""
+        assert isinstance(other, _Fold)
+        self.acc.merge(other.acc)
+
+
+def _observe(log: LogSource, processor: LogProcessor, sinks: Sequence[Sink], whole: bool, report: Callable[[], None]) -> None:
+    """Feed one log's rows to ``sinks`` (trailing-rest rows wait, see :func:`ident.replay.observe`)."""
+    observe(processor.rows(prefetched(log.blocks(whole))), sinks, report)
 
 
 def fit(
@@ -380,6 +408,7 @@ def fit(
     progress: Progress | None = None,
     block: int = BLOCK,
     physical: PhysicalOptions | None = None,
+    uncertainty: UncertaintySettings | None = None,
 ) -> FitResult:
     """Identify the base parameters from logs.
 
@@ -393,8 +422,9 @@ def fit(
     settings
         Signal processing (recorded in the result).
     estimator
-        ``"ols"``, ``"wls"`` or ``"physical"`` (physically consistent standard parameters,
-        :mod:`ident.physical`, with WLS weights and WLS as the reference fit).
+        ``"ols"``, ``"wls"``, ``"physical"`` (physically consistent standard parameters,
+        :mod:`ident.physical`, with WLS weights and WLS as the reference fit) or ``"irls"``
+        (outlier-robust, :mod:`ident.robust`).
     model_info
         What to record about the model (path, hash, drive terms).
     progress
@@ -403,6 +433,9 @@ def fit(
         Resampled samples processed at once.
     physical
         Prior weight, bounds and solver of ``"physical"`` (default: no prior, no bounds).
+    uncertainty
+        How the covariance is computed (:mod:`ident.uncertainty`; default: the default method);
+        for ``"physical"``, that of the reference WLS fit.
 
     Raises
     ------
@@ -413,10 +446,11 @@ def fit(
     ident.physical.PhysicalFitError
         ``"physical"``: bad bounds or prior, or the solver failed.
     """
-    if estimator not in ("ols", "wls", "physical"):
-        raise ValueError(f"estimator {estimator!r}: choose 'ols', 'wls' or 'physical'")
+    if estimator not in defaults.ESTIMATORS:
+        raise ValueError(f"estimator {estimator!r}: choose one of {', '.join(defaults.ESTIMATORS)}")
     with threadpool_limits(1, user_api="blas"):  # its threads only spin on these small QR factors
-        return _fit(regressor, base, logs, settings, estimator, model_info, progress, block, physical)
+        return _fit(regressor, base, logs, settings, estimator, model_info, progress, block, physical,
+                    uncertainty or UncertaintySettings())
 
 
 #: A joint that keeps fewer rows than this share of the samples is named when the fit fails.
@@ -425,24 +459,32 @@ _STARVED = 0.2
 
 def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], settings: Processing,
          estimator: str, model_info: dict[str, Any] | None, progress: Progress | None, block: int,
-         physical: PhysicalOptions | None) -> FitResult:
+         physical: PhysicalOptions | None, uncertainty: UncertaintySettings) -> FitResult:
     acc = Accumulator(base.names, regressor.joint_names)
     evaluate = base_rows(regressor, base)
-    log_info = []
+    replay = estimator == "irls" or uncertainty.method != "classical"
+    budget = Budget()
+    log_info, stores, whole, counts = [], [], [], []
     for i, log in enumerate(logs):
         def report(i: int = i, log: LogSource = log) -> None:
             if progress is not None:
                 progress((i + min(log.read_fraction(), 1.0)) / len(logs), f"fitting {log.path}")
 
+        read_whole = False
         processor = LogProcessor(settings, evaluate, log.path, block=block)
-        mine = Accumulator(base.names, regressor.joint_names)
+        mine, store = Accumulator(base.names, regressor.joint_names), RowStore(budget)
         try:
-            _observe(log, processor, mine, False, report)
+            _observe(log, processor, [_Fold(mine), store] if replay else [_Fold(mine)], read_whole, report)
         except NotStreamable:  # the log needs reading whole (e.g. samples far out of time order)
+            store.release()
+            read_whole = True
             processor = LogProcessor(settings, evaluate, log.path, block=block)
-            mine = Accumulator(base.names, regressor.joint_names)
-            _observe(log, processor, mine, True, report)
+            mine, store = Accumulator(base.names, regressor.joint_names), RowStore(budget)
+            _observe(log, processor, [_Fold(mine), store] if replay else [_Fold(mine)], read_whole, report)
         acc.merge(mine)
+        stores.append(store)
+        whole.append(read_whole)
+        counts.append(mine.samples)
         log_info.append({
             "path": log.path, "duration_s": processor.duration_s, "rate_hz": processor.rate_hz, "decimate": processor.decimate,
             "notes": list(log.notes) + processor.notes,
@@ -450,7 +492,7 @@ def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], 
     if progress is not None:
         progress(1.0, "estimating")
     try:
-        est = solve(acc, "wls" if estimator == "physical" else estimator)
+        est = solve(acc, {"physical": "wls", "irls": "ols"}.get(estimator, estimator))
     except IdentifiabilityError as exc:
         starved = [f"{name} ({100 * f.rows / max(acc.samples, 1):.0f} % of its rows kept)"
                    for name, f in zip(acc.joints, acc.factors) if f.rows < _STARVED * acc.samples]
@@ -458,6 +500,21 @@ def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], 
             raise IdentifiabilityError(f"{exc}; --min-speed {settings.min_speed:g} excluded most rows of slow joints: "
                                        f"{', '.join(starved)}; lower it (0 keeps every row) or move them faster") from None
         raise
+
+    def reprocess(i: int, push: Callable[[Rows], None]) -> None:
+        with warnings.catch_warnings():  # the first pass showed them
+            warnings.simplefilter("ignore", IdentWarning)
+            _observe(logs[i], LogProcessor(settings, evaluate, logs[i].path, block=block), [Forward(push)], whole[i], lambda: None)
+
+    passes = Passes(None if budget.exceeded else [s.rows for s in stores], reprocess, len(logs), tuple(counts),
+                    tuple(info["rate_hz"] / info["decimate"] for info in log_info), regressor.dof)
+    weights, robust = JointWeights(np.array([est.weights[j] for j in acc.joints])), {}
+    if estimator == "irls":
+        fitted = irls(acc, passes, est)
+        est, weights, robust = fitted.estimate, fitted.weights, fitted.details
+    unc = covariance(uncertainty, est.covariance, passes, est.values, est.r_inv, weights,
+                     sum(f.rows for f in acc.factors), tuple(info["path"] for info in log_info))
+    details = {**unc.details, "rows_in_memory": passes.in_memory} if replay else unc.details
     standard: tuple[StandardParameter, ...] = ()
     record = None
     if estimator == "physical":
@@ -469,14 +526,17 @@ def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], 
         est, record = solution.estimate, solution.record
         standard = tuple(StandardParameter(c.name, float(v), c.nominal, c.unit)
                          for c, v in zip(regressor.columns, solution.standard))
+    std = np.sqrt(np.diag(unc.covariance))
+    rsd = relative_std(std, est.values)
     nominal = base.beta(regressor.nominal)
     params = tuple(
-        Parameter(name, float(est.values[i]), float(est.std[i]), float(est.rsd_percent[i]), float(nominal[i]),
+        Parameter(name, float(est.values[i]), float(std[i]), float(rsd[i]), float(nominal[i]),
                   base.units[i], base.expression(i))
         for i, name in enumerate(base.names)
     )
     return FitResult(
-        params, est.covariance, est.cond, est.samples, est.estimator, regressor.joint_names, est.residual_rms,
+        params, unc.covariance, est.cond, est.samples, est.estimator, regressor.joint_names, est.residual_rms,
         est.relative_error_percent, est.relative_error_unfiltered_percent, est.weights, settings.to_dict(), dict(model_info or {}), tuple(log_info),
         True, f"identified {len(params)} base parameters from {est.samples} samples", {}, standard, record,
+        uncertainty=details, robust=robust,
     )

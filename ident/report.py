@@ -14,6 +14,7 @@ import html
 import io
 import re
 from dataclasses import dataclass
+from typing import Any
 
 from .defaults import FORMATS
 from .fit import FitResult
@@ -104,6 +105,23 @@ def _physical_lines(record: dict) -> tuple[str, ...]:
     )
 
 
+def uncertainty_note(details: dict[str, Any]) -> str:
+    """Which covariance the σ come from (``fit.json``'s ``uncertainty``; absent in older files: classical)."""
+    method = details.get("method", "classical")
+    if method == "hac":
+        lags = details.get("lag_s") or []
+        span = f" = {lags[0]:.3g} s" if len(set(lags)) == 1 else ""
+        return (f"σ from the HAC covariance (Newey–West, Bartlett weights over {details.get('lags')} lags{span} of the "
+                "used samples): it allows for correlated and unequal residuals")
+    if method == "bootstrap":
+        blocks = details.get("block_s") or []
+        span = f"{blocks[0]:.3g} s" if len(set(blocks)) == 1 else "per log " + ", ".join(f"{b:.3g} s" for b in blocks)
+        return (f"σ from a moving-block bootstrap: {details.get('draws')} draws (seed {details.get('seed')}, "
+                f"{details.get('failed_draws', 0)} not identifiable), blocks of {span}")
+    return ("σ from the classical covariance s²(WᵀW)⁻¹: the rows are taken as uncorrelated, so σ are too small when the "
+            "residuals are coloured (filtered noise, model errors); see --uncertainty")
+
+
 def summarize(result: FitResult) -> Summary:
     """Parameter table, footer and notes of a fit result."""
     notes: list[str] = []
@@ -124,6 +142,12 @@ def summarize(result: FitResult) -> Summary:
         notes.append(f"σ > {RSD_WARN:g} % (poorly identified): {', '.join(high)}")
     if negative:
         notes.append(f"physically implausible (negative): {', '.join(negative)}")
+    notes.append(uncertainty_note(result.uncertainty))
+    if result.robust:
+        r = result.robust
+        notes.append(f"IRLS with {r['weight'].capitalize()} weights (tuning constant {r['tuning_constant']:g}, scale "
+                     f"{r['scale']}): {r['iterations']} iterations, {r['downweighted_percent']:.3g} % of the joint rows "
+                     "down-weighted")
     res = ", ".join(f"{j} {v:.4g}" for j, v in result.residual_rms.items())
     footer = (
         f"estimator {result.estimator.upper()}; condition number {result.cond:.5g}; samples {result.samples}",

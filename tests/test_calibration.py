@@ -52,6 +52,7 @@ from ident.fit import LogData, fit
 from ident.signals import Processing
 from ident.simulate import Noise, measure, simulate
 from ident.trajectory import Multisine
+from ident.uncertainty import UncertaintySettings
 
 ALPHA = 1e-4
 LEVELS = (1.0, 2.0, 3.0)
@@ -164,14 +165,16 @@ def pick_and_place():
 
 
 def fit_z(model, duration: float, rate_hz: float, noise: Noise, settings: Processing, estimator: str, draws: int,
-          seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[str, ...]]:
+          seed: int, uncertainty: UncertaintySettings | None = None
+          ) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[str, ...]]:
     """Per-parameter and whitened normalised errors of :func:`ident.fit.fit` over noise draws.
 
     Returns
     -------
     z, w, names
         ``(estimate − truth) / std`` and ``L⁻¹ (estimate − truth)`` (``L Lᵀ`` the reported
-        covariance), both ``(draws, parameters)``, and the base parameter names.
+        covariance, by ``uncertainty``: default the library's default method), both
+        ``(draws, parameters)``, and the base parameter names.
     """
     reg, base, traj = model
     t, q, dq, tau = simulate(reg, reg.nominal, traj.evaluate, duration, rate_hz, np.random.default_rng(0))
@@ -181,7 +184,7 @@ def fit_z(model, duration: float, rate_hz: float, noise: Noise, settings: Proces
     z, w = np.empty((draws, base.count)), np.empty((draws, base.count))
     for d in range(draws):
         t_n, q_n, _, tau_n = measure(t, q, dq, tau, noise, rng)
-        res = fit(reg, base, [LogData("noisy", t_n, q_n, None, tau_n)], settings, estimator)
+        res = fit(reg, base, [LogData("noisy", t_n, q_n, None, tau_n)], settings, estimator, uncertainty=uncertainty)
         err = res.values - truth
         z[d] = err / res.std
         w[d] = np.linalg.solve(np.linalg.cholesky(res.covariance), err)
@@ -197,21 +200,20 @@ def fit_z(model, duration: float, rate_hz: float, noise: Noise, settings: Proces
 def test_fit_sigma_calibrated_unfiltered(pick_and_place, estimator: str, noise: Noise) -> None:
     """Exact positions, white torque noise, no filter (every 200 Hz sample used)."""
     z, w, names = fit_z(pick_and_place, 10.0, 200.0, noise, Processing(cutoff_hz=None, trim_rest=False), estimator,
-                        1500, seed=21)
+                        1500, seed=21, uncertainty=UncertaintySettings("classical"))
     assert_calibrated(z, names)
     assert_calibrated(w.reshape(-1, 1), ("whitened, pooled",))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "σ about 15 % too small after the 10 Hz low-pass and decimation to 2.5 samples per cut-off "
-    "period: the decimated filtered residuals stay correlated (lag-1 autocorrelation 0.32 for white "
-    "noise) while ident.estimate.solve treats the rows as independent; whitened errors have variance "
-    "1.40 and 60.9 % of them lie within ±1σ instead of 68.3 % (accepted 65.0..71.5 %)"))
 def test_fit_sigma_calibrated_filtered_default_decimation(pick_and_place) -> None:
-    """10 Hz low-pass, parallel filtering, decimation from 1 kHz to 25 Hz (2.5 samples per
+    """10 Hz low-pass, parallel filtering, decimation from 250 Hz to 25 Hz (2.5 samples per
     cut-off period: ``rate // (2.5 · cutoff)``, the rule :func:`ident.signals.prepare` applies
-    when ``decimate`` is not given), white torque noise, OLS."""
-    settings = Processing(cutoff_hz=10.0, order=4, decimate=40, trim_rest=False)
-    z, w, names = fit_z(pick_and_place, 6.0, 1000.0, Noise(torque_std=0.5), settings, "ols", 500, seed=23)
+    when ``decimate`` is not given), white torque noise, OLS, 120 s: the default covariance (HAC)
+    is calibrated; the classical one, on the same draws, is not."""
+    settings = Processing(cutoff_hz=10.0, order=4, decimate=10, trim_rest=False)
+    z, w, names = fit_z(pick_and_place, 120.0, 250.0, Noise(torque_std=0.5), settings, "ols", 500, seed=23)
     problems = coverage_problems(w.reshape(-1, 1), ("whitened, pooled",)) + coverage_problems(z, names)
     assert not problems, "\n".join(problems)
+    _, w, _ = fit_z(pick_and_place, 120.0, 250.0, Noise(torque_std=0.5), settings, "ols", 200, seed=24,
+                    uncertainty=UncertaintySettings("classical"))
+    assert coverage_problems(w.reshape(-1, 1), ("whitened, pooled",))  # 200 draws suffice to reject classical σ

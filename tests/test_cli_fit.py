@@ -116,6 +116,31 @@ def test_bad_inputs(fitted, logs, tmp_path) -> None:
     _one_line_error(run("validate", out, tmp_path / "missing.mcap"), "missing.mcap")
 
 
+def test_uncertainty_options(fitted, logs, tmp_path) -> None:
+    """``--uncertainty``: the default is recorded and named in the notes; the bootstrap records its
+    draws, seed and blocks; IRLS names its weights; bad values end with a one-line error."""
+    out, stdout = fitted
+    doc = json.loads(out.read_text())
+    assert doc["uncertainty"]["method"] == "hac" and doc["uncertainty"]["lags"] >= 0
+    assert "σ from the HAC covariance (Newey–West" in stdout
+    boot = tmp_path / "boot.json"
+    res = run("fit", logs / "fit.mcap", "--model", MODEL, "--uncertainty", "bootstrap", "--draws", 30, "--seed", 4,
+              "--block-length", 0.4, "--estimator", "irls", "--out", boot)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(boot.read_text())
+    assert doc["estimator"] == "irls" and doc["robust"]["weight"] == "huber"
+    assert {k: doc["uncertainty"][k] for k in ("method", "draws", "seed", "block_s")} == {
+        "method": "bootstrap", "draws": 30, "seed": 4, "block_s": [0.4]}
+    assert "moving-block bootstrap: 30 draws (seed 4" in res.stdout and "IRLS with Huber weights" in res.stdout
+    fit_log = logs / "fit.mcap"
+    _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "jackknife"), "--uncertainty 'jackknife'")
+    _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "bootstrap", "--draws", 0), "draws 0")
+    _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "bootstrap", "--block-length", 60),
+                    "longer than half of", "--block-length")
+    _one_line_error(run("fit", fit_log, "--model", MODEL, "--draws", 10), "--draws applies to --uncertainty bootstrap")
+    _one_line_error(run("fit", fit_log, "--model", MODEL, "--lags", -2), "lags -2")
+
+
 def test_simulate_is_deterministic(tmp_path) -> None:
     a, b = tmp_path / "a.csv", tmp_path / "b.csv"
     for path in (a, b):

@@ -369,9 +369,9 @@ def test_cli_round_trip(name, tmp_path) -> None:
     _cli("simulate", model, "--trajectory", "multisine", "--duration", 80, "--base-frequency", 0.25, "--seed", 1,
          "--torque-noise", "0.01", "--encoder-counts", 2**20, "--out", log)
     # Open loop the friction model holds at reversals too: every row is kept (--min-speed 0). One
-    # sample per 80 (1.25 per cut-off period, not the default 2.5): the default leaves correlated
-    # residuals and σ too small (RMS of error/σ 2.2 on the Delta, 1.1 here; see the strict xfail of
-    # tests/test_calibration.py), which an autocorrelation-consistent covariance is to fix.
+    # sample per 80 (1.25 per cut-off period, not the default 2.5): at the default the σ stay too
+    # small on the Delta even with the default HAC covariance (this log, seed 1: RMS of error/σ
+    # 2.18 classical, 1.88 HAC, 1.83 bootstrap; at 1 per 80: 1.09, 1.20, 1.21).
     _cli("fit", log, "--model", model, "--estimator", "wls", "--fraction", "0:0.5", "--min-speed", 0,
          "--decimate", 80, "--out", tmp_path / "fit.json")
     doc = json.loads((tmp_path / "fit.json").read_text())

@@ -312,7 +312,7 @@ def test_delta_round_trip(delta_design) -> None:
     parameters' (measured over noise seeds 0-2: 12-13 %; 28 % from one 10 s period: the excess is
     the estimate's variance, which shrinks with the length of the log). The truth's z-scores are
     checked against :data:`Z_WITHIN_3`: the classical σ of the default processing is optimistic
-    (README, "Known limitation of σ"; measured here: 91 % within ±3σ, RMS z 1.8; open loop along
+    (README, "σ"; measured here: 91 % within ±3σ, RMS z 1.8; open loop along
     the same design, seeds 0-2: 86 / 100 / 100 %, RMS z 1.9 / 1.3 / 1.1). Closed loop adds a
     bias from the Coulomb steps at velocity reversals (noise-free: residual 0.10 % against
     0.0001 % open loop or without friction; parameter errors up to 1.3 of the noisy fit's σ)."""
@@ -328,9 +328,9 @@ def test_delta_round_trip(delta_design) -> None:
 
 
 def _fit_and_validate(folder: Path, model: Path, log: Path, other: Path) -> tuple[np.ndarray, list[float]]:
-    """``ident fit`` with the default processing: the z-scores of the truth, the validation error on
+    """``ident fit`` with the default processing and classical σ: the z-scores of the truth, the validation error on
     ``other`` and that of the true parameters."""
-    _cli("fit", log, "--model", model, "--estimator", "wls", "--out", folder / "fit.json")
+    _cli("fit", log, "--model", model, "--estimator", "wls", "--uncertainty", "classical", "--out", folder / "fit.json")
     doc = json.loads((folder / "fit.json").read_text())
     z = np.array([(p["value"] - p["nominal"]) / p["std"] for p in doc["parameters"]])
     truth = dict(doc)

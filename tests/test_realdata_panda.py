@@ -33,7 +33,7 @@ parameters, 43 rigid-body (the paper's count) + 21 friction. The log is converte
     link-5/6 coefficients barely matter here (ours instead of CLS: 1.68 %).
   - **Coefficients** (the 39 rigid-body ones defined identically): ``z = (ours − CLS) / σ``,
     ``σ² = σ_ours² + σ_CLS² + (0.5e-4)²/3`` (the table's 4-decimal rounding). Both σ are purely
-    statistical: ours from 505 decimated rows (and about 15 % too small after this decimation,
+    statistical: ours classical, from 505 decimated rows (and too small after this decimation,
     see ``test_calibration.py``), the paper's from ~20 000 correlated rows (about 10 times
     smaller than ours). Neither includes the processing differences the realdata README warns
     about (PC receive times instead of the robot's 1 ms ticks, a 5 ms lag of the logged
@@ -72,6 +72,7 @@ from cli import app
 from ident.fit import FitResult, fit
 from ident.pipeline import ModelSetup, effort_gains, load_logs, setup_model
 from ident.signals import Processing
+from ident.uncertainty import UncertaintySettings
 from ident.validate import validate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -175,7 +176,7 @@ def whole_log_fit(panda_csv: Path) -> tuple[ModelSetup, list, FitResult, dict[st
     """Model, log, our OLS fit of the whole log with :data:`PROCESSING`, and Table III."""
     setup = setup_model(MODEL, FRICTION, None)
     logs = load_logs([panda_csv], setup.robot, "/joint_states", effort_gains(None, setup.robot))
-    result = fit(setup.regressor, setup.base, logs, PROCESSING, "ols", setup.info)
+    result = fit(setup.regressor, setup.base, logs, PROCESSING, "ols", setup.info, uncertainty=UncertaintySettings("classical"))
     table = read_table3()
     assert sorted(table) == sorted(result.names)  # one Table III row for each of our 64 base parameters
     return setup, logs, result, table

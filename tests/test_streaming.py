@@ -5,7 +5,8 @@
   parameters equal, to 1e-9 relative, those of an independent whole-array implementation of
   the documented processing written here with scipy and numpy (``sosfiltfilt`` over the
   whole log, ``numpy.interp``, central differences, one ``numpy.linalg.lstsq``), the
-  residual-based σ too; and one block of the whole log gives the same.
+  classical residual-based σ and the default HAC (Newey–West) σ too, also with the lags chosen
+  from the first 500 samples only (as long logs do); and one block of the whole log gives the same.
 * Cleaning across blocks gives what cleaning the whole log gives (arrays and notes), whatever
   the block size, for samples a little out of order, repeated rows and garbage; samples far out
   of order make the streamed reader give up (``NotStreamable``) and the fit reads that log
@@ -23,12 +24,14 @@ import pytest
 import scipy.ndimage
 import scipy.signal
 
+import ident.uncertainty
 from ident import base_parameters, build_regressor, load_model
 from ident.fit import LogData, fit
 from ident.logs import LogBlocks, NotStreamable, Samples, read_log, write_joint_csv, write_joint_states_mcap
 from ident.logs.cleaning import Cleaner, clean
 from ident.signals import Processing
 from ident.trajectory import Multisine
+from ident.uncertainty import UncertaintySettings
 
 MODEL = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_2dof" / "model.yaml"
 RATE = 1000.0
@@ -65,8 +68,11 @@ def _derivative(x: np.ndarray, h: float) -> np.ndarray:
     return out
 
 
-def _whole_log_fit(reg, base, log: LogData, s: Processing) -> tuple[np.ndarray, np.ndarray]:
-    """The documented processing on whole arrays (signals module docstring); OLS values and σ."""
+def _whole_log_fit(reg, base, log: LogData, s: Processing, pilot: int | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The documented processing on whole arrays (signals module docstring); OLS values, classical
+    σ and Newey–West σ (uncertainty module docstring: Bartlett weights, Andrews' AR(1) rule for the lags over the
+    first ``pilot`` used samples (default all), scores summed over joints, factor ``n/(n-p)``)."""
     t = log.t - log.t[0]
     dt = np.diff(t)
     rate = float(np.round(1 / np.median(dt[dt > 0])))
@@ -100,19 +106,40 @@ def _whole_log_fit(reg, base, log: LogData, s: Processing) -> tuple[np.ndarray, 
     sigma_sq = np.sum((rhs - rows @ beta) ** 2) / (len(rhs) - len(beta))
     _, r = np.linalg.qr(rows)
     r_inv = np.linalg.solve(r, np.eye(len(beta)))
-    return beta, np.sqrt(sigma_sq * np.diag(r_inv @ r_inv.T))
+    bread = r_inv @ r_inv.T
+    e = (tauf[idx] - yf[idx] @ beta) * keep[idx]
+    g = np.einsum("tj,tjp->tp", e, yf[idx])  # per-sample scores
+    head = g[:pilot]
+    rho = np.sum(head[1:] * head[:-1], axis=0) / np.sum(head * head, axis=0)  # Andrews' AR(1) rule, weights 1/σ⁴
+    alpha = np.sum(4 * rho**2 / ((1 - rho) ** 6 * (1 + rho) ** 2)) / np.sum(1 / (1 - rho) ** 4)
+    lags = int(np.floor(1.1447 * (alpha * len(head)) ** (1 / 3)))
+    assert 3 <= lags <= 64
+    omega = g.T @ g
+    for lag in range(1, lags + 1):
+        gamma = g[lag:].T @ g[:-lag]
+        omega += (1 - lag / (lags + 1)) * (gamma + gamma.T)
+    hac = len(rhs) / (len(rhs) - len(beta)) * bread @ omega @ bread
+    return beta, np.sqrt(sigma_sq * np.diag(bread)), np.sqrt(np.diag(hac))
 
 
-def test_streamed_fit_equals_whole_log(robot) -> None:
+def test_streamed_fit_equals_whole_log(robot, monkeypatch) -> None:
     robot_, reg, base = robot
     log = _log(robot_, reg)
     settings = Processing()
     streamed = fit(reg, base, [log], settings, block=2048)  # ~40 blocks of the resampled log
     one_block = fit(reg, base, [log], settings, block=10**6)
-    beta, std = _whole_log_fit(reg, base, log, settings)
+    classical = fit(reg, base, [log], settings, block=2048, uncertainty=UncertaintySettings("classical"))
+    beta, std, hac_std = _whole_log_fit(reg, base, log, settings)
     np.testing.assert_allclose(streamed.values, beta, rtol=1e-9, atol=1e-12 * np.abs(beta).max())
-    np.testing.assert_allclose(streamed.std, std, rtol=1e-9)
+    assert streamed.uncertainty["method"] == "hac"  # the default
+    np.testing.assert_allclose(streamed.std, hac_std, rtol=1e-9)
+    np.testing.assert_allclose(classical.values, beta, rtol=1e-9, atol=1e-12 * np.abs(beta).max())
+    np.testing.assert_allclose(classical.std, std, rtol=1e-9)
     np.testing.assert_allclose(one_block.values, beta, rtol=1e-9, atol=1e-12 * np.abs(beta).max())
+    monkeypatch.setattr(ident.uncertainty, "PILOT_SAMPLES", 500)  # lags from the first 500 of 1847 samples
+    piloted = fit(reg, base, [log], settings, block=2048)
+    assert piloted.uncertainty["lags"] != streamed.uncertainty["lags"]
+    np.testing.assert_allclose(piloted.std, _whole_log_fit(reg, base, log, settings, pilot=500)[2], rtol=1e-9)
     notes = " ".join(streamed.logs[0]["notes"])
     assert "trimmed 2.98 s of rest at the start and 4.93 s at the end" in notes  # found in the stream
     assert streamed.logs[0]["notes"] == one_block.logs[0]["notes"]

@@ -1,0 +1,188 @@
+"""Passes over a fit's estimation rows after the first: rows kept in memory, or the logs processed again.
+
+The first pass of :func:`ident.fit.fit` folds the rows into QR factors and forgets them. The
+covariances of :mod:`ident.uncertainty` (HAC, bootstrap) and the robust estimator of
+:mod:`ident.robust` need every row's residual at an estimate known only after that pass, so
+they visit the rows again (:class:`Passes`):
+
+* while the rows of all logs take at most :data:`ROW_BUDGET` bytes (base rows
+  ``samples × joints × parameters`` doubles, plus torques and masks: 64 MiB hold, e.g.,
+  about 4.5 min of a 1 kHz log of a 7-joint, 64-parameter arm decimated by 40), the first
+  pass keeps them (:class:`RowStore`) and a pass costs no more than arithmetic on them;
+* beyond it the kept rows are dropped, and each further pass reads and processes the logs
+  again exactly as the first pass did (same settings, same rows up to round-off): memory stays
+  bounded whatever the logs' length, at the price of one more processing of the logs per pass.
+
+A pass yields the rows that the first pass used, in time order, per log; rows of a stretch that
+may turn out to be trailing rest (``tentative``, :mod:`ident.signals`) wait, as in the first
+pass, until a later row moves (a :class:`Sink` forks a pending sink and merges it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from .signals import Rows
+
+#: The first pass keeps the estimation rows in memory up to this many bytes (over all logs).
+ROW_BUDGET = 64 * 2**20
+
+#: ``visit(log_index, offset, rows)``: ``offset`` is the position of ``rows``' first sample among
+#: the log's used samples.
+Visit = Callable[[int, int, Rows], None]
+
+
+class Sink(Protocol):
+    """Receives a log's rows; rows that may be trailing rest go to a fork, merged once they are not."""
+
+    def add(self, rows: Rows) -> None: ...
+
+    def fork(self) -> Sink: ...
+
+    def merge(self, other: Sink) -> None: ...
+
+
+def observe(rows: Iterable[Rows], sinks: Sequence[Sink], report: Callable[[], None]) -> None:
+    """Feed a log's processed rows to ``sinks``; tentative rows wait in forks until a later row is final."""
+    pending = [s.fork() for s in sinks]
+    waiting = False
+    for chunk in rows:
+        if waiting and not chunk.tentative:
+            for sink, fork in zip(sinks, pending):
+                sink.merge(fork)
+            pending, waiting = [s.fork() for s in sinks], False
+        for sink in pending if chunk.tentative else sinks:
+            sink.add(chunk)
+        waiting = waiting or chunk.tentative
+        report()
+
+
+def _size(rows: Rows) -> int:
+    """Bytes of ``rows``' arrays."""
+    return sum(a.nbytes for a in (rows.index, rows.t, rows.yb, rows.tau, rows.tau_raw, rows.keep))
+
+
+@dataclass
+class Budget:
+    """Bytes of rows that may still be kept; once more are offered, every store on it drops its rows."""
+
+    left: int = field(default_factory=lambda: ROW_BUDGET)
+    exceeded: bool = False
+    stores: list[RowStore] = field(default_factory=list)
+
+    def exceed(self) -> None:
+        """Give up keeping rows: free what every store kept."""
+        self.exceeded = True
+        for store in self.stores:
+            store.rows = []
+        self.stores = []
+
+
+@dataclass
+class RowStore:
+    """Keeps one log's rows within a shared :class:`Budget` (all of them dropped once it is exceeded)."""
+
+    budget: Budget
+    rows: list[Rows] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.budget.exceeded:
+            self.budget.stores.append(self)
+
+    def add(self, rows: Rows) -> None:
+        """Keep ``rows`` if the budget allows."""
+        if self.budget.exceeded:
+            return
+        self.budget.left -= _size(rows)
+        if self.budget.left < 0:
+            self.budget.exceed()
+            return
+        self.rows.append(rows)
+
+    def release(self) -> None:
+        """Forget the kept rows and give their bytes back to the budget."""
+        self.budget.left += sum(_size(rows) for rows in self.rows)
+        self.rows = []
+
+    def fork(self) -> RowStore:
+        """A store for pending rows, on the same budget."""
+        return RowStore(self.budget)
+
+    def merge(self, other: Sink) -> None:
+        """Append the rows of a fork."""
+        assert isinstance(other, RowStore)
+        for rows in other.rows:
+            self.add(rows)
+
+
+@dataclass
+class Forward:
+    """Passes each final row on to ``push`` (a pass that processes a log again)."""
+
+    push: Callable[[Rows], None]
+
+    def add(self, rows: Rows) -> None:
+        """Pass ``rows`` on."""
+        self.push(rows)
+
+    def fork(self) -> RowStore:
+        """Pending rows wait in memory (a stop in the middle of a log: bounded by the stop's length)."""
+        return RowStore(Budget(left=2**62))
+
+    def merge(self, other: Sink) -> None:
+        """Pass the pending rows on."""
+        assert isinstance(other, RowStore)
+        for rows in other.rows:
+            self.push(rows)
+
+
+@dataclass(frozen=True)
+class Passes:
+    """The used rows of every log, visited again in time order.
+
+    Parameters
+    ----------
+    stored
+        Per log, the rows kept by the first pass, or ``None`` when they exceeded the budget.
+    reprocess
+        ``reprocess(log_index, push)`` processes log ``log_index`` again, calling ``push`` with
+        its final rows in order (used when ``stored`` is ``None``).
+    count
+        Number of logs.
+    samples
+        Per log, the number of used samples (rows of ``(joints, parameters)``).
+    rates
+        Per log, the rate of the used samples (Hz, after decimation).
+    dof
+        Joints per sample.
+    """
+
+    stored: Sequence[Sequence[Rows]] | None
+    reprocess: Callable[[int, Callable[[Rows], None]], None]
+    count: int
+    samples: tuple[int, ...]
+    rates: tuple[float, ...]
+    dof: int
+
+    @property
+    def in_memory(self) -> bool:
+        """Whether a pass reads kept rows (otherwise it processes the logs again)."""
+        return self.stored is not None
+
+    def run(self, visit: Visit) -> None:
+        """Call ``visit(log_index, offset, rows)`` for every log's used rows, in order."""
+        for i in range(self.count):
+            offset = 0
+
+            def push(rows: Rows, i: int = i) -> None:
+                nonlocal offset
+                visit(i, offset, rows)
+                offset += len(rows.index)
+
+            if self.stored is not None:
+                for rows in self.stored[i]:
+                    push(rows)
+            else:
+                self.reprocess(i, push)

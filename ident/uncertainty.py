@@ -1,0 +1,369 @@
+"""Covariance of the estimated base parameters: classical, HAC (Newey–West) or moving-block bootstrap.
+
+The estimate solves the weighted least-squares problem ``min ||W (tau - Y beta)||²`` (``W``: the
+per-row weights of the estimator, ``1/sigma_j`` per joint for WLS, 1 for OLS, Huber weights for
+IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "bread" is
+``(Yᵀ W² Y)^{-1} = R^{-1} R^{-T}`` (triangular solves, never the normal equations).
+
+* ``classical``: ``s² R^{-1} R^{-T}``, ``s²`` the weighted residual variance: right when the
+  weighted residuals of different rows are uncorrelated with equal variance. After the low-pass
+  and the decimation of :mod:`ident.signals` they are not (white torque noise filtered at 10 Hz
+  and decimated to 2.5 samples per cut-off period keeps a lag-1 autocorrelation of 0.32), and
+  model errors on real logs are coloured over seconds: classical σ are then too small.
+* ``hac``: heteroskedasticity- and autocorrelation-consistent sandwich (Newey & West, "A simple,
+  positive semi-definite, heteroskedasticity and autocorrelation consistent covariance matrix",
+  Econometrica 55, 1987): with the score of sample ``t`` (all its joints),
+  ``g_t = Σ_j w_tj² e_tj y_tj`` (``e`` the residual at the estimate, ``y_tj`` the base row),
+  ``Ω = Γ_0 + Σ_{l=1..L} (1 - l/(L+1)) (Γ_l + Γ_lᵀ)``, ``Γ_l = Σ_t g_t g_{t-l}ᵀ`` within each log
+  (Bartlett weights keep ``Ω`` positive semi-definite; samples of different logs are
+  independent), and ``cov = n/(n-p) · B Ω B`` with ``B = R^{-1} R^{-T}``, ``n`` the joint rows,
+  ``p`` the parameters (the degrees-of-freedom factor of the classical estimate). Summing the
+  joints of a sample in ``g_t`` covers correlation between joints at the same instant. Default
+  lags: the data-dependent rule of Andrews ("Heteroskedasticity and autocorrelation consistent
+  covariance matrix estimation", Econometrica 59, 1991) for the Bartlett kernel with AR(1)
+  models of the score components (:func:`andrews_lags`) of the first :data:`PILOT_SAMPLES`
+  used samples (all of them in a shorter fit), at most :data:`MAX_LAGS` and ``T/4`` (``T`` the
+  used samples of all logs): residuals coloured over longer times get more lags.
+  The fixed rule ``floor(4 (T/100)^{2/9})`` (Newey & West 1994) gave 5 lags on the coloured-noise
+  check of ``tests/test_uncertainty.py`` and covered the truth for only 88 % of the parameters.
+* ``bootstrap``: moving-block bootstrap (Künsch, "The jackknife and the bootstrap for general
+  stationary observations", Ann. Statist. 17, 1989): each draw rebuilds every log from blocks of
+  ``b`` consecutive samples starting anywhere (uniformly, with replacement) until it is as long
+  as the log, refits (weights fixed), and the covariance is that of the draws' estimates.
+  Default block length ``b = ceil(T_log^{1/3})`` samples (the order of the optimal rate for
+  variance estimation, Hall, Horowitz & Jing 1995); seeded :class:`numpy.random.Generator`.
+
+Streaming. Both need the rows again once the estimate and its weights are known (HAC: the
+residuals at the estimate; the bootstrap: the rows with the final weights); :class:`ident.replay.Passes`
+visits them once more, from memory or by processing the logs again (one pass, whatever
+the method). HAC keeps the scores of the pilot samples until it has chosen ``L``, then ``L + 1``
+matrices ``p × p`` and the last ``L`` scores of each log (cost ``O(T L p²)``). The bootstrap
+keeps, per segment of ``g`` consecutive samples, the triangular factor of its weighted rows
+(``min(g·joints, p) × p``) and the projected torques; ``g`` is 1 unless the segments would take
+more than :data:`SEGMENT_BUDGET` bytes, in which case it is the smallest length that fits, and
+blocks start at segment boundaries and span ``round(b / g)`` segments (at least one). A draw
+costs one QR of the stacked factors of its segments; draws are factored in batches
+(numpy's stacked QR) of at most :data:`DRAW_BATCH` bytes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from . import defaults
+from .errors import IdentifiabilityError
+from .estimate import MAX_CONDITION
+from .replay import Passes
+from .signals import Rows
+
+#: HAC: at most this many lags are chosen by the automatic rule.
+MAX_LAGS = 64
+#: HAC: the automatic rule looks at the scores of the first this many used samples.
+PILOT_SAMPLES = 4096
+#: The bootstrap's segment factors take at most this many bytes.
+SEGMENT_BUDGET = 8 * 2**20
+#: The bootstrap factors as many draws at once as fit in this many bytes.
+DRAW_BATCH = 32 * 2**20
+#: The bootstrap fails when more than this share of its draws do not identify every parameter.
+MAX_FAILED_DRAWS = 0.1
+
+
+@dataclass(frozen=True)
+class UncertaintySettings:
+    """How to compute the covariance (module docstring).
+
+    Parameters
+    ----------
+    method
+        ``"classical"``, ``"hac"`` or ``"bootstrap"``.
+    lags
+        HAC: number of lags ``L`` (default: Andrews 1991's AR(1) rule, :func:`andrews_lags`).
+    draws
+        Bootstrap: number of draws (≥ 2).
+    block_s
+        Bootstrap: block length in seconds (default ``ceil(T^{1/3})`` samples per log).
+    seed
+        Bootstrap: seed of the random generator.
+
+    Raises
+    ------
+    ValueError
+        Unknown method, negative lags, fewer than 2 draws, a block length that is not > 0.
+    """
+
+    method: str = defaults.UNCERTAINTY
+    lags: int | None = None
+    draws: int = defaults.BOOTSTRAP_DRAWS
+    block_s: float | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.method not in defaults.UNCERTAINTY_METHODS:
+            raise ValueError(f"uncertainty method {self.method!r}: choose one of {', '.join(defaults.UNCERTAINTY_METHODS)}")
+        if self.lags is not None and self.lags < 0:
+            raise ValueError(f"HAC lags {self.lags}: must be ≥ 0 (0 gives the heteroskedasticity-consistent covariance)")
+        if self.draws < 2:
+            raise ValueError(f"bootstrap draws {self.draws}: need at least 2 to estimate a covariance (e.g. 200)")
+        if self.block_s is not None and not (math.isfinite(self.block_s) and self.block_s > 0):
+            raise ValueError(f"bootstrap block length {self.block_s} s: must be a finite number > 0")
+
+
+class RowWeights(Protocol):
+    """Per-row weights of an estimator: ``(m, joints)`` multipliers of ``rows`` (0 where a joint row
+    is not used), ``offset`` the position of the rows' first sample among the log's used samples."""
+
+    def __call__(self, log: int, offset: int, rows: Rows) -> NDArray[np.float64]: ...
+
+
+@dataclass(frozen=True)
+class JointWeights:
+    """``1 / sigma_j`` per joint (OLS: all 1), masked by the rows' ``keep``."""
+
+    scales: NDArray[np.float64]
+
+    def __call__(self, log: int, offset: int, rows: Rows) -> NDArray[np.float64]:
+        """Weights of ``rows``."""
+        return rows.keep / self.scales
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """A covariance and how it was computed (``details`` is recorded as ``fit.json``'s ``uncertainty``)."""
+
+    covariance: NDArray[np.float64]
+    details: dict[str, Any]
+
+
+def covariance(settings: UncertaintySettings, classical: NDArray[np.float64], passes: Passes, beta: NDArray[np.float64],
+               r_inv: NDArray[np.float64], weights: RowWeights, n_rows: int, paths: tuple[str, ...]) -> Uncertainty:
+    """The covariance of ``beta`` by ``settings.method``.
+
+    Parameters
+    ----------
+    settings
+        Method and its options.
+    classical
+        The classical covariance ``s² R^{-1} R^{-T}`` (returned for ``"classical"``).
+    passes
+        The fit's used rows.
+    beta
+        The estimate.
+    r_inv
+        ``R^{-1}`` of the weighted stacked rows.
+    weights
+        The estimator's row weights.
+    n_rows
+        Joint rows used (for the degrees-of-freedom factor).
+    paths
+        Log paths, for messages.
+
+    Raises
+    ------
+    ValueError
+        A bootstrap block longer than half a log.
+    ident.errors.IdentifiabilityError
+        Too many bootstrap draws do not identify every parameter.
+    """
+    if settings.method == "classical":
+        return Uncertainty(classical, {"method": "classical"})
+    if settings.method == "hac":
+        return _hac(settings, passes, beta, r_inv, weights, n_rows)
+    return _bootstrap(settings, passes, len(beta), weights, paths)
+
+
+def _scores(rows: Rows, w: NDArray[np.float64], beta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``g_t = Σ_j w_tj² e_tj y_tj``, ``(m, p)``."""
+    e = rows.tau - rows.yb @ beta
+    return np.einsum("mj,mjp->mp", w * w * e, rows.yb)
+
+
+def andrews_lags(d0: NDArray[np.float64], d1: NDArray[np.float64], samples: int) -> int:
+    """Andrews (1991)'s AR(1) plug-in for the Bartlett kernel, ``floor(1.1447 (α T)^{1/3})``.
+
+    Each score component ``a`` is taken as AR(1) with ``ρ_a = d1[a] / d0[a]`` (its lag-1 over
+    lag-0 products ``Σ g_ta g_(t-1)a`` and ``Σ g_ta²``, clipped to ±0.97) and weighted by the
+    inverse of its innovation variance squared, ``w_a = σ_a^{-4}``, so that
+    ``α = Σ 4 ρ_a² / ((1 - ρ_a)⁶ (1 + ρ_a)²) / Σ (1 - ρ_a)^{-4}`` does not depend on the
+    parameters' units (unit weights let the components of largest magnitude decide: on the Panda
+    they have ``ρ ≈ 0.1`` and gave 2 lags while a tenth of the components have ``ρ ≥ 0.85``).
+    """
+    ok = d0 > 0
+    if not ok.any():
+        return 0
+    rho = np.clip(d1[ok] / d0[ok], -0.97, 0.97)
+    alpha = np.sum(4 * rho**2 / ((1 - rho) ** 6 * (1 + rho) ** 2)) / np.sum(1 / (1 - rho) ** 4)
+    return int(math.floor(1.1447 * (alpha * samples) ** (1.0 / 3.0)))
+
+
+@dataclass
+class _Autocovariances:
+    """``Γ_l = Σ_t g_t g_{t-l}ᵀ`` for ``l = 0..L`` within each log, accumulated chunk by chunk."""
+
+    gamma: NDArray[np.float64]
+    previous: dict[int, NDArray[np.float64]] = field(default_factory=dict)
+
+    def add(self, log: int, g: NDArray[np.float64]) -> None:
+        """Fold the next scores ``g`` ``(m, p)`` of ``log``."""
+        lags = len(self.gamma) - 1
+        ext = np.vstack([self.previous.get(log, g[:0]), g])
+        new = len(ext) - len(g)
+        for lag in range(lags + 1):
+            first = max(new, lag)
+            if first < len(ext):
+                self.gamma[lag] += ext[first:].T @ ext[first - lag : len(ext) - lag]
+        self.previous[log] = ext[len(ext) - lags :] if lags else ext[:0]
+
+
+def _hac(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64], r_inv: NDArray[np.float64],
+         weights: RowWeights, n_rows: int) -> Uncertainty:
+    p, samples = len(beta), sum(passes.samples)
+    pilot: list[tuple[int, NDArray[np.float64]]] = []
+    acov: list[_Autocovariances] = []  # made once the lags are known
+
+    def start(lags: int) -> None:
+        acov.append(_Autocovariances(np.zeros((lags + 1, p, p))))
+        for log, g in pilot:
+            acov[0].add(log, g)
+        pilot.clear()
+
+    def choose() -> None:
+        logs, left, series = sorted({log for log, _ in pilot}), PILOT_SAMPLES, []
+        for k in logs:  # the first PILOT_SAMPLES used samples, log by log
+            g = np.vstack([g for log, g in pilot if log == k])[:left]
+            series.append(g)
+            left -= len(g)
+        d0 = sum(np.sum(g * g, axis=0) for g in series)
+        d1 = sum(np.sum(g[1:] * g[:-1], axis=0) for g in series)
+        start(min(andrews_lags(d0, d1, sum(len(g) for g in series)), MAX_LAGS, max(samples // 4, 0)))
+
+    def visit(log: int, offset: int, rows: Rows) -> None:
+        g = _scores(rows, weights(log, offset, rows), beta)
+        if acov:
+            acov[0].add(log, g)
+            return
+        pilot.append((log, g))
+        if sum(len(x) for _, x in pilot) >= PILOT_SAMPLES:
+            choose()
+
+    if settings.lags is not None:
+        start(settings.lags)
+    passes.run(visit)
+    if not acov:
+        choose()
+    gamma = acov[0].gamma
+    lags = len(gamma) - 1
+    omega = gamma[0].copy()
+    for lag in range(1, lags + 1):
+        omega += (1.0 - lag / (lags + 1.0)) * (gamma[lag] + gamma[lag].T)
+    bread = r_inv @ r_inv.T
+    cov = n_rows / max(n_rows - p, 1) * (bread @ omega @ bread)
+    cov = 0.5 * (cov + cov.T)
+    return Uncertainty(cov, {"method": "hac", "kernel": "bartlett", "lags": lags,
+                             "lag_rule": "andrews-ar1" if settings.lags is None else "given",
+                             "lag_s": [lags / r for r in passes.rates], "correction": "n/(n-p)"})
+
+
+def _segment_length(samples: tuple[int, ...], dof: int, p: int) -> int:
+    """Smallest segment length whose factors fit :data:`SEGMENT_BUDGET`."""
+    g = 1
+    while sum(math.ceil(n / g) for n in samples) * min(g * dof, p) * (p + 1) * 8 > SEGMENT_BUDGET:
+        g *= 2
+    return g
+
+
+@dataclass
+class _Segments:
+    """Per log, the QR factors ``(R_s, z_s)`` of the weighted rows of consecutive segments of ``g`` samples."""
+
+    g: int
+    weights: RowWeights
+    factors: list[list[tuple[NDArray[np.float64], NDArray[np.float64]]]]
+    open_y: list[list[NDArray[np.float64]]]
+    open_t: list[list[NDArray[np.float64]]]
+    open_n: list[int]
+
+    def visit(self, log: int, offset: int, rows: Rows) -> None:
+        w = self.weights(log, offset, rows)
+        y = rows.yb * w[..., None]
+        t = rows.tau * w
+        start = 0
+        while start < len(t):
+            take = min(self.g - self.open_n[log], len(t) - start)
+            self.open_y[log].append(y[start : start + take].reshape(-1, y.shape[2]))
+            self.open_t[log].append(t[start : start + take].reshape(-1))
+            self.open_n[log] += take
+            start += take
+            if self.open_n[log] == self.g:
+                self.close(log)
+
+    def close(self, log: int) -> None:
+        """Factor the open segment of ``log`` (if any)."""
+        if not self.open_n[log]:
+            return
+        y, t = np.vstack(self.open_y[log]), np.concatenate(self.open_t[log])
+        if self.g == 1:  # a sample's rows are their own factor (masked rows are zero)
+            self.factors[log].append((y, t))
+        else:
+            q, r = np.linalg.qr(y, mode="reduced")
+            self.factors[log].append((r, q.T @ t))
+        self.open_y[log], self.open_t[log], self.open_n[log] = [], [], 0
+
+    def arrays(self, log: int) -> NDArray[np.float64]:
+        """``(segments, m, p + 1)``: each segment's ``[R_s z_s]``, zero-padded to ``m`` rows."""
+        self.close(log)
+        factors = self.factors[log]
+        m, p = max(len(z) for _, z in factors), factors[0][0].shape[1]
+        out = np.zeros((len(factors), m, p + 1))
+        for k, (rk, zk) in enumerate(factors):
+            out[k, : len(zk), :p], out[k, : len(zk), p] = rk, zk
+        self.factors[log] = []
+        return out
+
+
+def _bootstrap(settings: UncertaintySettings, passes: Passes, p: int, weights: RowWeights,
+               paths: tuple[str, ...]) -> Uncertainty:
+    blocks = []
+    for n, rate, path in zip(passes.samples, passes.rates, paths):
+        b = math.ceil(n ** (1.0 / 3.0)) if settings.block_s is None else max(1, round(settings.block_s * rate))
+        if 2 * b > n:
+            raise ValueError(f"bootstrap block length {b / rate:.3g} s ({b} samples) is longer than half of {path} "
+                             f"({n / rate:.3g} s of used samples); choose a shorter --block-length")
+        blocks.append(b)
+    g = _segment_length(passes.samples, passes.dof, p)
+    segments = _Segments(g, weights, [[] for _ in paths], [[] for _ in paths], [[] for _ in paths], [0] * len(paths))
+    passes.run(segments.visit)
+    stacks = [segments.arrays(log) for log in range(len(paths))]
+    spans = [max(1, round(b / g)) for b in blocks]
+    rng = np.random.default_rng(settings.seed)
+    rows = sum(aug.shape[0] * aug.shape[1] for aug in stacks)
+    batch = max(1, DRAW_BATCH // (8 * rows * (p + 1)))  # draws factored at once (numpy's stacked QR)
+    estimates = []
+    for first in range(0, settings.draws, batch):
+        picked = []
+        for _ in range(min(batch, settings.draws - first)):
+            chosen = []
+            for aug, k in zip(stacks, spans):
+                n = len(aug)
+                starts = rng.integers(0, n - k + 1, size=math.ceil(n / k))
+                chosen.append((starts[:, None] + np.arange(k)).ravel()[:n])
+            picked.append(np.concatenate([aug[i].reshape(-1, p + 1) for aug, i in zip(stacks, chosen)]))
+        rz = np.linalg.qr(np.array(picked), mode="r")  # of [Y z]: R and Qᵀz without forming Q
+        r, qz = rz[:, :p, :p], rz[:, :p, p]
+        sv = np.linalg.svd(r, compute_uv=False)
+        good = (sv[:, -1] > 0) & (sv[:, 0] <= MAX_CONDITION * sv[:, -1])
+        estimates += [scipy.linalg.solve_triangular(rd, zd) for rd, zd in zip(r[good], qz[good])]
+    failed = settings.draws - len(estimates)
+    if failed > MAX_FAILED_DRAWS * settings.draws or len(estimates) < 2:
+        raise IdentifiabilityError(
+            f"{failed} of {settings.draws} bootstrap draws do not identify every base parameter (at most "
+            f"{MAX_FAILED_DRAWS:.0%} may fail); use longer logs, longer blocks (--block-length) or --uncertainty hac")
+    cov = np.cov(np.array(estimates), rowvar=False, ddof=1).reshape(p, p)
+    return Uncertainty(cov, {"method": "bootstrap", "draws": settings.draws, "failed_draws": failed,
+                             "seed": settings.seed, "block_samples": [k * g for k in spans],
+                             "block_s": [k * g / r for k, r in zip(spans, passes.rates)], "segment_samples": g})

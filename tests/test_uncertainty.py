@@ -1,0 +1,154 @@
+"""Uncertainty methods (:mod:`ident.uncertainty`) and the robust estimator (:mod:`ident.robust`).
+
+* Coverage on coloured noise (the issue's check): the bundled 2-DOF pick-and-place model with
+  viscous friction (the model class matches the simulation exactly), a 24 s multisine at 500 Hz,
+  torque noise that is white noise low-passed at 2 Hz (a disturbance correlated over a few
+  decimated samples, as model errors are), 24 seeds, default processing and OLS. The default
+  method must put ≥ 90 % of the base parameters within ±2σ of the truth; classical σ, printed
+  beside it, cover far less (asserted below 75 %, so the check can tell them apart), and the
+  bootstrap is printed too.
+* The row passes behind HAC, the bootstrap and IRLS give the same result whether the rows are
+  kept in memory or the logs are processed again (budget 0).
+* The bootstrap is reproducible for a seed and records its draws; bad options are refused.
+* IRLS on a log with injected torque spikes: within 2σ of the truth (σ of the OLS fit of the
+  same log without spikes; measured 0.35) where OLS and WLS are pulled beyond 10σ (measured
+  75.7), and on the log without spikes it equals OLS within half a σ.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.signal
+
+import ident.replay
+from ident import defaults
+from ident import base_parameters, build_regressor, load_model
+from ident.fit import FitResult, LogData, fit
+from ident.report import summarize
+from ident.signals import Processing
+from ident.simulate import simulate
+from ident.trajectory import Multisine
+from ident.uncertainty import UncertaintySettings
+
+PICK_AND_PLACE = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_2dof" / "model.yaml"
+RATE = 500.0
+SEEDS = 24
+
+
+@pytest.fixture(scope="module")
+def model():
+    robot = load_model(PICK_AND_PLACE, frozenset({"viscous"}), None)
+    reg = build_regressor(robot)
+    base = base_parameters(reg, robot.sampling_bounds())
+    traj = Multisine.random_within(robot.actuated_names, *robot.sampling_bounds(), 0.2, 5, np.random.default_rng(1))
+    t, q, _, tau = simulate(reg, reg.nominal, traj.evaluate, 48.0, RATE, np.random.default_rng(0))
+    return reg, base, t, q, tau
+
+
+def coloured(rng: np.random.Generator, shape: tuple[int, int], std: float) -> np.ndarray:
+    """White noise through a 2nd-order 2 Hz low-pass, scaled to ``std`` per joint."""
+    sos = scipy.signal.butter(2, 2.0, fs=RATE, output="sos")
+    x = scipy.signal.sosfilt(sos, rng.standard_normal((shape[0] + 2000, shape[1])), axis=0)[2000:]
+    return std * x / x.std(axis=0)
+
+
+def test_default_covers_the_truth_on_coloured_noise(model) -> None:
+    reg, base, t, q, tau = model
+    truth = base.beta(reg.nominal)
+    methods = {"default": None, "classical": UncertaintySettings("classical"), "bootstrap": UncertaintySettings("bootstrap")}
+    inside = {name: [] for name in methods}
+    for seed in range(SEEDS):
+        noisy = tau + coloured(np.random.default_rng(seed), tau.shape, 0.5)
+        for name, settings in methods.items():
+            res = fit(reg, base, [LogData("coloured", t, q, None, noisy)], Processing(), uncertainty=settings)
+            inside[name].append(np.abs(res.values - truth) <= 2 * res.std)
+            assert res.uncertainty["method"] == (settings.method if settings else defaults.UNCERTAINTY)
+    share = {name: float(np.mean(v)) for name, v in inside.items()}
+    print("within ±2σ over", SEEDS, "seeds:", ", ".join(f"{n} {100 * s:.1f} %" for n, s in share.items()))
+    assert share["default"] >= 0.90, share
+    assert share["classical"] < 0.75, share
+
+
+def _fits(model, settings: UncertaintySettings, estimator: str = "ols", tau=None) -> FitResult:
+    reg, base, t, q, clean = model
+    noisy = clean + coloured(np.random.default_rng(99), clean.shape, 0.5) if tau is None else tau
+    return fit(reg, base, [LogData("a", t[: len(t) // 2], q[: len(t) // 2], None, noisy[: len(t) // 2]),
+                           LogData("b", t[len(t) // 2 :], q[len(t) // 2 :], None, noisy[len(t) // 2 :])],
+               Processing(), estimator, uncertainty=settings)
+
+
+@pytest.mark.parametrize(("settings", "estimator"), [
+    (UncertaintySettings("hac"), "wls"),
+    (UncertaintySettings("bootstrap", draws=50, seed=3), "ols"),
+    (UncertaintySettings("classical"), "irls"),
+])
+def test_second_pass_from_memory_or_by_processing_again(model, monkeypatch, settings, estimator) -> None:
+    kept = _fits(model, settings, estimator)
+    monkeypatch.setattr(ident.replay, "ROW_BUDGET", 0)
+    again = _fits(model, settings, estimator)
+    assert kept.uncertainty.pop("rows_in_memory") is True and again.uncertainty.pop("rows_in_memory") is False
+    assert kept.uncertainty == again.uncertainty
+    np.testing.assert_allclose(again.values, kept.values, rtol=1e-9)
+    np.testing.assert_allclose(again.covariance, kept.covariance, rtol=1e-7, atol=1e-12 * np.abs(kept.covariance).max())
+
+
+def test_bootstrap_is_seeded_and_recorded(model) -> None:
+    a = _fits(model, UncertaintySettings("bootstrap", draws=40, seed=5, block_s=0.6))
+    b = _fits(model, UncertaintySettings("bootstrap", draws=40, seed=5, block_s=0.6))
+    c = _fits(model, UncertaintySettings("bootstrap", draws=40, seed=6, block_s=0.6))
+    np.testing.assert_array_equal(a.covariance, b.covariance)
+    assert not np.allclose(a.covariance, c.covariance)
+    assert a.uncertainty["draws"] == 40 and a.uncertainty["seed"] == 5
+    assert a.uncertainty["block_s"] == [0.6, 0.6]  # 15 used samples at 25 Hz, in each of the two logs
+    doc = FitResult.from_dict(a.to_dict())
+    assert doc.uncertainty == a.uncertainty
+    assert any("moving-block bootstrap: 40 draws (seed 5" in n for n in summarize(doc).notes)
+
+
+def test_old_files_read_as_classical(model) -> None:
+    doc = _fits(model, UncertaintySettings("classical")).to_dict()
+    del doc["uncertainty"]
+    old = FitResult.from_dict(doc)
+    assert old.uncertainty == {"method": "classical"}
+    assert any(n.startswith("σ from the classical covariance") for n in summarize(old).notes)
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"method": "jackknife"}, "uncertainty method 'jackknife': choose one of classical, hac, bootstrap"),
+    ({"method": "bootstrap", "draws": 0}, "bootstrap draws 0: need at least 2"),
+    ({"method": "hac", "lags": -1}, "HAC lags -1: must be ≥ 0"),
+    ({"method": "bootstrap", "block_s": float("nan")}, "block length nan s: must be a finite number > 0"),
+])
+def test_bad_settings(kwargs, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        UncertaintySettings(**kwargs)
+
+
+def test_block_longer_than_the_log(model) -> None:
+    with pytest.raises(ValueError, match=r"bootstrap block length 15 s \(375 samples\) is longer than half of a"):
+        _fits(model, UncertaintySettings("bootstrap", block_s=15.0))
+
+
+def test_irls_resists_torque_spikes(model) -> None:
+    reg, base, t, q, clean = model
+    truth = base.beta(reg.nominal)
+    rng = np.random.default_rng(7)
+    noisy = clean + 0.05 * clean.std(axis=0) * rng.standard_normal(clean.shape)
+    spiky = noisy.copy()
+    for start in rng.choice(len(t) - 40, size=10, replace=False):  # 10 spikes of 10 ms, 10x the torque range
+        spiky[start : start + 5] += 10 * np.ptp(clean, axis=0) * rng.choice([-1, 1], size=clean.shape[1])
+    settings = UncertaintySettings("classical")
+    sigma = _fits(model, settings, "ols", noisy).std  # the precision of the log without spikes
+    robust = _fits(model, settings, "irls", spiky)
+    off = {"irls": np.abs(robust.values - truth) / sigma}
+    for estimator in ("ols", "wls"):
+        off[estimator] = np.abs(_fits(model, settings, estimator, spiky).values - truth) / sigma
+    print("largest error in σ of the spike-free OLS fit:", {k: round(float(v.max()), 2) for k, v in off.items()})
+    assert off["ols"].max() > 10 and off["wls"].max() > 10
+    assert off["irls"].max() < 2
+    assert robust.estimator == "irls" and robust.robust["downweighted_percent"] > 1
+    clean_irls, clean_ols = _fits(model, settings, "irls", noisy), _fits(model, settings, "ols", noisy)
+    assert np.max(np.abs(clean_irls.values - clean_ols.values) / clean_ols.std) < 0.5
