@@ -54,6 +54,7 @@ from typing import Any
 
 import casadi as cs
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
@@ -746,7 +747,8 @@ class Designer:
         at every fine-grid sample of one period, weighted least squares; for comparing designs."""
         q, dq, ddq = self._fine_samples(traj)
         rms = np.sqrt(np.mean(self.regressor.torques(q, dq, ddq, self.regressor.nominal) ** 2, axis=0)) + 1e-12
-        rinv = np.linalg.inv(self._stacked_r(q, dq, ddq, 0.01 * rms))
+        r = self._stacked_r(q, dq, ddq, 0.01 * rms)
+        rinv = scipy.linalg.solve_triangular(r, np.eye(len(r)))  # covariance R^-1 R^-T
         sigma = np.sqrt(np.sum(rinv**2, axis=1))
         return float(100 * np.sum(sigma * self.relative_weights) / np.count_nonzero(self.relative_weights))
 
