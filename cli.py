@@ -370,13 +370,17 @@ def report(
         _write(output, text, force)
 
 
+FitFile = Annotated[Path, typer.Argument(metavar="FIT.json", help="Result written by 'ident fit --out'.", show_default=False)]
+ModelOverride = Annotated[Optional[Path], typer.Option("--model", help="Model file to use instead of the one the fit records (found relative to FIT.json, then by its absolute path).", show_default=False)]
+
+
 @app.command()
 def validate(
-    fit_file: Annotated[Path, typer.Argument(metavar="FIT.json", help="Result written by 'ident fit --out'.", show_default=False)],
+    fit_file: FitFile,
     log: Annotated[Path, typer.Argument(metavar="LOG", help="A log not used for fitting (MCAP or CSV).", show_default=False)],
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.validation/1 document here.", show_default=False)] = None,
     plot: Annotated[Optional[Path], typer.Option(help="Write a PNG of measured vs predicted torque per joint.", show_default=False)] = None,
-    model_file: Annotated[Optional[Path], typer.Option("--model", help="Model file to use instead of the one the fit records (found relative to FIT.json, then by its absolute path).", show_default=False)] = None,
+    model_file: ModelOverride = None,
     topic: Topic = "/joint_states",
     effort_gain: EffortGain = None,
     fraction: Fraction = "0:1",
@@ -597,8 +601,6 @@ def design(
         err.print(Text(f"wrote {plot}"))
 
 
-FitFile = Annotated[Path, typer.Argument(metavar="FIT.json", help="Result written by 'ident fit --out'.", show_default=False)]
-ModelOverride = Annotated[Optional[Path], typer.Option("--model", help="Model file to use instead of the one the fit records (found relative to FIT.json, then by its absolute path).", show_default=False)]
 
 
 @app.command()
