@@ -58,6 +58,10 @@ RotorInertia = Annotated[
 ]
 
 
+FitFile = Annotated[Path, typer.Argument(metavar="FIT.json", help="Result written by 'ident fit --out'.", show_default=False)]
+ModelOverride = Annotated[Optional[Path], typer.Option("--model", help="Model file to use instead of the one the fit records (found relative to FIT.json, then by its absolute path).", show_default=False)]
+
+
 def _fail(message: str, code: int = 2) -> NoReturn:
     err.print(Text.assemble(("error:", "bold red"), " ", message), highlight=False, soft_wrap=True)
     raise typer.Exit(code)
@@ -352,7 +356,7 @@ def _read_fit_document(path: Path):  # noqa: ANN202 - (FitResult, dict), importe
 
 @app.command()
 def report(
-    fit_file: Annotated[Path, typer.Argument(metavar="FIT.json", help="Result written by 'ident fit --out'.", show_default=False)],
+    fit_file: FitFile,
     fmt: Annotated[str, typer.Option("--format", help="Table format: text, md, csv, tex or html.")] = "text",
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the table to this file instead of stdout.", show_default=False)] = None,
     force: Force = False,
@@ -368,10 +372,6 @@ def report(
         typer.echo(text, nl=False)
     else:
         _write(output, text, force)
-
-
-FitFile = Annotated[Path, typer.Argument(metavar="FIT.json", help="Result written by 'ident fit --out'.", show_default=False)]
-ModelOverride = Annotated[Optional[Path], typer.Option("--model", help="Model file to use instead of the one the fit records (found relative to FIT.json, then by its absolute path).", show_default=False)]
 
 
 @app.command()
