@@ -30,7 +30,7 @@ from threadpoolctl import threadpool_limits
 from . import defaults
 from .base import BaseParameters
 from .errors import IdentifiabilityError, IdentWarning
-from .estimate import Accumulator, relative_std, solve
+from .estimate import Accumulator, Estimate, relative_std, solve
 from .evaluate import BatchFunction
 from .outputs import json_text
 from .regressor import Regressor
@@ -38,7 +38,7 @@ from .logs import NotStreamable
 from .replay import Budget, Forward, Passes, RowStore, Sink, observe
 from .robust import irls
 from .signals import BLOCK, Block, Evaluate, LogProcessor, Processing, Rows
-from .uncertainty import JointWeights, UncertaintySettings, covariance
+from .uncertainty import JointWeights, Uncertainty, UncertaintySettings, covariance
 
 if TYPE_CHECKING:
     from .physical import PhysicalOptions
@@ -115,6 +115,7 @@ class FitResult:
     physical: dict[str, Any] | None = None
     uncertainty: dict[str, Any] = field(default_factory=lambda: {"method": "classical"})
     robust: dict[str, Any] = field(default_factory=dict)
+    compute: dict[str, Any] = field(default_factory=lambda: {"engine": "serial"})
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -153,6 +154,7 @@ class FitResult:
             "covariance": self.covariance.tolist(),
             "uncertainty": self.uncertainty,
             **({"robust": self.robust} if self.robust else {}),
+            "compute": self.compute,
             "processing": self.processing,
             "model": self.model,
             "logs": list(self.logs),
@@ -211,6 +213,7 @@ class FitResult:
             rd.numbers("weights"), rd.get("processing", dict), rd.get("model", dict), tuple(rd.get("logs", list)),
             rd.get("success", bool), rd.get("message", str), dict(doc.get("extra") or {}), tuple(standard), physical,
             uncertainty=dict(uncertainty), robust=rd.get("robust", dict) if "robust" in doc else {},
+            compute=rd.get("compute", dict) if "compute" in doc else {"engine": "serial"},  # older files: serial
         )
 
 
@@ -457,42 +460,121 @@ def fit(
 _STARVED = 0.2
 
 
-def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], settings: Processing,
-         estimator: str, model_info: dict[str, Any] | None, progress: Progress | None, block: int,
-         physical: PhysicalOptions | None, uncertainty: UncertaintySettings) -> FitResult:
-    acc = Accumulator(base.names, regressor.joint_names)
-    evaluate = base_rows(regressor, base)
-    replay = estimator == "irls" or uncertainty.method != "classical"
-    budget = Budget()
-    log_info, stores, whole, counts = [], [], [], []
-    for i, log in enumerate(logs):
-        def report(i: int = i, log: LogSource = log) -> None:
-            if progress is not None:
-                progress((i + min(log.read_fraction(), 1.0)) / len(logs), f"fitting {log.path}")
+@dataclass(frozen=True)
+class LogPartial:
+    """One log's first pass (:func:`partial_fit`), picklable: its per-joint QR factors, what
+    ``fit.json`` records about it, and what a second pass over it needs (:func:`replay_log`).
 
-        read_whole = False
+    Attributes
+    ----------
+    acc
+        The log's QR factors (merge them with :func:`merge`).
+    info
+        The log's record in ``fit.json`` (path, duration, rate, decimation, notes).
+    whole
+        Whether the log had to be read whole (a second pass reads it the same way).
+    """
+
+    acc: Accumulator
+    info: dict[str, Any]
+    whole: bool
+
+    @property
+    def samples(self) -> int:
+        """Used samples."""
+        return self.acc.samples
+
+    @property
+    def rate(self) -> float:
+        """Rate of the used samples (Hz, after decimation)."""
+        return float(self.info["rate_hz"] / self.info["decimate"])
+
+
+def _first_pass(log: LogSource, evaluate: BaseRows, base: BaseParameters, settings: Processing, block: int,
+                report: Callable[[], None], budget: Budget | None) -> tuple[LogPartial, RowStore | None]:
+    """One log's factors, and its rows kept on ``budget`` (if given)."""
+    joints = evaluate.regressor.joint_names
+    for read_whole in (False, True):
         processor = LogProcessor(settings, evaluate, log.path, block=block)
-        mine, store = Accumulator(base.names, regressor.joint_names), RowStore(budget)
+        mine = Accumulator(base.names, joints)
+        store = None if budget is None else RowStore(budget)
         try:
-            _observe(log, processor, [_Fold(mine), store] if replay else [_Fold(mine)], read_whole, report)
+            _observe(log, processor, [_Fold(mine)] + ([store] if store is not None else []), read_whole, report)
+            break
         except NotStreamable:  # the log needs reading whole (e.g. samples far out of time order)
-            store.release()
-            read_whole = True
-            processor = LogProcessor(settings, evaluate, log.path, block=block)
-            mine, store = Accumulator(base.names, regressor.joint_names), RowStore(budget)
-            _observe(log, processor, [_Fold(mine), store] if replay else [_Fold(mine)], read_whole, report)
-        acc.merge(mine)
-        stores.append(store)
-        whole.append(read_whole)
-        counts.append(mine.samples)
-        log_info.append({
-            "path": log.path, "duration_s": processor.duration_s, "rate_hz": processor.rate_hz, "decimate": processor.decimate,
-            "notes": list(log.notes) + processor.notes,
-        })
-    if progress is not None:
-        progress(1.0, "estimating")
+            if read_whole:
+                raise
+            if store is not None:
+                store.release()
+    info = {"path": log.path, "duration_s": processor.duration_s, "rate_hz": processor.rate_hz,
+            "decimate": processor.decimate, "notes": list(log.notes) + processor.notes}
+    return LogPartial(mine, info, read_whole), store
+
+
+def partial_fit(log: LogSource, rows: BaseRows, base: BaseParameters, settings: Processing, block: int = BLOCK,
+                report: Callable[[], None] | None = None) -> LogPartial:
+    """Process one log and fold its rows into per-joint QR factors: the first pass of :func:`fit`
+    for one log, to run anywhere (e.g. on a Dask worker) and combine with :func:`merge`.
+
+    Parameters
+    ----------
+    log
+        The log, in ``rows``' joint order, torques in SI.
+    rows
+        The base rows (:func:`base_rows`; build them once per process, they compile C code).
+    base
+        The base parameters.
+    settings
+        Signal processing.
+    block
+        Resampled samples processed at once.
+    report
+        Called after each processed chunk.
+
+    Raises
+    ------
+    ident.signals.SignalError
+        The log is too short or does not move.
+    """
+    with threadpool_limits(1, user_api="blas"):
+        return _first_pass(log, rows, base, settings, block, report or (lambda: None), None)[0]
+
+
+def merge(partials: Sequence[LogPartial]) -> Accumulator:
+    """The QR factors of all logs, merged in the given order (equal to :func:`fit`'s for the logs in that order).
+
+    Raises
+    ------
+    ValueError
+        No partials, or partials of different parameters or joints.
+    """
+    if not partials:
+        raise ValueError("no log partials to merge; give at least one log")
+    acc = Accumulator(partials[0].acc.names, partials[0].acc.joints)
+    for partial in partials:
+        acc.merge(partial.acc)
+    return acc
+
+
+def replay_log(log: LogSource, rows: BaseRows, settings: Processing, partial: LogPartial,
+               push: Callable[[Rows], None], block: int = BLOCK) -> None:
+    """Process a log again as its first pass did (:func:`partial_fit`), calling ``push`` with its
+    used rows in time order (the rows a second pass visits, :mod:`ident.uncertainty`)."""
+    with warnings.catch_warnings():  # the first pass showed them
+        warnings.simplefilter("ignore", IdentWarning)
+        _observe(log, LogProcessor(settings, rows, log.path, block=block), [Forward(push)], partial.whole, lambda: None)
+
+
+def estimate(acc: Accumulator, settings: Processing, estimator: str) -> Estimate:
+    """The OLS or WLS estimate of merged factors (WLS for ``"physical"``, OLS for ``"irls"``' start).
+
+    Raises
+    ------
+    ident.errors.IdentifiabilityError
+        The data do not excite every base parameter (names the joints ``--min-speed`` starved).
+    """
     try:
-        est = solve(acc, {"physical": "wls", "irls": "ols"}.get(estimator, estimator))
+        return solve(acc, {"physical": "wls", "irls": "ols"}.get(estimator, estimator))
     except IdentifiabilityError as exc:
         starved = [f"{name} ({100 * f.rows / max(acc.samples, 1):.0f} % of its rows kept)"
                    for name, f in zip(acc.joints, acc.factors) if f.rows < _STARVED * acc.samples]
@@ -501,20 +583,55 @@ def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], 
                                        f"{', '.join(starved)}; lower it (0 keeps every row) or move them faster") from None
         raise
 
-    def reprocess(i: int, push: Callable[[Rows], None]) -> None:
-        with warnings.catch_warnings():  # the first pass showed them
-            warnings.simplefilter("ignore", IdentWarning)
-            _observe(logs[i], LogProcessor(settings, evaluate, logs[i].path, block=block), [Forward(push)], whole[i], lambda: None)
 
-    passes = Passes(None if budget.exceeded else [s.rows for s in stores], reprocess, len(logs), tuple(counts),
-                    tuple(info["rate_hz"] / info["decimate"] for info in log_info), regressor.dof)
+def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], settings: Processing,
+         estimator: str, model_info: dict[str, Any] | None, progress: Progress | None, block: int,
+         physical: PhysicalOptions | None, uncertainty: UncertaintySettings) -> FitResult:
+    evaluate = base_rows(regressor, base)
+    replay = estimator == "irls" or uncertainty.method != "classical"
+    budget = Budget()
+    partials, stores = [], []
+    for i, log in enumerate(logs):
+        def report(i: int = i, log: LogSource = log) -> None:
+            if progress is not None:
+                progress((i + min(log.read_fraction(), 1.0)) / len(logs), f"fitting {log.path}")
+
+        partial, store = _first_pass(log, evaluate, base, settings, block, report, budget if replay else None)
+        partials.append(partial)
+        stores.append(store)
+    acc = merge(partials)
+    if progress is not None:
+        progress(1.0, "estimating")
+    est = estimate(acc, settings, estimator)
+
+    def reprocess(i: int, push: Callable[[Rows], None]) -> None:
+        replay_log(logs[i], evaluate, settings, partials[i], push, block)
+
+    passes = Passes(None if budget.exceeded or not replay else [s.rows for s in stores], reprocess, len(logs),
+                    tuple(p.samples for p in partials), tuple(p.rate for p in partials), regressor.dof)
     weights, robust = JointWeights(np.array([est.weights[j] for j in acc.joints])), {}
     if estimator == "irls":
         fitted = irls(acc, passes, est)
         est, weights, robust = fitted.estimate, fitted.weights, fitted.details
     unc = covariance(uncertainty, est.covariance, passes, est.values, est.r_inv, weights,
-                     sum(f.rows for f in acc.factors), tuple(info["path"] for info in log_info))
-    details = {**unc.details, "rows_in_memory": passes.in_memory} if replay else unc.details
+                     sum(f.rows for f in acc.factors), tuple(p.info["path"] for p in partials))
+    if replay:
+        unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
+    return result(regressor, base, settings, estimator, acc, est, unc, partials, model_info, progress, physical,
+                  robust, {"engine": "serial"})
+
+
+def result(regressor: Regressor, base: BaseParameters, settings: Processing, estimator: str, acc: Accumulator,
+           est: Estimate, unc: Uncertainty, partials: Sequence[LogPartial], model_info: dict[str, Any] | None,
+           progress: Progress | None, physical: PhysicalOptions | None, robust: dict[str, Any],
+           compute: dict[str, Any]) -> FitResult:
+    """The :class:`FitResult` of an estimate and its covariance (``"physical"``: solved here from ``acc``).
+
+    Raises
+    ------
+    ident.physical.PhysicalFitError
+        ``"physical"``: bad bounds or prior, or the solver failed.
+    """
     standard: tuple[StandardParameter, ...] = ()
     record = None
     if estimator == "physical":
@@ -536,7 +653,8 @@ def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], 
     )
     return FitResult(
         params, unc.covariance, est.cond, est.samples, est.estimator, regressor.joint_names, est.residual_rms,
-        est.relative_error_percent, est.relative_error_unfiltered_percent, est.weights, settings.to_dict(), dict(model_info or {}), tuple(log_info),
+        est.relative_error_percent, est.relative_error_unfiltered_percent, est.weights, settings.to_dict(), dict(model_info or {}),
+        tuple(p.info for p in partials),
         True, f"identified {len(params)} base parameters from {est.samples} samples", {}, standard, record,
-        uncertainty=details, robust=robust,
+        uncertainty=unc.details, robust=robust, compute=dict(compute),
     )

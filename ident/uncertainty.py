@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -238,9 +239,8 @@ def _hac(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64
             g = np.vstack([g for log, g in pilot if log == k])[:left]
             series.append(g)
             left -= len(g)
-        d0 = sum(np.sum(g * g, axis=0) for g in series)
-        d1 = sum(np.sum(g[1:] * g[:-1], axis=0) for g in series)
-        start(min(andrews_lags(d0, d1, sum(len(g) for g in series)), MAX_LAGS, max(samples // 4, 0)))
+        products = [lag_products(g) for g in series]
+        start(choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(len(g) for g in series), samples))
 
     def visit(log: int, offset: int, rows: Rows) -> None:
         g = _scores(rows, weights(log, offset, rows), beta)
@@ -256,7 +256,14 @@ def _hac(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64
     passes.run(visit)
     if not acov:
         choose()
-    gamma = acov[0].gamma
+    return hac_covariance(acov[0].gamma, r_inv, n_rows, settings, passes.rates)
+
+
+def hac_covariance(gamma: NDArray[np.float64], r_inv: NDArray[np.float64], n_rows: int, settings: UncertaintySettings,
+                   rates: Sequence[float]) -> Uncertainty:
+    """The HAC covariance from the autocovariances ``Γ_0..Γ_L`` of the scores summed over the logs
+    (per log: :func:`log_autocovariances`), ``R^{-1}`` of the weighted rows and the joint rows used."""
+    p = len(r_inv)
     lags = len(gamma) - 1
     omega = gamma[0].copy()
     for lag in range(1, lags + 1):
@@ -266,7 +273,73 @@ def _hac(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64
     cov = 0.5 * (cov + cov.T)
     return Uncertainty(cov, {"method": "hac", "kernel": "bartlett", "lags": lags,
                              "lag_rule": "andrews-ar1" if settings.lags is None else "given",
-                             "lag_s": [lags / r for r in passes.rates], "correction": "n/(n-p)"})
+                             "lag_s": [lags / r for r in rates], "correction": "n/(n-p)"})
+
+
+def lag_products(g: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``Σ g_t²`` and ``Σ g_t g_(t-1)`` per score component of one log's pilot scores (:func:`andrews_lags`)."""
+    return np.sum(g * g, axis=0), np.sum(g[1:] * g[:-1], axis=0)
+
+
+def choose_lags(d0: NDArray[np.float64], d1: NDArray[np.float64], pilot: int, samples: int) -> int:
+    """The automatic HAC lags from the pilot's lag products summed over logs (``pilot`` samples
+    of them), at most :data:`MAX_LAGS` and a quarter of the ``samples`` used."""
+    return min(andrews_lags(d0, d1, pilot), MAX_LAGS, max(samples // 4, 0))
+
+
+def pilot_shares(samples: Sequence[int]) -> tuple[int, ...]:
+    """Per log, how many of its first used samples the lag rule looks at (the first
+    :data:`PILOT_SAMPLES` used samples, log by log)."""
+    shares, left = [], PILOT_SAMPLES
+    for n in samples:
+        shares.append(min(n, left))
+        left -= shares[-1]
+    return tuple(shares)
+
+
+#: ``replay(push)`` calls ``push`` with one log's used rows in time order (e.g. :func:`ident.fit.replay_log`).
+Replay = Callable[[Callable[[Rows], None]], None]
+
+
+class _Enough(Exception):
+    """Stops a replay once the pilot has its samples."""
+
+
+def log_pilot(replay: Replay, weights: RowWeights, beta: NDArray[np.float64], share: int
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One log's contribution to the lag rule: :func:`lag_products` of the scores of its first
+    ``share`` used samples (:func:`pilot_shares`) at the estimate ``beta``; stops reading early."""
+    scores: list[NDArray[np.float64]] = []
+    offset = 0
+
+    def push(rows: Rows) -> None:
+        nonlocal offset
+        scores.append(_scores(rows, weights(0, offset, rows), beta))
+        offset += len(rows.index)
+        if offset >= share:
+            raise _Enough
+
+    try:
+        replay(push)
+    except _Enough:
+        pass
+    g = np.vstack(scores)[:share] if scores else np.zeros((0, len(beta)))
+    return lag_products(g)
+
+
+def log_autocovariances(replay: Replay, weights: RowWeights, beta: NDArray[np.float64], lags: int) -> NDArray[np.float64]:
+    """One log's ``Γ_l = Σ_t g_t g_{t-l}ᵀ``, ``l = 0..lags`` ``(lags + 1, p, p)``, at the estimate
+    ``beta``: sum them over the logs for :func:`hac_covariance` (lags do not cross logs)."""
+    acov = _Autocovariances(np.zeros((lags + 1, len(beta), len(beta))))
+    offset = 0
+
+    def push(rows: Rows) -> None:
+        nonlocal offset
+        acov.add(0, _scores(rows, weights(0, offset, rows), beta))
+        offset += len(rows.index)
+
+    replay(push)
+    return acov.gamma
 
 
 def _segment_length(samples: tuple[int, ...], dof: int, p: int) -> int:
