@@ -277,6 +277,9 @@ def fit(
     trim_rest: Annotated[bool, typer.Option("--trim-rest/--no-trim-rest", help="Drop rest at the start and end of each log.")] = True,
     logged_velocity: Annotated[bool, typer.Option("--logged-velocity/--differentiate", help="Use the logged velocities instead of differentiating positions.")] = False,
     parallel_filter: Annotated[bool, typer.Option("--parallel-filter/--no-parallel-filter", help="Filter the regressor columns like the torques.")] = True,
+    workers: Annotated[Optional[int], typer.Option(help="Process the logs in parallel on a local Dask cluster of this many worker processes (same result as without).", show_default=False)] = None,
+    scheduler: Annotated[Optional[str], typer.Option(help="Process the logs on the existing Dask cluster whose scheduler is at this address (e.g. tcp://host:8786).", show_default=False)] = None,
+    scheduler_timeout: Annotated[float, typer.Option(help="--scheduler: give up connecting after this many seconds.")] = 10.0,
     force: Force = False,
 ) -> None:
     """Identify the base parameters from recorded logs and print the parameter table."""
@@ -302,6 +305,18 @@ def fit(
     for option, value, method in given:
         if value and uncertainty != method:
             _fail(f"{option} applies to --uncertainty {method}, not {uncertainty}")
+    if workers is not None and scheduler is not None:
+        _fail("--workers and --scheduler: give one (a local cluster of N processes, or an existing cluster's address)")
+    if workers is not None and workers < 1:
+        _fail(f"--workers {workers}: need at least 1 worker process")
+    if scheduler is not None and not scheduler_timeout > 0:
+        _fail(f"--scheduler-timeout {scheduler_timeout:g}: must be > 0 seconds")
+    if workers is not None or scheduler is not None:
+        from ident.cluster import refusal
+
+        reason = refusal(estimator, uncertainty)
+        if reason is not None:
+            _fail(reason)
     with _reported():
         covariance_settings = UncertaintySettings(uncertainty, lags, draws, block_length, seed)
         settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
@@ -319,9 +334,20 @@ def fit(
         columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
         with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
             task = bar.add_task("fitting", total=1.0)
-            result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info,
-                             progress=lambda done, what: bar.update(task, completed=done, description=what),
-                             physical=physical, uncertainty=covariance_settings)
+
+            def progress(done: float, what: str) -> None:
+                bar.update(task, completed=done, description=what)
+
+            if workers is None and scheduler is None:
+                result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info,
+                                 progress=progress, physical=physical, uncertainty=covariance_settings)
+            else:
+                from ident.cluster import Job, connect, fit_on_cluster
+
+                job = Job(str(model_file), parse_friction(friction), rotor_inertia, topic, tuple(gains.tolist()), window, settings)
+                with connect(workers, scheduler, scheduler_timeout) as client:
+                    result = fit_on_cluster(client, job, [log.path for log in data], setup, estimator, covariance_settings,
+                                            progress, physical, scheduler)
     for log in result.logs:
         for note in log["notes"]:
             err.print(Text(f"note: {log['path']}: {note}"), highlight=False, soft_wrap=True)

@@ -1,0 +1,237 @@
+"""``ident fit --workers N`` / ``--scheduler ADDRESS``: the logs of one fit processed on a Dask cluster.
+
+Each log's first pass (reading, processing, QR accumulation: :func:`ident.fit.partial_fit`)
+runs as one task on a worker; the small per-joint factors come back to the client, which merges
+them in the logs' order (:func:`ident.fit.merge`, the same factors as the serial fit) and
+solves. The HAC covariance needs the rows again at the estimate: the workers process their log
+again and return its score autocovariances (:func:`ident.uncertainty.log_autocovariances`;
+lags do not cross logs, so the sums are separable), after the logs holding the lag rule's pilot
+samples returned their lag products (:func:`ident.uncertainty.log_pilot`). The result equals the
+serial fit up to round-off (summation order).
+
+Workers rebuild the model from its file (path, friction, rotor-inertia settings: a
+:class:`Job`), once per worker process (cached by the file's hash), rather than receiving CasADi
+objects. The bootstrap and IRLS need the rows of all logs together or several passes and are
+refused here (:func:`refusal`).
+
+Importing this module imports ``dask.distributed``; the serial path never does.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from dask.distributed import Client, LocalCluster, as_completed
+from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
+
+from .describe import file_sha256
+from .estimate import Accumulator, Estimate
+from .fit import BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, replay_log, result
+from .logs import LogBlocks
+from .pipeline import LogFile, ModelSetup, setup_model
+from .signals import BLOCK, Processing, Rows
+from .uncertainty import (JointWeights, Uncertainty, UncertaintySettings, choose_lags, hac_covariance,
+                          log_autocovariances, log_pilot, pilot_shares)
+
+if TYPE_CHECKING:
+    from .physical import PhysicalOptions
+
+
+class ClusterError(ConnectionError):
+    """The Dask scheduler cannot be reached."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """What a worker needs to rebuild the model and read a log as the client would (picklable).
+
+    Parameters
+    ----------
+    model
+        The model file.
+    friction, rotor_inertia
+        The model's settings (:func:`ident.pipeline.setup_model`).
+    topic, gains, fraction
+        How logs are read (:func:`ident.pipeline.load_logs`).
+    settings
+        Signal processing.
+    block
+        Resampled samples processed at once.
+    """
+
+    model: str
+    friction: frozenset[str] | None
+    rotor_inertia: bool | None
+    topic: str
+    gains: tuple[float, ...]
+    fraction: tuple[float, float]
+    settings: Processing
+    block: int = BLOCK
+
+
+#: Per worker process: the model built for a (file, hash, friction, rotor inertia).
+_MODELS: dict[tuple[Any, ...], tuple[ModelSetup, BaseRows]] = {}
+
+
+def _model(job: Job) -> tuple[ModelSetup, BaseRows]:
+    """The job's model and base rows, built once per worker process."""
+    key = (job.model, file_sha256(job.model), job.friction, job.rotor_inertia)
+    if key not in _MODELS:
+        setup = setup_model(job.model, job.friction, job.rotor_inertia)
+        _MODELS[key] = (setup, base_rows(setup.regressor, setup.base))
+    return _MODELS[key]
+
+
+def _open(job: Job, path: str, setup: ModelSetup) -> LogFile:
+    return LogFile(path, LogBlocks(path, setup.robot.actuated_names, job.topic), np.array(job.gains), job.fraction)
+
+
+def _first(job: Job, path: str) -> LogPartial:
+    """Worker task: one log's first pass."""
+    setup, rows = _model(job)
+    return partial_fit(_open(job, path, setup), rows, setup.base, job.settings, job.block)
+
+
+def _replay(job: Job, path: str, partial: LogPartial) -> Callable[[Callable[[Rows], None]], None]:
+    setup, rows = _model(job)
+    log = _open(job, path, setup)
+    return lambda push: replay_log(log, rows, job.settings, partial, push, job.block)
+
+
+def _pilot(job: Job, path: str, partial: LogPartial, scales: NDArray[np.float64], beta: NDArray[np.float64],
+           share: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Worker task: one log's lag products for the lag rule."""
+    with threadpool_limits(1, user_api="blas"):
+        return log_pilot(_replay(job, path, partial), JointWeights(scales), beta, share)
+
+
+def _gamma(job: Job, path: str, partial: LogPartial, scales: NDArray[np.float64], beta: NDArray[np.float64],
+           lags: int) -> NDArray[np.float64]:
+    """Worker task: one log's score autocovariances."""
+    with threadpool_limits(1, user_api="blas"):
+        return log_autocovariances(_replay(job, path, partial), JointWeights(scales), beta, lags)
+
+
+def refusal(estimator: str, uncertainty: str) -> str | None:
+    """Why a fit cannot run on a cluster (a one-line message), or ``None``."""
+    if estimator == "irls":
+        return "--estimator irls reweights over repeated passes, not supported with --workers/--scheduler yet; run it without them"
+    if uncertainty == "bootstrap":
+        return ("--uncertainty bootstrap resamples the rows of all logs together, not supported with --workers/--scheduler "
+                "yet; use --uncertainty hac or classical, or run without them")
+    return None
+
+
+@contextmanager
+def connect(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0) -> Iterator[Client]:
+    """A client of a local cluster of ``workers`` processes (one thread each), or of the scheduler at ``scheduler``.
+
+    Raises
+    ------
+    ValueError
+        Neither or both given, or ``workers`` < 1.
+    ClusterError
+        The scheduler does not answer within ``timeout`` seconds.
+    """
+    if (workers is None) == (scheduler is None):
+        raise ValueError("give either a number of local workers or a scheduler address, not both")
+    if scheduler is None:
+        if workers is None or workers < 1:
+            raise ValueError(f"--workers {workers}: need at least 1 worker process")
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                          silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+            yield client
+        return
+    try:
+        client = Client(scheduler, timeout=timeout)
+    except (OSError, TimeoutError) as exc:
+        raise ClusterError(f"--scheduler {scheduler}: no Dask scheduler answered within {timeout:g} s ({type(exc).__name__}); "
+                           "check the address (e.g. tcp://host:8786) and that the scheduler runs") from None
+    with client:
+        yield client
+
+
+def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, estimator: str = "ols",
+                   uncertainty: UncertaintySettings | None = None, progress: Progress | None = None,
+                   physical: PhysicalOptions | None = None, scheduler: str | None = None) -> FitResult:
+    """:func:`ident.fit.fit` of the logs at ``paths`` with the first and second passes on ``client``'s workers.
+
+    Parameters
+    ----------
+    client
+        A Dask client (:func:`connect`).
+    job
+        The model and reading settings the workers rebuild from.
+    paths
+        Log files, fitted together.
+    setup
+        The model as the client built it (the result's names, units, nominal values).
+    estimator
+        ``"ols"``, ``"wls"`` or ``"physical"``.
+    uncertainty
+        ``"classical"`` or ``"hac"`` (default: the default method).
+    progress
+        Called per finished log.
+    physical
+        Options of ``"physical"``.
+    scheduler
+        Recorded in ``fit.json``'s ``compute`` (``"local"`` when ``None``).
+
+    Raises
+    ------
+    ValueError
+        An estimator or uncertainty method the cluster path refuses (:func:`refusal`).
+    """
+    uncertainty = uncertainty or UncertaintySettings()
+    reason = refusal(estimator, uncertainty.method)
+    if reason is not None:
+        raise ValueError(reason)
+    firsts = [client.submit(_first, job, str(path), pure=False) for path in paths]
+    done = 0
+    for future in as_completed(firsts):
+        done += 1
+        if progress is not None:
+            progress(done / len(paths), f"fitted {paths[firsts.index(future)]} ({done} of {len(paths)} logs)")
+    partials = [f.result() for f in firsts]
+    names = tuple(setup.base.names)
+    if partials[0].acc.names != names:
+        raise ValueError(f"the workers built base parameters {partials[0].acc.names[:3]}... unlike the client's {names[:3]}...; "
+                         "give the workers the same model file and package version")
+    acc = merge(partials)
+    if progress is not None:
+        progress(1.0, "estimating")
+    est = estimate(acc, job.settings, estimator)
+    if uncertainty.method == "classical":
+        unc = Uncertainty(est.covariance, {"method": "classical"})
+    else:
+        unc = _hac(client, job, paths, firsts, partials, est, acc, uncertainty)
+    workers = len(client.scheduler_info().get("workers", {}))
+    compute = {"engine": "dask", "workers": workers, "scheduler": scheduler or "local"}
+    return result(setup.regressor, setup.base, job.settings, estimator, acc, est, unc, partials, setup.info, progress,
+                  physical, {}, compute)
+
+
+def _hac(client: Client, job: Job, paths: Sequence[str], firsts: list[Any], partials: Sequence[LogPartial], est: Estimate,
+         acc: Accumulator, settings: UncertaintySettings) -> Uncertainty:
+    """The HAC covariance from per-log sums computed on the workers."""
+    scales = np.array([est.weights[j] for j in acc.joints])
+    beta = est.values
+    samples = [p.samples for p in partials]
+    lags = settings.lags
+    if lags is None:
+        shares = pilot_shares(samples)
+        pilots = [client.submit(_pilot, job, str(path), first, scales, beta, share, pure=False)
+                  for path, first, share in zip(paths, firsts, shares) if share > 0]
+        products = client.gather(pilots)
+        lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), sum(samples))
+    gammas = client.gather([client.submit(_gamma, job, str(path), first, scales, beta, lags, pure=False)
+                            for path, first in zip(paths, firsts)])
+    unc = hac_covariance(sum(gammas[1:], gammas[0].copy()), est.r_inv, sum(f.rows for f in acc.factors), settings,
+                         [p.rate for p in partials])
+    return Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": False})

@@ -1,0 +1,131 @@
+"""Fits over several logs on Dask (issue 11): ``ident fit --workers N`` equals the serial fit.
+
+The merged per-log QR factors and the per-log HAC sums computed on a local cluster of two worker
+processes give the serial fit's parameters and σ to 1e-10 relative; the library pieces
+(:func:`ident.fit.partial_fit`, :func:`ident.fit.merge`, :func:`ident.uncertainty.log_autocovariances`)
+reproduce the serial fit without Dask; the serial path imports no Dask; bad options end with a
+one-line error.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
+
+
+def run(*args: object):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> list[Path]:
+    d = tmp_path_factory.mktemp("fleet")
+    paths = []
+    for seed in (1, 2, 3):
+        path = d / f"log{seed}.mcap"
+        res = run("simulate", MODEL, "--trajectory", "multisine", "--out", path, "--duration", "20", "--seed", seed,
+                  "--torque-noise", "0.01", "--encoder-counts", 2**18)
+        assert res.exit_code == 0, res.output
+        paths.append(path)
+    return paths
+
+
+@pytest.fixture(scope="module")
+def serial(logs) -> dict:
+    out = logs[0].parent / "serial.json"
+    res = run("fit", *logs, "--model", MODEL, "--out", out)
+    assert res.exit_code == 0, res.output
+    return json.loads(out.read_text())
+
+
+def _values(doc: dict) -> tuple[np.ndarray, np.ndarray]:
+    return np.array([p["value"] for p in doc["parameters"]]), np.array([p["std"] for p in doc["parameters"]])
+
+
+def test_workers_give_the_serial_fit(logs, serial) -> None:
+    out = logs[0].parent / "dask.json"
+    res = run("fit", *logs, "--model", MODEL, "--out", out, "--workers", 2)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(out.read_text())
+    assert doc["compute"] == {"engine": "dask", "workers": 2, "scheduler": "local"}
+    assert serial["compute"] == {"engine": "serial"}
+    assert doc["uncertainty"]["method"] == serial["uncertainty"]["method"] == "hac"
+    assert doc["uncertainty"]["lags"] == serial["uncertainty"]["lags"] > 0
+    values, std = _values(doc)
+    expected_values, expected_std = _values(serial)
+    np.testing.assert_allclose(values, expected_values, rtol=1e-10, atol=0)
+    np.testing.assert_allclose(std, expected_std, rtol=1e-10, atol=0)
+    assert [log["path"] for log in doc["logs"]] == [log["path"] for log in serial["logs"]]
+    assert doc["samples"] == serial["samples"]
+
+
+def test_library_pieces_give_the_serial_fit(logs) -> None:
+    from ident.fit import base_rows, estimate, fit, merge, partial_fit, replay_log
+    from ident.pipeline import effort_gains, load_logs, setup_model
+    from ident.signals import Processing
+    from ident.uncertainty import (JointWeights, UncertaintySettings, choose_lags, hac_covariance, log_autocovariances,
+                                   log_pilot, pilot_shares)
+
+    setup = setup_model(MODEL, None, None)
+    settings = Processing()
+
+    def opened():
+        return load_logs(logs, setup.robot, "/joint_states", effort_gains(None, setup.robot))
+
+    reference = fit(setup.regressor, setup.base, opened(), settings, uncertainty=UncertaintySettings("hac"))
+    rows = base_rows(setup.regressor, setup.base)
+    partials = [partial_fit(log, rows, setup.base, settings) for log in opened()]
+    acc = merge(partials)
+    est = estimate(acc, settings, "ols")
+    np.testing.assert_allclose(est.values, reference.values, rtol=1e-12, atol=0)
+    weights = JointWeights(np.array([est.weights[j] for j in acc.joints]))
+
+    def replay(log, partial):
+        return lambda push: replay_log(log, rows, settings, partial, push)
+
+    shares = pilot_shares([p.samples for p in partials])
+    products = [log_pilot(replay(log, p), weights, est.values, s) for log, p, s in zip(opened(), partials, shares) if s]
+    lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), acc.samples)
+    assert lags == reference.uncertainty["lags"]
+    gamma = sum(log_autocovariances(replay(log, p), weights, est.values, lags) for log, p in zip(opened(), partials))
+    unc = hac_covariance(gamma, est.r_inv, sum(f.rows for f in acc.factors), UncertaintySettings("hac"),
+                         [p.rate for p in partials])
+    np.testing.assert_allclose(np.sqrt(np.diag(unc.covariance)), reference.std, rtol=1e-10, atol=0)
+
+
+def test_serial_fit_imports_no_dask(logs, tmp_path) -> None:
+    code = ("import sys, cli\nsys.argv = ['ident'] + sys.argv[1:]\ntry:\n    cli.main()\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('dask', 'distributed') if m in sys.modules))\n")
+    proc = subprocess.run([sys.executable, "-c", code, "fit", str(logs[0]), "--model", str(MODEL),
+                           "--out", str(tmp_path / "fit.json")], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert (tmp_path / "fit.json").is_file(), proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+
+
+def _one_line_error(res, *fragments: str) -> None:
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:"), res.stderr
+    for f in fragments:
+        assert f in lines[0], lines[0]
+
+
+def test_bad_cluster_options(logs) -> None:
+    base = ("fit", logs[0], "--model", MODEL)
+    _one_line_error(run(*base, "--workers", 0), "--workers 0")
+    _one_line_error(run(*base, "--workers", 2, "--scheduler", "tcp://127.0.0.1:1"), "--workers and --scheduler")
+    _one_line_error(run(*base, "--workers", 2, "--uncertainty", "bootstrap"), "bootstrap")
+    _one_line_error(run(*base, "--workers", 2, "--estimator", "irls"), "irls")
+    _one_line_error(run(*base, "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", 1), "tcp://127.0.0.1:1",
+                    "no Dask scheduler answered")
