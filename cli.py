@@ -17,7 +17,7 @@ import shutil
 import signal
 import warnings
 from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, NoReturn, Optional
 
@@ -317,10 +317,17 @@ def fit(
         reason = refusal(estimator, uncertainty)
         if reason is not None:
             _fail(reason)
-    with _reported():
+    with _reported(), ExitStack() as stack:
         covariance_settings = UncertaintySettings(uncertainty, lags, draws, block_length, seed)
         settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
                               parallel_filter, min_speed_guard)
+        client = None
+        if workers is not None or scheduler is not None:
+            from ident.cluster import connect, warm
+
+            with err.status("starting the Dask cluster" if scheduler is None else f"connecting to {scheduler}"):
+                client = stack.enter_context(connect(workers, scheduler, scheduler_timeout))
+            warming = warm(client, str(model_file.resolve()), parse_friction(friction), rotor_inertia)  # while the model is built here
         with err.status("building the model"):
             setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
         window = parse_fraction(fraction)
@@ -338,16 +345,17 @@ def fit(
             def progress(done: float, what: str) -> None:
                 bar.update(task, completed=done, description=what)
 
-            if workers is None and scheduler is None:
+            if client is None:
                 result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info,
                                  progress=progress, physical=physical, uncertainty=covariance_settings)
             else:
-                from ident.cluster import Job, connect, fit_on_cluster
+                from ident.cluster import Job, fit_on_cluster
 
-                job = Job(str(model_file), parse_friction(friction), rotor_inertia, topic, tuple(gains.tolist()), window, settings)
-                with connect(workers, scheduler, scheduler_timeout) as client:
-                    result = fit_on_cluster(client, job, [log.path for log in data], setup, estimator, covariance_settings,
-                                            progress, physical, scheduler)
+                job = Job(str(model_file.resolve()), parse_friction(friction), rotor_inertia, topic, tuple(gains.tolist()),
+                          window, settings)
+                result = fit_on_cluster(client, job, [log.path for log in data], setup, estimator, covariance_settings,
+                                        progress, physical, scheduler)
+                del warming
     for log in result.logs:
         for note in log["notes"]:
             err.print(Text(f"note: {log['path']}: {note}"), highlight=False, soft_wrap=True)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from dask.distributed import Client, LocalCluster, as_completed
+from dask.distributed import Client, Future, LocalCluster, as_completed
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
@@ -79,13 +79,28 @@ class Job:
 _MODELS: dict[tuple[Any, ...], tuple[ModelSetup, BaseRows]] = {}
 
 
-def _model(job: Job) -> tuple[ModelSetup, BaseRows]:
-    """The job's model and base rows, built once per worker process."""
-    key = (job.model, file_sha256(job.model), job.friction, job.rotor_inertia)
+def _build(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> tuple[ModelSetup, BaseRows]:
+    """The model and its base rows, built once per worker process (per file content and settings)."""
+    key = (model, file_sha256(model), friction, rotor_inertia)
     if key not in _MODELS:
-        setup = setup_model(job.model, job.friction, job.rotor_inertia)
+        setup = setup_model(model, friction, rotor_inertia)
         _MODELS[key] = (setup, base_rows(setup.regressor, setup.base))
     return _MODELS[key]
+
+
+def _warm(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> None:
+    _build(model, friction, rotor_inertia)
+
+
+def warm(client: Client, model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> list[Future]:
+    """Have every worker build the model now, without waiting (e.g. while the client builds its own);
+    keep the returned futures until the fit is submitted (dropped, pending ones are cancelled)."""
+    return [client.submit(_warm, model, friction, rotor_inertia, workers=[address], pure=False)
+            for address in client.scheduler_info().get("workers", {})]
+
+
+def _model(job: Job) -> tuple[ModelSetup, BaseRows]:
+    return _build(job.model, job.friction, job.rotor_inertia)
 
 
 def _open(job: Job, path: str, setup: ModelSetup) -> LogFile:
