@@ -20,6 +20,7 @@ Importing this module imports ``dask.distributed``; the serial path never does.
 from __future__ import annotations
 
 import logging
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -32,9 +33,11 @@ from threadpoolctl import threadpool_limits
 
 from .describe import file_sha256
 from .estimate import Accumulator, Estimate
-from .fit import BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, replay_log, result
+from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, partial_fit_keeping,
+                  replay_log, result)
 from .logs import LogBlocks
 from .pipeline import LogFile, ModelSetup, setup_model
+from .replay import ROW_BUDGET, Budget
 from .signals import BLOCK, Processing, Rows
 from .uncertainty import (JointWeights, Uncertainty, UncertaintySettings, choose_lags, hac_covariance,
                           log_autocovariances, log_pilot, pilot_shares)
@@ -107,30 +110,62 @@ def _open(job: Job, path: str, setup: ModelSetup) -> LogFile:
     return LogFile(path, LogBlocks(path, setup.robot.actuated_names, job.topic), np.array(job.gains), job.fraction)
 
 
-def _first(job: Job, path: str) -> LogPartial:
-    """Worker task: one log's first pass."""
+#: Per worker process: the rows first passes kept for the second, by token, at most ROW_BUDGET bytes in all.
+_KEPT: dict[str, tuple[list[Rows], int]] = {}
+
+
+def _first(job: Job, path: str, token: str | None) -> LogPartial:
+    """Worker task: one log's first pass; with a ``token``, its rows are kept for the second
+    pass if they fit this worker's share of :data:`ident.replay.ROW_BUDGET`."""
     setup, rows = _model(job)
-    return partial_fit(_open(job, path, setup), rows, setup.base, job.settings, job.block)
+    log = _open(job, path, setup)
+    if token is None:
+        return partial_fit(log, rows, setup.base, job.settings, job.block)
+    left = ROW_BUDGET - sum(size for _, size in _KEPT.values())
+    budget = Budget(left=left)
+    partial, kept = partial_fit_keeping(log, rows, setup.base, job.settings, budget, job.block)
+    if kept is not None:
+        _KEPT[token] = (kept, left - budget.left)
+    return partial
 
 
-def _replay(job: Job, path: str, partial: LogPartial) -> Callable[[Callable[[Rows], None]], None]:
+def _forget(tokens: Sequence[str]) -> None:
+    """Worker: drop the rows kept for these tokens (run on every worker once a fit is done)."""
+    for token in tokens:
+        _KEPT.pop(token, None)
+
+
+def _replay(job: Job, path: str, partial: LogPartial, token: str) -> Callable[[Callable[[Rows], None]], None]:
+    """The log's used rows again: kept by this worker's first pass, else processed again."""
+    if token in _KEPT:
+        kept = _KEPT[token][0]
+
+        def from_memory(push: Callable[[Rows], None]) -> None:
+            for chunk in kept:
+                push(chunk)
+
+        return from_memory
     setup, rows = _model(job)
     log = _open(job, path, setup)
     return lambda push: replay_log(log, rows, job.settings, partial, push, job.block)
 
 
-def _pilot(job: Job, path: str, partial: LogPartial, scales: NDArray[np.float64], beta: NDArray[np.float64],
+def _pilot(job: Job, path: str, partial: LogPartial, token: str, scales: NDArray[np.float64], beta: NDArray[np.float64],
            share: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Worker task: one log's lag products for the lag rule."""
     with threadpool_limits(1, user_api="blas"):
-        return log_pilot(_replay(job, path, partial), JointWeights(scales), beta, share)
+        return log_pilot(_replay(job, path, partial, token), JointWeights(scales), beta, share)
 
 
-def _gamma(job: Job, path: str, partial: LogPartial, scales: NDArray[np.float64], beta: NDArray[np.float64],
-           lags: int) -> NDArray[np.float64]:
-    """Worker task: one log's score autocovariances."""
+def _gamma(job: Job, path: str, partial: LogPartial, token: str, scales: NDArray[np.float64], beta: NDArray[np.float64],
+           lags: int) -> tuple[NDArray[np.float64], bool]:
+    """Worker task: one log's score autocovariances (the last use of its kept rows), and whether
+    they came from kept rows."""
+    in_memory = token in _KEPT
     with threadpool_limits(1, user_api="blas"):
-        return log_autocovariances(_replay(job, path, partial), JointWeights(scales), beta, lags)
+        gamma = log_autocovariances(_replay(job, path, partial, token), JointWeights(scales), beta, lags)
+    _forget([token])
+    return gamma, in_memory
 
 
 def refusal(estimator: str, uncertainty: str) -> str | None:
@@ -207,7 +242,18 @@ def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelS
     reason = refusal(estimator, uncertainty.method)
     if reason is not None:
         raise ValueError(reason)
-    firsts = [client.submit(_first, job, str(path), pure=False) for path in paths]
+    tokens = [uuid.uuid4().hex for _ in paths] if uncertainty.method == "hac" else [None] * len(paths)
+    try:
+        return _fit(client, job, paths, setup, estimator, uncertainty, progress, physical, scheduler, tokens)
+    finally:
+        if uncertainty.method == "hac":
+            client.run(_forget, tokens)
+
+
+def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, estimator: str,
+         uncertainty: UncertaintySettings, progress: Progress | None, physical: PhysicalOptions | None,
+         scheduler: str | None, tokens: list[Any]) -> FitResult:
+    firsts = [client.submit(_first, job, str(path), token, pure=False) for path, token in zip(paths, tokens)]
     done = 0
     for future in as_completed(firsts):
         done += 1
@@ -225,14 +271,14 @@ def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelS
     if uncertainty.method == "classical":
         unc = Uncertainty(est.covariance, {"method": "classical"})
     else:
-        unc = _hac(client, job, paths, firsts, partials, est, acc, uncertainty)
+        unc = _hac(client, job, paths, firsts, tokens, partials, est, acc, uncertainty)
     workers = len(client.scheduler_info().get("workers", {}))
     compute = {"engine": "dask", "workers": workers, "scheduler": scheduler or "local"}
     return result(setup.regressor, setup.base, job.settings, estimator, acc, est, unc, partials, setup.info, progress,
                   physical, {}, compute)
 
 
-def _hac(client: Client, job: Job, paths: Sequence[str], firsts: list[Any], partials: Sequence[LogPartial], est: Estimate,
+def _hac(client: Client, job: Job, paths: Sequence[str], firsts: list[Any], tokens: list[str], partials: Sequence[LogPartial], est: Estimate,
          acc: Accumulator, settings: UncertaintySettings) -> Uncertainty:
     """The HAC covariance from per-log sums computed on the workers."""
     scales = np.array([est.weights[j] for j in acc.joints])
@@ -241,12 +287,13 @@ def _hac(client: Client, job: Job, paths: Sequence[str], firsts: list[Any], part
     lags = settings.lags
     if lags is None:
         shares = pilot_shares(samples)
-        pilots = [client.submit(_pilot, job, str(path), first, scales, beta, share, pure=False)
-                  for path, first, share in zip(paths, firsts, shares) if share > 0]
+        pilots = [client.submit(_pilot, job, str(path), first, token, scales, beta, share, pure=False)
+                  for path, first, token, share in zip(paths, firsts, tokens, shares) if share > 0]
         products = client.gather(pilots)
         lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), sum(samples))
-    gammas = client.gather([client.submit(_gamma, job, str(path), first, scales, beta, lags, pure=False)
-                            for path, first in zip(paths, firsts)])
+    done = client.gather([client.submit(_gamma, job, str(path), first, token, scales, beta, lags, pure=False)
+                            for path, first, token in zip(paths, firsts, tokens)])
+    gammas = [gamma for gamma, _ in done]
     unc = hac_covariance(sum(gammas[1:], gammas[0].copy()), est.r_inv, sum(f.rows for f in acc.factors), settings,
                          [p.rate for p in partials])
-    return Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": False})
+    return Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": all(kept for _, kept in done)})

@@ -10,6 +10,11 @@ the logs' length. The covariance is then computed by the chosen method of
 used rows again (:mod:`ident.replay`: kept in memory up to 64 MiB, else the logs processed
 again). The result is a frozen :class:`FitResult` that serialises to ``ident.fit/1``
 JSON.
+
+The pieces run log by log anywhere (another process, a Dask worker: :mod:`ident.cluster`):
+:func:`partial_fit` gives one log's picklable :class:`LogPartial`, :func:`merge` combines them in
+the logs' order into the factors :func:`fit` would have, :func:`estimate` solves them and
+:func:`replay_log` visits a log's rows again for the per-log sums of :mod:`ident.uncertainty`.
 """
 
 from __future__ import annotations
@@ -538,6 +543,15 @@ def partial_fit(log: LogSource, rows: BaseRows, base: BaseParameters, settings: 
     """
     with threadpool_limits(1, user_api="blas"):
         return _first_pass(log, rows, base, settings, block, report or (lambda: None), None)[0]
+
+
+def partial_fit_keeping(log: LogSource, rows: BaseRows, base: BaseParameters, settings: Processing, budget: Budget,
+                        block: int = BLOCK) -> tuple[LogPartial, list[Rows] | None]:
+    """:func:`partial_fit`, also keeping the log's used rows for a second pass while they fit
+    ``budget`` (``None`` when they do not: the second pass then processes the log again)."""
+    with threadpool_limits(1, user_api="blas"):
+        partial, store = _first_pass(log, rows, base, settings, block, lambda: None, budget)
+    return partial, None if budget.exceeded or store is None else store.rows
 
 
 def merge(partials: Sequence[LogPartial]) -> Accumulator:

@@ -62,6 +62,7 @@ def test_workers_give_the_serial_fit(logs, serial) -> None:
     assert serial["compute"] == {"engine": "serial"}
     assert doc["uncertainty"]["method"] == serial["uncertainty"]["method"] == "hac"
     assert doc["uncertainty"]["lags"] == serial["uncertainty"]["lags"] > 0
+    assert doc["uncertainty"]["rows_in_memory"] is serial["uncertainty"]["rows_in_memory"] is True  # short logs
     values, std = _values(doc)
     expected_values, expected_std = _values(serial)
     np.testing.assert_allclose(values, expected_values, rtol=1e-10, atol=0)
