@@ -3,8 +3,9 @@
 Each log's first pass (reading, processing, QR accumulation: :func:`ident.fit.partial_fit`)
 runs as one task on a worker; the small per-joint factors come back to the client, which merges
 them in the logs' order (:func:`ident.fit.merge`, the same factors as the serial fit) and
-solves. The HAC covariance needs the rows again at the estimate: the workers process their log
-again and return its score autocovariances (:func:`ident.uncertainty.log_autocovariances`;
+solves. The HAC covariance needs the rows again at the estimate: the workers replay their log
+(from the rows its first pass kept, while a worker keeps at most :data:`ident.replay.ROW_BUDGET`
+bytes, else by processing it again) and return its score autocovariances (:func:`ident.uncertainty.log_autocovariances`;
 lags do not cross logs, so the sums are separable), after the logs holding the lag rule's pilot
 samples returned their lag products (:func:`ident.uncertainty.log_pilot`). The result equals the
 serial fit up to round-off (summation order).
@@ -20,6 +21,7 @@ Importing this module imports ``dask.distributed``; the serial path never does.
 from __future__ import annotations
 
 import logging
+import threading
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -112,6 +114,7 @@ def _open(job: Job, path: str, setup: ModelSetup) -> LogFile:
 
 #: Per worker process: the rows first passes kept for the second, by token, at most ROW_BUDGET bytes in all.
 _KEPT: dict[str, tuple[list[Rows], int]] = {}
+_KEEPING = threading.Lock()
 
 
 def _first(job: Job, path: str, token: str | None) -> LogPartial:
@@ -121,18 +124,21 @@ def _first(job: Job, path: str, token: str | None) -> LogPartial:
     log = _open(job, path, setup)
     if token is None:
         return partial_fit(log, rows, setup.base, job.settings, job.block)
-    left = ROW_BUDGET - sum(size for _, size in _KEPT.values())
+    with _KEEPING:  # a worker may run several threads (each then keeps within what was left when it started)
+        left = ROW_BUDGET - sum(size for _, size in _KEPT.values())
     budget = Budget(left=left)
     partial, kept = partial_fit_keeping(log, rows, setup.base, job.settings, budget, job.block)
     if kept is not None:
-        _KEPT[token] = (kept, left - budget.left)
+        with _KEEPING:
+            _KEPT[token] = (kept, left - budget.left)
     return partial
 
 
 def _forget(tokens: Sequence[str]) -> None:
     """Worker: drop the rows kept for these tokens (run on every worker once a fit is done)."""
-    for token in tokens:
-        _KEPT.pop(token, None)
+    with _KEEPING:
+        for token in tokens:
+            _KEPT.pop(token, None)
 
 
 def _replay(job: Job, path: str, partial: LogPartial, token: str) -> Callable[[Callable[[Rows], None]], None]:
