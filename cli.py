@@ -367,11 +367,6 @@ def fit(
 
 def _read_fit(path: Path):  # noqa: ANN202 - FitResult, imported lazily
     """The fit result in ``path``, or a one-line error."""
-    return _read_fit_document(path)[0]
-
-
-def _read_fit_document(path: Path):  # noqa: ANN202 - (FitResult, dict), imported lazily
-    """The fit result in ``path`` and its JSON document, or a one-line error."""
     import json
 
     from ident.fit import FitResult
@@ -383,7 +378,7 @@ def _read_fit_document(path: Path):  # noqa: ANN202 - (FitResult, dict), importe
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         _fail(f"{path}: not a JSON file ({exc}); give a file written by 'ident fit --out'")
     try:
-        return FitResult.from_dict(doc), doc
+        return FitResult.from_dict(doc)
     except ValueError as exc:
         _fail(f"{path}: {exc}")
 
@@ -653,9 +648,9 @@ def export(
     _check_outputs([output], [fit_file, urdf, *(_model_inputs(model_file) if model_file else ())], force)
     if not 0 <= tolerance < 1:
         _fail(f"--tolerance {tolerance:g}: give a relative tolerance in [0, 1)")
-    result, doc = _read_fit_document(fit_file)
+    result = _read_fit(fit_file)
     try:
-        standard = read_standard_parameters(doc)
+        standard = read_standard_parameters(result)
     except ValueError as exc:
         _fail(f"{fit_file}: {exc}")
     with _reported():

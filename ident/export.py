@@ -27,10 +27,9 @@ frames are refused; so are mechanisms with loops, which URDF (a tree) cannot des
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,7 +37,7 @@ from numpy.typing import NDArray
 from .base import BaseParameters
 from .defaults import PHYSICAL_TOLERANCE
 from .errors import ModelError
-from .fit import FitResult, _Reader
+from .fit import FitResult
 from .model import Robot
 from .regressor import Regressor
 from .spatial import INERTIAL_NAMES, inertia_matrix, pseudo_inertia, skew
@@ -78,26 +77,20 @@ class StandardParameters:
         return float(self.values[self.names.index(name)])
 
 
-def read_standard_parameters(doc: Mapping[str, Any]) -> StandardParameters:
-    """The standard parameters an ``ident.fit/1`` document records.
+def read_standard_parameters(result: FitResult) -> StandardParameters:
+    """The standard parameters a fit records (read by :meth:`ident.fit.FitResult.from_dict`).
 
     Raises
     ------
     ExportError
         The fit has none (e.g. an OLS or WLS fit).
-    ValueError
-        The field is malformed (the message names the entry).
     """
-    if doc.get("standard_parameters") is None:
-        raise ExportError(f"the fit ({doc.get('estimator')}) has no standard parameters, only base parameters, which do "
+    if not result.standard_parameters:
+        raise ExportError(f"the fit ({result.estimator}) has no standard parameters, only base parameters, which do "
                           "not determine the links' inertials; fit with --estimator physical")
-    entries = _Reader(doc).get("standard_parameters", list)
-    rows = [_Reader(raw, f"standard_parameters[{i}]") for i, raw in enumerate(entries)]
-    names = tuple(r.get("name", str) for r in rows)
-    if len(set(names)) != len(names):
-        raise ValueError(f"standard_parameters: names repeat ({sorted({n for n in names if names.count(n) > 1})})")
-    return StandardParameters(names, np.array([r.number("value") for r in rows]),
-                              np.array([r.number("nominal") for r in rows]), tuple(r.get("unit", str) for r in rows))
+    rows = result.standard_parameters
+    return StandardParameters(tuple(r.name for r in rows), np.array([r.value for r in rows]),
+                              np.array([r.nominal for r in rows]), tuple(r.unit for r in rows))
 
 
 def _kind(name: str) -> str:

@@ -211,6 +211,10 @@ class FitResult:
         for i, raw in enumerate(rd.get("standard_parameters", list) if physical is not None else []):
             p = _Reader(raw, f"standard_parameters[{i}]")
             standard.append(StandardParameter(p.get("name", str), p.number("value"), p.number("nominal"), p.get("unit", str)))
+        standard_names = [p.name for p in standard]
+        if len(set(standard_names)) != len(standard_names):
+            raise ValueError(f"standard_parameters: names repeat "
+                             f"({sorted({n for n in standard_names if standard_names.count(n) > 1})})")
         return cls(
             tuple(params), covariance, rd.number("cond"), int(rd.number("samples")), rd.get("estimator", str),
             tuple(rd.get("joints", list)), rd.numbers("residual_rms"), rd.number("relative_error_percent"),

@@ -39,6 +39,7 @@ from test_cli_safety import one_line_error, run
 
 from ident.errors import ModelError
 from ident.export import ExportError, export_urdf, read_standard_parameters
+from ident.fit import FitResult
 from ident.logs.csv_reader import write_columns_csv
 from ident.model_file import load_model
 from ident.pipeline import setup_model
@@ -421,7 +422,7 @@ def test_edits_keep_any_formatting(handmade, tmp_path, text) -> None:
     setup, p, fit, _ = handmade
     path = tmp_path / "reformatted.urdf"
     path.write_text(text, encoding="utf-8")
-    standard = read_standard_parameters(json.loads(fit.read_text()))
+    standard = read_standard_parameters(FitResult.from_dict(json.loads(fit.read_text())))
     try:
         data = export_urdf(setup.robot, setup.regressor, standard, path, "fit.json")
     except (ModelError, ExportError) as exc:
