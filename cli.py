@@ -737,6 +737,7 @@ def size(
     """Motor speed, torque and power per axis along a motion, checked against motor datasheets."""
     import numpy as np
 
+    from ident.feedforward import feedforward
     from ident.frame_inputs import parse_marker
     from ident.logs.csv_reader import write_columns_csv
     from ident.pipeline import setup_from_fit, setup_model
@@ -768,7 +769,7 @@ def size(
         length = length if duration is None else duration
         t = np.arange(check_length(length, rate, robot.dof)) / rate
         q, dq, ddq = reference(t)
-        tau = reg.torques(q, dq, ddq, base.standard_vector(beta))
+        tau = feedforward(reg, base, beta, t, q, dq, ddq).total
         axes = size_axes(robot, dq, tau, table)
     doc = sizing_document(axes, {
         "model": setup.info, "trajectory": trajectory, "duration": float(length), "rate": rate,

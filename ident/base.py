@@ -87,13 +87,6 @@ class BaseParameters:
         """Base parameter values of a standard parameter vector."""
         return self.kb @ np.asarray(params, dtype=float)
 
-    def standard_vector(self, beta: NDArray[np.float64]) -> NDArray[np.float64]:
-        """A standard parameter vector with the same torques as base values ``beta``
-        (``Y p = Y_b beta``): ``beta`` on the leading columns, zero elsewhere."""
-        p = np.zeros(len(self.standard))
-        p[list(self.independent)] = beta
-        return p
-
     def reduce(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """Base regressor ``Y_b`` (last axis of ``y`` indexed by standard columns)."""
         return y[..., list(self.independent)]
