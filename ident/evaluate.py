@@ -21,13 +21,13 @@ import shutil
 import subprocess
 import tempfile
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
+from . import threads as pools
 from .errors import CompilerWarning
 
 _DRIVER = """
@@ -106,7 +106,7 @@ class BatchFunction:
     compile
         Try to compile to C (falls back to CasADi's VM with a warning if no compiler works).
     threads
-        Worker threads for large batches; default ``min(os.cpu_count(), 4)``.
+        Worker threads for large batches; default (decided at each call) ``min(ident.threads.count(), 4)``.
     """
 
     def __init__(self, function: cs.Function, compile: bool = True, threads: int | None = None) -> None:
@@ -115,9 +115,8 @@ class BatchFunction:
         self.function = function
         self.in_dims = [function.size1_in(i) for i in range(function.n_in())]
         self.out_dim = function.size1_out(0)
-        self.threads = threads or min(os.cpu_count() or 1, 4)
+        self.threads = threads
         self._lib: ctypes.CDLL | None = None
-        self._pool: ThreadPoolExecutor | None = None
         if compile:
             self._lib = self._load_compiled()
 
@@ -171,12 +170,11 @@ class BatchFunction:
                 out[:] = np.asarray(self.function.map(n, "serial")(*[a.T for a in arrays])).T
             return out
         starts = range(0, n, _BLOCK)
-        if self.threads == 1 or n <= _BLOCK:
+        threads = self.threads or pools.count(4)
+        if threads == 1 or n <= _BLOCK:
             self._run(arrays, out, 0, n)
         else:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="ident-eval")
-            list(self._pool.map(lambda s: self._run(arrays, out, s, min(s + _BLOCK, n)), starts))
+            list(pools.pool("eval", threads).map(lambda s: self._run(arrays, out, s, min(s + _BLOCK, n)), starts))
         return out
 
     def _run(self, arrays: list[NDArray[np.float64]], out: NDArray[np.float64], start: int, stop: int) -> None:
@@ -188,7 +186,6 @@ class BatchFunction:
     def __getstate__(self) -> dict[str, object]:
         state = dict(self.__dict__)
         state["_lib"] = None
-        state["_pool"] = None
         state["_recompile"] = self._lib is not None
         return state
 

@@ -15,14 +15,13 @@ Without a compiler, scipy runs on a transposed (contiguous) copy, with a warning
 from __future__ import annotations
 
 import ctypes
-import os
-from concurrent.futures import ThreadPoolExecutor
 from functools import cache
 
 import numpy as np
 import scipy.signal
 from numpy.typing import NDArray
 
+from . import threads as pools
 from .evaluate import compile_library
 
 _SOURCE = """
@@ -85,7 +84,7 @@ def zero_phase_inplace(ext: NDArray[np.float64], pad: int, sos: NDArray[np.float
                        threads: int = 1) -> NDArray[np.float64]:
     """:func:`zero_phase` of ``ext[pad:-pad, :columns]``, computed in ``ext`` (C-contiguous
     ``(n + 2 pad, m)``), whose first and last ``pad`` rows are overwritten; returns the view of
-    the ``n`` filtered rows. ``threads`` share the columns."""
+    the ``n`` filtered rows. Up to ``threads`` threads (at most :func:`ident.threads.count`) share the columns."""
     n, m = len(ext) - 2 * pad, ext.shape[1] if columns is None else columns
     x = ext[pad : pad + n, :m]
     lib = _kernel()
@@ -97,7 +96,8 @@ def zero_phase_inplace(ext: NDArray[np.float64], pad: int, sos: NDArray[np.float
         ext[pad + n :, :m] = 2 * x[-1] - x[-2 : -pad - 2 : -1]
     zi = scipy.signal.sosfilt_zi(sos)[:, :, None]
     coefficients = np.ascontiguousarray(sos, dtype=np.float64)
-    bounds = np.linspace(0, m, min(threads, max(m // 8, 1)) + 1).astype(int)
+    parts = min(threads, pools.count(), max(m // 8, 1))
+    bounds = np.linspace(0, m, parts + 1).astype(int)
 
     def run(lo: int, hi: int) -> None:
         for reverse in (0, 1):
@@ -108,10 +108,6 @@ def zero_phase_inplace(ext: NDArray[np.float64], pad: int, sos: NDArray[np.float
     if len(bounds) == 2:
         run(0, m)
     else:
-        list(_pool().map(run, bounds[:-1], bounds[1:]))
+        list(pools.pool("lowpass", parts).map(run, bounds[:-1], bounds[1:]))
     return x
 
-
-@cache
-def _pool() -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max(os.cpu_count() or 1, 1), thread_name_prefix="ident-lowpass")

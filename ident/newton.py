@@ -19,12 +19,12 @@ uses its NumPy path.
 from __future__ import annotations
 
 import ctypes
-from concurrent.futures import ThreadPoolExecutor
 
 import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
+from . import threads as pools
 from .evaluate import compile_library
 
 #: Dense LU with partial pivoting for the drivers below (row-major ``n x n``).
@@ -109,11 +109,11 @@ _BLOCK = 2_048
 
 
 class _Driver:
-    """A compiled C driver (``_lib``, ``None`` without a compiler) with a thread pool; pickles
-    without them and compiles again (from the disk cache) when unpickled."""
+    """A compiled C driver (``_lib``, ``None`` without a compiler) run on up to ``threads``
+    threads (:mod:`ident.threads`); pickles without the library and compiles again (from the
+    disk cache) when unpickled."""
 
     _lib: ctypes.CDLL | None
-    _pool: ThreadPoolExecutor | None
     threads: int
 
     @property
@@ -126,17 +126,15 @@ class _Driver:
 
     def _blocks(self, n: int, run, chain: bool = False) -> None:  # noqa: ANN001
         """``run(lo, hi)`` over ``n`` samples: at once, or in threaded blocks."""
-        if chain or n <= _BLOCK or self.threads == 1:
+        threads = pools.count(self.threads)
+        if chain or n <= _BLOCK or threads == 1:
             run(0, n)
             return
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="ident-loops")
-        list(self._pool.map(lambda lo: run(lo, min(lo + _BLOCK, n)), range(0, n, _BLOCK)))
+        list(pools.pool("loops", threads).map(lambda lo: run(lo, min(lo + _BLOCK, n)), range(0, n, _BLOCK)))
 
     def __getstate__(self) -> dict[str, object]:
         state = dict(self.__dict__)
         state["_recompile"] = state.pop("_lib") is not None
-        state["_pool"] = None
         return state
 
     def __setstate__(self, state: dict[str, object]) -> None:
@@ -162,7 +160,6 @@ class NewtonBatch(_Driver):
             raise ValueError(f"{function.name()}: expected one dense output [phi; vec(J)] of {self.n + self.n**2}")
         self.function = function
         self.threads = threads
-        self._pool: ThreadPoolExecutor | None = None
         self._lib = self._compile() if compile and self.n else None
 
     def _compile(self) -> ctypes.CDLL | None:
@@ -269,7 +266,6 @@ class MotionBatch(_Driver):
         self.actuated, self.passive = actuated, passive
         self.n_free = len(actuated) + len(passive)
         self.jacobian, self.gamma, self.threads = jacobian, gamma, threads
-        self._pool: ThreadPoolExecutor | None = None
         self._lib = self._compile() if compile and passive else None
 
     def _compile(self) -> ctypes.CDLL | None:
