@@ -5,10 +5,12 @@ covariances of :mod:`ident.uncertainty` (HAC, bootstrap) and the robust estimato
 :mod:`ident.robust` need every row's residual at an estimate known only after that pass, so
 they visit the rows again (:class:`Passes`):
 
-* while the rows of all logs take at most :data:`ROW_BUDGET` bytes (base rows
+* while the rows of all logs take at most :func:`row_budget` bytes (base rows
   ``samples × joints × parameters`` doubles, plus torques and masks: 64 MiB hold, e.g.,
-  about 4.5 min of a 1 kHz log of a 7-joint, 64-parameter arm decimated by 40), the first
-  pass keeps them (:class:`RowStore`) and a pass costs no more than arithmetic on them;
+  about 4.5 min of a 1 kHz log of a 7-joint, 64-parameter arm decimated by 40; the budget is
+  a quarter of the memory available, at most :data:`ROW_BUDGET`, 2 GiB: about 2.4 h of that
+  arm), the first pass keeps them (:class:`RowStore`) and a pass costs no more than
+  arithmetic on them;
 * beyond it the kept rows are dropped, and each further pass reads and processes the logs
   again exactly as the first pass did (same settings, same rows up to round-off): memory stays
   bounded whatever the logs' length, at the price of one more processing of the logs per pass.
@@ -24,10 +26,13 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import psutil
+
 from .signals import Rows
 
-#: The first pass keeps the estimation rows in memory up to this many bytes (over all logs).
-ROW_BUDGET = 64 * 2**20
+#: The first pass keeps the estimation rows in memory up to this many bytes (over all logs; less
+#: when memory is short, :func:`row_budget`).
+ROW_BUDGET = 2 * 2**30
 
 #: ``visit(log_index, offset, rows)``: ``offset`` is the position of ``rows``' first sample among
 #: the log's used samples.
@@ -59,6 +64,15 @@ def observe(rows: Iterable[Rows], sinks: Sequence[Sink], report: Callable[[], No
         report()
 
 
+def row_budget(memory: int | None = None) -> int:
+    """Bytes of rows a fit's first pass may keep: a quarter of ``memory`` (default: the memory
+    available now), at most :data:`ROW_BUDGET`. Only time depends on it (a second pass reads
+    kept rows or processes the logs again to the same rows), never a result."""
+    if memory is None:
+        memory = psutil.virtual_memory().available
+    return max(0, min(ROW_BUDGET, memory // 4))
+
+
 def _size(rows: Rows) -> int:
     """Bytes of ``rows``' arrays."""
     return sum(a.nbytes for a in (rows.index, rows.t, rows.yb, rows.tau, rows.tau_raw, rows.keep))
@@ -68,7 +82,7 @@ def _size(rows: Rows) -> int:
 class Budget:
     """Bytes of rows that may still be kept; once more are offered, every store on it drops its rows."""
 
-    left: int = field(default_factory=lambda: ROW_BUDGET)
+    left: int = field(default_factory=row_budget)
     exceeded: bool = False
     stores: list[RowStore] = field(default_factory=list)
 

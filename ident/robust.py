@@ -28,7 +28,7 @@ one of :mod:`ident.uncertainty` with those weights).
 
 Memory and time. Each iteration visits the rows twice (residuals, then the weighted fit)
 through :class:`ident.replay.Passes`: from memory when the first pass could keep them (within
-:data:`ident.replay.ROW_BUDGET`, 64 MiB), otherwise by processing the logs again, twice per
+:func:`ident.replay.row_budget`: a quarter of the memory available, at most 2 GiB), otherwise by processing the logs again, twice per
 iteration (10 to 11 iterations in the tests). The residuals and weights of
 every used joint row are kept: ``samples × joints`` doubles twice (1.2 MiB for 10 000 samples of 7
 joints).
