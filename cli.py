@@ -325,8 +325,11 @@ def fit(
         if workers is not None or scheduler is not None:
             from ident.cluster import connect, warm
 
-            with err.status("starting the Dask cluster" if scheduler is None else f"connecting to {scheduler}"):
-                client = stack.enter_context(connect(workers, scheduler, scheduler_timeout))
+            if scheduler is None:  # no spinner: its thread must not be running while the local workers fork
+                client = stack.enter_context(connect(workers))
+            else:
+                with err.status(f"connecting to {scheduler}"):
+                    client = stack.enter_context(connect(scheduler=scheduler, timeout=scheduler_timeout))
             warming = warm(client, str(model_file.resolve()), parse_friction(friction), rotor_inertia)  # while the model is built here
         with err.status("building the model"):
             setup = setup_model(model_file, parse_friction(friction), rotor_inertia)

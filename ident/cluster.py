@@ -4,8 +4,8 @@ Each log's first pass (reading, processing, QR accumulation: :func:`ident.fit.pa
 runs as one task on a worker; the small per-joint factors come back to the client, which merges
 them in the logs' order (:func:`ident.fit.merge`, the same factors as the serial fit) and
 solves. The HAC covariance needs the rows again at the estimate: the workers replay their log
-(from the rows its first pass kept, while a worker keeps at most :data:`ident.replay.ROW_BUDGET`
-bytes, else by processing it again) and return its score autocovariances (:func:`ident.uncertainty.log_autocovariances`;
+(from the rows its first pass kept, while they fit the worker's row budget, a quarter of
+its memory limit: :func:`worker_budget`; else by processing it again) and return its score autocovariances (:func:`ident.uncertainty.log_autocovariances`;
 lags do not cross logs, so the sums are separable), after the logs holding the lag rule's pilot
 samples returned their lag products (:func:`ident.uncertainty.log_pilot`). The result equals the
 serial fit up to round-off (summation order).
@@ -21,25 +21,32 @@ Importing this module imports ``dask.distributed``; the serial path never does.
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import os
+import sys
 import threading
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import cache
 from typing import TYPE_CHECKING, Any
 
+import dask.config
 import numpy as np
-from dask.distributed import Client, Future, LocalCluster, as_completed
+import psutil
+from dask.distributed import Client, Future, LocalCluster, as_completed, get_worker
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
+from . import threads
 from .describe import file_sha256
 from .estimate import Accumulator, Estimate
 from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, partial_fit_keeping,
                   replay_log, result)
 from .logs import LogBlocks
 from .pipeline import LogFile, ModelSetup, setup_model
-from .replay import ROW_BUDGET, Budget
+from .replay import Budget, row_budget
 from .signals import BLOCK, Processing, Rows
 from .uncertainty import (JointWeights, Uncertainty, UncertaintySettings, choose_lags, hac_covariance,
                           log_autocovariances, log_pilot, pilot_shares)
@@ -112,20 +119,33 @@ def _open(job: Job, path: str, setup: ModelSetup) -> LogFile:
     return LogFile(path, LogBlocks(path, setup.robot.actuated_names, job.topic), np.array(job.gains), job.fraction)
 
 
-#: Per worker process: the rows first passes kept for the second, by token, at most ROW_BUDGET bytes in all.
+#: Per worker process: the rows first passes kept for the second, by token, within worker_budget() bytes in all.
 _KEPT: dict[str, tuple[list[Rows], int]] = {}
 _KEEPING = threading.Lock()
 
 
+@cache
+def worker_budget() -> int:
+    """Bytes of rows this worker keeps for second passes: :func:`ident.replay.row_budget` of
+    the smaller of the memory available and the worker's Dask memory limit (decided once per
+    worker process)."""
+    memory = psutil.virtual_memory().available
+    try:
+        limit = get_worker().memory_manager.memory_limit
+    except ValueError:  # not on a worker (called directly)
+        limit = None
+    return row_budget(min(memory, int(limit)) if limit else memory)
+
+
 def _first(job: Job, path: str, token: str | None) -> LogPartial:
     """Worker task: one log's first pass; with a ``token``, its rows are kept for the second
-    pass if they fit this worker's share of :data:`ident.replay.ROW_BUDGET`."""
+    pass if they fit what is left of :func:`worker_budget`."""
     setup, rows = _model(job)
     log = _open(job, path, setup)
     if token is None:
         return partial_fit(log, rows, setup.base, job.settings, job.block)
     with _KEEPING:  # a worker may run several threads (each then keeps within what was left when it started)
-        left = ROW_BUDGET - sum(size for _, size in _KEPT.values())
+        left = worker_budget() - sum(size for _, size in _KEPT.values())
     budget = Budget(left=left)
     partial, kept = partial_fit_keeping(log, rows, setup.base, job.settings, budget, job.block)
     if kept is not None:
@@ -184,9 +204,42 @@ def refusal(estimator: str, uncertainty: str) -> str | None:
     return None
 
 
+#: How local worker processes start: forked from this process on Linux (about 0.1 s, against
+#: 1.3-1.6 s for a fresh interpreter importing ident and Dask), a fresh interpreter elsewhere
+#: (forking is unsafe on macOS). Only the first start forks, from a process with no threads of
+#: ident's running; a worker restarted later (e.g. after it died) starts fresh.
+_FIRST_START = "fork" if sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods() else "spawn"
+
+
+def _worker_environ(workers: int) -> dict[str, Any]:
+    """Environment of local worker processes: Dask's, without its fixed ``MALLOC_TRIM_THRESHOLD_``
+    (it turns off glibc's adaptive mmap threshold, so every block's arrays were mapped and
+    unmapped again: 20 s of system time per 16 ten-minute logs), with the cores per worker as
+    ident's thread count (``N`` workers' pools would oversubscribe the cores otherwise)."""
+    env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
+    env[threads.ENV] = str(max(1, threads.count() // workers))
+    return env
+
+
+@contextmanager
+def _environ_restored(names: Sequence[str]) -> Iterator[None]:
+    """Restore these environment variables of this process on exit (Dask's nanny sets its
+    workers' environment in the parent before starting them)."""
+    saved = {name: os.environ.get(name) for name in names}
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
 @contextmanager
 def connect(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0) -> Iterator[Client]:
-    """A client of a local cluster of ``workers`` processes (one thread each), or of the scheduler at ``scheduler``.
+    """A client of a local cluster of ``workers`` processes (one Dask thread each, the cores
+    shared out between their own threads), or of the scheduler at ``scheduler``.
 
     Raises
     ------
@@ -200,9 +253,13 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
     if scheduler is None:
         if workers is None or workers < 1:
             raise ValueError(f"--workers {workers}: need at least 1 worker process")
-        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                          silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
-            yield client
+        env = _worker_environ(workers)
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), _environ_restored(list(env)):
+            with dask.config.set({"distributed.worker.multiprocessing-method": _FIRST_START}):
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                       silence_logs=logging.ERROR)
+            with cluster, Client(cluster) as client:
+                yield client
         return
     try:
         client = Client(scheduler, timeout=timeout)
