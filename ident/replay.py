@@ -185,6 +185,17 @@ class Passes:
         """Whether a pass reads kept rows (otherwise it processes the logs again)."""
         return self.stored is not None
 
+    def replay(self, i: int) -> Callable[[Callable[[Rows], None]], None]:
+        """``replay(push)``: calls ``push`` with log ``i``'s used rows in time order."""
+        def run(push: Callable[[Rows], None]) -> None:
+            if self.stored is not None:
+                for rows in self.stored[i]:
+                    push(rows)
+            else:
+                self.reprocess(i, push)
+
+        return run
+
     def run(self, visit: Visit) -> None:
         """Call ``visit(log_index, offset, rows)`` for every log's used rows, in order."""
         for i in range(self.count):
@@ -195,8 +206,4 @@ class Passes:
                 visit(i, offset, rows)
                 offset += len(rows.index)
 
-            if self.stored is not None:
-                for rows in self.stored[i]:
-                    push(rows)
-            else:
-                self.reprocess(i, push)
+            self.replay(i)(push)

@@ -37,8 +37,9 @@ joints).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -81,15 +82,69 @@ class Robust:
     details: dict[str, Any]
 
 
-def _residuals(passes: Passes, beta: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-    """Per log, ``(samples, joints)`` residuals at ``beta``, NaN where a joint row is not used."""
-    out: list[list[NDArray[np.float64]]] = [[] for _ in range(passes.count)]
+#: ``replay(push)`` calls ``push`` with one log's used rows in time order.
+Replay = Callable[[Callable[[Rows], None]], None]
 
-    def visit(log: int, offset: int, rows: Rows) -> None:
-        out[log].append(np.where(rows.keep, rows.tau - rows.yb @ beta, np.nan))
 
-    passes.run(visit)
-    return [np.concatenate(parts) if parts else np.zeros((0, passes.dof)) for parts in out]
+def log_residuals(replay: Replay, beta: NDArray[np.float64], dof: int) -> NDArray[np.float64]:
+    """One log's ``(samples, joints)`` residuals at ``beta``, NaN where a joint row is not used."""
+    parts: list[NDArray[np.float64]] = []
+    replay(lambda rows: parts.append(np.where(rows.keep, rows.tau - rows.yb @ beta, np.nan)))
+    return np.concatenate(parts) if parts else np.zeros((0, dof))
+
+
+def log_weighted(replay: Replay, weights: NDArray[np.float64], names: tuple[str, ...], joints: tuple[str, ...]) -> Accumulator:
+    """The QR factors of one log's rows multiplied by ``weights`` ``(samples, joints)``."""
+    acc = Accumulator(names, joints)
+    offset = 0
+
+    def push(rows: Rows) -> None:
+        nonlocal offset
+        m = weights[offset : offset + len(rows.index)]
+        offset += len(rows.index)
+        acc.add(rows.yb * m[..., None], rows.tau * m, rows.keep)
+
+    replay(push)
+    return acc
+
+
+class Reweighting(Protocol):
+    """The visits of the rows an IRLS iteration needs, over every log of a fit, in order."""
+
+    @property
+    def in_memory(self) -> bool:
+        """Whether the rows are visited from memory (else the logs are processed again)."""
+
+    def residuals(self, beta: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        """Per log, :func:`log_residuals` at ``beta``."""
+
+    def weighted(self, weights: RowArrays) -> Accumulator:
+        """The merged :func:`log_weighted` factors of every log."""
+
+
+@dataclass(frozen=True)
+class PassReweighting:
+    """:class:`Reweighting` by :class:`ident.replay.Passes` in this process."""
+
+    passes: Passes
+    names: tuple[str, ...]
+    joints: tuple[str, ...]
+
+    @property
+    def in_memory(self) -> bool:
+        """Whether the passes read kept rows."""
+        return self.passes.in_memory
+
+    def residuals(self, beta: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        """Per log, the residuals at ``beta``."""
+        return [log_residuals(self.passes.replay(i), beta, self.passes.dof) for i in range(self.passes.count)]
+
+    def weighted(self, weights: RowArrays) -> Accumulator:
+        """The weighted rows' factors, merged in the logs' order."""
+        acc = Accumulator(self.names, self.joints)
+        for i in range(self.passes.count):
+            acc.merge(log_weighted(self.passes.replay(i), weights.arrays[i], self.names, self.joints))
+        return acc
 
 
 def huber_weights(u: NDArray[np.float64], c: float = HUBER_C) -> NDArray[np.float64]:
@@ -111,9 +166,9 @@ def _scales(residuals: list[NDArray[np.float64]]) -> NDArray[np.float64]:
     return scales
 
 
-def irls(acc: Accumulator, passes: Passes, start: Estimate) -> Robust:
+def irls(acc: Accumulator, rows: Reweighting, start: Estimate) -> Robust:
     """Huber IRLS estimate of the rows in ``acc`` (module docstring), from the OLS estimate ``start``;
-    ``passes`` visits the same rows.
+    ``rows`` visits the same rows (in this process: :class:`PassReweighting`).
 
     Raises
     ------
@@ -124,18 +179,11 @@ def irls(acc: Accumulator, passes: Passes, start: Estimate) -> Robust:
     """
     beta = start.values
     for iteration in range(1, MAX_ITERATIONS + 1):
-        residuals = _residuals(passes, beta)
+        residuals = rows.residuals(beta)
         scales = _scales(residuals)
         huber = [huber_weights(e / scales) for e in residuals]
         weights = RowArrays(tuple(np.sqrt(w) / scales for w in huber))
-        weighted = Accumulator(acc.names, acc.joints)
-
-        def visit(log: int, offset: int, rows: Rows) -> None:
-            m = weights(log, offset, rows)
-            weighted.add(rows.yb * m[..., None], rows.tau * m, rows.keep)
-
-        passes.run(visit)
-        est = solve(weighted, "ols")
+        est = solve(rows.weighted(weights), "ols")
         step = np.abs(est.values - beta)
         beta = est.values
         if np.all(step <= TOLERANCE * est.std):
@@ -151,5 +199,5 @@ def irls(acc: Accumulator, passes: Passes, start: Estimate) -> Robust:
     )
     details = {"weight": "huber", "tuning_constant": HUBER_C, "scale": "1.4826 MAD per joint", "iterations": iteration,
                "downweighted_percent": float(100.0 * np.mean(all_w[used] < 1.0)) if used.any() else 0.0,
-               "rows_in_memory": passes.in_memory}
+               "rows_in_memory": rows.in_memory}
     return Robust(estimate, weights, details)

@@ -342,76 +342,99 @@ def log_autocovariances(replay: Replay, weights: RowWeights, beta: NDArray[np.fl
     return acov.gamma
 
 
-def _segment_length(samples: tuple[int, ...], dof: int, p: int) -> int:
-    """Smallest segment length whose factors fit :data:`SEGMENT_BUDGET`."""
+def segment_length(samples: Sequence[int], dof: int, p: int) -> int:
+    """The bootstrap's segment length: the smallest whose factors for logs of ``samples`` used
+    samples fit :data:`SEGMENT_BUDGET`."""
     g = 1
     while sum(math.ceil(n / g) for n in samples) * min(g * dof, p) * (p + 1) * 8 > SEGMENT_BUDGET:
         g *= 2
     return g
 
 
-@dataclass
-class _Segments:
-    """Per log, the QR factors ``(R_s, z_s)`` of the weighted rows of consecutive segments of ``g`` samples."""
+def bootstrap_blocks(settings: UncertaintySettings, samples: Sequence[int], rates: Sequence[float],
+                     paths: Sequence[str]) -> list[int]:
+    """Per log, the bootstrap's block length in used samples.
 
-    g: int
-    weights: RowWeights
-    factors: list[list[tuple[NDArray[np.float64], NDArray[np.float64]]]]
-    open_y: list[list[NDArray[np.float64]]]
-    open_t: list[list[NDArray[np.float64]]]
-    open_n: list[int]
-
-    def visit(self, log: int, offset: int, rows: Rows) -> None:
-        w = self.weights(log, offset, rows)
-        y = rows.yb * w[..., None]
-        t = rows.tau * w
-        start = 0
-        while start < len(t):
-            take = min(self.g - self.open_n[log], len(t) - start)
-            self.open_y[log].append(y[start : start + take].reshape(-1, y.shape[2]))
-            self.open_t[log].append(t[start : start + take].reshape(-1))
-            self.open_n[log] += take
-            start += take
-            if self.open_n[log] == self.g:
-                self.close(log)
-
-    def close(self, log: int) -> None:
-        """Factor the open segment of ``log`` (if any)."""
-        if not self.open_n[log]:
-            return
-        y, t = np.vstack(self.open_y[log]), np.concatenate(self.open_t[log])
-        if self.g == 1:  # a sample's rows are their own factor (masked rows are zero)
-            self.factors[log].append((y, t))
-        else:
-            q, r = np.linalg.qr(y, mode="reduced")
-            self.factors[log].append((r, q.T @ t))
-        self.open_y[log], self.open_t[log], self.open_n[log] = [], [], 0
-
-    def arrays(self, log: int) -> NDArray[np.float64]:
-        """``(segments, m, p + 1)``: each segment's ``[R_s z_s]``, zero-padded to ``m`` rows."""
-        self.close(log)
-        factors = self.factors[log]
-        m, p = max(len(z) for _, z in factors), factors[0][0].shape[1]
-        out = np.zeros((len(factors), m, p + 1))
-        for k, (rk, zk) in enumerate(factors):
-            out[k, : len(zk), :p], out[k, : len(zk), p] = rk, zk
-        self.factors[log] = []
-        return out
-
-
-def _bootstrap(settings: UncertaintySettings, passes: Passes, p: int, weights: RowWeights,
-               paths: tuple[str, ...]) -> Uncertainty:
+    Raises
+    ------
+    ValueError
+        A block longer than half its log.
+    """
     blocks = []
-    for n, rate, path in zip(passes.samples, passes.rates, paths):
+    for n, rate, path in zip(samples, rates, paths):
         b = math.ceil(n ** (1.0 / 3.0)) if settings.block_s is None else max(1, round(settings.block_s * rate))
         if 2 * b > n:
             raise ValueError(f"bootstrap block length {b / rate:.3g} s ({b} samples) is longer than half of {path} "
                              f"({n / rate:.3g} s of used samples); choose a shorter --block-length")
         blocks.append(b)
-    g = _segment_length(passes.samples, passes.dof, p)
-    segments = _Segments(g, weights, [[] for _ in paths], [[] for _ in paths], [[] for _ in paths], [0] * len(paths))
-    passes.run(segments.visit)
-    stacks = [segments.arrays(log) for log in range(len(paths))]
+    return blocks
+
+
+@dataclass
+class _Segments:
+    """One log's QR factors ``(R_s, z_s)`` of the weighted rows of consecutive segments of ``g`` samples."""
+
+    g: int
+    weights: RowWeights
+    factors: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=list)
+    open_y: list[NDArray[np.float64]] = field(default_factory=list)
+    open_t: list[NDArray[np.float64]] = field(default_factory=list)
+    open_n: int = 0
+    offset: int = 0
+
+    def push(self, rows: Rows) -> None:
+        w = self.weights(0, self.offset, rows)
+        self.offset += len(rows.index)
+        y = rows.yb * w[..., None]
+        t = rows.tau * w
+        start = 0
+        while start < len(t):
+            take = min(self.g - self.open_n, len(t) - start)
+            self.open_y.append(y[start : start + take].reshape(-1, y.shape[2]))
+            self.open_t.append(t[start : start + take].reshape(-1))
+            self.open_n += take
+            start += take
+            if self.open_n == self.g:
+                self.close()
+
+    def close(self) -> None:
+        """Factor the open segment (if any)."""
+        if not self.open_n:
+            return
+        y, t = np.vstack(self.open_y), np.concatenate(self.open_t)
+        if self.g == 1:  # a sample's rows are their own factor (masked rows are zero)
+            self.factors.append((y, t))
+        else:
+            q, r = np.linalg.qr(y, mode="reduced")
+            self.factors.append((r, q.T @ t))
+        self.open_y, self.open_t, self.open_n = [], [], 0
+
+
+def log_segments(replay: Replay, weights: RowWeights, g: int) -> NDArray[np.float64]:
+    """One log's bootstrap segments (``g``: :func:`segment_length` of all logs): ``(segments, m, p + 1)``,
+    each segment's ``[R_s z_s]`` of its weighted rows, zero-padded to ``m`` rows."""
+    segments = _Segments(g, weights)
+    replay(segments.push)
+    segments.close()
+    factors = segments.factors
+    m, p = max(len(z) for _, z in factors), factors[0][0].shape[1]
+    out = np.zeros((len(factors), m, p + 1))
+    for k, (rk, zk) in enumerate(factors):
+        out[k, : len(zk), :p], out[k, : len(zk), p] = rk, zk
+    return out
+
+
+def bootstrap_covariance(settings: UncertaintySettings, stacks: Sequence[NDArray[np.float64]], blocks: Sequence[int],
+                         g: int, rates: Sequence[float]) -> Uncertainty:
+    """The moving-block bootstrap covariance from every log's segments (:func:`log_segments`, in
+    the logs' order) and block lengths (:func:`bootstrap_blocks`).
+
+    Raises
+    ------
+    ident.errors.IdentifiabilityError
+        Too many draws do not identify every parameter.
+    """
+    p = stacks[0].shape[2] - 1
     spans = [max(1, round(b / g)) for b in blocks]
     rng = np.random.default_rng(settings.seed)
     rows = sum(aug.shape[0] * aug.shape[1] for aug in stacks)
@@ -439,4 +462,24 @@ def _bootstrap(settings: UncertaintySettings, passes: Passes, p: int, weights: R
     cov = np.cov(np.array(estimates), rowvar=False, ddof=1).reshape(p, p)
     return Uncertainty(cov, {"method": "bootstrap", "draws": settings.draws, "failed_draws": failed,
                              "seed": settings.seed, "block_samples": [k * g for k in spans],
-                             "block_s": [k * g / r for k, r in zip(spans, passes.rates)], "segment_samples": g})
+                             "block_s": [k * g / r for k, r in zip(spans, rates)], "segment_samples": g})
+
+
+@dataclass(frozen=True)
+class OfLog:
+    """The weights of one log (``log``) of a fit's :class:`RowWeights`, as a one-log replay asks for them (log 0)."""
+
+    weights: RowWeights
+    log: int
+
+    def __call__(self, log: int, offset: int, rows: Rows) -> NDArray[np.float64]:
+        """Weights of ``rows``."""
+        return self.weights(self.log, offset, rows)
+
+
+def _bootstrap(settings: UncertaintySettings, passes: Passes, p: int, weights: RowWeights,
+               paths: tuple[str, ...]) -> Uncertainty:
+    blocks = bootstrap_blocks(settings, passes.samples, passes.rates, paths)
+    g = segment_length(passes.samples, passes.dof, p)
+    stacks = [log_segments(passes.replay(i), OfLog(weights, i), g) for i in range(passes.count)]
+    return bootstrap_covariance(settings, stacks, blocks, g, passes.rates)
