@@ -311,12 +311,6 @@ def fit(
         _fail(f"--workers {workers}: need at least 1 worker process")
     if scheduler is not None and not scheduler_timeout > 0:
         _fail(f"--scheduler-timeout {scheduler_timeout:g}: must be > 0 seconds")
-    if workers is not None or scheduler is not None:
-        from ident.cluster import refusal
-
-        reason = refusal(estimator, uncertainty)
-        if reason is not None:
-            _fail(reason)
     with _reported(), ExitStack() as stack:
         covariance_settings = UncertaintySettings(uncertainty, lags, draws, block_length, seed)
         settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,

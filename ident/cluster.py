@@ -3,23 +3,27 @@
 Each log's first pass (reading, processing, QR accumulation: :func:`ident.fit.partial_fit`)
 runs as one task on a worker; the small per-joint factors come back to the client, which merges
 them in the logs' order (:func:`ident.fit.merge`, the same factors as the serial fit) and
-solves. The HAC covariance needs the rows again at the estimate: the workers replay their log
-(from the rows its first pass kept, while they fit the worker's row budget, a quarter of
-its memory limit: :func:`worker_budget`; else by processing it again) and return its score autocovariances (:func:`ident.uncertainty.log_autocovariances`;
-lags do not cross logs, so the sums are separable), after the logs holding the lag rule's pilot
-samples returned their lag products (:func:`ident.uncertainty.log_pilot`). The result equals the
+solves. Whatever needs the rows again at the estimate runs per log on the workers too, next to
+the log's first pass (from the rows it kept, while they fit the worker's row budget, a quarter
+of its memory limit: :func:`worker_budget`; else by processing the log again), and only small
+per-log results come back: for HAC the lag products of the pilot samples
+(:func:`ident.uncertainty.log_pilot`) and the score autocovariances
+(:func:`ident.uncertainty.log_autocovariances`; lags do not cross logs, so they add up); for
+the bootstrap each log's segment factors (:func:`ident.uncertainty.log_segments`), the draws
+being made here; for IRLS, per iteration, each log's residuals (the robust scales are medians
+over all logs) and then its reweighted QR factors (:mod:`ident.robust`). The result equals the
 serial fit up to round-off (summation order).
 
 Workers rebuild the model from its file (path, friction, rotor-inertia settings: a
 :class:`Job`), once per worker process (cached by the file's hash), rather than receiving CasADi
-objects. The bootstrap and IRLS need the rows of all logs together or several passes and are
-refused here (:func:`refusal`).
+objects.
 
 Importing this module imports ``dask.distributed``; the serial path never does.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import multiprocessing
 import os
@@ -30,7 +34,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import dask.config
 import numpy as np
@@ -47,12 +51,16 @@ from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate
 from .logs import LogBlocks
 from .pipeline import LogFile, ModelSetup, setup_model
 from .replay import Budget, row_budget
+from .robust import RowArrays, irls, log_residuals, log_weighted
 from .signals import BLOCK, Processing, Rows
-from .uncertainty import (JointWeights, Uncertainty, UncertaintySettings, choose_lags, hac_covariance,
-                          log_autocovariances, log_pilot, pilot_shares)
+from .uncertainty import (JointWeights, Replay, RowWeights, Uncertainty, UncertaintySettings, bootstrap_blocks,
+                          bootstrap_covariance, choose_lags, hac_covariance, log_autocovariances, log_pilot, log_segments,
+                          pilot_shares, segment_length)
 
 if TYPE_CHECKING:
     from .physical import PhysicalOptions
+
+T = TypeVar("T")
 
 
 class ClusterError(ConnectionError):
@@ -176,32 +184,65 @@ def _replay(job: Job, path: str, partial: LogPartial, token: str) -> Callable[[C
     return lambda push: replay_log(log, rows, job.settings, partial, push, job.block)
 
 
-def _pilot(job: Job, path: str, partial: LogPartial, token: str, scales: NDArray[np.float64], beta: NDArray[np.float64],
-           share: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Worker task: one log's lag products for the lag rule."""
+def _again(job: Job, path: str, partial: LogPartial, token: str, work: Callable[[Replay], T]) -> tuple[T, bool]:
+    """Worker task: ``work`` (a per-log piece of a second pass, e.g. :func:`ident.uncertainty.log_autocovariances`)
+    on the log's used rows, and whether they came from this worker's memory."""
+    kept = token in _KEPT
     with threadpool_limits(1, user_api="blas"):
-        return log_pilot(_replay(job, path, partial, token), JointWeights(scales), beta, share)
+        return work(_replay(job, path, partial, token)), kept
 
 
-def _gamma(job: Job, path: str, partial: LogPartial, token: str, scales: NDArray[np.float64], beta: NDArray[np.float64],
-           lags: int) -> tuple[NDArray[np.float64], bool]:
-    """Worker task: one log's score autocovariances (the last use of its kept rows), and whether
-    they came from kept rows."""
-    in_memory = token in _KEPT
-    with threadpool_limits(1, user_api="blas"):
-        gamma = log_autocovariances(_replay(job, path, partial, token), JointWeights(scales), beta, lags)
-    _forget([token])
-    return gamma, in_memory
+@dataclass
+class _SecondPasses:
+    """Per-log pieces of the passes after the first, run on the workers next to each log's first pass."""
+
+    client: Client
+    job: Job
+    paths: Sequence[str]
+    firsts: list[Future]
+    tokens: list[str]
+    in_memory: bool = True
+
+    def map(self, works: Sequence[Callable[[Replay], T]]) -> list[T]:
+        """``works[i]`` on log ``i``'s rows, for every log given a work (``None``: skipped); results in order."""
+        holders = self.client.who_has(self.firsts)  # the rows a first pass kept are on its worker: run there
+        futures = [self.client.submit(_again, self.job, str(path), first, token, work, pure=False,
+                                      workers=list(holders.get(first.key, ())) or None, allow_other_workers=True)
+                   for path, first, token, work in zip(self.paths, self.firsts, self.tokens, works) if work is not None]
+        done = self.client.gather(futures)
+        self.in_memory = self.in_memory and all(kept for _, kept in done)
+        return [value for value, _ in done]
 
 
-def refusal(estimator: str, uncertainty: str) -> str | None:
-    """Why a fit cannot run on a cluster (a one-line message), or ``None``."""
-    if estimator == "irls":
-        return "--estimator irls reweights over repeated passes, not supported with --workers/--scheduler yet; run it without them"
-    if uncertainty == "bootstrap":
-        return ("--uncertainty bootstrap resamples the rows of all logs together, not supported with --workers/--scheduler "
-                "yet; use --uncertainty hac or classical, or run without them")
-    return None
+@dataclass
+class _Reweighting:
+    """:class:`ident.robust.Reweighting` on the workers: residuals and weighted factors per log, merged here."""
+
+    passes: _SecondPasses
+    names: tuple[str, ...]
+    joints: tuple[str, ...]
+
+    @property
+    def in_memory(self) -> bool:
+        """Whether every pass so far read kept rows."""
+        return self.passes.in_memory
+
+    def residuals(self, beta: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        """Per log, the residuals at ``beta``."""
+        return self.passes.map([functools.partial(log_residuals, beta=beta, dof=len(self.joints))] * len(self.passes.paths))
+
+    def weighted(self, weights: RowArrays) -> Accumulator:
+        """The weighted rows' factors, merged in the logs' order."""
+        acc = Accumulator(self.names, self.joints)
+        for part in self.passes.map([functools.partial(log_weighted, weights=w, names=self.names, joints=self.joints)
+                                     for w in weights.arrays]):
+            acc.merge(part)
+        return acc
+
+
+def _of_log(weights: RowWeights, i: int) -> RowWeights:
+    """Log ``i``'s weights, as a one-log pass asks for them (log 0), small enough to send."""
+    return RowArrays((weights.arrays[i],)) if isinstance(weights, RowArrays) else weights
 
 
 #: How local worker processes start: forked from this process on Linux (about 0.1 s, against
@@ -255,7 +296,10 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
             raise ValueError(f"--workers {workers}: need at least 1 worker process")
         env = _worker_environ(workers)
         with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), _environ_restored(list(env)):
-            with dask.config.set({"distributed.worker.multiprocessing-method": _FIRST_START}):
+            # No work stealing: it moved second-pass tasks away from the worker holding their log's
+            # rows (which then processed the log again); the scheduler's queue balances the first passes.
+            with dask.config.set({"distributed.worker.multiprocessing-method": _FIRST_START,
+                                  "distributed.scheduler.work-stealing": False}):
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                        silence_logs=logging.ERROR)
             with cluster, Client(cluster) as client:
@@ -273,7 +317,7 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
 def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, estimator: str = "ols",
                    uncertainty: UncertaintySettings | None = None, progress: Progress | None = None,
                    physical: PhysicalOptions | None = None, scheduler: str | None = None) -> FitResult:
-    """:func:`ident.fit.fit` of the logs at ``paths`` with the first and second passes on ``client``'s workers.
+    """:func:`ident.fit.fit` of the logs at ``paths`` with every pass over the rows on ``client``'s workers.
 
     Parameters
     ----------
@@ -286,30 +330,23 @@ def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelS
     setup
         The model as the client built it (the result's names, units, nominal values).
     estimator
-        ``"ols"``, ``"wls"`` or ``"physical"``.
+        ``"ols"``, ``"wls"``, ``"physical"`` or ``"irls"``.
     uncertainty
-        ``"classical"`` or ``"hac"`` (default: the default method).
+        How σ are computed (default: the default method).
     progress
         Called per finished log.
     physical
         Options of ``"physical"``.
     scheduler
         Recorded in ``fit.json``'s ``compute`` (``"local"`` when ``None``).
-
-    Raises
-    ------
-    ValueError
-        An estimator or uncertainty method the cluster path refuses (:func:`refusal`).
     """
     uncertainty = uncertainty or UncertaintySettings()
-    reason = refusal(estimator, uncertainty.method)
-    if reason is not None:
-        raise ValueError(reason)
-    tokens = [uuid.uuid4().hex for _ in paths] if uncertainty.method == "hac" else [None] * len(paths)
+    again = estimator == "irls" or uncertainty.method != "classical"
+    tokens = [uuid.uuid4().hex for _ in paths] if again else [None] * len(paths)
     try:
         return _fit(client, job, paths, setup, estimator, uncertainty, progress, physical, scheduler, tokens)
     finally:
-        if uncertainty.method == "hac":
+        if again:
             client.run(_forget, tokens)
 
 
@@ -331,32 +368,42 @@ def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, esti
     if progress is not None:
         progress(1.0, "estimating")
     est = estimate(acc, job.settings, estimator)
+    passes = _SecondPasses(client, job, paths, firsts, tokens)
+    weights: RowWeights = JointWeights(np.array([est.weights[j] for j in acc.joints]))
+    robust: dict[str, Any] = {}
+    if estimator == "irls":
+        if progress is not None:
+            progress(1.0, "reweighting (IRLS)")
+        fitted = irls(acc, _Reweighting(passes, acc.names, acc.joints), est)
+        est, weights, robust = fitted.estimate, fitted.weights, fitted.details
+    samples, rates = [p.samples for p in partials], [p.rate for p in partials]
     if uncertainty.method == "classical":
         unc = Uncertainty(est.covariance, {"method": "classical"})
+    elif uncertainty.method == "hac":
+        unc = _hac(passes, samples, rates, est, weights, sum(f.rows for f in acc.factors), uncertainty)
     else:
-        unc = _hac(client, job, paths, firsts, tokens, partials, est, acc, uncertainty)
+        g = segment_length(samples, len(acc.joints), len(names))
+        blocks = bootstrap_blocks(uncertainty, samples, rates, [p.info["path"] for p in partials])
+        stacks = passes.map([functools.partial(log_segments, weights=_of_log(weights, i), g=g) for i in range(len(paths))])
+        unc = bootstrap_covariance(uncertainty, stacks, blocks, g, rates)
+    if estimator == "irls" or uncertainty.method != "classical":
+        unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
     workers = len(client.scheduler_info().get("workers", {}))
     compute = {"engine": "dask", "workers": workers, "scheduler": scheduler or "local"}
     return result(setup.regressor, setup.base, job.settings, estimator, acc, est, unc, partials, setup.info, progress,
-                  physical, {}, compute)
+                  physical, robust, compute)
 
 
-def _hac(client: Client, job: Job, paths: Sequence[str], firsts: list[Any], tokens: list[str], partials: Sequence[LogPartial], est: Estimate,
-         acc: Accumulator, settings: UncertaintySettings) -> Uncertainty:
+def _hac(passes: _SecondPasses, samples: Sequence[int], rates: Sequence[float], est: Estimate, weights: RowWeights,
+         n_rows: int, settings: UncertaintySettings) -> Uncertainty:
     """The HAC covariance from per-log sums computed on the workers."""
-    scales = np.array([est.weights[j] for j in acc.joints])
     beta = est.values
-    samples = [p.samples for p in partials]
     lags = settings.lags
     if lags is None:
         shares = pilot_shares(samples)
-        pilots = [client.submit(_pilot, job, str(path), first, token, scales, beta, share, pure=False)
-                  for path, first, token, share in zip(paths, firsts, tokens, shares) if share > 0]
-        products = client.gather(pilots)
+        products = passes.map([functools.partial(log_pilot, weights=_of_log(weights, i), beta=beta, share=share) if share > 0 else None
+                               for i, share in enumerate(shares)])
         lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), sum(samples))
-    done = client.gather([client.submit(_gamma, job, str(path), first, token, scales, beta, lags, pure=False)
-                            for path, first, token in zip(paths, firsts, tokens)])
-    gammas = [gamma for gamma, _ in done]
-    unc = hac_covariance(sum(gammas[1:], gammas[0].copy()), est.r_inv, sum(f.rows for f in acc.factors), settings,
-                         [p.rate for p in partials])
-    return Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": all(kept for _, kept in done)})
+    gammas = passes.map([functools.partial(log_autocovariances, weights=_of_log(weights, i), beta=beta, lags=lags)
+                         for i in range(len(samples))])
+    return hac_covariance(sum(gammas[1:], gammas[0].copy()), est.r_inv, n_rows, settings, rates)

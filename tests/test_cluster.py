@@ -71,6 +71,34 @@ def test_workers_give_the_serial_fit(logs, serial) -> None:
     assert doc["samples"] == serial["samples"]
 
 
+@pytest.mark.parametrize(("estimator", "uncertainty", "budget"), [
+    ("ols", "bootstrap", None), ("irls", "hac", None), ("irls", "classical", 0), ("wls", "hac", 0)])
+def test_every_method_on_workers_gives_the_serial_fit(logs, tmp_path, monkeypatch, estimator, uncertainty, budget) -> None:
+    """Bootstrap draws and IRLS iterations on the workers (per-log pieces, merged on the client)
+    equal the serial fit; with no row budget (``budget`` 0: the local workers are forked from
+    this process, so they inherit it) every pass processes the logs again, to the same result."""
+    import ident.replay
+
+    if budget is not None:
+        monkeypatch.setattr(ident.replay, "ROW_BUDGET", budget)
+    args = (*logs, "--model", MODEL, "--estimator", estimator, "--uncertainty", uncertainty)
+    docs = []
+    for name, extra in (("serial", ()), ("dask", ("--workers", 2))):
+        res = run("fit", *args, "--out", tmp_path / f"{name}.json", *extra)
+        assert res.exit_code == 0, res.output
+        docs.append(json.loads((tmp_path / f"{name}.json").read_text()))
+    serial_doc, dask_doc = docs
+    assert dask_doc["compute"]["engine"] == "dask"
+    for doc in docs:
+        assert doc["uncertainty"]["method"] == uncertainty
+        assert doc["uncertainty"]["rows_in_memory"] is (budget is None)
+    assert dask_doc["uncertainty"] == serial_doc["uncertainty"]  # lags, blocks, draws, seed
+    assert dask_doc.get("robust") == serial_doc.get("robust")  # IRLS: iterations, down-weighted share
+    for (values, std), (expected_values, expected_std) in [(_values(dask_doc), _values(serial_doc))]:
+        np.testing.assert_allclose(values, expected_values, rtol=1e-10, atol=0)
+        np.testing.assert_allclose(std, expected_std, rtol=1e-10, atol=0)
+
+
 def test_library_pieces_give_the_serial_fit(logs) -> None:
     from ident.fit import base_rows, estimate, fit, merge, partial_fit, replay_log
     from ident.pipeline import effort_gains, load_logs, setup_model
@@ -126,7 +154,5 @@ def test_bad_cluster_options(logs) -> None:
     base = ("fit", logs[0], "--model", MODEL)
     _one_line_error(run(*base, "--workers", 0), "--workers 0")
     _one_line_error(run(*base, "--workers", 2, "--scheduler", "tcp://127.0.0.1:1"), "--workers and --scheduler")
-    _one_line_error(run(*base, "--workers", 2, "--uncertainty", "bootstrap"), "bootstrap")
-    _one_line_error(run(*base, "--workers", 2, "--estimator", "irls"), "irls")
     _one_line_error(run(*base, "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", 1), "tcp://127.0.0.1:1",
                     "no Dask scheduler answered")
