@@ -12,11 +12,13 @@ interrupted run, Ctrl-C or SIGTERM, leaves no partial or temporary file behind).
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 import shutil
 import signal
 import warnings
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, NoReturn, Optional
@@ -34,6 +36,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from ident.closure import LoopSystem
+    from ident.fit_options import FitOptions
     from ident.model import Robot
 
 app = typer.Typer(
@@ -250,11 +253,7 @@ Force = Annotated[bool, typer.Option("--force", help="Overwrite output files tha
 SIMULATION_EPOCH = 1_704_067_200.0
 
 
-@app.command()
-def fit(
-    logs: Annotated[list[Path], typer.Argument(metavar="LOG...", help="Logs (MCAP or CSV) to fit together.", show_default=False)],
-    model_file: Annotated[Path, typer.Option("--model", help="YAML model file or URDF.", show_default=False)],
-    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.fit/1 result here.", show_default=False)] = None,
+def _fit_options(
     estimator: Annotated[str, typer.Option(help="ols, wls (per-joint weights from residual variances), physical (physically consistent standard parameters: an SDP with WLS weights; bounds from the model file) or irls (outlier-robust, Huber weights).")] = "ols",
     prior_weight: Annotated[float, typer.Option(help="--estimator physical: weight W ≥ 0 of the pull towards the nominal (CAD) parameters, like W extra observations of each parameter (0: none).")] = 0.0,
     uncertainty: Annotated[str, typer.Option(help="How σ are computed: classical (rows uncorrelated), hac (Newey–West, correlated residuals) or bootstrap (moving blocks).")] = defaults.UNCERTAINTY,
@@ -263,7 +262,6 @@ def fit(
     block_length: Annotated[Optional[float], typer.Option(help="Bootstrap: block length in seconds; default T^(1/3) used samples per log.", show_default=False)] = None,
     seed: Annotated[int, typer.Option(help="Bootstrap: seed of the random draws.")] = 0,
     topic: Topic = "/joint_states",
-    fmt: Annotated[str, typer.Option("--format", help="Table format: text, md, csv, tex or html.")] = "text",
     friction: Friction = None,
     rotor_inertia: RotorInertia = None,
     effort_gain: EffortGain = None,
@@ -277,27 +275,14 @@ def fit(
     trim_rest: Annotated[bool, typer.Option("--trim-rest/--no-trim-rest", help="Drop rest at the start and end of each log.")] = True,
     logged_velocity: Annotated[bool, typer.Option("--logged-velocity/--differentiate", help="Use the logged velocities instead of differentiating positions.")] = False,
     parallel_filter: Annotated[bool, typer.Option("--parallel-filter/--no-parallel-filter", help="Filter the regressor columns like the torques.")] = True,
-    workers: Annotated[Optional[int], typer.Option(help="Process the logs in parallel on a local Dask cluster of this many worker processes (same result as without).", show_default=False)] = None,
-    scheduler: Annotated[Optional[str], typer.Option(help="Process the logs on the existing Dask cluster whose scheduler is at this address (e.g. tcp://host:8786).", show_default=False)] = None,
-    scheduler_timeout: Annotated[float, typer.Option(help="--scheduler: give up connecting after this many seconds.")] = 10.0,
-    force: Force = False,
-) -> None:
-    """Identify the base parameters from recorded logs and print the parameter table."""
-    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
-
-    from ident.fit import fit as run_fit
-    from ident.pipeline import effort_gains, load_logs, model_record, parse_fraction, setup_model
-    from ident.report import summarize
+) -> FitOptions:
+    """The options of a fit (``ident fit``, ``ident fleet``), checked: bad values end the command
+    with a one-line error (exit code 2)."""
+    from ident.fit_options import FitOptions
+    from ident.pipeline import parse_fraction
     from ident.signals import Processing
     from ident.uncertainty import UncertaintySettings
 
-    _check_outputs([output], [*logs, *_model_inputs(model_file)], force)
-    if fmt not in defaults.FORMATS:
-        _fail(f"--format {fmt!r}: choose one of {', '.join(defaults.FORMATS)}")
-    if estimator not in defaults.ESTIMATORS:
-        _fail(f"--estimator {estimator!r}: choose one of {', '.join(defaults.ESTIMATORS)}")
-    if prior_weight != 0 and estimator != "physical":
-        _fail(f"--prior-weight {prior_weight:g}: only --estimator physical has a prior")
     if uncertainty not in defaults.UNCERTAINTY_METHODS:
         _fail(f"--uncertainty {uncertainty!r}: choose one of {', '.join(defaults.UNCERTAINTY_METHODS)}")
     given = (("--lags", lags is not None, "hac"), ("--draws", draws != defaults.BOOTSTRAP_DRAWS, "bootstrap"),
@@ -305,36 +290,88 @@ def fit(
     for option, value, method in given:
         if value and uncertainty != method:
             _fail(f"{option} applies to --uncertainty {method}, not {uncertainty}")
+    with _reported():
+        settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
+                              parallel_filter, min_speed_guard)
+        return FitOptions(estimator, prior_weight, UncertaintySettings(uncertainty, lags, draws, block_length, seed), topic,
+                          parse_friction(friction), rotor_inertia, effort_gain, parse_fraction(fraction), settings)
+
+
+def _with_fit_options(command: Callable[..., None]) -> Callable[..., None]:
+    """``command`` with the fit options (the parameters of :func:`_fit_options`) after its own;
+    it is called with them checked and gathered in its keyword ``options``, so that every command
+    that fits takes the same options with the same help and defaults."""
+    lazy = {"FitOptions": Any}  # imported for type checking only
+    own = [p for p in inspect.signature(command, eval_str=True, locals=lazy).parameters.values() if p.name != "options"]
+    shared = list(inspect.signature(_fit_options, eval_str=True, locals=lazy).parameters.values())
+
+    @functools.wraps(command)
+    def run(**kwargs: Any) -> None:
+        command(**{p.name: kwargs[p.name] for p in own}, options=_fit_options(**{p.name: kwargs[p.name] for p in shared}))
+
+    run.__signature__ = inspect.Signature(own + shared)  # type: ignore[attr-defined]  # what Typer reads
+    run.__annotations__ = {p.name: p.annotation for p in own + shared}
+    return run
+
+
+def _check_cluster(workers: int | None, scheduler: str | None, scheduler_timeout: float) -> None:
+    """One-line errors for ``--workers``, ``--scheduler`` and ``--scheduler-timeout`` that do not go together."""
     if workers is not None and scheduler is not None:
         _fail("--workers and --scheduler: give one (a local cluster of N processes, or an existing cluster's address)")
     if workers is not None and workers < 1:
         _fail(f"--workers {workers}: need at least 1 worker process")
     if scheduler is not None and not scheduler_timeout > 0:
         _fail(f"--scheduler-timeout {scheduler_timeout:g}: must be > 0 seconds")
+
+
+def _connect(stack: ExitStack, workers: int | None, scheduler: str | None, scheduler_timeout: float):  # noqa: ANN202 - dask Client, imported lazily
+    """A Dask client of a local cluster of ``workers`` processes or of ``scheduler``, closed with ``stack``."""
+    from ident.cluster import connect
+
+    if scheduler is None:  # no spinner: its thread must not be running while the local workers fork
+        return stack.enter_context(connect(workers))
+    with err.status(f"connecting to {scheduler}"):
+        return stack.enter_context(connect(scheduler=scheduler, timeout=scheduler_timeout))
+
+
+SchedulerTimeout = Annotated[float, typer.Option(help="--scheduler: give up connecting after this many seconds.")]
+
+
+@app.command()
+@_with_fit_options
+def fit(
+    logs: Annotated[list[Path], typer.Argument(metavar="LOG...", help="Logs (MCAP or CSV) to fit together.", show_default=False)],
+    model_file: Annotated[Path, typer.Option("--model", help="YAML model file or URDF.", show_default=False)],
+    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.fit/1 result here.", show_default=False)] = None,
+    fmt: Annotated[str, typer.Option("--format", help="Table format: text, md, csv, tex or html.")] = "text",
+    workers: Annotated[Optional[int], typer.Option(help="Process the logs in parallel on a local Dask cluster of this many worker processes (same result as without).", show_default=False)] = None,
+    scheduler: Annotated[Optional[str], typer.Option(help="Process the logs on the existing Dask cluster whose scheduler is at this address (e.g. tcp://host:8786).", show_default=False)] = None,
+    scheduler_timeout: SchedulerTimeout = 10.0,
+    force: Force = False,
+    *,
+    options: FitOptions,
+) -> None:
+    """Identify the base parameters from recorded logs and print the parameter table."""
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
+
+    from ident.fit_options import fit_logs, gains, open_logs, physical_options
+    from ident.pipeline import model_record, setup_model
+    from ident.report import summarize
+
+    _check_outputs([output], [*logs, *_model_inputs(model_file)], force)
+    if fmt not in defaults.FORMATS:
+        _fail(f"--format {fmt!r}: choose one of {', '.join(defaults.FORMATS)}")
+    _check_cluster(workers, scheduler, scheduler_timeout)
     with _reported(), ExitStack() as stack:
-        covariance_settings = UncertaintySettings(uncertainty, lags, draws, block_length, seed)
-        settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
-                              parallel_filter, min_speed_guard)
         client = None
         if workers is not None or scheduler is not None:
-            from ident.cluster import connect, warm
+            from ident.cluster import warm
 
-            if scheduler is None:  # no spinner: its thread must not be running while the local workers fork
-                client = stack.enter_context(connect(workers))
-            else:
-                with err.status(f"connecting to {scheduler}"):
-                    client = stack.enter_context(connect(scheduler=scheduler, timeout=scheduler_timeout))
-            warming = warm(client, str(model_file.resolve()), parse_friction(friction), rotor_inertia)  # while the model is built here
+            client = _connect(stack, workers, scheduler, scheduler_timeout)
+            warming = warm(client, str(model_file.resolve()), options.friction, options.rotor_inertia)  # while the model is built here
         with err.status("building the model"):
-            setup = setup_model(model_file, parse_friction(friction), rotor_inertia)
-        window = parse_fraction(fraction)
-        gains = effort_gains(effort_gain, setup.robot)
-        data = load_logs(logs, setup.robot, topic, gains, window)
-        physical = None
-        if estimator == "physical":
-            from ident.physical import PhysicalOptions
-
-            physical = PhysicalOptions.from_robot(setup.robot, prior_weight)
+            setup = setup_model(model_file, options.friction, options.rotor_inertia)
+        data = open_logs(setup, logs, options)
         columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
         with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
             task = bar.add_task("fitting", total=1.0)
@@ -343,15 +380,14 @@ def fit(
                 bar.update(task, completed=done, description=what)
 
             if client is None:
-                result = run_fit(setup.regressor, setup.base, data, settings, estimator, setup.info,
-                                 progress=progress, physical=physical, uncertainty=covariance_settings)
+                result = fit_logs(setup, data, options, progress)
             else:
                 from ident.cluster import Job, fit_on_cluster
 
-                job = Job(str(model_file.resolve()), parse_friction(friction), rotor_inertia, topic, tuple(gains.tolist()),
-                          window, settings)
-                result = fit_on_cluster(client, job, [log.path for log in data], setup, estimator, covariance_settings,
-                                        progress, physical, scheduler)
+                job = Job(str(model_file.resolve()), options.friction, options.rotor_inertia, options.topic,
+                          tuple(gains(setup, options).tolist()), options.fraction, options.processing)
+                result = fit_on_cluster(client, job, [log.path for log in data], setup, options.estimator,
+                                        options.uncertainty, progress, physical_options(setup, options), scheduler)
                 del warming
     for log in result.logs:
         for note in log["notes"]:
