@@ -398,6 +398,97 @@ def fit(
         err.print(Text(f"wrote {output}"))
 
 
+@app.command()
+@_with_fit_options
+def fleet(
+    manifest: Annotated[Path, typer.Argument(metavar="MANIFEST", help="CSV or YAML file: per row a robot id, its model file, its logs (globs allowed), optionally a date (YYYY-MM-DD) and a label.", show_default=False)],
+    out_dir: Annotated[Path, typer.Option("--out", help="Directory of the fits (<robot>/<date>/fit.json) and the fleet report (fleet.json, fleet.md, fleet.html, plots/); a rerun keeps the fits whose inputs are unchanged.", show_default=False)],
+    k: Annotated[float, typer.Option("--k", help="Outlier threshold: a robot is flagged on a base parameter when |x − median| > k·√(s² + σ²), s the fleet's robust spread (1.4826·MAD).")] = defaults.FLEET_K,
+    workers: Annotated[Optional[int], typer.Option(help="Fit the robots in parallel on a local Dask cluster of this many worker processes (one task per robot and date).", show_default=False)] = None,
+    scheduler: Annotated[Optional[str], typer.Option(help="Fit the robots on the existing Dask cluster whose scheduler is at this address (its workers must see the same paths).", show_default=False)] = None,
+    scheduler_timeout: SchedulerTimeout = 10.0,
+    redo: Annotated[bool, typer.Option("--redo", help="Fit every row again, also those whose inputs are unchanged.")] = False,
+    rehash: Annotated[bool, typer.Option("--rehash", help="Read every input file again to compare its sha256 (default: a file with its recorded size and modification time is unchanged).")] = False,
+    *,
+    options: FitOptions,
+) -> None:
+    """Fit a fleet from a manifest, one fit per robot and date (resumable), and report each base parameter across the robots with the robots outside the fleet's spread.
+
+    Exit code 0 when every row is fitted, 1 when some failed (the others are fitted and the report is written), 2 for bad input.
+    """
+    import time
+
+    from ident.fleet import plan, prepare_output, read_manifest, run
+    from ident.fleet_report import Row, fleet_document, write_report
+
+    _check_cluster(workers, scheduler, scheduler_timeout)
+    if not (math.isfinite(k) and k > 0):
+        _fail(f"--k {k:g}: the outlier threshold must be a finite number > 0 (e.g. {defaults.FLEET_K:g})")
+    with _reported():
+        entries = read_manifest(manifest)
+        inputs = [manifest, *(p for e in entries for p in (*_model_inputs(Path(e.model)), *map(Path, e.logs)))]
+        _check_outputs([out_dir / e.folder / "fit.json" for e in entries]
+                       + [out_dir / name for name in ("fleet.json", "fleet.md", "fleet.html")], inputs, True)
+        prepare_output(out_dir, manifest)
+        with err.status("comparing the inputs with the fits already made"):
+            todo, kept = plan(entries, out_dir, options, redo, rehash)
+    where = "" if not todo or (workers is None and scheduler is None) else (
+        f" on {workers} local Dask workers" if scheduler is None else f" on the Dask cluster at {scheduler}")
+    err.print(Text(f"{len(entries)} fits: {len(kept)} up to date, {len(todo)} to fit{where}"), highlight=False)
+    outcomes = {}
+    with _reported(), ExitStack() as stack:
+        client = None
+        if todo and (workers is not None or scheduler is not None):
+            from ident.cluster import connect
+
+            with err.status("starting the Dask cluster" if scheduler is None else f"connecting to {scheduler}"):
+                client = stack.enter_context(connect(workers, scheduler, scheduler_timeout))
+        start, failures = time.monotonic(), 0
+        for done, outcome in enumerate(run(todo, options, client), start=1):
+            outcomes[outcome.entry.folder] = outcome
+            failures += outcome.error is not None
+            elapsed = time.monotonic() - start
+            eta = elapsed / done * (len(todo) - done)
+            what = f"failed: {outcome.error}" if outcome.error else f"fitted in {outcome.seconds:.1f} s"
+            err.print(Text(f"[{done}/{len(todo)}] {outcome.entry.robot} {outcome.entry.date or ''}: {what}"
+                           f" · {failures} failed · {elapsed:.0f} s, ETA {eta:.0f} s"), highlight=False, soft_wrap=True)
+            for message in outcome.warnings:
+                err.print(Text.assemble(("warning:", "yellow"), f" {outcome.entry.folder}: {message}"), highlight=False,
+                          soft_wrap=True)
+    with _reported():
+        rows = []
+        for e in entries:
+            o = outcomes.get(e.folder)
+            status = "up to date" if o is None else ("failed" if o.error else "fitted")
+            result = None if status == "failed" else _read_fit(out_dir / e.folder / "fit.json")
+            rows.append(Row(e.robot, e.date, e.label, f"{e.folder}/fit.json", status, result, o and o.error,
+                            o and o.seconds, o.warnings if o else ()))
+        doc = fleet_document(rows, k, str(manifest), options.to_dict())
+        write_report(out_dir, doc)
+    _render_outliers(doc)
+    err.print(Text(f"wrote {out_dir / 'fleet.json'}, fleet.md, fleet.html and {sum(len(g['parameters']) for g in doc['groups'])} "
+                   "plots"), highlight=False)
+    if doc["failed"]:
+        err.print(Text.assemble(("error:", "bold red"), f" {len(doc['failed'])} of {len(entries)} fits failed: "
+                                + ", ".join(f"{f['robot']} {f['date'] or ''}".strip() for f in doc["failed"])), highlight=False,
+                  soft_wrap=True)
+        raise typer.Exit(1)
+
+
+def _render_outliers(doc: dict[str, Any]) -> None:
+    """The fleet's outliers as a table on stdout."""
+    if not doc["outliers"]:
+        out.print(f"No robot outside its fleet's spread by more than k = {doc['k']:g} (|z| > k).")
+        return
+    table = Table(title=f"Outliers: |z| > {doc['k']:g}, z = (x − median) / √(s² + σ²)", title_justify="left")
+    for col in ("robot", "date", "parameter", "value", "σ", "fleet median", "spread s", "unit", "z"):
+        table.add_column(col, justify="left" if col in ("robot", "date", "parameter", "unit") else "right")
+    for o in doc["outliers"]:
+        table.add_row(Text(o["robot"]), o["date"] or "–", o["parameter"], _fmt(o["value"]), _fmt(o["std"]),
+                      _fmt(o["median"]), _fmt(o["spread"]), o["unit"], f"{o['z']:+.3g}")
+    out.print(table)
+
+
 def _read_fit(path: Path):  # noqa: ANN202 - FitResult, imported lazily
     """The fit result in ``path``, or a one-line error."""
     import json

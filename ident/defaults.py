@@ -39,3 +39,6 @@ SINGULARITY = 0.3
 #: (round-off and the SDP solver's tolerance), and rotor inertias and friction coefficients down
 #: to minus this times the largest of their kind.
 PHYSICAL_TOLERANCE = 1e-6
+#: ``ident fleet --k``: a robot is an outlier on a base parameter when its deviation from the fleet
+#: median exceeds this many robust spreads (:mod:`ident.fleet_report`).
+FLEET_K = 3.5

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import datetime
 import io
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 import numpy as np
@@ -12,10 +14,20 @@ from numpy.typing import NDArray
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 from .outputs import write_atomic  # noqa: E402
 from .sizing import AxisSizing, Motor  # noqa: E402
 from .validate import Validation  # noqa: E402
+
+
+def _save(fig: Figure, path: str | Path, force: bool, dpi: int) -> Path:
+    """Lay out, render and close ``fig``, and write it as a PNG atomically."""
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return write_atomic(path, buf.getvalue(), force)
 
 
 def plot_validation(val: Validation, path: str | Path, force: bool = False) -> Path:
@@ -35,11 +47,7 @@ def plot_validation(val: Validation, path: str | Path, force: bool = False) -> P
     axes[0, 0].legend(loc="upper left", fontsize=8, ncol=3)
     axes[0, 0].set_title(f"Validation on {Path(val.log).name}: relative error {val.relative_error_percent:.2f} %", fontsize=10)
     axes[-1, 0].set_xlabel("time (s)")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return write_atomic(path, buf.getvalue(), force)
+    return _save(fig, path, force, 110)
 
 
 def plot_sizing(t: NDArray[np.float64], axes: Sequence[AxisSizing], motors: dict[str, Motor] | None, path: str | Path,
@@ -80,8 +88,54 @@ def plot_sizing(t: NDArray[np.float64], axes: Sequence[AxisSizing], motors: dict
         ax.set_xlabel("normalised time", fontsize=8)
     fig.suptitle("Motor sizing along the motion" + (": " + ", ".join(
         f"{a.joint} {'pass' if a.passed else 'FAIL'}" for a in axes) if motors else ""), fontsize=10)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    return write_atomic(path, buf.getvalue(), force)
+    return _save(fig, path, force, 100)
+
+
+def plot_fleet_parameter(parameter: dict[str, Any], k: float, path: str | Path, force: bool = False) -> Path:
+    """One base parameter across a fleet (a parameter of an ``ident.fleet/1`` group,
+    :mod:`ident.fleet_report`): each robot's latest value with ±σ error bars against the fleet
+    median and the band median ± k·s (outliers in red); below, the values over dates of the
+    robots fitted on several dates."""
+    values = parameter["values"]
+    latest = [v for v in values if v["latest"]]
+    dated: dict[str, list[dict[str, Any]]] = {}
+    for v in values:
+        if v["date"] is not None:
+            dated.setdefault(v["robot"], []).append(v)
+    dated = {robot: vs for robot, vs in dated.items() if len(vs) > 1}
+    n = len(latest)
+    fig, axes = plt.subplots(2 if dated else 1, 1, figsize=(min(max(7.0, 0.22 * n + 2), 30), 6.4 if dated else 3.6),
+                             squeeze=False)
+    unit = parameter["unit"]
+    median, spread = parameter["median"], parameter["spread"]
+    for ax in axes[:, 0]:
+        ax.axhline(median, color="black", lw=1.0, label="fleet median")
+        if np.isfinite(spread) and spread > 0:
+            ax.axhspan(median - k * spread, median + k * spread, color="tab:blue", alpha=0.12, label=f"median ± {k:g}·s")
+        ax.set_ylabel(f"{parameter['name']} ({unit})", fontsize=9)
+        ax.grid(alpha=0.3)
+    ax = axes[0, 0]
+    x = np.arange(n)
+    for flag, color, label in ((False, "tab:blue", "robot (latest fit) ± σ"), (True, "tab:red", f"outlier (|z| > {k:g})")):
+        sel = [i for i, v in enumerate(latest) if v["outlier"] == flag]
+        if sel:
+            ax.errorbar(x[sel], [latest[i]["value"] for i in sel], yerr=[latest[i]["std"] for i in sel], fmt="o", ms=4,
+                        color=color, capsize=2, lw=1.0, label=label)
+    if n <= 60:
+        ax.set_xticks(x, [v["robot"] for v in latest], rotation=90, fontsize=7)
+    else:
+        ax.set_xlabel("robots (manifest order)", fontsize=8)
+    ax.set_title(f"{parameter['name']} across {n} robots: median {median:.4g}, spread s {spread:.3g} {unit}", fontsize=10)
+    ax.legend(fontsize=7, loc="best")
+    if dated:
+        ax = axes[1, 0]
+        for robot, vs in sorted(dated.items()):
+            days = [datetime.date.fromisoformat(v["date"]) for v in vs]
+            order = np.argsort(days)
+            ax.errorbar([days[i] for i in order], [vs[i]["value"] for i in order], yerr=[vs[i]["std"] for i in order],
+                        marker="o", ms=3, capsize=2, lw=1.0, label=robot)
+        ax.set_title("over dates (robots fitted on several dates)", fontsize=9)
+        if len(dated) <= 12:
+            ax.legend(fontsize=7, loc="best", ncol=2)
+        fig.autofmt_xdate()
+    return _save(fig, path, force, 100)
