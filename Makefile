@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo demo-parallel test bench clean
+.PHONY: demo demo-parallel demo-fleet test bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -44,6 +44,17 @@ demo-parallel: $(STAMP)
 	$(BIN)/ident simulate $(DELTA) --trajectory multisine --base-frequency 0.25 --duration 20 --seed 2 $(NOISE) --out $(PDEMO)/delta_val.mcap --force
 	$(BIN)/ident fit $(PDEMO)/delta_fit.mcap --model $(DELTA) --estimator wls --out $(PDEMO)/fit.json --force
 	$(BIN)/ident validate $(PDEMO)/fit.json $(PDEMO)/delta_val.mcap --out $(PDEMO)/validation.json --plot $(PDEMO)/validation.png --force
+
+PP2 := datasets/pick_and_place_2dof/model.yaml
+FLEET := build/demo-fleet
+
+# A fleet: 12 simulated pick-and-place robots fitted on two dates, two of them with one friction
+# coefficient raised by 50 % from the second date on (wear); the report flags them. The second
+# run finds every fit up to date.
+demo-fleet: $(STAMP)
+	$(BIN)/python datasets/simulate_fleet.py $(PP2) $(FLEET)/manifest.csv --robots 12 --dates 2
+	$(BIN)/ident fleet $(FLEET)/manifest.csv --out $(FLEET)/out --workers 2
+	$(BIN)/ident fleet $(FLEET)/manifest.csv --out $(FLEET)/out
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -41,8 +41,11 @@ SCHEMA = "ident.fleet/1"
 K = defaults.FLEET_K
 #: MAD to the standard deviation of normally spread values (1 / Φ⁻¹(3/4)).
 MAD_TO_SD = 1.4826
-#: Fewer robots than this in a group: statistics, but no outliers (the MAD of fewer values is too unsteady).
-MIN_ROBOTS = 5
+#: Fewer robots than this in a group: statistics, but no outliers. The MAD's spread estimate has a
+#: relative standard deviation of about 1.17/√n over n robots (efficiency 37 % for normal values):
+#: 37 % at 10 robots, 48 % at 6, where a 6-robot simulated fleet without faults had two robots
+#: called outliers at |z| ≈ 10 by a spread that came out 5 times too small.
+MIN_ROBOTS = 10
 RULE = "|z| > k, z = (x − median) / √(s² + σ²), s = 1.4826·MAD over the robots' latest fits"
 
 
