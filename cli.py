@@ -426,7 +426,8 @@ def fleet(
         _fail(f"--k {k:g}: the outlier threshold must be a finite number > 0 (e.g. {defaults.FLEET_K:g})")
     with _reported():
         entries = read_manifest(manifest)
-        inputs = [manifest, *(p for e in entries for p in (*_model_inputs(Path(e.model)), *map(Path, e.logs)))]
+        models = {file for model in dict.fromkeys(e.model for e in entries) for file in _model_inputs(Path(model))}
+        inputs = [manifest, *models, *(Path(log) for e in entries for log in e.logs)]
         _check_outputs([out_dir / e.folder / "fit.json" for e in entries]
                        + [out_dir / name for name in ("fleet.json", "fleet.md", "fleet.html")], inputs, True)
         prepare_output(out_dir, manifest)

@@ -427,18 +427,15 @@ def save(outcome: Outcome) -> Path | None:
 def run(tasks: Sequence[Task], options: FitOptions, client: Client | None = None) -> Iterator[Outcome]:
     """Fit the tasks, here one after the other or on ``client``'s Dask workers (one task per row),
     and yield each outcome once its fit is written (:func:`save`), in the order they finish."""
-    if client is not None:
-        from .fleet_dask import outcomes
+    if client is None:
+        results: Iterator[Outcome] = (run_task(task, options) for task in tasks)
     else:
-        outcomes = _serial
-    for outcome in outcomes(tasks, options) if client is None else outcomes(client, tasks, options):
+        from .fleet_dask import outcomes
+
+        results = outcomes(client, tasks, options)
+    for outcome in results:
         save(outcome)
         yield outcome
-
-
-def _serial(tasks: Sequence[Task], options: FitOptions) -> Iterator[Outcome]:
-    for task in tasks:
-        yield run_task(task, options)
 
 
 def prepare_output(out: str | Path, manifest: str | Path) -> None:

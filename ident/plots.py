@@ -137,5 +137,5 @@ def plot_fleet_parameter(parameter: dict[str, Any], k: float, path: str | Path, 
         ax.set_title("over dates (robots fitted on several dates)", fontsize=9)
         if len(dated) <= 12:
             ax.legend(fontsize=7, loc="best", ncol=2)
-        fig.autofmt_xdate()
+        ax.tick_params(axis="x", labelrotation=30, labelsize=8)
     return _save(fig, path, force, 100)
