@@ -440,10 +440,7 @@ def fleet(
     with _reported(), ExitStack() as stack:
         client = None
         if todo and (workers is not None or scheduler is not None):
-            from ident.cluster import connect
-
-            with err.status("starting the Dask cluster" if scheduler is None else f"connecting to {scheduler}"):
-                client = stack.enter_context(connect(workers, scheduler, scheduler_timeout))
+            client = _connect(stack, workers, scheduler, scheduler_timeout)
         start, failures = time.monotonic(), 0
         for done, outcome in enumerate(run(todo, options, client), start=1):
             outcomes[outcome.entry.folder] = outcome

@@ -287,7 +287,8 @@ def doc_uncertainty():  # noqa: ANN201
 
 
 def _workers(pid: int) -> list[psutil.Process]:
-    return [p for p in psutil.Process(pid).children(recursive=True) if "spawn_main" in " ".join(p.cmdline())]
+    """The Dask worker processes of an ``ident`` process (forked or spawned; not multiprocessing's resource tracker)."""
+    return [p for p in psutil.Process(pid).children(recursive=True) if "resource_tracker" not in " ".join(p.cmdline())]
 
 
 def test_a_killed_worker_loses_no_result(tmp_path) -> None:
