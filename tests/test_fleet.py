@@ -34,6 +34,7 @@ from cli import app
 from ident.fit_options import FitOptions
 from ident.fleet import ManifestError, read_manifest
 from ident.fleet_report import deviations
+from ident.uncertainty import UncertaintySettings
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
@@ -269,18 +270,12 @@ def test_over_dates_and_options_record(tmp_path) -> None:
     res = run("fleet", manifest, "--out", out, "--uncertainty", "classical")
     assert res.exit_code == 0, res.output
     doc = json.loads((out / "fleet.json").read_text())
-    assert doc["options"] == FitOptions(uncertainty=doc_uncertainty()).to_dict()
+    assert doc["options"] == FitOptions(uncertainty=UncertaintySettings("classical")).to_dict()
     fc1 = next(p for p in doc["groups"][0]["parameters"] if p["name"] == "Fc1")
     pp03 = sorted((v["date"], v["z"], v["latest"]) for v in fc1["values"] if v["robot"] == "pp03")
     assert [d for d, _, _ in pp03] == ["2024-01-15", "2024-04-14"] and [latest for *_, latest in pp03] == [False, True]
     assert abs(pp03[0][1]) < doc["k"] < pp03[1][1]  # worn between the dates
     assert [(o["robot"], o["date"], o["parameter"]) for o in doc["outliers"]] == [("pp03", "2024-04-14", "Fc1")]
-
-
-def doc_uncertainty():  # noqa: ANN201
-    from ident.uncertainty import UncertaintySettings
-
-    return UncertaintySettings("classical")
 
 
 # -- a killed worker ----------------------------------------------------------------------------
