@@ -363,14 +363,20 @@ def fit(
         _fail(f"--format {fmt!r}: choose one of {', '.join(defaults.FORMATS)}")
     _check_cluster(workers, scheduler, scheduler_timeout)
     with _reported(), ExitStack() as stack:
+        distributed = workers is not None or scheduler is not None
+        with err.status("building the model"):
+            if distributed:  # built as the workers build it, before local workers fork: they start with it
+                from ident.cluster import prepare
+
+                setup = prepare(str(model_file.resolve()), options.friction, options.rotor_inertia)
+            else:
+                setup = setup_model(model_file, options.friction, options.rotor_inertia)
         client = None
-        if workers is not None or scheduler is not None:
+        if distributed:
             from ident.cluster import warm
 
             client = _connect(stack, workers, scheduler, scheduler_timeout)
-            warming = warm(client, str(model_file.resolve()), options.friction, options.rotor_inertia)  # while the model is built here
-        with err.status("building the model"):
-            setup = setup_model(model_file, options.friction, options.rotor_inertia)
+            warming = warm(client, str(model_file.resolve()), options.friction, options.rotor_inertia)  # workers that did not fork
         data = open_logs(setup, logs, options)
         columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
         with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:

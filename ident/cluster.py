@@ -108,13 +108,20 @@ def _build(model: str, friction: frozenset[str] | None, rotor_inertia: bool | No
     return _MODELS[key]
 
 
+def prepare(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> ModelSetup:
+    """The model built here as the workers build it (:class:`Job`), and kept: local workers forked
+    afterwards (:func:`connect`) start with it, with nothing to import, generate or load."""
+    return _build(model, friction, rotor_inertia)[0]
+
+
 def _warm(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> None:
     _build(model, friction, rotor_inertia)
 
 
 def warm(client: Client, model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> list[Future]:
-    """Have every worker build the model now, without waiting (e.g. while the client builds its own);
-    keep the returned futures until the fit is submitted (dropped, pending ones are cancelled)."""
+    """Have every worker build the model now (at once where it was inherited from :func:`prepare`),
+    without waiting; keep the returned futures until the fit is submitted (dropped, pending ones
+    are cancelled)."""
     return [client.submit(_warm, model, friction, rotor_inertia, workers=[address], pure=False)
             for address in client.scheduler_info().get("workers", {})]
 
