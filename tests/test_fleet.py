@@ -310,3 +310,29 @@ def test_a_killed_worker_loses_no_result(tmp_path) -> None:
     final = _fits(out)
     assert len(final) == 6 and all(final[k] == t for k, t in after.items())  # nothing redone
     assert json.loads((out / "fleet.json").read_text())["counts"]["failed"] == 0
+
+
+def test_an_interrupted_run_is_finished_by_a_rerun(tmp_path) -> None:
+    """The whole ``ident fleet`` process killed after its first fit: the fits written stay valid,
+    and a rerun fits exactly the rows still missing, leaving the others untouched."""
+    manifest = tmp_path / "fleet" / "manifest.csv"
+    simulate_fleet(MODEL, manifest, robots=4, seed=5, faults={}, duration=60.0, rate=1000.0)
+    out = tmp_path / "out"
+    fit = ["--uncertainty", "bootstrap", "--draws", "600"]  # about 2 s per fit: the kill lands mid-run
+    command = [sys.executable, str(ROOT / "cli.py"), "fleet", str(manifest), "--out", str(out), *fit]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+    deadline = time.monotonic() + 120
+    while not _fits(out) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the fleet run ended before it could be interrupted"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    before = _fits(out)
+    assert 1 <= len(before) < 4, before
+    for path in out.glob("*/*/fit.json"):  # written atomically: complete documents only
+        assert json.loads(path.read_text())["schema"] == "ident.fit/1"
+    rerun = run("fleet", manifest, "--out", out, *fit)
+    assert rerun.exit_code == 0, rerun.output
+    assert _to_fit(rerun) == 4 - len(before), rerun.output
+    after = _fits(out)
+    assert len(after) == 4 and all(after[k] == t for k, t in before.items())
