@@ -59,6 +59,7 @@ from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from ident import defaults
+from ident.environ import environ
 from ident.base import BaseParameters
 from ident.closure import LoopError
 from ident.evaluate import BatchFunction
@@ -820,16 +821,8 @@ def _worker_environment() -> Iterator[None]:
 
     Limiting them only afterwards (:func:`_single_threaded_blas` alone) was measured 1.5-2x
     slower per start on the KR15, with different round-off."""
-    saved = {name: os.environ.get(name) for name in _BLAS_VARIABLES}
-    os.environ.update({name: "1" for name in _BLAS_VARIABLES})
-    try:
+    with environ({name: "1" for name in _BLAS_VARIABLES}):
         yield
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
 
 
 def _single_threaded_blas() -> None:

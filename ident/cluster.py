@@ -26,7 +26,6 @@ from __future__ import annotations
 import functools
 import logging
 import multiprocessing
-import os
 import sys
 import threading
 import uuid
@@ -45,15 +44,16 @@ from threadpoolctl import threadpool_limits
 
 from . import threads
 from .describe import file_sha256
-from .estimate import Accumulator, Estimate
+from .environ import environ
+from .estimate import Estimate
 from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, partial_fit_keeping,
                   replay_log, result)
 from .logs import LogBlocks
 from .pipeline import LogFile, ModelSetup, setup_model
-from .replay import Budget, row_budget
-from .robust import RowArrays, irls, log_residuals, log_weighted
+from .replay import Budget, Replay, row_budget
+from .robust import Reweighting, RowArrays, irls
 from .signals import BLOCK, Processing, Rows
-from .uncertainty import (JointWeights, Replay, RowWeights, Uncertainty, UncertaintySettings, bootstrap_blocks,
+from .uncertainty import (JointWeights, RowWeights, Uncertainty, UncertaintySettings, bootstrap_blocks,
                           bootstrap_covariance, choose_lags, hac_covariance, log_autocovariances, log_pilot, log_segments,
                           pilot_shares, segment_length)
 
@@ -221,32 +221,6 @@ class _SecondPasses:
         return [value for value, _ in done]
 
 
-@dataclass
-class _Reweighting:
-    """:class:`ident.robust.Reweighting` on the workers: residuals and weighted factors per log, merged here."""
-
-    passes: _SecondPasses
-    names: tuple[str, ...]
-    joints: tuple[str, ...]
-
-    @property
-    def in_memory(self) -> bool:
-        """Whether every pass so far read kept rows."""
-        return self.passes.in_memory
-
-    def residuals(self, beta: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-        """Per log, the residuals at ``beta``."""
-        return self.passes.map([functools.partial(log_residuals, beta=beta, dof=len(self.joints))] * len(self.passes.paths))
-
-    def weighted(self, weights: RowArrays) -> Accumulator:
-        """The weighted rows' factors, merged in the logs' order."""
-        acc = Accumulator(self.names, self.joints)
-        for part in self.passes.map([functools.partial(log_weighted, weights=w, names=self.names, joints=self.joints)
-                                     for w in weights.arrays]):
-            acc.merge(part)
-        return acc
-
-
 def _of_log(weights: RowWeights, i: int) -> RowWeights:
     """Log ``i``'s weights, as a one-log pass asks for them (log 0), small enough to send."""
     return RowArrays((weights.arrays[i],)) if isinstance(weights, RowArrays) else weights
@@ -270,21 +244,6 @@ def _worker_environ(workers: int) -> dict[str, Any]:
 
 
 @contextmanager
-def _environ_restored(names: Sequence[str]) -> Iterator[None]:
-    """Restore these environment variables of this process on exit (Dask's nanny sets its
-    workers' environment in the parent before starting them)."""
-    saved = {name: os.environ.get(name) for name in names}
-    try:
-        yield
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
-
-
-@contextmanager
 def connect(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0) -> Iterator[Client]:
     """A client of a local cluster of ``workers`` processes (one Dask thread each, the cores
     shared out between their own threads), or of the scheduler at ``scheduler``.
@@ -302,7 +261,8 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
         if workers is None or workers < 1:
             raise ValueError(f"--workers {workers}: need at least 1 worker process")
         env = _worker_environ(workers)
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), _environ_restored(list(env)):
+        # Dask's nanny sets its workers' environment in this process before starting them: undone on exit.
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), environ(restore=env):
             # No work stealing: it moved second-pass tasks away from the worker holding their log's
             # rows (which then processed the log again); the scheduler's queue balances the first passes.
             with dask.config.set({"distributed.worker.multiprocessing-method": _FIRST_START,
@@ -381,7 +341,7 @@ def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, esti
     if estimator == "irls":
         if progress is not None:
             progress(1.0, "reweighting (IRLS)")
-        fitted = irls(acc, _Reweighting(passes, acc.names, acc.joints), est)
+        fitted = irls(acc, Reweighting(passes.map, len(paths), acc.names, acc.joints, lambda: passes.in_memory), est)
         est, weights, robust = fitted.estimate, fitted.weights, fitted.details
     samples, rates = [p.samples for p in partials], [p.rate for p in partials]
     if uncertainty.method == "classical":

@@ -41,7 +41,7 @@ from .outputs import json_text
 from .regressor import Regressor
 from .logs import NotStreamable
 from .replay import Budget, Forward, Passes, RowStore, Sink, observe
-from .robust import PassReweighting, irls
+from .robust import Reweighting, irls
 from .signals import BLOCK, Block, Evaluate, LogProcessor, Processing, Rows
 from .uncertainty import JointWeights, Uncertainty, UncertaintySettings, covariance
 
@@ -629,7 +629,7 @@ def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], 
                     tuple(p.samples for p in partials), tuple(p.rate for p in partials), regressor.dof)
     weights, robust = JointWeights(np.array([est.weights[j] for j in acc.joints])), {}
     if estimator == "irls":
-        fitted = irls(acc, PassReweighting(passes, acc.names, acc.joints), est)
+        fitted = irls(acc, Reweighting(passes.per_log, passes.count, acc.names, acc.joints, lambda: passes.in_memory), est)
         est, weights, robust = fitted.estimate, fitted.weights, fitted.details
     unc = covariance(uncertainty, est.covariance, passes, est.values, est.r_inv, weights,
                      sum(f.rows for f in acc.factors), tuple(p.info["path"] for p in partials))

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import psutil
 
@@ -33,6 +33,12 @@ from .signals import Rows
 #: The first pass keeps the estimation rows in memory up to this many bytes (over all logs; less
 #: when memory is short, :func:`row_budget`).
 ROW_BUDGET = 2 * 2**30
+
+T = TypeVar("T")
+
+#: ``replay(push)`` calls ``push`` with one log's used rows in time order (e.g. :meth:`Passes.replay`,
+#: :func:`ident.fit.replay_log`).
+Replay = Callable[[Callable[[Rows], None]], None]
 
 #: ``visit(log_index, offset, rows)``: ``offset`` is the position of ``rows``' first sample among
 #: the log's used samples.
@@ -185,7 +191,7 @@ class Passes:
         """Whether a pass reads kept rows (otherwise it processes the logs again)."""
         return self.stored is not None
 
-    def replay(self, i: int) -> Callable[[Callable[[Rows], None]], None]:
+    def replay(self, i: int) -> Replay:
         """``replay(push)``: calls ``push`` with log ``i``'s used rows in time order."""
         def run(push: Callable[[Rows], None]) -> None:
             if self.stored is not None:
@@ -195,6 +201,10 @@ class Passes:
                 self.reprocess(i, push)
 
         return run
+
+    def per_log(self, works: Sequence[Callable[[Replay], T]]) -> list[T]:
+        """``works[i]`` called with log ``i``'s :meth:`replay`, for every log; the results in order."""
+        return [work(self.replay(i)) for i, work in enumerate(works)]
 
     def run(self, visit: Visit) -> None:
         """Call ``visit(log_index, offset, rows)`` for every log's used rows, in order."""

@@ -37,15 +37,16 @@ joints).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+import functools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .estimate import Accumulator, Estimate, residual_statistics, solve
-from .replay import Passes
+from .replay import Replay
 from .signals import Rows
 
 #: Huber's tuning constant (95 % efficiency on Gaussian residuals).
@@ -82,10 +83,6 @@ class Robust:
     details: dict[str, Any]
 
 
-#: ``replay(push)`` calls ``push`` with one log's used rows in time order.
-Replay = Callable[[Callable[[Rows], None]], None]
-
-
 def log_residuals(replay: Replay, beta: NDArray[np.float64], dof: int) -> NDArray[np.float64]:
     """One log's ``(samples, joints)`` residuals at ``beta``, NaN where a joint row is not used."""
     parts: list[NDArray[np.float64]] = []
@@ -108,42 +105,43 @@ def log_weighted(replay: Replay, weights: NDArray[np.float64], names: tuple[str,
     return acc
 
 
-class Reweighting(Protocol):
-    """The visits of the rows an IRLS iteration needs, over every log of a fit, in order."""
-
-    @property
-    def in_memory(self) -> bool:
-        """Whether the rows are visited from memory (else the logs are processed again)."""
-
-    def residuals(self, beta: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-        """Per log, :func:`log_residuals` at ``beta``."""
-
-    def weighted(self, weights: RowArrays) -> Accumulator:
-        """The merged :func:`log_weighted` factors of every log."""
+#: ``per_log(works)``: ``works[i]`` called with log ``i``'s replay, for every log, results in order
+#: (in this process: :meth:`ident.replay.Passes.per_log`; on Dask workers: :mod:`ident.cluster`).
+PerLog = Callable[[Sequence[Callable[[Replay], Any]]], list[Any]]
 
 
 @dataclass(frozen=True)
-class PassReweighting:
-    """:class:`Reweighting` by :class:`ident.replay.Passes` in this process."""
+class Reweighting:
+    """The visits of the rows an IRLS iteration needs, over every log of a fit, in order.
 
-    passes: Passes
+    Attributes
+    ----------
+    per_log
+        Runs per-log work on the logs' rows.
+    count
+        Number of logs.
+    names, joints
+        Base parameters and joints (of the factors).
+    in_memory
+        Whether the visits so far read kept rows (else the logs were processed again).
+    """
+
+    per_log: PerLog
+    count: int
     names: tuple[str, ...]
     joints: tuple[str, ...]
-
-    @property
-    def in_memory(self) -> bool:
-        """Whether the passes read kept rows."""
-        return self.passes.in_memory
+    in_memory: Callable[[], bool]
 
     def residuals(self, beta: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-        """Per log, the residuals at ``beta``."""
-        return [log_residuals(self.passes.replay(i), beta, self.passes.dof) for i in range(self.passes.count)]
+        """Per log, :func:`log_residuals` at ``beta``."""
+        return self.per_log([functools.partial(log_residuals, beta=beta, dof=len(self.joints))] * self.count)
 
     def weighted(self, weights: RowArrays) -> Accumulator:
-        """The weighted rows' factors, merged in the logs' order."""
+        """The :func:`log_weighted` factors of every log, merged in the logs' order."""
         acc = Accumulator(self.names, self.joints)
-        for i in range(self.passes.count):
-            acc.merge(log_weighted(self.passes.replay(i), weights.arrays[i], self.names, self.joints))
+        for part in self.per_log([functools.partial(log_weighted, weights=w, names=self.names, joints=self.joints)
+                                  for w in weights.arrays]):
+            acc.merge(part)
         return acc
 
 
@@ -168,7 +166,7 @@ def _scales(residuals: list[NDArray[np.float64]]) -> NDArray[np.float64]:
 
 def irls(acc: Accumulator, rows: Reweighting, start: Estimate) -> Robust:
     """Huber IRLS estimate of the rows in ``acc`` (module docstring), from the OLS estimate ``start``;
-    ``rows`` visits the same rows (in this process: :class:`PassReweighting`).
+    ``rows`` visits the same rows.
 
     Raises
     ------
@@ -199,5 +197,5 @@ def irls(acc: Accumulator, rows: Reweighting, start: Estimate) -> Robust:
     )
     details = {"weight": "huber", "tuning_constant": HUBER_C, "scale": "1.4826 MAD per joint", "iterations": iteration,
                "downweighted_percent": float(100.0 * np.mean(all_w[used] < 1.0)) if used.any() else 0.0,
-               "rows_in_memory": rows.in_memory}
+               "rows_in_memory": rows.in_memory()}
     return Robust(estimate, weights, details)

@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -60,7 +60,7 @@ from numpy.typing import NDArray
 from . import defaults
 from .errors import IdentifiabilityError
 from .estimate import MAX_CONDITION
-from .replay import Passes
+from .replay import Passes, Replay
 from .signals import Rows
 
 #: HAC: at most this many lags are chosen by the automatic rule.
@@ -295,10 +295,6 @@ def pilot_shares(samples: Sequence[int]) -> tuple[int, ...]:
         shares.append(min(n, left))
         left -= shares[-1]
     return tuple(shares)
-
-
-#: ``replay(push)`` calls ``push`` with one log's used rows in time order (e.g. :func:`ident.fit.replay_log`).
-Replay = Callable[[Callable[[Rows], None]], None]
 
 
 class _Enough(Exception):
