@@ -9,6 +9,10 @@ once into ``build/bench`` and reused.
    ratio ≥ 1.6.
 2. Dask's overhead on one log: the serial fit against ``--workers 1``; target ratio ≥ 0.9.
 
+3. What the machine gives two processes: one serial fit of a log alone, against two serial fits
+   of two logs at once (two processes); printed as the ``ceiling`` of ``--workers 2``' ratio on
+   this machine (2 × alone / together: 2.0 when the cores do not slow each other down).
+
 Both with single-threaded BLAS (``OPENBLAS_NUM_THREADS=1``; the machine is shared), the runs of a
 comparison interleaved, each repeated; min and median wall times printed, ``ratio`` lines are
 serial / Dask (> 1: Dask faster), of the minima (the medians' ratio in brackets). The two fits'
@@ -78,6 +82,23 @@ def compare(label: str, paths: list[Path], workers: int, repeat: int, out: Path)
     print(f"{label}: ratio {min(serial) / min(dask):.2f} (medians {statistics.median(serial) / statistics.median(dask):.2f})")
 
 
+def ceiling(paths: list[Path], repeat: int, out: Path) -> None:
+    """Print how much two concurrent serial fits slow each other down (module docstring, 3)."""
+    fits = [[str(BIN / "ident"), "fit", str(path), "--model", str(KR15), "--force", "--out", str(out / f"c{i}.json")]
+            for i, path in enumerate(paths[:2])]
+    alone, together = [], []
+    for _ in range(repeat):
+        alone.append(wall(fits[0]))
+        start = time.perf_counter()
+        children = [subprocess.Popen(f, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV) for f in fits]
+        if any(child.wait() != 0 for child in children):
+            raise RuntimeError("ident fit failed")
+        together.append(time.perf_counter() - start)
+    print(f"machine: one serial fit alone min {min(alone):.2f} s, median {statistics.median(alone):.2f} s; two at once "
+          f"min {min(together):.2f} s, median {statistics.median(together):.2f} s: ceiling of a 2-worker ratio "
+          f"{2 * min(alone) / min(together):.2f} (medians {2 * statistics.median(alone) / statistics.median(together):.2f})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--logs", type=int, default=16, help="number of logs")
@@ -88,6 +109,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         compare(f"{args.logs} logs x {args.minutes:g} min, 2 workers", paths, 2, args.repeat, Path(tmp))
         compare(f"1 log x {args.minutes:g} min, Dask overhead (1 worker)", paths[:1], 1, args.repeat, Path(tmp))
+        ceiling(paths, args.repeat, Path(tmp))
 
 
 if __name__ == "__main__":

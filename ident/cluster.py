@@ -26,6 +26,7 @@ from __future__ import annotations
 import functools
 import logging
 import multiprocessing
+import os
 import sys
 import threading
 import uuid
@@ -226,11 +227,30 @@ def _of_log(weights: RowWeights, i: int) -> RowWeights:
     return RowArrays((weights.arrays[i],)) if isinstance(weights, RowArrays) else weights
 
 
-#: How local worker processes start: forked from this process on Linux (about 0.1 s, against
-#: 1.3-1.6 s for a fresh interpreter importing ident and Dask), a fresh interpreter elsewhere
-#: (forking is unsafe on macOS). Only the first start forks, from a process with no threads of
-#: ident's running; a worker restarted later (e.g. after it died) starts fresh.
-_FIRST_START = "fork" if sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods() else "spawn"
+#: Environment variable choosing how local workers start first: ``fork`` (default on Linux),
+#: ``spawn`` (elsewhere) or ``forkserver``.
+START_ENV = "IDENT_DASK_START"
+
+
+def first_start() -> str:
+    """How local worker processes start: forked from this process on Linux (about 0.1 s, against
+    1.3-1.6 s for a fresh interpreter importing ident and Dask), a fresh interpreter elsewhere
+    (forking is unsafe on macOS), or as :data:`START_ENV` says. Only the first start forks, from
+    a process with no threads of ident's running; a worker restarted later (e.g. after it died)
+    starts fresh.
+
+    Raises
+    ------
+    ValueError
+        :data:`START_ENV` names no start method of this platform.
+    """
+    methods = multiprocessing.get_all_start_methods()
+    chosen = os.environ.get(START_ENV, "").strip()
+    if chosen:
+        if chosen not in methods:
+            raise ValueError(f"environment variable {START_ENV}={chosen!r}: choose one of {', '.join(methods)}, or unset it")
+        return chosen
+    return "fork" if sys.platform.startswith("linux") and "fork" in methods else "spawn"
 
 
 def _worker_environ(workers: int) -> dict[str, Any]:
@@ -251,7 +271,7 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
     Raises
     ------
     ValueError
-        Neither or both given, or ``workers`` < 1.
+        Neither or both given, ``workers`` < 1, or a bad :data:`START_ENV`.
     ClusterError
         The scheduler does not answer within ``timeout`` seconds.
     """
@@ -260,12 +280,12 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
     if scheduler is None:
         if workers is None or workers < 1:
             raise ValueError(f"--workers {workers}: need at least 1 worker process")
-        env = _worker_environ(workers)
+        start, env = first_start(), _worker_environ(workers)
         # Dask's nanny sets its workers' environment in this process before starting them: undone on exit.
         with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), environ(restore=env):
             # No work stealing: it moved second-pass tasks away from the worker holding their log's
             # rows (which then processed the log again); the scheduler's queue balances the first passes.
-            with dask.config.set({"distributed.worker.multiprocessing-method": _FIRST_START,
+            with dask.config.set({"distributed.worker.multiprocessing-method": start,
                                   "distributed.scheduler.work-stealing": False}):
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                        silence_logs=logging.ERROR)

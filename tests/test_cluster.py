@@ -71,14 +71,18 @@ def test_workers_give_the_serial_fit(logs, serial) -> None:
     assert doc["samples"] == serial["samples"]
 
 
-@pytest.mark.parametrize(("estimator", "uncertainty", "budget"), [
-    ("ols", "bootstrap", None), ("irls", "hac", None), ("irls", "classical", 0), ("wls", "hac", 0)])
-def test_every_method_on_workers_gives_the_serial_fit(logs, tmp_path, monkeypatch, estimator, uncertainty, budget) -> None:
+@pytest.mark.parametrize(("estimator", "uncertainty", "budget", "start"), [
+    ("ols", "bootstrap", None, "spawn"), ("irls", "hac", None, None), ("irls", "classical", 0, None), ("wls", "hac", 0, None)])
+def test_every_method_on_workers_gives_the_serial_fit(logs, tmp_path, monkeypatch, estimator, uncertainty, budget,
+                                                      start) -> None:
     """Bootstrap draws and IRLS iterations on the workers (per-log pieces, merged on the client)
     equal the serial fit; with no row budget (``budget`` 0: the local workers are forked from
-    this process, so they inherit it) every pass processes the logs again, to the same result."""
+    this process, so they inherit it) every pass processes the logs again, to the same result;
+    workers started as fresh interpreters (``IDENT_DASK_START=spawn``) too."""
     import ident.replay
 
+    if start is not None:
+        monkeypatch.setenv("IDENT_DASK_START", start)
     if budget is not None:
         monkeypatch.setattr(ident.replay, "ROW_BUDGET", budget)
     args = (*logs, "--model", MODEL, "--estimator", estimator, "--uncertainty", uncertainty)
@@ -154,5 +158,8 @@ def test_bad_cluster_options(logs) -> None:
     base = ("fit", logs[0], "--model", MODEL)
     _one_line_error(run(*base, "--workers", 0), "--workers 0")
     _one_line_error(run(*base, "--workers", 2, "--scheduler", "tcp://127.0.0.1:1"), "--workers and --scheduler")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("IDENT_DASK_START", "teleport")
+        _one_line_error(run(*base, "--workers", 2), "IDENT_DASK_START='teleport'", "fork")
     _one_line_error(run(*base, "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", 1), "tcp://127.0.0.1:1",
                     "no Dask scheduler answered")
