@@ -424,7 +424,7 @@ def fleet(
     """
     import time
 
-    from ident.fleet import plan, prepare_output, read_manifest, run
+    from ident.fleet import plan, prepare_models, prepare_output, read_manifest, run
     from ident.fleet_report import Row, fleet_document, write_report
 
     _check_cluster(workers, scheduler, scheduler_timeout)
@@ -446,6 +446,8 @@ def fleet(
     with _reported(), ExitStack() as stack:
         client = None
         if todo and (workers is not None or scheduler is not None):
+            with err.status("building the models"):  # before local workers fork: they start with them
+                prepare_models(todo, options)
             client = _connect(stack, workers, scheduler, scheduler_timeout)
         start, failures = time.monotonic(), 0
         for done, outcome in enumerate(run(todo, options, client), start=1):

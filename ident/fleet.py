@@ -378,12 +378,23 @@ class Outcome:
 _SETUPS: dict[tuple[Any, ...], ModelSetup] = {}
 
 
-def _setup(entry: Entry, options: FitOptions, inputs: dict[str, Any]) -> ModelSetup:
-    content = tuple(f["sha256"] for f in inputs["files"] if f["role"] == "model")
-    key = (entry.model, content, options.friction, options.rotor_inertia)
+def _setup(model: str, content: tuple[str, ...], options: FitOptions) -> ModelSetup:
+    """The model of ``model`` (whose files have the sha256 ``content``), built once per process."""
+    key = (model, content, options.friction, options.rotor_inertia)
     if key not in _SETUPS:
-        _SETUPS[key] = setup_model(entry.model, options.friction, options.rotor_inertia)
+        _SETUPS[key] = setup_model(model, options.friction, options.rotor_inertia)
     return _SETUPS[key]
+
+
+def prepare_models(tasks: Sequence[Task], options: FitOptions) -> None:
+    """Build the models of ``tasks`` in this process (kept): local Dask workers forked afterwards
+    start with them instead of each building them. A model that fails here is left to its rows'
+    fits, which report the error."""
+    for model in dict.fromkeys(task.entry.model for task in tasks):
+        try:
+            _setup(model, tuple(_sha256(Path(f)) for f in model_inputs(model)), options)
+        except Exception:  # noqa: BLE001, S112 - the rows of this model fail with the same error, reported there
+            continue
 
 
 def one_line(exc: BaseException) -> str:
@@ -405,7 +416,7 @@ def run_task(task: Task, options: FitOptions) -> Outcome:
         warnings.simplefilter("always")
         try:
             inputs = inputs_record(entry, options, task.known)
-            setup = _setup(entry, options, inputs)
+            setup = _setup(entry.model, tuple(f["sha256"] for f in inputs["files"] if f["role"] == "model"), options)
             result = fit_logs(setup, open_logs(setup, entry.logs, options), options)
             fleet = {"robot": entry.robot, "date": entry.date, "label": entry.label, "inputs": inputs}
             result = dataclasses.replace(result.with_model(model_record(result.model, task.path)),
