@@ -50,6 +50,7 @@ from .estimate import Estimate
 from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, partial_fit_keeping,
                   replay_log, result)
 from .logs import LogBlocks
+from .model_file import model_inputs
 from .pipeline import LogFile, ModelSetup, setup_model
 from .replay import Budget, Replay, row_budget
 from .robust import Reweighting, RowArrays, irls
@@ -101,8 +102,9 @@ _MODELS: dict[tuple[Any, ...], tuple[ModelSetup, BaseRows]] = {}
 
 
 def _build(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> tuple[ModelSetup, BaseRows]:
-    """The model and its base rows, built once per worker process (per file content and settings)."""
-    key = (model, file_sha256(model), friction, rotor_inertia)
+    """The model and its base rows, built once per worker process (per content of the model file and
+    the files it names, e.g. a URDF, and settings)."""
+    key = (model, tuple(file_sha256(f) for f in model_inputs(model)), friction, rotor_inertia)
     if key not in _MODELS:
         setup = setup_model(model, friction, rotor_inertia)
         _MODELS[key] = (setup, base_rows(setup.regressor, setup.base))
