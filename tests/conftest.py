@@ -1,4 +1,4 @@
-"""Shared fixtures: example-robot-data URDFs, pinocchio models, the Panda model file, ../shared.
+"""Shared fixtures: example-robot-data URDFs, pinocchio models, the Panda model file, ../shared, a Dask cluster.
 
 The URDFs come from PyPI ``example-robot-data`` (installed under ``site-packages/cmeel.prefix/
 share/example-robot-data/robots``); tests that need them, or pinocchio, are skipped cleanly when
@@ -20,8 +20,12 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # before numpy is imported by the test modules
 
 import importlib.util
+import json
 import shutil
+import subprocess
+import sys
 import sysconfig
+import time
 from pathlib import Path
 
 import pytest
@@ -126,3 +130,31 @@ def shared_dir() -> Path:
     if not shared.is_dir():
         pytest.skip(f"{shared} not present (reference data from papers live there)")
     return shared
+
+
+@pytest.fixture(scope="session")
+def remote(tmp_path_factory):
+    """An existing cluster as a user starts one elsewhere: ``dask scheduler`` and ``dask worker``
+    (two spawned worker processes of one thread, work stealing on), its scheduler's address."""
+    from dask.distributed import Client
+
+    d = tmp_path_factory.mktemp("remote")
+    info = d / "scheduler.json"
+    dask = str(Path(sys.executable).parent / "dask")
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "cwd": REPO_ROOT}
+    procs = [subprocess.Popen([dask, "scheduler", "--scheduler-file", str(info), "--no-dashboard", "--host", "127.0.0.1"],
+                              **quiet)]
+    try:
+        deadline = time.monotonic() + 60
+        while not info.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(info.read_text())["address"]
+        procs.append(subprocess.Popen([dask, "worker", address, "--nworkers", "2", "--nthreads", "1", "--no-dashboard"],
+                                      **quiet))
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+            proc.wait(timeout=30)

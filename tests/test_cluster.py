@@ -103,6 +103,19 @@ def test_every_method_on_workers_gives_the_serial_fit(logs, tmp_path, monkeypatc
         np.testing.assert_allclose(std, expected_std, rtol=1e-10, atol=0)
 
 
+def test_an_existing_cluster_gives_the_serial_fit(logs, serial, remote, tmp_path) -> None:
+    """``--scheduler ADDRESS`` on a cluster started with Dask's own commands: same parameters and σ."""
+    out = tmp_path / "remote.json"
+    res = run("fit", *logs, "--model", MODEL, "--out", out, "--scheduler", remote)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(out.read_text())
+    assert doc["compute"] == {"engine": "dask", "workers": 2, "scheduler": remote}
+    values, std = _values(doc)
+    expected_values, expected_std = _values(serial)
+    np.testing.assert_allclose(values, expected_values, rtol=1e-10, atol=0)
+    np.testing.assert_allclose(std, expected_std, rtol=1e-10, atol=0)
+
+
 def test_library_pieces_give_the_serial_fit(logs) -> None:
     from ident.fit import base_rows, estimate, fit, merge, partial_fit, replay_log
     from ident.pipeline import effort_gains, load_logs, setup_model

@@ -200,6 +200,22 @@ def test_resume_refits_only_what_changed(small, tmp_path) -> None:
     assert json.loads((out / "fleet.json").read_text())["options"]["processing"]["cutoff_hz"] == 8.0
 
 
+def test_an_existing_cluster_gives_the_serial_fleet(small, tmp_path, remote) -> None:
+    """``--scheduler ADDRESS`` on a cluster started with Dask's own commands: every row fitted on
+    its workers, the same parameters as the serial run's."""
+    manifest = _copy(small, tmp_path)
+    docs = {}
+    for name, extra in (("serial", ()), ("remote", ("--scheduler", remote))):
+        res = run("fleet", manifest, "--out", tmp_path / name, "--uncertainty", "classical", *extra)
+        assert res.exit_code == 0 and _to_fit(res) == 3, res.output
+        docs[name] = {k: json.loads((tmp_path / name / k / "fit.json").read_text()) for k in _fits(tmp_path / name)}
+    assert list(docs["remote"]) == list(docs["serial"])
+    for key, doc in docs["remote"].items():
+        assert doc["compute"] == {"engine": "serial"}  # each row is one serial fit on a worker
+        np.testing.assert_allclose([p["value"] for p in doc["parameters"]],
+                                   [p["value"] for p in docs["serial"][key]["parameters"]], rtol=1e-12, atol=0)
+
+
 def test_a_failed_robot_is_reported_and_the_others_go_on(small, tmp_path) -> None:
     manifest = _copy(small, tmp_path)
     broken = tmp_path / "fleet" / "logs" / "pp02_2024-01-15.csv"
