@@ -68,6 +68,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/parallel.py
 	$(BIN)/python bench/physical.py
 	$(BIN)/python bench/frame.py
+	$(BIN)/python bench/fleet.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
