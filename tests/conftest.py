@@ -6,6 +6,8 @@ either is missing. The Panda is used as a 7-DOF arm: its two finger joints are l
 both sides of every comparison (``locked: 0.0`` in our YAML model file;
 ``pinocchio.buildReducedModel(model, [ids], pinocchio.neutral(model))`` on pinocchio's side).
 
+Hypothesis draws the same examples on every run (profile ``default``; ``explore`` for new ones).
+
 BLAS runs single-threaded in the tests unless the environment says otherwise: the stacked
 matrices are small (a few thousand rows), and on a loaded 2-core machine OpenBLAS's thread
 pool made one 1248 x 52 QR ~40x slower (0.1 s instead of 2 ms); a fixed thread count also keeps
@@ -30,6 +32,14 @@ from pathlib import Path
 
 import pytest
 import yaml
+from hypothesis import settings
+
+# The property tests draw the same examples on every run (a gate that fails at random lands
+# nothing); `pytest --hypothesis-profile explore` draws new ones (e.g. before a release, and
+# `--hypothesis-seed N` to replay one): a failure found there becomes a fixed test.
+settings.register_profile("default", derandomize=True)
+settings.register_profile("explore", derandomize=False, max_examples=500)
+settings.load_profile("default")
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 ROBOTS_SUBDIR = Path("share") / "example-robot-data" / "robots"
@@ -132,17 +142,19 @@ def shared_dir() -> Path:
     return shared
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def remote(tmp_path_factory):
-    """An existing cluster as a user starts one elsewhere: ``dask scheduler`` and ``dask worker``
-    (two spawned worker processes of one thread, work stealing on), its scheduler's address."""
+    """An existing cluster as a user starts one elsewhere: ``dask scheduler`` (on a free port) and
+    ``dask worker`` (two spawned worker processes of one thread, work stealing on), its
+    scheduler's address; stopped after the test module."""
     from dask.distributed import Client
 
     d = tmp_path_factory.mktemp("remote")
     info = d / "scheduler.json"
     dask = str(Path(sys.executable).parent / "dask")
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "cwd": REPO_ROOT}
-    procs = [subprocess.Popen([dask, "scheduler", "--scheduler-file", str(info), "--no-dashboard", "--host", "127.0.0.1"],
+    procs = [subprocess.Popen([dask, "scheduler", "--scheduler-file", str(info), "--no-dashboard", "--host", "127.0.0.1",
+                               "--port", "0"],
                               **quiet)]
     try:
         deadline = time.monotonic() + 60

@@ -189,3 +189,15 @@ def test_block_reader_handles_the_csv_writer(tmp_path) -> None:
     write_joint_csv(path, t, ("a", "b"), q, None, -q)
     (block,) = LogBlocks(path, ("b", "a")).blocks()
     np.testing.assert_array_equal(block.q, q[:, ::-1])
+
+
+def test_a_stray_quote_is_refused_not_swallowing_rows(tmp_path) -> None:
+    """An unmatched ``"`` makes the CSV parser read the rows up to the next ``"`` as one field; those
+    rows (intact ones among them) must not vanish: the log is refused in one line (found by the fuzz test)."""
+    path = tmp_path / "log.csv"
+    path.write_text('t,q_a,q_b,tau_a,tau_b\n0.001,",0.0,0.0,0.0\n0.002,0.0,0.0,0.0,1.0\n0.003,",0.0,0.0,0.0\n'
+                    "0.004,0.0,0.0,0.0,0.0\n0.005,0.0,0.0,0.0,1.0\n")
+    for read in (lambda: read_log(path, ("a", "b")), lambda: list(LogBlocks(path, ("a", "b")).blocks())):
+        with pytest.raises(LogFormatError, match="quoted field spans several lines from data row 1") as error:
+            read()
+        assert "\n" not in str(error.value)

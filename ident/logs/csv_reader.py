@@ -90,6 +90,7 @@ class CsvBlocks:
                 # every column is read: with usecols, pandas also accepts rows with extra fields silently
                 chunks = pd.read_csv(stream, index_col=False, skipinitialspace=True, chunksize=rows, **_EXACT_FLOATS)
                 for table in chunks:
+                    _no_field_across_lines(table)
                     table = table[use]
                     numbers = table.apply(pd.to_numeric, errors="coerce")
                     coerced += int((numbers.isna() & table.notna()).to_numpy().sum())
@@ -113,6 +114,19 @@ class CsvBlocks:
             return numbers[[f"{prefix}_{j}" for j in self.joints]].to_numpy(np.float64)
 
         return Samples(numbers["t"].to_numpy(np.float64), block("q"), block("dq") if with_dq else None, block("tau"))
+
+
+def _no_field_across_lines(table: pd.DataFrame) -> None:
+    """Refuse (``ValueError``) a quoted field that spans lines: an unmatched ``"`` makes the CSV
+    parser take the rows up to the next ``"`` as one field, and those rows would vanish without a word."""
+    text = table.select_dtypes(include="object")
+    if text.empty:
+        return
+    spans = text.apply(lambda column: column.map(lambda v: isinstance(v, str) and ("\n" in v or "\r" in v))).to_numpy(bool)
+    if spans.any():
+        row = int(np.argmax(spans.any(axis=1)))
+        raise ValueError(f"a quoted field spans several lines from data row {int(table.index[row]) + 1} "
+                         "(an unmatched '\"'?); remove the stray quote")
 
 
 def write_joint_csv(path: str | Path, t: ArrayLike, names: Sequence[str], q: ArrayLike, dq: ArrayLike | None,
