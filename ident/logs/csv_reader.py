@@ -119,7 +119,7 @@ class CsvBlocks:
 def _no_field_across_lines(table: pd.DataFrame) -> None:
     """Refuse (``ValueError``) a quoted field that spans lines: an unmatched ``"`` makes the CSV
     parser take the rows up to the next ``"`` as one field, and those rows would vanish without a word."""
-    text = table.select_dtypes(include="object")
+    text = table.select_dtypes(exclude="number")
     if text.empty:
         return
     spans = text.apply(lambda column: column.map(lambda v: isinstance(v, str) and ("\n" in v or "\r" in v))).to_numpy(bool)
