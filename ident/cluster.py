@@ -44,16 +44,14 @@ from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from . import threads
-from .describe import file_sha256
 from .environ import environ
 from .estimate import Estimate
 from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, partial_fit_keeping,
                   replay_log, result)
 from .logs import LogBlocks
-from .model_file import model_inputs
-from .pipeline import LogFile, ModelSetup, setup_model
+from .pipeline import LogFile, ModelSetup, model_content, setup_model
 from .replay import Budget, Replay, row_budget
-from .robust import Reweighting, RowArrays, irls
+from .robust import Reweighting, irls
 from .signals import BLOCK, Processing, Rows
 from .uncertainty import (JointWeights, RowWeights, Uncertainty, UncertaintySettings, bootstrap_blocks,
                           bootstrap_covariance, choose_lags, hac_covariance, log_autocovariances, log_pilot, log_segments,
@@ -104,7 +102,7 @@ _MODELS: dict[tuple[Any, ...], tuple[ModelSetup, BaseRows]] = {}
 def _build(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> tuple[ModelSetup, BaseRows]:
     """The model and its base rows, built once per worker process (per content of the model file and
     the files it names, e.g. a URDF, and settings)."""
-    key = (model, tuple(file_sha256(f) for f in model_inputs(model)), friction, rotor_inertia)
+    key = (model, model_content(model), friction, rotor_inertia)
     if key not in _MODELS:
         setup = setup_model(model, friction, rotor_inertia)
         _MODELS[key] = (setup, base_rows(setup.regressor, setup.base))
@@ -179,7 +177,7 @@ def _forget(tokens: Sequence[str]) -> None:
             _KEPT.pop(token, None)
 
 
-def _replay(job: Job, path: str, partial: LogPartial, token: str) -> Callable[[Callable[[Rows], None]], None]:
+def _replay(job: Job, path: str, partial: LogPartial, token: str) -> Replay:
     """The log's used rows again: kept by this worker's first pass, else processed again."""
     if token in _KEPT:
         kept = _KEPT[token][0]
@@ -222,11 +220,6 @@ class _SecondPasses:
         done = self.client.gather(futures)
         self.in_memory = self.in_memory and all(kept for _, kept in done)
         return [value for value, _ in done]
-
-
-def _of_log(weights: RowWeights, i: int) -> RowWeights:
-    """Log ``i``'s weights, as a one-log pass asks for them (log 0), small enough to send."""
-    return RowArrays((weights.arrays[i],)) if isinstance(weights, RowArrays) else weights
 
 
 #: Environment variable choosing how local workers start first: ``fork`` (default on Linux),
@@ -373,7 +366,7 @@ def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, esti
     else:
         g = segment_length(samples, len(acc.joints), len(names))
         blocks = bootstrap_blocks(uncertainty, samples, rates, [p.info["path"] for p in partials])
-        stacks = passes.map([functools.partial(log_segments, weights=_of_log(weights, i), g=g) for i in range(len(paths))])
+        stacks = passes.map([functools.partial(log_segments, weights=weights.of_log(i), g=g) for i in range(len(paths))])
         unc = bootstrap_covariance(uncertainty, stacks, blocks, g, rates)
     if estimator == "irls" or uncertainty.method != "classical":
         unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
@@ -390,9 +383,9 @@ def _hac(passes: _SecondPasses, samples: Sequence[int], rates: Sequence[float], 
     lags = settings.lags
     if lags is None:
         shares = pilot_shares(samples)
-        products = passes.map([functools.partial(log_pilot, weights=_of_log(weights, i), beta=beta, share=share) if share > 0 else None
+        products = passes.map([functools.partial(log_pilot, weights=weights.of_log(i), beta=beta, share=share) if share > 0 else None
                                for i, share in enumerate(shares)])
         lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), sum(samples))
-    gammas = passes.map([functools.partial(log_autocovariances, weights=_of_log(weights, i), beta=beta, lags=lags)
+    gammas = passes.map([functools.partial(log_autocovariances, weights=weights.of_log(i), beta=beta, lags=lags)
                          for i in range(len(samples))])
     return hac_covariance(sum(gammas[1:], gammas[0].copy()), est.r_inv, n_rows, settings, rates)

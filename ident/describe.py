@@ -20,8 +20,9 @@ SCHEMA = "ident.model/1"
 
 
 def file_sha256(path: str | Path) -> str:
-    """Hex SHA-256 of a file's bytes (identifies the model a result came from)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """Hex SHA-256 of a file's bytes, read in blocks (identifies a model or a log)."""
+    with open(path, "rb") as stream:
+        return hashlib.file_digest(stream, "sha256").hexdigest()
 
 
 def describe_model(robot: Robot, regressor: Regressor, base: BaseParameters, settings: dict[str, Any]) -> dict[str, Any]:

@@ -31,12 +31,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .describe import file_sha256
 from .errors import IdentifiabilityError, IdentWarning, ModelError
 from .fields import read_yaml
 from .fit_options import FitOptions, fit_logs, open_logs
 from .model_file import is_file, model_inputs
 from .outputs import json_text, write_atomic
-from .pipeline import ModelSetup, model_record, setup_model
+from .pipeline import ModelSetup, model_content, model_record, setup_model
 
 if TYPE_CHECKING:
     from dask.distributed import Client
@@ -276,11 +277,6 @@ def _files(path: str) -> list[Path]:
     return sorted(c for c in p.iterdir() if c.is_file()) if p.is_dir() else [p]
 
 
-def _sha256(path: Path) -> str:
-    with open(path, "rb") as stream:
-        return hashlib.file_digest(stream, "sha256").hexdigest()
-
-
 def inputs_record(entry: Entry, options: FitOptions, known: dict[str, Any] | None = None,
                   rehash: bool = False) -> dict[str, Any]:
     """What a fit of ``entry`` depends on: per input file its path, size, modification time and
@@ -308,7 +304,7 @@ def inputs_record(entry: Entry, options: FitOptions, known: dict[str, Any] | Non
             record = {"role": role, "path": str(Path(path).resolve()), "size": stat.st_size, "mtime_ns": stat.st_mtime_ns}
             old = before.get(record["path"])
             same = old is not None and (old.get("size"), old.get("mtime_ns")) == (record["size"], record["mtime_ns"])
-            record["sha256"] = old["sha256"] if same and not rehash else _sha256(Path(path))
+            record["sha256"] = old["sha256"] if same and not rehash else file_sha256(path)
             files.append(record)
     settings = options.to_dict()
     digest = hashlib.sha256(json.dumps({"files": [(f["role"], f["sha256"]) for f in files], "options": settings},
@@ -392,7 +388,7 @@ def prepare_models(tasks: Sequence[Task], options: FitOptions) -> None:
     fits, which report the error."""
     for model in dict.fromkeys(task.entry.model for task in tasks):
         try:
-            _setup(model, tuple(_sha256(Path(f)) for f in model_inputs(model)), options)
+            _setup(model, model_content(model), options)
         except Exception:  # noqa: BLE001, S112 - the rows of this model fail with the same error, reported there
             continue
 

@@ -7,7 +7,6 @@ from the ``ident.fit/1`` file alone.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import warnings
 from collections.abc import Iterator, Sequence
@@ -23,7 +22,7 @@ from .describe import file_sha256
 from .errors import IdentWarning, ModelError
 from .logs import LogBlocks
 from .model import Robot
-from .model_file import is_file, load_model
+from .model_file import is_file, load_model, model_inputs
 from .regressor import Regressor, build_regressor
 from .signals import Block
 
@@ -56,6 +55,12 @@ def setup_model(path: str | Path, friction: frozenset[str] | None, rotor_inertia
         "base": {"samples": samples, "seed": seed, "rtol": rtol, "count": base.count},
     }
     return ModelSetup(robot, regressor, base, info)
+
+
+def model_content(path: str | Path) -> tuple[str, ...]:
+    """The sha256 of a model file and of the files it makes the loader read (e.g. its URDF):
+    what a model built from it depends on (keys of per-process model caches)."""
+    return tuple(file_sha256(f) for f in model_inputs(path))
 
 
 def model_record(info: dict[str, Any], document: str | Path) -> dict[str, Any]:
@@ -216,8 +221,7 @@ def _refuse_duplicates(files: Sequence[Path]) -> None:
     for same_size in by_size.values():
         digests: dict[str, Path] = {}
         for file in same_size if len(same_size) > 1 else ():
-            with open(file, "rb") as stream:
-                digest = hashlib.file_digest(stream, "sha256").hexdigest()  # read in blocks
+            digest = file_sha256(file)
             if digest in digests:
                 raise ValueError(f"{file} has the same content as {digests[digest]} (sha256 {digest[:12]}...); "
                                  "give each log once")

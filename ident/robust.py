@@ -73,6 +73,10 @@ class RowArrays:
         """Weights of ``rows``."""
         return self.arrays[log][offset : offset + len(rows.index)]
 
+    def of_log(self, log: int) -> RowArrays:
+        """Log ``log``'s arrays alone (small enough to send to the worker holding that log)."""
+        return RowArrays((self.arrays[log],))
+
 
 @dataclass(frozen=True)
 class Robust:

@@ -121,6 +121,9 @@ class RowWeights(Protocol):
 
     def __call__(self, log: int, offset: int, rows: Rows) -> NDArray[np.float64]: ...
 
+    def of_log(self, log: int) -> RowWeights:
+        """The weights of log ``log`` alone, as a one-log pass asks for them (as log 0)."""
+
 
 @dataclass(frozen=True)
 class JointWeights:
@@ -131,6 +134,10 @@ class JointWeights:
     def __call__(self, log: int, offset: int, rows: Rows) -> NDArray[np.float64]:
         """Weights of ``rows``."""
         return rows.keep / self.scales
+
+    def of_log(self, log: int) -> JointWeights:
+        """The same weights (they do not depend on the log)."""
+        return self
 
 
 @dataclass(frozen=True)
@@ -461,21 +468,9 @@ def bootstrap_covariance(settings: UncertaintySettings, stacks: Sequence[NDArray
                              "block_s": [k * g / r for k, r in zip(spans, rates)], "segment_samples": g})
 
 
-@dataclass(frozen=True)
-class OfLog:
-    """The weights of one log (``log``) of a fit's :class:`RowWeights`, as a one-log replay asks for them (log 0)."""
-
-    weights: RowWeights
-    log: int
-
-    def __call__(self, log: int, offset: int, rows: Rows) -> NDArray[np.float64]:
-        """Weights of ``rows``."""
-        return self.weights(self.log, offset, rows)
-
-
 def _bootstrap(settings: UncertaintySettings, passes: Passes, p: int, weights: RowWeights,
                paths: tuple[str, ...]) -> Uncertainty:
     blocks = bootstrap_blocks(settings, passes.samples, passes.rates, paths)
     g = segment_length(passes.samples, passes.dof, p)
-    stacks = [log_segments(passes.replay(i), OfLog(weights, i), g) for i in range(passes.count)]
+    stacks = [log_segments(passes.replay(i), weights.of_log(i), g) for i in range(passes.count)]
     return bootstrap_covariance(settings, stacks, blocks, g, passes.rates)
