@@ -354,7 +354,7 @@ def fit(
     """Identify the base parameters from recorded logs and print the parameter table."""
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 
-    from ident.fit_options import fit_logs, gains, open_logs, physical_options
+    from ident.fit_options import fit_logs, open_logs
     from ident.pipeline import model_record, setup_model
     from ident.report import summarize
 
@@ -390,10 +390,8 @@ def fit(
             else:
                 from ident.cluster import Job, fit_on_cluster
 
-                job = Job(str(model_file.resolve()), options.friction, options.rotor_inertia, options.topic,
-                          tuple(gains(setup, options).tolist()), options.fraction, options.processing)
-                result = fit_on_cluster(client, job, [log.path for log in data], setup, options.estimator,
-                                        options.uncertainty, progress, physical_options(setup, options), scheduler)
+                result = fit_on_cluster(client, Job(str(model_file.resolve()), options), [log.path for log in data], setup,
+                                        progress, scheduler)
                 del warming
     for log in result.logs:
         for note in log["notes"]:

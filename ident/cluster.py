@@ -48,6 +48,7 @@ from .environ import environ
 from .estimate import Estimate
 from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, partial_fit_keeping,
                   replay_log, result)
+from .fit_options import FitOptions, gains, physical_options
 from .logs import LogBlocks
 from .pipeline import LogFile, ModelSetup, model_content, setup_model
 from .replay import Budget, Replay, row_budget
@@ -69,29 +70,20 @@ class ClusterError(ConnectionError):
 
 @dataclass(frozen=True)
 class Job:
-    """What a worker needs to rebuild the model and read a log as the client would (picklable).
+    """What a worker needs to rebuild the model and read and fit a log as the client would (picklable).
 
     Parameters
     ----------
     model
         The model file.
-    friction, rotor_inertia
-        The model's settings (:func:`ident.pipeline.setup_model`).
-    topic, gains, fraction
-        How logs are read (:func:`ident.pipeline.load_logs`).
-    settings
-        Signal processing.
+    options
+        How the logs are read and fitted (the same as the serial fit's, :func:`ident.fit_options.fit_logs`).
     block
         Resampled samples processed at once.
     """
 
     model: str
-    friction: frozenset[str] | None
-    rotor_inertia: bool | None
-    topic: str
-    gains: tuple[float, ...]
-    fraction: tuple[float, float]
-    settings: Processing
+    options: FitOptions
     block: int = BLOCK
 
 
@@ -128,11 +120,12 @@ def warm(client: Client, model: str, friction: frozenset[str] | None, rotor_iner
 
 
 def _model(job: Job) -> tuple[ModelSetup, BaseRows]:
-    return _build(job.model, job.friction, job.rotor_inertia)
+    return _build(job.model, job.options.friction, job.options.rotor_inertia)
 
 
 def _open(job: Job, path: str, setup: ModelSetup) -> LogFile:
-    return LogFile(path, LogBlocks(path, setup.robot.actuated_names, job.topic), np.array(job.gains), job.fraction)
+    options = job.options
+    return LogFile(path, LogBlocks(path, setup.robot.actuated_names, options.topic), gains(setup, options), options.fraction)
 
 
 #: Per worker process: the rows first passes kept for the second, by token, within worker_budget() bytes in all.
@@ -159,11 +152,11 @@ def _first(job: Job, path: str, token: str | None) -> LogPartial:
     setup, rows = _model(job)
     log = _open(job, path, setup)
     if token is None:
-        return partial_fit(log, rows, setup.base, job.settings, job.block)
+        return partial_fit(log, rows, setup.base, job.options.processing, job.block)
     with _KEEPING:  # a worker may run several threads (each then keeps within what was left when it started)
         left = worker_budget() - sum(size for _, size in _KEPT.values())
     budget = Budget(left=left)
-    partial, kept = partial_fit_keeping(log, rows, setup.base, job.settings, budget, job.block)
+    partial, kept = partial_fit_keeping(log, rows, setup.base, job.options.processing, budget, job.block)
     if kept is not None:
         with _KEEPING:
             _KEPT[token] = (kept, left - budget.left)
@@ -189,7 +182,7 @@ def _replay(job: Job, path: str, partial: LogPartial, token: str) -> Replay:
         return from_memory
     setup, rows = _model(job)
     log = _open(job, path, setup)
-    return lambda push: replay_log(log, rows, job.settings, partial, push, job.block)
+    return lambda push: replay_log(log, rows, job.options.processing, partial, push, job.block)
 
 
 def _again(job: Job, path: str, partial: LogPartial, token: str, work: Callable[[Replay], T]) -> tuple[T, bool]:
@@ -296,37 +289,32 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
         yield client
 
 
-def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, estimator: str = "ols",
-                   uncertainty: UncertaintySettings | None = None, progress: Progress | None = None,
-                   physical: PhysicalOptions | None = None, scheduler: str | None = None) -> FitResult:
-    """:func:`ident.fit.fit` of the logs at ``paths`` with every pass over the rows on ``client``'s workers.
+def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, progress: Progress | None = None,
+                   scheduler: str | None = None) -> FitResult:
+    """:func:`ident.fit_options.fit_logs` of the logs at ``paths`` with every pass over the rows on
+    ``client``'s workers (any estimator and uncertainty method of ``job.options``).
 
     Parameters
     ----------
     client
         A Dask client (:func:`connect`).
     job
-        The model and reading settings the workers rebuild from.
+        The model, reading and fitting settings the workers rebuild from.
     paths
         Log files, fitted together.
     setup
         The model as the client built it (the result's names, units, nominal values).
-    estimator
-        ``"ols"``, ``"wls"``, ``"physical"`` or ``"irls"``.
-    uncertainty
-        How σ are computed (default: the default method).
     progress
         Called per finished log.
-    physical
-        Options of ``"physical"``.
     scheduler
         Recorded in ``fit.json``'s ``compute`` (``"local"`` when ``None``).
     """
-    uncertainty = uncertainty or UncertaintySettings()
+    estimator, uncertainty = job.options.estimator, job.options.uncertainty
     again = estimator == "irls" or uncertainty.method != "classical"
     tokens = [uuid.uuid4().hex for _ in paths] if again else [None] * len(paths)
     try:
-        return _fit(client, job, paths, setup, estimator, uncertainty, progress, physical, scheduler, tokens)
+        return _fit(client, job, paths, setup, estimator, uncertainty, progress, physical_options(setup, job.options),
+                    scheduler, tokens)
     finally:
         if again:
             client.run(_forget, tokens)
@@ -349,7 +337,7 @@ def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, esti
     acc = merge(partials)
     if progress is not None:
         progress(1.0, "estimating")
-    est = estimate(acc, job.settings, estimator)
+    est = estimate(acc, job.options.processing, estimator)
     passes = _SecondPasses(client, job, paths, firsts, tokens)
     weights: RowWeights = JointWeights(np.array([est.weights[j] for j in acc.joints]))
     robust: dict[str, Any] = {}
@@ -372,7 +360,7 @@ def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, esti
         unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
     workers = len(client.scheduler_info().get("workers", {}))
     compute = {"engine": "dask", "workers": workers, "scheduler": scheduler or "local"}
-    return result(setup.regressor, setup.base, job.settings, estimator, acc, est, unc, partials, setup.info, progress,
+    return result(setup.regressor, setup.base, job.options.processing, estimator, acc, est, unc, partials, setup.info, progress,
                   physical, robust, compute)
 
 
