@@ -13,6 +13,7 @@ interrupted run, Ctrl-C or SIGTERM, leaves no partial or temporary file behind).
 from __future__ import annotations
 
 import functools
+import gc
 import inspect
 import math
 import shutil
@@ -93,10 +94,26 @@ def _show_warnings(caught: list[warnings.WarningMessage]) -> None:
 _USER_ERRORS = (ModelError, IdentifiabilityError, ValueError, OSError)
 
 
+def _collect_from_here() -> None:
+    """Turn garbage collection back on if :func:`main` turned it off, leaving out everything
+    allocated so far: the imported library and its dependencies (``gc.freeze``).
+
+    The collector then never traverses those objects again: while a command imported them it
+    ran full collections over an ever larger heap (0.2-0.3 s of an ``ident fit``'s start-up), and
+    in local Dask workers forked later a collection would write into, and so copy, the memory
+    pages they share with this process. Called when a command's work starts (:func:`_reported`).
+    A command run otherwise (e.g. by a test's ``CliRunner``) leaves the collector as it is.
+    """
+    if not gc.isenabled():
+        gc.freeze()
+        gc.enable()
+
+
 @contextmanager
 def _reported(*errors: type[Exception]) -> Iterator[None]:
     """Run a command's work: the library's warnings are shown once, and ``errors`` (default
     :data:`_USER_ERRORS`) end the command with a one-line message and exit code 2."""
+    _collect_from_here()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -362,21 +379,19 @@ def fit(
     if fmt not in defaults.FORMATS:
         _fail(f"--format {fmt!r}: choose one of {', '.join(defaults.FORMATS)}")
     _check_cluster(workers, scheduler, scheduler_timeout)
+    distributed = workers is not None or scheduler is not None
+    if distributed:  # imports Dask, with the rest of the library (before _reported: see _collect_from_here)
+        from ident import cluster
     with _reported(), ExitStack() as stack:
-        distributed = workers is not None or scheduler is not None
         with err.status("building the model"):
             if distributed:  # built as the workers build it, before local workers fork: they start with it
-                from ident.cluster import prepare
-
-                setup = prepare(str(model_file.resolve()), options.friction, options.rotor_inertia)
+                setup = cluster.prepare(str(model_file.resolve()), options.friction, options.rotor_inertia)
             else:
                 setup = setup_model(model_file, options.friction, options.rotor_inertia)
         client = None
         if distributed:
-            from ident.cluster import warm
-
             client = _connect(stack, workers, scheduler, scheduler_timeout)
-            warming = warm(client, str(model_file.resolve()), options.friction, options.rotor_inertia)  # workers that did not fork
+            warming = cluster.warm(client, str(model_file.resolve()), options.friction, options.rotor_inertia)  # workers that did not fork
         data = open_logs(setup, logs, options)
         columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
         with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
@@ -388,10 +403,8 @@ def fit(
             if client is None:
                 result = fit_logs(setup, data, options, progress)
             else:
-                from ident.cluster import Job, fit_on_cluster
-
-                result = fit_on_cluster(client, Job(str(model_file.resolve()), options), [log.path for log in data], setup,
-                                        progress, scheduler)
+                result = cluster.fit_on_cluster(client, cluster.Job(str(model_file.resolve()), options),
+                                                [log.path for log in data], setup, progress, scheduler)
                 del warming
     for log in result.logs:
         for note in log["notes"]:
@@ -1108,6 +1121,8 @@ def main() -> None:
     """
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _terminate)
+    gc.disable()  # while the command imports what it needs; on again when its work starts (_collect_from_here; a
+    # command without that step, such as report, is short)
     app()
 
 

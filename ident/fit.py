@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from . import defaults
+from . import defaults, threads
 from .base import BaseParameters
 from .errors import IdentifiabilityError, IdentWarning
 from .estimate import Accumulator, Estimate, relative_std, solve
@@ -352,7 +352,16 @@ def base_rows(regressor: Regressor, base: BaseParameters) -> BaseRows:
 
 def prefetched(items: Iterator[Block], depth: int = 2) -> Iterator[Block]:
     """The same items, produced by a background thread up to ``depth`` ahead (reading and
-    decompressing overlap with processing; exceptions are re-raised here)."""
+    decompressing overlap with processing; exceptions are re-raised here).
+
+    A process allowed one thread (:func:`ident.threads.count`, e.g. each worker of
+    ``ident fit --workers`` with one core) reads in the consuming thread instead: a reader thread
+    could only take turns with it on that core, and the hand-overs cost CPU (about 0.2 s per
+    ten-minute 1 kHz log measured, 10 %).
+    """
+    if threads.count() == 1:
+        yield from items
+        return
     queue: Queue[tuple[bool, Any]] = Queue(maxsize=depth)
     stop = threading.Event()
 

@@ -83,6 +83,32 @@ def test_help_imports_no_numerical_library() -> None:
     assert proc.stdout.strip().splitlines()[-1] == "[]"
 
 
+def test_collector_off_while_importing_then_on_without_the_imports() -> None:
+    """``ident`` starts with the garbage collector off and turns it on, with everything imported
+    so far frozen, when the command's work starts; run otherwise (CliRunner) it is left alone."""
+    import gc
+
+    import cli
+
+    enabled = gc.isenabled()
+    try:
+        gc.unfreeze()
+        gc.enable()
+        cli._collect_from_here()
+        assert gc.isenabled() and gc.get_freeze_count() == 0  # a test process's collector untouched
+        gc.disable()
+        cli._collect_from_here()
+        assert gc.isenabled() and gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+        (gc.enable if enabled else gc.disable)()
+    code = ("import gc, sys, cli\n"
+            "cli.app = lambda: print(gc.isenabled())\n"
+            "cli.main()\n")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "False"  # main() turns it off before the command imports the library
+
+
 def test_version() -> None:
     from ident import __version__
 

@@ -406,6 +406,27 @@ def test_writer_validates_arrays(tmp_path):
         write_joint_csv(tmp_path / "new" / "x.csv" / "y.csv", t, ARM, q, dq, effort)
 
 
+spans = st.lists(st.tuples(st.integers(0, 40), st.integers(0, 21)), max_size=5)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), spans=spans, first=st.integers(0, 29))
+def test_record_keys_compared_as_words_equal_bytewise(seed, spans, first):
+    """The reader's word-wise test of a layout's key bytes against a first record equals the
+    byte-by-byte comparison, for spans of any length and alignment (overlapping tail words)."""
+    from ident.logs.mcap_reader import _equal_bytes
+
+    rng = np.random.default_rng(seed)
+    rows = np.repeat(rng.integers(0, 256, (1, 64), dtype=np.uint8), 30, axis=0)
+    flips = rng.integers(0, 30 * 64, rng.integers(0, 40))
+    rows.reshape(-1)[flips] ^= rng.integers(1, 256, len(flips), dtype=np.uint8)  # some rows differ somewhere
+    spans = [(a, min(a + n, 64)) for a, n in spans]
+    expected = np.ones(len(rows), bool)
+    for a, b in spans:
+        expected &= (rows[:, a:b] == rows[first, a:b]).all(axis=1)
+    assert np.array_equal(_equal_bytes(rows, first, spans), expected)
+
+
 # --- fuzz ------------------------------------------------------------------------------------------
 
 

@@ -237,3 +237,28 @@ def test_mechanism_with_loops_is_fitted() -> None:
     np.testing.assert_allclose(res.values, truth, rtol=0, atol=1e-6 * np.abs(truth).max())
     filtered = fit(reg, base, [LogData("five-bar", t, q, None, tau)], Processing(min_speed=0.0), block=4096)
     assert np.linalg.norm(filtered.values - truth) <= 1e-3 * np.linalg.norm(truth)  # parallel filter through the loops
+
+
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_prefetched_blocks_in_order_and_errors_raised(threads, monkeypatch) -> None:
+    """Blocks come through in order and a reading error reaches the consumer, whether read ahead
+    by a background thread or, in a process allowed one thread, in the consuming thread."""
+    import threading
+
+    from ident.fit import prefetched
+    from ident.threads import ENV
+
+    monkeypatch.setenv(ENV, threads)
+    readers: set[str] = set()
+
+    def items(fail: bool):
+        for i in range(5):
+            readers.add(threading.current_thread().name)
+            yield i
+        if fail:
+            raise OSError("disk gone")
+
+    assert list(prefetched(items(False))) == list(range(5))
+    assert readers == ({threading.current_thread().name} if threads == "1" else {"ident-read"})
+    with pytest.raises(OSError, match="disk gone"):
+        list(prefetched(items(True)))

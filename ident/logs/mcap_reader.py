@@ -347,18 +347,24 @@ class _McapScan:
         buffer = np.frombuffer(data, np.uint8)
         offsets, strides = _expand(runs)
         channel = buffer[offsets + 9].astype(np.uint16) | (buffer[offsets + 10].astype(np.uint16) << 8)
-        keep = np.isin(channel, np.fromiter(self.encodings, np.uint16))
-        offsets, strides, channel = offsets[keep], strides[keep], channel[keep]
+        wanted = np.fromiter(self.encodings, np.uint16)
+        keep = channel == wanted[0] if len(wanted) == 1 else np.isin(channel, wanted)
+        if not keep.all():
+            offsets, strides, channel = offsets[keep], strides[keep], channel[keep]
+        if not len(offsets):
+            return
         base = self.batches << 32  # order = batch number, then offset: file order
         groups = (strides << 16) | channel  # records of one length on one channel
-        for group in np.unique(groups).tolist():
+        # The usual chunk holds one topic's records of one length: no sort needed to find that out.
+        single = bool((groups == groups[0]).all())
+        for group in [int(groups[0])] if single else np.unique(groups).tolist():
             stride, channel_id = group >> 16, group & 0xFFFF
-            mine = groups == group
-            rows = _rows(buffer, offsets[mine], stride)
+            mine = offsets if single else offsets[groups == group]
+            rows = _rows(buffer, mine, stride)
             if self.encodings[channel_id] == "cdr":
-                self._cdr_rows(rows, base + offsets[mine])
+                self._cdr_rows(rows, base + mine)
             else:
-                self._json_rows(rows, base + offsets[mine])
+                self._json_rows(rows, base + mine)
         for block in self.per_message.blocks():
             self._select(block)
 
@@ -378,18 +384,17 @@ class _McapScan:
                 self._malformed(1, str(exc))
                 pending[first] = False
                 continue
-            same = pending.copy()
-            for a, b in layout.key_spans:
-                same &= (rows[:, _PAYLOAD + a : _PAYLOAD + b] == rows[first, _PAYLOAD + a : _PAYLOAD + b]).all(axis=1)
+            same = pending & _equal_bytes(rows, first, [(_PAYLOAD + a, _PAYLOAD + b) for a, b in layout.key_spans])
             pending &= ~same
             counts = (layout.position.count, layout.velocity.count, layout.effort.count)
             if problem := _count_problem(layout.names, *counts):
                 self._malformed(int(same.sum()), problem)
                 continue
-            items = rows[same].view(cdr.layout_dtype(layout, _PAYLOAD, rows.shape[1]))[:, 0]
+            every = bool(same.all())  # the usual case: no copy of the rows
+            items = (rows if every else rows[same]).view(cdr.layout_dtype(layout, _PAYLOAD, rows.shape[1]))[:, 0]
             self._select(_Block(
-                order[same], items["sec"].astype(np.int64), items["nanosec"].astype(np.int64),
-                log_time[same], layout.names, items["position"],
+                order if every else order[same], items["sec"].astype(np.int64), items["nanosec"].astype(np.int64),
+                log_time if every else log_time[same], layout.names, items["position"],
                 items["velocity"] if counts[1] else None, items["effort"] if counts[2] else None,
             ))
 
@@ -632,6 +637,30 @@ def _rows(buffer: NDArray[np.uint8], offsets: NDArray[np.int64], stride: int) ->
     if len(offsets) == 1 or (np.diff(offsets) == stride).all():
         return buffer[first : first + stride * len(offsets)].reshape(len(offsets), stride)
     return np.lib.stride_tricks.sliding_window_view(buffer, stride)[offsets]
+
+
+def _equal_bytes(rows: NDArray[np.uint8], first: int, spans: list[tuple[int, int]]) -> NDArray[np.bool_]:
+    """Which rows hold the same bytes as row ``first`` in every ``(start, stop)`` column span.
+
+    The spans are compared as the widest unsigned integers that tile them (the last one may
+    overlap its neighbour): a few integer comparisons per row instead of one per byte.
+    """
+    fields: list[tuple[int, int]] = []  # (offset, bytes)
+    for start, stop in spans:
+        size = next((s for s in (8, 4, 2, 1) if stop - start >= s), 0)
+        if size:
+            fields += [(o, size) for o in range(start, stop - size + 1, size)]
+            if (stop - start) % size:
+                fields.append((stop - size, size))
+    same = np.ones(len(rows), bool)
+    if not fields:
+        return same
+    dtype = np.dtype({"names": [f"k{i}" for i in range(len(fields))], "formats": [f"u{size}" for _, size in fields],
+                      "offsets": [offset for offset, _ in fields], "itemsize": rows.shape[1]})
+    keys = np.ascontiguousarray(rows).view(dtype)[:, 0]
+    for name in dtype.names:
+        same &= keys[name] == keys[name][first]
+    return same
 
 
 def _seconds(sec: NDArray[np.int64], nanosec: NDArray[np.int64]) -> NDArray[np.float64]:
