@@ -269,12 +269,16 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
         if workers is None or workers < 1:
             raise ValueError(f"--workers {workers}: need at least 1 worker process")
         start, env = first_start(), _worker_environ(workers)
-        # Dask's nanny sets its workers' environment in this process before starting them: undone on exit.
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), environ(restore=env):
+        # Dask's nanny sets its workers' environment in this process before starting them (with its
+        # own PYTHONHASHSEED): undone on exit.
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), environ(restore=[*env, "PYTHONHASHSEED"]):
             # No work stealing: it moved second-pass tasks away from the worker holding their log's
             # rows (which then processed the log again); the scheduler's queue balances the first passes.
+            # No statistical profiler: it samples every thread's stack every 10 ms, for a dashboard
+            # that is not started (about 5 % of the workers' CPU on the 16 logs of bench/fleet.py).
             with dask.config.set({"distributed.worker.multiprocessing-method": start,
-                                  "distributed.scheduler.work-stealing": False}):
+                                  "distributed.scheduler.work-stealing": False,
+                                  "distributed.worker.profile.enabled": False}):
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                        silence_logs=logging.ERROR)
             with cluster, Client(cluster) as client:

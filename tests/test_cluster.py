@@ -176,3 +176,34 @@ def test_bad_cluster_options(logs) -> None:
         _one_line_error(run(*base, "--workers", 2), "IDENT_DASK_START='teleport'", "fork")
     _one_line_error(run(*base, "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", 1), "tcp://127.0.0.1:1",
                     "no Dask scheduler answered")
+
+
+def test_local_workers_configured_for_batch_fits() -> None:
+    """Local workers are forked, share the cores out as ident threads, run without Dask's fixed
+    malloc trim threshold and its statistical profiler; the scheduler does not steal work; this
+    process's environment is as it was afterwards."""
+    import os
+
+    import dask.config
+
+    from ident import threads
+    from ident.cluster import connect
+
+    def environment() -> dict[str, str]:
+        return {k: v for k, v in os.environ.items() if k != "__DASK_PARENT_PID"}  # Dask's mark for its children
+
+    before = environment()
+
+    def state() -> tuple:
+        return (os.environ.get(threads.ENV), os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+                dask.config.get("distributed.worker.profile.enabled"), os.getppid())
+
+    with connect(2) as client:
+        seen = list(client.run(state).values())
+        stealing = client.run_on_scheduler(lambda dask_scheduler: "stealing" in dask_scheduler.extensions)
+    share = str(max(1, threads.count() // 2))
+    assert len(seen) == 2
+    for ident_threads, trim, profiling, _ in seen:
+        assert (ident_threads, trim, profiling) == (share, None, False)
+    assert not stealing
+    assert environment() == before
