@@ -6,7 +6,10 @@ once into ``build/bench`` and reused.
 
 1. ``ident fit LOG... --model KR15`` (default uncertainty: HAC) in a child process, against the same
    command with ``--workers 2`` (cluster start-up included), on this 2-core machine; target
-   ratio ≥ 1.6.
+   ratio ≥ 1.6. Also the serial fit with ``IDENT_THREADS=1``: the work on one thread that each
+   local worker does with its share of the cores; the serial fit overlaps part of it on the
+   second core by itself (its reader thread and thread pools), which bounds any 2-worker ratio
+   at ``2 × serial / one thread``.
 2. Dask's overhead on one log: the serial fit against ``--workers 1``; target ratio ≥ 0.9.
 
 3. What the machine gives two processes: one serial fit of a log alone, against two serial fits
@@ -18,7 +21,7 @@ comparison interleaved, each repeated; min and median wall times printed, ``rati
 serial / Dask (> 1: Dask faster), of the minima (the medians' ratio in brackets). The two fits'
 parameters and σ are compared as a check (largest relative difference).
 
-Run: ``.venv/bin/python bench/fleet.py [--logs 16] [--minutes 10] [--repeat 3]``.
+Run: ``.venv/bin/python bench/fleet.py [--logs 16] [--minutes 10] [--repeat 3]`` (about 7 min).
 """
 
 from __future__ import annotations
@@ -57,22 +60,25 @@ def logs(count: int, minutes: float) -> list[Path]:
     return paths
 
 
-def wall(command: list[str]) -> float:
+def wall(command: list[str], env: dict[str, str] = ENV) -> float:
     """Wall time (s) of a child process."""
     start = time.perf_counter()
-    proc = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV, text=True)
+    proc = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(command)} failed: {proc.stderr.strip()[-500:]}")
     return time.perf_counter() - start
 
 
-def compare(label: str, paths: list[Path], workers: int, repeat: int, out: Path) -> None:
-    """Time the serial fit of ``paths`` against ``--workers``, print min/median and the ratio."""
+def compare(label: str, paths: list[Path], workers: int, repeat: int, out: Path, bound: bool = False) -> None:
+    """Time the serial fit of ``paths`` against ``--workers``, print min/median and the ratio;
+    with ``bound``, also the serial fit confined to one thread (module docstring, 1)."""
     fit = [str(BIN / "ident"), "fit", *map(str, paths), "--model", str(KR15), "--force"]
-    serial, dask = [], []
+    serial, dask, single = [], [], []
     for _ in range(repeat):
         serial.append(wall([*fit, "--out", str(out / "serial.json")]))
         dask.append(wall([*fit, "--workers", str(workers), "--out", str(out / "dask.json")]))
+        if bound:
+            single.append(wall([*fit, "--out", str(out / "single.json")], {**ENV, "IDENT_THREADS": "1"}))
     docs = [json.loads((out / name).read_text()) for name in ("serial.json", "dask.json")]
     values = [np.array([[p["value"], p["std"]] for p in doc["parameters"]]) for doc in docs]
     diff = float(np.max(np.abs(values[1] - values[0]) / np.abs(values[0])))
@@ -80,6 +86,12 @@ def compare(label: str, paths: list[Path], workers: int, repeat: int, out: Path)
           f"--workers {workers} min {min(dask):.2f} s, median {statistics.median(dask):.2f} s "
           f"(largest relative difference of values and σ {diff:.1e}, compute {docs[1]['compute']})")
     print(f"{label}: ratio {min(serial) / min(dask):.2f} (medians {statistics.median(serial) / statistics.median(dask):.2f})")
+    if bound:
+        print(f"{label}: serial on one thread (IDENT_THREADS=1) min {min(single):.2f} s, median "
+              f"{statistics.median(single):.2f} s: its own threads make the serial fit {min(single) / min(serial):.2f}x faster "
+              f"(medians {statistics.median(single) / statistics.median(serial):.2f}x); {workers} one-thread workers sharing "
+              f"that work perfectly, start-up included, would reach a bound of ratio {workers * min(serial) / min(single):.2f} "
+              f"(medians {workers * statistics.median(serial) / statistics.median(single):.2f})")
 
 
 def ceiling(paths: list[Path], repeat: int, out: Path) -> None:
@@ -107,7 +119,7 @@ def main() -> None:
     args = parser.parse_args()
     paths = logs(args.logs, args.minutes)
     with tempfile.TemporaryDirectory() as tmp:
-        compare(f"{args.logs} logs x {args.minutes:g} min, 2 workers", paths, 2, args.repeat, Path(tmp))
+        compare(f"{args.logs} logs x {args.minutes:g} min, 2 workers", paths, 2, args.repeat, Path(tmp), bound=True)
         compare(f"1 log x {args.minutes:g} min, Dask overhead (1 worker)", paths[:1], 1, args.repeat, Path(tmp))
         ceiling(paths, args.repeat, Path(tmp))
 

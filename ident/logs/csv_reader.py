@@ -5,18 +5,31 @@ from __future__ import annotations
 import csv
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
+from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 from numpy.typing import ArrayLike
 
 from ..errors import LogFormatError
 from .cleaning import Samples, check_joint_arrays, listing
 from ..outputs import atomic_output
 
-#: pandas < 3 parses floats exactly only when asked to; pandas 3 always does (and deprecates asking).
-_EXACT_FLOATS = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
+if TYPE_CHECKING:
+    import pandas as pd
+
+
+@cache
+def _exact_floats() -> dict[str, Any]:
+    """pandas < 3 parses floats exactly only when asked to; pandas 3 always does (and deprecates asking).
+
+    pandas is imported by the functions that read or write CSV only: a fit of MCAP logs (and
+    every local Dask worker forked from it) does without it (0.15 s of start-up).
+    """
+    import pandas as pd
+
+    return {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 
 
 #: Rows of a CSV log read at once.
@@ -60,6 +73,8 @@ class CsvBlocks:
         LogFormatError
             As :func:`read_csv`.
         """
+        import pandas as pd
+
         path, joints = self.path, self.joints
         try:
             present = list(pd.read_csv(path, nrows=0, skipinitialspace=True).columns)
@@ -88,7 +103,7 @@ class CsvBlocks:
             stream.seek(0)
             try:
                 # every column is read: with usecols, pandas also accepts rows with extra fields silently
-                chunks = pd.read_csv(stream, index_col=False, skipinitialspace=True, chunksize=rows, **_EXACT_FLOATS)
+                chunks = pd.read_csv(stream, index_col=False, skipinitialspace=True, chunksize=rows, **_exact_floats())
                 for table in chunks:
                     _no_field_across_lines(table)
                     table = table[use]
@@ -151,6 +166,8 @@ def write_joint_csv(path: str | Path, t: ArrayLike, names: Sequence[str], q: Arr
 def write_columns_csv(path: str | Path, columns: Mapping[str, ArrayLike]) -> None:
     """Write named columns of equal length as a CSV with a header, atomically; floats in their
     shortest exact form, so reading them back is exact."""
+    import pandas as pd
+
     table = pd.DataFrame(dict(columns))
     with atomic_output(path) as stream:
         table.to_csv(stream, index=False, quoting=csv.QUOTE_MINIMAL, lineterminator="\n")
