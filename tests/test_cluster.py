@@ -179,9 +179,9 @@ def test_bad_cluster_options(logs) -> None:
 
 
 def test_local_workers_configured_for_batch_fits() -> None:
-    """Local workers are forked, share the cores out as ident threads, run without Dask's fixed
-    malloc trim threshold and its statistical profiler; the scheduler does not steal work; this
-    process's environment is as it was afterwards."""
+    """Local workers share the cores out as ident threads, run without Dask's fixed malloc trim
+    threshold and its statistical profiler; the scheduler does not steal work nor take port 8787;
+    this process's environment is as it was afterwards."""
     import os
 
     import dask.config
@@ -196,14 +196,16 @@ def test_local_workers_configured_for_batch_fits() -> None:
 
     def state() -> tuple:
         return (os.environ.get(threads.ENV), os.environ.get("MALLOC_TRIM_THRESHOLD_"),
-                dask.config.get("distributed.worker.profile.enabled"), os.getppid())
+                dask.config.get("distributed.worker.profile.enabled"))
 
     with connect(2) as client:
         seen = list(client.run(state).values())
         stealing = client.run_on_scheduler(lambda dask_scheduler: "stealing" in dask_scheduler.extensions)
+        http_port = client.scheduler_info()["services"].get("dashboard")
     share = str(max(1, threads.count() // 2))
     assert len(seen) == 2
-    for ident_threads, trim, profiling, _ in seen:
+    for ident_threads, trim, profiling in seen:
         assert (ident_threads, trim, profiling) == (share, None, False)
     assert not stealing
+    assert http_port != 8787  # the scheduler's health routes on a free port: 8787 may be the user's own Dask
     assert environment() == before
