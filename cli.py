@@ -110,10 +110,13 @@ def _collect_from_here() -> None:
 
 
 @contextmanager
-def _reported(*errors: type[Exception]) -> Iterator[None]:
+def _reported(*errors: type[Exception], collect: bool = True) -> Iterator[None]:
     """Run a command's work: the library's warnings are shown once, and ``errors`` (default
-    :data:`_USER_ERRORS`) end the command with a one-line message and exit code 2."""
-    _collect_from_here()
+    :data:`_USER_ERRORS`) end the command with a one-line message and exit code 2. The command's
+    work starts here (:func:`_collect_from_here`) unless ``collect`` is false (checking options
+    while the command still imports)."""
+    if collect:
+        _collect_from_here()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -307,7 +310,7 @@ def _fit_options(
     for option, value, method in given:
         if value and uncertainty != method:
             _fail(f"{option} applies to --uncertainty {method}, not {uncertainty}")
-    with _reported():
+    with _reported(collect=False):  # the command then imports what it needs
         settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
                               parallel_filter, min_speed_guard)
         return FitOptions(estimator, prior_weight, UncertaintySettings(uncertainty, lags, draws, block_length, seed), topic,

@@ -61,7 +61,7 @@ def logs(count: int, minutes: float) -> list[Path]:
 
 
 def wall(command: list[str], env: dict[str, str] = ENV) -> float:
-    """Wall time (s) of a child process."""
+    """Wall time (s) of a child process run with environment ``env``."""
     start = time.perf_counter()
     proc = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True)
     if proc.returncode != 0:

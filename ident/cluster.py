@@ -279,10 +279,10 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
             with dask.config.set({"distributed.worker.multiprocessing-method": start,
                                   "distributed.scheduler.work-stealing": False,
                                   "distributed.worker.profile.enabled": False}):
-                # No dashboard; the scheduler's HTTP server (health and metrics) on a free port, not on
-                # 8787, which the user's own Dask may hold.
+                # No dashboard; the scheduler's HTTP server (health and metrics) on a free port of the
+                # loopback interface, not on 8787, which the user's own Dask may hold.
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                       scheduler_kwargs={"dashboard_address": ":0"}, silence_logs=logging.ERROR)
+                                       scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.ERROR)
             with cluster, Client(cluster) as client:
                 yield client
         return

@@ -177,11 +177,11 @@ class LogFile:
             note = (f"used {self.fraction[0]:g}..{self.fraction[1]:g} of the log ({lo - t0:.3g} s to {hi - t0:.3g} s)",)
         for samples in self.reader.blocks(whole):
             sel = (samples.t >= lo) & (samples.t <= hi)
-            if sel.all():  # the whole log, usually: no copies
-                yield Block(samples.t, samples.q, samples.dq, samples.effort * self.gains)
-            elif sel.any():
-                yield Block(samples.t[sel], samples.q[sel], None if samples.dq is None else samples.dq[sel],
-                            samples.effort[sel] * self.gains)
+            if not sel.any():
+                continue
+            pick = slice(None) if sel.all() else sel  # the whole log, usually: views, no copies
+            yield Block(samples.t[pick], samples.q[pick], None if samples.dq is None else samples.dq[pick],
+                        samples.effort[pick] * self.gains)
         self.notes = self.reader.notes + note
 
     def read_fraction(self) -> float:

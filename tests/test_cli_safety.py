@@ -90,17 +90,17 @@ def test_collector_off_while_importing_then_on_without_the_imports() -> None:
 
     import cli
 
-    enabled = gc.isenabled()
+    enabled, frozen = gc.isenabled(), gc.get_freeze_count()
     try:
-        gc.unfreeze()
         gc.enable()
         cli._collect_from_here()
-        assert gc.isenabled() and gc.get_freeze_count() == 0  # a test process's collector untouched
+        assert gc.isenabled() and gc.get_freeze_count() == frozen  # a test process's collector untouched
         gc.disable()
         cli._collect_from_here()
-        assert gc.isenabled() and gc.get_freeze_count() > 0
+        assert gc.isenabled() and gc.get_freeze_count() > frozen
     finally:
-        gc.unfreeze()
+        if not frozen:  # as it was (nothing frozen under pytest)
+            gc.unfreeze()
         (gc.enable if enabled else gc.disable)()
     code = ("import gc, sys, cli\n"
             "cli.app = lambda: print(gc.isenabled())\n"

@@ -159,6 +159,19 @@ def test_serial_fit_imports_no_dask(logs, tmp_path) -> None:
     assert proc.stdout.strip().splitlines()[-1] == "[]"
 
 
+def test_dask_imported_while_the_collector_is_off(logs, tmp_path) -> None:
+    """``ident fit --workers`` imports Dask before its work starts (the collector resumes, the
+    imports frozen, then the workers fork), not after: the option checks do not start it early."""
+    code = ("import sys, cli\nfirst = []\nresume = cli._collect_from_here\n"
+            "def spy():\n    first.append(first or 'dask.distributed' in sys.modules)\n    resume()\n"
+            "cli._collect_from_here = spy\nsys.argv = ['ident'] + sys.argv[1:]\n"
+            "try:\n    cli.main()\nexcept SystemExit:\n    pass\nprint(first[0])\n")
+    proc = subprocess.run([sys.executable, "-c", code, "fit", str(logs[0]), "--model", str(MODEL), "--workers", "1",
+                           "--out", str(tmp_path / "fit.json")], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert (tmp_path / "fit.json").is_file(), proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "True"
+
+
 def _one_line_error(res, *fragments: str) -> None:
     assert res.exit_code == 2, res.output
     lines = res.stderr.strip().splitlines()
@@ -202,10 +215,11 @@ def test_local_workers_configured_for_batch_fits() -> None:
         seen = list(client.run(state).values())
         stealing = client.run_on_scheduler(lambda dask_scheduler: "stealing" in dask_scheduler.extensions)
         http_port = client.scheduler_info()["services"].get("dashboard")
+        http_host = client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.http_server.address)
     share = str(max(1, threads.count() // 2))
     assert len(seen) == 2
     for ident_threads, trim, profiling in seen:
         assert (ident_threads, trim, profiling) == (share, None, False)
     assert not stealing
-    assert http_port != 8787  # the scheduler's health routes on a free port: 8787 may be the user's own Dask
+    assert http_port != 8787 and http_host == "127.0.0.1"  # a free port, loopback only: 8787 may be the user's own Dask
     assert environment() == before

@@ -390,11 +390,11 @@ class _McapScan:
             if problem := _count_problem(layout.names, *counts):
                 self._malformed(int(same.sum()), problem)
                 continue
-            every = bool(same.all())  # the usual case: no copy of the rows
-            items = (rows if every else rows[same]).view(cdr.layout_dtype(layout, _PAYLOAD, rows.shape[1]))[:, 0]
+            pick = slice(None) if same.all() else same  # all, usually: views, no copy of the rows
+            items = rows[pick].view(cdr.layout_dtype(layout, _PAYLOAD, rows.shape[1]))[:, 0]
             self._select(_Block(
-                order if every else order[same], items["sec"].astype(np.int64), items["nanosec"].astype(np.int64),
-                log_time if every else log_time[same], layout.names, items["position"],
+                order[pick], items["sec"].astype(np.int64), items["nanosec"].astype(np.int64),
+                log_time[pick], layout.names, items["position"],
                 items["velocity"] if counts[1] else None, items["effort"] if counts[2] else None,
             ))
 
