@@ -10,6 +10,13 @@ before the next sample, so the inner loop is contiguous and vectorised and a row
 cache through every section. Measured on 20 000 x 288 UR5 base-regressor values: scipy along
 axis 0 28.6 ns/value, scipy along the contiguous axis 19.5, this loop 3.0 (both passes).
 Without a compiler, scipy runs on a transposed (contiguous) copy, with a warning.
+
+The filter's sections (:func:`butterworth`) and initial states (:func:`step_states`) are
+computed here as ``scipy.signal.butter(..., output="sos")`` and ``scipy.signal.sosfilt_zi``
+compute them, to the bit (tests compare them over orders 1-10 and cut-offs across the band),
+because importing ``scipy.signal`` takes about 0.5 s (it imports ``scipy.stats``,
+``scipy.optimize`` and ``scipy.interpolate`` and parses docstrings): a fifth of a one-log
+``ident fit`` and of every Dask worker started for one.
 """
 
 from __future__ import annotations
@@ -18,7 +25,6 @@ import ctypes
 from functools import cache
 
 import numpy as np
-import scipy.signal
 from numpy.typing import NDArray
 
 from . import threads as pools
@@ -62,10 +68,54 @@ def _kernel() -> ctypes.CDLL | None:
 
 @cache
 def butterworth(order: int, cutoff_hz: float, rate_hz: float) -> NDArray[np.float64]:
-    """Second-order sections of a digital Butterworth low-pass (read-only)."""
-    sos = scipy.signal.butter(order, cutoff_hz, fs=rate_hz, output="sos")
+    """Second-order sections of a digital Butterworth low-pass (read-only), as
+    ``scipy.signal.butter(order, cutoff_hz, fs=rate_hz, output="sos")`` gives them.
+
+    The analog prototype's poles, scaled to the pre-warped cut-off, are mapped by the bilinear
+    transform; every zero lies at z = -1, and an odd order adds the origin as a zero. Sections
+    are filled from the conjugate pole pair nearest the unit circle outwards, each taking the
+    nearest zeros left (the origin, while left, when nearer than -1), the real pole of an odd
+    order last; they are listed in reverse, the gain in the first.
+
+    Raises
+    ------
+    ValueError
+        ``order`` below 1 or a cut-off not strictly between 0 and half the rate.
+    """
+    if order < 1 or not 0 < cutoff_hz < rate_hz / 2:
+        raise ValueError(f"a Butterworth low-pass needs an order >= 1 and 0 < cut-off < rate / 2; "
+                         f"got order {order}, cut-off {cutoff_hz:g} Hz at {rate_hz:g} Hz")
+    warped = 4.0 * np.tan(np.pi * (2.0 * cutoff_hz / rate_hz) / 2.0)  # rates normalised to 2 (Nyquist 1)
+    analog = warped * -np.exp(1j * np.pi * np.arange(1 - order, order, 2) / (2 * order))
+    poles = (4.0 + analog) / (4.0 - analog)
+    gain = warped**order * np.real(1.0 / np.prod(4.0 - analog))
+    upper = poles[poles.imag > 0]
+    origin = order % 2 == 1  # the origin is still a zero to give away
+    sections = []
+    for p in upper[np.argsort(-np.abs(upper))]:
+        near = origin and abs(p) < abs(p + 1.0)
+        origin = origin and not near
+        sections.append([1.0, 1.0, 0.0] if near else [1.0, 2.0, 1.0])
+        sections[-1] += [1.0, -2.0 * p.real, p.real * p.real + p.imag * p.imag]
+    if order % 2:
+        sections.append(([1.0, 1.0, 0.0] if origin else [1.0, 2.0, 1.0]) + [1.0, -poles[order // 2].real, 0.0])
+    sos = np.array(sections[::-1])
+    sos[0, :3] *= gain
     sos.flags.writeable = False
     return sos
+
+
+def step_states(sos: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Initial states ``(sections, 2)`` of the cascade ``sos`` (``a0 = 1``) in the steady state of
+    a unit step, as ``scipy.signal.sosfilt_zi`` gives them: per section the fixed point of the
+    transposed direct form II states, ``(I - A) z = B``, scaled by the DC gains of the sections
+    before it."""
+    states = np.empty((len(sos), 2))
+    scale = 1.0
+    for i, (b0, b1, b2, _, a1, a2) in enumerate(np.asarray(sos, dtype=np.float64)):
+        states[i] = scale * np.linalg.solve(np.array([[1.0 + a1, -1.0], [a2, 1.0]]), np.array([b1 - a1 * b0, b2 - a2 * b0]))
+        scale *= (b0 + b1 + b2) / (1.0 + a1 + a2)
+    return states
 
 
 def zero_phase(x: NDArray[np.float64], sos: NDArray[np.float64], pad: int) -> NDArray[np.float64]:
@@ -89,12 +139,14 @@ def zero_phase_inplace(ext: NDArray[np.float64], pad: int, sos: NDArray[np.float
     x = ext[pad : pad + n, :m]
     lib = _kernel()
     if lib is None:
+        import scipy.signal
+
         x[:] = scipy.signal.sosfiltfilt(np.array(sos), np.ascontiguousarray(x.T), axis=-1, padtype="odd", padlen=pad).T
         return x
     if pad:
         ext[:pad, :m] = 2 * x[0] - x[pad:0:-1]
         ext[pad + n :, :m] = 2 * x[-1] - x[-2 : -pad - 2 : -1]
-    zi = scipy.signal.sosfilt_zi(sos)[:, :, None]
+    zi = step_states(sos)[:, :, None]
     coefficients = np.ascontiguousarray(sos, dtype=np.float64)
     parts = min(threads, pools.count(), max(m // 8, 1))
     bounds = np.linspace(0, m, parts + 1).astype(int)
