@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import collections
 import hashlib
+import io
 import shutil
 import tempfile
 import warnings
@@ -29,6 +31,8 @@ from mcap.reader import make_reader
 
 from ident.errors import LogFormatError, LogWarning
 from ident.logs import JointLog, read_log, write_joint_csv, write_joint_states_mcap
+from ident.logs.cleaning import clean
+from ident.logs.mcap_reader import _McapScan
 
 ARM = tuple(f"joint_{i}" for i in range(1, 8))
 GRIPPER = ("finger_joint_1", "finger_joint_2")
@@ -343,6 +347,48 @@ def test_truncated_file_recovers_complete_chunks(tmp_path, compression):
     assert "read the 3 complete chunks" in message
     assert log.notes[0].startswith(f"file truncated: lost its last {lost} bytes")
     assert digest(path) == before
+
+
+def test_file_shrinking_while_read_keeps_complete_chunks(tmp_path):
+    """The file ends inside a chunk that its size, taken when it was opened, still covered."""
+    t, q, dq, effort = make_samples(n=3000)
+    full = write_mcap(tmp_path / "full.mcap", [("/joint_states", s, p) for s, p in joint_states(t, ARM, q, dq, effort)],
+                      compression="zstd", chunk_size=64 * 1024)
+    start, length, _ = chunk_spans(full)[3]
+    data = full.read_bytes()
+    scan = _McapScan(full, ARM, "/joint_states")
+    collections.deque(scan.run(io.BytesIO(data[: start + length // 2]), len(data)), maxlen=0)
+    kept = stamps(t) <= chunk_spans(full)[2][2]
+    assert_log(clean(scan.samples(), "full.mcap"), t[kept], q[kept], dq[kept], effort[kept])
+    assert "read the 3 complete chunks before the cut" in scan.warnings[0]
+
+
+def test_chunks_larger_than_the_ones_before_decode_exactly(tmp_path):
+    """A later chunk larger than any before it (the buffer chunks are read into grows)."""
+    t, q, dq, effort = make_samples(n=3000)
+    messages = [("/joint_states", s, p) for s, p in joint_states(t, ARM, q, dq, effort)]
+    text = np.random.default_rng(1).bytes(150_000).hex()  # 300 kB that zstd cannot shrink much
+    messages.insert(2000, ("/log", messages[2000][1], string_message(text)))
+    path = write_mcap(tmp_path / "log.mcap", messages, compression="zstd", chunk_size=16 * 1024)
+    lengths = [length for _, length, _ in chunk_spans(path)]
+    big = int(np.argmax(lengths))
+    assert big > 0 and lengths[big] > 10 * max(lengths[:big])
+    assert_log(read_log(path, ARM), t, q, dq, effort)
+
+
+def test_unknown_chunk_compression_is_skipped_with_warning(tmp_path):
+    t, q, dq, effort = make_samples(n=2000)
+    path = write_mcap(tmp_path / "log.mcap", [("/joint_states", s, p) for s, p in joint_states(t, ARM, q, dq, effort)],
+                      compression="lz4", chunk_size=16 * 1024)
+    start, _, end_time = chunk_spans(path)[0]
+    data = bytearray(path.read_bytes())
+    name = data.index(b"lz4", start)
+    data[name : name + 3] = b"xz9"
+    path.write_bytes(bytes(data))
+    with pytest.warns(LogWarning, match=f"chunk at byte {start} of log.mcap is corrupt \\(unknown compression 'xz9'\\)"):
+        log = read_log(path, ARM)
+    kept = stamps(t) > end_time
+    assert_log(log, t[kept], q[kept], dq[kept], effort[kept])
 
 
 def test_file_without_footer_warns(tmp_path):

@@ -1,8 +1,9 @@
 """Read JointState messages of one topic from an MCAP file (rosbag2 CDR or Foxglove JSON).
 
-The file is scanned record by record (the ``mcap`` library parses records and decompresses
-chunks), so memory stays at one chunk plus the output, and a file cut short still yields every
-complete chunk before the cut. Inside a decompressed chunk, message records of equal length are
+The file is scanned record by record (the ``mcap`` library parses schema and channel records;
+chunks are read into one buffer reused from chunk to chunk and decompressed from it), so memory
+stays at one chunk plus the output, and a file cut short still yields every complete chunk
+before the cut. Inside a decompressed chunk, message records of equal length are
 found as runs with numpy; CDR payloads of equal layout are decoded together through one
 structured dtype (see :mod:`.cdr`). Only messages in groups too small to pay for that, and JSON
 messages, are decoded one by one.
@@ -15,6 +16,7 @@ import contextlib
 import io
 import json
 import struct
+import zlib
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,10 +25,9 @@ from typing import Any, BinaryIO
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import EndOfFile, McapError, UnsupportedCompressionError
+from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Schema
-from mcap.stream_reader import get_chunk_data_stream
+from mcap.records import Channel, Schema
 from numpy.typing import NDArray
 
 from ..errors import LogFormatError
@@ -36,6 +37,7 @@ from .cleaning import NotStreamable, Samples, listing
 MAGIC = b"\x89MCAP0\r\n"
 JOINT_STATE_TYPES = frozenset({"sensor_msgs/msg/JointState", "sensor_msgs/JointState"})
 _RECORD_HEADER = struct.Struct("<BQ")
+_CHUNK_HEADER = struct.Struct("<QQQII")  # start and end time, uncompressed size and CRC, compression name length
 _OPCODES = frozenset(int(op) for op in Opcode)
 _MESSAGE = int(Opcode.MESSAGE)
 _MESSAGE_HEADER = 22  # channel id u16, sequence u32, log time u64, publish time u64
@@ -177,6 +179,7 @@ class _McapScan:
         self.schemas: dict[int, Schema] = {}
         self.encodings: dict[int, str] = {}  # channel id -> "cdr" | "json", for the topic's channels
         self.tally = _Tally()
+        self._buffer = bytearray()  # chunk records are read into it (_read_into_buffer)
         self.parts: list[_Part] = []
         self.notes: list[str] = []
         self.warnings: list[str] = []
@@ -190,45 +193,62 @@ class _McapScan:
         yields whenever decoded samples wait in ``parts``."""
         stream.seek(len(MAGIC))
         position, pending = len(MAGIC), bytearray()  # pending: un-chunked message records
-        while True:
-            header = stream.read(9)
-            if len(header) < 9 or position + 9 + _RECORD_HEADER.unpack(header)[1] > size:
-                self._truncated(position, size, header)
-                break
-            opcode, length = _RECORD_HEADER.unpack(header)
-            if opcode == Opcode.MESSAGE:
-                pending += header + stream.read(length)
-                if len(pending) > _TOPLEVEL_BATCH:
+        try:
+            while True:
+                header = stream.read(9)
+                if len(header) < 9 or position + 9 + _RECORD_HEADER.unpack(header)[1] > size:
+                    self._truncated(position, size, header)
+                    break
+                opcode, length = _RECORD_HEADER.unpack(header)
+                if opcode == Opcode.MESSAGE:
+                    pending += header + stream.read(length)
+                    if len(pending) > _TOPLEVEL_BATCH:
+                        self._chunk_records(bytes(pending), position, complete_chunk=False)
+                        pending = bytearray()
+                        yield
+                    position += 9 + length
+                    continue
+                if pending:
                     self._chunk_records(bytes(pending), position, complete_chunk=False)
                     pending = bytearray()
                     yield
+                if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                    return
+                if opcode == Opcode.CHUNK:
+                    body = self._read_into_buffer(stream, length)
+                    if body is None:  # the file shrank while read
+                        self._truncated(position, size, header)
+                        break
+                    self._chunk(body, position)
+                    del body
+                    yield
+                elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+                    body = stream.read(length)
+                    try:
+                        self._definition(opcode, body)
+                    except LogFormatError:
+                        raise
+                    except _CORRUPT as exc:
+                        self._skip(position, length, exc, Opcode(opcode).name.lower() + " record")
+                else:
+                    if opcode not in _OPCODES:
+                        self.tally.unknown_records[opcode] += 1
+                    stream.seek(length, io.SEEK_CUR)
                 position += 9 + length
-                continue
-            if pending:
-                self._chunk_records(bytes(pending), position, complete_chunk=False)
-                pending = bytearray()
-                yield
-            if opcode in (Opcode.DATA_END, Opcode.FOOTER):
-                return
-            if opcode == Opcode.CHUNK:
-                self._chunk(stream.read(length), position)
-                yield
-            elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
-                body = stream.read(length)
-                try:
-                    self._definition(opcode, body)
-                except LogFormatError:
-                    raise
-                except _CORRUPT as exc:
-                    self._skip(position, length, exc, Opcode(opcode).name.lower() + " record")
-            else:
-                if opcode not in _OPCODES:
-                    self.tally.unknown_records[opcode] += 1
-                stream.seek(length, io.SEEK_CUR)
-            position += 9 + length
+        finally:
+            self._buffer = bytearray()
         if pending:
             self._chunk_records(bytes(pending), position, complete_chunk=False)
             yield
+
+    def _read_into_buffer(self, stream: BinaryIO, length: int) -> memoryview | None:
+        """The next ``length`` bytes of ``stream`` in the buffer kept for chunk records (a view
+        valid until the next call; no new memory per chunk: fresh buffers' pages cost a fault
+        each, about 10 % of reading a zstd log), or ``None`` if the file ends before."""
+        if len(self._buffer) < length:
+            self._buffer = bytearray(max(length, 2 * len(self._buffer)))  # new: views of the old one may live on
+        view = memoryview(self._buffer)[:length]
+        return view if stream.readinto(view) == length else None
 
     def read_summary(self, stream: BinaryIO, size: int) -> None:
         """Learn schemas and channels from the summary section, if the file has an intact footer.
@@ -296,27 +316,16 @@ class _McapScan:
                 f"{channel.message_encoding!r}; ident reads sensor_msgs/msg/JointState in cdr or json"
             )
 
-    def _chunk(self, body: bytes, position: int) -> None:
+    def _chunk(self, body: memoryview, position: int) -> None:
         """Decompress one chunk record and decode its messages; skip it (with a warning) if corrupt."""
         try:
-            chunk = _parse(Chunk, body)
-            _check_chunk_size(chunk)
-            data_stream, data_size = get_chunk_data_stream(chunk, validate_crc=True)
-            data = data_stream.read(data_size) if data_size else b""
-            if len(data) != chunk.uncompressed_size:
-                raise _Corrupt(f"it holds {len(data)} bytes, its header says {chunk.uncompressed_size}")
-        except UnsupportedCompressionError:
-            if chunk.compression not in ("zstd", "lz4"):
-                self._skip(position, len(body), _Corrupt(f"unknown compression {chunk.compression!r}"))
-                return
-            raise LogFormatError(
-                f"{self.path.name} has {chunk.compression} chunks but the Python package for them "
-                f"is missing; pip install {'zstandard' if chunk.compression == 'zstd' else 'lz4'}"
-            ) from None
+            data = _chunk_data(body)
+        except _MissingCodec as exc:
+            raise LogFormatError(f"{self.path.name} has {exc} chunks but the Python package for them is missing; "
+                                 f"pip install {'zstandard' if str(exc) == 'zstd' else 'lz4'}") from None
         except _CORRUPT as exc:
             self._skip(position, len(body), exc)
             return
-        del body
         self._chunk_records(data, position, complete_chunk=True)
 
     def _skip(self, position: int, length: int, exc: BaseException, what: str = "chunk") -> None:
@@ -556,18 +565,54 @@ class _McapScan:
         return f"{where} has no messages" + (" left in the readable part" if self.warnings else "")
 
 
-def _check_chunk_size(chunk: Chunk) -> None:
-    """Refuse size claims that would make decompression allocate absurd amounts of memory."""
-    if chunk.uncompressed_size > _MAX_CHUNK:
-        raise _Corrupt(f"claims {chunk.uncompressed_size} uncompressed bytes")
-    if chunk.compression == "zstd" and zstandard is not None:
-        claimed = zstandard.frame_content_size(chunk.data)
-        if claimed > chunk.uncompressed_size:
-            raise _Corrupt(f"its zstd frame claims {claimed} bytes, the chunk {chunk.uncompressed_size}")
-    elif chunk.compression == "lz4" and lz4_frame is not None:
-        claimed = lz4_frame.get_frame_info(chunk.data)["content_size"]
-        if claimed > chunk.uncompressed_size:
-            raise _Corrupt(f"its lz4 frame claims {claimed} bytes, the chunk {chunk.uncompressed_size}")
+class _MissingCodec(Exception):
+    """The chunk's compression (the message) is known but its Python package is not installed."""
+
+
+def _chunk_data(body: memoryview) -> bytes:
+    """The decompressed records of a chunk record's ``body``, their CRC checked when it has one.
+
+    Raises
+    ------
+    _Corrupt
+        Fields or sizes that cannot be right (claims beyond the record or above
+        :data:`_MAX_CHUNK`, which would make decompression allocate absurd amounts of memory),
+        an unknown compression, or a CRC mismatch.
+    _MissingCodec
+        zstd or lz4 chunks without the package to decompress them.
+    """
+    _, _, size, crc, name_length = _CHUNK_HEADER.unpack_from(body)
+    at = _CHUNK_HEADER.size + name_length
+    compression = str(body[_CHUNK_HEADER.size : at], "utf-8")
+    (length,) = struct.unpack_from("<Q", body, at)
+    records = body[at + 8 : at + 8 + length]
+    if len(records) != length:
+        raise _Corrupt(f"its records claim {length} bytes, the record holds {len(records)}")
+    if size > _MAX_CHUNK:
+        raise _Corrupt(f"claims {size} uncompressed bytes")
+    if compression == "zstd":
+        if zstandard is None:
+            raise _MissingCodec(compression)
+        claimed = zstandard.frame_content_size(records)
+        if claimed > size:
+            raise _Corrupt(f"its zstd frame claims {claimed} bytes, the chunk {size}")
+        data = zstandard.decompress(records, size)
+    elif compression == "lz4":
+        if lz4_frame is None:
+            raise _MissingCodec(compression)
+        claimed = lz4_frame.get_frame_info(records)["content_size"]
+        if claimed > size:
+            raise _Corrupt(f"its lz4 frame claims {claimed} bytes, the chunk {size}")
+        data = lz4_frame.decompress(records)
+    elif compression == "":
+        data = bytes(records)  # a copy: the buffer is reused for the next chunk
+    else:
+        raise _Corrupt(f"unknown compression {compression!r}")
+    if len(data) != size:
+        raise _Corrupt(f"it holds {len(data)} bytes, its header says {size}")
+    if crc != 0 and zlib.crc32(data) != crc:
+        raise _Corrupt(f"its records' CRC is {zlib.crc32(data):#010x}, its header says {crc:#010x}")
+    return data
 
 
 def _scan_records(data: bytes) -> tuple[list[tuple[int, int, int]], list[tuple[int, int, int]]]:
