@@ -7,6 +7,7 @@ from the ``ident.fit/1`` file alone.
 
 from __future__ import annotations
 
+import functools
 import os
 import warnings
 from collections.abc import Iterator, Sequence
@@ -59,8 +60,17 @@ def setup_model(path: str | Path, friction: frozenset[str] | None, rotor_inertia
 
 def model_content(path: str | Path) -> tuple[str, ...]:
     """The sha256 of a model file and of the files it makes the loader read (e.g. its URDF):
-    what a model built from it depends on (keys of per-process model caches)."""
-    return tuple(file_sha256(f) for f in model_inputs(path))
+    what a model built from it depends on (keys of per-process model caches, looked up by every
+    task of ``ident fit --workers``: which files a model file names is found once per content
+    of it, not by parsing it again each time, 8 ms for the KR15's YAML)."""
+    own = file_sha256(path)
+    return (own, *(file_sha256(f) for f in _named_files(str(path), own)))
+
+
+@functools.lru_cache(maxsize=64)
+def _named_files(path: str, sha256: str) -> tuple[Path, ...]:
+    """The files besides itself that the model file at ``path``, of content ``sha256``, names."""
+    return model_inputs(path)[1:]
 
 
 def model_record(info: dict[str, Any], document: str | Path) -> dict[str, Any]:

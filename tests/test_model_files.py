@@ -451,6 +451,23 @@ def test_yaml_over_urdf_defects_named(tmp_path):
     _expect_error(path, "(grip).locked", "'open'")
 
 
+def test_model_content_follows_the_yaml_and_the_urdf_it_names(tmp_path):
+    """The per-process model caches' key: a changed URDF, or a YAML naming another one, changes it."""
+    from ident.describe import file_sha256
+    from ident.pipeline import model_content
+
+    for name in ("fuzzbot.urdf", "other.urdf"):
+        (tmp_path / name).write_text(VALID_URDF)
+    path = tmp_path / "over.yaml"
+    path.write_text(yaml.safe_dump(VALID_OVER_URDF))
+    first = model_content(path)
+    assert first == (file_sha256(path), file_sha256(tmp_path / "fuzzbot.urdf"))
+    (tmp_path / "fuzzbot.urdf").write_text(VALID_URDF + "<!-- edited -->")
+    assert model_content(path) == (first[0], file_sha256(tmp_path / "fuzzbot.urdf")) != first
+    path.write_text(yaml.safe_dump({**VALID_OVER_URDF, "urdf": "other.urdf"}))
+    assert model_content(path) == (file_sha256(path), file_sha256(tmp_path / "other.urdf"))
+
+
 def test_file_level_defects(tmp_path):
     _expect_error(tmp_path / "absent.yaml", "no such model file")
     broken = tmp_path / "broken.yaml"
