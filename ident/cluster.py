@@ -50,7 +50,7 @@ from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate
                   replay_log, result)
 from .fit_options import FitOptions, gains, physical_options
 from .logs import LogBlocks
-from .pipeline import LogFile, ModelSetup, model_content, setup_model
+from .pipeline import LogFile, ModelSetup, built_model
 from .replay import Budget, Replay, row_budget
 from .robust import Reweighting, irls
 from .signals import BLOCK, Processing, Rows
@@ -87,18 +87,17 @@ class Job:
     block: int = BLOCK
 
 
-#: Per worker process: the model built for a (file, hash, friction, rotor inertia).
-_MODELS: dict[tuple[Any, ...], tuple[ModelSetup, BaseRows]] = {}
+#: Per worker process: each model built (:func:`ident.pipeline.built_model`) with its base rows, by the model's identity.
+_ROWS: dict[int, tuple[ModelSetup, BaseRows]] = {}
 
 
 def _build(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> tuple[ModelSetup, BaseRows]:
     """The model and its base rows, built once per worker process (per content of the model file and
     the files it names, e.g. a URDF, and settings)."""
-    key = (model, model_content(model), friction, rotor_inertia)
-    if key not in _MODELS:
-        setup = setup_model(model, friction, rotor_inertia)
-        _MODELS[key] = (setup, base_rows(setup.regressor, setup.base))
-    return _MODELS[key]
+    setup = built_model(model, friction, rotor_inertia)
+    if id(setup) not in _ROWS:  # the entry keeps the model alive: its id is not reused
+        _ROWS[id(setup)] = (setup, base_rows(setup.regressor, setup.base))
+    return _ROWS[id(setup)]
 
 
 def prepare(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> ModelSetup:

@@ -37,7 +37,7 @@ from .fields import read_yaml
 from .fit_options import FitOptions, fit_logs, open_logs
 from .model_file import is_file, model_inputs
 from .outputs import json_text, write_atomic
-from .pipeline import ModelSetup, model_content, model_record, setup_model
+from .pipeline import built_model, model_record
 
 if TYPE_CHECKING:
     from dask.distributed import Client
@@ -370,25 +370,13 @@ class Outcome:
     warnings: tuple[str, ...] = ()
 
 
-#: Per process: models built for (file, content, drive terms), shared by the rows of one robot type.
-_SETUPS: dict[tuple[Any, ...], ModelSetup] = {}
-
-
-def _setup(model: str, content: tuple[str, ...], options: FitOptions) -> ModelSetup:
-    """The model of ``model`` (whose files have the sha256 ``content``), built once per process."""
-    key = (model, content, options.friction, options.rotor_inertia)
-    if key not in _SETUPS:
-        _SETUPS[key] = setup_model(model, options.friction, options.rotor_inertia)
-    return _SETUPS[key]
-
-
 def prepare_models(tasks: Sequence[Task], options: FitOptions) -> None:
     """Build the models of ``tasks`` in this process (kept): local Dask workers forked afterwards
     start with them instead of each building them. A model that fails here is left to its rows'
     fits, which report the error."""
     for model in dict.fromkeys(task.entry.model for task in tasks):
         try:
-            _setup(model, model_content(model), options)
+            built_model(model, options.friction, options.rotor_inertia)
         except Exception:  # noqa: BLE001, S112 - the rows of this model fail with the same error, reported there
             continue
 
@@ -412,7 +400,8 @@ def run_task(task: Task, options: FitOptions) -> Outcome:
         warnings.simplefilter("always")
         try:
             inputs = inputs_record(entry, options, task.known)
-            setup = _setup(entry.model, tuple(f["sha256"] for f in inputs["files"] if f["role"] == "model"), options)
+            setup = built_model(entry.model, options.friction, options.rotor_inertia,
+                                tuple(f["sha256"] for f in inputs["files"] if f["role"] == "model"))
             result = fit_logs(setup, open_logs(setup, entry.logs, options), options)
             fleet = {"robot": entry.robot, "date": entry.date, "label": entry.label, "inputs": inputs}
             result = dataclasses.replace(result.with_model(model_record(result.model, task.path)),

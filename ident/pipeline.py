@@ -58,6 +58,24 @@ def setup_model(path: str | Path, friction: frozenset[str] | None, rotor_inertia
     return ModelSetup(robot, regressor, base, info)
 
 
+#: Per process: the models :func:`built_model` built, by (file, content of its files, friction, rotor inertia).
+_BUILT: dict[tuple[Any, ...], ModelSetup] = {}
+
+
+def built_model(path: str, friction: frozenset[str] | None, rotor_inertia: bool | None,
+                content: tuple[str, ...] | None = None) -> ModelSetup:
+    """:func:`setup_model` of ``path`` (default base settings), built once per process per content
+    of the model's files (:func:`model_content`, or ``content`` if the caller hashed them already).
+
+    The tasks of ``ident fit --workers`` and ``ident fleet`` look their models up here (a worker
+    fits many logs and robots of a type), and local workers forked after a build start with it.
+    """
+    key = (path, model_content(path) if content is None else content, friction, rotor_inertia)
+    if key not in _BUILT:
+        _BUILT[key] = setup_model(path, friction, rotor_inertia)
+    return _BUILT[key]
+
+
 def model_content(path: str | Path) -> tuple[str, ...]:
     """The sha256 of a model file and of the files it makes the loader read (e.g. its URDF):
     what a model built from it depends on (keys of per-process model caches, looked up by every
