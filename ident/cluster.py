@@ -269,8 +269,9 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
             raise ValueError(f"--workers {workers}: need at least 1 worker process")
         start, env = first_start(), _worker_environ(workers)
         # Dask's nanny sets its workers' environment in this process before starting them (with its
-        # own PYTHONHASHSEED): undone on exit.
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), environ(restore=[*env, "PYTHONHASHSEED"]):
+        # own PYTHONHASHSEED, and its mark for child processes' titles): undone on exit.
+        restore = [*env, "PYTHONHASHSEED", "__DASK_PARENT_PID"]
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), environ(restore=restore):
             # No work stealing: it moved second-pass tasks away from the worker holding their log's
             # rows (which then processed the log again); the scheduler's queue balances the first passes.
             # No statistical profiler: it samples every thread's stack every 10 ms, for a dashboard

@@ -202,10 +202,7 @@ def test_local_workers_configured_for_batch_fits() -> None:
     from ident import threads
     from ident.cluster import connect
 
-    def environment() -> dict[str, str]:
-        return {k: v for k, v in os.environ.items() if k != "__DASK_PARENT_PID"}  # Dask's mark for its children
-
-    before = environment()
+    before = dict(os.environ)
 
     def state() -> tuple:
         return (os.environ.get(threads.ENV), os.environ.get("MALLOC_TRIM_THRESHOLD_"),
@@ -222,4 +219,4 @@ def test_local_workers_configured_for_batch_fits() -> None:
         assert (ident_threads, trim, profiling) == (share, None, False)
     assert not stealing
     assert http_port != 8787 and http_host == "127.0.0.1"  # a free port, loopback only: 8787 may be the user's own Dask
-    assert environment() == before
+    assert dict(os.environ) == before
