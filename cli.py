@@ -540,7 +540,8 @@ def report(
     _check_outputs([output], [fit_file], force)
     if fmt not in defaults.FORMATS:
         _fail(f"--format {fmt!r}: choose one of {', '.join(defaults.FORMATS)}")
-    text = summarize(_read_fit(fit_file)).render(fmt)
+    with _reported():
+        text = summarize(_read_fit(fit_file)).render(fmt)
     if output is None:
         typer.echo(text, nl=False)
     else:
