@@ -89,15 +89,17 @@ class Job:
 
 #: Per worker process: each model built (:func:`ident.pipeline.built_model`) with its base rows, by the model's identity.
 _ROWS: dict[int, tuple[ModelSetup, BaseRows]] = {}
+_ROWS_LOCK = threading.Lock()
 
 
 def _build(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> tuple[ModelSetup, BaseRows]:
     """The model and its base rows, built once per worker process (per content of the model file and
     the files it names, e.g. a URDF, and settings)."""
     setup = built_model(model, friction, rotor_inertia)
-    if id(setup) not in _ROWS:  # the entry keeps the model alive: its id is not reused
-        _ROWS[id(setup)] = (setup, base_rows(setup.regressor, setup.base))
-    return _ROWS[id(setup)]
+    with _ROWS_LOCK:
+        if id(setup) not in _ROWS:  # the entry keeps the model alive: its id is not reused
+            _ROWS[id(setup)] = (setup, base_rows(setup.regressor, setup.base))
+        return _ROWS[id(setup)]
 
 
 def prepare(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> ModelSetup:

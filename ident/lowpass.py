@@ -80,11 +80,12 @@ def butterworth(order: int, cutoff_hz: float, rate_hz: float) -> NDArray[np.floa
     Raises
     ------
     ValueError
-        ``order`` below 1 or a cut-off not strictly between 0 and half the rate.
+        ``order`` not a whole number >= 1, or a cut-off not strictly between 0 and half the rate.
     """
-    if order < 1 or not 0 < cutoff_hz < rate_hz / 2:
-        raise ValueError(f"a Butterworth low-pass needs an order >= 1 and 0 < cut-off < rate / 2; "
+    if order != int(order) or order < 1 or not 0 < cutoff_hz < rate_hz / 2:
+        raise ValueError(f"a Butterworth low-pass needs a whole order >= 1 and 0 < cut-off < rate / 2; "
                          f"got order {order}, cut-off {cutoff_hz:g} Hz at {rate_hz:g} Hz")
+    order = int(order)  # e.g. 4.0 read from a JSON file
     warped = 4.0 * np.tan(np.pi * (2.0 * cutoff_hz / rate_hz) / 2.0)  # rates normalised to 2 (Nyquist 1)
     analog = warped * -np.exp(1j * np.pi * np.arange(1 - order, order, 2) / (2 * order))
     poles = (4.0 + analog) / (4.0 - analog)

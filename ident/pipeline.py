@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import os
+import threading
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -60,6 +61,7 @@ def setup_model(path: str | Path, friction: frozenset[str] | None, rotor_inertia
 
 #: Per process: the models :func:`built_model` built, by (file, content of its files, friction, rotor inertia).
 _BUILT: dict[tuple[Any, ...], ModelSetup] = {}
+_BUILDING = threading.Lock()
 
 
 def built_model(path: str, friction: frozenset[str] | None, rotor_inertia: bool | None,
@@ -71,9 +73,10 @@ def built_model(path: str, friction: frozenset[str] | None, rotor_inertia: bool 
     fits many logs and robots of a type), and local workers forked after a build start with it.
     """
     key = (path, model_content(path) if content is None else content, friction, rotor_inertia)
-    if key not in _BUILT:
-        _BUILT[key] = setup_model(path, friction, rotor_inertia)
-    return _BUILT[key]
+    with _BUILDING:  # a worker's threads (a --scheduler cluster's may have several) build a model once
+        if key not in _BUILT:
+            _BUILT[key] = setup_model(path, friction, rotor_inertia)
+        return _BUILT[key]
 
 
 def model_content(path: str | Path) -> tuple[str, ...]:

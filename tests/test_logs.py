@@ -32,7 +32,7 @@ from mcap.reader import make_reader
 from ident.errors import LogFormatError, LogWarning
 from ident.logs import JointLog, read_log, write_joint_csv, write_joint_states_mcap
 from ident.logs.cleaning import clean
-from ident.logs.mcap_reader import _McapScan
+from ident.logs.mcap_reader import _chunk_data, _McapScan
 
 ARM = tuple(f"joint_{i}" for i in range(1, 8))
 GRIPPER = ("finger_joint_1", "finger_joint_2")
@@ -389,6 +389,27 @@ def test_unknown_chunk_compression_is_skipped_with_warning(tmp_path):
         log = read_log(path, ARM)
     kept = stamps(t) > end_time
     assert_log(log, t[kept], q[kept], dq[kept], effort[kept])
+
+
+def test_lz4_frame_without_size_is_not_inflated_beyond_its_chunk():
+    """A hostile lz4 chunk (no content size in the frame, 2 MB claimed, 60 MB inside) is refused
+    without decompressing more than the chunk claims."""
+    import struct
+    import tracemalloc
+
+    import lz4.frame
+
+    frame = lz4.frame.compress(bytes(60_000_000), store_size=False)
+    name, claimed = b"lz4", 2_000_000
+    body = struct.pack("<QQQII", 0, 0, claimed, 0, len(name)) + name + struct.pack("<Q", len(frame)) + frame
+    tracemalloc.start()
+    try:
+        with pytest.raises(ValueError, match="holds more than the 2000000 bytes"):
+            _chunk_data(memoryview(body))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 3 * claimed
 
 
 def test_file_without_footer_warns(tmp_path):

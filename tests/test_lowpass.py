@@ -27,7 +27,9 @@ def test_sections_and_states_equal_scipy_to_the_bit(order: int, rate: float) -> 
 def test_sections_are_read_only_and_bad_designs_refused() -> None:
     with pytest.raises(ValueError):
         butterworth(4, 10.0, 1000.0)[0, 0] = 1.0
-    for order, cutoff, rate in [(0, 10.0, 1000.0), (4, 0.0, 1000.0), (4, 500.0, 1000.0), (4, -1.0, 1000.0)]:
+    assert np.array_equal(butterworth(3.0, 10.0, 1000.0), scipy.signal.butter(3, 10.0, fs=1000.0, output="sos"))  # e.g. from JSON
+    for order, cutoff, rate in [(0, 10.0, 1000.0), (3.5, 10.0, 1000.0), (4, 0.0, 1000.0), (4, 500.0, 1000.0),
+                                (4, -1.0, 1000.0)]:
         with pytest.raises(ValueError, match="Butterworth"):
             butterworth(order, cutoff, rate)
 

@@ -245,8 +245,8 @@ class _McapScan:
         """The next ``length`` bytes of ``stream`` in the buffer kept for chunk records (a view
         valid until the next call; no new memory per chunk: fresh buffers' pages cost a fault
         each, about 10 % of reading a zstd log), or ``None`` if the file ends before."""
-        if len(self._buffer) < length:
-            self._buffer = bytearray(max(length, 2 * len(self._buffer)))  # new: views of the old one may live on
+        if len(self._buffer) < length:  # a new one (views of the old may live on), with room for chunks a bit larger
+            self._buffer = bytearray(length + length // 8)
         view = memoryview(self._buffer)[:length]
         return view if stream.readinto(view) == length else None
 
@@ -576,8 +576,9 @@ def _chunk_data(body: memoryview) -> bytes:
     ------
     _Corrupt
         Fields or sizes that cannot be right (claims beyond the record or above
-        :data:`_MAX_CHUNK`, which would make decompression allocate absurd amounts of memory),
-        an unknown compression, or a CRC mismatch.
+        :data:`_MAX_CHUNK`, which would make decompression allocate absurd amounts of memory;
+        frames are never decompressed beyond the size the chunk claims), an unknown
+        compression, or a CRC mismatch.
     _MissingCodec
         zstd or lz4 chunks without the package to decompress them.
     """
@@ -603,7 +604,10 @@ def _chunk_data(body: memoryview) -> bytes:
         claimed = lz4_frame.get_frame_info(records)["content_size"]
         if claimed > size:
             raise _Corrupt(f"its lz4 frame claims {claimed} bytes, the chunk {size}")
-        data = lz4_frame.decompress(records)
+        decompressor = lz4_frame.LZ4FrameDecompressor()  # at most the chunk's size, even if the frame claims none
+        data = decompressor.decompress(records, max_length=size)
+        if not decompressor.eof:
+            raise _Corrupt(f"its lz4 frame holds more than the {size} bytes its header says")
     elif compression == "":
         data = bytes(records)  # a copy: the buffer is reused for the next chunk
     else:
