@@ -1125,8 +1125,7 @@ def main() -> None:
     """
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _terminate)
-    gc.disable()  # while the command imports what it needs; on again when its work starts (_collect_from_here; a
-    # command without that step, such as report, is short)
+    gc.disable()  # while the command imports what it needs; on again when its work starts (_collect_from_here)
     app()
 
 

@@ -614,8 +614,8 @@ def _chunk_data(body: memoryview) -> bytes:
         raise _Corrupt(f"unknown compression {compression!r}")
     if len(data) != size:
         raise _Corrupt(f"it holds {len(data)} bytes, its header says {size}")
-    if crc != 0 and zlib.crc32(data) != crc:
-        raise _Corrupt(f"its records' CRC is {zlib.crc32(data):#010x}, its header says {crc:#010x}")
+    if crc != 0 and (actual := zlib.crc32(data)) != crc:
+        raise _Corrupt(f"its records' CRC is {actual:#010x}, its header says {crc:#010x}")
     return data
 
 
