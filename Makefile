@@ -3,16 +3,25 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The exact versions the test suite passed with (CI runs `make test`, so it installs these);
+# `pip install .` keeps pyproject.toml's ranges. `make lock` writes it anew from pyproject.toml.
+LOCK := requirements.lock
 
-.PHONY: demo demo-parallel demo-fleet test bench clean
+.PHONY: demo demo-parallel demo-fleet test bench lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
-$(STAMP): pyproject.toml | $(BIN)/python
+$(STAMP): pyproject.toml $(LOCK) | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m pip install --quiet --constraint $(LOCK) -e ".[test]"
 	touch $(STAMP)
+
+# Resolve pyproject.toml's dependencies (with the test extras) to the newest versions that satisfy
+# them and pin those; then run `make test` before committing the new lock.
+lock: | $(BIN)/python
+	$(BIN)/python -m pip install --quiet pip-tools
+	$(BIN)/pip-compile --quiet --extra test --strip-extras --no-emit-index-url --no-emit-find-links --output-file $(LOCK) pyproject.toml
 
 KR15 := datasets/kuka_kr15/model.yaml
 DEMO := build/demo
