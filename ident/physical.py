@@ -46,9 +46,20 @@ mass and length scales of the nominal body), which keeps it semidefinite; it is 
 ⪰ :data:`PSD_MARGIN` times the identity (friction ≥ that times ``D_k``) so that solutions are
 consistent beyond the solvers' tolerance.
 
-Solved by cvxpy with Clarabel, or SCS if Clarabel fails. A solution is accepted only if its
-status is ``optimal`` (or ``optimal_inaccurate``, then recorded) and every constraint holds on
-it, checked with numpy; otherwise :class:`PhysicalFitError` (never a silent fallback to least
+Solved by cvxpy with Clarabel, or SCS if Clarabel fails. A solver's ``optimal`` point lies
+within its feasibility tolerance of the constraints, not inside them, so the acceptance checks
+what was constrained, in the scaled units, against the solver's own tolerance
+(:data:`FEASIBILITY_TOLERANCE`, of the settings :data:`SOLVER_SETTINGS` passes): a solution is
+*near-feasible* when no constraint falls short of its margin by more than
+:data:`NEAR_FEASIBLE` tolerances relative to the constraint's magnitude (a pseudo-inertia: its
+largest scaled eigenvalue). A near-feasible solution is polished: each scaled pseudo-inertia is
+projected onto ``{S J S ⪰ PSD_MARGIN·1}`` (eigenvalues below the margin raised to it: the
+nearest such matrix in the Frobenius norm, Higham 1988), mapped back to the body's ten
+parameters (linear in ``J``), friction and rotor inertias raised to ``PSD_MARGIN·D_k``; then
+every constraint is checked again, and the polish may raise the chi-square (with a prior, the
+objective) by at most :data:`POLISH_CHI_SQUARE`. The status must be ``optimal`` (or
+``optimal_inaccurate``, then recorded, and held to the same tolerance). Otherwise
+:class:`PhysicalFitError`, naming the worst constraint (never a silent fallback to least
 squares). The σ reported with the result are the reference (unconstrained) fit's.
 """
 
@@ -87,8 +98,25 @@ PSD_MARGIN = 1e-5
 #: (Tighter values leave the interior-point solver too thin a feasible set: Clarabel then stops
 #: at ``infeasible_inaccurate`` on the Panda log.)
 TIE_BREAK = 1.0
-#: Slack (scaled units) a model-file bound may lack in a solution that is accepted.
-_BOUND_TOLERANCE = 1e-6
+#: Settings passed to each solver. Clarabel's are its documented defaults (``tol_feas``,
+#: ``tol_gap_abs``, ``tol_gap_rel`` = 1e-8), passed so that the acceptance's tolerance is the one
+#: it ran with; SCS's are tighter than its defaults (1e-4).
+SOLVER_SETTINGS: dict[str, dict[str, float]] = {
+    "CLARABEL": {"tol_feas": 1e-8, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8},
+    "SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 100_000},
+}
+#: Each solver's feasibility tolerance in :data:`SOLVER_SETTINGS`: the residual of the
+#: constraints it allows at an ``optimal`` stop, relative to the size of the data and solution
+#: (Clarabel ``tol_feas``; SCS ``eps_abs`` + ``eps_rel`` times the largest of ``|Ax|``, ``|s|``, ``|b|``).
+FEASIBILITY_TOLERANCE = {"CLARABEL": 1e-8, "SCS": 1e-7}
+#: Near-feasible: no constraint short of its margin by more than this many feasibility
+#: tolerances, relative to the constraint's magnitude. The solvers bound the largest entry of a
+#: residual vector, in which a matrix's off-diagonal entries carry a factor √2; a 4x4 matrix's
+#: smallest eigenvalue moves by at most 4 times its largest entry's change: 4√2 < 10.
+NEAR_FEASIBLE = 10.0
+#: The polish may raise the chi-square (with a prior, the objective: the same units) by at most
+#: this: a tenth of :data:`TIE_BREAK`, the width of the fits the data cannot tell apart.
+POLISH_CHI_SQUARE = 0.1 * TIE_BREAK
 #: Nominal pseudo-inertia eigenvalues below this (relative to the largest) make a prior inconsistent.
 _NOMINAL_TOLERANCE = -1e-9
 #: Length scale (m) of a body whose nominal gives none.
@@ -150,7 +178,9 @@ class PhysicalSolution:
         The consistent standard parameters, regressor column order.
     record
         The ``physical`` record of fit.json (solver, status, prior, residual increase, active
-        constraints, smallest pseudo-inertia eigenvalue per body).
+        constraints, smallest pseudo-inertia eigenvalue per body, chi-square increase, and the
+        acceptance: the solver's feasibility tolerance and shortfall, whether the solution was
+        polished, the chi-square change that caused and the achieved margin).
     objective
         Chi-square increase over the reference fit plus the prior term, at the solution.
     """
@@ -234,6 +264,227 @@ def check_prior(columns: Sequence[Column], body_list: Sequence[Body]) -> None:
                                "fix them in the model file or use --prior-weight 0")
 
 
+@dataclass(frozen=True)
+class Check:
+    """One constraint of the SDP, evaluated on numeric standard parameters ``p`` in its scaled units.
+
+    Attributes
+    ----------
+    label
+        What it says (``active_constraints`` of fit.json names it so).
+    slack
+        Its scaled slack at ``p`` (a pseudo-inertia: the smallest eigenvalue of ``S J S``).
+    size
+        The constraint's magnitude at ``p``, to which the solvers' tolerance is relative (a
+        pseudo-inertia and its body's bounds: the largest eigenvalue of ``S J S``).
+    floor
+        The margin the SDP imposes: :data:`PSD_MARGIN` (pseudo-inertias, friction), 0 (bounds).
+    relative
+        Active when the slack is below :data:`ACTIVE_TOLERANCE` times ``size`` (pseudo-inertias),
+        else below :data:`ACTIVE_TOLERANCE`.
+    """
+
+    label: str
+    slack: Callable[[NDArray[np.float64]], float]
+    size: Callable[[NDArray[np.float64]], float]
+    floor: float
+    relative: bool = False
+
+    def shortfall(self, p: NDArray[np.float64]) -> float:
+        """How far ``p`` falls short of the margin, relative to ``max(1, size)`` (0: it holds)."""
+        return max(self.floor - self.slack(p), 0.0) / max(1.0, abs(self.size(p)))
+
+    def active(self, p: NDArray[np.float64]) -> bool:
+        """Whether the constraint is active at ``p`` (see ``relative``)."""
+        return self.slack(p) <= ACTIVE_TOLERANCE * (abs(self.size(p)) if self.relative else 1.0)
+
+
+@dataclass(frozen=True)
+class ScaledProblem:
+    """The SDP in the scaled variable ``delta`` (``p = centre + d·delta``), symbolic and numeric.
+
+    Attributes
+    ----------
+    centre, d
+        ``p = centre + d·delta``.
+    a
+        Chi-square increase ``||a delta||²``.
+    offset
+        Distance to the nominal ``||delta + offset||²``.
+    rows
+        Rows of the fit (the prior's weight is per row).
+    checks
+        Every constraint, evaluated numerically (:class:`Check`).
+    pseudo
+        Per body: its name, the ``16 x 10`` map of its ten parameters to ``S J S`` and their indices.
+    non_negative
+        Indices of the friction and rotor columns kept ≥ ``PSD_MARGIN·d``.
+    variable, constraints
+        The cvxpy variable ``delta`` and constraints.
+    """
+
+    centre: NDArray[np.float64]
+    d: NDArray[np.float64]
+    a: NDArray[np.float64]
+    offset: NDArray[np.float64]
+    rows: int
+    checks: tuple[Check, ...]
+    pseudo: tuple[tuple[str, NDArray[np.float64], list[int]], ...]
+    non_negative: tuple[int, ...]
+    variable: Any
+    constraints: list[Any]
+
+    def standard(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Standard parameters of ``delta = x``."""
+        return self.centre + self.d * x
+
+    def chi_square(self, x: NDArray[np.float64]) -> float:
+        """Chi-square increase over the reference fit at ``delta = x``."""
+        return float(np.sum((self.a @ x) ** 2))
+
+    def distance(self, x: NDArray[np.float64]) -> float:
+        """Weighted squared distance to the nominal at ``delta = x`` (the prior, per unit weight)."""
+        return float(np.sum((x + self.offset) ** 2))
+
+    def polish(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``p`` with each scaled pseudo-inertia projected onto ``{S J S ⪰ PSD_MARGIN·1}`` (its
+        eigenvalues below the margin raised to it) and friction raised to ``PSD_MARGIN·d``."""
+        q = p.copy()
+        for _, lmap, idx in self.pseudo:
+            j = (lmap @ p[idx]).reshape(4, 4)
+            lam, vec = np.linalg.eigh((j + j.T) / 2)
+            if lam[0] < PSD_MARGIN:
+                clipped = (vec * np.maximum(lam, PSD_MARGIN)) @ vec.T
+                # exact: the ten parameters map one to one onto the symmetric 4x4 matrices
+                q[idx] = np.linalg.lstsq(lmap, clipped.ravel(), rcond=None)[0]
+        for k in self.non_negative:
+            q[k] = max(q[k], PSD_MARGIN * self.d[k])
+        return q
+
+
+@dataclass(frozen=True)
+class Acceptance:
+    """A solver's solution as accepted by :func:`accept_solution`.
+
+    Attributes
+    ----------
+    x
+        The accepted ``delta`` (polished if ``polished``).
+    polished
+        Whether a constraint fell short of its margin, so that the solution was repaired.
+    shortfall
+        The solver's largest shortfall from a margin, relative to the constraint's magnitude.
+    achieved_margin
+        Smallest scaled slack, after polishing, of the constraints with a margin (pseudo-inertias'
+        smallest scaled eigenvalues, friction in ``d``); ``None`` without such constraints.
+    chi_square_change
+        Chi-square (with a prior, objective) change caused by the polish.
+    """
+
+    x: NDArray[np.float64]
+    polished: bool
+    shortfall: float
+    achieved_margin: float | None
+    chi_square_change: float
+
+
+class SolutionRefused(PhysicalFitError):
+    """A solver's ``optimal`` solution is too far from feasible, or its polish costs too much."""
+
+
+def accept_solution(problem: ScaledProblem, x: NDArray[np.float64], tolerance: float,
+                    cost: Callable[[NDArray[np.float64]], float], extra: Sequence[Check] = ()) -> Acceptance:
+    """Check a solver's solution against what was constrained; polish it if near-feasible.
+
+    Parameters
+    ----------
+    problem
+        The scaled problem solved.
+    x
+        The solver's ``delta``.
+    tolerance
+        The solver's feasibility tolerance (:data:`FEASIBILITY_TOLERANCE`).
+    cost
+        Chi-square-unit objective whose increase by the polish is bounded by :data:`POLISH_CHI_SQUARE`.
+    extra
+        Constraints checked on the solver's solution only (the chi-square bound of the second
+        solve without a prior: the polish's chi-square change is bounded instead).
+
+    Raises
+    ------
+    SolutionRefused
+        A constraint falls short of its margin by more than :data:`NEAR_FEASIBLE` tolerances, before
+        or after the polish, or the polish raises ``cost`` by more than :data:`POLISH_CHI_SQUARE`.
+    """
+    limit = NEAR_FEASIBLE * tolerance
+    p = problem.standard(x)
+    worst = _worst((*problem.checks, *extra), p)
+    q = problem.polish(p)
+    polished = bool(np.any(q != p))
+    y = (q - problem.centre) / problem.d if polished else x
+    change = cost(y) - cost(x)
+    if worst[1] > limit:
+        raise SolutionRefused(f"{_describe(worst, p)}, more than {NEAR_FEASIBLE:g} × its feasibility tolerance "
+                              f"{tolerance:g} (projecting it onto the constraints would change the chi-square by "
+                              f"{change:+.3g}): too far from feasible to polish")
+    after = _worst(problem.checks, q)
+    margins = [c.slack(q) for c in problem.checks if c.floor > 0]
+    achieved = min(margins) if margins else None
+    if after[1] > limit or (achieved is not None and not achieved > 0):
+        raise SolutionRefused(f"after polishing, {_describe(after, q)}: not accepted")
+    if change > POLISH_CHI_SQUARE:
+        raise SolutionRefused(f"its solution misses a margin by {worst[1]:.2g} of the constraint's magnitude "
+                              f"({worst[0].label}); projecting it onto the constraints raises the chi-square by "
+                              f"{change:.3g}, more than {POLISH_CHI_SQUARE:g}: not accepted")
+    return Acceptance(y, polished, worst[1], achieved, change)
+
+
+def _worst(checks: Sequence[Check], p: NDArray[np.float64]) -> tuple[Check | None, float]:
+    """The constraint with the largest relative shortfall at ``p``, and that shortfall."""
+    return max(((c, c.shortfall(p)) for c in checks), key=lambda cs: cs[1], default=(None, 0.0))
+
+
+def _describe(worst: tuple[Check | None, float], p: NDArray[np.float64]) -> str:
+    check, shortfall = worst
+    if check is None:
+        return "there is no constraint"
+    return (f"{check.label} misses its margin: scaled slack {check.slack(p):.3g} where the SDP imposed ≥ "
+            f"{check.floor:g}, short by {shortfall:.2g} of its magnitude {max(1.0, abs(check.size(p))):.3g}")
+
+
+def scaled_problem(acc: Accumulator, est: Estimate, columns: Sequence[Column], base: BaseParameters,
+                   options: PhysicalOptions) -> ScaledProblem:
+    """The scaled SDP of a fit (module docstring), cvxpy constraints and numeric checks.
+
+    Raises
+    ------
+    PhysicalFitError
+        Bad bounds, or a prior with physically inconsistent nominal bodies.
+    """
+    import cvxpy as cp  # heavy: only on this path
+
+    body_list = bodies(columns)
+    names = [c.name for c in columns]
+    units = [c.unit for c in columns]
+    nominal = np.array([c.nominal for c in columns])
+    _check_bounds(options.bounds, body_list, nominal)
+    if options.prior_weight > 0:
+        check_prior(columns, body_list)
+    scales = [est.weights[j] for j in acc.joints]
+    r, _ = stacked_factor(acc, scales)
+    sigma = weighted_sigma(acc, est)
+    a0 = r @ base.kb
+    d = _column_scales(a0, units, sigma)
+    centre = nominal.copy()
+    centre[list(base.independent)] += est.values - base.kb @ nominal  # K centre = beta_hat
+    delta = cp.Variable(len(names))
+    constraints, checks, pseudo = _constraints(cp, centre + cp.multiply(d, delta), body_list, names, nominal, d,
+                                               options.bounds)
+    non_negative = tuple(k for k, name in enumerate(names) if _kind(name) in NON_NEGATIVE)
+    return ScaledProblem(centre, d, a0 * d / sigma, (centre - nominal) / d, sum(f.rows for f in acc.factors),
+                         tuple(checks), tuple(pseudo), non_negative, delta, constraints)
+
+
 def solve_physical(acc: Accumulator, est: Estimate, columns: Sequence[Column], base: BaseParameters,
                    options: PhysicalOptions | None = None) -> PhysicalSolution:
     """Physically consistent standard parameters closest (weighted) to a least-squares fit.
@@ -254,63 +505,57 @@ def solve_physical(acc: Accumulator, est: Estimate, columns: Sequence[Column], b
     Raises
     ------
     PhysicalFitError
-        Bad bounds or prior, or neither solver found an optimal solution.
+        Bad bounds or prior, or neither solver found an optimal solution that is feasible, or
+        near-feasible and polished (:func:`accept_solution`).
     """
     import cvxpy as cp  # heavy: only on this path
 
     options = options or PhysicalOptions()
-    body_list = bodies(columns)
-    names = [c.name for c in columns]
-    units = [c.unit for c in columns]
-    nominal = np.array([c.nominal for c in columns])
-    _check_bounds(options.bounds, body_list, nominal)
+    problem = scaled_problem(acc, est, columns, base, options)
+    delta, constraints = problem.variable, problem.constraints
+    chi_square = cp.sum_squares(problem.a @ delta)
+    distance = cp.sum_squares(delta + problem.offset)
     if options.prior_weight > 0:
-        check_prior(columns, body_list)
-    scales = [est.weights[j] for j in acc.joints]
-    r, _ = stacked_factor(acc, scales)
-    rows = sum(f.rows for f in acc.factors)
-    sigma = weighted_sigma(acc, est)
-    a0 = r @ base.kb
-    d = _column_scales(a0, units, sigma)
-    centre = nominal.copy()
-    centre[list(base.independent)] += est.values - base.kb @ nominal  # K centre = beta_hat
-    a = a0 * d / sigma
+        weight = options.prior_weight / problem.rows
 
-    delta = cp.Variable(len(names))
-    p = centre + cp.multiply(d, delta)
-    constraints, checks = _constraints(cp, p, body_list, names, nominal, d, options.bounds)
-    chi_square = cp.sum_squares(a @ delta)
-    distance = cp.sum_squares(delta + (centre - nominal) / d)
+        def cost(x: NDArray[np.float64]) -> float:
+            return problem.chi_square(x) + weight * problem.distance(x)
 
-    def feasible(x: NDArray[np.float64]) -> bool:
-        return all(slack(centre + d * x) >= floor for _, slack, floor in checks)
-
-    if options.prior_weight > 0:
-        objective = chi_square + options.prior_weight / rows * distance
-        solver, status = _solve(cp, cp.Problem(cp.Minimize(objective), constraints), delta, options.solver, feasible)
+        solver, status, accepted = _solve(cp, cp.Problem(cp.Minimize(chi_square + weight * distance), constraints),
+                                          options.solver, lambda x, tol: accept_solution(problem, x, tol, cost))
+        objective = cost(accepted.x)
     else:  # the best fit first; then, among (nearly) equally good fits, the closest to the nominal
-        _solve(cp, cp.Problem(cp.Minimize(chi_square), constraints), delta, options.solver, feasible)
-        best = float(chi_square.value)
-        within = cp.norm(a @ delta, 2) <= np.sqrt(best + TIE_BREAK)  # a second-order cone, well scaled
-        solver, status = _solve(cp, cp.Problem(cp.Minimize(distance), [*constraints, within]), delta, options.solver,
-                                feasible)
-        objective = chi_square
-    standard = centre + d * np.asarray(delta.value, dtype=float)
+        _, _, first = _solve(cp, cp.Problem(cp.Minimize(chi_square), constraints), options.solver,
+                             lambda x, tol: accept_solution(problem, x, tol, problem.chi_square))
+        bound = problem.chi_square(first.x) + TIE_BREAK  # that of a (polished) feasible point
+        within = cp.norm(problem.a @ delta, 2) <= np.sqrt(bound)  # a second-order cone, well scaled
+        fit_bound = Check(f"chi-square increase ≤ {bound:.6g}", lambda p: bound - problem.chi_square(
+            (p - problem.centre) / problem.d), lambda _: bound, 0.0)
+        solver, status, accepted = _solve(
+            cp, cp.Problem(cp.Minimize(distance), [*constraints, within]), options.solver,
+            lambda x, tol: accept_solution(problem, x, tol, problem.chi_square, (fit_bound,)))
+        objective = problem.chi_square(accepted.x)
+    standard = problem.standard(accepted.x)
 
     beta = base.kb @ standard
     residual_rms, rel, rel_raw = residual_statistics(acc, beta)
     estimate = Estimate(est.names, beta, est.std, relative_std(est.std, beta), est.covariance, est.cond, est.samples,
                         residual_rms, rel, rel_raw, "physical", est.weights)
-    eigen = {b.name: float(np.linalg.eigvalsh(pseudo_inertia(standard[list(b.columns)]))[0]) for b in body_list}
+    eigen = {name: float(np.linalg.eigvalsh(pseudo_inertia(standard[idx]))[0]) for name, _, idx in problem.pseudo}
     record = {
         "solver": solver, "status": status, "prior": PRIOR if options.prior_weight > 0 else "none",
         "prior_weight": float(options.prior_weight), "reference_estimator": est.estimator,
         "residual_increase_percent": rel - est.relative_error_percent,
-        "active_constraints": [label for label, slack, _ in checks if slack(standard) <= ACTIVE_TOLERANCE],
+        "active_constraints": [c.label for c in problem.checks if c.active(standard)],
         "min_pseudo_inertia_eigenvalue": eigen,
-        "chi_square_increase": float(chi_square.value),
+        "chi_square_increase": problem.chi_square(accepted.x),
+        "feasibility_tolerance": FEASIBILITY_TOLERANCE[solver],
+        "margin_shortfall": accepted.shortfall,
+        "polished": accepted.polished,
+        "polish_chi_square_change": accepted.chi_square_change,
+        "achieved_margin": accepted.achieved_margin,
     }
-    return PhysicalSolution(estimate, standard, record, float(objective.value))
+    return PhysicalSolution(estimate, standard, record, objective)
 
 
 def _check_bounds(bounds: dict[str, InertialBounds], body_list: Sequence[Body], nominal: NDArray[np.float64]) -> None:
@@ -324,17 +569,27 @@ def _check_bounds(bounds: dict[str, InertialBounds], body_list: Sequence[Body], 
 
 
 def _constraints(cp: Any, p: Any, body_list: Sequence[Body], names: Sequence[str], nominal: NDArray[np.float64],
-                 d: NDArray[np.float64], bounds: dict[str, InertialBounds]) -> tuple[list[Any], list[tuple[str, Any, float]]]:
-    """cvxpy constraints, and per constraint a label, its scaled slack at a numeric ``p`` and the
-    least slack a solution may have (0 where a margin is imposed: semidefinite, friction ≥ 0)."""
+                 d: NDArray[np.float64], bounds: dict[str, InertialBounds]
+                 ) -> tuple[list[Any], list[Check], list[tuple[str, NDArray[np.float64], list[int]]]]:
+    """cvxpy constraints, the same as numeric :class:`Check` s, and per body its ``S J S`` map."""
     constraints: list[Any] = []
-    checks: list[tuple[str, Any]] = []
+    checks: list[Check] = []
+    pseudo = []
     for b, (mass, length) in zip(body_list, _body_scales(nominal, body_list)):
         idx = list(b.columns)
         lmap = _pseudo_map(mass, length)
+        pseudo.append((b.name, lmap, idx))
         j = cp.reshape(lmap @ p[idx], (4, 4), order="C")
         constraints.append((j + j.T) / 2 >> PSD_MARGIN * np.eye(4))
-        checks.append((f"pseudo-inertia of {b.name} ⪰ 0", lambda x, lmap=lmap, idx=idx: _relative_min_eig(lmap @ x[idx]), 0.0))
+
+        def eig(x: NDArray[np.float64], lmap: NDArray[np.float64] = lmap, idx: list[int] = idx) -> NDArray[np.float64]:
+            return np.linalg.eigvalsh((lmap @ x[idx]).reshape(4, 4))
+
+        def largest(x: NDArray[np.float64], eig: Callable[..., NDArray[np.float64]] = eig) -> float:
+            return float(eig(x)[-1])
+
+        checks.append(Check(f"pseudo-inertia of {b.name} ⪰ 0", lambda x, eig=eig: float(eig(x)[0]), largest,
+                            PSD_MARGIN, relative=True))
         bound = bounds.get(b.name)
         if bound is None:
             continue
@@ -343,53 +598,50 @@ def _constraints(cp: Any, p: Any, body_list: Sequence[Body], names: Sequence[str
             m0 = nominal[idx[9]]
             lo, hi = m0 * (1 - bound.mass_percent / 100), m0 * (1 + bound.mass_percent / 100)
             constraints += [(m - lo) / mass >= 0, (hi - m) / mass >= 0]
-            checks += [(f"mass of {b.name} ≥ {lo:.6g} kg", lambda x, k=idx[9], lo=lo, s=mass: (x[k] - lo) / s, -_BOUND_TOLERANCE),
-                       (f"mass of {b.name} ≤ {hi:.6g} kg", lambda x, k=idx[9], hi=hi, s=mass: (hi - x[k]) / s, -_BOUND_TOLERANCE)]
+            checks += [Check(f"mass of {b.name} ≥ {lo:.6g} kg", lambda x, k=idx[9], lo=lo, s=mass: (x[k] - lo) / s,
+                             largest, 0.0),
+                       Check(f"mass of {b.name} ≤ {hi:.6g} kg", lambda x, k=idx[9], hi=hi, s=mass: (hi - x[k]) / s,
+                             largest, 0.0)]
         if bound.com_min is not None and bound.com_max is not None:
             for axis, (k, lo, hi) in enumerate(zip(idx[6:9], bound.com_min, bound.com_max)):
                 s = mass * length
                 constraints += [(p[k] - lo * m) / s >= 0, (hi * m - p[k]) / s >= 0]
                 label = f"COM of {b.name} {'xyz'[axis]}"
-                checks += [(f"{label} ≥ {lo:g} m", lambda x, k=k, lo=lo, km=idx[9], s=s: (x[k] - lo * x[km]) / s,
-                            -_BOUND_TOLERANCE),
-                           (f"{label} ≤ {hi:g} m", lambda x, k=k, hi=hi, km=idx[9], s=s: (hi * x[km] - x[k]) / s,
-                            -_BOUND_TOLERANCE)]
+                checks += [Check(f"{label} ≥ {lo:g} m", lambda x, k=k, lo=lo, km=idx[9], s=s: (x[k] - lo * x[km]) / s,
+                                 largest, 0.0),
+                           Check(f"{label} ≤ {hi:g} m", lambda x, k=k, hi=hi, km=idx[9], s=s: (hi * x[km] - x[k]) / s,
+                                 largest, 0.0)]
     for k, name in enumerate(names):
         if _kind(name) in NON_NEGATIVE:
             constraints.append(p[k] / d[k] >= PSD_MARGIN)
-            checks.append((f"{name} ≥ 0", lambda x, k=k: x[k] / d[k], 0.0))
-    return constraints, checks
+            checks.append(Check(f"{name} ≥ 0", lambda x, k=k: x[k] / d[k], lambda x, k=k: x[k] / d[k], PSD_MARGIN))
+    return constraints, checks, pseudo
 
 
-def _relative_min_eig(flat: NDArray[np.float64]) -> float:
-    eig = np.linalg.eigvalsh(flat.reshape(4, 4))
-    return float(eig[0] / max(abs(eig[-1]), np.finfo(float).tiny))
+def _solve(cp: Any, problem: Any, only: str | None,
+           accept: Callable[[NDArray[np.float64], float], Acceptance]) -> tuple[str, str, Acceptance]:
+    """Solve with Clarabel, else SCS (or ``only`` that one); the solver, status and accepted solution.
 
-
-def _solve(cp: Any, problem: Any, variable: Any, only: str | None,
-           feasible: Callable[[NDArray[np.float64]], bool]) -> tuple[str, str]:
-    """Solve with Clarabel, else SCS (or ``only`` that one); the solver and status used.
-
-    A solution (``optimal``, or ``optimal_inaccurate``: the status then says so) is accepted
-    only if ``feasible`` (every constraint checked with numpy on the solution).
+    A solution (``optimal``, or ``optimal_inaccurate``: the status then says so) is taken only if
+    ``accept`` (given it and the solver's feasibility tolerance) does not refuse it.
     """
     failures = []
+    variable = problem.variables()[0]
     for solver in (only,) if only else SOLVERS:
         try:
             with warnings.catch_warnings():  # cvxpy warns of inaccurate solutions: the status says it
                 warnings.simplefilter("ignore", UserWarning)
-                if solver == "SCS":
-                    problem.solve(solver=solver, eps_abs=1e-7, eps_rel=1e-7, max_iters=100_000)
-                else:
-                    problem.solve(solver=solver)
+                problem.solve(solver=solver, **SOLVER_SETTINGS[solver])
         except cp.error.SolverError as exc:
             failures.append(f"{solver}: {str(exc).splitlines()[0] if str(exc) else 'solver error'}")
             continue
         if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and variable.value is not None:
-            if feasible(np.asarray(variable.value, dtype=float)):
-                return solver, problem.status
-            failures.append(f"{solver}: {problem.status} but a constraint is violated at its solution")
-            continue
+            try:
+                return solver, problem.status, accept(np.asarray(variable.value, dtype=float),
+                                                      FEASIBILITY_TOLERANCE[solver])
+            except SolutionRefused as exc:
+                failures.append(f"{solver}: {problem.status} but {exc}")
+                continue
         failures.append(f"{solver}: {problem.status}")
     infeasible = any(s in f for f in failures for s in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE))
     raise PhysicalFitError(
