@@ -50,10 +50,10 @@ Solved by cvxpy with Clarabel, or SCS if Clarabel fails. A solver's ``optimal`` 
 within its feasibility tolerance of the constraints, not inside them, so the acceptance checks
 what was constrained, in the scaled units, against the solver's own tolerance
 (:data:`FEASIBILITY_TOLERANCE`, of the settings :data:`SOLVER_SETTINGS` passes): a solution is
-*near-feasible* when no constraint falls short of its margin by more than
-:data:`NEAR_FEASIBLE` tolerances relative to the constraint's magnitude (a pseudo-inertia: its
-largest scaled eigenvalue). A near-feasible solution is polished: each scaled pseudo-inertia is
-projected onto ``{S J S ⪰ PSD_MARGIN·1}`` (eigenvalues below the margin raised to it: the
+*near-feasible* when no constraint lacks more of its margin than :data:`NEAR_FEASIBLE`
+tolerances times the solution's scale (:func:`solution_scale`: the solvers' residuals are
+relative to the size of their vectors). A near-feasible solution is polished: each scaled
+pseudo-inertia is projected onto ``{S J S ⪰ PSD_MARGIN·1}`` (eigenvalues below the margin raised to it: the
 nearest such matrix in the Frobenius norm, Higham 1988), mapped back to the body's ten
 parameters (linear in ``J``), friction and rotor inertias raised to ``PSD_MARGIN·D_k``; then
 every constraint is checked again, and the polish may raise the chi-square (with a prior, the
@@ -109,11 +109,11 @@ SOLVER_SETTINGS: dict[str, dict[str, float]] = {
 #: constraints it allows at an ``optimal`` stop, relative to the size of the data and solution
 #: (Clarabel ``tol_feas``; SCS ``eps_abs`` + ``eps_rel`` times the largest of ``|Ax|``, ``|s|``, ``|b|``).
 FEASIBILITY_TOLERANCE = {"CLARABEL": 1e-8, "SCS": 1e-7}
-#: Near-feasible: no constraint short of its margin by more than this many feasibility
-#: tolerances, relative to the constraint's magnitude. The solvers bound the largest entry of a
-#: residual vector, in which a matrix's off-diagonal entries carry a factor √2; a 4x4 matrix's
-#: smallest eigenvalue moves by at most 4 times its largest entry's change: 4√2 < 10.
-NEAR_FEASIBLE = 10.0
+#: Near-feasible: no constraint lacks more of its margin than this many feasibility tolerances
+#: times the solution's scale (:func:`solution_scale`). The solvers bound the largest entry of
+#: the residual; a 4x4 matrix's eigenvalues move by at most 4 times its largest entry's change,
+#: and Clarabel's residual is relative to a sum of three norms (:func:`accept_solution`): 4 × 3.
+NEAR_FEASIBLE = 12.0
 #: The polish may raise the chi-square (with a prior, the objective: the same units) by at most
 #: this: a tenth of :data:`TIE_BREAK`, the width of the fits the data cannot tell apart.
 POLISH_CHI_SQUARE = 0.1 * TIE_BREAK
@@ -275,8 +275,8 @@ class Check:
     slack
         Its scaled slack at ``p`` (a pseudo-inertia: the smallest eigenvalue of ``S J S``).
     size
-        The constraint's magnitude at ``p``, to which the solvers' tolerance is relative (a
-        pseudo-inertia and its body's bounds: the largest eigenvalue of ``S J S``).
+        The constraint's magnitude at ``p``, part of the solution's scale (a pseudo-inertia and
+        its body's bounds: the largest eigenvalue of ``S J S``; friction: its value).
     floor
         The margin the SDP imposes: :data:`PSD_MARGIN` (pseudo-inertias, friction), 0 (bounds).
     relative
@@ -291,8 +291,8 @@ class Check:
     relative: bool = False
 
     def shortfall(self, p: NDArray[np.float64]) -> float:
-        """How far ``p`` falls short of the margin, relative to ``max(1, size)`` (0: it holds)."""
-        return max(self.floor - self.slack(p), 0.0) / max(1.0, abs(self.size(p)))
+        """How much of the margin ``p`` lacks, scaled units (0: it holds)."""
+        return max(self.floor - self.slack(p), 0.0)
 
     def active(self, p: NDArray[np.float64]) -> bool:
         """Whether the constraint is active at ``p`` (see ``relative``)."""
@@ -373,7 +373,9 @@ class Acceptance:
     polished
         Whether a constraint fell short of its margin, so that the solution was repaired.
     shortfall
-        The solver's largest shortfall from a margin, relative to the constraint's magnitude.
+        The most any constraint lacks of its margin at the solver's solution, scaled units.
+    scale
+        The solver's solution's scale (:func:`solution_scale`).
     achieved_margin
         Smallest scaled slack, after polishing, of the constraints with a margin (pseudo-inertias'
         smallest scaled eigenvalues, friction in ``d``); ``None`` without such constraints.
@@ -384,6 +386,7 @@ class Acceptance:
     x: NDArray[np.float64]
     polished: bool
     shortfall: float
+    scale: float
     achieved_margin: float | None
     chi_square_change: float
 
@@ -395,6 +398,12 @@ class SolutionRefused(PhysicalFitError):
 def accept_solution(problem: ScaledProblem, x: NDArray[np.float64], tolerance: float,
                     cost: Callable[[NDArray[np.float64]], float], extra: Sequence[Check] = ()) -> Acceptance:
     """Check a solver's solution against what was constrained; polish it if near-feasible.
+
+    A solver stops at ``optimal`` when its constraint residual is within ``tolerance`` relative
+    to the size of its own vectors (Clarabel: ``max(1, |b| + |x| + |s|)``; SCS: 1 and the largest
+    of ``|Ax|``, ``|s|``, ``|b|``; largest entries), which hold ``delta`` and every constraint's
+    value: a constraint may then lack up to about ``tolerance`` times :func:`solution_scale` of
+    its margin. Near-feasible: none lacks more than :data:`NEAR_FEASIBLE` times that.
 
     Parameters
     ----------
@@ -413,11 +422,12 @@ def accept_solution(problem: ScaledProblem, x: NDArray[np.float64], tolerance: f
     Raises
     ------
     SolutionRefused
-        A constraint falls short of its margin by more than :data:`NEAR_FEASIBLE` tolerances, before
-        or after the polish, or the polish raises ``cost`` by more than :data:`POLISH_CHI_SQUARE`.
+        A constraint lacks more than that of its margin, before or after the polish, or the polish
+        raises ``cost`` by more than :data:`POLISH_CHI_SQUARE`.
     """
-    limit = NEAR_FEASIBLE * tolerance
     p = problem.standard(x)
+    scale = solution_scale(problem, x)
+    limit = NEAR_FEASIBLE * tolerance * scale
     worst = _worst((*problem.checks, *extra), p)
     q = problem.polish(p)
     polished = bool(np.any(q != p))
@@ -425,22 +435,28 @@ def accept_solution(problem: ScaledProblem, x: NDArray[np.float64], tolerance: f
     change = cost(y) - cost(x)
     if worst[1] > limit:
         raise SolutionRefused(f"{_describe(worst, p)}, more than {NEAR_FEASIBLE:g} × its feasibility tolerance "
-                              f"{tolerance:g} (projecting it onto the constraints would change the chi-square by "
-                              f"{change:+.3g}): too far from feasible to polish")
+                              f"{tolerance:g} × the solution's scale {scale:.3g} "
+                              f"(projecting it onto the constraints would change the chi-square by {change:+.3g}): "
+                              "too far from feasible to polish")
     after = _worst(problem.checks, q)
     margins = [c.slack(q) for c in problem.checks if c.floor > 0]
     achieved = min(margins) if margins else None
-    if after[1] > limit or (achieved is not None and not achieved > 0):
+    if after[1] > NEAR_FEASIBLE * tolerance * solution_scale(problem, y) or not (achieved is None or achieved > 0):
         raise SolutionRefused(f"after polishing, {_describe(after, q)}: not accepted")
     if change > POLISH_CHI_SQUARE:
-        raise SolutionRefused(f"its solution misses a margin by {worst[1]:.2g} of the constraint's magnitude "
-                              f"({worst[0].label}); projecting it onto the constraints raises the chi-square by "
+        raise SolutionRefused(f"{_describe(worst, p)}; projecting it onto the constraints raises the chi-square by "
                               f"{change:.3g}, more than {POLISH_CHI_SQUARE:g}: not accepted")
-    return Acceptance(y, polished, worst[1], achieved, change)
+    return Acceptance(y, polished, worst[1], scale, achieved, change)
+
+
+def solution_scale(problem: ScaledProblem, x: NDArray[np.float64]) -> float:
+    """Size of a solution as a solver measures it: ``max(1, |delta|, every constraint's |size|)``."""
+    p = problem.standard(x)
+    return float(max(1.0, np.max(np.abs(x), initial=0.0), *(abs(c.size(p)) for c in problem.checks)))
 
 
 def _worst(checks: Sequence[Check], p: NDArray[np.float64]) -> tuple[Check | None, float]:
-    """The constraint with the largest relative shortfall at ``p``, and that shortfall."""
+    """The constraint that lacks most of its margin at ``p``, and by how much."""
     return max(((c, c.shortfall(p)) for c in checks), key=lambda cs: cs[1], default=(None, 0.0))
 
 
@@ -449,7 +465,7 @@ def _describe(worst: tuple[Check | None, float], p: NDArray[np.float64]) -> str:
     if check is None:
         return "there is no constraint"
     return (f"{check.label} misses its margin: scaled slack {check.slack(p):.3g} where the SDP imposed ≥ "
-            f"{check.floor:g}, short by {shortfall:.2g} of its magnitude {max(1.0, abs(check.size(p))):.3g}")
+            f"{check.floor:g}, short by {shortfall:.2g}")
 
 
 def scaled_problem(acc: Accumulator, est: Estimate, columns: Sequence[Column], base: BaseParameters,
@@ -551,6 +567,7 @@ def solve_physical(acc: Accumulator, est: Estimate, columns: Sequence[Column], b
         "chi_square_increase": problem.chi_square(accepted.x),
         "feasibility_tolerance": FEASIBILITY_TOLERANCE[solver],
         "margin_shortfall": accepted.shortfall,
+        "solution_scale": accepted.scale,
         "polished": accepted.polished,
         "polish_chi_square_change": accepted.chi_square_change,
         "achieved_margin": accepted.achieved_margin,

@@ -1,11 +1,14 @@
 """Independent checks of a physically consistent fit.json (shared by test_physical.py and
 test_realdata_panda.py): consistency by the principal moments about the centre of mass, the
-reported pseudo-inertia eigenvalues recomputed with numpy, friction signs, ``parameters = K p``."""
+reported pseudo-inertia eigenvalues recomputed with numpy, friction signs, ``parameters = K p``,
+the acceptance's record (shortfall within the solver's tolerance, the achieved margin, the polish's cost)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from ident.physical import NEAR_FEASIBLE, POLISH_CHI_SQUARE, PSD_MARGIN
 
 #: Drive columns that must not be negative.
 NON_NEGATIVE = ("Ia", "Fv", "Fc", "Fcp", "Fcn")
@@ -52,4 +55,9 @@ def check_document(doc: dict, kb: np.ndarray) -> None:
         assert min_pseudo_eigenvalue(body) >= 0
         assert min_pseudo_eigenvalue(body) == pytest.approx(eig, rel=1e-6, abs=1e-12)
     assert all(v >= 0 for n, v in std.items() if n.rstrip("0123456789") in NON_NEGATIVE)
+    # the acceptance (ident.physical.accept_solution): near-feasible, polished onto the margin at a bounded cost
+    assert isinstance(phys["polished"], bool) and phys["polished"] == (phys["margin_shortfall"] > 0)
+    assert 0 <= phys["margin_shortfall"] <= NEAR_FEASIBLE * phys["feasibility_tolerance"] * phys["solution_scale"]
+    assert phys["achieved_margin"] >= PSD_MARGIN * (1 - 1e-6)  # the margin, up to the eigensolver's round-off
+    assert phys["polish_chi_square_change"] <= POLISH_CHI_SQUARE
     np.testing.assert_allclose([p["value"] for p in doc["parameters"]], kb @ values, rtol=1e-9, atol=1e-12)

@@ -21,11 +21,15 @@ Checks are independent of the SDP's own formulation:
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from threadpoolctl import threadpool_limits
 from typer.testing import CliRunner
 
 from cli import app
@@ -39,7 +43,7 @@ from ident.signals import Processing
 from ident.simulate import Noise, simulate
 from ident.trajectory import Multisine
 from ident.validate import validate
-from physical_checks import check_document
+from physical_checks import check_document, consistent, min_pseudo_eigenvalue
 
 ROOT = Path(__file__).resolve().parents[1]
 KR15 = ROOT / "datasets" / "kuka_kr15" / "model.yaml"
@@ -331,3 +335,167 @@ def test_damaged_physical_record_is_a_one_line_error(small_log: Path, tmp_path: 
         path.write_text(json.dumps(broken))
         res = run("report", path)
         assert res.exit_code == 2 and message in res.output and "Traceback" not in res.output, res.output
+
+
+# -- acceptance and polish (issue 19: the fit never fails on round-off) -------------------------
+def _kr15_first_solve(problem) -> np.ndarray:
+    """``delta`` of the best-chi-square solve of ``problem`` (Clarabel), as the solver returns it."""
+    import cvxpy as cp
+
+    cp.Problem(cp.Minimize(cp.sum_squares(problem.a @ problem.variable)), problem.constraints).solve(
+        solver="CLARABEL", **physical.SOLVER_SETTINGS["CLARABEL"])
+    return np.asarray(problem.variable.value, dtype=float)
+
+
+def _with_min_eigenvalue(problem, p: np.ndarray, body: int, relative: float) -> np.ndarray:
+    """``p`` with body ``body``'s scaled pseudo-inertia's smallest eigenvalue set to ``relative``
+    times its largest (the quantity the old check tested: ``−5.9e-10`` on the Panda)."""
+    _, lmap, idx = problem.pseudo[body]
+    lam, vec = np.linalg.eigh((lmap @ p[idx]).reshape(4, 4))
+    lam[0] = relative * lam[-1]
+    q = p.copy()
+    q[idx] = np.linalg.lstsq(lmap, ((vec * lam) @ vec.T).ravel(), rcond=None)[0]
+    return q
+
+
+def test_round_off_below_the_margin_is_polished_and_accepted(kr15, captured) -> None:
+    """The Panda's failure, constructed on KR15: a link made heavy along a direction the data cannot
+    see (a point mass on joint 1's axis, as the best-chi-square solve made Panda link 3: largest
+    scaled eigenvalue 7e3), its scaled smallest eigenvalue −5.9e-10 times its largest. That misses
+    the imposed margin by a few 1e-9 of the matrix's size, within Clarabel's tolerance: polished
+    onto the margin, accepted, the margin and the chi-square change reported."""
+    _, reg, base = kr15
+    acc, est = captured
+    problem = physical.scaled_problem(acc, est, reg.columns, base, PhysicalOptions(0.0))
+    x0 = _kr15_first_solve(problem)
+    p = problem.standard(x0)
+    name, lmap, idx = problem.pseudo[0]
+    assert name == "A1"
+    mass, z = 1000 * reg.nominal[idx[9]], 0.3  # XX1 YY1 MZ1 M1 do not act on the torques: gravity is along axis 1
+    p[idx] += mass * np.array([z * z, 0, 0, z * z, 0, 0, 0, 0, z, 1])
+    assert problem.chi_square((p - problem.centre) / problem.d) == pytest.approx(problem.chi_square(x0), rel=1e-9)
+    p = _with_min_eigenvalue(problem, p, 0, -5.9e-10)
+    x = (p - problem.centre) / problem.d
+    check = problem.checks[0]
+    assert check.label == "pseudo-inertia of A1 ⪰ 0" and check.size(p) > 1e3
+    tolerance = physical.FEASIBILITY_TOLERANCE["CLARABEL"]
+    scale = physical.solution_scale(problem, x)
+    assert 0 < check.shortfall(p) <= physical.NEAR_FEASIBLE * tolerance * scale  # the premise: near-feasible
+    accepted = physical.accept_solution(problem, x, tolerance, problem.chi_square)
+    q = problem.standard(accepted.x)
+    assert accepted.polished and accepted.shortfall == pytest.approx(check.shortfall(p), rel=1e-12)
+    assert accepted.scale == pytest.approx(scale, rel=1e-12)
+    lam = np.linalg.eigvalsh((lmap @ q[idx]).reshape(4, 4))
+    assert lam[0] >= physical.PSD_MARGIN * (1 - 1e-6)  # on the margin, up to the eigensolver's round-off
+    assert accepted.achieved_margin == pytest.approx(min(c.slack(q) for c in problem.checks if c.floor > 0), rel=1e-12)
+    assert accepted.achieved_margin >= physical.PSD_MARGIN * (1 - 1e-6)
+    assert min_pseudo_eigenvalue(q[idx]) > 0 and consistent(q[idx])
+    change = problem.chi_square(accepted.x) - problem.chi_square(x)
+    assert accepted.chi_square_change == pytest.approx(change, rel=1e-9, abs=1e-12)
+    assert accepted.chi_square_change <= physical.POLISH_CHI_SQUARE  # (it may fall: the constructed point is not optimal)
+    np.testing.assert_array_equal(np.delete(q, idx), np.delete(p, idx))  # only that body moved
+    # already feasible: nothing to polish
+    again = physical.accept_solution(problem, accepted.x, tolerance, problem.chi_square)
+    assert not again.polished and again.shortfall == 0 and again.chi_square_change == 0
+
+
+def test_far_from_feasible_is_refused_in_one_line(kr15, captured, monkeypatch) -> None:
+    """A solver "optimal" point whose scaled pseudo-inertia has smallest eigenvalue −1e-2 times its
+    largest is refused, by both solvers, with one line naming the body and the shortfall."""
+    import cvxpy
+
+    _, reg, base = kr15
+    acc, est = captured
+    options = PhysicalOptions(1.0)
+    problem = physical.scaled_problem(acc, est, reg.columns, base, options)
+    good = physical.solve_physical(acc, est, reg.columns, base, options).standard
+    bad = _with_min_eigenvalue(problem, good, 1, -1e-2)
+    with pytest.raises(physical.SolutionRefused, match="pseudo-inertia of A2 ⪰ 0 misses its margin"):
+        physical.accept_solution(problem, (bad - problem.centre) / problem.d, 1e-7, problem.chi_square)
+
+    def optimal_but_far(self, *args, **kwargs):  # what a solver returning that point would give
+        self.variables()[0].value = (bad - problem.centre) / problem.d
+        self._status = cvxpy.OPTIMAL
+        return 0.0
+
+    monkeypatch.setattr(cvxpy.Problem, "solve", optimal_but_far)
+    with pytest.raises(PhysicalFitError) as info:
+        physical.solve_physical(acc, est, reg.columns, base, options)
+    message = str(info.value)
+    assert "\n" not in message
+    for solver, tol in physical.FEASIBILITY_TOLERANCE.items():
+        assert f"{solver}: optimal but pseudo-inertia of A2 ⪰ 0 misses its margin" in message
+        assert f"more than 12 × its feasibility tolerance {tol:g} × the solution's scale" in message
+    assert "too far from feasible to polish" in message and "would change the chi-square by" in message
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("solver", physical.SOLVERS)
+def test_acceptance_under_blas_threads(kr15, captured, solver: str, threads: int) -> None:
+    """Both solvers, 1 and 2 BLAS threads (threadpoolctl), with and without a prior: accepted, every
+    body consistent (checked independently), the reported margin, polish and chi-square hold."""
+    _, reg, base = kr15
+    acc, est = captured
+    for weight in (0.0, 1.0):
+        with threadpool_limits(threads):
+            sol = physical.solve_physical(acc, est, reg.columns, base, PhysicalOptions(weight, solver=solver))
+        rec = sol.record
+        assert rec["solver"] == solver and rec["feasibility_tolerance"] == physical.FEASIBILITY_TOLERANCE[solver]
+        tolerance = physical.NEAR_FEASIBLE * rec["feasibility_tolerance"] * rec["solution_scale"]
+        assert 0 <= rec["margin_shortfall"] <= tolerance and rec["polished"] == (rec["margin_shortfall"] > 0)
+        assert rec["achieved_margin"] >= physical.PSD_MARGIN * (1 - 1e-6)
+        assert abs(rec["polish_chi_square_change"]) <= physical.POLISH_CHI_SQUARE
+        for b in physical.bodies(reg.columns):
+            body = sol.standard[list(b.columns)]
+            assert consistent(body) and min_pseudo_eigenvalue(body) > 0
+        chi = _objective(acc, est, base.kb, sol.standard, reg.nominal, 0.0)
+        assert chi == pytest.approx(rec["chi_square_increase"], rel=1e-6, abs=1e-6)
+        assert _objective(acc, est, base.kb, sol.standard, reg.nominal, weight) == pytest.approx(sol.objective, rel=1e-6)
+
+
+@pytest.fixture(scope="module")
+def kr15_short_log(tmp_path_factory) -> Path:
+    """A poorly excited KR15 log (4 s, 2 % torque noise): the constraints act."""
+    log = tmp_path_factory.mktemp("kr15") / "short.csv"
+    res = run("simulate", KR15, "--trajectory", "multisine", "--duration", "4", "--seed", "1", "--torque-noise", "0.02",
+              "--out", log)
+    assert res.exit_code == 0, res.output
+    return log
+
+
+#: A forced solver, as a subprocess: the library (the command line has no solver option).
+_FORCED = """
+import json, sys
+from ident.fit import fit
+from ident.physical import PhysicalOptions
+from ident.pipeline import load_logs, setup_model
+from ident.signals import Processing
+setup = setup_model(sys.argv[1], None, None)
+logs = load_logs([sys.argv[2]], setup.robot, "/joint_states", [1.0] * setup.robot.dof)
+res = fit(setup.regressor, setup.base, logs, Processing(), "physical", setup.info,
+          physical=PhysicalOptions(float(sys.argv[4]), solver=sys.argv[3]))
+print(res.to_json())
+"""
+
+
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_physical_fit_as_subprocess_under_blas_threads(kr15, kr15_short_log: Path, tmp_path: Path, threads: str) -> None:
+    """``cli.py fit --estimator physical`` (Clarabel, then SCS) and both solvers forced through the
+    library, each in a fresh interpreter with ``OPENBLAS_NUM_THREADS`` 1 and 2: accepted and consistent."""
+    _, _, base = kr15
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
+    out = tmp_path / "fit.json"
+    for weight in ("0", "1"):
+        done = subprocess.run([sys.executable, "cli.py", "fit", str(kr15_short_log), "--model", str(KR15), "--estimator",
+                               "physical", "--prior-weight", weight, "--out", str(out), "--force"],
+                              cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+        assert done.returncode == 0, done.stdout + done.stderr
+        docs = [json.loads(out.read_text())]
+        for solver in physical.SOLVERS if weight == "0" else ():  # no prior: the two solves
+            forced = subprocess.run([sys.executable, "-c", _FORCED, str(KR15), str(kr15_short_log), solver, weight],
+                                    cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+            assert forced.returncode == 0, forced.stderr
+            docs.append(json.loads(forced.stdout))
+            assert docs[-1]["physical"]["solver"] == solver
+        for doc in docs:
+            check_document(doc, base.kb)  # consistency, and the acceptance's record
