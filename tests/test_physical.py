@@ -15,7 +15,12 @@ Checks are independent of the SDP's own formulation:
   validation on a second log no more than 0.2 points worse than WLS's;
 * poor excitation (4 s logs, 2 % torque noise, KR15): the physical fit predicts the torques of a
   held-out noise-free trajectory better than OLS, seed by seed;
-* model-file bounds (mass ± %, COM box) are obeyed, and bad ones give one-line errors.
+* model-file bounds (mass ± %, COM box) are obeyed, and bad ones give one-line errors;
+* acceptance (issue 19): a solution a round-off short of the margin on a large scaled
+  pseudo-inertia (constructed: −5.9e-10 of its largest eigenvalue, as on the Panda) is polished
+  and accepted, one −1e-2 short is refused in one line naming the body; both solvers under 1
+  and 2 BLAS threads in-process (threadpoolctl) and as subprocesses (``cli.py`` and the library,
+  ``OPENBLAS_NUM_THREADS``).
 """
 
 from __future__ import annotations
