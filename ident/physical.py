@@ -371,7 +371,8 @@ class Acceptance:
     x
         The accepted ``delta`` (polished if ``polished``).
     polished
-        Whether a constraint fell short of its margin, so that the solution was repaired.
+        Whether the polish changed the solution (a pseudo-inertia or friction term below its
+        margin; a bound, which it does not repair, can lack a little without it).
     shortfall
         The most any constraint lacks of its margin at the solver's solution, scaled units.
     scale

@@ -447,7 +447,7 @@ def test_acceptance_under_blas_threads(kr15, captured, solver: str, threads: int
         rec = sol.record
         assert rec["solver"] == solver and rec["feasibility_tolerance"] == physical.FEASIBILITY_TOLERANCE[solver]
         tolerance = physical.NEAR_FEASIBLE * rec["feasibility_tolerance"] * rec["solution_scale"]
-        assert 0 <= rec["margin_shortfall"] <= tolerance and rec["polished"] == (rec["margin_shortfall"] > 0)
+        assert 0 <= rec["margin_shortfall"] <= tolerance and (rec["polished"] or rec["polish_chi_square_change"] == 0)
         assert rec["achieved_margin"] >= physical.PSD_MARGIN * (1 - 1e-6)
         assert abs(rec["polish_chi_square_change"]) <= physical.POLISH_CHI_SQUARE
         for b in physical.bodies(reg.columns):
