@@ -1,12 +1,12 @@
 """Base (identifiable) parameters by numerical reduction of a stacked regressor.
 
 Method (Gautier, "Numerical calculation of the base inertial parameters of robots", 1991):
-evaluate the regressor at random states within the joint limits, stack the samples into
-``W`` (``N*dof x p``) and scale every column to unit norm, so that units (kg vs kg·m²) do not
-bias rank decisions. Then
+evaluate the regressor at random states, stack the samples into ``W`` (``N*dof x p``) and scale
+every column to unit norm, so that units (kg vs kg·m²) do not bias rank decisions. Then
 
-1. columns whose norm is below ``rtol`` times the largest column norm do not act on the
-   dynamics at all (:attr:`BaseParameters.unidentifiable`);
+1. columns that vanish at every sampled state (each entry at round-off level next to the
+   largest entry of its row, :data:`_NO_EFFECT`) do not act on the dynamics at all
+   (:attr:`BaseParameters.unidentifiable`);
 2. the rank ``r`` is the number of diagonal entries of the column-pivoted QR factor ``R`` of
    the scaled ``W`` above ``rtol * |R_11|``;
 3. the ``r`` independent columns are chosen greedily in a readable preference order (links
@@ -15,6 +15,10 @@ bias rank decisions. Then
    goes into lower links as in Khalil & Dombre (2002, ch. 12) (``ZZ1R = ZZ1 + Ia1 + ...``);
 4. each dependent column is written in the independent ones by least squares,
    ``W_d = W_b K``, giving ``beta = p_b + K p_d``.
+
+The states: a tree's are uniform within the joint limits (:func:`sample_states`); a closed
+chain's are reachable configurations near its reference configuration, away from
+singularities (:func:`sample_reachable`), with velocities and accelerations within the limits.
 
 The tolerance ``rtol`` (default :data:`RTOL` = 1e-6) sits between round-off (pivots ≈1e-15
 on the scaled columns of an exact model) and genuine pivots (≥ 0.4 on the UR5 and the Panda
@@ -28,17 +32,34 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from .defaults import RTOL
+from .defaults import RTOL, SINGULARITY
 from .errors import IdentifiabilityError
 from .spatial import INERTIAL_NAMES
-#: Rounds of random states drawn to find enough reachable configurations of a closed chain.
+
+if TYPE_CHECKING:
+    from .closure import LoopSystem
+
+#: Rounds of random directions drawn to find enough reachable configurations of a closed chain.
 _MAX_DRAWS = 20
+#: Sampled configurations of a closed chain keep the conditioning of the passive-joint Jacobian
+#: (:meth:`ident.closure.LoopSystem.conditioning`) above this share of its value at the reference
+#: configuration, the share ``ident design`` keeps by default (:data:`ident.defaults.SINGULARITY`).
+REACH_CONDITIONING = SINGULARITY
+#: A column has no effect when every entry is at most this times the largest entry of its row:
+#: such entries are round-off of the row's evaluation (measured: at most 1.5e-16 on the bundled
+#: models and the UR5, exact zeros on the closed chains; passive positions solved to 1e-12
+#: would leave about that in a column that vanishes only where the loops close), while every
+#: column that acts reaches at least 1.6e-2 of its row's largest entry at some state on these
+#: models. The test asks whether a column vanishes at every sampled state, not whether it is
+#: small next to other columns (whose units and sampled scales differ), so no scale of the
+#: sampled states or of the limits can make a column that acts look like one that does not.
+_NO_EFFECT = 1e-10
 #: Meaningful rank tolerances: round-off pivots are ~1e-15, pivots of genuine parameters ≥ 1e-3.
 RTOL_RANGE = (1e-12, 1e-2)
 #: Coefficients of the regrouping below this (on unit-norm columns) are round-off: exact models
@@ -179,22 +200,50 @@ def base_parameters(
     rng = rng if rng is not None else np.random.default_rng(0)
     p = len(regressor.names)
     n = samples or max(100, 4 * p)
-    independent = getattr(regressor, "independent", None)
-    if independent is None:
+    loops = getattr(regressor, "loops", None)
+    if loops is None:
         q, dq, ddq = sample_states(*bounds, n=n, rng=rng)
         return reduce_stacked(regressor(q, dq, ddq).reshape(-1, p), regressor.names, regressor.units, rtol)
-    blocks, found = [], 0
-    for _ in range(_MAX_DRAWS):  # closed chains: random actuated positions may be unreachable
-        y, ok = independent(*sample_states(*bounds, n=n, rng=rng))
-        blocks.append(y.reshape(-1, p))
-        found += int(ok.sum())
-        if found >= n:
+    q_free, dq, ddq = sample_reachable(loops, bounds, n, rng)
+    return reduce_stacked(regressor.at(q_free, dq, ddq).reshape(-1, p), regressor.names, regressor.units, rtol)
+
+
+def sample_reachable(
+    loops: LoopSystem, bounds: tuple[Sequence[tuple[float, float]], Sequence[float], Sequence[float]], n: int,
+    rng: np.random.Generator,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Random reachable states of a closed chain: free coordinates ``(n, n_free)`` and actuated
+    velocities and accelerations ``(n, n_a)``.
+
+    Each configuration lies a uniform random share of the way from the reference configuration
+    towards a uniform random target within the actuated joints' position ranges, along the part
+    of that line the mechanism follows from the reference configuration with its loops closed
+    and the passive joints at least :data:`REACH_CONDITIONING` times as well determined as there
+    (:meth:`ident.closure.LoopSystem.reachable`). Samples near a singularity, where the passive
+    joints' velocities and accelerations grow without bound and a few states would outweigh all
+    others in the stacked regressor, are thus never drawn, however wide the ranges are.
+
+    Raises
+    ------
+    IdentifiabilityError
+        Fewer than ``n`` lines took a step after :data:`_MAX_DRAWS` rounds (the mechanism is
+        locked at its reference configuration).
+    """
+    found: list[NDArray[np.float64]] = []
+    count = 0
+    for _ in range(_MAX_DRAWS):
+        targets, _, _ = sample_states(bounds[0], bounds[1], bounds[2], n, rng)
+        q_free, reached = loops.reachable(targets, REACH_CONDITIONING, rng.uniform(0.0, 1.0, n))
+        found.append(q_free[reached])
+        count += int(reached.sum())
+        if count >= n:
             break
-    if found < n:
-        raise IdentifiabilityError(f"only {found} of {_MAX_DRAWS * n} random configurations within the joint limits "
-                                   f"are reachable (the loops do not close); narrow the actuated joints' position "
-                                   "limits to the workspace")
-    return reduce_stacked(np.vstack(blocks), regressor.names, regressor.units, rtol)
+    if count < n:
+        raise IdentifiabilityError(f"only {count} of {_MAX_DRAWS * n} random directions from the reference "
+                                   "configuration can be followed with the loops closed; check the home positions "
+                                   "(a configuration where the mechanism can move) and the actuated joints' limits")
+    _, dq, ddq = sample_states(bounds[0], bounds[1], bounds[2], n, rng)
+    return np.vstack(found)[:n], dq, ddq
 
 
 def reduce_stacked(w: NDArray[np.float64], names: Sequence[str], units: Sequence[str],
@@ -222,7 +271,8 @@ def reduce_stacked(w: NDArray[np.float64], names: Sequence[str], units: Sequence
     scale = norms.max()
     if scale == 0:
         raise IdentifiabilityError("the regressor is identically zero: no parameter acts on the torques")
-    acting = norms > rtol * scale
+    row_scale = np.abs(w).max(axis=1, keepdims=True)
+    acting = np.any(np.abs(w) > _NO_EFFECT * row_scale, axis=0)
     wn = w[:, acting] / norms[acting]
     _, r_piv, _ = scipy.linalg.qr(wn, mode="economic", pivoting=True)
     diag = np.abs(np.diag(r_piv))

@@ -388,6 +388,58 @@ class LoopSystem:
                             f"{np.round(q[k, k_idx], 6).tolist()}; the other joints are not "
                             f"determined there ({len(weak)} such samples)")
 
+    def conditioning(self, q_free: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``σ_min / σ_max`` of the passive-joint Jacobian ``J_p`` ``(N,)`` at free coordinates
+        ``q_free``, its rows and columns scaled to unit norm at the reference configuration (so
+        that neither units nor the sizes of the passive coordinates matter): 1 for orthogonal
+        columns, 0 at a singularity."""
+        q_free = np.ascontiguousarray(np.atleast_2d(q_free), dtype=float)
+        n, n_p, pas = len(q_free), len(self.passive), list(self.passive)
+        if not n_p:
+            return np.ones(n)
+        ref = self._jacobian(self.home[None]).reshape(self.n_free, n_p).T[:, pas]
+        rows, cols = 1.0 / np.linalg.norm(ref, axis=1), 1.0 / np.linalg.norm(ref, axis=0)
+        jac = self._jacobian(q_free).reshape(n, self.n_free, n_p).transpose(0, 2, 1)[:, :, pas]
+        sv = np.linalg.svd(jac * rows[None, :, None] * cols[None, None, :], compute_uv=False)
+        return sv[:, -1] / sv[:, 0]
+
+    def reachable(self, q_a: NDArray[np.float64], share: float, fraction: NDArray[np.float64],
+                  ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Configurations near the reference one, on the way to actuated targets ``q_a`` ``(N, n_a)``.
+
+        Each sample walks the straight line in actuated coordinates from the reference
+        configuration towards its target, continued by Newton in steps of at most
+        :data:`CONTINUATION_STEP` (all samples at once), as long as the loops close and the
+        :meth:`conditioning` stays at least ``share`` times the reference configuration's; its
+        result is the configuration ``fraction`` ``(N,)``, in (0, 1], of the way along the part
+        of the line so walked (the first step for the smallest fractions).
+
+        Returns
+        -------
+        q_free, reached
+            Free coordinates ``(N, n_free)`` and which samples took at least one step (the
+            others are the reference configuration).
+        """
+        act, pas = list(self.actuated), list(self.passive)
+        n = len(q_a)
+        origin = self.home[act]
+        gap = np.asarray(q_a, dtype=float) - origin
+        steps = max(1, int(np.ceil(np.max(np.abs(gap), initial=0.0) / CONTINUATION_STEP)))
+        bound = share * float(self.conditioning(self.home[None])[0])
+        path = np.tile(self.home, (steps + 1, n, 1))
+        taken = np.zeros(n, np.intp)
+        for s in range(1, steps + 1):
+            idx = np.flatnonzero(taken == s - 1)
+            if not len(idx):
+                break
+            q, residual, hadamard = self.solve(origin + gap[idx] * s / steps, path[s - 1][np.ix_(idx, pas)])
+            good = (residual <= FAIL_TOL) & (hadamard >= SINGULAR)
+            good[good] = self.conditioning(q[good]) >= bound
+            path[s, idx[good]] = q[good]
+            taken[idx[good]] = s
+        pick = np.clip(np.ceil(np.asarray(fraction, dtype=float) * taken), 1, None).astype(np.intp)
+        return path[np.minimum(pick, taken), np.arange(n)], taken > 0
+
     def feasible(self, q_a: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """Free coordinates of unrelated candidate configurations ``(N, n_a)``, each continued from
         the reference configuration along a straight line in actuated coordinates (all at once),
