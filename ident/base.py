@@ -187,9 +187,13 @@ def base_parameters(
     Parameters
     ----------
     regressor
-        Callable ``(q, dq, ddq) -> Y`` of shape ``(N, dof, p)`` with ``names`` and ``units``.
+        Callable ``(q, dq, ddq) -> Y`` of shape ``(N, dof, p)`` with ``names`` and ``units``; a
+        closed chain's (:class:`ident.regressor.Regressor` with ``loops``) is evaluated with
+        ``at(q_free, dq, ddq)`` at the configurations of :func:`sample_reachable`.
     bounds
-        ``(position ranges, velocity bounds, acceleration bounds)`` per joint to sample in.
+        ``(position ranges, velocity bounds, acceleration bounds)`` per actuated joint to sample
+        in (a closed chain's configurations lie on the way from its reference configuration
+        towards random points of the ranges).
     samples
         Number of random states; default ``max(100, 4 * p)``.
     rng
@@ -229,12 +233,12 @@ def sample_reachable(
         Fewer than ``n`` lines took a step after :data:`_MAX_DRAWS` rounds (the mechanism is
         locked at its reference configuration).
     """
-    found: list[NDArray[np.float64]] = []
+    found: list[tuple[NDArray[np.float64], ...]] = []
     count = 0
     for _ in range(_MAX_DRAWS):
-        targets, _, _ = sample_states(bounds[0], bounds[1], bounds[2], n, rng)
+        targets, dq, ddq = sample_states(*bounds, n=n, rng=rng)
         q_free, reached = loops.reachable(targets, REACH_CONDITIONING, rng.uniform(0.0, 1.0, n))
-        found.append(q_free[reached])
+        found.append((q_free[reached], dq[reached], ddq[reached]))
         count += int(reached.sum())
         if count >= n:
             break
@@ -242,8 +246,8 @@ def sample_reachable(
         raise IdentifiabilityError(f"only {count} of {_MAX_DRAWS * n} random directions from the reference "
                                    "configuration can be followed with the loops closed; check the home positions "
                                    "(a configuration where the mechanism can move) and the actuated joints' limits")
-    _, dq, ddq = sample_states(bounds[0], bounds[1], bounds[2], n, rng)
-    return np.vstack(found)[:n], dq, ddq
+    q_free, dq, ddq = (np.vstack(part)[:n] for part in zip(*found))
+    return q_free, dq, ddq
 
 
 def reduce_stacked(w: NDArray[np.float64], names: Sequence[str], units: Sequence[str],

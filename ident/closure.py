@@ -434,7 +434,8 @@ class LoopSystem:
                 break
             q, residual, hadamard = self.solve(origin + gap[idx] * s / steps, path[s - 1][np.ix_(idx, pas)])
             good = (residual <= FAIL_TOL) & (hadamard >= SINGULAR)
-            good[good] = self.conditioning(q[good]) >= bound
+            if good.any():
+                good[good] = self.conditioning(q[good]) >= bound
             path[s, idx[good]] = q[good]
             taken[idx[good]] = s
         pick = np.clip(np.ceil(np.asarray(fraction, dtype=float) * taken), 1, None).astype(np.intp)
