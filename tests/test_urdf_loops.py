@@ -28,6 +28,7 @@ import importlib.util
 import json
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -67,8 +68,9 @@ def _script():
     return module
 
 
-def _setup(path: Path, **bounds: float):
-    """Model, regressor and base parameters (default settings, or bounds scaled per kind)."""
+def _setup(path: Path, **bounds: Any):
+    """Model, regressor and base parameters (default settings; or velocity and acceleration
+    bounds scaled by ``velocity``, ``acceleration``, position ranges replaced by ``position``)."""
     robot = load_model(path)
     reg = build_regressor(robot)
     pos, vel, acc = robot.sampling_bounds()
