@@ -3,9 +3,14 @@
 Torques come from the model's own regressor (``tau = Y(q, dq, ddq) @ p``, friction included).
 Open loop, the robot follows the reference exactly. Closed loop, a PD + feedforward
 controller (evaluated continuously, at every integration stage) drives the forward dynamics
-``ddq = M(q)^{-1} (tau - h(q, dq))``, integrated with RK4, so the measured path deviates from
-the reference as on a real robot; ``M`` and ``h`` are evaluated through the regressor
-(``M e_i = tau(q, 0, e_i) - tau(q, 0, 0)``), the one source of truth for the dynamics.
+``ddq = M(q)^{-1} (tau - h(q, dq) - f)``, integrated with RK4, so the measured path deviates
+from the reference as on a real robot; ``M`` and ``h`` are evaluated through the regressor
+(``M e_i = tau(q, 0, e_i) - tau(q, 0, 0)``), the one source of truth for the dynamics. The
+actuated joints' Coulomb friction ``f`` is stick–slip (Karnopp, "Computer simulation of
+stick-slip friction in mechanical dynamic systems", J. Dyn. Sys. Meas. Control 107, 1985, with
+the reversals located as events within a step, :class:`_ClosedLoop`): a joint that comes to
+rest stays there while its friction can hold it, as a real joint does, where integrating
+``Fc·sign(dq)`` made the velocity chatter around zero at every reversal.
 Measurement defects are then applied: encoder quantisation and noise, torque noise,
 time-stamp jitter and dropped samples. Everything random comes from the generator passed in.
 """
@@ -280,46 +285,206 @@ def simulate(
     return measure(t, q, dq, tau, noise, rng)
 
 
+#: A Coulomb joint slower than this at the start of an integration step (rad/s or m/s) is taken
+#: to be at rest and tested for sticking (:class:`Coulomb`): 1/500 of the 0.05 rad/s speed
+#: scale of ``ident fit --min-speed`` and a twentieth of what a 20-bit encoder resolves in one
+#: 1 kHz sample (6e-6 rad / 1 ms), so setting such a velocity to zero changes no logged sample
+#: visibly; a reversal itself is found as an event (its velocity crossing zero within a step).
+STICK_SPEED = 1e-4
+#: Most friction events (velocity reversals, stick tests) handled within one integration step;
+#: beyond it the step finishes in its last mode (a safeguard: a reversal takes one or two).
+_EVENTS_PER_STEP = 16
+
+
+@dataclass(frozen=True)
+class Coulomb:
+    """Coulomb friction of the actuated joints, taken out of the regressor for stick–slip.
+
+    ``rest`` is the parameter vector without the actuated joints' ``Fc``/``Fcp``/``Fcn``
+    columns (everything else, passive joints' Coulomb terms included, stays in the regressor);
+    a joint sliding forwards needs the torque ``up`` (``Fc + Fcp``) to overcome friction,
+    backwards ``down`` (``Fc + Fcn``), and at rest it sticks while the friction that holds it
+    lies in ``[-down, up]`` (Karnopp 1985: static level = Coulomb level, no Stribeck peak).
+    """
+
+    rest: NDArray[np.float64]
+    up: NDArray[np.float64]
+    down: NDArray[np.float64]
+
+    @classmethod
+    def of(cls, regressor: Regressor, params: NDArray[np.float64]) -> Coulomb:
+        """The actuated joints' Coulomb levels in ``params`` (negative levels count as zero)."""
+        rest = np.array(params, dtype=float)
+        up, down = np.zeros(regressor.dof), np.zeros(regressor.dof)
+        for i, column in enumerate(regressor.columns):
+            kind = column.name.rstrip("0123456789")
+            if kind in ("Fc", "Fcp", "Fcn") and column.joint in regressor.joint_names:
+                j = regressor.joint_names.index(column.joint)
+                up[j] += rest[i] if kind != "Fcn" else 0.0
+                down[j] += rest[i] if kind != "Fcp" else 0.0
+                rest[i] = 0.0
+        return cls(rest, np.maximum(up, 0.0), np.maximum(down, 0.0))
+
+    @property
+    def sticky(self) -> NDArray[np.bool_]:
+        """Joints that can stick (a Coulomb level above zero)."""
+        return (self.up > 0) | (self.down > 0)
+
+    def torque(self, direction: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Friction torque of joints sliding in ``direction`` (+1, -1; 0 for none)."""
+        return np.where(direction > 0, self.up, 0.0) - np.where(direction < 0, self.down, 0.0)
+
+
 def _closed_loop(regressor: Regressor, params: NDArray[np.float64], t: NDArray[np.float64], reference: Reference,
                  ctl: Controller) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """PD + feedforward evaluated at every RK4 stage (continuous-time control).
+    """PD + feedforward evaluated at every RK4 stage (continuous-time control), with stick–slip
+    Coulomb friction on the actuated joints (:class:`_ClosedLoop`).
 
     The logged torque is the instantaneous command at each sample, so samples satisfy the
-    dynamics exactly; a zero-order-held command would instead lag the differentiated motion by
-    half a sample and bias the fit.
+    dynamics exactly where no joint sticks; a zero-order-held command would instead lag the
+    differentiated motion by half a sample and bias the fit.
     """
-    h = t[1] - t[0]
-    grid = np.concatenate([t, t[:-1] + h / 2])  # sample instants and step midpoints
-    r_q, r_dq, r_ddq = reference(grid)
-    n = len(t)  # the instants and the midpoints are two motions (not one that jumps back)
-    ff = np.vstack([regressor.torques(r_q[part], r_dq[part], r_ddq[part], ctl.feedforward)
-                    for part in (slice(0, n), slice(n, None))])
-    n, dof = len(t), r_q.shape[1]
+    loop = _ClosedLoop(regressor, params, t, reference, ctl)
+    n, dof = len(t), regressor.dof
     q, dq, tau = np.empty((n, dof)), np.empty((n, dof)), np.empty((n, dof))
-    x, v = r_q[0].copy(), r_dq[0].copy()
-    solved = regressor.coordinates(x)[0]  # closed chains: every stage continues from the last step
-
-    def command(i: int, x_: NDArray[np.float64], v_: NDArray[np.float64]) -> NDArray[np.float64]:
-        return ff[i] + ctl.kp * (r_q[i] - x_) + ctl.kd * (r_dq[i] - v_)
-
-    def accel(i: int, x_: NDArray[np.float64], v_: NDArray[np.float64]) -> NDArray[np.float64]:
-        mass, bias = _mass_and_bias(regressor, params, regressor.coordinates(x_, solved)[0], v_)
-        return np.linalg.solve(mass, command(i, x_, v_) - bias)
-
+    x, v = loop.r_q[0].copy(), loop.r_dq[0].copy()
+    sticky = loop.friction.sticky
     for k in range(n):
-        q[k], dq[k], tau[k] = x, v, command(k, x, v)
+        v = np.where(sticky & (np.abs(v) < STICK_SPEED), 0.0, v)
+        q[k], dq[k], tau[k] = x, v, loop.command(loop.stage(k), x, v)
         if k == n - 1:
             break
-        if regressor.loops is not None:
-            solved = regressor.coordinates(x, solved)[0]
-        mid = n + k
-        a1 = accel(k, x, v)
-        a2 = accel(mid, x + h / 2 * v, v + h / 2 * a1)
-        a3 = accel(mid, x + h / 2 * (v + h / 2 * a1), v + h / 2 * a2)
-        a4 = accel(k + 1, x + h * (v + h / 2 * a2), v + h * a3)
-        x = x + h * v + h**2 / 6 * (a1 + a2 + a3)
-        v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        x, v = loop.step(k, x, v)
     return q, dq, tau
+
+
+@dataclass(frozen=True)
+class _Mode:
+    """Friction state over an integration (sub)step: which joints stick, and the direction in
+    which every other Coulomb joint slides (its velocity's sign, or where it breaks away to)."""
+
+    stuck: NDArray[np.bool_]
+    direction: NDArray[np.float64]
+
+
+#: One RK4 stage's reference: positions, velocities and feedforward torque.
+_Stage = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+
+
+class _ClosedLoop:
+    """The closed-loop forward dynamics ``M(q) ddq = tau - h(q, dq) - f`` with Karnopp stick–slip
+    friction ``f`` on the actuated joints (:class:`Coulomb`; passive joints' Coulomb terms keep
+    the regressor's ``sign`` law, being functions of the actuated velocities).
+
+    A sliding joint's friction has its velocity's sign. Each RK4 step keeps that sign fixed; a
+    joint whose velocity crosses zero within the step is an event: the step is cut at the
+    crossing (linear interpolation of the velocity), the joint is put at rest and the stick test
+    runs there. At rest (velocity zero, or below :data:`STICK_SPEED` at a step start) the joints
+    that can stick are held (acceleration zero) and the reduced system of the others is solved;
+    the friction a held joint then needs follows from its own row, and while it lies within
+    ``[-down, up]`` the joint stays; otherwise the joint with the largest excess (relative to its
+    level) breaks away in the direction of that friction, and the test repeats with the rest
+    (a stuck joint constrains the others, and freeing one changes what the others need). The
+    stick test runs at every step start, so a joint breaks away at most one step late.
+    """
+
+    def __init__(self, regressor: Regressor, params: NDArray[np.float64], t: NDArray[np.float64],
+                 reference: Reference, ctl: Controller) -> None:
+        self.regressor, self.reference, self.ctl, self.t = regressor, reference, ctl, t
+        self.friction = Coulomb.of(regressor, params)
+        self.h = t[1] - t[0]
+        self.n = len(t)
+        grid = np.concatenate([t, t[:-1] + self.h / 2])  # sample instants and step midpoints
+        self.r_q, self.r_dq, r_ddq = reference(grid)
+        # the instants and the midpoints are two motions (not one that jumps back)
+        self.ff = np.vstack([regressor.torques(self.r_q[part], self.r_dq[part], r_ddq[part], ctl.feedforward)
+                             for part in (slice(0, self.n), slice(self.n, None))])
+        self.solved = regressor.coordinates(self.r_q[0])[0]  # closed chains: every stage continues from the last step
+
+    def stage(self, i: int) -> _Stage:
+        """Reference at grid point ``i`` (sample instants, then step midpoints)."""
+        return self.r_q[i], self.r_dq[i], self.ff[i]
+
+    def stages_at(self, times: NDArray[np.float64]) -> list[_Stage]:
+        """Reference at arbitrary ``times`` (a cut step's stages)."""
+        r_q, r_dq, r_ddq = self.reference(times)
+        start = self.solved if self.regressor.loops is not None else None
+        ff = self.regressor.torques(r_q, r_dq, r_ddq, self.ctl.feedforward, start=start)
+        return [(r_q[i], r_dq[i], ff[i]) for i in range(len(times))]
+
+    def command(self, stage: _Stage, x: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The controller's torque."""
+        r_q, r_dq, ff = stage
+        return ff + self.ctl.kp * (r_q - x) + self.ctl.kd * (r_dq - v)
+
+    def _dynamics(self, x: NDArray[np.float64], v: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return _mass_and_bias(self.regressor, self.friction.rest, self.regressor.coordinates(x, self.solved)[0], v)
+
+    def accel(self, stage: _Stage, x: NDArray[np.float64], v: NDArray[np.float64], mode: _Mode) -> NDArray[np.float64]:
+        """Accelerations with the stuck joints held."""
+        mass, bias = self._dynamics(x, v)
+        rhs = self.command(stage, x, v) - bias - self.friction.torque(mode.direction)
+        free = ~mode.stuck
+        a = np.zeros_like(v)
+        a[free] = np.linalg.solve(mass[np.ix_(free, free)], rhs[free])
+        return a
+
+    def settle(self, stage: _Stage, x: NDArray[np.float64], v: NDArray[np.float64], at_rest: NDArray[np.bool_]) -> _Mode:
+        """Stick test of the joints ``at_rest`` (velocity zero; class docstring)."""
+        direction = np.sign(v)
+        stuck = at_rest.copy()
+        if not stuck.any():
+            return _Mode(stuck, direction)
+        mass, bias = self._dynamics(x, v)
+        rhs = self.command(stage, x, v) - bias
+        f = self.friction
+        scale = np.maximum(np.maximum(f.up, f.down), np.finfo(float).tiny)
+        while stuck.any():
+            free = ~stuck
+            a = np.zeros_like(v)
+            a[free] = np.linalg.solve(mass[np.ix_(free, free)], (rhs - f.torque(direction))[free])
+            hold = rhs - mass @ a  # friction that keeps each stuck joint at rest
+            excess = np.where(stuck, np.maximum(hold - f.up, -f.down - hold) / scale, -np.inf)
+            j = int(np.argmax(excess))
+            if excess[j] <= 0:
+                break
+            stuck[j], direction[j] = False, np.sign(hold[j])
+        return _Mode(stuck, direction)
+
+    def _rk4(self, stages: list[_Stage], x: NDArray[np.float64], v: NDArray[np.float64], h: float,
+             mode: _Mode) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        a1 = self.accel(stages[0], x, v, mode)
+        a2 = self.accel(stages[1], x + h / 2 * v, v + h / 2 * a1, mode)
+        a3 = self.accel(stages[1], x + h / 2 * (v + h / 2 * a1), v + h / 2 * a2, mode)
+        a4 = self.accel(stages[2], x + h * (v + h / 2 * a2), v + h * a3, mode)
+        return x + h * v + h**2 / 6 * (a1 + a2 + a3), v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+
+    def step(self, k: int, x: NDArray[np.float64], v: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """State at sample ``k + 1`` from the state at sample ``k``, through the friction events."""
+        if self.regressor.loops is not None:
+            self.solved = self.regressor.coordinates(x, self.solved)[0]
+        sticky = self.friction.sticky
+        stages = [self.stage(k), self.stage(self.n + k), self.stage(k + 1)]
+        mode = self.settle(stages[0], x, v, sticky & (v == 0))
+        done = 0.0
+        for _ in range(_EVENTS_PER_STEP):
+            left = self.h - done
+            x1, v1 = self._rk4(stages, x, v, left, mode)
+            sliding = sticky & ~mode.stuck & (v != 0)
+            crossed = sliding & (np.sign(v1) != np.sign(v))
+            if not crossed.any():
+                return x1, v1
+            share = np.where(crossed, v / np.where(crossed, v - v1, 1.0), np.inf)
+            first = share.min()
+            reversing = crossed & (share <= first * (1 + 1e-9))
+            cut = first * left
+            x, v = self._rk4(self.stages_at(self.t[k] + done + np.array([0.0, cut / 2, cut])), x, v, cut, mode)
+            v[reversing] = 0.0
+            done += cut
+            left = self.h - done
+            stages = self.stages_at(self.t[k] + done + np.array([0.0, left / 2, left]))
+            mode = self.settle(stages[0], x, v, sticky & (mode.stuck | reversing))
+        return self._rk4(stages, x, v, self.h - done, mode)
 
 
 def _mass_and_bias(regressor: Regressor, params: NDArray[np.float64], coordinates: NDArray[np.float64],
