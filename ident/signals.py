@@ -17,40 +17,57 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    ``decimate`` (default: 2.5 samples per cut-off period, i.e. the cut-off at 0.8 times the
    decimated Nyquist frequency as in Gautier's procedure). Denser samples of the filtered
    signals have correlated residuals and make the least-squares σ optimistic: on the KR15
-   round trip, keeping 5 samples per period put the truth within ±3σ for only 94 % of the
-   parameters, 2.5 samples for 99 %.
+   closed-loop round trip (table below), keeping 5 samples per period put the truth within
+   classical ±3σ for only 93 % of the parameters, 2.5 samples for 98 %.
 4. **Trimming of rest** at the start and end (all joints slower than ``rest_speed``) and
-   exclusion, per joint, of rows slower than ``min_speed`` (default 0.05 rad/s or m/s; 0 keeps
+   exclusion, per joint, of rows slower than ``min_speed`` (default 0.02 rad/s or m/s; 0 keeps
    every row). A joint that stops sticks: its friction balances whatever torque is applied and
    the model's ``Fc·sign(dq)`` does not hold; the position filter and the parallel filter
-   spread that error over neighbouring samples, so ``min_speed_guard`` cut-off periods on each
-   side of a slow row are excluded too. Every velocity reversal passes through such slow rows.
+   spread that error over neighbouring samples, so ``min_speed_guard`` cut-off periods (default
+   1) on each side of a slow row are excluded too. Every velocity reversal passes through such
+   slow rows. When the exclusion takes more than :data:`NOTE_EXCLUDED` of a log's joint rows,
+   the fit's note says so and why.
 
-   How the defaults were chosen: KR15 closed-loop round trip along the designed excitation of
-   ``tests/data/kr15_cell_design.json`` (``ident design`` in the KR15 cell, 30 s, 5 Hz PD servo
-   with rigid-body feedforward, 1 % torque noise, 20-bit encoders), 16 noise seeds, default OLS
-   unless said; share of base parameters whose truth is within ±3σ, largest noise-free bias in
-   units of σ, median σ %:
+   How the defaults were chosen: ``bench/defaults.py`` prints, per candidate, the held-out
+   error on the real Panda log (``../shared/realdata/panda_gaz2019``, fit on the first 60 %,
+   error on the last 40 % against the torque filtered at 10 Hz for every candidate), the
+   coverage of closed-loop round trips (``ident simulate --closed-loop``: 5 Hz PD servo with
+   rigid-body feedforward and Karnopp stick–slip friction; KR15 along the design of
+   ``tests/data/kr15_cell_design.json`` and a five-bar, 30 s, 1 % torque noise, 20-bit
+   encoders, 12 noise seeds; share of base parameters whose truth is within ±3σ, HAC σ (the
+   default when measured) and classical), and a slow KR15 (RMS joint speed 0.155 rad/s, logged
+   at 100 Hz). Measured (2-core machine, one run, ``--seeds 12``):
 
-   ==========================================  ========  =======  ========
-   setting                                     ±3σ       bias     σ %
-   ==========================================  ========  =======  ========
-   every row kept (``min_speed`` 0)            57.7 %    12.0     16.8
-   0.05 rad/s, guard 1 period                  97.8 %    1.6      1.36
-   0.05 rad/s, guard 2 periods (default)       98.4 %    1.0      1.52
-   the same, WLS                               99.4 %    0.5      0.96
-   guard 3 periods, WLS (8 seeds)              99.8 %    0.5      1.36
-   default at a 20 Hz cut-off, WLS (8 seeds)   99.0 %    0.3      1.57
-   2 periods around sign changes of the
-   filtered velocity only (8 seeds)            54.6 %    8.6      6.9
-   2 periods around stops ≥ 0.3 s only         82.7 %    7.1      13.2
-   ==========================================  ========  =======  ========
+   ==============================  =======  =====  ===========  ===========  ==========  =======
+   setting                         Panda    rows   KR15 ±3σ     five-bar     slow arm    slow
+                                   held-out used   HAC / class. HAC / class. rows used   cond
+   ==============================  =======  =====  ===========  ===========  ==========  =======
+   0.05 rad/s, guard 2 (former)    1.575 %  76 %   99.5 / 98.6  99.0 / 98.5  38 %        1.33e4
+   0.05 rad/s, guard 1             1.558 %  86 %   98.9 / 98.2  99.0 / 98.5  50 %        1.36e4
+   0.02 rad/s, guard 2             1.570 %  78 %   99.2 / 99.0  100 / 98.0   50 %        1.46e4
+   **0.02 rad/s, guard 1**         1.562 %  88 %   99.0 / 97.6  99.0 / 98.0  61 %        1.37e4
+   0.02 rad/s, guard 0             1.542 %  98 %   59.9 / 84.8  89.7 / 88.2  74 %        1.08e4
+   0.01 rad/s, guard 1             1.563 %  89 %   98.1 / 97.3  99.0 / 98.0  66 %        1.32e4
+   every row                       1.542 %  100 %  72.0 / 75.6  91.7 / 87.3  100 %       1.09e4
+   every row, 5 Hz                 1.592 %  100 %  71.8 / 81.9  87.7 / 96.6  100 %       1.11e4
+   every row, 15 Hz                1.531 %  100 %  76.1 / 68.1  88.2 / 85.3  100 %       1.08e4
+   every row, 20 Hz                1.843 %  100 %  75.3 / 65.9  95.1 / 96.6  100 %       1.07e4
+   0.02, guard 1, 5 samples/period 1.562 %  88 %   99.0 / 93.1  98.5 / 90.7  61 %        1.37e4
+   ==============================  =======  =====  ===========  ===========  ==========  =======
 
-   Slow rows matter, not only reversals or long stops; a 20 Hz cut-off gives the same coverage
-   with larger σ, so the cut-off stays at 10 Hz (20 times the designed excitation's highest
-   harmonic, 0.5 Hz). On the real Panda log (README), the default raises the relative error on
-   the validation part from 1.54 % (``min_speed`` 0) to 1.57 % (every exclusion tried gave
-   1.55–1.57 %); ``--min-speed 0`` keeps every row.
+   Every row gives the best real fit, but the closed-loop round trips then cover the truth for
+   only 72–92 %: the simulated 5 Hz PD servo, which leaves friction to its error, holds a
+   reversing joint stuck for 30–260 ms (median per joint; the Panda's runs below 0.02 rad/s
+   last 4–22 ms), and the Coulomb terms are biased (noise-free: up to 7.9σ, ``Fc6``).
+   0.02 rad/s with a one-period guard keeps ≥ 97 % coverage (noise-free bias ≤ 1.41σ with HAC
+   σ) and costs the Panda 0.02 points against every row, 0.013 less than the former default;
+   it drops 12 % of the Panda's rows and 39 % of the slow arm's (the note says so). Guarding by slow rows, not only sign changes (guard 0: 60 %),
+   matters; denser decimation (5 samples per period) makes classical σ optimistic (93 %); the
+   cut-off stays at 10 Hz (5 Hz and 20 Hz are worse on the Panda, 15 Hz gains 0.01 points
+   without the exclusion only). No processing setting reaches 1.50 % on the Panda as logged:
+   its time column holds the PC's receive times; rebuilt from the robot's 1 ms ticks
+   (``bench/defaults.py``'s ``tick_clock``) every setting gains about 0.19 points (default
+   1.376 %, every row 1.350 %).
 
 **Streaming.** :class:`LogProcessor` takes a log as blocks of cleaned samples and yields
 estimation rows (:class:`Rows`) block by block; memory is bounded by the block size whatever
@@ -86,6 +103,8 @@ _SETTLE = 30.0
 RATE_SAMPLES = 1 << 17
 #: Default block of resampled samples processed at once.
 BLOCK = 1 << 15
+#: The note on ``min_speed``'s exclusion says why when it excludes more than this share of a log's joint rows.
+NOTE_EXCLUDED = 0.15
 
 
 _UNITS = {"nanoseconds": 1e9, "microseconds": 1e6, "milliseconds": 1e3}
@@ -254,6 +273,7 @@ class LogProcessor:
         self.rate_hz = self.duration_s = 0.0
         self.decimate = 1
         self.notes: list[str] = []
+        self._keep_counts = np.zeros(2)  # kept joint rows, joint rows: final
 
     # -- driver -------------------------------------------------------------------------------
     def rows(self, blocks: Iterable[Block]) -> Iterator[Rows]:
@@ -527,6 +547,18 @@ class LogProcessor:
             self.notes.append(f"dropped up to {edge / rate:.3g} s at each end where the log starts or ends in motion "
                               "(filter transient)")
         if s.min_speed > 0:
-            kept, total = self._keep_counts
-            self.notes.append(f"excluded {100 * (1 - kept / max(total, 1)):.1f} % of joint rows slower than "
-                              f"{s.min_speed:g} or within {s.min_speed_guard:g} cut-off periods of such a row")
+            share = self.excluded_share
+            periods = "period" if s.min_speed_guard == 1 else "periods"
+            note = (f"excluded {100 * share:.1f} % of joint rows slower than {s.min_speed:g} or within "
+                    f"{s.min_speed_guard:g} cut-off {periods} of such a row")
+            if share > NOTE_EXCLUDED:
+                note += (f" (more than {100 * NOTE_EXCLUDED:g} %: a stopping joint sticks and its friction is not "
+                         "Fc·sign(dq); --min-speed 0 keeps every row)")
+            self.notes.append(note)
+
+    @property
+    def excluded_share(self) -> float:
+        """Share of the used joint rows that ``min_speed`` excluded (0 when it is 0), final once
+        :meth:`rows` is exhausted."""
+        kept, total = self._keep_counts
+        return float(1 - kept / total) if total else 0.0
