@@ -6,10 +6,10 @@
 * Realistic noise (20-bit encoders, 1e-5 rad position noise, 1 % torque noise) over a 60 s
   multisine, 20 seeds, default processing and WLS: the truth lies within ±3σ for ≥ 95 % of the
   base parameters, so the reported σ % are honest.
-* Closed-loop tracking (PD + rigid-body feedforward, RK4 forward dynamics): the measured path
-  deviates from the reference, and the logged samples are consistent with the model; along a
-  designed excitation with realistic noise and default fit options, the truth is within ±3σ
-  for ≥ 97 % of the base parameters.
+* Closed-loop tracking (PD + rigid-body feedforward, RK4 forward dynamics, Karnopp stick–slip
+  friction): the measured path deviates from the reference, and the logged samples are
+  consistent with the model where no joint sticks; along a designed excitation with realistic
+  noise and default fit options, the truth is within ±3σ for ≥ 97 % of the base parameters.
 """
 
 from __future__ import annotations
@@ -67,8 +67,8 @@ def test_sigma_is_honest_over_seeds(kr15) -> None:
 def test_closed_loop_tracking(kr15) -> None:
     """Closed loop with a rigid-body feedforward: friction is left to the PD loop, the path
     deviates from the reference, and the logged samples still satisfy the model's dynamics
-    (noise-free, no filter, rows slower than 0.05 rad/s excluded where the PD loop makes the
-    Coulomb term chatter): the fit recovers the truth to 1e-4."""
+    (noise-free, no filter, rows slower than 0.05 rad/s excluded: there a reversing joint
+    sticks and its friction is not ``Fc·sign(dq)``): the fit recovers the truth to 1e-4."""
     robot, reg, base, traj = kr15
     ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0], bandwidth_hz=2.0)
     t, q, dq, tau = simulate(reg, reg.nominal, traj.evaluate, 20.0, 1000.0, np.random.default_rng(7), controller=ctl)
@@ -80,12 +80,14 @@ def test_closed_loop_tracking(kr15) -> None:
 
 
 def test_closed_loop_design_round_trip_with_default_options(kr15) -> None:
-    """Design -> closed loop (5 Hz PD, rigid-body feedforward) -> fit with DEFAULT options (OLS,
-    10 Hz, rows slower than 0.05 rad/s and two cut-off periods around them excluded), 8 noise
-    seeds: the truth is within ±3σ for ≥ 97 % of the base parameters (measured 98.4 % over 16
-    seeds; WLS 99.4 %). Stopping joints stick and the filters spread that over neighbouring
-    rows: the guard keeps the noise-free bias near 1σ (measured 1.0σ), against 12σ (Fc1) and
-    58 % within ±3σ when every row is kept (``min_speed`` 0)."""
+    """Design -> closed loop (5 Hz PD, rigid-body feedforward, stick–slip friction) -> fit with
+    DEFAULT options (OLS, default σ, 10 Hz, rows slower than 0.02 rad/s and one cut-off period
+    around them excluded), 8 noise seeds: the truth is within ±3σ for ≥ 97 % of the base
+    parameters (measured 98.8 % with HAC σ, 99.8 % bootstrap, 97.1 % classical;
+    ``bench/defaults.py``, 12 seeds: 99.0 %). Stopping joints stick and the filters spread that
+    over neighbouring rows: the guard keeps the noise-free bias below 1.5σ (measured 1.41σ,
+    ``MY4R``, HAC), against 7.9σ (``Fc6``) and 72 % within ±3σ when every row is kept
+    (``min_speed`` 0)."""
     robot, reg, base, _ = kr15
     traj, _ = read_design(DESIGN)
     ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0])

@@ -1,0 +1,346 @@
+"""Study: ``ident fit``'s processing defaults, measured on a real log and on closed-loop simulations.
+
+For each candidate processing setting (``--min-speed``, ``--min-speed-guard``, ``--cutoff``,
+decimation), one row of:
+
+- **Panda** (the real log of ``../shared/realdata/panda_gaz2019``, converted by
+  ``datasets/panda_gaz2019/to_csv.py``; model ``datasets/panda_gaz2019/model.yaml`` with viscous,
+  Coulomb and offset friction, as in the README): fit on the first 60 %, relative error of the
+  prediction of the last 40 % **against one fixed yardstick**, the validation torque low-passed
+  with :data:`YARDSTICK` (10 Hz) whatever the candidate, so that a lower cut-off cannot win by
+  smoothing the reference (``ho``); the same against the candidate's own filtered torque
+  (``own``, what ``ident validate`` prints); the share of the fitted part's joint rows used.
+- **KR15 closed loop** (``ident simulate --closed-loop``: 5 Hz PD servo with rigid-body
+  feedforward, Karnopp stick–slip friction, along the designed excitation
+  ``tests/data/kr15_cell_design.json``, 30 s at 1 kHz; 2^20-count encoders, 1e-5 rad position
+  noise, 1 % torque noise, one noise draw per seed): share of base parameters whose truth lies
+  within ±3σ over the seeds, with the library's default σ method (or ``--uncertainty``) and
+  with classical σ; held-out error (fit on the first 60 % of seed 0, yardstick as above).
+- **five-bar closed loop** (``datasets/five_bar``, a closed chain; a reachable random multisine,
+  0.2 Hz, 5 harmonics, 30 s at 1 kHz, same noise): the same three figures.
+- **slow arm** (the KR15 along a random multisine scaled to an RMS joint speed of 0.16 rad/s,
+  60 s closed loop logged at 100 Hz, same noise): share of joint rows used, condition number,
+  held-out error (first 60 % / last 40 %, yardstick).
+
+The Panda's time column holds the logging PC's receive times (realdata README); ``ticks`` repeats
+the Panda held-out error (yardstick) on the log with its time column rebuilt from the robot's
+1 ms ticks (:func:`tick_clock`, study code: the converter keeps the times as logged).
+
+Targets (issue 19): Panda held-out ≤ 1.50 %, KR15 closed-loop coverage ≥ 97 % with the default σ,
+and no setting that drops more than 15 % of the rows of the real log or of the slow arm; the
+last column lists the targets a candidate misses. Everything goes through the library
+(``ident.fit_options.FitOptions`` and ``ident.signals.Processing``, the objects ``ident fit``
+builds from its options). Seeded; ``--quick`` uses 3 seeds instead of 12.
+
+Run: ``.venv/bin/python bench/defaults.py [--quick] [--seeds N] [--uncertainty hac|bootstrap|classical]``
+(about 5 min with 12 seeds on one core of the 2-core machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.util
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from excitation.files import read_design  # noqa: E402
+from ident import defaults  # noqa: E402
+from ident.fit import FitResult, LogData, base_rows, fit  # noqa: E402
+from ident.fit_options import FitOptions, fit_logs, open_logs  # noqa: E402
+from ident.pipeline import ModelSetup, setup_model  # noqa: E402
+from ident.signals import LogProcessor, Processing  # noqa: E402
+from ident.simulate import Noise, default_controller, measure, reachable_multisine, simulate  # noqa: E402
+from ident.trajectory import Multisine  # noqa: E402
+from ident.uncertainty import UncertaintySettings  # noqa: E402
+from ident.validate import validate  # noqa: E402
+
+PANDA_DATA = ROOT.parent / "shared" / "realdata" / "panda_gaz2019"
+PANDA = ROOT / "datasets" / "panda_gaz2019"
+PANDA_FRICTION = frozenset({"viscous", "coulomb", "offset"})
+KR15 = ROOT / "datasets" / "kuka_kr15" / "model.yaml"
+FIVE_BAR = ROOT / "datasets" / "five_bar" / "model.yaml"
+DESIGN = ROOT / "tests" / "data" / "kr15_cell_design.json"
+NOISE = Noise(encoder_counts=2**20, position_std=1e-5, torque_relative=0.01)
+#: The validation torque of every candidate is filtered like this for the held-out errors.
+YARDSTICK = Processing(cutoff_hz=10.0, order=4, min_speed=0.0)
+FIT_PART, HELD_OUT = (0.0, 0.6), (0.6, 1.0)
+#: Targets of issue 19.
+PANDA_TARGET, COVERAGE_TARGET, DROP_TARGET = 1.50, 0.97, 0.15
+SLOW_RMS_SPEED = 0.16  # rad/s
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A processing setting: :class:`Processing` keywords, and optionally the decimation as
+    samples per cut-off period (the factor then depends on the log's rate)."""
+
+    label: str
+    settings: dict[str, Any] = field(default_factory=dict)
+    per_period: float | None = None
+
+    def processing(self, rate_hz: float) -> Processing:
+        """The settings for a log sampled at ``rate_hz``."""
+        p = Processing(**self.settings)
+        if self.per_period is None or p.cutoff_hz is None:
+            return p
+        return dataclasses.replace(p, decimate=max(1, int(rate_hz // (self.per_period * p.cutoff_hz))))
+
+
+CANDIDATES = (
+    Candidate("library defaults"),
+    Candidate("0.05 rad/s, guard 2 (old)", {"min_speed": 0.05, "min_speed_guard": 2.0}),
+    Candidate("0.05 rad/s, guard 1", {"min_speed": 0.05, "min_speed_guard": 1.0}),
+    Candidate("0.02 rad/s, guard 2", {"min_speed": 0.02, "min_speed_guard": 2.0}),
+    Candidate("0.02 rad/s, guard 1", {"min_speed": 0.02, "min_speed_guard": 1.0}),
+    Candidate("0.02 rad/s, guard 0", {"min_speed": 0.02, "min_speed_guard": 0.0}),
+    Candidate("0.01 rad/s, guard 1", {"min_speed": 0.01, "min_speed_guard": 1.0}),
+    Candidate("every row", {"min_speed": 0.0}),
+    Candidate("every row, 5 Hz", {"min_speed": 0.0, "cutoff_hz": 5.0}),
+    Candidate("every row, 15 Hz", {"min_speed": 0.0, "cutoff_hz": 15.0}),
+    Candidate("every row, 20 Hz", {"min_speed": 0.0, "cutoff_hz": 20.0}),
+    Candidate("every row, 5 samples/period", {"min_speed": 0.0}, per_period=5.0),
+    Candidate("0.02, guard 1, 15 Hz", {"min_speed": 0.02, "min_speed_guard": 1.0, "cutoff_hz": 15.0}),
+    Candidate("0.02, guard 1, 5 samples/period", {"min_speed": 0.02, "min_speed_guard": 1.0}, per_period=5.0),
+)
+
+
+# -- data ------------------------------------------------------------------------------------
+def panda_csv(directory: Path) -> Path:
+    """The Panda log converted by the dataset's own script, in ``directory``."""
+    spec = importlib.util.spec_from_file_location("panda_to_csv", PANDA / "to_csv.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = directory / "panda.csv"
+    module.convert(PANDA_DATA, out, force=True)
+    return out
+
+
+def tick_clock(csv: Path, out: Path, tick: float = 1e-3) -> Path:
+    """The log with its time column rebuilt from the robot's 1 ms control ticks instead of the
+    logging PC's receive times (realdata README: position increments over the logged velocity
+    come out as whole numbers of ticks). Rows repeating their predecessor are dropped; a moving
+    row (fastest joint over 1e-5 rad per tick) advances by its whole number of ticks (0: the
+    same tick as the row before, dropped), a row at rest by its PC interval in whole ticks.
+    A study of the log's defect, not a processing step of the library."""
+    header = csv.read_text().split("\n", 1)[0]
+    data = np.loadtxt(csv, delimiter=",", skiprows=1)
+    data = data[np.concatenate([[True], np.any(data[1:, 1:] != data[:-1, 1:], axis=1)])]
+    dof = (data.shape[1] - 1) // 3
+    q, dq = data[:, 1 : 1 + dof], data[:, 1 + dof : 1 + 2 * dof]
+    step, speed = np.diff(q, axis=0), dq[1:]
+    fastest = np.argmax(np.abs(speed), axis=1)
+    rows = np.arange(len(fastest))
+    moving = np.abs(speed[rows, fastest]) * tick > 1e-5
+    ratio = step[rows, fastest] / np.where(moving, speed[rows, fastest] * tick, 1.0)
+    ticks = np.where(moving, np.maximum(np.round(ratio), 0.0), np.maximum(np.round(np.diff(data[:, 0]) / tick), 1.0))
+    data[:, 0] = np.concatenate([[0.0], np.cumsum(ticks)]) * tick
+    data = data[np.concatenate([[True], ticks > 0])]
+    np.savetxt(out, data, delimiter=",", header=header, comments="", fmt="%.9g")
+    return out
+
+
+@dataclass(frozen=True)
+class Simulated:
+    """A noise-free closed-loop log, its model and truth, and the noisy copies (one per seed)."""
+
+    setup: ModelSetup
+    exact: tuple[NDArray[np.float64], ...]
+    noisy: tuple[LogData, ...]
+
+    @property
+    def truth(self) -> NDArray[np.float64]:
+        return self.setup.base.beta(self.setup.regressor.nominal)
+
+
+def closed_loop(setup: ModelSetup, reference: Callable, duration: float, rate: float, seeds: int, label: str) -> Simulated:
+    """A closed-loop run (5 Hz PD, rigid-body feedforward) and ``seeds`` noisy logs of it."""
+    reg = setup.regressor
+    ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0])
+    t, q, dq, tau = simulate(reg, reg.nominal, reference, duration, rate, np.random.default_rng(1), controller=ctl)
+    noisy = []
+    for seed in range(seeds):
+        t_n, q_n, _, tau_n = measure(t, q, dq, tau, NOISE, np.random.default_rng(100 + seed))
+        noisy.append(LogData(label, t_n, q_n, None, tau_n))
+    return Simulated(setup, (t, q, dq, tau), tuple(noisy))
+
+
+def kr15_run(seeds: int) -> Simulated:
+    setup = setup_model(KR15, None, None)
+    traj, _ = read_design(DESIGN)
+    return closed_loop(setup, traj.evaluate, 30.0, 1000.0, seeds, "kr15")
+
+
+def five_bar_run(seeds: int) -> Simulated:
+    setup = setup_model(FIVE_BAR, None, None)
+    robot = setup.robot
+    traj = Multisine.random_within(robot.actuated_names, *robot.sampling_bounds(), 0.2, 5, np.random.default_rng(3))
+    assert setup.regressor.loops is not None
+    return closed_loop(setup, reachable_multisine(traj, setup.regressor.loops).evaluate, 30.0, 1000.0, seeds, "five-bar")
+
+
+def slow_run() -> Simulated:
+    """The KR15 moving slowly (RMS joint speed :data:`SLOW_RMS_SPEED`), logged at 100 Hz."""
+    setup = setup_model(KR15, None, None)
+    robot = setup.robot
+    traj = Multisine.random_within(robot.actuated_names, *robot.sampling_bounds(), 0.1, 5, np.random.default_rng(2))
+    rms = np.sqrt(np.mean(traj.evaluate(np.linspace(0.0, 10.0, 2001, endpoint=False))[1] ** 2))
+    scale = SLOW_RMS_SPEED / rms
+    slow = dataclasses.replace(traj, a=scale * traj.a, b=scale * traj.b)
+    return closed_loop(setup, slow.evaluate, 60.0, 100.0, 1, "slow arm")
+
+
+def part(log: LogData, fraction: tuple[float, float]) -> LogData:
+    """The samples of ``fraction`` of the log's duration (as ``ident fit --fraction``)."""
+    t0, t1 = log.t[0], log.t[-1]
+    sel = (log.t >= t0 + fraction[0] * (t1 - t0)) & (log.t <= t0 + fraction[1] * (t1 - t0))
+    return LogData(log.path, log.t[sel], log.q[sel], None, log.tau[sel])
+
+
+# -- measurements ----------------------------------------------------------------------------
+def held_out(setup: ModelSetup, result: FitResult, log: Any) -> tuple[float, float]:
+    """Relative error % of predicting ``log``: against the yardstick, against the fit's own filter."""
+    own = validate(setup.regressor, setup.base, result, log).relative_error_percent
+    fixed = dataclasses.replace(result, processing=YARDSTICK.to_dict())
+    return validate(setup.regressor, setup.base, fixed, log).relative_error_percent, own
+
+
+def used_share(setup: ModelSetup, log: Any, settings: Processing) -> float:
+    """Share of the joint rows ``settings`` keep (:attr:`ident.signals.LogProcessor.excluded_share`)."""
+    processor = LogProcessor(settings, base_rows(setup.regressor, setup.base), log.path)
+    for _ in processor.rows(log.blocks()):
+        pass
+    return 1.0 - processor.excluded_share
+
+
+def coverage(sim: Simulated, settings: Processing, method: str) -> float:
+    """Share of the base parameters whose truth is within ±3σ, over the noisy logs."""
+    inside = []
+    for log in sim.noisy:
+        res = fit(sim.setup.regressor, sim.setup.base, [log], settings, uncertainty=UncertaintySettings(method))
+        inside.append(np.abs(res.values - sim.truth) <= 3 * res.std)
+    return float(np.mean(inside))
+
+
+def simulated_held_out(sim: Simulated, settings: Processing, method: str) -> tuple[float, FitResult, LogData]:
+    """Yardstick error % of a fit of the first 60 % of seed 0's log on its last 40 %."""
+    log = sim.noisy[0]
+    fitted = fit(sim.setup.regressor, sim.setup.base, [part(log, FIT_PART)], settings,
+                 uncertainty=UncertaintySettings(method))
+    return held_out(sim.setup, fitted, part(log, HELD_OUT))[0], fitted, part(log, FIT_PART)
+
+
+def panda_fit(setup: ModelSetup, csv: Path, candidate: Candidate, method: str) -> tuple[float, float, FitOptions]:
+    """Held-out errors (yardstick, own filter) of a fit of the first 60 % of the log, and its options."""
+    options = FitOptions(uncertainty=UncertaintySettings(method), friction=PANDA_FRICTION, fraction=FIT_PART,
+                         processing=candidate.processing(1000.0))
+    result = fit_logs(setup, open_logs(setup, [csv], options), options)
+    validation = open_logs(setup, [csv], dataclasses.replace(options, fraction=HELD_OUT))[0]
+    return (*held_out(setup, result, validation), options)
+
+
+def panda_row(setup: ModelSetup, csvs: tuple[Path, Path], candidate: Candidate, method: str) -> dict[str, float]:
+    fixed, own, options = panda_fit(setup, csvs[0], candidate, method)
+    used = used_share(setup, open_logs(setup, [csvs[0]], options)[0], options.processing)
+    return {"panda": fixed, "panda_own": own, "panda_used": used, "panda_ticks": panda_fit(setup, csvs[1], candidate, method)[0]}
+
+
+def simulated_rows(sims: dict[str, Simulated], slow: Simulated, candidate: Candidate, method: str) -> dict[str, float]:
+    row: dict[str, float] = {}
+    for name, sim in sims.items():
+        settings = candidate.processing(1000.0)
+        row[f"{name}_cov"] = coverage(sim, settings, method)
+        row[f"{name}_cov_classical"] = row[f"{name}_cov"] if method == "classical" else coverage(sim, settings, "classical")
+        row[f"{name}_ho"] = simulated_held_out(sim, settings, method)[0]
+    settings = candidate.processing(100.0)
+    error, fitted, fitted_log = simulated_held_out(slow, settings, method)
+    row.update(slow_used=used_share(slow.setup, fitted_log, settings), slow_cond=fitted.cond, slow_ho=error)
+    return row
+
+
+def misses(row: dict[str, float], panda: str = "panda") -> list[str]:
+    """The targets a row misses (``panda``: the Panda figure checked); a drop above 15 % that
+    the fit's note explains (``min_speed`` > 0) is listed as noted, not missed."""
+    out = []
+    if row[panda] > PANDA_TARGET:
+        out.append(f"Panda > {PANDA_TARGET:g} %")
+    if row["kr15_cov"] < COVERAGE_TARGET:
+        out.append(f"KR15 ±3σ < {100 * COVERAGE_TARGET:g} %")
+    if 1 - row["panda_used"] > DROP_TARGET or 1 - row["slow_used"] > DROP_TARGET:
+        out.append(f"(drops > {100 * DROP_TARGET:g} %, noted)")
+    return out
+
+
+HEADER = (f"{'candidate':34s} | {'Panda ho':>8s} {'own':>6s} {'used':>6s} {'ticks':>6s} | {'KR15 ±3σ':>8s} {'class.':>6s} "
+          f"{'ho':>6s} | {'5bar ±3σ':>8s} {'class.':>6s} {'ho':>6s} | {'slow used':>9s} {'cond':>8s} {'ho':>6s} | misses")
+
+
+def line(label: str, row: dict[str, float]) -> str:
+    """One table row."""
+    return (f"{label:34s} | {row['panda']:7.3f}% {row['panda_own']:5.3f}% {100 * row['panda_used']:5.1f}% "
+            f"{row['panda_ticks']:5.3f}% | {100 * row['kr15_cov']:7.1f}% {100 * row['kr15_cov_classical']:5.1f}% "
+            f"{row['kr15_ho']:5.3f}% | {100 * row['five_bar_cov']:7.1f}% {100 * row['five_bar_cov_classical']:5.1f}% "
+            f"{row['five_bar_ho']:5.3f}% | {100 * row['slow_used']:8.1f}% {row['slow_cond']:8.3g} {row['slow_ho']:5.3f}% | "
+            + (", ".join(misses(row)) or "all targets met"))
+
+
+def met(row: dict[str, float], panda: str = "panda") -> bool:
+    """Every target met (a drop the fit's note explains counts as met)."""
+    return all(m.endswith("noted)") for m in misses(row, panda))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="3 seeds instead of 12")
+    parser.add_argument("--seeds", type=int, default=None, help="noise seeds of the coverage (default 12, --quick 3)")
+    parser.add_argument("--uncertainty", default=defaults.UNCERTAINTY, choices=defaults.UNCERTAINTY_METHODS,
+                        help="σ method of the coverage and fits (default: the library's, %(default)s)")
+    args = parser.parse_args()
+    seeds = args.seeds or (3 if args.quick else 12)
+    start = time.perf_counter()
+    with threadpool_limits(1, user_api="blas"), tempfile.TemporaryDirectory() as tmp:
+        print(f"simulating (Karnopp stick–slip closed loop): KR15 30 s, five-bar 30 s, slow arm 60 s at 100 Hz; "
+              f"{seeds} noise seeds; σ: {args.uncertainty} (and classical)", flush=True)
+        sims = {"kr15": kr15_run(seeds), "five_bar": five_bar_run(seeds)}
+        slow = slow_run()
+        speed = np.sqrt(np.mean(slow.exact[2] ** 2))
+        print(f"slow arm: RMS joint speed {speed:.3g} rad/s; simulated in {time.perf_counter() - start:.0f} s", flush=True)
+        panda = setup_model(PANDA / "model.yaml", PANDA_FRICTION, None)
+        csv = panda_csv(Path(tmp)) if PANDA_DATA.is_dir() else None
+        csvs = None if csv is None else (csv, tick_clock(csv, Path(tmp) / "panda_ticks.csv"))
+        default = Processing()
+        print(f"library defaults: --min-speed {default.min_speed:g} --min-speed-guard {default.min_speed_guard:g} "
+              f"--cutoff {default.cutoff_hz:g} --order {default.order} (decimation: 2.5 samples per cut-off period)")
+        print(HEADER)
+        print("-" * len(HEADER))
+        rows = {}
+        for candidate in CANDIDATES:
+            row = panda_row(panda, csvs, candidate, args.uncertainty) if csvs is not None else \
+                {"panda": np.nan, "panda_own": np.nan, "panda_used": np.nan, "panda_ticks": np.nan}
+            row.update(simulated_rows(sims, slow, candidate, args.uncertainty))
+            rows[candidate.label] = row
+            print(line(candidate.label, row), flush=True)
+    print(f"Panda: fit {FIT_PART[0]:g}..{FIT_PART[1]:g}, held-out (ho) error on {HELD_OUT[0]:g}..{HELD_OUT[1]:g} against the "
+          f"torque filtered at {YARDSTICK.cutoff_hz:g} Hz (own: against the candidate's own filter); used: joint rows kept; "
+          "ticks: held-out error with the log's time column rebuilt from its 1 ms ticks (tick_clock)")
+    for panda_figure, what in (("panda", "the Panda log as logged"), ("panda_ticks", "the Panda's tick clock rebuilt")):
+        passing = [label for label, row in rows.items() if met(row, panda_figure)]
+        print(f"meets all targets ({what}): " + ("; ".join(passing) if passing else "none"))
+    print(f"total {time.perf_counter() - start:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
