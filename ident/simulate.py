@@ -286,10 +286,10 @@ def simulate(
 
 
 #: A Coulomb joint slower than this at the start of an integration step (rad/s or m/s) is taken
-#: to be at rest and tested for sticking (:class:`Coulomb`): 1/500 of the 0.05 rad/s speed
-#: scale of ``ident fit --min-speed`` and a twentieth of what a 20-bit encoder resolves in one
-#: 1 kHz sample (6e-6 rad / 1 ms), so setting such a velocity to zero changes no logged sample
-#: visibly; a reversal itself is found as an event (its velocity crossing zero within a step).
+#: to be at rest and tested for sticking (:class:`Coulomb`): 1/200 of ``ident fit``'s default
+#: ``--min-speed`` (0.02) and a sixtieth of what a 20-bit encoder resolves in one 1 kHz sample
+#: (6e-6 rad / 1 ms), so setting such a velocity to zero changes no logged sample visibly; a
+#: reversal itself is found as an event (its velocity crossing zero within a step).
 STICK_SPEED = 1e-4
 #: Most friction events (velocity reversals, stick tests) handled within one integration step;
 #: beyond it the step finishes in its last mode (a safeguard: a reversal takes one or two).
