@@ -18,8 +18,8 @@ decimation), one row of:
   with classical σ; held-out error (fit on the first 60 % of seed 0, yardstick as above).
 - **five-bar closed loop** (``datasets/five_bar``, a closed chain; a reachable random multisine,
   0.2 Hz, 5 harmonics, 30 s at 1 kHz, same noise): the same three figures.
-- **slow arm** (the KR15 along a random multisine scaled to an RMS joint speed of 0.16 rad/s,
-  60 s closed loop logged at 100 Hz, same noise): share of joint rows used, condition number,
+- **slow arm** (the KR15 along a random multisine whose reference has an RMS joint speed of
+  0.16 rad/s, 60 s closed loop logged at 100 Hz, same noise; the log's RMS speed is printed): share of joint rows used, condition number,
   held-out error (first 60 % / last 40 %, yardstick).
 
 The Panda's time column holds the logging PC's receive times (realdata README); ``ticks`` repeats
@@ -27,13 +27,15 @@ the Panda held-out error (yardstick) on the log with its time column rebuilt fro
 1 ms ticks (:func:`tick_clock`, study code: the converter keeps the times as logged).
 
 Targets (issue 19): Panda held-out ≤ 1.50 %, KR15 closed-loop coverage ≥ 97 % with the default σ,
-and no setting that drops more than 15 % of the rows of the real log or of the slow arm; the
-last column lists the targets a candidate misses. Everything goes through the library
+and no setting that drops more than 15 % of the rows of the real log or of the slow arm without
+the fit's note saying why (it does whenever ``--min-speed`` excludes more than 15 %: listed as
+"noted"); the last column lists the targets a candidate misses, and the last lines which
+candidates meet them all, on the Panda log as logged and with its tick clock rebuilt. Everything goes through the library
 (``ident.fit_options.FitOptions`` and ``ident.signals.Processing``, the objects ``ident fit``
 builds from its options). Seeded; ``--quick`` uses 3 seeds instead of 12.
 
 Run: ``.venv/bin/python bench/defaults.py [--quick] [--seeds N] [--uncertainty hac|bootstrap|classical]``
-(about 5 min with 12 seeds on one core of the 2-core machine).
+(6 min with 12 seeds, 3 min with ``--quick``, on the shared 2-core machine under load).
 """
 
 from __future__ import annotations
@@ -275,7 +277,9 @@ def misses(row: dict[str, float], panda: str = "panda") -> list[str]:
     """The targets a row misses (``panda``: the Panda figure checked); a drop above 15 % that
     the fit's note explains (``min_speed`` > 0) is listed as noted, not missed."""
     out = []
-    if row[panda] > PANDA_TARGET:
+    if np.isnan(row[panda]):
+        out.append("no Panda log")
+    elif row[panda] > PANDA_TARGET:
         out.append(f"Panda > {PANDA_TARGET:g} %")
     if row["kr15_cov"] < COVERAGE_TARGET:
         out.append(f"KR15 ±3σ < {100 * COVERAGE_TARGET:g} %")
