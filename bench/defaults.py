@@ -35,7 +35,8 @@ candidates meet them all, on the Panda log as logged and with its tick clock reb
 builds from its options). Seeded; ``--quick`` uses 3 seeds instead of 12.
 
 Run: ``.venv/bin/python bench/defaults.py [--quick] [--seeds N] [--uncertainty hac|bootstrap|classical]``
-(6 min with 12 seeds, 3 min with ``--quick``, on the shared 2-core machine under load).
+(measured on the shared 2-core machine: 235 and 362 s with 12 seeds, 170 and 373 s with
+``--quick``; the three simulations take 110-270 s of it).
 """
 
 from __future__ import annotations
