@@ -365,6 +365,7 @@ class _Mode:
 
     stuck: NDArray[np.bool_]
     direction: NDArray[np.float64]
+    friction: NDArray[np.float64]  # the sliding joints' friction torque (Coulomb.torque of direction)
 
 
 #: One RK4 stage's reference: positions, velocities and feedforward torque.
@@ -400,6 +401,7 @@ class _ClosedLoop:
         self.ff = np.vstack([regressor.torques(self.r_q[part], self.r_dq[part], r_ddq[part], ctl.feedforward)
                              for part in (slice(0, self.n), slice(self.n, None))])
         self.solved = regressor.coordinates(self.r_q[0])[0]  # closed chains: every stage continues from the last step
+        self._last: tuple[tuple[bytes, bytes], tuple[NDArray[np.float64], NDArray[np.float64]]] | None = None
 
     def stage(self, i: int) -> _Stage:
         """Reference at grid point ``i`` (sample instants, then step midpoints)."""
@@ -418,12 +420,20 @@ class _ClosedLoop:
         return ff + self.ctl.kp * (r_q - x) + self.ctl.kd * (r_dq - v)
 
     def _dynamics(self, x: NDArray[np.float64], v: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return _mass_and_bias(self.regressor, self.friction.rest, self.regressor.coordinates(x, self.solved)[0], v)
+        """``M`` and ``h`` without the actuated Coulomb terms; the last state's are reused (a
+        stick test and the first RK4 stage of a step share their state)."""
+        key = (x.tobytes(), v.tobytes())
+        if self._last is None or self._last[0] != key:
+            coordinates = self.regressor.coordinates(x, self.solved)[0]
+            self._last = (key, _mass_and_bias(self.regressor, self.friction.rest, coordinates, v))
+        return self._last[1]
 
     def accel(self, stage: _Stage, x: NDArray[np.float64], v: NDArray[np.float64], mode: _Mode) -> NDArray[np.float64]:
         """Accelerations with the stuck joints held."""
         mass, bias = self._dynamics(x, v)
-        rhs = self.command(stage, x, v) - bias - self.friction.torque(mode.direction)
+        rhs = self.command(stage, x, v) - bias - mode.friction
+        if not mode.stuck.any():
+            return np.linalg.solve(mass, rhs)
         free = ~mode.stuck
         a = np.zeros_like(v)
         a[free] = np.linalg.solve(mass[np.ix_(free, free)], rhs[free])
@@ -431,13 +441,13 @@ class _ClosedLoop:
 
     def settle(self, stage: _Stage, x: NDArray[np.float64], v: NDArray[np.float64], at_rest: NDArray[np.bool_]) -> _Mode:
         """Stick test of the joints ``at_rest`` (velocity zero; class docstring)."""
+        f = self.friction
         direction = np.sign(v)
         stuck = at_rest.copy()
         if not stuck.any():
-            return _Mode(stuck, direction)
+            return _Mode(stuck, direction, f.torque(direction))
         mass, bias = self._dynamics(x, v)
         rhs = self.command(stage, x, v) - bias
-        f = self.friction
         scale = np.maximum(np.maximum(f.up, f.down), np.finfo(float).tiny)
         while stuck.any():
             free = ~stuck
@@ -449,7 +459,7 @@ class _ClosedLoop:
             if excess[j] <= 0:
                 break
             stuck[j], direction[j] = False, np.sign(hold[j])
-        return _Mode(stuck, direction)
+        return _Mode(stuck, direction, f.torque(direction))
 
     def _rk4(self, stages: list[_Stage], x: NDArray[np.float64], v: NDArray[np.float64], h: float,
              mode: _Mode) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
