@@ -38,22 +38,22 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    default when measured) and classical), and a slow KR15 (RMS joint speed 0.155 rad/s, logged
    at 100 Hz). Measured (2-core machine, one run, ``--seeds 12``):
 
-   ==============================  =======  =====  ===========  ===========  ==========  =======
-   setting                         Panda    rows   KR15 ±3σ     five-bar     slow arm    slow
-                                   held-out used   HAC / class. HAC / class. rows used   cond
-   ==============================  =======  =====  ===========  ===========  ==========  =======
-   0.05 rad/s, guard 2 (former)    1.575 %  76 %   99.5 / 98.6  99.0 / 98.5  38 %        1.33e4
-   0.05 rad/s, guard 1             1.558 %  86 %   98.9 / 98.2  99.0 / 98.5  50 %        1.36e4
-   0.02 rad/s, guard 2             1.570 %  78 %   99.2 / 99.0  100 / 98.0   50 %        1.46e4
-   **0.02 rad/s, guard 1**         1.562 %  88 %   99.0 / 97.6  99.0 / 98.0  61 %        1.37e4
-   0.02 rad/s, guard 0             1.542 %  98 %   59.9 / 84.8  89.7 / 88.2  74 %        1.08e4
-   0.01 rad/s, guard 1             1.563 %  89 %   98.1 / 97.3  99.0 / 98.0  66 %        1.32e4
-   every row                       1.542 %  100 %  72.0 / 75.6  91.7 / 87.3  100 %       1.09e4
-   every row, 5 Hz                 1.592 %  100 %  71.8 / 81.9  87.7 / 96.6  100 %       1.11e4
-   every row, 15 Hz                1.531 %  100 %  76.1 / 68.1  88.2 / 85.3  100 %       1.08e4
-   every row, 20 Hz                1.843 %  100 %  75.3 / 65.9  95.1 / 96.6  100 %       1.07e4
-   0.02, guard 1, 5 samples/period 1.562 %  88 %   99.0 / 93.1  98.5 / 90.7  61 %        1.37e4
-   ==============================  =======  =====  ===========  ===========  ==========  =======
+   =================================  ========  =====  ============  ============  ==========  =======
+   setting                            Panda     rows   KR15 ±3σ      five-bar ±3σ  slow arm    slow
+                                      held-out  used   HAC / class.  HAC / class.  rows used   cond
+   =================================  ========  =====  ============  ============  ==========  =======
+   0.05 rad/s, guard 2 (former)       1.575 %   76 %   99.5 / 98.6   99.0 / 98.5   38 %        1.33e4
+   0.05 rad/s, guard 1                1.558 %   86 %   98.9 / 98.2   99.0 / 98.5   50 %        1.36e4
+   0.02 rad/s, guard 2                1.570 %   78 %   99.2 / 99.0   100 / 98.0    50 %        1.46e4
+   0.02 rad/s, guard 1 (default)      1.562 %   88 %   99.0 / 97.6   99.0 / 98.0   61 %        1.37e4
+   0.02 rad/s, guard 0                1.542 %   98 %   59.9 / 84.8   89.7 / 88.2   74 %        1.08e4
+   0.01 rad/s, guard 1                1.563 %   89 %   98.1 / 97.3   99.0 / 98.0   66 %        1.32e4
+   every row                          1.542 %   100 %  72.0 / 75.6   91.7 / 87.3   100 %       1.09e4
+   every row, 5 Hz                    1.592 %   100 %  71.8 / 81.9   87.7 / 96.6   100 %       1.11e4
+   every row, 15 Hz                   1.531 %   100 %  76.1 / 68.1   88.2 / 85.3   100 %       1.08e4
+   every row, 20 Hz                   1.843 %   100 %  75.3 / 65.9   95.1 / 96.6   100 %       1.07e4
+   0.02, guard 1, 5 samples/period    1.562 %   88 %   99.0 / 93.1   98.5 / 90.7   61 %        1.37e4
+   =================================  ========  =====  ============  ============  ==========  =======
 
    Every row gives the best real fit, but the closed-loop round trips then cover the truth for
    only 72–92 %: the simulated 5 Hz PD servo, which leaves friction to its error, holds a
