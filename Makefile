@@ -36,7 +36,7 @@ demo: $(STAMP)
 	$(BIN)/ident design $(KR15) --obstacles datasets/kuka_kr15/obstacles.yaml --starts 1 --out $(DEMO)/design.json --plot $(DEMO)/design.png --force
 	$(BIN)/ident simulate $(KR15) --trajectory $(DEMO)/design.json --closed-loop --duration 30 --seed 1 $(NOISE) --out $(DEMO)/kr15_fit.mcap --force
 	$(BIN)/ident simulate $(KR15) --trajectory multisine --seed 2 $(NOISE) --out $(DEMO)/kr15_val.mcap --force
-	$(BIN)/ident fit $(DEMO)/kr15_fit.mcap --model $(KR15) --min-speed 0.05 --out $(DEMO)/fit.json --force
+	$(BIN)/ident fit $(DEMO)/kr15_fit.mcap --model $(KR15) --out $(DEMO)/fit.json --force
 	$(BIN)/ident validate $(DEMO)/fit.json $(DEMO)/kr15_val.mcap --out $(DEMO)/validation.json --plot $(DEMO)/validation.png --force
 
 DELTA := datasets/delta/model.yaml
