@@ -276,10 +276,10 @@ SIMULATION_EPOCH = 1_704_067_200.0
 def _fit_options(
     estimator: Annotated[str, typer.Option(help="ols, wls (per-joint weights from residual variances), physical (physically consistent standard parameters: an SDP with WLS weights; bounds from the model file) or irls (outlier-robust, Huber weights).")] = "ols",
     prior_weight: Annotated[float, typer.Option(help="--estimator physical: weight W ≥ 0 of the pull towards the nominal (CAD) parameters, like W extra observations of each parameter (0: none).")] = 0.0,
-    uncertainty: Annotated[str, typer.Option(help="How σ are computed: classical (rows uncorrelated), hac (Newey–West, correlated residuals) or bootstrap (moving blocks).")] = defaults.UNCERTAINTY,
+    uncertainty: Annotated[str, typer.Option(help="How σ are computed: classical (rows uncorrelated), hac (Newey–West, correlated residuals) or bootstrap (moving blocks, Politis–White block length; the default, calibrated on the Panda log's halves: bench/calibration.py).")] = defaults.UNCERTAINTY,
     lags: Annotated[Optional[int], typer.Option(help="HAC: lags of the Bartlett window, in used samples; default: Andrews' AR(1) rule, at most 64.", show_default=False)] = None,
     draws: Annotated[int, typer.Option(help="Bootstrap: number of draws.")] = defaults.BOOTSTRAP_DRAWS,
-    block_length: Annotated[Optional[float], typer.Option(help="Bootstrap: block length in seconds; default T^(1/3) used samples per log.", show_default=False)] = None,
+    block_length: Annotated[Optional[float], typer.Option(help="Bootstrap: block length in seconds; default: Politis–White's data-driven length per log.", show_default=False)] = None,
     seed: Annotated[int, typer.Option(help="Bootstrap: seed of the random draws.")] = 0,
     topic: Topic = "/joint_states",
     friction: Friction = None,

@@ -4,8 +4,10 @@ Logs: UR5 (example-robot-data URDF) multisine at 1 kHz written by ``ident simula
 rosbag2-style, zstd chunks), 1 % torque noise, 20-bit encoders; generated once into
 ``build/bench`` and reused.
 
-Ours: ``ident fit LOG --model UR5 --out ... --force`` end to end (start-up, model, reading,
-processing, estimation) in a child process. Peer, in a child process too, on the same file:
+Ours: ``ident fit LOG --model UR5 --uncertainty classical --out ... --force`` end to end
+(start-up, model, reading, processing, estimation) in a child process; and the same with the
+default σ (``--uncertainty`` left out: ``ident.defaults.UNCERTAINTY``), whose cost over classical
+σ is printed as a ``ratio`` line (default / classical, > 1: the default σ costs more). Peer, in a child process too, on the same file:
 a plain script as one would write it with the usual tools: the mcap library's
 ``iter_messages`` with each CDR payload decoded by ``numpy.frombuffer``, whole arrays,
 ``numpy.interp`` onto a uniform grid, ``scipy.signal.sosfiltfilt`` (10 Hz, order 4) of the
@@ -146,6 +148,7 @@ def stages(log: Path) -> dict[str, float]:
     from ident.fit import fit
     from ident.pipeline import load_logs, setup_model
     from ident.signals import Processing
+    from ident.uncertainty import UncertaintySettings
 
     setup = setup_model(URDF, None, None)
     (source,) = load_logs([log], setup.robot, "/joint_states", np.ones(setup.robot.dof))
@@ -155,7 +158,8 @@ def stages(log: Path) -> dict[str, float]:
     reading = time.perf_counter() - start
     profile = cProfile.Profile()
     start = time.perf_counter()
-    profile.runcall(fit, setup.regressor, setup.base, load_logs([log], setup.robot, "/joint_states", np.ones(6)), Processing())
+    profile.runcall(fit, setup.regressor, setup.base, load_logs([log], setup.robot, "/joint_states", np.ones(6)), Processing(),
+                    uncertainty=UncertaintySettings("classical"))
     total = time.perf_counter() - start
     stats = pstats.Stats(profile).stats  # (file, line, name) -> (calls, ..., tottime, cumtime, callers)
 
@@ -186,13 +190,19 @@ def main() -> None:
     for minutes in args.minutes:
         log = log_file(minutes)
         with tempfile.TemporaryDirectory() as tmp:
-            ours_json, peer_json = Path(tmp) / "fit.json", Path(tmp) / "peer.json"
-            ours = [measure([str(BIN / "ident"), "fit", str(log), "--model", str(URDF), "--out", str(ours_json), "--force"])
-                    for _ in range(args.repeat)]
-            theirs = [measure([sys.executable, __file__, "--peer", str(log), str(peer_json)]) for _ in range(args.repeat)]
+            ours_json, peer_json, default_json = Path(tmp) / "fit.json", Path(tmp) / "peer.json", Path(tmp) / "default.json"
+            command = [str(BIN / "ident"), "fit", str(log), "--model", str(URDF), "--force", "--out"]
+            ours, theirs, default = [], [], []
+            for _ in range(args.repeat):  # interleaved, so that a change in the machine's load hits all three
+                ours.append(measure([*command, str(ours_json), "--uncertainty", "classical"]))
+                default.append(measure([*command, str(default_json)]))
+                theirs.append(measure([sys.executable, __file__, "--peer", str(log), str(peer_json)]))
             doc, other = json.loads(ours_json.read_text()), json.loads(peer_json.read_text())
+            method = json.loads(default_json.read_text())["uncertainty"]
         label = f"UR5 {minutes} min at 1 kHz ({log.stat().st_size / 2**20:.0f} MiB MCAP)"
-        for name, runs in (("ident fit", ours), ("plain scipy/numpy", theirs)):
+        described = f"default σ ({method['method']}{', ' + method['block_rule'] if 'block_rule' in method else ''})"
+        for name, runs in (("ident fit, classical σ", ours), (f"ident fit, {described}", default),
+                           ("plain scipy/numpy", theirs)):
             wall, rss = np.array(runs).T
             print(f"{label}: {name}: wall min {wall.min():.2f} s, median {np.median(wall):.2f} s; "
                   f"peak RSS min {rss.min():.0f} MiB, median {np.median(rss):.0f} MiB")
@@ -200,6 +210,10 @@ def main() -> None:
         print(f"{label}: time, plain script / ident fit (medians): ratio {w_peer / w_ours:.2f} "
               f"(min over min {min(r[0] for r in theirs) / min(r[0] for r in ours):.2f})")
         print(f"{label}: peak memory, plain script / ident fit (medians): ratio {m_peer / m_ours:.2f}")
+        w_default, m_default = np.median(default, axis=0)
+        print(f"{label}: time, {described} / classical σ (medians): ratio {w_default / w_ours:.2f} "
+              f"(min over min {min(r[0] for r in default) / min(r[0] for r in ours):.2f}); "
+              f"peak memory ratio {m_default / m_ours:.2f}")
         values = {p["name"]: (p["value"], p["std"]) for p in doc["parameters"]}
         gap = max(abs(values[n][0] - v) / values[n][1] for n, v in zip(other["names"], other["values"]))
         print(f"{label}: largest parameter difference between the two fits: {gap:.3f} σ")

@@ -55,7 +55,7 @@ from .replay import Budget, Replay, row_budget
 from .robust import Reweighting, irls
 from .signals import BLOCK, Processing, Rows
 from .uncertainty import (JointWeights, RowWeights, Uncertainty, UncertaintySettings, bootstrap_blocks,
-                          bootstrap_covariance, choose_lags, hac_covariance, log_autocovariances, log_pilot, log_segments,
+                          bootstrap_covariance, calibrated, choose_lags, hac_covariance, log_autocovariances, log_pilot, log_segments,
                           pilot_shares, segment_length)
 
 if TYPE_CHECKING:
@@ -356,14 +356,14 @@ def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, esti
         est, weights, robust = fitted.estimate, fitted.weights, fitted.details
     samples, rates = [p.samples for p in partials], [p.rate for p in partials]
     if uncertainty.method == "classical":
-        unc = Uncertainty(est.covariance, {"method": "classical"})
+        unc = calibrated(Uncertainty(est.covariance, {"method": "classical"}))
     elif uncertainty.method == "hac":
-        unc = _hac(passes, samples, rates, est, weights, sum(f.rows for f in acc.factors), uncertainty)
+        unc = calibrated(_hac(passes, samples, rates, est, weights, sum(f.rows for f in acc.factors), uncertainty))
     else:
         g = segment_length(samples, len(acc.joints), len(names))
-        blocks = bootstrap_blocks(uncertainty, samples, rates, [p.info["path"] for p in partials])
         stacks = passes.map([functools.partial(log_segments, weights=weights.of_log(i), g=g) for i in range(len(paths))])
-        unc = bootstrap_covariance(uncertainty, stacks, blocks, g, rates)
+        blocks = bootstrap_blocks(uncertainty, stacks, g, est.values, samples, rates, [p.info["path"] for p in partials])
+        unc = calibrated(bootstrap_covariance(uncertainty, stacks, blocks, g, rates))
     if estimator == "irls" or uncertainty.method != "classical":
         unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
     workers = len(client.scheduler_info().get("workers", {}))

@@ -108,6 +108,12 @@ def _physical_lines(record: dict) -> tuple[str, ...]:
 def uncertainty_note(details: dict[str, Any]) -> str:
     """Which covariance the σ come from (``fit.json``'s ``uncertainty``; absent in older files: classical)."""
     method = details.get("method", "classical")
+    calibration = f"; calibration: {details['calibration']}" if details.get("calibration") else ""
+    return _method_note(method, details) + calibration
+
+
+def _method_note(method: str, details: dict[str, Any]) -> str:
+    """What the covariance of ``method`` is, with its details."""
     if method == "hac":
         lags = details.get("lag_s") or []
         span = f" = {lags[0]:.3g} s" if len(set(lags)) == 1 else ""
@@ -116,8 +122,9 @@ def uncertainty_note(details: dict[str, Any]) -> str:
     if method == "bootstrap":
         blocks = details.get("block_s") or []
         span = f"{blocks[0]:.3g} s" if len(set(blocks)) == 1 else "per log " + ", ".join(f"{b:.3g} s" for b in blocks)
+        rule = {"politis-white": " (Politis–White rule)", "cube-root": " (T^(1/3) rule)"}.get(details.get("block_rule", ""), "")
         return (f"σ from a moving-block bootstrap: {details.get('draws')} draws (seed {details.get('seed')}, "
-                f"{details.get('failed_draws', 0)} not identifiable), blocks of {span}")
+                f"{details.get('failed_draws', 0)} not identifiable), blocks of {span}{rule}")
     return ("σ from the classical covariance s²(WᵀW)⁻¹: the rows are taken as uncorrelated, so σ are too small when the "
             "residuals are coloured (filtered noise, model errors); see --uncertainty")
 

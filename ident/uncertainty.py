@@ -30,8 +30,16 @@ IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "b
   stationary observations", Ann. Statist. 17, 1989): each draw rebuilds every log from blocks of
   ``b`` consecutive samples starting anywhere (uniformly, with replacement) until it is as long
   as the log, refits (weights fixed), and the covariance is that of the draws' estimates.
-  Default block length ``b = ceil(T_log^{1/3})`` samples (the order of the optimal rate for
-  variance estimation, Hall, Horowitz & Jing 1995); seeded :class:`numpy.random.Generator`.
+  Default block length: Politis & White's data-driven rule on the log's scores at the estimate
+  (:func:`politis_white_block`, ``--block-length`` to give one); ``block_rule="cube-root"``
+  gives ``b = ceil(T_log^{1/3})`` samples (the order of the optimal rate for variance
+  estimation, Hall, Horowitz & Jing 1995), too short on real logs. Seeded
+  :class:`numpy.random.Generator`. The default method of the library, chosen by
+  ``bench/calibration.py``: on the Panda log fitted in two halves (64 base parameters, 243 used
+  samples each), classical and HAC σ leave 36 % and 25 % of the parameters beyond ±2 of each
+  other (HAC's scores are residuals at the estimate, which on short logs with many parameters
+  are much smaller than the errors: its refits let the bootstrap see that), the bootstrap with
+  ``T^{1/3}`` blocks 12.5 %, with Politis–White blocks 6.2 % (honest: 4.6 %).
 
 Streaming. Both need the rows again once the estimate and its weights are known (HAC: the
 residuals at the estimate; the bootstrap: the rows with the final weights); :class:`ident.replay.Passes`
@@ -71,6 +79,22 @@ PILOT_SAMPLES = 4096
 SEGMENT_BUDGET = 8 * 2**20
 #: The bootstrap factors as many draws at once as fit in this many bytes.
 DRAW_BATCH = 32 * 2**20
+#: What the calibration study (``bench/calibration.py``, default processing) found for each method,
+#: recorded in ``fit.json``'s ``uncertainty.calibration`` and named in the report's notes.
+CALIBRATION: dict[str, str] = {
+    "classical": ("too small on filtered, decimated rows (bench/calibration.py: Panda log halves 64.1 % of 64 "
+                  "parameters within ±2, honest 95.4 %; coloured-noise simulation 58.9 % within ±2σ)"),
+    "hac": ("optimistic on short real logs (bench/calibration.py: Panda log halves 75.0 % of 64 parameters within ±2, "
+            "honest 95.4 %); covers simulated coloured noise (92.9 % within ±2σ)"),
+    "bootstrap": ("blocks given (bench/calibration.py: Panda log halves with 1 s blocks 98.4 % of 64 parameters "
+                  "within ±2, with the default Politis–White blocks 93.8 %, honest 95.4 %)"),
+    "bootstrap/politis-white": ("bench/calibration.py: Panda log halves 65.6 / 93.8 / 98.4 % of 64 parameters within "
+                                "±1/±2/±3 (honest 68.3 / 95.4 / 99.7 %); coloured-noise simulation 92.9 % within ±2σ"),
+    "bootstrap/cube-root": ("short blocks (bench/calibration.py: Panda log halves 87.5 % of 64 parameters within ±2, "
+                            "honest 95.4 %)"),
+}
+#: How :func:`politis_white_block` combines the score components' block lengths.
+BLOCK_STATISTIC = np.median
 #: The bootstrap fails when more than this share of its draws do not identify every parameter.
 MAX_FAILED_DRAWS = 0.1
 
@@ -88,14 +112,17 @@ class UncertaintySettings:
     draws
         Bootstrap: number of draws (≥ 2).
     block_s
-        Bootstrap: block length in seconds (default ``ceil(T^{1/3})`` samples per log).
+        Bootstrap: block length in seconds (default: by ``block_rule``).
     seed
         Bootstrap: seed of the random generator.
+    block_rule
+        Bootstrap, when ``block_s`` is not given: ``"politis-white"`` (data-driven,
+        :func:`politis_white_blocks`) or ``"cube-root"`` (``ceil(T^{1/3})`` samples per log).
 
     Raises
     ------
     ValueError
-        Unknown method, negative lags, fewer than 2 draws, a block length that is not > 0.
+        Unknown method or block rule, negative lags, fewer than 2 draws, a block length that is not > 0.
     """
 
     method: str = defaults.UNCERTAINTY
@@ -103,6 +130,7 @@ class UncertaintySettings:
     draws: int = defaults.BOOTSTRAP_DRAWS
     block_s: float | None = None
     seed: int = 0
+    block_rule: str = defaults.BOOTSTRAP_BLOCK_RULE
 
     def __post_init__(self) -> None:
         if self.method not in defaults.UNCERTAINTY_METHODS:
@@ -113,6 +141,8 @@ class UncertaintySettings:
             raise ValueError(f"bootstrap draws {self.draws}: need at least 2 to estimate a covariance (e.g. 200)")
         if self.block_s is not None and not (math.isfinite(self.block_s) and self.block_s > 0):
             raise ValueError(f"bootstrap block length {self.block_s} s: must be a finite number > 0")
+        if self.block_rule not in defaults.BOOTSTRAP_BLOCK_RULES:
+            raise ValueError(f"bootstrap block rule {self.block_rule!r}: choose one of {', '.join(defaults.BOOTSTRAP_BLOCK_RULES)}")
 
 
 class RowWeights(Protocol):
@@ -179,10 +209,21 @@ def covariance(settings: UncertaintySettings, classical: NDArray[np.float64], pa
         Too many bootstrap draws do not identify every parameter.
     """
     if settings.method == "classical":
-        return Uncertainty(classical, {"method": "classical"})
+        return calibrated(Uncertainty(classical, {"method": "classical"}))
     if settings.method == "hac":
-        return _hac(settings, passes, beta, r_inv, weights, n_rows)
-    return _bootstrap(settings, passes, len(beta), weights, paths)
+        return calibrated(_hac(settings, passes, beta, r_inv, weights, n_rows))
+    return calibrated(_bootstrap(settings, passes, beta, weights, paths))
+
+
+def calibrated(unc: Uncertainty) -> Uncertainty:
+    """``unc`` with ``details`` saying whether it is the default covariance (method and, for the
+    bootstrap, block rule) and how it fared in the calibration study (``bench/calibration.py``):
+    ``default`` and ``calibration``."""
+    method = unc.details["method"]
+    key = f"{method}/{unc.details['block_rule']}" if method == "bootstrap" else method
+    default = defaults.UNCERTAINTY + (f"/{defaults.BOOTSTRAP_BLOCK_RULE}" if defaults.UNCERTAINTY == "bootstrap" else "")
+    return Uncertainty(unc.covariance, {**unc.details, "default": key == default,
+                                        "calibration": CALIBRATION.get(key, CALIBRATION[method])})
 
 
 def _scores(rows: Rows, w: NDArray[np.float64], beta: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -354,9 +395,12 @@ def segment_length(samples: Sequence[int], dof: int, p: int) -> int:
     return g
 
 
-def bootstrap_blocks(settings: UncertaintySettings, samples: Sequence[int], rates: Sequence[float],
+def bootstrap_blocks(settings: UncertaintySettings, stacks: Sequence[NDArray[np.float64]], g: int,
+                     beta: NDArray[np.float64], samples: Sequence[int], rates: Sequence[float],
                      paths: Sequence[str]) -> list[int]:
-    """Per log, the bootstrap's block length in used samples.
+    """Per log, the bootstrap's block length in used samples: ``settings.block_s``, else by
+    ``settings.block_rule`` (Politis–White from the log's segments, :func:`log_segments`, and
+    the estimate ``beta``; or ``ceil(T^{1/3})``).
 
     Raises
     ------
@@ -364,13 +408,51 @@ def bootstrap_blocks(settings: UncertaintySettings, samples: Sequence[int], rate
         A block longer than half its log.
     """
     blocks = []
-    for n, rate, path in zip(samples, rates, paths):
-        b = math.ceil(n ** (1.0 / 3.0)) if settings.block_s is None else max(1, round(settings.block_s * rate))
+    for stack, n, rate, path in zip(stacks, samples, rates, paths):
+        if settings.block_s is not None:
+            b = max(1, round(settings.block_s * rate))
+        elif settings.block_rule == "cube-root":
+            b = math.ceil(n ** (1.0 / 3.0))
+        else:
+            b = politis_white_block(segment_scores(stack, beta)) * g
         if 2 * b > n:
             raise ValueError(f"bootstrap block length {b / rate:.3g} s ({b} samples) is longer than half of {path} "
                              f"({n / rate:.3g} s of used samples); choose a shorter --block-length")
         blocks.append(b)
     return blocks
+
+
+def segment_scores(stack: NDArray[np.float64], beta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each segment's score sum ``R_sᵀ (z_s − R_s β) = Σ_t g_t`` over its samples, ``(segments, p)``,
+    from one log's segments (:func:`log_segments`)."""
+    p = len(beta)
+    r, z = stack[:, :, :p], stack[:, :, p]
+    return np.einsum("sm,smp->sp", z - r @ beta, r)
+
+
+def politis_white_block(scores: NDArray[np.float64]) -> int:
+    """The block length (in rows of ``scores``) of Politis & White ("Automatic block-length
+    selection for the dependent bootstrap", Econometric Reviews 23, 2004, with the correction of
+    Patton, Politis & White 2009) for the circular/moving-block bootstrap, per score component by
+    :func:`arch.bootstrap.optimal_block_length`; the median over the components that vary, at
+    least 1. (The largest over the components gave σ too wide on the Panda halves, 100 % within
+    ±2 for the 64 parameters; the median 93.8 %: ``bench/calibration.py``.)
+
+    Raises
+    ------
+    ValueError
+        Fewer than 11 rows (the rule's minimum).
+    """
+    from arch.bootstrap import optimal_block_length
+
+    if len(scores) < 11:
+        raise ValueError(f"{len(scores)} bootstrap segments: the Politis–White block rule needs at least 11; "
+                         "give --block-length S")
+    varying = scores[:, np.std(scores, axis=0) > 0]
+    if not varying.shape[1]:
+        return 1
+    lengths = optimal_block_length(varying)["circular"].to_numpy()
+    return max(1, math.ceil(float(BLOCK_STATISTIC(lengths))))
 
 
 @dataclass
@@ -464,13 +546,14 @@ def bootstrap_covariance(settings: UncertaintySettings, stacks: Sequence[NDArray
             f"{MAX_FAILED_DRAWS:.0%} may fail); use longer logs, longer blocks (--block-length) or --uncertainty hac")
     cov = np.cov(np.array(estimates), rowvar=False, ddof=1).reshape(p, p)
     return Uncertainty(cov, {"method": "bootstrap", "draws": settings.draws, "failed_draws": failed,
-                             "seed": settings.seed, "block_samples": [k * g for k in spans],
+                             "seed": settings.seed, "block_rule": "given" if settings.block_s is not None else settings.block_rule,
+                             "block_samples": [k * g for k in spans],
                              "block_s": [k * g / r for k, r in zip(spans, rates)], "segment_samples": g})
 
 
-def _bootstrap(settings: UncertaintySettings, passes: Passes, p: int, weights: RowWeights,
+def _bootstrap(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64], weights: RowWeights,
                paths: tuple[str, ...]) -> Uncertainty:
-    blocks = bootstrap_blocks(settings, passes.samples, passes.rates, paths)
-    g = segment_length(passes.samples, passes.dof, p)
+    g = segment_length(passes.samples, passes.dof, len(beta))
     stacks = [log_segments(passes.replay(i), weights.of_log(i), g) for i in range(passes.count)]
+    blocks = bootstrap_blocks(settings, stacks, g, beta, passes.samples, passes.rates, paths)
     return bootstrap_covariance(settings, stacks, blocks, g, passes.rates)

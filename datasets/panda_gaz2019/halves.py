@@ -4,8 +4,10 @@
 Fits the first and the second half of the Gaz et al. (2019) log (``--fraction 0:0.5`` and
 ``0.5:1``, the README's model and friction, default processing) with each uncertainty method
 and compares ``z_k = (β1_k - β2_k) / sqrt(σ1_k² + σ2_k²)`` over the 64 base parameters. If the
-σ were honest and the halves' errors independent, ``z`` would be standard normal: 95.4 % of the
-parameters within ±2, a median ``|z|`` of 0.674. Prints a Markdown table (the README's).
+σ were honest and the halves' errors independent, ``z`` would be standard normal: 68.3 / 95.4 /
+99.7 % of the parameters within ±1/±2/±3, a median ``|z|`` of 0.674. Prints a Markdown table
+(``bench/calibration.py`` prints this one with binomial bands, for every candidate, next to
+simulations).
 
 Usage::
 
@@ -36,8 +38,9 @@ METHODS = (
     ("classical", UncertaintySettings("classical")),
     ("hac (default: Andrews lags)", UncertaintySettings("hac")),
     ("hac, 25 lags (1 s)", UncertaintySettings("hac", lags=25)),
-    ("bootstrap (default blocks)", UncertaintySettings("bootstrap", seed=0)),
+    ("bootstrap, T^(1/3) blocks", UncertaintySettings("bootstrap", block_rule="cube-root", seed=0)),
     ("bootstrap, 1 s blocks", UncertaintySettings("bootstrap", block_s=1.0, seed=0)),
+    ("bootstrap (default: Politis–White blocks)", UncertaintySettings("bootstrap", block_rule="politis-white", seed=0)),
 )
 
 
@@ -48,17 +51,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     setup = setup_model(MODEL, FRICTION, None)
     gains = effort_gains(None, setup.robot)
-    print(f"| σ from ({args.estimator.upper()}) | within ±2 | median \\|z\\| | largest \\|z\\| | details (first half) |")
-    print("|---|---:|---:|---:|---|")
+    print(f"| σ from ({args.estimator.upper()}) | within ±1 | within ±2 | within ±3 | median \\|z\\| | largest \\|z\\| "
+          "| details (first half) |")
+    print("|---|---:|---:|---:|---:|---:|---|")
     for label, settings in METHODS:
         halves = [fit(setup.regressor, setup.base, load_logs([args.csv], setup.robot, "/joint_states", gains, window),
                       Processing(), args.estimator, setup.info, uncertainty=settings)
                   for window in ((0.0, 0.5), (0.5, 1.0))]
         z = np.abs(halves[0].values - halves[1].values) / np.hypot(halves[0].std, halves[1].std)
         details = {k: v for k, v in halves[0].uncertainty.items() if k in ("lags", "draws", "block_s", "failed_draws")}
-        print(f"| {label} | {100 * np.mean(z <= 2):.1f} % | {np.median(z):.2f} | {z.max():.1f} | {details or ''} |")
+        within = " | ".join(f"{100 * np.mean(z <= k):.1f} %" for k in (1, 2, 3))
+        print(f"| {label} | {within} | {np.median(z):.2f} | {z.max():.1f} | {details or ''} |")
     print(f"\n{len(halves[0].values)} base parameters; {halves[0].samples} and {halves[1].samples} used samples; "
-          "standard normal: 95.4 % within ±2, median 0.67")
+          "standard normal: 68.3 / 95.4 / 99.7 % within ±1/±2/±3, median 0.67")
     return 0
 
 

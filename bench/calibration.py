@@ -1,0 +1,250 @@
+"""Calibration study of the σ methods (``--uncertainty``): which covariance covers the truth.
+
+For each candidate covariance (classical; HAC with Andrews' lags and with 1 s of lags; the
+moving-block bootstrap with ``T^(1/3)`` blocks, 1 s blocks and Politis–White data-driven
+blocks, :func:`ident.uncertainty.politis_white_block`) it prints Markdown tables of:
+
+* **Panda halves** (real data, Gaz et al. 2019, ``../shared/realdata/panda_gaz2019``, converted
+  by ``datasets/panda_gaz2019/to_csv.py``): each half of the log fitted alone (OLS, the
+  library's default processing) and ``z_k = (β1_k − β2_k) / √(σ1_k² + σ2_k²)`` over the 64
+  base parameters; honest σ and independent halves give 68.3 / 95.4 / 99.7 % within ±1/±2/±3.
+  The band printed is the central 99 % binomial interval for 64 parameters (parameters of one
+  fit are correlated, so the effective number is smaller and the true band wider).
+* **Coloured noise** (simulation, known truth): the bundled 2-DOF pick-and-place model with
+  viscous friction (the model class matches the simulation), a 48 s multisine at 500 Hz, torque
+  noise that is white noise low-passed at 2 Hz (correlated over several used samples, as model
+  errors are), OLS, default processing; coverage ``|β − truth| ≤ kσ`` over seeds × parameters.
+* **Closed loop** (simulation): the KUKA KR15 along its designed excitation
+  (``tests/data/kr15_cell_design.json``), 5 Hz PD servo with rigid-body feed-forward, 30 s,
+  20-bit encoders, 1e-5 rad position noise and 1 % torque noise, one path and noise seeds, OLS,
+  default processing (``tests/test_fit_roundtrip.py``'s round trip).
+* **Closed chain** (simulation): the Delta (``datasets/delta``), open loop, 80 s platform
+  multisine (``ident simulate --trajectory multisine --base-frequency 0.25 --torque-noise 0.01
+  --encoder-counts 1048576``), WLS on the first half, every row kept (``min_speed`` 0, as in
+  ``tests/test_closed_chains.py``), default decimation: RMS of ``(β − truth)/σ`` (1 if honest)
+  and coverage, over simulation seeds.
+* **Cost**: wall time of one fit of the whole Panda log per method over classical (in process).
+  The cost on the 1 h UR5 fit is measured by ``bench/fit.py`` (``ratio`` lines).
+
+Simulated coverages are over seeds × parameters, with a central 99 % binomial band for that
+many independent draws: the parameters of one fit are correlated, so the effective number of
+draws is smaller than the count and the true band is wider; a rate outside the printed band is
+a strong sign, one inside it no proof. Processing: the library's defaults at run time
+(:class:`ident.signals.Processing`, values printed). Seeded throughout; ``--quick`` runs fewer
+seeds (about 3 min on one core, full about 10 min).
+
+Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/calibration.py [--quick] [--csv build/panda.csv]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from math import erf, sqrt
+from pathlib import Path
+
+import numpy as np
+import scipy.signal
+import scipy.stats
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ident import base_parameters, build_regressor, defaults, load_model  # noqa: E402
+from ident.fit import FitResult, LogData, fit  # noqa: E402
+from ident.pipeline import effort_gains, load_logs, setup_model  # noqa: E402
+from ident.signals import Processing  # noqa: E402
+from ident.simulate import Noise, default_controller, measure, simulate  # noqa: E402
+from ident.trajectory import Multisine  # noqa: E402
+from ident.uncertainty import UncertaintySettings  # noqa: E402
+
+LEVELS = (1.0, 2.0, 3.0)
+NORMAL = {k: erf(k / sqrt(2.0)) for k in LEVELS}
+DATASETS = ROOT / "datasets"
+REALDATA = ROOT.parent / "shared" / "realdata" / "panda_gaz2019"
+PANDA = DATASETS / "panda_gaz2019" / "model.yaml"
+PANDA_FRICTION = frozenset({"viscous", "coulomb", "offset"})
+KR15 = DATASETS / "kuka_kr15" / "model.yaml"
+KR15_DESIGN = ROOT / "tests" / "data" / "kr15_cell_design.json"
+REALISTIC = Noise(encoder_counts=2**20, position_std=1e-5, torque_relative=0.01)
+BIN = Path(sys.executable).parent
+
+#: A candidate: label and settings given the used-sample rate (Hz) of the data.
+Candidate = tuple[str, Callable[[float], UncertaintySettings]]
+CANDIDATES: tuple[Candidate, ...] = (
+    ("classical", lambda rate: UncertaintySettings("classical")),
+    ("hac, Andrews lags", lambda rate: UncertaintySettings("hac")),
+    ("hac, 1 s of lags", lambda rate: UncertaintySettings("hac", lags=round(rate))),
+    ("bootstrap, T^(1/3) blocks", lambda rate: UncertaintySettings("bootstrap", block_rule="cube-root")),
+    ("bootstrap, 1 s blocks", lambda rate: UncertaintySettings("bootstrap", block_s=1.0)),
+    ("bootstrap, Politis–White blocks", lambda rate: UncertaintySettings("bootstrap", block_rule="politis-white")),
+)
+
+
+def used_rate(result: FitResult) -> float:
+    """Rate of the used samples of a fit's first log (Hz, after decimation)."""
+    log = result.logs[0]
+    return float(log["rate_hz"] / log["decimate"])
+
+
+def band(n: int, level: float) -> tuple[float, float]:
+    """Central 99 % binomial interval (in %) of the share within ±``level`` over ``n`` draws."""
+    lo, hi = scipy.stats.binom.interval(0.99, n, NORMAL[level])
+    return 100 * lo / n, 100 * hi / n
+
+
+def coverage_row(label: str, z: np.ndarray, extra: str = "") -> str:
+    """A Markdown row: the share of ``|z| ≤ 1, 2, 3`` (in %), flagged outside the binomial band."""
+    cells = []
+    for k in LEVELS:
+        share = 100 * np.mean(np.abs(z) <= k)
+        lo, hi = band(z.size, k)
+        cells.append(f"{share:.1f} %" + ("" if lo <= share <= hi else " ✗"))
+    return f"| {label} | " + " | ".join(cells) + f" | {np.median(np.abs(z)):.2f} | {extra}"
+
+
+def header(what: str, n: int, extra: str = "") -> None:
+    """Print a table header with the bands for ``n`` draws."""
+    bands = ", ".join(f"±{k:g}: {band(n, k)[0]:.1f}..{band(n, k)[1]:.1f} %" for k in LEVELS)
+    print(f"\n**{what}** ({n} parameter-draws; 99 % binomial bands {bands}; ✗ outside)\n")
+    print(f"| σ from | within ±1 | within ±2 | within ±3 | median \\|z\\| |{' ' + extra if extra else ''}")
+    print("|---|---:|---:|---:|---:|" + "---|" * extra.count("|"))
+
+
+def panda_halves(csv: Path) -> None:
+    """The Panda halves table, and the cost of each method on the whole log."""
+    setup = setup_model(PANDA, PANDA_FRICTION, None)
+    gains = effort_gains(None, setup.robot)
+
+    def run(window: tuple[float, float], settings: UncertaintySettings) -> tuple[FitResult, float]:
+        start = time.perf_counter()
+        res = fit(setup.regressor, setup.base, load_logs([csv], setup.robot, "/joint_states", gains, window),
+                  Processing(), "ols", setup.info, uncertainty=settings)
+        return res, time.perf_counter() - start
+
+    first, _ = run((0.0, 0.5), UncertaintySettings("classical"))
+    rate = used_rate(first)
+    n = len(first.values)
+    header(f"Panda halves (real data, OLS, {first.samples} used samples per half at {rate:g} Hz)", n,
+           "block or lags (halves) | cost on the whole log |")
+    costs: dict[str, float] = {}
+    for label, make in CANDIDATES:
+        settings = make(rate)
+        halves = [run(w, settings)[0] for w in ((0.0, 0.5), (0.5, 1.0))]
+        times = [run((0.0, 1.0), settings)[1] for _ in range(3)]
+        costs[label] = min(times)
+        z = (halves[0].values - halves[1].values) / np.hypot(halves[0].std, halves[1].std)
+        detail = ", ".join(str(h.uncertainty.get("block_samples", h.uncertainty.get("lags", ""))) for h in halves)
+        print(coverage_row(label, z, f"{detail} | {costs[label] / costs['classical']:.2f}× classical |"))
+
+
+def coloured(rng: np.random.Generator, shape: tuple[int, int], std: float, rate: float) -> np.ndarray:
+    """White noise through a 2nd-order 2 Hz low-pass, scaled to ``std`` per joint."""
+    sos = scipy.signal.butter(2, 2.0, fs=rate, output="sos")
+    x = scipy.signal.sosfilt(sos, rng.standard_normal((shape[0] + 2000, shape[1])), axis=0)[2000:]
+    return std * x / x.std(axis=0)
+
+
+def coloured_noise(seeds: int) -> None:
+    """Coverage of the truth on the 2-DOF model with coloured torque noise."""
+    robot = load_model(DATASETS / "pick_and_place_2dof" / "model.yaml", frozenset({"viscous"}), None)
+    reg = build_regressor(robot)
+    base = base_parameters(reg, robot.sampling_bounds())
+    traj = Multisine.random_within(robot.actuated_names, *robot.sampling_bounds(), 0.2, 5, np.random.default_rng(1))
+    rate = 500.0
+    t, q, _, tau = simulate(reg, reg.nominal, traj.evaluate, 48.0, rate, np.random.default_rng(0))
+    truth = base.beta(reg.nominal)
+    logs = [LogData("coloured", t, q, None, tau + coloured(np.random.default_rng(seed), tau.shape, 0.5, rate))
+            for seed in range(seeds)]
+    used = used_rate(fit(reg, base, logs[:1], Processing(), uncertainty=UncertaintySettings("classical")))
+    header(f"Coloured torque noise (2-DOF, 48 s, 2 Hz low-passed noise, {seeds} seeds)", seeds * base.count)
+    for label, make in CANDIDATES:
+        z = np.array([(r.values - truth) / r.std for r in
+                      (fit(reg, base, [log], Processing(), uncertainty=make(used)) for log in logs)])
+        print(coverage_row(label, z))
+
+
+def closed_loop(seeds: int) -> None:
+    """Coverage of the truth on the KR15 closed-loop round trip."""
+    from excitation.files import read_design
+
+    robot = load_model(KR15)
+    reg = build_regressor(robot)
+    base = base_parameters(reg, robot.sampling_bounds())
+    traj, _ = read_design(KR15_DESIGN)
+    ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0])
+    t, q, dq, tau = simulate(reg, reg.nominal, traj.evaluate, 30.0, 1000.0, np.random.default_rng(1), controller=ctl)
+    truth = base.beta(reg.nominal)
+    logs = []
+    for seed in range(seeds):
+        t_n, q_n, _, tau_n = measure(t, q, dq, tau, REALISTIC, np.random.default_rng(100 + seed))
+        logs.append(LogData("noisy", t_n, q_n, None, tau_n))
+    used = used_rate(fit(reg, base, logs[:1], Processing(), uncertainty=UncertaintySettings("classical")))
+    header(f"Closed loop (KR15, designed excitation, 5 Hz PD, 30 s, {seeds} noise seeds, OLS)", seeds * base.count)
+    for label, make in CANDIDATES:
+        z = np.array([(r.values - truth) / r.std for r in
+                      (fit(reg, base, [log], Processing(), uncertainty=make(used)) for log in logs)])
+        print(coverage_row(label, z))
+
+
+def closed_chain(seeds: int) -> None:
+    """RMS of error/σ and coverage on the Delta's open-loop round trip."""
+    model = DATASETS / "delta" / "model.yaml"
+    setup = setup_model(model, None, None)
+    settings = dataclasses.replace(Processing(), min_speed=0.0)
+    zs: dict[str, list[np.ndarray]] = {label: [] for label, _ in CANDIDATES}
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(1, seeds + 1):
+            log = Path(tmp) / f"delta_{seed}.mcap"
+            subprocess.run([str(BIN / "ident"), "simulate", str(model), "--trajectory", "multisine", "--duration", "80",
+                            "--base-frequency", "0.25", "--seed", str(seed), "--torque-noise", "0.01",
+                            "--encoder-counts", str(2**20), "--out", str(log)], check=True, stdout=subprocess.DEVNULL)
+            gains = effort_gains(None, setup.robot)
+            used = None
+            for label, make in CANDIDATES:
+                if used is None:
+                    probe = fit(setup.regressor, setup.base, load_logs([log], setup.robot, "/joint_states", gains, (0.0, 0.5)),
+                                settings, "wls", setup.info, uncertainty=UncertaintySettings("classical"))
+                    used = used_rate(probe)
+                res = fit(setup.regressor, setup.base, load_logs([log], setup.robot, "/joint_states", gains, (0.0, 0.5)),
+                          settings, "wls", setup.info, uncertainty=make(used))
+                zs[label].append((res.values - np.array([p.nominal for p in res.parameters])) / res.std)
+    n = sum(len(z) for z in zs["classical"])
+    header(f"Closed chain (Delta, open loop, 80 s, first half, WLS, every row kept, {seeds} seeds)", n,
+           "RMS of z (1 if honest) |")
+    for label, _ in CANDIDATES:
+        z = np.concatenate(zs[label])
+        print(coverage_row(label, z, f"{np.sqrt(np.mean(z**2)):.2f} |"))
+
+
+def main() -> None:
+    """Print every table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer seeds (about a third of the run time)")
+    parser.add_argument("--csv", type=Path, default=ROOT / "build" / "panda.csv",
+                        help="the Panda log converted by datasets/panda_gaz2019/to_csv.py (made if absent)")
+    args = parser.parse_args()
+    processing = Processing()
+    print(f"Processing (library defaults): cut-off {processing.cutoff_hz} Hz, order {processing.order}, "
+          f"min speed {processing.min_speed}, guard {processing.min_speed_guard} periods; "
+          f"default σ: {defaults.UNCERTAINTY} (block rule {defaults.BOOTSTRAP_BLOCK_RULE}), {defaults.BOOTSTRAP_DRAWS} draws")
+    if not args.csv.exists() and REALDATA.is_dir():
+        args.csv.parent.mkdir(parents=True, exist_ok=True)
+        subprocess.run([sys.executable, str(DATASETS / "panda_gaz2019" / "to_csv.py"), str(REALDATA), str(args.csv)],
+                       check=True, stdout=subprocess.DEVNULL)
+    if args.csv.exists():
+        panda_halves(args.csv)
+    else:
+        print(f"\n(Panda halves skipped: {REALDATA} not present)")
+    coloured_noise(8 if args.quick else 24)
+    closed_loop(3 if args.quick else 8)
+    closed_chain(1 if args.quick else 3)
+
+
+if __name__ == "__main__":
+    main()
