@@ -193,33 +193,47 @@ def closed_loop(seeds: int) -> None:
 
 
 def closed_chain(seeds: int) -> None:
-    """RMS of error/σ and coverage on the Delta's open-loop round trip."""
+    """RMS of error/σ and coverage on the Delta's open-loop round trip, and the noise-free bias."""
     model = DATASETS / "delta" / "model.yaml"
     setup = setup_model(model, None, None)
+    gains = effort_gains(None, setup.robot)
     settings = dataclasses.replace(Processing(), min_speed=0.0)
     zs: dict[str, list[np.ndarray]] = {label: [] for label, _ in CANDIDATES}
+    bias: dict[str, list[np.ndarray]] = {"clean": [], "quantised": []}
+
+    def first_half(log: Path, uncertainty: UncertaintySettings) -> FitResult:
+        return fit(setup.regressor, setup.base, load_logs([log], setup.robot, "/joint_states", gains, (0.0, 0.5)),
+                   settings, "wls", setup.info, uncertainty=uncertainty)
+
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(1, seeds + 1):
-            log = Path(tmp) / f"delta_{seed}.mcap"
-            subprocess.run([str(BIN / "ident"), "simulate", str(model), "--trajectory", "multisine", "--duration", "80",
-                            "--base-frequency", "0.25", "--seed", str(seed), "--torque-noise", "0.01",
-                            "--encoder-counts", str(2**20), "--out", str(log)], check=True, stdout=subprocess.DEVNULL)
-            gains = effort_gains(None, setup.robot)
-            used = None
+            logs = {}
+            for kind, noise in (("noisy", ["--torque-noise", "0.01", "--encoder-counts", str(2**20)]),
+                                ("quantised", ["--encoder-counts", str(2**20)]), ("clean", [])):
+                logs[kind] = Path(tmp) / f"delta_{seed}_{kind}.mcap"
+                subprocess.run([str(BIN / "ident"), "simulate", str(model), "--trajectory", "multisine", "--duration", "80",
+                                "--base-frequency", "0.25", "--seed", str(seed), *noise, "--out", str(logs[kind])],
+                               check=True, stdout=subprocess.DEVNULL)
+            probe = first_half(logs["noisy"], UncertaintySettings("classical"))
+            truth = np.array([p.nominal for p in probe.parameters])
+            used = used_rate(probe)
             for label, make in CANDIDATES:
-                if used is None:
-                    probe = fit(setup.regressor, setup.base, load_logs([log], setup.robot, "/joint_states", gains, (0.0, 0.5)),
-                                settings, "wls", setup.info, uncertainty=UncertaintySettings("classical"))
-                    used = used_rate(probe)
-                res = fit(setup.regressor, setup.base, load_logs([log], setup.robot, "/joint_states", gains, (0.0, 0.5)),
-                          settings, "wls", setup.info, uncertainty=make(used))
-                zs[label].append((res.values - np.array([p.nominal for p in res.parameters])) / res.std)
+                res = first_half(logs["noisy"], make(used))
+                zs[label].append((res.values - truth) / res.std)
+                if label == "bootstrap, Politis–White blocks":
+                    for kind, errors in bias.items():
+                        errors.append((first_half(logs[kind], UncertaintySettings("classical")).values - truth) / res.std)
     n = sum(len(z) for z in zs["classical"])
     header(f"Closed chain (Delta, open loop, 80 s, first half, WLS, every row kept, {seeds} seeds)", n,
            "RMS of z (1 if honest) |")
     for label, _ in CANDIDATES:
         z = np.concatenate(zs[label])
         print(coverage_row(label, z, f"{np.sqrt(np.mean(z**2)):.2f} |"))
+    for kind, what in (("clean", "noise-free"), ("quantised", "20-bit encoders only, no torque noise")):
+        b = np.concatenate(bias[kind])
+        print(f"\nThe same paths simulated {what}: error of the estimate in σ of the default (Politis–White) "
+              f"bootstrap: RMS {np.sqrt(np.mean(b**2)):.2f}, largest {np.abs(b).max():.2f}, "
+              f"{100 * np.mean(np.abs(b) > 1):.0f} % of the parameters beyond 1σ.")
 
 
 def main() -> None:

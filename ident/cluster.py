@@ -9,7 +9,7 @@ of its memory limit: :func:`worker_budget`; else by processing the log again), a
 per-log results come back: for HAC the lag products of the pilot samples
 (:func:`ident.uncertainty.log_pilot`) and the score autocovariances
 (:func:`ident.uncertainty.log_autocovariances`; lags do not cross logs, so they add up); for
-the bootstrap each log's segment factors (:func:`ident.uncertainty.log_segments`), the draws
+the bootstrap each log's whitened segment sums (:func:`ident.uncertainty.log_segments`), the draws
 being made here; for IRLS, per iteration, each log's residuals (the robust scales are medians
 over all logs) and then its reweighted QR factors (:mod:`ident.robust`). The result equals the
 serial fit up to round-off (summation order).
@@ -360,10 +360,11 @@ def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, esti
     elif uncertainty.method == "hac":
         unc = calibrated(_hac(passes, samples, rates, est, weights, sum(f.rows for f in acc.factors), uncertainty))
     else:
-        g = segment_length(samples, len(acc.joints), len(names))
-        stacks = passes.map([functools.partial(log_segments, weights=weights.of_log(i), g=g) for i in range(len(paths))])
-        blocks = bootstrap_blocks(uncertainty, stacks, g, est.values, samples, rates, [p.info["path"] for p in partials])
-        unc = calibrated(bootstrap_covariance(uncertainty, stacks, blocks, g, rates))
+        g = segment_length(samples, len(names))
+        segments = passes.map([functools.partial(log_segments, weights=weights.of_log(i), g=g, beta=est.values, r_inv=est.r_inv)
+                               for i in range(len(paths))])
+        blocks = bootstrap_blocks(uncertainty, segments, g, samples, rates, [p.info["path"] for p in partials])
+        unc = calibrated(bootstrap_covariance(uncertainty, segments, blocks, g, rates, est.r_inv))
     if estimator == "irls" or uncertainty.method != "classical":
         unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
     workers = len(client.scheduler_info().get("workers", {}))

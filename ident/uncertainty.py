@@ -46,12 +46,12 @@ residuals at the estimate; the bootstrap: the rows with the final weights); :cla
 visits them once more, from memory or by processing the logs again (one pass, whatever
 the method). HAC keeps the scores of the pilot samples until it has chosen ``L``, then ``L + 1``
 matrices ``p × p`` and the last ``L`` scores of each log (cost ``O(T L p²)``). The bootstrap
-keeps, per segment of ``g`` consecutive samples, the triangular factor of its weighted rows
-(``min(g·joints, p) × p``) and the projected torques; ``g`` is 1 unless the segments would take
-more than :data:`SEGMENT_BUDGET` bytes, in which case it is the smallest length that fits, and
-blocks start at segment boundaries and span ``round(b / g)`` segments (at least one). A draw
-costs one QR of the stacked factors of its segments; draws are factored in batches
-(numpy's stacked QR) of at most :data:`DRAW_BATCH` bytes.
+keeps, per segment of ``g`` consecutive samples, its rows' Gram matrix in the coordinates whitened
+by the full fit's factor and its score sum (:class:`Segments`, ``p (p + 2)`` doubles); ``g`` is 1
+unless the segments would take more than :data:`SEGMENT_BUDGET` bytes, in which case it is the
+smallest power of 2 that fits, and blocks start at segment boundaries and span ``round(b / g)``
+segments (at least one). A draw is an exact refit of its rows by a ``p × p`` solve
+(:func:`bootstrap_covariance`); draws are summed in batches of at most :data:`DRAW_BATCH` bytes.
 """
 
 from __future__ import annotations
@@ -75,9 +75,9 @@ from .signals import Rows
 MAX_LAGS = 64
 #: HAC: the automatic rule looks at the scores of the first this many used samples.
 PILOT_SAMPLES = 4096
-#: The bootstrap's segment factors take at most this many bytes.
-SEGMENT_BUDGET = 8 * 2**20
-#: The bootstrap factors as many draws at once as fit in this many bytes.
+#: The bootstrap's segments take at most this many bytes.
+SEGMENT_BUDGET = 32 * 2**20
+#: The bootstrap sums as many draws at once as fit in this many bytes.
 DRAW_BATCH = 32 * 2**20
 #: What the calibration study (``bench/calibration.py``, default processing) found for each method,
 #: recorded in ``fit.json``'s ``uncertainty.calibration`` and named in the report's notes.
@@ -212,7 +212,7 @@ def covariance(settings: UncertaintySettings, classical: NDArray[np.float64], pa
         return calibrated(Uncertainty(classical, {"method": "classical"}))
     if settings.method == "hac":
         return calibrated(_hac(settings, passes, beta, r_inv, weights, n_rows))
-    return calibrated(_bootstrap(settings, passes, beta, weights, paths))
+    return calibrated(_bootstrap(settings, passes, beta, r_inv, weights, paths))
 
 
 def calibrated(unc: Uncertainty) -> Uncertainty:
@@ -386,21 +386,20 @@ def log_autocovariances(replay: Replay, weights: RowWeights, beta: NDArray[np.fl
     return acov.gamma
 
 
-def segment_length(samples: Sequence[int], dof: int, p: int) -> int:
-    """The bootstrap's segment length: the smallest whose factors for logs of ``samples`` used
-    samples fit :data:`SEGMENT_BUDGET`."""
+def segment_length(samples: Sequence[int], p: int) -> int:
+    """The bootstrap's segment length: the smallest power of 2 whose segments (:class:`Segments`)
+    for logs of ``samples`` used samples fit :data:`SEGMENT_BUDGET`."""
     g = 1
-    while sum(math.ceil(n / g) for n in samples) * min(g * dof, p) * (p + 1) * 8 > SEGMENT_BUDGET:
+    while sum(math.ceil(n / g) for n in samples) * p * (p + 2) * 8 > SEGMENT_BUDGET:
         g *= 2
     return g
 
 
-def bootstrap_blocks(settings: UncertaintySettings, stacks: Sequence[NDArray[np.float64]], g: int,
-                     beta: NDArray[np.float64], samples: Sequence[int], rates: Sequence[float],
-                     paths: Sequence[str]) -> list[int]:
+def bootstrap_blocks(settings: UncertaintySettings, segments: Sequence[Segments], g: int, samples: Sequence[int],
+                     rates: Sequence[float], paths: Sequence[str]) -> list[int]:
     """Per log, the bootstrap's block length in used samples: ``settings.block_s``, else by
-    ``settings.block_rule`` (Politis–White from the log's segments, :func:`log_segments`, and
-    the estimate ``beta``; or ``ceil(T^{1/3})``).
+    ``settings.block_rule`` (Politis–White on the log's segment scores, :func:`log_segments`;
+    or ``ceil(T^{1/3})``).
 
     Raises
     ------
@@ -408,26 +407,18 @@ def bootstrap_blocks(settings: UncertaintySettings, stacks: Sequence[NDArray[np.
         A block longer than half its log.
     """
     blocks = []
-    for stack, n, rate, path in zip(stacks, samples, rates, paths):
+    for seg, n, rate, path in zip(segments, samples, rates, paths):
         if settings.block_s is not None:
             b = max(1, round(settings.block_s * rate))
         elif settings.block_rule == "cube-root":
             b = math.ceil(n ** (1.0 / 3.0))
         else:
-            b = politis_white_block(segment_scores(stack, beta)) * g
+            b = politis_white_block(seg.scores) * g
         if 2 * b > n:
             raise ValueError(f"bootstrap block length {b / rate:.3g} s ({b} samples) is longer than half of {path} "
                              f"({n / rate:.3g} s of used samples); choose a shorter --block-length")
         blocks.append(b)
     return blocks
-
-
-def segment_scores(stack: NDArray[np.float64], beta: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Each segment's score sum ``R_sᵀ (z_s − R_s β) = Σ_t g_t`` over its samples, ``(segments, p)``,
-    from one log's segments (:func:`log_segments`)."""
-    p = len(beta)
-    r, z = stack[:, :, :p], stack[:, :, p]
-    return np.einsum("sm,smp->sp", z - r @ beta, r)
 
 
 def politis_white_block(scores: NDArray[np.float64]) -> int:
@@ -455,105 +446,129 @@ def politis_white_block(scores: NDArray[np.float64]) -> int:
     return max(1, math.ceil(float(BLOCK_STATISTIC(lengths))))
 
 
+@dataclass(frozen=True)
+class Segments:
+    """One log's bootstrap segments of ``g`` consecutive used samples, whitened by the full fit's
+    factor ``R`` (``W_s = Y_s R^{-1}``, ``Y_s`` the segment's weighted rows).
+
+    Attributes
+    ----------
+    grams
+        ``W_sᵀ W_s`` per segment, ``(segments, p, p)`` (the whole fit's sum is the identity).
+    scores
+        ``Σ_t g_t`` over the segment's samples at the estimate, ``(segments, p)`` (module docstring).
+    whitened
+        ``R^{-T}`` times the scores, ``(segments, p)``.
+    """
+
+    grams: NDArray[np.float64]
+    scores: NDArray[np.float64]
+    whitened: NDArray[np.float64]
+
+
 @dataclass
-class _Segments:
-    """One log's QR factors ``(R_s, z_s)`` of the weighted rows of consecutive segments of ``g`` samples."""
+class _SegmentSums:
+    """Accumulates one log's :class:`Segments` chunk by chunk."""
 
     g: int
     weights: RowWeights
-    factors: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=list)
-    open_y: list[NDArray[np.float64]] = field(default_factory=list)
-    open_t: list[NDArray[np.float64]] = field(default_factory=list)
-    open_n: int = 0
+    beta: NDArray[np.float64]
+    r_inv: NDArray[np.float64]
+    grams: list[NDArray[np.float64]] = field(default_factory=list)
+    scores: list[NDArray[np.float64]] = field(default_factory=list)
     offset: int = 0
 
     def push(self, rows: Rows) -> None:
         w = self.weights(0, self.offset, rows)
+        p = len(self.beta)
+        whitened = (rows.yb * w[..., None]) @ self.r_inv  # (m, joints, p)
+        g_t = _scores(rows, w, self.beta)
+        first = self.offset
         self.offset += len(rows.index)
-        y = rows.yb * w[..., None]
-        t = rows.tau * w
         start = 0
-        while start < len(t):
-            take = min(self.g - self.open_n, len(t) - start)
-            self.open_y.append(y[start : start + take].reshape(-1, y.shape[2]))
-            self.open_t.append(t[start : start + take].reshape(-1))
-            self.open_n += take
-            start += take
-            if self.open_n == self.g:
-                self.close()
-
-    def close(self) -> None:
-        """Factor the open segment (if any)."""
-        if not self.open_n:
-            return
-        y, t = np.vstack(self.open_y), np.concatenate(self.open_t)
-        if self.g == 1:  # a sample's rows are their own factor (masked rows are zero)
-            self.factors.append((y, t))
-        else:
-            q, r = np.linalg.qr(y, mode="reduced")
-            self.factors.append((r, q.T @ t))
-        self.open_y, self.open_t, self.open_n = [], [], 0
+        while start < len(g_t):
+            segment = (first + start) // self.g
+            stop = min(len(g_t), (segment + 1) * self.g - first)
+            part = whitened[start:stop].reshape(-1, p)
+            if segment == len(self.grams):
+                self.grams.append(np.zeros((p, p)))
+                self.scores.append(np.zeros(p))
+            self.grams[segment] += part.T @ part
+            self.scores[segment] += g_t[start:stop].sum(axis=0)
+            start = stop
 
 
-def log_segments(replay: Replay, weights: RowWeights, g: int) -> NDArray[np.float64]:
-    """One log's bootstrap segments (``g``: :func:`segment_length` of all logs): ``(segments, m, p + 1)``,
-    each segment's ``[R_s z_s]`` of its weighted rows, zero-padded to ``m`` rows."""
-    segments = _Segments(g, weights)
-    replay(segments.push)
-    segments.close()
-    factors = segments.factors
-    m, p = max(len(z) for _, z in factors), factors[0][0].shape[1]
-    out = np.zeros((len(factors), m, p + 1))
-    for k, (rk, zk) in enumerate(factors):
-        out[k, : len(zk), :p], out[k, : len(zk), p] = rk, zk
-    return out
+def log_segments(replay: Replay, weights: RowWeights, g: int, beta: NDArray[np.float64],
+                 r_inv: NDArray[np.float64]) -> Segments:
+    """One log's bootstrap :class:`Segments` (``g``: :func:`segment_length` of all logs) at the
+    estimate ``beta`` with ``R^{-1}`` of the whole fit's weighted rows."""
+    sums = _SegmentSums(g, weights, beta, r_inv)
+    replay(sums.push)
+    scores = np.array(sums.scores)
+    return Segments(np.array(sums.grams), scores, scores @ r_inv)
 
 
-def bootstrap_covariance(settings: UncertaintySettings, stacks: Sequence[NDArray[np.float64]], blocks: Sequence[int],
-                         g: int, rates: Sequence[float]) -> Uncertainty:
+def draw_counts(rng: np.random.Generator, segments: Sequence[int], spans: Sequence[int]) -> NDArray[np.float64]:
+    """How often one draw takes each segment: per log (``segments[i]`` segments, blocks of
+    ``spans[i]``), blocks starting anywhere, uniformly with replacement, until the log is as long
+    as it was (the last block cut); the logs' counts concatenated."""
+    counts = []
+    for n, k in zip(segments, spans):
+        starts = rng.integers(0, n - k + 1, size=math.ceil(n / k))
+        counts.append(np.bincount((starts[:, None] + np.arange(k)).ravel()[:n], minlength=n).astype(float))
+    return np.concatenate(counts)
+
+
+def bootstrap_covariance(settings: UncertaintySettings, segments: Sequence[Segments], blocks: Sequence[int],
+                         g: int, rates: Sequence[float], r_inv: NDArray[np.float64]) -> Uncertainty:
     """The moving-block bootstrap covariance from every log's segments (:func:`log_segments`, in
     the logs' order) and block lengths (:func:`bootstrap_blocks`).
+
+    A draw that takes segment ``s`` ``c_s`` times is refitted exactly: its least-squares estimate
+    solves ``(Σ c_s W_sᵀ W_s) R (β_d − β) = Σ c_s R^{-T} S_s`` (``S_s`` the segment's score sum at
+    the full fit's ``β``; the normal equations of the draw's rows, written in the coordinates
+    whitened by the full fit's ``R``, where the draw's matrix is near the identity: its condition
+    number is that of the draw relative to the whole fit, not the square of the rows'), so a draw
+    costs a ``p × p`` solve instead of a QR of all its rows.
 
     Raises
     ------
     ident.errors.IdentifiabilityError
         Too many draws do not identify every parameter.
     """
-    p = stacks[0].shape[2] - 1
+    p = len(r_inv)
     spans = [max(1, round(b / g)) for b in blocks]
     rng = np.random.default_rng(settings.seed)
-    rows = sum(aug.shape[0] * aug.shape[1] for aug in stacks)
-    batch = max(1, DRAW_BATCH // (8 * rows * (p + 1)))  # draws factored at once (numpy's stacked QR)
-    estimates = []
+    grams = np.concatenate([s.grams for s in segments]).reshape(-1, p * p)
+    whitened = np.concatenate([s.whitened for s in segments])
+    sizes = [len(s.grams) for s in segments]
+    limit = (MAX_CONDITION / np.linalg.cond(r_inv)) ** 2  # the draw's rows: cond(W_d) · cond(R) ≤ MAX_CONDITION
+    batch = max(1, DRAW_BATCH // (8 * (p * p + len(grams))))
+    steps = []
     for first in range(0, settings.draws, batch):
-        picked = []
-        for _ in range(min(batch, settings.draws - first)):
-            chosen = []
-            for aug, k in zip(stacks, spans):
-                n = len(aug)
-                starts = rng.integers(0, n - k + 1, size=math.ceil(n / k))
-                chosen.append((starts[:, None] + np.arange(k)).ravel()[:n])
-            picked.append(np.concatenate([aug[i].reshape(-1, p + 1) for aug, i in zip(stacks, chosen)]))
-        rz = np.linalg.qr(np.array(picked), mode="r")  # of [Y z]: R and Qᵀz without forming Q
-        r, qz = rz[:, :p, :p], rz[:, :p, p]
-        sv = np.linalg.svd(r, compute_uv=False)
-        good = (sv[:, -1] > 0) & (sv[:, 0] <= MAX_CONDITION * sv[:, -1])
-        estimates += [scipy.linalg.solve_triangular(rd, zd) for rd, zd in zip(r[good], qz[good])]
+        counts = np.array([draw_counts(rng, sizes, spans) for _ in range(min(batch, settings.draws - first))])
+        gram = (counts @ grams).reshape(-1, p, p)
+        eig = np.linalg.eigvalsh(gram)
+        good = (eig[:, 0] > 0) & (eig[:, -1] <= limit * eig[:, 0])
+        if good.any():
+            steps.append(np.linalg.solve(gram[good], (counts[good] @ whitened)[..., None])[..., 0])
+    estimates = np.concatenate(steps) if steps else np.zeros((0, p))
     failed = settings.draws - len(estimates)
     if failed > MAX_FAILED_DRAWS * settings.draws or len(estimates) < 2:
         raise IdentifiabilityError(
             f"{failed} of {settings.draws} bootstrap draws do not identify every base parameter (at most "
             f"{MAX_FAILED_DRAWS:.0%} may fail); use longer logs, longer blocks (--block-length) or --uncertainty hac")
-    cov = np.cov(np.array(estimates), rowvar=False, ddof=1).reshape(p, p)
+    cov = r_inv @ np.cov(estimates, rowvar=False, ddof=1).reshape(p, p) @ r_inv.T
+    cov = 0.5 * (cov + cov.T)
     return Uncertainty(cov, {"method": "bootstrap", "draws": settings.draws, "failed_draws": failed,
                              "seed": settings.seed, "block_rule": "given" if settings.block_s is not None else settings.block_rule,
                              "block_samples": [k * g for k in spans],
                              "block_s": [k * g / r for k, r in zip(spans, rates)], "segment_samples": g})
 
 
-def _bootstrap(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64], weights: RowWeights,
-               paths: tuple[str, ...]) -> Uncertainty:
-    g = segment_length(passes.samples, passes.dof, len(beta))
-    stacks = [log_segments(passes.replay(i), weights.of_log(i), g) for i in range(passes.count)]
-    blocks = bootstrap_blocks(settings, stacks, g, beta, passes.samples, passes.rates, paths)
-    return bootstrap_covariance(settings, stacks, blocks, g, passes.rates)
+def _bootstrap(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64], r_inv: NDArray[np.float64],
+               weights: RowWeights, paths: tuple[str, ...]) -> Uncertainty:
+    g = segment_length(passes.samples, len(beta))
+    segments = [log_segments(passes.replay(i), weights.of_log(i), g, beta, r_inv) for i in range(passes.count)]
+    blocks = bootstrap_blocks(settings, segments, g, passes.samples, passes.rates, paths)
+    return bootstrap_covariance(settings, segments, blocks, g, passes.rates, r_inv)

@@ -208,8 +208,9 @@ def test_fit_sigma_calibrated_unfiltered(pick_and_place, estimator: str, noise: 
 def test_fit_sigma_calibrated_filtered_default_decimation(pick_and_place) -> None:
     """10 Hz low-pass, parallel filtering, decimation from 250 Hz to 25 Hz (2.5 samples per
     cut-off period: ``rate // (2.5 · cutoff)``, the rule :func:`ident.signals.prepare` applies
-    when ``decimate`` is not given), white torque noise, OLS, 120 s: the default covariance (HAC)
-    is calibrated; the classical one, on the same draws, is not."""
+    when ``decimate`` is not given), white torque noise, OLS, 120 s: the default covariance (the
+    moving-block bootstrap with Politis–White blocks; HAC passed this test too) is calibrated at
+    ±1/2/3σ, per parameter and pooled whitened; the classical one, on the same draws, is not."""
     settings = Processing(cutoff_hz=10.0, order=4, decimate=10, trim_rest=False)
     z, w, names = fit_z(pick_and_place, 120.0, 250.0, Noise(torque_std=0.5), settings, "ols", 500, seed=23)
     problems = coverage_problems(w.reshape(-1, 1), ("whitened, pooled",)) + coverage_problems(z, names)

@@ -121,8 +121,9 @@ def test_uncertainty_options(fitted, logs, tmp_path) -> None:
     draws, seed and blocks; IRLS names its weights; bad values end with a one-line error."""
     out, stdout = fitted
     doc = json.loads(out.read_text())
-    assert doc["uncertainty"]["method"] == "hac" and doc["uncertainty"]["lags"] >= 0
-    assert "σ from the HAC covariance (Newey–West" in stdout
+    assert doc["uncertainty"]["method"] == "bootstrap" and doc["uncertainty"]["block_rule"] == "politis-white"
+    assert doc["uncertainty"]["default"] is True and "Panda log halves" in doc["uncertainty"]["calibration"]
+    assert "σ from a moving-block bootstrap" in stdout and "calibration: bench/calibration.py" in stdout
     boot = tmp_path / "boot.json"
     res = run("fit", logs / "fit.mcap", "--model", MODEL, "--uncertainty", "bootstrap", "--draws", 30, "--seed", 4,
               "--block-length", 0.4, "--estimator", "irls", "--out", boot)
@@ -137,8 +138,9 @@ def test_uncertainty_options(fitted, logs, tmp_path) -> None:
     _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "bootstrap", "--draws", 0), "draws 0")
     _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "bootstrap", "--block-length", 60),
                     "longer than half of", "--block-length")
-    _one_line_error(run("fit", fit_log, "--model", MODEL, "--draws", 10), "--draws applies to --uncertainty bootstrap")
-    _one_line_error(run("fit", fit_log, "--model", MODEL, "--lags", -2), "lags -2")
+    _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "hac", "--draws", 10),
+                    "--draws applies to --uncertainty bootstrap")
+    _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "hac", "--lags", -2), "lags -2")
 
 
 def test_simulate_is_deterministic(tmp_path) -> None:

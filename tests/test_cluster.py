@@ -19,6 +19,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
+from ident import defaults
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
@@ -60,8 +61,8 @@ def test_workers_give_the_serial_fit(logs, serial) -> None:
     doc = json.loads(out.read_text())
     assert doc["compute"] == {"engine": "dask", "workers": 2, "scheduler": "local"}
     assert serial["compute"] == {"engine": "serial"}
-    assert doc["uncertainty"]["method"] == serial["uncertainty"]["method"] == "hac"
-    assert doc["uncertainty"]["lags"] == serial["uncertainty"]["lags"] > 0
+    assert doc["uncertainty"]["method"] == serial["uncertainty"]["method"] == defaults.UNCERTAINTY
+    assert doc["uncertainty"] == serial["uncertainty"]  # the default's lags or blocks, draws, seed
     assert doc["uncertainty"]["rows_in_memory"] is serial["uncertainty"]["rows_in_memory"] is True  # short logs
     values, std = _values(doc)
     expected_values, expected_std = _values(serial)

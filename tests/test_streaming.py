@@ -126,18 +126,19 @@ def test_streamed_fit_equals_whole_log(robot, monkeypatch) -> None:
     robot_, reg, base = robot
     log = _log(robot_, reg)
     settings = Processing()
-    streamed = fit(reg, base, [log], settings, block=2048)  # ~40 blocks of the resampled log
-    one_block = fit(reg, base, [log], settings, block=10**6)
+    hac = UncertaintySettings("hac")
+    streamed = fit(reg, base, [log], settings, block=2048, uncertainty=hac)  # ~40 blocks of the resampled log
+    one_block = fit(reg, base, [log], settings, block=10**6, uncertainty=hac)
     classical = fit(reg, base, [log], settings, block=2048, uncertainty=UncertaintySettings("classical"))
     beta, std, hac_std = _whole_log_fit(reg, base, log, settings)
     np.testing.assert_allclose(streamed.values, beta, rtol=1e-9, atol=1e-12 * np.abs(beta).max())
-    assert streamed.uncertainty["method"] == "hac"  # the default
+    assert streamed.uncertainty["method"] == "hac"
     np.testing.assert_allclose(streamed.std, hac_std, rtol=1e-9)
     np.testing.assert_allclose(classical.values, beta, rtol=1e-9, atol=1e-12 * np.abs(beta).max())
     np.testing.assert_allclose(classical.std, std, rtol=1e-9)
     np.testing.assert_allclose(one_block.values, beta, rtol=1e-9, atol=1e-12 * np.abs(beta).max())
     monkeypatch.setattr(ident.uncertainty, "PILOT_SAMPLES", 500)  # lags from the first 500 of 1847 samples
-    piloted = fit(reg, base, [log], settings, block=2048)
+    piloted = fit(reg, base, [log], settings, block=2048, uncertainty=hac)
     assert piloted.uncertainty["lags"] != streamed.uncertainty["lags"]
     np.testing.assert_allclose(piloted.std, _whole_log_fit(reg, base, log, settings, pilot=500)[2], rtol=1e-9)
     notes = " ".join(streamed.logs[0]["notes"])

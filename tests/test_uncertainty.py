@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.linalg
 import scipy.signal
 
 import ident.replay
@@ -152,3 +153,50 @@ def test_irls_resists_torque_spikes(model) -> None:
     assert robust.estimator == "irls" and robust.robust["downweighted_percent"] > 1
     clean_irls, clean_ols = _fits(model, settings, "irls", noisy), _fits(model, settings, "ols", noisy)
     assert np.max(np.abs(clean_irls.values - clean_ols.values) / clean_ols.std) < 0.5
+
+
+def test_bootstrap_draws_are_exact_refits() -> None:
+    """The whitened per-segment Gram sums (:func:`ident.uncertainty.bootstrap_covariance`) give
+    each draw's least-squares refit: against ``numpy.linalg.lstsq`` on the draw's rows, taken
+    again (each segment as often as the draw takes it), per-joint weights, masked rows,
+    segments of 4 samples across chunk boundaries, two logs, columns of scale 1e-3..1e3."""
+    from ident.signals import Rows
+    from ident.uncertainty import JointWeights, bootstrap_covariance, draw_counts, log_segments
+
+    rng = np.random.default_rng(3)
+    p, dof, g, scales = 5, 3, 4, np.array([0.5, 2.0, 1.0])
+    logs = []
+    for n in (60, 44):
+        yb = rng.normal(size=(n, dof, p)) * np.logspace(-3, 3, p)
+        keep = rng.random((n, dof)) > 0.1
+        logs.append((yb, rng.normal(size=(n, dof)), keep))
+    weights = JointWeights(scales)
+    w_rows = np.concatenate([(yb * (keep / scales)[..., None]).reshape(-1, p) for yb, _, keep in logs])
+    w_tau = np.concatenate([(tau * keep / scales).ravel() for _, tau, keep in logs])
+    q, r = np.linalg.qr(w_rows)
+    beta, r_inv = scipy.linalg.solve_triangular(r, q.T @ w_tau), scipy.linalg.solve_triangular(r, np.eye(p))
+
+    def replay_of(yb, tau, keep):
+        def replay(push):
+            for s in range(0, len(tau), 7):  # chunks of 7 samples, segments of 4
+                sl = slice(s, s + 7)
+                push(Rows(np.arange(len(tau))[sl], np.zeros(len(tau[sl])), yb[sl], tau[sl], tau[sl], keep[sl], False))
+        return replay
+
+    segments = [log_segments(replay_of(*log), weights, g, beta, r_inv) for log in logs]
+    settings = UncertaintySettings("bootstrap", draws=30, seed=9, block_s=2.0)
+    unc = bootstrap_covariance(settings, segments, [8, 8], g, [1.0, 1.0], r_inv)
+    draws_rng, refits = np.random.default_rng(9), []
+    sizes = [len(s.grams) for s in segments]
+    for _ in range(30):
+        counts = draw_counts(draws_rng, sizes, [2, 2])
+        rows, taus, k = [], [], 0
+        for yb, tau, keep in logs:
+            for s in range(0, len(tau), g):
+                for _ in range(int(counts[k])):
+                    rows.append((yb[s : s + g] * (keep[s : s + g] / scales)[..., None]).reshape(-1, p))
+                    taus.append((tau[s : s + g] * keep[s : s + g] / scales).ravel())
+                k += 1
+        refits.append(np.linalg.lstsq(np.vstack(rows), np.concatenate(taus), rcond=None)[0])
+    expected = np.cov(np.array(refits), rowvar=False)
+    np.testing.assert_allclose(unc.covariance, expected, rtol=1e-8, atol=1e-12 * np.abs(expected).max())
