@@ -21,7 +21,7 @@ shares of our fit come from one extra in-process run under ``cProfile`` (reading
 background thread, timed separately by reading the log alone). The parameters of both fits are
 compared as a check (largest difference in units of our σ).
 
-Run: ``make bench`` or ``.venv/bin/python bench/fit.py [--repeat N] [--minutes 10 30 60]``.
+Run: ``make bench`` or ``.venv/bin/python bench/fit.py [--repeat N] [--minutes 10 30 60] [--sigma-only]``.
 """
 
 from __future__ import annotations
@@ -61,14 +61,20 @@ def log_file(minutes: int, model: Path = URDF, stem: str = "ur5") -> Path:
 
 def measure(command: list[str]) -> tuple[float, float]:
     """Wall time (s) and peak RSS (MiB) of a child process."""
+    wall, rss, _ = usage(command)
+    return wall, rss
+
+
+def usage(command: list[str]) -> tuple[float, float, float]:
+    """Wall time (s), peak RSS (MiB) and CPU time (user + system, s) of a child process."""
     start = time.perf_counter()
     child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV)
-    _, status, usage = os.wait4(child.pid, 0)
+    _, status, rusage = os.wait4(child.pid, 0)
     wall = time.perf_counter() - start
     stderr = child.stderr.read().decode() if child.stderr else ""
     if status != 0:
         raise RuntimeError(f"{' '.join(command)} failed: {stderr.strip()[-500:]}")
-    return wall, usage.ru_maxrss / 1024
+    return wall, rusage.ru_maxrss / 1024, rusage.ru_utime + rusage.ru_stime
 
 
 # -- the peer ------------------------------------------------------------------------------------
@@ -182,6 +188,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="timings per fit and length (min and median printed)")
     parser.add_argument("--minutes", type=int, nargs="+", default=[10, 30, 60], help="log lengths")
+    parser.add_argument("--sigma-only", action="store_true",
+                        help="time only the default σ against classical σ (no plain script, no stage shares)")
     parser.add_argument("--peer", nargs=2, metavar=("LOG", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.peer:
@@ -194,26 +202,34 @@ def main() -> None:
             command = [str(BIN / "ident"), "fit", str(log), "--model", str(URDF), "--force", "--out"]
             ours, theirs, default = [], [], []
             for _ in range(args.repeat):  # interleaved, so that a change in the machine's load hits all three
-                ours.append(measure([*command, str(ours_json), "--uncertainty", "classical"]))
-                default.append(measure([*command, str(default_json)]))
-                theirs.append(measure([sys.executable, __file__, "--peer", str(log), str(peer_json)]))
-            doc, other = json.loads(ours_json.read_text()), json.loads(peer_json.read_text())
-            method = json.loads(default_json.read_text())["uncertainty"]
+                ours.append(usage([*command, str(ours_json), "--uncertainty", "classical"]))
+                default.append(usage([*command, str(default_json)]))
+                if not args.sigma_only:
+                    theirs.append(usage([sys.executable, __file__, "--peer", str(log), str(peer_json)]))
+            doc, method = json.loads(ours_json.read_text()), json.loads(default_json.read_text())["uncertainty"]
+            other = None if args.sigma_only else json.loads(peer_json.read_text())
         label = f"UR5 {minutes} min at 1 kHz ({log.stat().st_size / 2**20:.0f} MiB MCAP)"
         described = f"default σ ({method['method']}{', ' + method['block_rule'] if 'block_rule' in method else ''})"
         for name, runs in (("ident fit, classical σ", ours), (f"ident fit, {described}", default),
                            ("plain scipy/numpy", theirs)):
-            wall, rss = np.array(runs).T
+            if not runs:
+                continue
+            wall, rss, cpu = np.array(runs).T
             print(f"{label}: {name}: wall min {wall.min():.2f} s, median {np.median(wall):.2f} s; "
+                  f"CPU min {cpu.min():.2f} s, median {np.median(cpu):.2f} s; "
                   f"peak RSS min {rss.min():.0f} MiB, median {np.median(rss):.0f} MiB")
-        (w_ours, m_ours), (w_peer, m_peer) = np.median(ours, axis=0), np.median(theirs, axis=0)
+        w_ours, m_ours, c_ours = np.median(ours, axis=0)
+        w_default, m_default, c_default = np.median(default, axis=0)
+        print(f"{label}: time, {described} / classical σ (medians): ratio {w_default / w_ours:.2f} "
+              f"(min over min {min(r[0] for r in default) / min(r[0] for r in ours):.2f}); CPU time ratio "
+              f"{c_default / c_ours:.2f} (min over min {min(r[2] for r in default) / min(r[2] for r in ours):.2f}); "
+              f"peak memory ratio {m_default / m_ours:.2f}")
+        if other is None:
+            continue
+        w_peer, m_peer, _ = np.median(theirs, axis=0)
         print(f"{label}: time, plain script / ident fit (medians): ratio {w_peer / w_ours:.2f} "
               f"(min over min {min(r[0] for r in theirs) / min(r[0] for r in ours):.2f})")
         print(f"{label}: peak memory, plain script / ident fit (medians): ratio {m_peer / m_ours:.2f}")
-        w_default, m_default = np.median(default, axis=0)
-        print(f"{label}: time, {described} / classical σ (medians): ratio {w_default / w_ours:.2f} "
-              f"(min over min {min(r[0] for r in default) / min(r[0] for r in ours):.2f}); "
-              f"peak memory ratio {m_default / m_ours:.2f}")
         values = {p["name"]: (p["value"], p["std"]) for p in doc["parameters"]}
         gap = max(abs(values[n][0] - v) / values[n][1] for n, v in zip(other["names"], other["values"]))
         print(f"{label}: largest parameter difference between the two fits: {gap:.3f} σ")

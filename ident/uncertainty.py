@@ -56,7 +56,9 @@ segments (at least one). A draw is an exact refit of its rows by a ``p × p`` so
 
 from __future__ import annotations
 
+import importlib
 import math
+import threading
 from dataclasses import dataclass, field
 from collections.abc import Sequence
 from typing import Any, Protocol
@@ -85,11 +87,12 @@ CALIBRATION: dict[str, str] = {
     "classical": ("too small on filtered, decimated rows (bench/calibration.py: Panda log halves 64.1 % of 64 "
                   "parameters within ±2, honest 95.4 %; coloured-noise simulation 58.9 % within ±2σ)"),
     "hac": ("optimistic on short real logs (bench/calibration.py: Panda log halves 75.0 % of 64 parameters within ±2, "
-            "honest 95.4 %); covers simulated coloured noise (92.9 % within ±2σ)"),
+            "honest 95.4 %; KR15 closed-loop simulation 91.8 % within ±2σ)"),
     "bootstrap": ("blocks given (bench/calibration.py: Panda log halves with 1 s blocks 98.4 % of 64 parameters "
                   "within ±2, with the default Politis–White blocks 93.8 %, honest 95.4 %)"),
     "bootstrap/politis-white": ("bench/calibration.py: Panda log halves 65.6 / 93.8 / 98.4 % of 64 parameters within "
-                                "±1/±2/±3 (honest 68.3 / 95.4 / 99.7 %); coloured-noise simulation 92.9 % within ±2σ"),
+                                "±1/±2/±3 (honest 68.3 / 95.4 / 99.7 %); KR15 closed-loop simulation 69.7 / 96.4 / "
+                                "99.5 % within ±1/2/3σ"),
     "bootstrap/cube-root": ("short blocks (bench/calibration.py: Panda log halves 87.5 % of 64 parameters within ±2, "
                             "honest 95.4 %)"),
 }
@@ -213,6 +216,17 @@ def covariance(settings: UncertaintySettings, classical: NDArray[np.float64], pa
     if settings.method == "hac":
         return calibrated(_hac(settings, passes, beta, r_inv, weights, n_rows))
     return calibrated(_bootstrap(settings, passes, beta, r_inv, weights, paths))
+
+
+def warm_imports(settings: UncertaintySettings) -> None:
+    """Start importing what ``settings`` will need at the end of the fit, in a background thread
+    (``arch`` and the pandas, statsmodels and matplotlib it imports take about 1 s of CPU: on the
+    1 h UR5 fit of ``bench/fit.py`` that was most of the default σ's cost over classical σ, and the
+    first pass leaves the second core partly idle); the import finishes, or is waited for, where
+    :func:`politis_white_block` needs it."""
+    if settings.method == "bootstrap" and settings.block_s is None and settings.block_rule == "politis-white":
+        threading.Thread(target=importlib.import_module, args=("arch.bootstrap",), name="ident-import",
+                         daemon=True).start()
 
 
 def calibrated(unc: Uncertainty) -> Uncertainty:

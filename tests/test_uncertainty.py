@@ -6,7 +6,10 @@
   decimated samples, as model errors are), 24 seeds, default processing and OLS. The default
   method must put ≥ 90 % of the base parameters within ±2σ of the truth; classical σ, printed
   beside it, cover far less (asserted below 75 %, so the check can tell them apart), and the
-  bootstrap is printed too.
+  bootstrap is printed too. (The binomial-band checks at ±1/2/3σ of the default are
+  ``tests/test_calibration.py``'s white-noise test and ``tests/test_sigma_panda.py`` on real data.)
+* The bootstrap's draws are exact least-squares refits of the rows they take (against
+  ``numpy.linalg.lstsq``).
 * The row passes behind HAC, the bootstrap and IRLS give the same result whether the rows are
   kept in memory or the logs are processed again (budget 0).
 * The bootstrap is reproducible for a seed and records its draws; bad options are refused.
