@@ -120,7 +120,7 @@ class UncertaintySettings:
         Bootstrap: seed of the random generator.
     block_rule
         Bootstrap, when ``block_s`` is not given: ``"politis-white"`` (data-driven,
-        :func:`politis_white_blocks`) or ``"cube-root"`` (``ceil(T^{1/3})`` samples per log).
+        :func:`politis_white_block`) or ``"cube-root"`` (``ceil(T^{1/3})`` samples per log).
 
     Raises
     ------
@@ -225,8 +225,15 @@ def warm_imports(settings: UncertaintySettings) -> None:
     first pass leaves the second core partly idle); the import finishes, or is waited for, where
     :func:`politis_white_block` needs it."""
     if settings.method == "bootstrap" and settings.block_s is None and settings.block_rule == "politis-white":
-        threading.Thread(target=importlib.import_module, args=("arch.bootstrap",), name="ident-import",
-                         daemon=True).start()
+        threading.Thread(target=_import, args=("arch.bootstrap",), name="ident-import", daemon=True).start()
+
+
+def _import(name: str) -> None:
+    """Import module ``name`` if it can be (a failure shows where it is needed, not in this thread)."""
+    try:
+        importlib.import_module(name)
+    except ImportError:
+        pass
 
 
 def calibrated(unc: Uncertainty) -> Uncertainty:
