@@ -56,7 +56,7 @@ from .robust import Reweighting, irls
 from .signals import BLOCK, Processing, Rows
 from .uncertainty import (JointWeights, RowWeights, Uncertainty, UncertaintySettings, bootstrap_blocks,
                           bootstrap_covariance, calibrated, choose_lags, hac_covariance, log_autocovariances, log_pilot, log_segments,
-                          pilot_shares, segment_length, warm_imports)
+                          pilot_shares, segment_length)
 
 if TYPE_CHECKING:
     from .physical import PhysicalOptions
@@ -331,7 +331,6 @@ def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelS
 def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, estimator: str,
          uncertainty: UncertaintySettings, progress: Progress | None, physical: PhysicalOptions | None,
          scheduler: str | None, tokens: list[Any]) -> FitResult:
-    warm_imports(uncertainty)
     firsts = [client.submit(_first, job, str(path), token, pure=False) for path, token in zip(paths, tokens)]
     done = 0
     for future in as_completed(firsts):

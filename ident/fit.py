@@ -43,7 +43,7 @@ from .logs import NotStreamable
 from .replay import Budget, Forward, Passes, RowStore, Sink, observe
 from .robust import Reweighting, irls
 from .signals import BLOCK, Block, Evaluate, LogProcessor, Processing, Rows
-from .uncertainty import JointWeights, Uncertainty, UncertaintySettings, covariance, warm_imports
+from .uncertainty import JointWeights, Uncertainty, UncertaintySettings, covariance
 
 if TYPE_CHECKING:
     from .physical import PhysicalOptions
@@ -614,7 +614,6 @@ def estimate(acc: Accumulator, settings: Processing, estimator: str) -> Estimate
 def _fit(regressor: Regressor, base: BaseParameters, logs: Sequence[LogSource], settings: Processing,
          estimator: str, model_info: dict[str, Any] | None, progress: Progress | None, block: int,
          physical: PhysicalOptions | None, uncertainty: UncertaintySettings) -> FitResult:
-    warm_imports(uncertainty)
     evaluate = base_rows(regressor, base)
     replay = estimator == "irls" or uncertainty.method != "classical"
     budget = Budget()

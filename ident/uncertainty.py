@@ -56,9 +56,7 @@ segments (at least one). A draw is an exact refit of its rows by a ``p × p`` so
 
 from __future__ import annotations
 
-import importlib
 import math
-import threading
 from dataclasses import dataclass, field
 from collections.abc import Sequence
 from typing import Any, Protocol
@@ -216,24 +214,6 @@ def covariance(settings: UncertaintySettings, classical: NDArray[np.float64], pa
     if settings.method == "hac":
         return calibrated(_hac(settings, passes, beta, r_inv, weights, n_rows))
     return calibrated(_bootstrap(settings, passes, beta, r_inv, weights, paths))
-
-
-def warm_imports(settings: UncertaintySettings) -> None:
-    """Start importing what ``settings`` will need at the end of the fit, in a background thread
-    (``arch`` and the pandas, statsmodels and matplotlib it imports take about 1 s of CPU: on the
-    1 h UR5 fit of ``bench/fit.py`` that was most of the default σ's cost over classical σ, and the
-    first pass leaves the second core partly idle); the import finishes, or is waited for, where
-    :func:`politis_white_block` needs it."""
-    if settings.method == "bootstrap" and settings.block_s is None and settings.block_rule == "politis-white":
-        threading.Thread(target=_import, args=("arch.bootstrap",), name="ident-import", daemon=True).start()
-
-
-def _import(name: str) -> None:
-    """Import module ``name`` if it can be (a failure shows where it is needed, not in this thread)."""
-    try:
-        importlib.import_module(name)
-    except ImportError:
-        pass
 
 
 def calibrated(unc: Uncertainty) -> Uncertainty:
