@@ -4,8 +4,10 @@ Logs: UR5 (example-robot-data URDF) multisine at 1 kHz written by ``ident simula
 rosbag2-style, zstd chunks), 1 % torque noise, 20-bit encoders; generated once into
 ``build/bench`` and reused.
 
-Ours: ``ident fit LOG --model UR5 --out ... --force`` end to end (start-up, model, reading,
-processing, estimation) in a child process. Peer, in a child process too, on the same file:
+Ours: ``ident fit LOG --model UR5 --uncertainty classical --out ... --force`` end to end
+(start-up, model, reading, processing, estimation) in a child process; and the same with the
+default σ (``--uncertainty`` left out: ``ident.defaults.UNCERTAINTY``), whose cost over classical
+σ is printed as a ``ratio`` line (default / classical, > 1: the default σ costs more). Peer, in a child process too, on the same file:
 a plain script as one would write it with the usual tools: the mcap library's
 ``iter_messages`` with each CDR payload decoded by ``numpy.frombuffer``, whole arrays,
 ``numpy.interp`` onto a uniform grid, ``scipy.signal.sosfiltfilt`` (10 Hz, order 4) of the
@@ -19,7 +21,7 @@ shares of our fit come from one extra in-process run under ``cProfile`` (reading
 background thread, timed separately by reading the log alone). The parameters of both fits are
 compared as a check (largest difference in units of our σ).
 
-Run: ``make bench`` or ``.venv/bin/python bench/fit.py [--repeat N] [--minutes 10 30 60]``.
+Run: ``make bench`` or ``.venv/bin/python bench/fit.py [--repeat N] [--minutes 10 30 60] [--sigma-only]``.
 """
 
 from __future__ import annotations
@@ -59,14 +61,20 @@ def log_file(minutes: int, model: Path = URDF, stem: str = "ur5") -> Path:
 
 def measure(command: list[str]) -> tuple[float, float]:
     """Wall time (s) and peak RSS (MiB) of a child process."""
+    wall, rss, _ = usage(command)
+    return wall, rss
+
+
+def usage(command: list[str]) -> tuple[float, float, float]:
+    """Wall time (s), peak RSS (MiB) and CPU time (user + system, s) of a child process."""
     start = time.perf_counter()
     child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV)
-    _, status, usage = os.wait4(child.pid, 0)
+    _, status, rusage = os.wait4(child.pid, 0)
     wall = time.perf_counter() - start
     stderr = child.stderr.read().decode() if child.stderr else ""
     if status != 0:
         raise RuntimeError(f"{' '.join(command)} failed: {stderr.strip()[-500:]}")
-    return wall, usage.ru_maxrss / 1024
+    return wall, rusage.ru_maxrss / 1024, rusage.ru_utime + rusage.ru_stime
 
 
 # -- the peer ------------------------------------------------------------------------------------
@@ -146,6 +154,7 @@ def stages(log: Path) -> dict[str, float]:
     from ident.fit import fit
     from ident.pipeline import load_logs, setup_model
     from ident.signals import Processing
+    from ident.uncertainty import UncertaintySettings
 
     setup = setup_model(URDF, None, None)
     (source,) = load_logs([log], setup.robot, "/joint_states", np.ones(setup.robot.dof))
@@ -155,7 +164,8 @@ def stages(log: Path) -> dict[str, float]:
     reading = time.perf_counter() - start
     profile = cProfile.Profile()
     start = time.perf_counter()
-    profile.runcall(fit, setup.regressor, setup.base, load_logs([log], setup.robot, "/joint_states", np.ones(6)), Processing())
+    profile.runcall(fit, setup.regressor, setup.base, load_logs([log], setup.robot, "/joint_states", np.ones(6)), Processing(),
+                    uncertainty=UncertaintySettings("classical"))
     total = time.perf_counter() - start
     stats = pstats.Stats(profile).stats  # (file, line, name) -> (calls, ..., tottime, cumtime, callers)
 
@@ -178,6 +188,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="timings per fit and length (min and median printed)")
     parser.add_argument("--minutes", type=int, nargs="+", default=[10, 30, 60], help="log lengths")
+    parser.add_argument("--sigma-only", action="store_true",
+                        help="time only the default σ against classical σ (no plain script, no stage shares)")
     parser.add_argument("--peer", nargs=2, metavar=("LOG", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.peer:
@@ -186,17 +198,35 @@ def main() -> None:
     for minutes in args.minutes:
         log = log_file(minutes)
         with tempfile.TemporaryDirectory() as tmp:
-            ours_json, peer_json = Path(tmp) / "fit.json", Path(tmp) / "peer.json"
-            ours = [measure([str(BIN / "ident"), "fit", str(log), "--model", str(URDF), "--out", str(ours_json), "--force"])
-                    for _ in range(args.repeat)]
-            theirs = [measure([sys.executable, __file__, "--peer", str(log), str(peer_json)]) for _ in range(args.repeat)]
-            doc, other = json.loads(ours_json.read_text()), json.loads(peer_json.read_text())
+            ours_json, peer_json, default_json = Path(tmp) / "fit.json", Path(tmp) / "peer.json", Path(tmp) / "default.json"
+            command = [str(BIN / "ident"), "fit", str(log), "--model", str(URDF), "--force", "--out"]
+            ours, theirs, default = [], [], []
+            for _ in range(args.repeat):  # interleaved, so that a change in the machine's load hits all three
+                ours.append(usage([*command, str(ours_json), "--uncertainty", "classical"]))
+                default.append(usage([*command, str(default_json)]))
+                if not args.sigma_only:
+                    theirs.append(usage([sys.executable, __file__, "--peer", str(log), str(peer_json)]))
+            doc, method = json.loads(ours_json.read_text()), json.loads(default_json.read_text())["uncertainty"]
+            other = None if args.sigma_only else json.loads(peer_json.read_text())
         label = f"UR5 {minutes} min at 1 kHz ({log.stat().st_size / 2**20:.0f} MiB MCAP)"
-        for name, runs in (("ident fit", ours), ("plain scipy/numpy", theirs)):
-            wall, rss = np.array(runs).T
+        described = f"default σ ({method['method']}{', ' + method['block_rule'] if 'block_rule' in method else ''})"
+        for name, runs in (("ident fit, classical σ", ours), (f"ident fit, {described}", default),
+                           ("plain scipy/numpy", theirs)):
+            if not runs:
+                continue
+            wall, rss, cpu = np.array(runs).T
             print(f"{label}: {name}: wall min {wall.min():.2f} s, median {np.median(wall):.2f} s; "
+                  f"CPU min {cpu.min():.2f} s, median {np.median(cpu):.2f} s; "
                   f"peak RSS min {rss.min():.0f} MiB, median {np.median(rss):.0f} MiB")
-        (w_ours, m_ours), (w_peer, m_peer) = np.median(ours, axis=0), np.median(theirs, axis=0)
+        w_ours, m_ours, c_ours = np.median(ours, axis=0)
+        w_default, m_default, c_default = np.median(default, axis=0)
+        print(f"{label}: time, {described} / classical σ (medians): ratio {w_default / w_ours:.2f} "
+              f"(min over min {min(r[0] for r in default) / min(r[0] for r in ours):.2f}); CPU time ratio "
+              f"{c_default / c_ours:.2f} (min over min {min(r[2] for r in default) / min(r[2] for r in ours):.2f}); "
+              f"peak memory ratio {m_default / m_ours:.2f}")
+        if other is None:
+            continue
+        w_peer, m_peer, _ = np.median(theirs, axis=0)
         print(f"{label}: time, plain script / ident fit (medians): ratio {w_peer / w_ours:.2f} "
               f"(min over min {min(r[0] for r in theirs) / min(r[0] for r in ours):.2f})")
         print(f"{label}: peak memory, plain script / ident fit (medians): ratio {m_peer / m_ours:.2f}")
