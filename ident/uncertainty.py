@@ -66,6 +66,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from . import defaults
+from .block_length import MIN_OBSERVATIONS, circular_block_length
 from .errors import IdentifiabilityError
 from .estimate import MAX_CONDITION
 from .replay import Passes, Replay
@@ -423,28 +424,23 @@ def bootstrap_blocks(settings: UncertaintySettings, segments: Sequence[Segments]
 
 
 def politis_white_block(scores: NDArray[np.float64]) -> int:
-    """The block length (in rows of ``scores``) of Politis & White ("Automatic block-length
-    selection for the dependent bootstrap", Econometric Reviews 23, 2004, with the correction of
-    Patton, Politis & White 2009) for the circular/moving-block bootstrap, per score component by
-    :func:`arch.bootstrap.optimal_block_length`; the median over the components that vary, at
-    least 1. (The largest over the components gave σ too wide on the Panda halves, 100 % within
-    ±2 for the 64 parameters; the median 93.8 %: ``bench/calibration.py``.)
+    """The block length (in rows of ``scores``) of Politis & White's rule
+    (:func:`ident.block_length.circular_block_length`) per score component; the median over the
+    components that vary, at least 1. (The largest over the components gave σ too wide on the
+    Panda halves, 100 % within ±2 for the 64 parameters; the median 93.8 %: ``bench/calibration.py``.)
 
     Raises
     ------
     ValueError
-        Fewer than 11 rows (the rule's minimum).
+        Fewer than :data:`ident.block_length.MIN_OBSERVATIONS` rows.
     """
-    from arch.bootstrap import optimal_block_length
-
-    if len(scores) < 11:
-        raise ValueError(f"{len(scores)} bootstrap segments: the Politis–White block rule needs at least 11; "
-                         "give --block-length S")
+    if len(scores) < MIN_OBSERVATIONS:
+        raise ValueError(f"{len(scores)} bootstrap segments: the Politis–White block rule needs at least "
+                         f"{MIN_OBSERVATIONS}; give --block-length S")
     varying = scores[:, np.std(scores, axis=0) > 0]
     if not varying.shape[1]:
         return 1
-    lengths = optimal_block_length(varying)["circular"].to_numpy()
-    return max(1, math.ceil(float(BLOCK_STATISTIC(lengths))))
+    return max(1, math.ceil(float(BLOCK_STATISTIC(circular_block_length(varying)))))
 
 
 @dataclass(frozen=True)
