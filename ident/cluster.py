@@ -9,7 +9,7 @@ of its memory limit: :func:`worker_budget`; else by processing the log again), a
 per-log results come back: for HAC the lag products of the pilot samples
 (:func:`ident.uncertainty.log_pilot`) and the score autocovariances
 (:func:`ident.uncertainty.log_autocovariances`; lags do not cross logs, so they add up); for
-the bootstrap each log's segment factors (:func:`ident.uncertainty.log_segments`), the draws
+the bootstrap each log's whitened segment sums (:func:`ident.uncertainty.log_segments`), the draws
 being made here; for IRLS, per iteration, each log's residuals (the robust scales are medians
 over all logs) and then its reweighted QR factors (:mod:`ident.robust`). The result equals the
 serial fit up to round-off (summation order).
@@ -55,8 +55,8 @@ from .replay import Budget, Replay, row_budget
 from .robust import Reweighting, irls
 from .signals import BLOCK, Processing, Rows
 from .uncertainty import (JointWeights, RowWeights, Uncertainty, UncertaintySettings, bootstrap_blocks,
-                          bootstrap_covariance, choose_lags, hac_covariance, log_autocovariances, log_pilot, log_segments,
-                          pilot_shares, segment_length)
+                          bootstrap_covariance, calibrated, choose_lags, hac_covariance, log_autocovariances, log_pilot, log_segments,
+                          pilot_shares, segment_length, warm_imports)
 
 if TYPE_CHECKING:
     from .physical import PhysicalOptions
@@ -331,6 +331,7 @@ def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelS
 def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, estimator: str,
          uncertainty: UncertaintySettings, progress: Progress | None, physical: PhysicalOptions | None,
          scheduler: str | None, tokens: list[Any]) -> FitResult:
+    warm_imports(uncertainty)
     firsts = [client.submit(_first, job, str(path), token, pure=False) for path, token in zip(paths, tokens)]
     done = 0
     for future in as_completed(firsts):
@@ -356,14 +357,15 @@ def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, esti
         est, weights, robust = fitted.estimate, fitted.weights, fitted.details
     samples, rates = [p.samples for p in partials], [p.rate for p in partials]
     if uncertainty.method == "classical":
-        unc = Uncertainty(est.covariance, {"method": "classical"})
+        unc = calibrated(Uncertainty(est.covariance, {"method": "classical"}))
     elif uncertainty.method == "hac":
-        unc = _hac(passes, samples, rates, est, weights, sum(f.rows for f in acc.factors), uncertainty)
+        unc = calibrated(_hac(passes, samples, rates, est, weights, sum(f.rows for f in acc.factors), uncertainty))
     else:
-        g = segment_length(samples, len(acc.joints), len(names))
-        blocks = bootstrap_blocks(uncertainty, samples, rates, [p.info["path"] for p in partials])
-        stacks = passes.map([functools.partial(log_segments, weights=weights.of_log(i), g=g) for i in range(len(paths))])
-        unc = bootstrap_covariance(uncertainty, stacks, blocks, g, rates)
+        g = segment_length(samples, len(names))
+        segments = passes.map([functools.partial(log_segments, weights=weights.of_log(i), g=g, beta=est.values, r_inv=est.r_inv)
+                               for i in range(len(paths))])
+        blocks = bootstrap_blocks(uncertainty, segments, g, samples, rates, [p.info["path"] for p in partials])
+        unc = calibrated(bootstrap_covariance(uncertainty, segments, blocks, g, rates, est.r_inv))
     if estimator == "irls" or uncertainty.method != "classical":
         unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
     workers = len(client.scheduler_info().get("workers", {}))
