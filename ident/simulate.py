@@ -1,10 +1,13 @@
 """Synthetic joint logs with known truth: ``ident simulate``.
 
 Torques come from the model's own regressor (``tau = Y(q, dq, ddq) @ p``, friction included).
-Open loop, the robot follows the reference exactly. Closed loop, a PD + feedforward
-controller (evaluated continuously, at every integration stage) drives the forward dynamics
-``ddq = M(q)^{-1} (tau - h(q, dq) - f)``, integrated with RK4, so the measured path deviates
-from the reference as on a real robot; ``M`` and ``h`` are evaluated through the regressor
+Open loop, the robot follows the reference exactly. Closed loop, a PD + model-based
+feedforward controller (:func:`default_controller`: the full model, friction included, as an
+industrial controller compensates it; evaluated continuously, at every integration stage)
+drives the forward dynamics ``ddq = M(q)^{-1} (tau - h(q, dq) - f)``, integrated with RK4: the
+measured path deviates from the reference wherever the controller's torque is not the one the
+reference needs (a start or a reversal at rest; everywhere with the rigid-body feedforward,
+whose PD error carries the friction); ``M`` and ``h`` are evaluated through the regressor
 (``M e_i = tau(q, 0, e_i) - tau(q, 0, 0)``), the one source of truth for the dynamics. The
 actuated joints' Coulomb friction ``f`` is stick–slip (Karnopp, "Computer simulation of
 stick-slip friction in mechanical dynamic systems", J. Dyn. Sys. Meas. Control 107, 1985, with
@@ -101,9 +104,8 @@ def check_length(duration: float, rate_hz: float, dof: int) -> int:
 class Controller:
     """PD + feedforward: ``tau = Y(q_ref, dq_ref, ddq_ref) p_ff + kp (q_ref - q) + kd (dq_ref - dq)``.
 
-    ``feedforward`` is the controller's own parameter vector ``p_ff``; by default it is the
-    truth with every drive/friction column zeroed (a rigid-body feedforward, as on most
-    industrial controllers), so friction is left to the PD loop and the path deviates.
+    ``feedforward`` is the controller's own parameter vector ``p_ff``
+    (:func:`default_controller`: by default the full model, friction included).
     """
 
     kp: NDArray[np.float64]
@@ -226,14 +228,34 @@ def platform_multisine(robot: Robot, loops: LoopSystem, base_frequency: float, h
 
 
 def default_controller(regressor: Regressor, params: NDArray[np.float64], q: NDArray[np.float64],
-                       bandwidth_hz: float = 5.0) -> Controller:
-    """PD gains giving each joint about ``bandwidth_hz`` with the inertia it sees at ``q``."""
+                       bandwidth_hz: float = 5.0, friction_feedforward: bool = True) -> Controller:
+    """PD gains giving each joint about ``bandwidth_hz`` with the inertia it sees at ``q``, and a
+    model-based feedforward.
+
+    Parameters
+    ----------
+    regressor, params
+        The model and the parameter vector the controller knows (``ident simulate``: the truth).
+    q
+        Configuration whose mass matrix sets the gains (the reference's start).
+    bandwidth_hz
+        Bandwidth of each joint's PD loop.
+    friction_feedforward
+        ``True`` (default): the feedforward is the full model, rigid body, drive (rotor inertia)
+        and friction terms, as industrial controllers compensate friction in their model-based
+        feedforward; a reversing joint's Coulomb torque then flips with the reference's velocity
+        instead of waiting for the PD error to build up, so the joint does not stay stuck for
+        tens of ms (``bench/defaults.py``, column ``stuck``: about as long as the real Panda
+        log's passes below 0.02 rad/s). ``False``: the rigid-body terms only (every drive and
+        friction column zeroed), leaving friction to the PD loop.
+    """
     dof = regressor.dof
     mass = _mass_and_bias(regressor, params, regressor.coordinates(q)[0], np.zeros(dof))[0]
     w = 2 * np.pi * bandwidth_hz
     inertia = np.maximum(np.diag(mass), 1e-3)
     rigid = np.array([c.name.rstrip("0123456789") in INERTIAL_NAMES for c in regressor.columns])
-    return Controller(inertia * w**2, 2 * 0.7 * inertia * w, np.where(rigid, params, 0.0))
+    feedforward = np.array(params, dtype=float) if friction_feedforward else np.where(rigid, params, 0.0)
+    return Controller(inertia * w**2, 2 * 0.7 * inertia * w, feedforward)
 
 
 def simulate(

@@ -9,7 +9,10 @@
   both.
 * A reversal of the reference: each joint's velocity changes sign once, not many times, possibly
   after sticking a while (the former ``sign()`` law integrated by RK4 chattered: 3, 7 and 11
-  sign changes on joints 4, 5 and 6 of this test).
+  sign changes on joints 4, 5 and 6 of this test), with either feedforward.
+* The default feedforward is the full model (friction included): the joints then follow the
+  reference through the reversal without sticking; with the rigid-body feedforward
+  (``friction_feedforward=False``) they stick while the PD error builds up the Coulomb torque.
 * The open loop is unaffected: its torques are the regressor's at the reference.
 """
 
@@ -82,7 +85,7 @@ def test_stick_below_the_coulomb_level_slide_above(path: Path, load: float) -> N
     for i, c in enumerate(reg.columns):
         if _kind(c.name) == "Fo":
             params[i] = load * levels[c.joint]
-    ctl = default_controller(reg, params, home)  # a rigid-body feedforward: it holds gravity, not the offset
+    ctl = default_controller(reg, params, home, friction_feedforward=False)  # holds gravity, not the offset
     assert np.all(ctl.feedforward[[_kind(n) == "Fo" for n in names]] == 0)
 
     def rest(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -97,9 +100,9 @@ def test_stick_below_the_coulomb_level_slide_above(path: Path, load: float) -> N
         assert np.all(moved > 0), moved
 
 
-def test_reversal_changes_the_velocity_sign_once() -> None:
+def _reversal(full: bool) -> tuple:
     """Every KR15 joint follows ``q0 + 0.2 (1 - cos(pi t))`` rad from rest: forwards for 1 s, a
-    reversal, backwards; 5 Hz PD, rigid-body feedforward (friction left to the PD loop)."""
+    reversal, backwards; 5 Hz PD with the full-model feedforward (``full``) or the rigid-body one."""
     robot = load_model(KR15)
     reg = build_regressor(robot)
     q0 = np.mean(np.array(robot.sampling_bounds()[0]), axis=1)
@@ -110,8 +113,14 @@ def test_reversal_changes_the_velocity_sign_once() -> None:
         one = np.ones((1, reg.dof))
         return q0 + 0.2 * (1 - c) * one, 0.2 * w * s * one, 0.2 * w**2 * c * one
 
-    ctl = default_controller(reg, reg.nominal, q0)
+    ctl = default_controller(reg, reg.nominal, q0, friction_feedforward=full)
     t, q, dq, tau = simulate(reg, reg.nominal, reference, 2.0, 1000.0, np.random.default_rng(0), controller=ctl)
+    return reg, t, q, dq, reference
+
+
+@pytest.mark.parametrize("full", [True, False], ids=["full-feedforward", "rigid-feedforward"])
+def test_reversal_changes_the_velocity_sign_once(full: bool) -> None:
+    reg, t, q, dq, _ = _reversal(full)
     window = (t > 0.5) & (t < 1.9)
     for j in range(reg.dof):
         signs = np.sign(dq[window, j])
@@ -120,6 +129,38 @@ def test_reversal_changes_the_velocity_sign_once() -> None:
         assert np.count_nonzero(np.diff(signs)) == 1, (reg.joint_names[j], np.count_nonzero(np.diff(signs)))
     # a slowly reversing joint passes through rest: stuck rows have exactly zero velocity
     assert np.all((dq[window] == 0) | (np.abs(dq[window]) >= STICK_SPEED))
+
+
+def test_friction_feedforward_tracks_through_the_reversal() -> None:
+    """With the truth's friction in its feedforward, the controller's torque is the one the
+    reference needs: at the reversal each joint rests for at most the two samples around the
+    instant its velocity crosses zero (the reversal is located within its step), and the PD
+    error stays at what the start leaves (the feedforward's ``Fc sign(0) = 0`` at rest lets
+    the joints stick for a sample there). The rigid-body feedforward leaves friction to the PD
+    loop: its error carries ``Fc / kp`` all along and must swing by ``2 Fc / kp`` at the
+    reversal, sticking the joints meanwhile."""
+    stuck, error = {}, {}
+    for full in (True, False):
+        reg, t, q, dq, reference = _reversal(full)
+        window = (t > 0.5) & (t < 1.9)
+        stuck[full] = np.count_nonzero(dq[window] == 0, axis=0)
+        error[full] = np.abs(q - reference(t)[0])[window].max(axis=0)
+    assert np.all(stuck[True] <= 2), stuck[True]
+    assert stuck[False].sum() > 10 * stuck[True].sum(), (stuck[False], stuck[True])
+    assert np.all(error[False] > 10 * error[True]), (error[False], error[True])
+
+
+def test_default_feedforward_is_the_full_model() -> None:
+    robot = load_model(KR15)
+    reg = build_regressor(robot)
+    q0 = np.mean(np.array(robot.sampling_bounds()[0]), axis=1)
+    full = default_controller(reg, reg.nominal, q0)
+    rigid = default_controller(reg, reg.nominal, q0, friction_feedforward=False)
+    np.testing.assert_array_equal(full.feedforward, reg.nominal)
+    drive = np.array([_kind(n) in ("Ia", "Fv", "Fc", "Fcp", "Fcn", "Fo") for n in reg.names])
+    assert drive.any() and np.all(rigid.feedforward[drive] == 0)
+    np.testing.assert_array_equal(rigid.feedforward[~drive], reg.nominal[~drive])
+    np.testing.assert_array_equal(full.kp, rigid.kp)
 
 
 def test_open_loop_is_the_regressor_at_the_reference() -> None:
@@ -135,3 +176,27 @@ def test_open_loop_is_the_regressor_at_the_reference() -> None:
     r_q, r_dq, r_ddq = reference(t)
     assert np.array_equal(q, r_q) and np.array_equal(dq, r_dq)
     np.testing.assert_array_equal(tau, reg.torques(r_q, r_dq, r_ddq, reg.nominal))
+
+
+def test_cli_feedforward_option(tmp_path: Path) -> None:
+    """``ident simulate --closed-loop --feedforward full|rigid``: full is the default; rigid is the
+    former controller, whose PD error carries the friction (other torques, a deviated path); a
+    bad value is a one-line error."""
+    from typer.testing import CliRunner
+
+    from cli import app
+
+    runner = CliRunner()
+    move = "ptp:-0.3,0.2,-0.3,0,0.3,0;0.3,-0.2,-0.6,0.5,-0.3,0.5;1"
+    logs = {}
+    for name, extra in (("default", []), ("full", ["--feedforward", "full"]), ("rigid", ["--feedforward", "rigid"])):
+        out = tmp_path / f"{name}.csv"
+        res = runner.invoke(app, ["simulate", str(KR15), "--trajectory", move, "--closed-loop", "--out", str(out), *extra])
+        assert res.exit_code == 0, res.output
+        logs[name] = np.loadtxt(out, delimiter=",", skiprows=1)  # t, q..., dq..., tau...
+    assert np.array_equal(logs["default"], logs["full"])
+    q = slice(1, 1 + 6)
+    assert np.abs(logs["rigid"][:, q] - logs["full"][:, q]).max() > 1e-4  # the rigid PD error carries friction
+    res = runner.invoke(app, ["simulate", str(KR15), "--trajectory", move, "--closed-loop", "--out",
+                              str(tmp_path / "bad.csv"), "--feedforward", "friction"])
+    assert res.exit_code == 2 and "--feedforward" in res.output and "Traceback" not in res.output
