@@ -290,8 +290,8 @@ def _fit_options(
     order: Annotated[int, typer.Option(help="Butterworth filter order.")] = defaults.FILTER_ORDER,
     rate: Annotated[Optional[float], typer.Option(help="Resampling rate (Hz); default: the log's median rate.", show_default=False)] = None,
     decimate: Annotated[Optional[int], typer.Option(help="Decimation factor after filtering; default: 2.5 samples per cut-off period.", show_default=False)] = None,
-    min_speed: Annotated[float, typer.Option(help="Exclude joint rows slower than this (rad/s or m/s): a stopping joint sticks and its friction is not Fc·sign(dq); 0 keeps every row (bench/defaults.py: the real Panda log fits best with 0, closed-loop simulations need the exclusion).")] = defaults.MIN_SPEED,
-    min_speed_guard: Annotated[float, typer.Option(help="Also exclude this many cut-off periods on each side of a slow row, where the filters spread the stick.")] = defaults.MIN_SPEED_GUARD,
+    min_speed: Annotated[float, typer.Option(help="Exclude joint rows slower than this (rad/s or m/s): a stopping joint sticks and its friction is not Fc·sign(dq); 0 (the default) keeps every row, which fits the real Panda log best (bench/defaults.py).")] = defaults.MIN_SPEED,
+    min_speed_guard: Annotated[float, typer.Option(help="With --min-speed above 0, also exclude this many cut-off periods on each side of a slow row, where the filters spread the stick.")] = defaults.MIN_SPEED_GUARD,
     trim_rest: Annotated[bool, typer.Option("--trim-rest/--no-trim-rest", help="Drop rest at the start and end of each log.")] = True,
     logged_velocity: Annotated[bool, typer.Option("--logged-velocity/--differentiate", help="Use the logged velocities instead of differentiating positions.")] = False,
     parallel_filter: Annotated[bool, typer.Option("--parallel-filter/--no-parallel-filter", help="Filter the regressor columns like the torques.")] = True,
@@ -601,6 +601,7 @@ def simulate(
     harmonics: Annotated[int, typer.Option(help="Multisine harmonics L.")] = 5,
     base_frequency: Annotated[float, typer.Option(help="Multisine base frequency f, Hz.")] = 0.1,
     closed_loop: Annotated[bool, typer.Option("--closed-loop/--open-loop", help="PD + feedforward tracking with integrated forward dynamics.")] = False,
+    feedforward: Annotated[str, typer.Option(help="Closed loop: the controller's feedforward, full (the model with its drive and friction terms, as industrial controllers compensate friction) or rigid (rigid-body terms only, friction left to the PD loop).")] = "full",
     torque_noise: Annotated[float, typer.Option(help="Torque noise, fraction of each joint's RMS torque.")] = 0.0,
     torque_noise_abs: Annotated[float, typer.Option(help="Torque noise, absolute std (N·m or N).")] = 0.0,
     position_noise: Annotated[float, typer.Option(help="Position noise std (rad or m).")] = 0.0,
@@ -625,6 +626,8 @@ def simulate(
     _check_outputs([output], [*_model_inputs(model_file), trajectory_file], force)
     if output.suffix.lower() not in (".mcap", ".csv"):
         _fail(f"--out {output}: use a .mcap or .csv file name")
+    if feedforward not in ("full", "rigid"):
+        _fail(f"--feedforward {feedforward}: use full or rigid")
     rng = np.random.default_rng(seed)
     with _reported():
         noise = Noise(encoder_counts, position_noise, 0.0, torque_noise_abs, torque_noise, jitter, drop)
@@ -634,7 +637,8 @@ def simulate(
         reg = build_regressor(robot)
         reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng, reg.loops, duration, rate)
         length = length if duration is None else duration
-        ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0]) if closed_loop else None
+        ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0],
+                                 friction_feedforward=feedforward == "full") if closed_loop else None
         with err.status(f"simulating {length:g} s at {rate:g} Hz" + (" (closed loop)" if closed_loop else "")):
             t, q, dq, tau = run_simulation(reg, reg.nominal, reference, length, rate, rng, noise, ctl)
         if output.suffix.lower() == ".mcap":  # ROS time stamps are epoch seconds
