@@ -16,12 +16,20 @@ text, no re-rounding); nothing is filtered, resampled or dropped. In particular 
 stays the logging PC's receive time, and the rows that repeat the previous sample (missed
 packets) are kept: fixing either is a processing step, not a format conversion.
 
+Opt-in, ``--tick-clock`` rebuilds the time column from the robot's 1 ms control ticks
+(:func:`tick_clock`). The realdata README (``../shared/realdata/README.md``) documents that the
+logged times are the PC's receive times, not the robot's ticks: a row's position increment
+divided by its measured velocity comes out as a whole number of 1 ms ticks, and rebuilding the
+tick clock lowers the fit error (``bench/defaults.py``, column ``ticks``). With the flag, the rows
+repeating their predecessor are dropped and the positions, velocities and torques are still
+copied verbatim.
+
 The file is written atomically (a temporary file in the target directory, then
 :func:`os.replace`) and an existing file is only replaced with ``--force``.
 
 Usage::
 
-    python datasets/panda_gaz2019/to_csv.py ../shared/realdata/panda_gaz2019 panda.csv [--force]
+    python datasets/panda_gaz2019/to_csv.py ../shared/realdata/panda_gaz2019 panda.csv [--tick-clock] [--force]
 
 Errors end with a one-line ``error:`` message on stderr and exit code 2; on success the script
 prints a one-line summary.
@@ -46,6 +54,11 @@ SIGNAL_FILES: dict[str, str] = {
     "tau": "exciting_traj_torques.txt",
 }
 TIME_FILE = "exciting_traj_time.txt"
+#: The robot's control period (s): Franka's 1 kHz control loop.
+TICK = 1e-3
+#: A row whose fastest joint moves less than this per tick (rad) dates by its PC interval:
+#: its position increment is too small against the log's 6-digit resolution to count ticks.
+TICK_MOVE = 1e-5
 DEFAULT_MODEL = Path(__file__).resolve().with_name("model.yaml")
 
 
@@ -229,7 +242,49 @@ def write_atomic(path: Path, text: str, force: bool) -> None:
         raise
 
 
-def convert(source: Path, output: Path, model: Path = DEFAULT_MODEL, force: bool = False) -> str:
+def tick_clock(time: Sequence[str], signals: dict[str, list[list[str]]]) -> list[int | None]:
+    """The robot's tick of each row, rebuilt from its motion; ``None`` for a row to drop.
+
+    A row repeating its predecessor (every signal equal) is a missed packet and is
+    dropped. Otherwise a row whose fastest joint ``j`` moves more than :data:`TICK_MOVE` per tick
+    advances by ``round((q[j] - q_prev[j]) / (dq[j] * TICK))`` ticks, the whole number of control
+    periods its position increment spans at its measured velocity; a row advancing by zero ticks
+    (the same tick as the row before) is dropped. A row at rest advances by its PC interval in
+    whole ticks, at least one.
+
+    Parameters
+    ----------
+    time, signals
+        The log's PC times and signals, as :func:`read_log` returns them.
+
+    Returns
+    -------
+    list of int or None
+        Tick count since the first row (0), strictly increasing over the rows kept.
+    """
+    q, dq = signals["q"], signals["dq"]
+    ticks: list[int | None] = [0]
+    tick, last = 0, 0
+    for k in range(1, len(time)):
+        if all(signals[key][k] == signals[key][k - 1] for key in SIGNAL_FILES):
+            ticks.append(None)
+            continue
+        step = [float(a) - float(b) for a, b in zip(q[k], q[last])]
+        speed = [float(v) for v in dq[k]]
+        j = max(range(len(speed)), key=lambda i: abs(speed[i]))
+        if abs(speed[j]) * TICK > TICK_MOVE:
+            advance = max(round(step[j] / (speed[j] * TICK)), 0)
+        else:
+            advance = max(round((float(time[k]) - float(time[last])) / TICK), 1)
+        if advance == 0:
+            ticks.append(None)
+            continue
+        tick, last = tick + advance, k
+        ticks.append(tick)
+    return ticks
+
+
+def convert(source: Path, output: Path, model: Path = DEFAULT_MODEL, force: bool = False, ticks: bool = False) -> str:
     """Convert the log and return the one-line summary.
 
     Parameters
@@ -242,6 +297,9 @@ def convert(source: Path, output: Path, model: Path = DEFAULT_MODEL, force: bool
         Model file giving the joint names (default: ``model.yaml`` next to this script).
     force : bool, optional
         Overwrite an existing output file.
+    ticks : bool, optional
+        Rebuild the time column from the robot's 1 ms ticks (:func:`tick_clock`), dropping the
+        rows it finds to be repeats or the same tick.
 
     Returns
     -------
@@ -253,14 +311,19 @@ def convert(source: Path, output: Path, model: Path = DEFAULT_MODEL, force: bool
     header = ["t"] + [f"{key}_{name}" for key in SIGNAL_FILES for name in names]
     lines = [",".join(header)]
     repeats = 0
-    for k, t in enumerate(time):
-        row = [v for key in SIGNAL_FILES for v in signals[key][k]]
+    stamps: list[str | None] = list(time)
+    if ticks:
+        stamps = [None if n is None else f"{n * TICK:.3f}" for n in tick_clock(time, signals)]
+    for k, t in enumerate(stamps):
         if k and all(signals[key][k] == signals[key][k - 1] for key in SIGNAL_FILES):
             repeats += 1
-        lines.append(",".join([t, *row]))
+        if t is not None:
+            lines.append(",".join([t, *(v for key in SIGNAL_FILES for v in signals[key][k])]))
     write_atomic(output, "\n".join(lines) + "\n", force)
+    kept = [t for t in stamps if t is not None]
+    clock = f"robot ticks rebuilt, {len(time) - len(kept)} rows dropped" if ticks else "PC time, as logged"
     return (
-        f"wrote {output}: {len(time)} samples x {len(names)} joints, t = {time[0]} .. {time[-1]} s (PC time, as logged), "
+        f"wrote {output}: {len(kept)} samples x {len(names)} joints, t = {kept[0]} .. {kept[-1]} s ({clock}), "
         f"{repeats} rows repeat the previous sample"
     )
 
@@ -282,10 +345,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("source", type=Path, help="the panda_gaz2019 directory (or its rbt_log/ directory)")
     parser.add_argument("output", type=Path, help="CSV file to write")
     parser.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="model file giving the joint names (default: %(default)s)")
+    parser.add_argument("--tick-clock", action="store_true",
+                        help="rebuild the time column from the robot's 1 ms ticks instead of the PC's receive times; drops repeated rows")
     parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
     args = parser.parse_args(argv)
     try:
-        summary = convert(args.source, args.output, args.model, args.force)
+        summary = convert(args.source, args.output, args.model, args.force, args.tick_clock)
     except ConversionError as exc:
         parser.exit(2, f"error: {exc}\n")
     print(summary)
