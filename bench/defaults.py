@@ -24,7 +24,7 @@ decimation), one row of:
 
 The Panda's time column holds the logging PC's receive times (realdata README); ``ticks`` repeats
 the Panda held-out error (yardstick) on the log with its time column rebuilt from the robot's
-1 ms ticks (:func:`tick_clock`, study code: the converter keeps the times as logged).
+1 ms ticks (``datasets/panda_gaz2019/to_csv.py --tick-clock``).
 
 Targets (issue 19): Panda held-out ≤ 1.50 %, KR15 closed-loop coverage ≥ 97 % with the default σ,
 and no setting that drops more than 15 % of the rows of the real log or of the slow arm without
@@ -83,6 +83,8 @@ FIT_PART, HELD_OUT = (0.0, 0.6), (0.6, 1.0)
 #: Targets of issue 19.
 PANDA_TARGET, COVERAGE_TARGET, DROP_TARGET = 1.50, 0.97, 0.15
 SLOW_RMS_SPEED = 0.16  # rad/s
+#: Speed (rad/s) below which a reversing joint's pass is timed (:func:`reversal_ms`).
+SLOW_PASS = 0.02
 
 
 @dataclass(frozen=True)
@@ -121,38 +123,15 @@ CANDIDATES = (
 
 
 # -- data ------------------------------------------------------------------------------------
-def panda_csv(directory: Path) -> Path:
-    """The Panda log converted by the dataset's own script, in ``directory``."""
+def panda_csv(directory: Path, ticks: bool = False) -> Path:
+    """The Panda log converted by the dataset's own script, in ``directory`` (``ticks``: with
+    ``--tick-clock``, the time column rebuilt from the robot's 1 ms ticks)."""
     spec = importlib.util.spec_from_file_location("panda_to_csv", PANDA / "to_csv.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    out = directory / "panda.csv"
-    module.convert(PANDA_DATA, out, force=True)
-    return out
-
-
-def tick_clock(csv: Path, out: Path, tick: float = 1e-3) -> Path:
-    """The log with its time column rebuilt from the robot's 1 ms control ticks instead of the
-    logging PC's receive times (realdata README: position increments over the logged velocity
-    come out as whole numbers of ticks). Rows repeating their predecessor are dropped; a moving
-    row (fastest joint over 1e-5 rad per tick) advances by its whole number of ticks (0: the
-    same tick as the row before, dropped), a row at rest by its PC interval in whole ticks.
-    A study of the log's defect, not a processing step of the library."""
-    header = csv.read_text().split("\n", 1)[0]
-    data = np.loadtxt(csv, delimiter=",", skiprows=1)
-    data = data[np.concatenate([[True], np.any(data[1:, 1:] != data[:-1, 1:], axis=1)])]
-    dof = (data.shape[1] - 1) // 3
-    q, dq = data[:, 1 : 1 + dof], data[:, 1 + dof : 1 + 2 * dof]
-    step, speed = np.diff(q, axis=0), dq[1:]
-    fastest = np.argmax(np.abs(speed), axis=1)
-    rows = np.arange(len(fastest))
-    moving = np.abs(speed[rows, fastest]) * tick > 1e-5
-    ratio = step[rows, fastest] / np.where(moving, speed[rows, fastest] * tick, 1.0)
-    ticks = np.where(moving, np.maximum(np.round(ratio), 0.0), np.maximum(np.round(np.diff(data[:, 0]) / tick), 1.0))
-    data[:, 0] = np.concatenate([[0.0], np.cumsum(ticks)]) * tick
-    data = data[np.concatenate([[True], ticks > 0])]
-    np.savetxt(out, data, delimiter=",", header=header, comments="", fmt="%.9g")
+    out = directory / ("panda_ticks.csv" if ticks else "panda.csv")
+    module.convert(PANDA_DATA, out, force=True, ticks=ticks)
     return out
 
 
@@ -163,39 +142,42 @@ class Simulated:
     setup: ModelSetup
     exact: tuple[NDArray[np.float64], ...]
     noisy: tuple[LogData, ...]
+    reference: Callable
 
     @property
     def truth(self) -> NDArray[np.float64]:
         return self.setup.base.beta(self.setup.regressor.nominal)
 
 
-def closed_loop(setup: ModelSetup, reference: Callable, duration: float, rate: float, seeds: int, label: str) -> Simulated:
-    """A closed-loop run (5 Hz PD, rigid-body feedforward) and ``seeds`` noisy logs of it."""
+def closed_loop(setup: ModelSetup, reference: Callable, duration: float, rate: float, seeds: int, label: str,
+                full: bool) -> Simulated:
+    """A closed-loop run (``ident simulate --closed-loop``: 5 Hz PD, ``full``: the full-model
+    feedforward with friction, else rigid body only) and ``seeds`` noisy logs of it."""
     reg = setup.regressor
-    ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0])
+    ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0], friction_feedforward=full)
     t, q, dq, tau = simulate(reg, reg.nominal, reference, duration, rate, np.random.default_rng(1), controller=ctl)
     noisy = []
     for seed in range(seeds):
         t_n, q_n, _, tau_n = measure(t, q, dq, tau, NOISE, np.random.default_rng(100 + seed))
         noisy.append(LogData(label, t_n, q_n, None, tau_n))
-    return Simulated(setup, (t, q, dq, tau), tuple(noisy))
+    return Simulated(setup, (t, q, dq, tau), tuple(noisy), reference)
 
 
-def kr15_run(seeds: int) -> Simulated:
+def kr15_run(seeds: int, full: bool) -> Simulated:
     setup = setup_model(KR15, None, None)
     traj, _ = read_design(DESIGN)
-    return closed_loop(setup, traj.evaluate, 30.0, 1000.0, seeds, "kr15")
+    return closed_loop(setup, traj.evaluate, 30.0, 1000.0, seeds, "kr15", full)
 
 
-def five_bar_run(seeds: int) -> Simulated:
+def five_bar_run(seeds: int, full: bool) -> Simulated:
     setup = setup_model(FIVE_BAR, None, None)
     robot = setup.robot
     traj = Multisine.random_within(robot.actuated_names, *robot.sampling_bounds(), 0.2, 5, np.random.default_rng(3))
     assert setup.regressor.loops is not None
-    return closed_loop(setup, reachable_multisine(traj, setup.regressor.loops).evaluate, 30.0, 1000.0, seeds, "five-bar")
+    return closed_loop(setup, reachable_multisine(traj, setup.regressor.loops).evaluate, 30.0, 1000.0, seeds, "five-bar", full)
 
 
-def slow_run() -> Simulated:
+def slow_run(full: bool) -> Simulated:
     """The KR15 moving slowly (RMS joint speed :data:`SLOW_RMS_SPEED`), logged at 100 Hz."""
     setup = setup_model(KR15, None, None)
     robot = setup.robot
@@ -203,7 +185,7 @@ def slow_run() -> Simulated:
     rms = np.sqrt(np.mean(traj.evaluate(np.linspace(0.0, 10.0, 2001, endpoint=False))[1] ** 2))
     scale = SLOW_RMS_SPEED / rms
     slow = dataclasses.replace(traj, a=scale * traj.a, b=scale * traj.b)
-    return closed_loop(setup, slow.evaluate, 60.0, 100.0, 1, "slow arm")
+    return closed_loop(setup, slow.evaluate, 60.0, 100.0, 1, "slow arm", full)
 
 
 def part(log: LogData, fraction: tuple[float, float]) -> LogData:
@@ -214,6 +196,24 @@ def part(log: LogData, fraction: tuple[float, float]) -> LogData:
 
 
 # -- measurements ----------------------------------------------------------------------------
+def reversal_ms(t: NDArray[np.float64], dq: NDArray[np.float64], speed: float) -> NDArray[np.float64]:
+    """Median time (ms) per joint of its reversals' slow passes: runs of samples with
+    ``|dq| <= speed`` between a sample moving one way and one moving the other (``speed`` 0:
+    the runs at exactly zero velocity, a joint held stuck by its friction). NaN for a joint
+    without such a reversal."""
+    out = np.full(dq.shape[1], np.nan)
+    for j in range(dq.shape[1]):
+        slow = np.abs(dq[:, j]) <= speed
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], slow.astype(np.int8), [0]])))
+        starts, ends = edges[::2], edges[1::2]  # a run is samples starts..ends-1
+        inner = (starts > 0) & (ends < len(t))
+        starts, ends = starts[inner], ends[inner]
+        reverses = np.sign(dq[starts - 1, j]) != np.sign(dq[ends, j])
+        if reverses.any():
+            out[j] = 1e3 * np.median(t[ends[reverses]] - t[starts[reverses] - 1])
+    return out
+
+
 def held_out(setup: ModelSetup, result: FitResult, log: Any) -> tuple[float, float]:
     """Relative error % of predicting ``log``: against the yardstick, against the fit's own filter."""
     own = validate(setup.regressor, setup.base, result, log).relative_error_percent
@@ -266,12 +266,32 @@ def simulated_rows(sims: dict[str, Simulated], slow: Simulated, candidate: Candi
     for name, sim in sims.items():
         settings = candidate.processing(1000.0)
         row[f"{name}_cov"] = coverage(sim, settings, method)
-        row[f"{name}_cov_classical"] = row[f"{name}_cov"] if method == "classical" else coverage(sim, settings, "classical")
+        for other in ("classical", "hac"):
+            row[f"{name}_cov_{other}"] = row[f"{name}_cov"] if method == other else coverage(sim, settings, other)
         row[f"{name}_ho"] = simulated_held_out(sim, settings, method)[0]
     settings = candidate.processing(100.0)
     error, fitted, fitted_log = simulated_held_out(slow, settings, method)
     row.update(slow_used=used_share(slow.setup, fitted_log, settings), slow_cond=fitted.cond, slow_ho=error)
     return row
+
+
+def print_reversals(sims: dict[str, Simulated], csv: Path | None) -> None:
+    """The median time per joint (ms) a reversing joint stays stuck (velocity exactly zero) and
+    passes below :data:`SLOW_PASS`, in the noise-free closed-loop runs and in the Panda log."""
+    def ms(values: NDArray[np.float64]) -> str:
+        return " ".join("–" if np.isnan(v) else f"{v:.0f}" for v in values)
+
+    print(f"reversals, median per joint (ms): stuck (dq = 0) | pass below {SLOW_PASS:g} rad/s, measured | same, reference")
+    for name, sim in sims.items():
+        t, _, dq, _ = sim.exact
+        reference = sim.reference(t)[1]
+        print(f"  {name:8s}: {ms(reversal_ms(t, dq, 0.0))} | {ms(reversal_ms(t, dq, SLOW_PASS))} | "
+              f"{ms(reversal_ms(t, reference, SLOW_PASS))}")
+    if csv is not None:
+        data = np.loadtxt(csv, delimiter=",", skiprows=1)
+        dof = (data.shape[1] - 1) // 3
+        print(f"  Panda   : {ms(reversal_ms(data[:, 0], data[:, 1 + dof : 1 + 2 * dof], 0.0))} | "
+              f"{ms(reversal_ms(data[:, 0], data[:, 1 + dof : 1 + 2 * dof], SLOW_PASS))} | (logged velocity, PC times)")
 
 
 def misses(row: dict[str, float], panda: str = "panda") -> list[str]:
@@ -290,15 +310,16 @@ def misses(row: dict[str, float], panda: str = "panda") -> list[str]:
 
 
 HEADER = (f"{'candidate':34s} | {'Panda ho':>8s} {'own':>6s} {'used':>6s} {'ticks':>6s} | {'KR15 ±3σ':>8s} {'class.':>6s} "
-          f"{'ho':>6s} | {'5bar ±3σ':>8s} {'class.':>6s} {'ho':>6s} | {'slow used':>9s} {'cond':>8s} {'ho':>6s} | misses")
+          f"{'HAC':>6s} {'ho':>6s} | {'5bar ±3σ':>8s} {'class.':>6s} {'HAC':>6s} {'ho':>6s} | {'slow used':>9s} {'cond':>8s} "
+          f"{'ho':>6s} | misses")
 
 
 def line(label: str, row: dict[str, float]) -> str:
     """One table row."""
     return (f"{label:34s} | {row['panda']:7.3f}% {row['panda_own']:5.3f}% {100 * row['panda_used']:5.1f}% "
             f"{row['panda_ticks']:5.3f}% | {100 * row['kr15_cov']:7.1f}% {100 * row['kr15_cov_classical']:5.1f}% "
-            f"{row['kr15_ho']:5.3f}% | {100 * row['five_bar_cov']:7.1f}% {100 * row['five_bar_cov_classical']:5.1f}% "
-            f"{row['five_bar_ho']:5.3f}% | {100 * row['slow_used']:8.1f}% {row['slow_cond']:8.3g} {row['slow_ho']:5.3f}% | "
+            f"{100 * row['kr15_cov_hac']:5.1f}% {row['kr15_ho']:5.3f}% | {100 * row['five_bar_cov']:7.1f}% "
+            f"{100 * row['five_bar_cov_classical']:5.1f}% {100 * row['five_bar_cov_hac']:5.1f}% {row['five_bar_ho']:5.3f}% | {100 * row['slow_used']:8.1f}% {row['slow_cond']:8.3g} {row['slow_ho']:5.3f}% | "
             + (", ".join(misses(row)) or "all targets met"))
 
 
@@ -313,19 +334,22 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=None, help="noise seeds of the coverage (default 12, --quick 3)")
     parser.add_argument("--uncertainty", default=defaults.UNCERTAINTY, choices=defaults.UNCERTAINTY_METHODS,
                         help="σ method of the coverage and fits (default: the library's, %(default)s)")
+    parser.add_argument("--feedforward", default="full", choices=("full", "rigid"),
+                        help="closed-loop feedforward: the full model with friction (ident simulate's default) or rigid body only")
     args = parser.parse_args()
+    full = args.feedforward == "full"
     seeds = args.seeds or (3 if args.quick else 12)
     start = time.perf_counter()
     with threadpool_limits(1, user_api="blas"), tempfile.TemporaryDirectory() as tmp:
-        print(f"simulating (Karnopp stick–slip closed loop): KR15 30 s, five-bar 30 s, slow arm 60 s at 100 Hz; "
-              f"{seeds} noise seeds; σ: {args.uncertainty} (and classical)", flush=True)
-        sims = {"kr15": kr15_run(seeds), "five_bar": five_bar_run(seeds)}
-        slow = slow_run()
+        print(f"simulating (Karnopp stick–slip closed loop, {args.feedforward} feedforward): KR15 30 s, five-bar 30 s, "
+              f"slow arm 60 s at 100 Hz; {seeds} noise seeds; σ: {args.uncertainty} (and classical, HAC)", flush=True)
+        sims = {"kr15": kr15_run(seeds, full), "five_bar": five_bar_run(seeds, full)}
+        slow = slow_run(full)
         speed = np.sqrt(np.mean(slow.exact[2] ** 2))
         print(f"slow arm: RMS joint speed {speed:.3g} rad/s; simulated in {time.perf_counter() - start:.0f} s", flush=True)
+        csvs = (panda_csv(Path(tmp)), panda_csv(Path(tmp), ticks=True)) if PANDA_DATA.is_dir() else None
+        print_reversals(sims, None if csvs is None else csvs[0])
         panda = setup_model(PANDA / "model.yaml", PANDA_FRICTION, None)
-        csv = panda_csv(Path(tmp)) if PANDA_DATA.is_dir() else None
-        csvs = None if csv is None else (csv, tick_clock(csv, Path(tmp) / "panda_ticks.csv"))
         default = Processing()
         print(f"library defaults: --min-speed {default.min_speed:g} --min-speed-guard {default.min_speed_guard:g} "
               f"--cutoff {default.cutoff_hz:g} --order {default.order} (decimation: 2.5 samples per cut-off period)")
@@ -340,7 +364,7 @@ def main() -> None:
             print(line(candidate.label, row), flush=True)
     print(f"Panda: fit {FIT_PART[0]:g}..{FIT_PART[1]:g}, held-out (ho) error on {HELD_OUT[0]:g}..{HELD_OUT[1]:g} against the "
           f"torque filtered at {YARDSTICK.cutoff_hz:g} Hz (own: against the candidate's own filter); used: joint rows kept; "
-          "ticks: held-out error with the log's time column rebuilt from its 1 ms ticks (tick_clock)")
+          "ticks: held-out error with the log's time column rebuilt from its 1 ms ticks (to_csv.py --tick-clock)")
     for panda_figure, what in (("panda", "the Panda log as logged"), ("panda_ticks", "the Panda's tick clock rebuilt")):
         passing = [label for label, row in rows.items() if met(row, panda_figure)]
         print(f"meets all targets ({what}): " + ("; ".join(passing) if passing else "none"))
