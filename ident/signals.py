@@ -18,56 +18,57 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    decimated Nyquist frequency as in Gautier's procedure). Denser samples of the filtered
    signals have correlated residuals and make the least-squares σ optimistic: on the KR15
    closed-loop round trip (table below), keeping 5 samples per period put the truth within
-   classical ±3σ for only 93 % of the parameters, 2.5 samples for 98 %.
+   classical ±3σ for only 87 % of the parameters, 2.5 samples for 95 %.
 4. **Trimming of rest** at the start and end (all joints slower than ``rest_speed``) and
-   exclusion, per joint, of rows slower than ``min_speed`` (default 0.02 rad/s or m/s; 0 keeps
-   every row). A joint that stops sticks: its friction balances whatever torque is applied and
-   the model's ``Fc·sign(dq)`` does not hold; the position filter and the parallel filter
-   spread that error over neighbouring samples, so ``min_speed_guard`` cut-off periods (default
-   1) on each side of a slow row are excluded too. Every velocity reversal passes through such
-   slow rows. When the exclusion takes more than :data:`NOTE_EXCLUDED` of a log's joint rows,
-   the fit's note says so and why.
+   exclusion, per joint, of rows slower than ``min_speed`` (default 0: every row kept). A joint
+   that stops sticks: its friction balances whatever torque is applied and the model's
+   ``Fc·sign(dq)`` does not hold; the position filter and the parallel filter spread that error
+   over neighbouring samples, so with ``min_speed`` above 0 ``min_speed_guard`` cut-off periods
+   (default 1) on each side of a slow row are excluded too. Every velocity reversal passes
+   through such slow rows. When the exclusion takes more than :data:`NOTE_EXCLUDED` of a log's
+   joint rows, the fit's note says so and why.
 
    How the defaults were chosen: ``bench/defaults.py`` prints, per candidate, the held-out
    error on the real Panda log (``../shared/realdata/panda_gaz2019``, fit on the first 60 %,
    error on the last 40 % against the torque filtered at 10 Hz for every candidate), the
    coverage of closed-loop round trips (``ident simulate --closed-loop``: 5 Hz PD servo with
-   rigid-body feedforward and Karnopp stick–slip friction; KR15 along the design of
-   ``tests/data/kr15_cell_design.json`` and a five-bar, 30 s, 1 % torque noise, 20-bit
-   encoders, 12 noise seeds; share of base parameters whose truth is within ±3σ, HAC σ (the
-   default when measured) and classical), and a slow KR15 (RMS joint speed 0.155 rad/s, logged
-   at 100 Hz). Measured (2-core machine, one run, ``--seeds 12``):
+   the full-model feedforward, friction included, and Karnopp stick–slip friction; KR15 along
+   the design of ``tests/data/kr15_cell_design.json`` and a five-bar, 30 s, 1 % torque noise,
+   20-bit encoders, 12 noise seeds; share of base parameters whose truth is within ±3σ, with
+   the default σ (bootstrap), classical and HAC σ), and a slow KR15 (RMS joint speed
+   0.16 rad/s, logged at 100 Hz). Measured (2-core machine, one run, ``--seeds 12``, 232 s):
 
-   =================================  ========  =====  ============  ============  ==========  =======
-   setting                            Panda     rows   KR15 ±3σ      five-bar ±3σ  slow arm    slow
-                                      held-out  used   HAC / class.  HAC / class.  rows used   cond
-   =================================  ========  =====  ============  ============  ==========  =======
-   0.05 rad/s, guard 2 (former)       1.575 %   76 %   99.5 / 98.6   99.0 / 98.5   38 %        1.33e4
-   0.05 rad/s, guard 1                1.558 %   86 %   98.9 / 98.2   99.0 / 98.5   50 %        1.36e4
-   0.02 rad/s, guard 2                1.570 %   78 %   99.2 / 99.0   100 / 98.0    50 %        1.46e4
-   0.02 rad/s, guard 1 (default)      1.562 %   88 %   99.0 / 97.6   99.0 / 98.0   61 %        1.37e4
-   0.02 rad/s, guard 0                1.542 %   98 %   59.9 / 84.8   89.7 / 88.2   74 %        1.08e4
-   0.01 rad/s, guard 1                1.563 %   89 %   98.1 / 97.3   99.0 / 98.0   66 %        1.32e4
-   every row                          1.542 %   100 %  72.0 / 75.6   91.7 / 87.3   100 %       1.09e4
-   every row, 5 Hz                    1.592 %   100 %  71.8 / 81.9   87.7 / 96.6   100 %       1.11e4
-   every row, 15 Hz                   1.531 %   100 %  76.1 / 68.1   88.2 / 85.3   100 %       1.08e4
-   every row, 20 Hz                   1.843 %   100 %  75.3 / 65.9   95.1 / 96.6   100 %       1.07e4
-   0.02, guard 1, 5 samples/period    1.562 %   88 %   99.0 / 93.1   98.5 / 90.7   61 %        1.37e4
-   =================================  ========  =====  ============  ============  ==========  =======
+   =================================  ========  =====  ==================  ==================  ==========  =======
+   setting                            Panda     rows   KR15 ±3σ            five-bar ±3σ        slow arm    slow
+                                      held-out  used   boot. / cl. / HAC   boot. / cl. / HAC   rows used   cond
+   =================================  ========  =====  ==================  ==================  ==========  =======
+   every row (default)                1.542 %   100 %  100 / 94.9 / 99.7   99.5 / 97.1 / 99.0  100 %       1.17e4
+   every row, 5 Hz                    1.592 %   100 %  99.7 / 95.2 / 96.0  99.5 / 97.5 / 100   100 %       1.17e4
+   every row, 15 Hz                   1.531 %   100 %  100 / 93.9 / 99.2   98.5 / 97.5 / 98.0  100 %       1.16e4
+   every row, 20 Hz                   1.843 %   100 %  100 / 95.7 / 99.7   98.5 / 97.5 / 98.0  100 %       1.16e4
+   every row, 5 samples/period        1.542 %   100 %  100 / 87.3 / 99.7   98.5 / 86.8 / 98.5  100 %       1.17e4
+   0.05 rad/s, guard 2 (former)       1.575 %   76 %   99.8 / 98.9 / 99.5  99.5 / 99.0 / 99.5  46 %        1.59e4
+   0.05 rad/s, guard 1                1.558 %   86 %   99.7 / 98.6 / 99.2  100 / 98.5 / 99.5   57 %        1.44e4
+   0.02 rad/s, guard 2                1.570 %   78 %   99.5 / 99.0 / 99.2  99.5 / 98.0 / 99.5  62 %        1.56e4
+   0.02 rad/s, guard 1 (previous)     1.562 %   88 %   99.7 / 97.4 / 99.0  100 / 99.0 / 100    74 %        1.42e4
+   0.02 rad/s, guard 0                1.542 %   98 %   99.5 / 97.8 / 98.7  99.5 / 97.1 / 99.0  87 %        1.22e4
+   0.01 rad/s, guard 1                1.563 %   89 %   99.5 / 97.4 / 99.2  100 / 99.0 / 100    81 %        1.36e4
+   0.02, guard 1, 15 Hz               1.561 %   92 %   99.7 / 98.2 / 99.7  100 / 100 / 100     78 %        1.36e4
+   =================================  ========  =====  ==================  ==================  ==========  =======
 
-   Every row gives the best real fit, but the closed-loop round trips then cover the truth for
-   only 72–92 %: the simulated 5 Hz PD servo, which leaves friction to its error, holds a
-   reversing joint stuck for 30–260 ms (median per joint; the Panda's runs below 0.02 rad/s
-   last 4–22 ms), and the Coulomb terms are biased (noise-free: up to 7.9σ, ``Fc6``).
-   0.02 rad/s with a one-period guard keeps ≥ 97 % coverage (noise-free bias ≤ 1.41σ with HAC
-   σ) and costs the Panda 0.02 points against every row, 0.013 less than the former default;
-   it drops 12 % of the Panda's rows and 39 % of the slow arm's (the note says so). Guarding by slow rows, not only sign changes (guard 0: 60 %),
-   matters; denser decimation (5 samples per period) makes classical σ optimistic (93 %); the
-   cut-off stays at 10 Hz (5 Hz and 20 Hz are worse on the Panda, 15 Hz gains 0.01 points
-   without the exclusion only). No processing setting reaches 1.50 % on the Panda as logged:
-   its time column holds the PC's receive times; rebuilt from the robot's 1 ms ticks
-   (``bench/defaults.py``'s ``tick_clock``) every setting gains about 0.19 points (default
-   1.376 %, every row 1.350 %).
+   Every row gives the best real fit and, now that the simulated controller compensates
+   friction in its feedforward as industrial controllers do, the closed-loop round trips cover
+   the truth too (KR15 100 %, five-bar 99.5 % with the default σ): a reversing joint rests for
+   2 ms (median per joint; the former rigid-body feedforward left friction to the PD error and
+   held it for 33–233 ms, which biased the Coulomb terms and made every-row fits cover only
+   72 %), and its passes below 0.02 rad/s last as long as the reference's (16–85 ms on the
+   KR15 design; 23–38 ms on the Panda log). Excluding slow rows costs the Panda 0.02–0.03
+   points and buys no coverage, so ``min_speed`` defaults to 0 and drops nothing. Denser
+   decimation (5 samples per period) makes classical σ optimistic (87 %); the cut-off stays at
+   10 Hz (5 and 20 Hz are worse on the Panda; 15 Hz gains 0.011 points there). No processing
+   setting reaches 1.50 % on the Panda as logged: its time column holds the PC's receive
+   times; rebuilt from the robot's 1 ms ticks (``datasets/panda_gaz2019/to_csv.py
+   --tick-clock``) every setting gains about 0.19 points (every row 1.350 %).
 
 **Streaming.** :class:`LogProcessor` takes a log as blocks of cleaned samples and yields
 estimation rows (:class:`Rows`) block by block; memory is bounded by the block size whatever

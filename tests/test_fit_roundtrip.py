@@ -6,10 +6,11 @@
 * Realistic noise (20-bit encoders, 1e-5 rad position noise, 1 % torque noise) over a 60 s
   multisine, 20 seeds, default processing and WLS: the truth lies within ±3σ for ≥ 95 % of the
   base parameters, so the reported σ % are honest.
-* Closed-loop tracking (PD + rigid-body feedforward, RK4 forward dynamics, Karnopp stick–slip
-  friction): the measured path deviates from the reference, and the logged samples are
-  consistent with the model where no joint sticks; along a designed excitation with realistic
-  noise and default fit options, the truth is within ±3σ for ≥ 97 % of the base parameters.
+* Closed-loop tracking (PD + feedforward, RK4 forward dynamics, Karnopp stick–slip friction):
+  with the rigid-body feedforward the measured path deviates from the reference, and the
+  logged samples are consistent with the model where no joint sticks; along a designed
+  excitation with the default full-model feedforward, realistic noise and default fit options
+  (every row kept), the truth is within ±3σ for ≥ 97 % of the base parameters.
 """
 
 from __future__ import annotations
@@ -65,12 +66,13 @@ def test_sigma_is_honest_over_seeds(kr15) -> None:
 
 
 def test_closed_loop_tracking(kr15) -> None:
-    """Closed loop with a rigid-body feedforward: friction is left to the PD loop, the path
+    """Closed loop with the rigid-body feedforward: friction is left to the PD loop, the path
     deviates from the reference, and the logged samples still satisfy the model's dynamics
     (noise-free, no filter, rows slower than 0.05 rad/s excluded: there a reversing joint
     sticks and its friction is not ``Fc·sign(dq)``): the fit recovers the truth to 1e-4."""
     robot, reg, base, traj = kr15
-    ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0], bandwidth_hz=2.0)
+    ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0], bandwidth_hz=2.0,
+                             friction_feedforward=False)
     t, q, dq, tau = simulate(reg, reg.nominal, traj.evaluate, 20.0, 1000.0, np.random.default_rng(7), controller=ctl)
     assert np.abs(q - traj.evaluate(t)[0]).max() > 1e-3  # the robot does not follow the reference exactly
     settings = Processing(cutoff_hz=None, use_logged_velocity=True, min_speed=0.05)
@@ -80,29 +82,31 @@ def test_closed_loop_tracking(kr15) -> None:
 
 
 def test_closed_loop_design_round_trip_with_default_options(kr15) -> None:
-    """Design -> closed loop (5 Hz PD, rigid-body feedforward, stick–slip friction) -> fit with
-    DEFAULT options (OLS, default σ, 10 Hz, rows slower than 0.02 rad/s and one cut-off period
-    around them excluded), 8 noise seeds: the truth is within ±3σ for ≥ 97 % of the base
-    parameters (measured 98.8 % with HAC σ, 99.8 % bootstrap, 97.1 % classical;
-    ``bench/defaults.py``, 12 seeds: 99.0 %). Stopping joints stick and the filters spread that
-    over neighbouring rows: the guard keeps the noise-free bias below 1.5σ (measured 1.41σ,
-    ``MY4R``, HAC), against 7.9σ (``Fc6``) and 72 % within ±3σ when every row is kept
-    (``min_speed`` 0)."""
+    """Design -> closed loop (5 Hz PD with the default full-model feedforward, friction
+    included; stick–slip friction) -> fit with DEFAULT options (OLS, default σ, 10 Hz, every
+    row kept), 8 noise seeds: the truth is within ±3σ for ≥ 97 % of the base parameters
+    (measured 100 % bootstrap, 99.5 % HAC, 95.0 % classical; ``bench/defaults.py``, 12 seeds:
+    100 %). The reversals still pass through rest for a sample, where ``Fc·sign(dq)`` does not
+    hold: the noise-free bias stays below 3σ (measured 2.0σ, ``Fv1``). With the former
+    rigid-body feedforward, friction is left to the PD error, the joints stick for tens of ms
+    at every reversal and the every-row fit is biased by more than 3σ (measured 5.9σ, ``Fc6``;
+    87.5 % within ±3σ), the simulation artefact the friction feedforward removes."""
     robot, reg, base, _ = kr15
     traj, _ = read_design(DESIGN)
-    ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0])
-    t, q, dq, tau = simulate(reg, reg.nominal, traj.evaluate, 30.0, 1000.0, np.random.default_rng(1), controller=ctl)
     truth = base.beta(reg.nominal)
-    inside = []
-    for seed in range(8):
-        t_n, q_n, _, tau_n = measure(t, q, dq, tau, REALISTIC, np.random.default_rng(100 + seed))
-        noisy = fit(reg, base, [LogData("noisy", t_n, q_n, None, tau_n)], Processing())
-        inside.append(np.abs(noisy.values - truth) <= 3 * noisy.std)
-    coverage = np.mean(inside)
-    assert coverage >= 0.97, f"truth within ±3σ for only {100 * coverage:.1f} % of the parameters"
-    bias = {}
-    for min_speed in (Processing.min_speed, 0.0):
-        clean = fit(reg, base, [LogData("clean", t, q, None, tau)], Processing(min_speed=min_speed))
-        bias[min_speed] = np.abs(clean.values - truth) / noisy.std
-    assert bias[Processing.min_speed].max() <= 1.5, dict(zip(base.names, bias[Processing.min_speed].round(2)))
-    assert bias[0.0].max() > 3, bias[0.0].max()
+    clean = {}
+    for full in (True, False):
+        ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0], friction_feedforward=full)
+        t, q, dq, tau = simulate(reg, reg.nominal, traj.evaluate, 30.0, 1000.0, np.random.default_rng(1), controller=ctl)
+        clean[full] = fit(reg, base, [LogData("clean", t, q, None, tau)], Processing()).values
+        if full:
+            inside = []
+            for seed in range(8):
+                t_n, q_n, _, tau_n = measure(t, q, dq, tau, REALISTIC, np.random.default_rng(100 + seed))
+                noisy = fit(reg, base, [LogData("noisy", t_n, q_n, None, tau_n)], Processing())
+                inside.append(np.abs(noisy.values - truth) <= 3 * noisy.std)
+            coverage = np.mean(inside)
+            assert coverage >= 0.97, f"truth within ±3σ for only {100 * coverage:.1f} % of the parameters"
+    bias = {full: np.abs(values - truth) / noisy.std for full, values in clean.items()}
+    assert bias[True].max() < 3, dict(zip(base.names, bias[True].round(2)))
+    assert bias[False].max() > 3, bias[False].max()
