@@ -10,17 +10,24 @@ decimation), one row of:
   with :data:`YARDSTICK` (10 Hz) whatever the candidate, so that a lower cut-off cannot win by
   smoothing the reference (``ho``); the same against the candidate's own filtered torque
   (``own``, what ``ident validate`` prints); the share of the fitted part's joint rows used.
-- **KR15 closed loop** (``ident simulate --closed-loop``: 5 Hz PD servo with rigid-body
-  feedforward, Karnopp stick–slip friction, along the designed excitation
+- **KR15 closed loop** (``ident simulate --closed-loop``: 5 Hz PD servo with the full-model
+  feedforward, friction included, or with ``--feedforward rigid`` the rigid-body terms only;
+  Karnopp stick–slip friction; along the designed excitation
   ``tests/data/kr15_cell_design.json``, 30 s at 1 kHz; 2^20-count encoders, 1e-5 rad position
   noise, 1 % torque noise, one noise draw per seed): share of base parameters whose truth lies
-  within ±3σ over the seeds, with the library's default σ method (or ``--uncertainty``) and
-  with classical σ; held-out error (fit on the first 60 % of seed 0, yardstick as above).
+  within ±3σ over the seeds, with the library's default σ method (or ``--uncertainty``), with
+  classical and with HAC σ; held-out error (fit on the first 60 % of seed 0, yardstick as above).
 - **five-bar closed loop** (``datasets/five_bar``, a closed chain; a reachable random multisine,
-  0.2 Hz, 5 harmonics, 30 s at 1 kHz, same noise): the same three figures.
+  0.2 Hz, 5 harmonics, 30 s at 1 kHz, same noise): the same four figures.
 - **slow arm** (the KR15 along a random multisine whose reference has an RMS joint speed of
-  0.16 rad/s, 60 s closed loop logged at 100 Hz, same noise; the log's RMS speed is printed): share of joint rows used, condition number,
-  held-out error (first 60 % / last 40 %, yardstick).
+  0.16 rad/s, 60 s closed loop logged at 100 Hz, same noise; the log's RMS speed is
+  printed): share of joint rows used, condition number, held-out error (first 60 % / last
+  40 %, yardstick).
+
+Before the table, the reversals (:func:`reversal_ms`, median per joint): how long the
+noise-free KR15 and five-bar runs rest at exactly zero velocity, and how long their passes below
+0.02 rad/s last, measured and in the reference, against the Panda log's passes below 0.02 rad/s
+(its logged velocity; it never reads exactly zero).
 
 The Panda's time column holds the logging PC's receive times (realdata README); ``ticks`` repeats
 the Panda held-out error (yardstick) on the log with its time column rebuilt from the robot's
@@ -30,13 +37,14 @@ Targets (issue 19): Panda held-out ≤ 1.50 %, KR15 closed-loop coverage ≥ 97 
 and no setting that drops more than 15 % of the rows of the real log or of the slow arm without
 the fit's note saying why (it does whenever ``--min-speed`` excludes more than 15 %: listed as
 "noted"); the last column lists the targets a candidate misses, and the last lines which
-candidates meet them all, on the Panda log as logged and with its tick clock rebuilt. Everything goes through the library
+candidates meet them all, on the Panda log as logged and with its tick clock rebuilt.
+Everything goes through the library
 (``ident.fit_options.FitOptions`` and ``ident.signals.Processing``, the objects ``ident fit``
 builds from its options). Seeded; ``--quick`` uses 3 seeds instead of 12.
 
-Run: ``.venv/bin/python bench/defaults.py [--quick] [--seeds N] [--uncertainty hac|bootstrap|classical]``
-(measured on the shared 2-core machine: 235 and 362 s with 12 seeds, 170 and 373 s with
-``--quick``; the three simulations take 110-270 s of it).
+Run: ``.venv/bin/python bench/defaults.py [--quick] [--seeds N] [--uncertainty hac|bootstrap|classical]
+[--feedforward full|rigid]`` (measured on the shared 2-core machine, full feedforward, bootstrap
+default σ plus classical and HAC: 232 s with 12 seeds, of which 57 s for the three simulations).
 """
 
 from __future__ import annotations
