@@ -242,12 +242,15 @@ def default_controller(regressor: Regressor, params: NDArray[np.float64], q: NDA
         Bandwidth of each joint's PD loop.
     friction_feedforward
         ``True`` (default): the feedforward is the full model, rigid body, drive (rotor inertia)
-        and friction terms, as industrial controllers compensate friction in their model-based
-        feedforward; a reversing joint's Coulomb torque then flips with the reference's velocity
-        instead of waiting for the PD error to build up, so the joint does not stay stuck for
-        tens of ms (``bench/defaults.py``, column ``stuck``: about as long as the real Panda
-        log's passes below 0.02 rad/s). ``False``: the rigid-body terms only (every drive and
-        friction column zeroed), leaving friction to the PD loop.
+        and friction terms, the model-based feedforward of industrial robot control built from
+        the identified rigid-body and friction model (the project's seed chapter on model-based
+        control of serial and parallel industrial robots, ``../shared/seeds`` 000, section 5);
+        a reversing joint's Coulomb torque then flips with the reference's velocity instead of
+        waiting for the PD error to build up: the joint rests for one sample and passes below
+        0.02 rad/s as long as its reference does (``bench/defaults.py`` prints these times
+        next to the real Panda log's). ``False``: the rigid-body terms only (every drive and
+        friction column zeroed), leaving friction to the PD error, which held reversing KR15
+        joints stuck for 33–233 ms (median per joint).
     """
     dof = regressor.dof
     mass = _mass_and_bias(regressor, params, regressor.coordinates(q)[0], np.zeros(dof))[0]
