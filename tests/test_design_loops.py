@@ -305,17 +305,20 @@ def test_passive_home_outside_its_limits_is_one_line(tmp_path) -> None:
 
 # -- round trip ---------------------------------------------------------------------------------
 def test_delta_round_trip(delta_design) -> None:
-    """design -> 30 s (three periods) closed-loop simulation (5 Hz PD servo, rigid-body feedforward; 1 % torque
+    """design -> 30 s (three periods) closed-loop simulation (5 Hz PD servo, full-model feedforward; 1 % torque
     noise, 20-bit encoders) -> fit -> validation on a platform multisine of other frequencies.
 
     ``ident fit``'s default processing. The validation error is within 20 % of the true
-    parameters' (measured over noise seeds 0-2: 12-13 %; 28 % from one 10 s period: the excess is
-    the estimate's variance, which shrinks with the length of the log). The truth's z-scores are
+    parameters' (measured: 0.1367 % against 0.1344 %, 1.7 %; with the rigid-body feedforward
+    and every row kept 0.320 %, 138 % above; earlier, with rigid-body feedforward and slow rows
+    excluded, over noise seeds 0-2: 12-13 %; 28 % from one 10 s period: the excess is the
+    estimate's variance, which shrinks with the length of the log). The truth's z-scores are
     checked against :data:`Z_WITHIN_3`: the classical σ of the default processing is optimistic
-    (README, "σ"; measured here: 91 % within ±3σ, RMS z 1.8; open loop along
-    the same design, seeds 0-2: 86 / 100 / 100 %, RMS z 1.9 / 1.3 / 1.1). Closed loop adds a
-    bias from the Coulomb steps at velocity reversals (noise-free: residual 0.10 % against
-    0.0001 % open loop or without friction; parameter errors up to 1.3 of the noisy fit's σ)."""
+    (README, "σ"; measured here: 97.7 % within ±3σ, RMS z 1.36; rigid-body feedforward 86.0 %,
+    RMS z 1.98; open loop along the same design, seeds 0-2: 86 / 100 / 100 %, RMS z 1.9 / 1.3 /
+    1.1). With the rigid-body feedforward, closed loop added a bias from the Coulomb steps at
+    velocity reversals (noise-free, slow rows excluded: residual 0.10 % against 0.0001 % open
+    loop or without friction; parameter errors up to 1.3 of the noisy fit's σ)."""
     folder, design = delta_design
     log, other = folder / "run.mcap", folder / "other.mcap"
     _cli("simulate", DELTA, "--trajectory", design, "--closed-loop", "--duration", 30, "--torque-noise", 0.01,
@@ -346,10 +349,11 @@ def _fit_and_validate(folder: Path, model: Path, log: Path, other: Path) -> tupl
 def test_hexapod_round_trip(tmp_path) -> None:
     """The PaLiDA-like hexapod (six legs, 18 passive joints): design -> 30 s (three periods)
     closed-loop simulation -> fit -> validation on a platform multisine (inverse kinematics).
-    Measured: design cond 483 with every margin positive; 97 % of the base parameters' truth
-    within ±3σ (largest |z| 3.8, RMS 1.3); validation 0.155 % against the true parameters'
-    0.134 % (from two periods 0.160 %; another design, cond 502: 0.148 %), hence the bound of
-    1.3 times the noise floor."""
+    Measured: design cond 483 with every margin positive; 100 % of the base parameters' truth
+    within ±3σ (largest |z| 2.86, RMS 1.31); validation 0.1359 % against the true parameters'
+    0.1344 % (with the former rigid-body feedforward and slow rows excluded: 97 %, |z| up to
+    3.8, 0.155 %; from two periods 0.160 %; another design, cond 502: 0.148 %), hence the bound
+    of 1.3 times the noise floor."""
     model = ROOT / "datasets" / "hexapod" / "model.yaml"
     design, log, other = tmp_path / "design.json", tmp_path / "run.mcap", tmp_path / "other.mcap"
     _cli("design", model, "--out", design, "--starts", 1)
