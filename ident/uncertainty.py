@@ -36,7 +36,7 @@ IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "b
   estimation, Hall, Horowitz & Jing 1995), too short on real logs. Seeded
   :class:`numpy.random.Generator`. The default method of the library, chosen by
   ``bench/calibration.py``: on the Panda log fitted in two halves (64 base parameters, 243 used
-  samples each), classical and HAC σ leave 36 % and 25 % of the parameters beyond ±2 of each
+  samples each), classical and HAC σ leave 31 % and 23 % of the parameters beyond ±2 of each
   other (HAC's scores are residuals at the estimate, which on short logs with many parameters
   are much smaller than the errors: its refits let the bootstrap see that), the bootstrap with
   ``T^{1/3}`` blocks 12.5 %, with Politis–White blocks 6.2 % (honest: 4.6 %).
@@ -83,15 +83,16 @@ DRAW_BATCH = 32 * 2**20
 #: What the calibration study (``bench/calibration.py``, default processing) found for each method,
 #: recorded in ``fit.json``'s ``uncertainty.calibration`` and named in the report's notes.
 CALIBRATION: dict[str, str] = {
-    "classical": ("too small on filtered, decimated rows (bench/calibration.py: Panda log halves 64.1 % of 64 "
-                  "parameters within ±2, honest 95.4 %; coloured-noise simulation 58.9 % within ±2σ)"),
-    "hac": ("optimistic on short real logs (bench/calibration.py: Panda log halves 75.0 % of 64 parameters within ±2, "
-            "honest 95.4 %; KR15 closed-loop simulation 91.8 % within ±2σ)"),
+    "classical": ("too small on filtered, decimated rows (bench/calibration.py: Panda log halves 68.8 % of 64 "
+                  "parameters within ±2, honest 95.4 %; coloured-noise simulation 59.5 % within ±2σ)"),
+    "hac": ("optimistic on short real logs (bench/calibration.py: Panda log halves 76.6 % of 64 parameters within ±2, "
+            "honest 95.4 %; KR15 closed-loop simulation 81.0 % within ±2σ)"),
     "bootstrap": ("blocks given (bench/calibration.py: Panda log halves with 1 s blocks 98.4 % of 64 parameters "
                   "within ±2, with the default Politis–White blocks 93.8 %, honest 95.4 %)"),
-    "bootstrap/politis-white": ("bench/calibration.py: Panda log halves 65.6 / 93.8 / 98.4 % of 64 parameters within "
-                                "±1/±2/±3 (honest 68.3 / 95.4 / 99.7 %); KR15 closed-loop simulation 69.7 / 96.4 / "
-                                "99.5 % within ±1/2/3σ"),
+    "bootstrap/politis-white": ("bench/calibration.py: Panda log halves 62.5 / 93.8 / 100 % of 64 parameters within "
+                                "±1/±2/±3 (honest 68.3 / 95.4 / 99.7 %); coloured-noise simulation 65.5 / 92.9 / "
+                                "99.4 % within ±1/2/3σ; KR15 closed-loop simulation 49.3 / 99.0 / 100 % (a bias of "
+                                "about 1σ from the Coulomb steps, every row kept)"),
     "bootstrap/cube-root": ("short blocks (bench/calibration.py: Panda log halves 87.5 % of 64 parameters within ±2, "
                             "honest 95.4 %)"),
 }
