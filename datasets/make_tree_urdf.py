@@ -25,27 +25,13 @@ sys.path.insert(0, str(HERE.parent))
 from ident.model import Joint, LoopFrame, Robot  # noqa: E402
 from ident.model_file import load_model  # noqa: E402
 from ident.outputs import write_atomic  # noqa: E402
-from ident.spatial import inertia_matrix, skew  # noqa: E402
+from ident.spatial import inertia_matrix, matrix_rpy as rpy, skew  # noqa: E402
+from ident.urdf_edit import urdf_number as number, urdf_vector as numbers  # noqa: E402
 
 #: The models written this way (folders of ``datasets/``).
 MODELS = ("five_bar", "delta")
 #: Position range of every revolute joint in the URDF (rad) and of every prismatic one (m).
 REVOLUTE_RANGE, PRISMATIC_RANGE = np.pi, 1.0
-
-
-def rpy(rotation: np.ndarray) -> tuple[float, float, float]:
-    """URDF roll, pitch, yaw of a rotation (``Rz(yaw) Ry(pitch) Rx(roll)``)."""
-    pitch = np.arctan2(-rotation[2, 0], np.hypot(rotation[2, 1], rotation[2, 2]))
-    return float(np.arctan2(rotation[2, 1], rotation[2, 2])), float(pitch), float(np.arctan2(rotation[1, 0], rotation[0, 0]))
-
-
-def number(value: float) -> str:
-    """Shortest exact-enough text; round-off below 1e-12 written as 0."""
-    return "0" if abs(value) < 1e-12 else f"{float(value):.12g}"
-
-
-def numbers(values) -> str:  # noqa: ANN001
-    return " ".join(number(v) for v in values)
 
 
 def _link(robot: Robot, index: int) -> str:

@@ -68,6 +68,13 @@ def rpy_matrix(rpy: ArrayLike) -> NDArray[np.float64]:
     return snap(rot_z(yaw) @ rot_y(pitch) @ rot_x(roll))
 
 
+def matrix_rpy(rotation: NDArray[np.float64]) -> tuple[float, float, float]:
+    """URDF roll, pitch, yaw of a rotation matrix: the inverse of :func:`rpy_matrix` (pitch in
+    ``[-π/2, π/2]``)."""
+    pitch = np.arctan2(-rotation[2, 0], np.hypot(rotation[2, 1], rotation[2, 2]))
+    return float(np.arctan2(rotation[2, 1], rotation[2, 2])), float(pitch), float(np.arctan2(rotation[1, 0], rotation[0, 0]))
+
+
 def skew(v: ArrayLike) -> NDArray[np.float64]:
     """Cross-product matrix ``[v]x`` such that ``skew(v) @ w == cross(v, w)``."""
     x, y, z = np.asarray(v, dtype=float)

@@ -178,3 +178,13 @@ def splice(data: bytes, edits: Iterable[tuple[int, int, bytes]]) -> bytes:
 def comment(text: str) -> str:
     """An XML comment of ``text`` (``--`` cannot occur inside one)."""
     return "<!-- " + text.replace("--", "- -") + " -->"
+
+
+def urdf_number(value: float) -> str:
+    """A number as a URDF attribute writes it: 12 significant digits, round-off below 1e-12 as 0."""
+    return "0" if abs(value) < 1e-12 else f"{float(value):.12g}"
+
+
+def urdf_vector(values: Iterable[float]) -> str:
+    """Numbers separated by spaces (``xyz``, ``rpy``, ``axis``), each by :func:`urdf_number`."""
+    return " ".join(urdf_number(v) for v in values)

@@ -773,3 +773,14 @@ def test_bundled_kr15_urdf_is_the_yaml_model(tmp_path) -> None:
     assert urdf_reg.names == yaml_reg.names
     np.testing.assert_allclose(urdf_reg(q, dq, ddq), yaml_reg(q, dq, ddq), rtol=0, atol=1e-12)
     np.testing.assert_allclose(urdf_reg.nominal, yaml_reg.nominal, rtol=0, atol=1e-12)
+
+
+def test_matrix_rpy_inverts_rpy_matrix() -> None:
+    """The URDF writers' roll-pitch-yaw (``ident.spatial.matrix_rpy``) reads back as the rotation."""
+    from ident.spatial import matrix_rpy, rpy_matrix
+
+    rng = np.random.default_rng(5)
+    for rpy in rng.uniform([-3.0, -1.5, -3.0], [3.0, 1.5, 3.0], (50, 3)):
+        rotation = rpy_matrix(rpy)
+        np.testing.assert_allclose(rpy_matrix(matrix_rpy(rotation)), rotation, atol=1e-12)
+        np.testing.assert_allclose(matrix_rpy(rotation), rpy, atol=1e-12)
