@@ -32,9 +32,9 @@ CUTOFF_HZ = 10.0
 FILTER_ORDER = 4
 #: Joint rows slower than this (rad/s or m/s) are excluded from ``ident fit``'s estimation (see
 #: :mod:`ident.signals`: a stopping joint sticks; chosen by ``bench/defaults.py``).
-MIN_SPEED = 0.0
+MIN_SPEED = 0.02
 #: Cut-off periods excluded on each side of a joint row slower than ``--min-speed``.
-MIN_SPEED_GUARD = 1.0
+MIN_SPEED_GUARD = 0.0
 #: Weight of the predicted mean relative σ in ``ident design``'s objective.
 SIGMA_WEIGHT = 0.25
 #: ``ident design --singularity``: closed chains keep the singularity measure above this share of

@@ -100,11 +100,9 @@ PSD_MARGIN = 1e-5
 TIE_BREAK = 1.0
 #: Settings passed to each solver. Clarabel's are its documented defaults (``tol_feas``,
 #: ``tol_gap_abs``, ``tol_gap_rel`` = 1e-8), passed so that the acceptance's tolerance is the one
-#: it ran with, plus up to 50 Ruiz equilibration passes (default 10: with them the Panda log's fit
-#: with every row and ``--prior-weight 1`` stopped at ``optimal_inaccurate``, with 50 at ``optimal``,
-#: its chi-square within 5e-5 of the inaccurate one's); SCS's are tighter than its defaults (1e-4).
+#: it ran with; SCS's are tighter than its defaults (1e-4).
 SOLVER_SETTINGS: dict[str, dict[str, float]] = {
-    "CLARABEL": {"tol_feas": 1e-8, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "equilibrate_max_iter": 50},
+    "CLARABEL": {"tol_feas": 1e-8, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8},
     "SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 100_000},
 }
 #: Each solver's feasibility tolerance in :data:`SOLVER_SETTINGS`: the residual of the

@@ -20,11 +20,11 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    closed-loop round trip (table below), keeping 5 samples per period put the truth within
    classical ±3σ for only 87 % of the parameters, 2.5 samples for 95 %.
 4. **Trimming of rest** at the start and end (all joints slower than ``rest_speed``) and
-   exclusion, per joint, of rows slower than ``min_speed`` (default 0: every row kept). A joint
+   exclusion, per joint, of rows slower than ``min_speed`` (default 0.02 rad/s or m/s). A joint
    that stops sticks: its friction balances whatever torque is applied and the model's
    ``Fc·sign(dq)`` does not hold; the position filter and the parallel filter spread that error
-   over neighbouring samples, so with ``min_speed`` above 0 ``min_speed_guard`` cut-off periods
-   (default 1) on each side of a slow row are excluded too. Every velocity reversal passes
+   over neighbouring samples, so ``min_speed_guard`` cut-off periods (default 0) on each side of
+   a slow row can be excluded too. Every velocity reversal passes
    through such slow rows. When the exclusion takes more than :data:`NOTE_EXCLUDED` of a log's
    joint rows, the fit's note says so and why.
 
@@ -42,7 +42,7 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    setting                            Panda     rows   KR15 ±3σ            five-bar ±3σ        slow arm    slow
                                       held-out  used   boot. / cl. / HAC   boot. / cl. / HAC   rows used   cond
    =================================  ========  =====  ==================  ==================  ==========  =======
-   every row (default)                1.542 %   100 %  100 / 94.9 / 99.7   99.5 / 97.1 / 99.0  100 %       1.17e4
+   every row (``min_speed`` 0)        1.542 %   100 %  100 / 94.9 / 99.7   99.5 / 97.1 / 99.0  100 %       1.17e4
    every row, 5 Hz                    1.592 %   100 %  99.7 / 95.2 / 96.0  99.5 / 97.5 / 100   100 %       1.17e4
    every row, 15 Hz                   1.531 %   100 %  100 / 93.9 / 99.2   98.5 / 97.5 / 98.0  100 %       1.16e4
    every row, 20 Hz                   1.843 %   100 %  100 / 95.7 / 99.7   98.5 / 97.5 / 98.0  100 %       1.16e4
@@ -51,7 +51,7 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    0.05 rad/s, guard 1                1.558 %   86 %   99.7 / 98.6 / 99.2  100 / 98.5 / 99.5   57 %        1.44e4
    0.02 rad/s, guard 2                1.570 %   78 %   99.5 / 99.0 / 99.2  99.5 / 98.0 / 99.5  62 %        1.56e4
    0.02 rad/s, guard 1 (previous)     1.562 %   88 %   99.7 / 97.4 / 99.0  100 / 99.0 / 100    74 %        1.42e4
-   0.02 rad/s, guard 0                1.542 %   98 %   99.5 / 97.8 / 98.7  99.5 / 97.1 / 99.0  87 %        1.22e4
+   0.02 rad/s, guard 0 (default)      1.542 %   98 %   99.5 / 97.8 / 98.7  99.5 / 97.1 / 99.0  87 %        1.22e4
    0.01 rad/s, guard 1                1.563 %   89 %   99.5 / 97.4 / 99.2  100 / 99.0 / 100    81 %        1.36e4
    0.02, guard 1, 15 Hz               1.561 %   92 %   99.7 / 98.2 / 99.7  100 / 100 / 100     78 %        1.36e4
    =================================  ========  =====  ==================  ==================  ==========  =======
@@ -62,8 +62,12 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    2 ms (median per joint; the former rigid-body feedforward left friction to the PD error and
    held it for 33–233 ms, which biased the Coulomb terms and made every-row fits cover only
    72 %), and its passes below 0.02 rad/s last as long as the reference's (16–85 ms on the
-   KR15 design; 23–38 ms on the Panda log). Excluding slow rows costs the Panda 0.02–0.03
-   points and buys no coverage, so ``min_speed`` defaults to 0 and drops nothing. Denser
+   KR15 design; 23–38 ms on the Panda log). A guard around slow rows costs the Panda
+   0.02–0.03 points and buys no coverage. The rows slower than 0.02 rad/s themselves (1.5 % of
+   the Panda's, 13 % of the slow arm's) cost nothing on the Panda and are excluded by default:
+   a joint that slow is sticking or about to, where ``Fc·sign(dq)`` is the sign of noise (of
+   round-off, at an exact rest of a simulated log, which made a fit depend on summation order
+   with every row kept: ``tests/test_streaming.py``). Denser
    decimation (5 samples per period) makes classical σ optimistic (87 %); the cut-off stays at
    10 Hz (5 and 20 Hz are worse on the Panda; 15 Hz gains 0.011 points there). No processing
    setting reaches 1.50 % on the Panda as logged: its time column holds the PC's receive
@@ -550,8 +554,8 @@ class LogProcessor:
         if s.min_speed > 0:
             share = self.excluded_share
             periods = "period" if s.min_speed_guard == 1 else "periods"
-            note = (f"excluded {100 * share:.1f} % of joint rows slower than {s.min_speed:g} or within "
-                    f"{s.min_speed_guard:g} cut-off {periods} of such a row")
+            guard = f" or within {s.min_speed_guard:g} cut-off {periods} of such a row" if s.min_speed_guard > 0 else ""
+            note = f"excluded {100 * share:.1f} % of joint rows slower than {s.min_speed:g}{guard}"
             if share > NOTE_EXCLUDED:
                 note += (f" (more than {100 * NOTE_EXCLUDED:g} %: a stopping joint sticks and its friction is not "
                          "Fc·sign(dq); --min-speed 0 keeps every row)")

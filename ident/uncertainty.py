@@ -36,10 +36,10 @@ IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "b
   estimation, Hall, Horowitz & Jing 1995), too short on real logs. Seeded
   :class:`numpy.random.Generator`. The default method of the library, chosen by
   ``bench/calibration.py``: on the Panda log fitted in two halves (64 base parameters, 243 used
-  samples each), classical and HAC σ leave 31 % and 23 % of the parameters beyond ±2 of each
+  samples each), classical and HAC σ leave 33 % and 28 % of the parameters beyond ±2 of each
   other (HAC's scores are residuals at the estimate, which on short logs with many parameters
   are much smaller than the errors: its refits let the bootstrap see that), the bootstrap with
-  ``T^{1/3}`` blocks 12.5 %, with Politis–White blocks 6.2 % (honest: 4.6 %).
+  ``T^{1/3}`` blocks 14 %, with Politis–White blocks 4.7 % (honest: 4.6 %).
 
 Streaming. Both need the rows again once the estimate and its weights are known (HAC: the
 residuals at the estimate; the bootstrap: the rows with the final weights); :class:`ident.replay.Passes`
@@ -83,17 +83,16 @@ DRAW_BATCH = 32 * 2**20
 #: What the calibration study (``bench/calibration.py``, default processing) found for each method,
 #: recorded in ``fit.json``'s ``uncertainty.calibration`` and named in the report's notes.
 CALIBRATION: dict[str, str] = {
-    "classical": ("too small on filtered, decimated rows (bench/calibration.py: Panda log halves 68.8 % of 64 "
-                  "parameters within ±2, honest 95.4 %; coloured-noise simulation 59.5 % within ±2σ)"),
-    "hac": ("optimistic on short real logs (bench/calibration.py: Panda log halves 76.6 % of 64 parameters within ±2, "
-            "honest 95.4 %; KR15 closed-loop simulation 81.0 % within ±2σ)"),
-    "bootstrap": ("blocks given (bench/calibration.py: Panda log halves with 1 s blocks 98.4 % of 64 parameters "
-                  "within ±2, with the default Politis–White blocks 93.8 %, honest 95.4 %)"),
-    "bootstrap/politis-white": ("bench/calibration.py: Panda log halves 62.5 / 93.8 / 100 % of 64 parameters within "
-                                "±1/±2/±3 (honest 68.3 / 95.4 / 99.7 %); coloured-noise simulation 65.5 / 92.9 / "
-                                "99.4 % within ±1/2/3σ; KR15 closed-loop simulation 49.3 / 99.0 / 100 % (a bias of "
-                                "about 1σ from the Coulomb steps, every row kept)"),
-    "bootstrap/cube-root": ("short blocks (bench/calibration.py: Panda log halves 87.5 % of 64 parameters within ±2, "
+    "classical": ("too small on filtered, decimated rows (bench/calibration.py: Panda log halves 67.2 % of 64 "
+                  "parameters within ±2, honest 95.4 %; coloured-noise simulation 58.9 % within ±2σ)"),
+    "hac": ("optimistic on short real logs (bench/calibration.py: Panda log halves 71.9 % of 64 parameters within ±2, "
+            "honest 95.4 %; KR15 closed-loop simulation 98.3 % within ±3σ)"),
+    "bootstrap": ("blocks given (bench/calibration.py: Panda log halves with 1 s blocks 96.9 % of 64 parameters "
+                  "within ±2, with the default Politis–White blocks 95.3 %, honest 95.4 %)"),
+    "bootstrap/politis-white": ("bench/calibration.py: Panda log halves 64.1 / 95.3 / 100 % of 64 parameters within "
+                                "±1/±2/±3 (honest 68.3 / 95.4 / 99.7 %); coloured-noise simulation 66.7 / 92.9 / "
+                                "99.4 %, KR15 closed-loop simulation 64.4 / 95.2 / 99.3 % within ±1/2/3σ"),
+    "bootstrap/cube-root": ("short blocks (bench/calibration.py: Panda log halves 85.9 % of 64 parameters within ±2, "
                             "honest 95.4 %)"),
 }
 #: How :func:`politis_white_block` combines the score components' block lengths.
@@ -428,7 +427,8 @@ def politis_white_block(scores: NDArray[np.float64]) -> int:
     """The block length (in rows of ``scores``) of Politis & White's rule
     (:func:`ident.block_length.circular_block_length`) per score component; the median over the
     components that vary, at least 1. (The largest over the components gave σ too wide on the
-    Panda halves, 100 % within ±2 for the 64 parameters; the median 93.8 %: ``bench/calibration.py``.)
+    Panda halves, 100 % within ±2 for the 64 parameters; the median 93.8 %, measured with
+    ``arch``'s implementation and the processing defaults then: ``bench/calibration.py``.)
 
     Raises
     ------

@@ -10,7 +10,7 @@ the three levels, ``α = 1e-3``): for 64 parameters ±1: 30..56, ±2: 54..64, ±
 parameters of one fit are correlated, so the effective number of independent comparisons is
 smaller and a calibrated σ leaves the band more often than ``α`` says; the band is still two-sided
 where it matters: the same ``z`` with σ doubled (all 64 within ±1) or halved (within ±2 as many as
-within ±1 now) must fail it, and classical σ (68.8 % within ±2, bench/calibration.py) fail it too.
+within ±1 now) must fail it, and classical σ (67.2 % within ±2, bench/calibration.py) fail it too.
 Skips when ``../shared`` is absent.
 """
 

@@ -112,8 +112,8 @@ def _whole_log_fit(reg, base, log: LogData, s: Processing, pilot: int | None = N
     head = g[:pilot]
     rho = np.sum(head[1:] * head[:-1], axis=0) / np.sum(head * head, axis=0)  # Andrews' AR(1) rule, weights 1/σ⁴
     alpha = np.sum(4 * rho**2 / ((1 - rho) ** 6 * (1 + rho) ** 2)) / np.sum(1 / (1 - rho) ** 4)
-    lags = int(np.floor(1.1447 * (alpha * len(head)) ** (1 / 3)))
-    assert 3 <= lags <= 64
+    lags = min(int(np.floor(1.1447 * (alpha * len(head)) ** (1 / 3))), 64, len(g) // 4)  # at most MAX_LAGS and T/4
+    assert lags >= 3
     omega = g.T @ g
     for lag in range(1, lags + 1):
         gamma = g[lag:].T @ g[:-lag]
