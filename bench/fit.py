@@ -7,7 +7,8 @@ rosbag2-style, zstd chunks), 1 % torque noise, 20-bit encoders; generated once i
 Ours: ``ident fit LOG --model UR5 --uncertainty classical --out ... --force`` end to end
 (start-up, model, reading, processing, estimation) in a child process; and the same with the
 default σ (``--uncertainty`` left out: ``ident.defaults.UNCERTAINTY``), whose cost over classical
-σ is printed as a ``ratio`` line (default / classical, > 1: the default σ costs more). Peer, in a child process too, on the same file:
+σ is printed as a ``ratio`` line (classical / default, > 1: the default σ is cheaper; its target,
+at most 15 % over classical, is a ratio ≥ 0.87). Peer, in a child process too, on the same file:
 a plain script as one would write it with the usual tools: the mcap library's
 ``iter_messages`` with each CDR payload decoded by ``numpy.frombuffer``, whole arrays,
 ``numpy.interp`` onto a uniform grid, ``scipy.signal.sosfiltfilt`` (10 Hz, order 4) of the
@@ -220,10 +221,12 @@ def main() -> None:
                   f"peak RSS min {rss.min():.0f} MiB, median {np.median(rss):.0f} MiB")
         w_ours, m_ours, c_ours = np.median(ours, axis=0)
         w_default, m_default, c_default = np.median(default, axis=0)
-        print(f"{label}: time, {described} / classical σ (medians): ratio {w_default / w_ours:.2f} "
-              f"(min over min {min(r[0] for r in default) / min(r[0] for r in ours):.2f}); CPU time ratio "
-              f"{c_default / c_ours:.2f} (min over min {min(r[2] for r in default) / min(r[2] for r in ours):.2f}); "
-              f"peak memory ratio {m_default / m_ours:.2f}")
+        # classical / default, the project's sense of a ratio (> 1: the default is cheaper); the
+        # target, a default σ costing at most 15 % over classical, is a ratio of at least 1 / 1.15 = 0.87
+        print(f"{label}: time, classical σ / {described} (medians): ratio {w_ours / w_default:.2f} "
+              f"(min over min {min(r[0] for r in ours) / min(r[0] for r in default):.2f}; target ≥ 0.87); CPU time ratio "
+              f"{c_ours / c_default:.2f} (min over min {min(r[2] for r in ours) / min(r[2] for r in default):.2f}); "
+              f"peak memory ratio {m_ours / m_default:.2f}")
         if other is None:
             continue
         w_peer, m_peer, _ = np.median(theirs, axis=0)
