@@ -78,6 +78,8 @@ bench: $(STAMP)
 	$(BIN)/python bench/physical.py
 	$(BIN)/python bench/frame.py
 	$(BIN)/python bench/fleet.py
+	$(BIN)/python bench/defaults.py
+	$(BIN)/python bench/calibration.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
