@@ -56,8 +56,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ident import base_parameters, build_regressor, defaults, load_model  # noqa: E402
+from ident.base import BaseParameters  # noqa: E402
 from ident.fit import FitResult, LogData, fit  # noqa: E402
 from ident.pipeline import effort_gains, load_logs, setup_model  # noqa: E402
+from ident.regressor import Regressor  # noqa: E402
 from ident.signals import Processing  # noqa: E402
 from ident.simulate import Noise, default_controller, measure, simulate  # noqa: E402
 from ident.trajectory import Multisine  # noqa: E402
@@ -150,6 +152,17 @@ def coloured(rng: np.random.Generator, shape: tuple[int, int], std: float, rate:
     return std * x / x.std(axis=0)
 
 
+def truth_coverage(title: str, reg: Regressor, base: BaseParameters, logs: list[LogData], truth: np.ndarray) -> None:
+    """Print the table of every candidate's coverage of the known ``truth`` over ``logs`` (one
+    fit each, OLS, default processing)."""
+    used = used_rate(fit(reg, base, logs[:1], Processing(), uncertainty=UncertaintySettings("classical")))
+    header(title, len(logs) * base.count)
+    for label, make in CANDIDATES:
+        z = np.array([(r.values - truth) / r.std for r in
+                      (fit(reg, base, [log], Processing(), uncertainty=make(used)) for log in logs)])
+        print(coverage_row(label, z))
+
+
 def coloured_noise(seeds: int) -> None:
     """Coverage of the truth on the 2-DOF model with coloured torque noise."""
     robot = load_model(DATASETS / "pick_and_place_2dof" / "model.yaml", frozenset({"viscous"}), None)
@@ -161,12 +174,7 @@ def coloured_noise(seeds: int) -> None:
     truth = base.beta(reg.nominal)
     logs = [LogData("coloured", t, q, None, tau + coloured(np.random.default_rng(seed), tau.shape, 0.5, rate))
             for seed in range(seeds)]
-    used = used_rate(fit(reg, base, logs[:1], Processing(), uncertainty=UncertaintySettings("classical")))
-    header(f"Coloured torque noise (2-DOF, 48 s, 2 Hz low-passed noise, {seeds} seeds)", seeds * base.count)
-    for label, make in CANDIDATES:
-        z = np.array([(r.values - truth) / r.std for r in
-                      (fit(reg, base, [log], Processing(), uncertainty=make(used)) for log in logs)])
-        print(coverage_row(label, z))
+    truth_coverage(f"Coloured torque noise (2-DOF, 48 s, 2 Hz low-passed noise, {seeds} seeds)", reg, base, logs, truth)
 
 
 def closed_loop(seeds: int) -> None:
@@ -184,12 +192,8 @@ def closed_loop(seeds: int) -> None:
     for seed in range(seeds):
         t_n, q_n, _, tau_n = measure(t, q, dq, tau, REALISTIC, np.random.default_rng(100 + seed))
         logs.append(LogData("noisy", t_n, q_n, None, tau_n))
-    used = used_rate(fit(reg, base, logs[:1], Processing(), uncertainty=UncertaintySettings("classical")))
-    header(f"Closed loop (KR15, designed excitation, 5 Hz PD, 30 s, {seeds} noise seeds, OLS)", seeds * base.count)
-    for label, make in CANDIDATES:
-        z = np.array([(r.values - truth) / r.std for r in
-                      (fit(reg, base, [log], Processing(), uncertainty=make(used)) for log in logs)])
-        print(coverage_row(label, z))
+    truth_coverage(f"Closed loop (KR15, designed excitation, 5 Hz PD, 30 s, {seeds} noise seeds, OLS)", reg, base, logs,
+                   truth)
 
 
 def closed_chain(seeds: int) -> None:
