@@ -110,6 +110,10 @@ RATE_SAMPLES = 1 << 17
 BLOCK = 1 << 15
 #: The note on ``min_speed``'s exclusion says why when it excludes more than this share of a log's joint rows.
 NOTE_EXCLUDED = 0.15
+#: A time step longer than this many cut-off periods splits a log (:func:`gap_samples`).
+GAP_PERIODS = 0.2
+#: The split note lists this many gaps.
+_LISTED_GAPS = 5
 
 
 _UNITS = {"nanoseconds": 1e9, "microseconds": 1e6, "milliseconds": 1e3}
@@ -193,6 +197,15 @@ def guard_samples(settings: Processing, rate_hz: float) -> int:
     return int(np.ceil(settings.min_speed_guard * reach)) if settings.min_speed > 0 else 0
 
 
+def gap_samples(settings: Processing, rate_hz: float) -> int:
+    """The longest time step bridged by interpolation, in sample intervals: :data:`GAP_PERIODS`
+    cut-off periods, at least 2 (one missed sample); 5 without a filter (the derivative stencil).
+    A longer step splits the log into segments processed separately (module docstring)."""
+    if settings.cutoff_hz is None:
+        return 5
+    return max(2, int(np.ceil(GAP_PERIODS * rate_hz / settings.cutoff_hz)))
+
+
 def log_rate(t: NDArray[np.float64]) -> float:
     """Median sample rate of a time column, Hz."""
     dt = np.diff(t)
@@ -236,6 +249,49 @@ class Rows:
     tau_raw: NDArray[np.float64]
     keep: NDArray[np.bool_]
     tentative: bool
+
+
+def _rows_of(blk: Block, start: int, stop: int) -> Block:
+    """Samples ``[start, stop)`` of ``blk``."""
+    part = slice(start, stop)
+    return Block(blk.t[part], blk.q[part], None if blk.dq is None else blk.dq[part], blk.tau[part])
+
+
+@dataclass
+class _Splits:
+    """What the gaps that split a log did, for its note: the gaps (the first :data:`_LISTED_GAPS`
+    listed) and the segments processed or dropped as too short."""
+
+    count: int = 0
+    listed: list[tuple[float, float]] = dataclasses.field(default_factory=list)
+    kept: int = 0
+    dropped: int = 0
+    longest: int = 0
+
+    def gap(self, at: float, length: float) -> None:
+        """A gap of ``length`` seconds starting ``at`` seconds into the log."""
+        self.count += 1
+        if len(self.listed) < _LISTED_GAPS:
+            self.listed.append((at, length))
+
+    def segment(self, samples: int, long_enough: bool) -> bool:
+        """Count a segment of ``samples`` grid samples; whether it is processed."""
+        self.kept += long_enough
+        self.dropped += not long_enough
+        self.longest = max(self.longest, samples)
+        return long_enough
+
+    def note(self, gap: int, rate: float, edge: int, need: int) -> str:
+        """The one-line note on the split."""
+        gaps = ", ".join(f"{length:.3g} s at {at:.4g} s" for at, length in self.listed)
+        more = f", {self.count - len(self.listed)} more" if self.count > len(self.listed) else ""
+        text = (f"split the log at {self.count} gap{'s' if self.count > 1 else ''} longer than {gap} samples "
+                f"({gaps}{more}); each of the {self.count + 1} segments filtered separately, up to "
+                f"{edge / rate:.3g} s dropped at each side of a gap (filter transient)")
+        if self.dropped:
+            text += (f"; dropped {self.dropped} segment{'s' if self.dropped > 1 else ''} shorter than the {need} "
+                     f"samples ({need / rate:.3g} s) the filter needs")
+        return text
 
 
 class Evaluate(Protocol):
@@ -337,24 +393,36 @@ class LogProcessor:
         self._settle = settle_samples(s, rate)
         self._edge = edge_samples(s, rate)
         self._guard = guard_samples(s, rate)
+        self._gap = gap_samples(s, rate)
         self._reach = max(self._settle + 4, self._guard + 2)  # filtered positions needed beyond a block
         self._context = max(self._reach + self._settle, self._edge)
-        # resampler state: first time, last raw sample (relative time, values), next grid index
-        self._t0 = float(head[0].t[0])
-        self._last: tuple[float, NDArray[np.float64]] | None = None
-        self._next = 0
-        self._gaps, self._longest = 0, 0.0
-        # resampled grid buffer: rows [self._buf0, self._buf0 + len) of q | tau | dq
-        self._buf = np.empty((0, self._width(head[0])))
-        self._buf0 = 0
-        self._done = 0  # grid index where the next block starts
-        self._n: int | None = None  # grid length, known at the end
-        self._first_moving: int | None = None
+        self._log_t0 = float(head[0].t[0])
+        self._gaps, self._longest = 0, 0.0  # bridged gaps longer than 5 samples
+        self._splits = _Splits()
+        self._width_of = self._width(head[0])
+        self._first_moving: int | None = None  # log-wide grid indices (module docstring)
         self._last_moving = -1
         self._keep_counts = np.zeros(2)  # kept joint rows, joint rows: final
         self._pending_counts = np.zeros(2)  # the same for tentative rows
         self._work = np.empty(0)  # parallel-filter workspace
         self._dof = self._row_width = 0
+        self._span: tuple[int, int] | None = None  # log-wide grid indices of the processed segments
+        self._offset = 0
+        self._begin(self._log_t0, 0)
+
+    def _begin(self, t0: float, offset: int) -> None:
+        """Start a segment (the log's start, or the first sample after a split gap) at time ``t0``,
+        grid index ``offset`` of the log."""
+        # resampler state: first time, last raw sample (relative time, values), next grid index
+        self._t0, self._offset = t0, offset
+        self._last: tuple[float, NDArray[np.float64]] | None = None
+        self._next = 0
+        # resampled grid buffer: rows [self._buf0, self._buf0 + len) of q | tau | dq
+        self._buf = np.empty((0, self._width_of))
+        self._buf0 = 0
+        self._done = 0  # grid index where the next block starts
+        self._n: int | None = None  # grid length of the segment, known at its end
+        self._log_end = False  # the segment ends the log
 
     def _width(self, blk: Block) -> int:
         dof = blk.q.shape[1]
@@ -365,6 +433,21 @@ class LogProcessor:
         if self._logged_dq and blk.dq is None:
             raise SignalError(f"{self.source}: velocities stop at t = {blk.t[0]:.6g} s; "
                               "fit with --differentiate (the default) to differentiate the positions")
+        start = 0
+        previous = self._t0 + self._last[0] if self._last is not None else blk.t[0]
+        steps = np.diff(blk.t, prepend=previous)
+        for cut in np.flatnonzero(steps > self._gap / self.rate_hz):  # a split gap ends the segment
+            yield from self._resample(_rows_of(blk, start, cut))
+            yield from self._end()
+            self._splits.gap(float(blk.t[cut] - steps[cut] - self._log_t0), float(steps[cut]))
+            self._begin(float(blk.t[cut]), self._offset + max(int(self._n or 0) + 1,
+                                                              int(np.round((blk.t[cut] - self._t0) * self.rate_hz))))
+            start = cut
+        yield from self._resample(_rows_of(blk, start, len(blk.t)))
+
+    def _resample(self, blk: Block) -> Iterator[Rows]:
+        if not len(blk.t):
+            return
         rel = blk.t - self._t0
         values = self._values(blk)
         if self._last is not None:
@@ -395,24 +478,32 @@ class LogProcessor:
 
     def _finish(self) -> Iterator[Rows]:
         s = self.settings
-        last = self._last
-        assert last is not None
-        self.duration_s = last[0]
-        n = int(np.floor(last[0] * self.rate_hz + 1e-9)) + 1
-        grid = np.arange(self._next, n) / self.rate_hz
-        self._append(np.array([last[0]]), last[1][None, :], grid)  # beyond the last sample: its value
-        self._n = n
-        need = 2 * self._margin
-        if n < need:
+        assert self._last is not None
+        self.duration_s = self._t0 + self._last[0] - self._log_t0
+        yield from self._end(log_end=True)
+        if not self._splits.kept:
+            n, need = self._splits.longest, 2 * self._margin
+            within = f" between the {self._splits.count} gaps longer than {self._gap} samples" if self._splits.count else ""
             raise SignalError(
-                f"{self.source}: {n} samples ({(n - 1) / self.rate_hz:.3g} s) are fewer than the {need} the "
+                f"{self.source}: {n} samples ({(n - 1) / self.rate_hz:.3g} s){within} are fewer than the {need} the "
                 + (f"filter needs at {s.cutoff_hz:g} Hz; record a longer log or raise --cutoff" if s.cutoff_hz is not None
                    else "differentiation needs; record a longer log")
             )
-        yield from self._process(final=True)
         if s.trim_rest and self._first_moving is None:
             raise SignalError(f"{self.source}: no joint moves faster than {s.rest_speed:g} rad/s; nothing to identify")
         self._write_notes()
+
+    def _end(self, log_end: bool = False) -> Iterator[Rows]:
+        """Flush the segment as a log's end: its grid up to the last sample, filtered with end padding."""
+        last = self._last
+        assert last is not None
+        n = int(np.floor(last[0] * self.rate_hz + 1e-9)) + 1
+        grid = np.arange(self._next, n) / self.rate_hz
+        self._append(np.array([last[0]]), last[1][None, :], grid)  # beyond the last sample: its value
+        self._n, self._log_end = n, log_end
+        if self._splits.segment(n, n >= 2 * self._margin):
+            yield from self._process(final=True)
+            self._span = (self._offset if self._span is None else self._span[0], self._offset + n)
 
     # -- blocks of the resampled log ----------------------------------------------------------
     def _process(self, final: bool) -> Iterator[Rows]:
@@ -420,7 +511,7 @@ class LogProcessor:
         while self._done < end:
             a = self._done
             b = min(a + self.block, end)
-            if not final and b + self._context > end:
+            if not final and (b + self._context > end or end < 2 * self._margin):  # a short segment may be dropped
                 return
             yield from self._block(a, b)
             self._done = b
@@ -451,7 +542,7 @@ class LogProcessor:
         index = np.arange(start + (lo - start) % k, min(b, hi), k) if start < min(b, hi) else np.zeros(0, np.intp)
         keep_all = self._keep(dqf, a - fa, b - a)
         used = keep_all[max(a, lo) - a : max(min(b, hi), max(a, lo)) - a]
-        tentative_from = self._last_moving + 1 if s.trim_rest and self._n is None else hi
+        tentative_from = self._last_moving + 1 - self._offset if s.trim_rest and not self._log_end else hi
         self._count(used, max(a, lo), tentative_from)
         if not len(index):
             return
@@ -461,7 +552,7 @@ class LogProcessor:
         final_mask = index < tentative_from
         for mask, tentative in ((final_mask, False), (~final_mask, True)):
             if mask.any():
-                yield Rows(index[mask], self._t0 + index[mask] / self.rate_hz, yb[mask], tauf[rows[mask]],
+                yield Rows(self._offset + index[mask], self._t0 + index[mask] / self.rate_hz, yb[mask], tauf[rows[mask]],
                            tau_raw[rows[mask]], keep[mask], tentative)
 
     def _lowpass(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -471,18 +562,18 @@ class LogProcessor:
 
     def _bounds(self, a: int, b: int, dq: NDArray[np.float64]) -> tuple[int, int]:
         """Rows ``[lo, hi)`` of the log to use, as far as known after block ``[a, b)``."""
-        s, edge = self.settings, self._edge
+        s, edge, offset = self.settings, self._edge, self._offset
         n = self._n
-        if s.trim_rest:
+        if s.trim_rest:  # the log's rest, not a segment's: a gap in motion is no rest
             moving = np.flatnonzero(np.any(np.abs(dq) > s.rest_speed, axis=1))
             if len(moving):
                 if self._first_moving is None:
-                    self._first_moving = a + int(moving[0])
-                self._last_moving = a + int(moving[-1])
-            lo = np.iinfo(np.intp).max if self._first_moving is None else self._first_moving
-            hi = (self._last_moving + 1) if n is not None else np.iinfo(np.intp).max
+                    self._first_moving = offset + a + int(moving[0])
+                self._last_moving = offset + a + int(moving[-1])
+            lo = np.iinfo(np.intp).max if self._first_moving is None else self._first_moving - offset
+            hi = (self._last_moving + 1 - offset) if self._log_end else np.iinfo(np.intp).max
         else:
-            lo, hi = 0, (n if n is not None else np.iinfo(np.intp).max)
+            lo, hi = 0, np.iinfo(np.intp).max
         lo = max(lo, edge)
         if n is not None:
             hi = min(hi, n - edge)
@@ -537,18 +628,22 @@ class LogProcessor:
 
     # -- notes --------------------------------------------------------------------------------
     def _write_notes(self) -> None:
-        s, n, rate = self.settings, self._n, self.rate_hz
-        assert n is not None
+        s, rate = self.settings, self.rate_hz
+        assert self._span is not None
+        first, n = self._span  # log-wide grid indices
+        if self._splits.count:
+            self.notes.append(self._splits.note(self._gap, rate, self._edge, 2 * self._margin))
         if self._gaps:
             self.notes.append(f"{self._gaps} gaps longer than 5 samples bridged by interpolation "
                               f"(longest {self._longest:.3g} s)")
-        lo, hi = 0, n
+        lo, hi = first, n
         if s.trim_rest:
             lo, hi = int(self._first_moving), self._last_moving + 1
-            if lo > 0 or hi < n:
-                self.notes.append(f"trimmed {lo / rate:.3g} s of rest at the start and {(n - hi) / rate:.3g} s at the end")
+            if lo > first or hi < n:
+                self.notes.append(f"trimmed {(lo - first) / rate:.3g} s of rest at the start and {(n - hi) / rate:.3g} s "
+                                  "at the end")
         edge = self._edge
-        if lo < edge or hi > n - edge:
+        if lo < first + edge or hi > n - edge:
             self.notes.append(f"dropped up to {edge / rate:.3g} s at each end where the log starts or ends in motion "
                               "(filter transient)")
         if s.min_speed > 0:
