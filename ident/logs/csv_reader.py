@@ -78,6 +78,8 @@ class CsvBlocks:
         path, joints = self.path, self.joints
         try:
             present = list(pd.read_csv(path, nrows=0, skipinitialspace=True).columns)
+            # pandas renames a repeated name "x" to "x.1": the header as written tells them apart
+            header = pd.read_csv(path, header=None, nrows=1, dtype=str, skipinitialspace=True, keep_default_na=False)
         except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError) as exc:
             raise LogFormatError(f"{path.name} is not a readable CSV log: {str(exc).splitlines()[0]}") from None
         required = ["t"] + [f"q_{j}" for j in joints] + [f"tau_{j}" for j in joints]
@@ -89,6 +91,7 @@ class CsvBlocks:
         if missing:
             raise LogFormatError(f"{path.name} lacks column(s) {listing(missing)}; columns present: {listing(present)}")
         velocities = [f"dq_{j}" for j in joints]
+        _no_repeated_columns(path, list(header.iloc[0]) if len(header) else [], required + velocities)
         found = [c for c in velocities if c in present]
         notes = []
         if found and len(found) < len(velocities):
@@ -129,6 +132,18 @@ class CsvBlocks:
             return numbers[[f"{prefix}_{j}" for j in self.joints]].to_numpy(np.float64)
 
         return Samples(numbers["t"].to_numpy(np.float64), block("q"), block("dq") if with_dq else None, block("tau"))
+
+
+def _no_repeated_columns(path: Path, header: Sequence[str], read: Sequence[str]) -> None:
+    """Refuse a header that names a column the log is read from more than once (which one holds
+    the samples cannot be told)."""
+    wanted = set(read)
+    repeated = {name: [i + 1 for i, h in enumerate(header) if h == name] for name in dict.fromkeys(header)}
+    repeated = {name: at for name, at in repeated.items() if len(at) > 1 and name in wanted}
+    if repeated:
+        where = "; ".join(f"{name} at columns {', '.join(map(str, at))}" for name, at in repeated.items())
+        raise LogFormatError(f"{path.name} names {listing(repeated)} more than once ({where}); keep one column of "
+                             "each name (remove or rename the others)")
 
 
 def _no_field_across_lines(table: pd.DataFrame) -> None:
