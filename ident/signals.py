@@ -240,7 +240,9 @@ class Block:
 class Rows:
     """Estimation rows of one block: resampled-grid indices, times, base-regressor rows
     ``(m, dof, r)`` (parallel-filtered), filtered and unfiltered torques, the per-joint row mask
-    (``min_speed``) and whether the rows may still turn out to be trailing rest."""
+    (``min_speed``), whether the rows may still turn out to be trailing rest, and the segment of
+    the log they belong to (0, then one more after each gap that splits it: rows of different
+    segments are not consecutive samples)."""
 
     index: NDArray[np.intp]
     t: NDArray[np.float64]
@@ -249,6 +251,7 @@ class Rows:
     tau_raw: NDArray[np.float64]
     keep: NDArray[np.bool_]
     tentative: bool
+    segment: int = 0
 
 
 def _rows_of(blk: Block, start: int, stop: int) -> Block:
@@ -483,7 +486,7 @@ class LogProcessor:
         yield from self._end(log_end=True)
         if not self._splits.kept:
             n, need = self._splits.longest, 2 * self._margin
-            within = f" between the {self._splits.count} gaps longer than {self._gap} samples" if self._splits.count else ""
+            within = f" (the longest stretch between gaps longer than {self._gap} samples)" if self._splits.count else ""
             raise SignalError(
                 f"{self.source}: {n} samples ({(n - 1) / self.rate_hz:.3g} s){within} are fewer than the {need} the "
                 + (f"filter needs at {s.cutoff_hz:g} Hz; record a longer log or raise --cutoff" if s.cutoff_hz is not None
@@ -553,7 +556,7 @@ class LogProcessor:
         for mask, tentative in ((final_mask, False), (~final_mask, True)):
             if mask.any():
                 yield Rows(self._offset + index[mask], self._t0 + index[mask] / self.rate_hz, yb[mask], tauf[rows[mask]],
-                           tau_raw[rows[mask]], keep[mask], tentative)
+                           tau_raw[rows[mask]], keep[mask], tentative, self._splits.count)
 
     def _lowpass(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         if self._sos is None:

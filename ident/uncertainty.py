@@ -254,39 +254,41 @@ def andrews_lags(d0: NDArray[np.float64], d1: NDArray[np.float64], samples: int)
 
 @dataclass
 class _Autocovariances:
-    """``Γ_l = Σ_t g_t g_{t-l}ᵀ`` for ``l = 0..L`` within each log, accumulated chunk by chunk."""
+    """``Γ_l = Σ_t g_t g_{t-l}ᵀ`` for ``l = 0..L`` within each segment of each log (lags do not
+    cross a gap that splits a log, :mod:`ident.signals`), accumulated chunk by chunk."""
 
     gamma: NDArray[np.float64]
-    previous: dict[int, NDArray[np.float64]] = field(default_factory=dict)
+    previous: dict[int, tuple[int, NDArray[np.float64]]] = field(default_factory=dict)
 
-    def add(self, log: int, g: NDArray[np.float64]) -> None:
-        """Fold the next scores ``g`` ``(m, p)`` of ``log``."""
+    def add(self, log: int, g: NDArray[np.float64], segment: int = 0) -> None:
+        """Fold the next scores ``g`` ``(m, p)`` of ``log``'s ``segment``."""
         lags = len(self.gamma) - 1
-        ext = np.vstack([self.previous.get(log, g[:0]), g])
+        last, tail = self.previous.get(log, (segment, g[:0]))
+        ext = np.vstack([tail if last == segment else g[:0], g])
         new = len(ext) - len(g)
         for lag in range(lags + 1):
             first = max(new, lag)
             if first < len(ext):
                 self.gamma[lag] += ext[first:].T @ ext[first - lag : len(ext) - lag]
-        self.previous[log] = ext[len(ext) - lags :] if lags else ext[:0]
+        self.previous[log] = (segment, ext[len(ext) - lags :] if lags else ext[:0])
 
 
 def _hac(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64], r_inv: NDArray[np.float64],
          weights: RowWeights, n_rows: int) -> Uncertainty:
     p, samples = len(beta), sum(passes.samples)
-    pilot: list[tuple[int, NDArray[np.float64]]] = []
+    pilot: list[tuple[int, NDArray[np.float64], int]] = []
     acov: list[_Autocovariances] = []  # made once the lags are known
 
     def start(lags: int) -> None:
         acov.append(_Autocovariances(np.zeros((lags + 1, p, p))))
-        for log, g in pilot:
-            acov[0].add(log, g)
+        for log, g, segment in pilot:
+            acov[0].add(log, g, segment)
         pilot.clear()
 
     def choose() -> None:
-        logs, left, series = sorted({log for log, _ in pilot}), PILOT_SAMPLES, []
+        logs, left, series = sorted({log for log, _, _ in pilot}), PILOT_SAMPLES, []
         for k in logs:  # the first PILOT_SAMPLES used samples, log by log
-            g = np.vstack([g for log, g in pilot if log == k])[:left]
+            g = np.vstack([g for log, g, _ in pilot if log == k])[:left]
             series.append(g)
             left -= len(g)
         products = [lag_products(g) for g in series]
@@ -295,10 +297,10 @@ def _hac(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64
     def visit(log: int, offset: int, rows: Rows) -> None:
         g = _scores(rows, weights(log, offset, rows), beta)
         if acov:
-            acov[0].add(log, g)
+            acov[0].add(log, g, rows.segment)
             return
-        pilot.append((log, g))
-        if sum(len(x) for _, x in pilot) >= PILOT_SAMPLES:
+        pilot.append((log, g, rows.segment))
+        if sum(len(x) for _, x, _ in pilot) >= PILOT_SAMPLES:
             choose()
 
     if settings.lags is not None:
@@ -381,7 +383,7 @@ def log_autocovariances(replay: Replay, weights: RowWeights, beta: NDArray[np.fl
 
     def push(rows: Rows) -> None:
         nonlocal offset
-        acov.add(0, _scores(rows, weights(0, offset, rows), beta))
+        acov.add(0, _scores(rows, weights(0, offset, rows), beta), rows.segment)
         offset += len(rows.index)
 
     replay(push)
@@ -457,11 +459,15 @@ class Segments:
         ``Σ_t g_t`` over the segment's samples at the estimate, ``(segments, p)`` (module docstring).
     whitened
         ``R^{-T}`` times the scores, ``(segments, p)``.
+    pieces
+        The first segment of each stretch of consecutive samples: ``[0]``, and one more per gap
+        that splits the log (:mod:`ident.signals`); a bootstrap block stays within a stretch.
     """
 
     grams: NDArray[np.float64]
     scores: NDArray[np.float64]
     whitened: NDArray[np.float64]
+    pieces: NDArray[np.intp] = field(default_factory=lambda: np.zeros(1, np.intp))
 
 
 @dataclass
@@ -475,8 +481,13 @@ class _SegmentSums:
     grams: list[NDArray[np.float64]] = field(default_factory=list)
     scores: list[NDArray[np.float64]] = field(default_factory=list)
     offset: int = 0
+    pieces: list[int] = field(default_factory=lambda: [0])
+    piece: int | None = None
 
     def push(self, rows: Rows) -> None:
+        if self.piece is not None and rows.segment != self.piece:
+            self.pieces.append(-(-self.offset // self.g))  # a segment of g samples across the gap stays in the first
+        self.piece = rows.segment
         w = self.weights(0, self.offset, rows)
         p = len(self.beta)
         whitened = (rows.yb * w[..., None]) @ self.r_inv  # (m, joints, p)
@@ -503,17 +514,31 @@ def log_segments(replay: Replay, weights: RowWeights, g: int, beta: NDArray[np.f
     sums = _SegmentSums(g, weights, beta, r_inv)
     replay(sums.push)
     scores = np.array(sums.scores)
-    return Segments(np.array(sums.grams), scores, scores @ r_inv)
+    pieces = np.unique([p for p in sums.pieces if p < len(scores)] or [0])
+    return Segments(np.array(sums.grams), scores, scores @ r_inv, pieces.astype(np.intp))
 
 
-def draw_counts(rng: np.random.Generator, segments: Sequence[int], spans: Sequence[int]) -> NDArray[np.float64]:
+def draw_counts(rng: np.random.Generator, segments: Sequence[int], spans: Sequence[int],
+                pieces: Sequence[NDArray[np.intp]] | None = None) -> NDArray[np.float64]:
     """How often one draw takes each segment: per log (``segments[i]`` segments, blocks of
     ``spans[i]``), blocks starting anywhere, uniformly with replacement, until the log is as long
-    as it was (the last block cut); the logs' counts concatenated."""
+    as it was (the last block cut); the logs' counts concatenated. With ``pieces``
+    (:attr:`Segments.pieces` per log) a block lies within one stretch of consecutive samples:
+    it starts anywhere it fits, and a stretch shorter than a block is one block of its own."""
     counts = []
-    for n, k in zip(segments, spans):
-        starts = rng.integers(0, n - k + 1, size=math.ceil(n / k))
-        counts.append(np.bincount((starts[:, None] + np.arange(k)).ravel()[:n], minlength=n).astype(float))
+    for i, (n, k) in enumerate(zip(segments, spans)):
+        first = np.zeros(1, np.intp) if pieces is None else np.asarray(pieces[i], np.intp)
+        sizes = np.diff(np.append(first, n))
+        starts = np.concatenate([np.arange(a, a + max(size - k, 0) + 1) for a, size in zip(first, sizes)])
+        room = np.concatenate([np.full(max(size - k, 0) + 1, min(size, k)) for size in sizes])
+        taken: list[NDArray[np.intp]] = []
+        total = 0
+        while total < n:  # one round when every stretch holds a block
+            pick = rng.integers(0, len(starts), size=math.ceil((n - total) / k))
+            cells = starts[pick, None] + np.arange(k)
+            taken.append(cells[np.arange(k) < room[pick, None]])
+            total += len(taken[-1])
+        counts.append(np.bincount(np.concatenate(taken)[:n], minlength=n).astype(float))
     return np.concatenate(counts)
 
 
@@ -540,11 +565,12 @@ def bootstrap_covariance(settings: UncertaintySettings, segments: Sequence[Segme
     grams = np.concatenate([s.grams for s in segments]).reshape(-1, p * p)
     whitened = np.concatenate([s.whitened for s in segments])
     sizes = [len(s.grams) for s in segments]
+    pieces = [s.pieces for s in segments]
     limit = (MAX_CONDITION / np.linalg.cond(r_inv)) ** 2  # the draw's rows: cond(W_d) · cond(R) ≤ MAX_CONDITION
     batch = max(1, DRAW_BATCH // (8 * (p * p + len(grams))))
     steps = []
     for first in range(0, settings.draws, batch):
-        counts = np.array([draw_counts(rng, sizes, spans) for _ in range(min(batch, settings.draws - first))])
+        counts = np.array([draw_counts(rng, sizes, spans, pieces) for _ in range(min(batch, settings.draws - first))])
         gram = (counts @ grams).reshape(-1, p, p)
         eig = np.linalg.eigvalsh(gram)
         good = (eig[:, 0] > 0) & (eig[:, -1] <= limit * eig[:, 0])
