@@ -5,6 +5,19 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
 1. **Uniform resampling** at ``rate_hz`` (default: the log's median rate over its first
    :data:`RATE_SAMPLES` intervals, rounded to 1 Hz) by linear interpolation on the real time
    stamps, so irregular intervals and dropped packets do not distort derivatives.
+   **Gaps.** A time step longer than :func:`gap_samples` intervals (:data:`GAP_PERIODS` = 0.2
+   cut-off periods, at least 2; 5 without a filter) is no dropped packet but a hole (a lost
+   MCAP chunk, a clock jump): it splits the log into segments, each processed as a log of its
+   own (padded at both ends, the filter transient dropped at each side of the gap, a segment
+   shorter than the filter's ``2 margin_samples`` dropped), and the rows of all segments are
+   fitted together; rows (:attr:`Rows.segment`) never span a gap, nor do HAC lags or bootstrap
+   blocks (:mod:`ident.uncertainty`). Rest is trimmed at the log's start and end only (a gap in
+   motion is no rest). Bridging a hole of ``d`` by a chord errs in the acceleration by a share
+   growing as ``(2π f_c d)³``; measured on a simulated 30 s log of the 2-DOF pick-and-place
+   robot (1 kHz, 10 Hz cut-off, 1 % torque noise, gap-free error 0.135 %), a hole of 10, 20,
+   40 or 80 ms bridged gave 0.135, 0.143, 0.392 or 2.14 %, split (40 and 80 ms) 0.135 %; the
+   real Panda log's longest step between samples (missed packets: 15.5 ms once its repeated
+   rows are dropped) stays below the 20 ms limit and is bridged, as before.
 2. **Zero-phase Butterworth low-pass** (forward-backward, order ``order``, cut-off
    ``cutoff_hz``; ``None`` disables filtering, for noise-free data) of the positions;
    velocities and accelerations by fourth-order central differences of the filtered positions
