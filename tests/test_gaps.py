@@ -4,20 +4,22 @@
   its two parts processed as two logs (the same samples, filter padding and edge trimming at
   the gap as at a log's ends), and its fit the fit of the two logs (values, classical σ, HAC σ
   with lags that do not cross the gap); a bootstrap block never straddles the gap.
-* From the command line, on a simulated 30 s log of the 2-DOF pick-and-place robot: a CSV
-  whose time jumps by 100 s, an MCAP with a corrupt chunk (7 s lost) and a CSV with dropped
-  packets (12 samples, shorter than the 20-sample limit at 1 kHz and 10 Hz) fit as the
-  gap-free log does (exit code 0, one note saying what was done). The split fits keep nested
-  subsets of the gap-free fit's rows: by Hausman's variance of the difference of nested
-  least-squares estimates, ``var(β_s − β_0) = var(β_s) − var(β_0) ≈ σ_0² (n_0/n_s − 1)``, so
-  each parameter is asserted within 4 such standard deviations of the gap-free value.
-  The bridged gaps keep every row; bridging must cost less than the estimate's own σ.
+* From the command line, on a simulated 30 s log of the 2-DOF pick-and-place robot (1 %
+  torque noise): a CSV whose time jumps by 100 s, an MCAP with a corrupt chunk (7 s lost) and
+  a CSV whose first second lies before a gap (too short for the filter: dropped) exit with 0
+  and one note, and fit as their pieces given as separate logs do (values and classical σ to
+  the round-off of merging QR factors, 1e-9); their error against the filtered torque stays
+  within 10 % of the gap-free log's (the residual is the filtered noise: over ~1000 joint
+  rows its norm varies by a few %; interpolating across the gap made it 15.7–20 % instead of
+  0.135 %). A CSV with dropped packets (steps of 13 samples, under the 20-sample limit at
+  1 kHz and 10 Hz) is bridged: every row kept, each parameter within one σ of the gap-free fit.
 * A CSV that names a column twice, and a log too short between its gaps: exit code 2, one line.
 """
 
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +30,9 @@ from typer.testing import CliRunner
 
 from cli import app
 from ident import base_parameters, build_regressor, load_model
+from ident.errors import LogWarning
 from ident.fit import LogData, base_rows, fit
+from ident.logs import read_log, write_joint_csv
 from ident.signals import Block, LogProcessor, Processing, gap_samples
 from ident.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings, draw_counts
@@ -36,6 +40,9 @@ from ident.uncertainty import UncertaintySettings, draw_counts
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
 RATE = 1000.0
+#: Split fits are compared with fits of their pieces as separate logs: the classical σ is the same
+#: for both (the bootstrap draws differ: pieces of one log are rebuilt together, logs one by one).
+CLASSICAL = ("--uncertainty", "classical")
 
 
 def run(*args: object):
@@ -147,9 +154,11 @@ def simulated(tmp_path_factory):
     return d
 
 
-def _fit(log: Path, *options: object) -> tuple[dict, str]:
-    out = log.with_suffix(".json")
-    res = run("fit", log, "--model", MODEL, "--out", out, "--force", *options)
+def _fit(*logs: Path | str) -> tuple[dict, str]:
+    """Fit the logs (paths, then options); the ``ident.fit/1`` document and stderr."""
+    paths = [p for p in logs if isinstance(p, Path)]
+    out = paths[0].with_suffix(".json")
+    res = run("fit", *paths, "--model", MODEL, "--out", out, "--force", *(o for o in logs if not isinstance(o, Path)))
     assert res.exit_code == 0, res.output
     return json.loads(out.read_text()), res.stderr
 
@@ -161,20 +170,35 @@ def _notes(stderr: str, word: str) -> list[str]:
     return [m for m in messages if word in m]
 
 
-def _nested(split: dict, whole: dict) -> None:
-    """The split fit against the gap-free one (module docstring): the error as small, each
-    parameter within 4 standard deviations of the difference of nested estimates."""
-    assert split["samples"] < whole["samples"]
-    spread = np.sqrt(whole["samples"] / split["samples"] - 1)
-    for a, b in zip(split["parameters"], whole["parameters"]):
+def _as_pieces(split: Path, doc: dict, whole: dict, *options: object) -> None:
+    """The split fit (module docstring): the fit of the log's pieces between gaps given as
+    separate logs, and an error within 10 % of the gap-free log's."""
+    with warnings.catch_warnings():  # the fit warned about the damaged file already
+        warnings.simplefilter("ignore", LogWarning)
+        log = read_log(split, ("z0b", "alpha"))
+    steps = np.diff(log.t)
+    cuts = [0, *(np.flatnonzero(steps > 0.02) + 1), len(log.t)]
+    paths = []
+    for i, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):
+        paths.append(split.with_name(f"{split.stem}_piece{i}.csv"))
+        write_joint_csv(paths[-1], log.t[a:b], log.joint_names, log.q[a:b], log.dq[a:b], log.effort[a:b])
+    _same_fit(doc, _fit(*paths, *options)[0])
+    assert doc["samples"] < whole["samples"]
+    assert abs(doc["relative_error_percent"] / whole["relative_error_percent"] - 1) < 0.1
+
+
+def _same_fit(doc: dict, alone: dict) -> None:
+    """Equal fits, to the round-off of merging QR factors."""
+    assert doc["samples"] == alone["samples"]
+    for a, b in zip(doc["parameters"], alone["parameters"], strict=True):
         assert a["name"] == b["name"]
-        assert abs(a["value"] - b["value"]) <= 4 * spread * b["std"], (a, b)
-    assert split["relative_error_percent"] < 1.1 * whole["relative_error_percent"]
+        assert a["value"] == pytest.approx(b["value"], rel=1e-9, abs=1e-12)
+        assert a["std"] == pytest.approx(b["std"], rel=1e-9)
 
 
 @pytest.fixture(scope="module")
 def gap_free(simulated):
-    return _fit(simulated / "log.csv")[0]
+    return _fit(simulated / "log.csv", *CLASSICAL)[0]
 
 
 def test_csv_time_jump_splits_the_log(simulated, gap_free, tmp_path) -> None:
@@ -182,15 +206,15 @@ def test_csv_time_jump_splits_the_log(simulated, gap_free, tmp_path) -> None:
     table.loc[table.t > 12.3, "t"] += 100.0
     path = tmp_path / "jump.csv"
     table.to_csv(path, index=False)
-    doc, stderr = _fit(path)
+    doc, stderr = _fit(path, *CLASSICAL)
     assert _notes(stderr, "split") == ["split the log at 1 gap longer than 20 samples (100 s at "
                                        "12.3 s); each of the 2 segments filtered separately, up to 0.4 s dropped "
                                        "at each side of a gap (filter transient)"]
     assert not _notes(stderr, "bridged")
-    _nested(doc, gap_free)
-    doc, _ = _fit(path, "--min-speed", "0")
-    whole, _ = _fit(simulated / "log.csv", "--min-speed", "0")
-    _nested(doc, whole)
+    _as_pieces(path, doc, gap_free, *CLASSICAL)
+    doc, _ = _fit(path, "--min-speed", "0", *CLASSICAL)
+    whole, _ = _fit(simulated / "log.csv", "--min-speed", "0", *CLASSICAL)
+    _as_pieces(path, doc, whole, "--min-speed", "0", *CLASSICAL)
 
 
 def test_corrupt_mcap_chunk_splits_the_log(simulated, gap_free, tmp_path) -> None:
@@ -202,11 +226,11 @@ def test_corrupt_mcap_chunk_splits_the_log(simulated, gap_free, tmp_path) -> Non
     data[middle.chunk_start_offset + middle.chunk_length - 100] ^= 0xFF  # its CRC fails
     path = tmp_path / "corrupt.mcap"
     path.write_bytes(bytes(data))
-    doc, stderr = _fit(path)
+    doc, stderr = _fit(path, *CLASSICAL)
     assert len(_notes(stderr, "is corrupt")) == 1 and stderr.startswith("warning: ")
     split = _notes(stderr, "split")
     assert len(split) == 1 and split[0].startswith("split the log at 1 gap longer than 20 samples (7.1"), stderr
-    _nested(doc, gap_free)
+    _as_pieces(path, doc, gap_free, *CLASSICAL)
 
 
 def test_dropped_packets_are_bridged(simulated, gap_free, tmp_path) -> None:
@@ -216,7 +240,7 @@ def test_dropped_packets_are_bridged(simulated, gap_free, tmp_path) -> None:
         lost[start : start + 12] = True  # 13 ms steps: more than 5 samples, fewer than 20
     path = tmp_path / "dropped.csv"
     table[~lost].to_csv(path, index=False)
-    doc, stderr = _fit(path)
+    doc, stderr = _fit(path, *CLASSICAL)
     assert _notes(stderr, "bridged") == ["5 gaps longer than 5 samples bridged by interpolation "
                                          "(longest 0.013 s)"]
     assert not _notes(stderr, "split")
@@ -231,10 +255,11 @@ def test_short_segment_dropped_and_too_short_log_refused(simulated, gap_free, tm
     table.loc[table.t > 1.0, "t"] += 5.0  # 1 s before the gap: shorter than the filter's 2.4 s
     path = tmp_path / "early.csv"
     table.to_csv(path, index=False)
-    doc, stderr = _fit(path)
+    doc, stderr = _fit(path, *CLASSICAL)
     split = _notes(stderr, "split")
     assert len(split) == 1 and split[0].endswith("; dropped 1 segment shorter than the 2400 samples (2.4 s) the filter needs")
-    _nested(doc, gap_free)
+    table[table.t > 1.0].to_csv(tmp_path / "late.csv", index=False)
+    _same_fit(doc, _fit(tmp_path / "late.csv", *CLASSICAL)[0])  # the log after the gap alone
     short = table[table.t < 9.0].copy()  # 1 s and 3 s - 2 s = 2 s: both too short
     short = short[(short.t < 1.0) | (short.t > 7.0)]
     path = tmp_path / "short.csv"
