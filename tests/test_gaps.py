@@ -231,6 +231,8 @@ def test_corrupt_mcap_chunk_splits_the_log(simulated, gap_free, tmp_path) -> Non
     split = _notes(stderr, "split")
     assert len(split) == 1 and split[0].startswith("split the log at 1 gap longer than 20 samples (7.1"), stderr
     _as_pieces(path, doc, gap_free, *CLASSICAL)
+    doc, _ = _fit(path)  # the default σ: the bootstrap's blocks stay on either side of the gap
+    assert doc["uncertainty"]["method"] == "bootstrap" and doc["uncertainty"]["failed_draws"] == 0
 
 
 def test_dropped_packets_are_bridged(simulated, gap_free, tmp_path) -> None:
