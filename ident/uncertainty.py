@@ -528,18 +528,29 @@ def draw_counts(rng: np.random.Generator, segments: Sequence[int], spans: Sequen
     counts = []
     for i, (n, k) in enumerate(zip(segments, spans)):
         first = np.zeros(1, np.intp) if pieces is None else np.asarray(pieces[i], np.intp)
-        sizes = np.diff(np.append(first, n))
-        starts = np.concatenate([np.arange(a, a + max(size - k, 0) + 1) for a, size in zip(first, sizes)])
-        room = np.concatenate([np.full(max(size - k, 0) + 1, min(size, k)) for size in sizes])
-        taken: list[NDArray[np.intp]] = []
-        total = 0
-        while total < n:  # one round when every stretch holds a block
-            pick = rng.integers(0, len(starts), size=math.ceil((n - total) / k))
-            cells = starts[pick, None] + np.arange(k)
-            taken.append(cells[np.arange(k) < room[pick, None]])
-            total += len(taken[-1])
-        counts.append(np.bincount(np.concatenate(taken)[:n], minlength=n).astype(float))
+        if len(first) == 1:
+            starts = rng.integers(0, n - k + 1, size=math.ceil(n / k))
+            cells = (starts[:, None] + np.arange(k)).ravel()
+        else:
+            cells = _within_stretches(rng, first, n, k)
+        counts.append(np.bincount(cells[:n], minlength=n).astype(float))
     return np.concatenate(counts)
+
+
+def _within_stretches(rng: np.random.Generator, first: NDArray[np.intp], n: int, k: int) -> NDArray[np.intp]:
+    """The segments one draw takes (at least ``n``, in order) from blocks of ``k`` segments that
+    lie within the stretches starting at segments ``first`` (:func:`draw_counts`)."""
+    sizes = np.diff(np.append(first, n))
+    starts = np.concatenate([np.arange(a, a + max(size - k, 0) + 1) for a, size in zip(first, sizes)])
+    room = np.concatenate([np.full(max(size - k, 0) + 1, min(size, k)) for size in sizes])
+    taken: list[NDArray[np.intp]] = []
+    total = 0
+    while total < n:  # one round when every stretch holds a block
+        pick = rng.integers(0, len(starts), size=math.ceil((n - total) / k))
+        cells = starts[pick, None] + np.arange(k)
+        taken.append(cells[np.arange(k) < room[pick, None]])
+        total += len(taken[-1])
+    return np.concatenate(taken)
 
 
 def bootstrap_covariance(settings: UncertaintySettings, segments: Sequence[Segments], blocks: Sequence[int],

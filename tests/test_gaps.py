@@ -35,7 +35,7 @@ from ident.fit import LogData, base_rows, fit
 from ident.logs import read_log, write_joint_csv
 from ident.signals import Block, LogProcessor, Processing, gap_samples
 from ident.trajectory import Multisine
-from ident.uncertainty import UncertaintySettings, draw_counts
+from ident.uncertainty import UncertaintySettings, _within_stretches, draw_counts
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
@@ -119,10 +119,11 @@ def test_bootstrap_blocks_stay_within_a_stretch() -> None:
             steps = [np.diff(counts[a : a + size]) for a, size in zip(first, sizes)]
             assert all(np.all(d <= 0) and np.all(d >= -1) for d in steps)  # constant, or a prefix once more
             assert sum(bool(np.any(d)) for d in steps) <= 1  # the cut block only
-    # one stretch: the draws of the moving-block bootstrap over the whole log, as without stretches
+    # blocks within one stretch are the moving-block bootstrap's over the whole log
     a, b = np.random.default_rng(1), np.random.default_rng(1)
-    for _ in range(20):
-        np.testing.assert_array_equal(draw_counts(a, [50, 31], [4, 3]), draw_counts(b, [50, 31], [4, 3], [[0], [0]]))
+    for n, k in ((50, 4), (31, 3), (7, 7)):
+        cells = _within_stretches(b, np.zeros(1, np.intp), n, k)[:n]
+        np.testing.assert_array_equal(draw_counts(a, [n], [k]), np.bincount(cells, minlength=n))
 
 
 def test_split_log_bootstrap_segments_mark_the_gap(robot) -> None:
