@@ -499,9 +499,10 @@ class LogProcessor:
         yield from self._end(log_end=True)
         if not self._splits.kept:
             n, need = self._splits.longest, 2 * self._margin
-            within = f" (the longest stretch between gaps longer than {self._gap} samples)" if self._splits.count else ""
+            what = (f"its longest stretch between gaps longer than {self._gap} samples has {n} samples"
+                    if self._splits.count else f"{n} samples")
             raise SignalError(
-                f"{self.source}: {n} samples ({(n - 1) / self.rate_hz:.3g} s){within} are fewer than the {need} the "
+                f"{self.source}: {what} ({(n - 1) / self.rate_hz:.3g} s), fewer than the {need} the "
                 + (f"filter needs at {s.cutoff_hz:g} Hz; record a longer log or raise --cutoff" if s.cutoff_hz is not None
                    else "differentiation needs; record a longer log")
             )

@@ -268,7 +268,7 @@ def test_short_segment_dropped_and_too_short_log_refused(simulated, gap_free, tm
     path = tmp_path / "short.csv"
     short.to_csv(path, index=False)
     res = run("fit", path, "--model", MODEL, "--out", tmp_path / "short.json")
-    _one_line_error(res, "short.csv", "the longest stretch between gaps longer than 20 samples", "2400")
+    _one_line_error(res, "short.csv", "its longest stretch between gaps longer than 20 samples has 1999 samples (2 s), fewer than the 2400")
 
 
 def _one_line_error(res, *fragments: str) -> None:
