@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import functools
 import gc
+import importlib
 import inspect
 import math
 import shutil
 import signal
+import sys
 import warnings
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import ExitStack, contextmanager
@@ -28,6 +30,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
+from typer.core import TyperGroup
 
 from ident import __version__, defaults
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
@@ -40,7 +43,49 @@ if TYPE_CHECKING:
     from ident.fit_options import FitOptions
     from ident.model import Robot
 
+#: The exceptions module of the click that typer uses (its own vendored copy since typer 0.22).
+_click_errors = importlib.import_module(typer.BadParameter.__module__)
+
+
+class _Group(TyperGroup):
+    """The ``ident`` group: errors of the argument parser (unknown option or command, missing
+    argument, bad value or choice) follow the rule of every other error of the CLI, one line
+    ``error: ...`` on stderr and exit code 2, instead of typer's boxed panel."""
+
+    def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
+             standalone_mode: bool = True, **extra: Any) -> Any:
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except _click_errors.UsageError as exc:
+            if type(exc).__name__ != "NoArgsIsHelpError":  # its help is printed already
+                path = self._command_path(exc, args, prog_name)
+                message = " ".join(exc.format_message().split()).rstrip(".")
+                _error_line(f"{path}: {message}; see '{path} --help'")
+            sys.exit(exc.exit_code)
+        except _click_errors.ClickException as exc:
+            _error_line(" ".join(exc.format_message().split()))
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            _error_line("aborted")
+            sys.exit(1)
+        # without standalone mode, typer returns the code of a typer.Exit, or the command's None
+        sys.exit(code if isinstance(code, int) else 0)
+
+    def _command_path(self, exc: Exception, args: Any, prog_name: str | None) -> str:
+        """``ident <command>`` the usage error ``exc`` is about (some errors of click's option
+        parser carry no context: then the command is the first word that is not an option)."""
+        if exc.ctx is not None:  # type: ignore[attr-defined]
+            return exc.ctx.command_path  # type: ignore[attr-defined]
+        prog = prog_name or Path(sys.argv[0]).name
+        words = sys.argv[1:] if args is None else [str(a) for a in args]
+        name = next((w for w in words if not w.startswith("-")), None)
+        return f"{prog} {name}" if name in self.commands else prog
+
+
 app = typer.Typer(
+    cls=_Group,
     help="System identification of robot dynamics: models, base parameters, excitation, fitting.",
     no_args_is_help=True,
     add_completion=False,
@@ -66,8 +111,12 @@ FitFile = Annotated[Path, typer.Argument(metavar="FIT.json", help="Result writte
 ModelOverride = Annotated[Optional[Path], typer.Option("--model", help="Model file to use instead of the one the fit records (found relative to FIT.json, then by its absolute path).", show_default=False)]
 
 
-def _fail(message: str, code: int = 2) -> NoReturn:
+def _error_line(message: str) -> None:
     err.print(Text.assemble(("error:", "bold red"), " ", message), highlight=False, soft_wrap=True)
+
+
+def _fail(message: str, code: int = 2) -> NoReturn:
+    _error_line(message)
     raise typer.Exit(code)
 
 
