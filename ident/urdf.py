@@ -92,7 +92,8 @@ def read_urdf(path: str | Path, locked: Mapping[str, float] | None = None) -> Ro
     Raises
     ------
     ModelError
-        Unreadable XML, a missing attribute, an unsupported joint type, several roots or a loop.
+        Unreadable XML, a missing attribute, an unsupported joint type, a link structure that is
+        not one tree (several roots, a loop, a missing link).
     """
     file = str(path)
     try:
@@ -104,40 +105,17 @@ def read_urdf(path: str | Path, locked: Mapping[str, float] | None = None) -> Ro
     if root.tag != "robot":
         raise ModelError(f"{file}: top element is <{root.tag}>; a URDF starts with <robot>")
 
-    links = {}
-    for link in root.findall("link"):
-        name = link.get("name")
-        if not name:
-            raise ModelError(f"{file}: a <link> has no name attribute")
-        links[name] = link
-    children: dict[str, list[ET.Element]] = {}
-    child_of: dict[str, str] = {}
-    for el in root.findall("joint"):
-        name = el.get("name") or "?"
-        parent, child = el.find("parent"), el.find("child")
-        if parent is None or child is None or not parent.get("link") or not child.get("link"):
-            raise ModelError(f"{file}: joint '{name}': needs <parent link=...> and <child link=...>")
-        p, c = parent.get("link", ""), child.get("link", "")
-        for role, lk in (("parent", p), ("child", c)):
-            if lk not in links:
-                raise ModelError(f"{file}: joint '{name}' <{role} link=\"{lk}\">: no <link> of that name")
-        if c in child_of:
-            raise ModelError(f"{file}: link '{c}' is the child of two joints; a URDF must be a tree")
-        child_of[c] = name
-        children.setdefault(p, []).append(el)
-    roots = [n for n in links if n not in child_of]
-    if len(roots) != 1:
-        raise ModelError(f"{file}: expected one root link, found {roots or 'none (the joints form a loop)'}")
+    links, root_link, children = _tree(root, file)
 
     locked = dict(locked or {})
     seen = {el.get("name") for el in root.findall("joint") if el.get("type") in _MOVING}
     joints: list[Joint] = []
     mimics: dict[int, ET.Element] = {}
-    frames = {roots[0]: _Frame(body=-1)}
+    frames = {root_link: _Frame(body=-1)}
     inertia: list[NDArray[np.float64]] = []
     shapes: list[tuple[Capsule, ...]] = []
     mesh_links: list[str] = []
-    stack = [roots[0]]
+    stack = [root_link]
     while stack:
         link_name = stack.pop(0)
         frame = frames[link_name]
@@ -185,7 +163,8 @@ def read_urdf(path: str | Path, locked: Mapping[str, float] | None = None) -> Ro
     if missing:
         raise ModelError(f"{file}: locked joints {missing} are not moving joints of this URDF")
     if not joints:
-        raise ModelError(f"{file}: no moving joints; nothing to identify")
+        raise ModelError(f"{file}: no moving (revolute, continuous or prismatic) joint{' that is not locked' if locked else ''}; "
+                         "nothing to identify")
     names = {j.name for j in joints}
     result = []
     for k, joint in enumerate(joints):
@@ -204,6 +183,80 @@ def read_urdf(path: str | Path, locked: Mapping[str, float] | None = None) -> Ro
     notes = (f"mesh collision geometry of {len(mesh_links)} link(s) ({', '.join(mesh_links[:4])}"
              f"{', ...' if len(mesh_links) > 4 else ''}) is not read; primitives only",) if mesh_links else ()
     return Robot(name, tuple(result), source=file, notes=notes)
+
+
+#: How to write a closed chain, for the errors about loops in a URDF.
+_LOOP_FIX = ("URDF describes trees only: cut one joint of each loop and write the cut as a loop closure in a YAML "
+             "overlay ('urdf:' plus 'loops:', README 'URDF, and YAML on top of a URDF', datasets/five_bar/urdf_overlay.yaml)")
+
+
+def _names(names: list[str], most: int = 8) -> str:
+    quoted = [f"'{n}'" for n in names[:most]]
+    return ", ".join(quoted) + (f" and {len(names) - most} more" if len(names) > most else "")
+
+
+def _tree(root: ET.Element, file: str) -> tuple[dict[str, ET.Element], str, dict[str, list[ET.Element]]]:
+    """The links by name, the root link and each link's child joints of a URDF that is one tree.
+
+    Raises
+    ------
+    ModelError
+        No link, a nameless or doubly named link or joint, a joint whose parent or child link is
+        missing, a link that is the child of two joints, joints that form a loop, several roots.
+    """
+    links: dict[str, ET.Element] = {}
+    for link in root.findall("link"):
+        name = link.get("name")
+        if not name:
+            raise ModelError(f"{file}: a <link> has no name attribute; give every link a unique name")
+        if name in links:
+            raise ModelError(f"{file}: two <link> elements named '{name}'; link names must be unique")
+        links[name] = link
+    if not links:
+        raise ModelError(f"{file}: no <link> element; a URDF describes a tree of links connected by joints")
+    children: dict[str, list[ET.Element]] = {}
+    parent_joint: dict[str, ET.Element] = {}
+    joint_names: set[str] = set()
+    for el in root.findall("joint"):
+        name = el.get("name")
+        if not name:
+            raise ModelError(f"{file}: a <joint> has no name attribute; give every joint a unique name")
+        parent, child = el.find("parent"), el.find("child")
+        if parent is None or child is None or not parent.get("link") or not child.get("link"):
+            raise ModelError(f"{file}: joint '{name}': needs <parent link=...> and <child link=...>")
+        p, c = parent.get("link", ""), child.get("link", "")
+        for role, lk in (("parent", p), ("child", c)):
+            if lk not in links:
+                raise ModelError(f"{file}: joint '{name}' <{role} link=\"{lk}\">: no <link> of that name (links: "
+                                 f"{_names(sorted(links))}); correct the name or add the link")
+        if p == c:
+            raise ModelError(f"{file}: joint '{name}' connects link '{c}' to itself; its parent and child must differ")
+        if name in joint_names:
+            raise ModelError(f"{file}: two <joint> elements named '{name}'; joint names must be unique")
+        joint_names.add(name)
+        if c in parent_joint:
+            first = parent_joint[c]
+            raise ModelError(
+                f"{file}: link '{c}' is the child of two joints, '{first.get('name')}' (parent link "
+                f"'{first.find('parent').get('link')}') and '{name}' (parent link '{p}'): a closed chain; {_LOOP_FIX}"  # type: ignore[union-attr]
+            )
+        parent_joint[c] = el
+        children.setdefault(p, []).append(el)
+    for start in parent_joint:
+        path = [start]
+        while path[-1] in parent_joint and len(path) <= len(links):
+            path.append(parent_joint[path[-1]].find("parent").get("link", ""))  # type: ignore[union-attr]
+            if path[-1] == start:
+                loop = path[::-1]
+                joints = [parent_joint[c].get("name", "") for c in loop[1:]]
+                raise ModelError(f"{file}: joints {_names(joints)} form a loop (links {' → '.join(loop)}); {_LOOP_FIX}")
+    roots = [n for n in links if n not in parent_joint]
+    if len(roots) > 1:
+        raise ModelError(
+            f"{file}: {len(roots)} root links (the child of no joint): {_names(roots)}; a URDF is one tree: connect "
+            "each extra root to the tree with a joint (type=\"fixed\" if rigid) or delete it"
+        )
+    return links, roots[0], children
 
 
 def _link_shapes(link: ET.Element, file: str) -> tuple[tuple[Capsule, ...], int]:
