@@ -184,6 +184,19 @@ def _check_outputs(outputs: Iterable[Path | None], inputs: Iterable[Path | None]
         _fail(str(exc))
 
 
+def _check_figure(path: Path | None, option: str = "--plot") -> None:
+    """Refuse up front, before any long work, a figure name whose extension matplotlib cannot write."""
+    if path is None:
+        return
+    from ident.errors import FigureFormatError
+    from ident.figures import figure_format
+
+    try:
+        figure_format(path)
+    except FigureFormatError as exc:
+        _fail(f"{option} {exc}")
+
+
 def _write(path: Path, data: str | bytes, force: bool) -> None:
     try:
         write_atomic(path, data, force)
@@ -602,7 +615,7 @@ def validate(
     fit_file: FitFile,
     log: Annotated[Path, typer.Argument(metavar="LOG", help="A log not used for fitting (MCAP or CSV).", show_default=False)],
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.validation/1 document here.", show_default=False)] = None,
-    plot: Annotated[Optional[Path], typer.Option(help="Write a PNG of measured vs predicted torque per joint.", show_default=False)] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Write a figure (format from the extension: .png, .pdf, .svg, ...) of measured vs predicted torque per joint.", show_default=False)] = None,
     model_file: ModelOverride = None,
     topic: Topic = "/joint_states",
     effort_gain: EffortGain = None,
@@ -614,6 +627,7 @@ def validate(
     from ident.plots import plot_validation
     from ident.validate import validate as run_validate
 
+    _check_figure(plot)
     _check_outputs([output, plot], [fit_file, log, *(_model_inputs(model_file) if model_file else ())], force)
     result = _read_fit(fit_file)
     with _reported():
@@ -764,7 +778,7 @@ def design(
     max_iter: Annotated[int, typer.Option(help="IPOPT iterations per solve (≥ 1).")] = 500,
     trajectory: Annotated[Optional[Path], typer.Option(help="Also write t, q, dq, ddq per joint as CSV at --rate.", show_default=False)] = None,
     rate: Annotated[float, typer.Option(help="Controller rate for --trajectory, Hz (> 0).")] = 1000.0,
-    plot: Annotated[Optional[Path], typer.Option(help="Write a PNG: joint trajectories and the 3-D tool path.", show_default=False)] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Write a figure (format from the extension: .png, .pdf, .svg, ...): joint trajectories and the 3-D tool path.", show_default=False)] = None,
     friction: Friction = None,
     rotor_inertia: RotorInertia = None,
     force: Force = False,
@@ -778,6 +792,7 @@ def design(
     from excitation.plots import plot_design
     from ident.pipeline import joint_values, setup_model
 
+    _check_figure(plot)
     _check_outputs([output, trajectory, plot], [*_model_inputs(model_file), obstacles, limits], force)
     with _reported():
         if periods < 1:
@@ -924,7 +939,7 @@ def size(
     motors: Annotated[Optional[Path], typer.Option(help="Motor datasheets per axis (YAML; see the README): checks each axis.", show_default=False)] = None,
     fit_file: Annotated[Optional[Path], typer.Option("--fit", help="Use this fit's identified parameters instead of the model's nominal ones.", show_default=False)] = None,
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.sizing/1 document here.", show_default=False)] = None,
-    plot: Annotated[Optional[Path], typer.Option(help="Write a PNG: speed, torque and power per axis against the limits.", show_default=False)] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Write a figure (format from the extension: .png, .pdf, .svg, ...): speed, torque and power per axis against the limits.", show_default=False)] = None,
     curves: Annotated[Optional[Path], typer.Option(help="Write the motor-side curves as CSV: t, speed_<joint>, torque_<joint>, power_<joint>.", show_default=False)] = None,
     rate: Annotated[float, typer.Option(help="Sample rate of the motion, Hz (> 0).")] = 1000.0,
     duration: Annotated[Optional[float], typer.Option(help="Length in s (default: the motion's own).", show_default=False)] = None,
@@ -946,6 +961,7 @@ def size(
     from ident.validate import check_base_names
 
     trajectory_file = None if trajectory.startswith(PREFIX) else Path(trajectory)
+    _check_figure(plot)
     _check_outputs([output, plot, curves], [*_model_inputs(model_file), trajectory_file, motors, fit_file], force)
     if not (math.isfinite(rate) and rate > 0):
         _fail(f"--rate {rate!r}: the sample rate (Hz) must be a finite number > 0")

@@ -3,7 +3,6 @@ obstacle boxes (seed 002, Fig. 4 style)."""
 
 from __future__ import annotations
 
-import io
 from itertools import product
 from pathlib import Path
 
@@ -14,13 +13,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Line3DCollection  # noqa: E402
 
-from ident.outputs import write_atomic  # noqa: E402
+from ident.figures import save_figure  # noqa: E402
 
 from .design import Design, Designer  # noqa: E402
 
 
 def plot_design(designer: Designer, design: Design, path: str | Path, force: bool = False) -> Path:
-    """Write the design figure as PNG."""
+    """Write the design figure in the format of ``path``'s extension (PNG, PDF, SVG, ...)."""
     traj = design.trajectory
     t = np.linspace(0, design.duration, 2000)
     q, dq, _ = traj.evaluate(t)
@@ -64,7 +63,4 @@ def plot_design(designer: Designer, design: Design, path: str | Path, force: boo
     ax3.set_zlabel("z (m)")
     ax3.set_title("tool path, coloured by speed")
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    return write_atomic(path, buf.getvalue(), force)
+    return save_figure(fig, path, force, 100)

@@ -50,3 +50,7 @@ class LogWarning(IdentWarning):
 
 class ImplausibleModelWarning(IdentWarning):
     """A model's nominal values are physically impossible or implausible (see the message)."""
+
+
+class FigureFormatError(ValueError):
+    """A figure's file name has an extension matplotlib cannot write (see the message)."""

@@ -1,9 +1,8 @@
-"""Figures (matplotlib, rendered off-screen, written atomically)."""
+"""Figures (matplotlib, rendered off-screen, written atomically in the format their name says)."""
 
 from __future__ import annotations
 
 import datetime
-import io
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -16,18 +15,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from .outputs import write_atomic  # noqa: E402
+from .figures import save_figure  # noqa: E402
 from .sizing import AxisSizing, Motor  # noqa: E402
 from .validate import Validation  # noqa: E402
 
 
 def _save(fig: Figure, path: str | Path, force: bool, dpi: int) -> Path:
-    """Lay out, render and close ``fig``, and write it as a PNG atomically."""
+    """Lay out ``fig`` and write it in the format of ``path``'s extension (:mod:`ident.figures`)."""
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    plt.close(fig)
-    return write_atomic(path, buf.getvalue(), force)
+    return save_figure(fig, path, force, dpi)
 
 
 def plot_validation(val: Validation, path: str | Path, force: bool = False) -> Path:
