@@ -627,8 +627,8 @@ def validate(
     from ident.plots import plot_validation
     from ident.validate import validate as run_validate
 
-    _check_figure(plot)
     _check_outputs([output, plot], [fit_file, log, *(_model_inputs(model_file) if model_file else ())], force)
+    _check_figure(plot)
     result = _read_fit(fit_file)
     with _reported():
         setup = setup_from_fit(result.model, fit_file, model_file)
@@ -792,8 +792,8 @@ def design(
     from excitation.plots import plot_design
     from ident.pipeline import joint_values, setup_model
 
-    _check_figure(plot)
     _check_outputs([output, trajectory, plot], [*_model_inputs(model_file), obstacles, limits], force)
+    _check_figure(plot)
     with _reported():
         if periods < 1:
             raise DesignError(f"--periods {periods}: need at least 1 period")
@@ -961,8 +961,8 @@ def size(
     from ident.validate import check_base_names
 
     trajectory_file = None if trajectory.startswith(PREFIX) else Path(trajectory)
-    _check_figure(plot)
     _check_outputs([output, plot, curves], [*_model_inputs(model_file), trajectory_file, motors, fit_file], force)
+    _check_figure(plot)
     if not (math.isfinite(rate) and rate > 0):
         _fail(f"--rate {rate!r}: the sample rate (Hz) must be a finite number > 0")
     result = _read_fit(fit_file) if fit_file is not None else None
