@@ -104,6 +104,9 @@ def read_urdf(path: str | Path, locked: Mapping[str, float] | None = None) -> Ro
         raise ModelError(f"{file}: cannot read the file ({exc.strerror})") from None
     if root.tag != "robot":
         raise ModelError(f"{file}: top element is <{root.tag}>; a URDF starts with <robot>")
+    if any(el.tag.startswith("{") and "xacro" in el.tag.partition("}")[0] for el in root.iter()):
+        raise ModelError(f"{file}: has xacro macros (<xacro:...> elements), which are not URDF; expand them first "
+                         "with ROS's xacro (xacro FILE > robot.urdf) and give the URDF it writes")
 
     links, root_link, children = _tree(root, file)
 
@@ -319,7 +322,14 @@ def _limits(el: ET.Element, kind: str | None, file: str, where: str) -> Limits:
         return None if value is None else to_number(value, file, f"{where} <limit {attr}>", unit)
     lower, upper = get("lower", "rad or m"), get("upper", "rad or m")
     position = None
-    if kind != "continuous" and lower is not None and upper is not None and upper > lower:
-        position = (lower, upper)
+    if kind != "continuous" and lower is not None and upper is not None:
+        if upper < lower:
+            raise ModelError(f"{file}: {where} <limit lower=\"{lower:g}\" upper=\"{upper:g}\">: lower > upper; swap them "
+                             "(equal values: no position limit)")
+        if upper > lower:
+            position = (lower, upper)
     velocity, effort = get("velocity", "rad/s or m/s"), get("effort", "N·m or N")
+    for attr, value in (("velocity", velocity), ("effort", effort)):
+        if value is not None and value < 0:
+            raise ModelError(f"{file}: {where} <limit {attr}=\"{value:g}\">: must be ≥ 0 (0: no limit)")
     return Limits(position, velocity if velocity and velocity > 0 else None, None, effort if effort and effort > 0 else None)

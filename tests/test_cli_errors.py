@@ -6,7 +6,7 @@
 * URDF files that are not one tree: a link that is the child of two joints, joints forming a
   loop (also one apart from the tree, formerly "no moving joints"), a joint connecting a link to
   itself, several roots, no link, a joint whose parent or child link does not exist, doubled
-  names.
+  names; a xacro file, lower > upper, a negative effort or velocity limit.
 * Figure options (``--plot``): a name whose extension matplotlib cannot write is refused before
   any work; the others are written in the format the extension says.
 """
@@ -143,6 +143,28 @@ BAD_TREES = {
     "fixed_only": ([*map(_link, "base a".split()), _joint("j1", "base", "a", "fixed")],
                    ["no moving (revolute, continuous or prismatic) joint"]),
 }
+
+
+#: Found by the sweep: URDF inputs that were read without a word (a xacro file ended as "no moving
+#: joints"; lower > upper and a negative effort meant "no limit").
+BAD_URDFS = {
+    "xacro": ('<robot xmlns:xacro="http://www.ros.org/wiki/xacro" name="r"><xacro:property name="l" value="1"/>'
+              + _link("base") + '<xacro:macro name="seg" params="n"><link name="${n}"/></xacro:macro></robot>',
+              ["has xacro macros", "xacro FILE > robot.urdf"]),
+    "lower_above_upper": ('<robot name="r">' + _link("base") + _link("a")
+                          + _joint("j1", "base", "a").replace('lower="-1" upper="1"', 'lower="1" upper="-1"') + "</robot>",
+                          ['joint \'j1\' <limit lower="1" upper="-1">: lower > upper']),
+    "negative_effort": ('<robot name="r">' + _link("base") + _link("a")
+                        + _joint("j1", "base", "a").replace('effort="1"', 'effort="-5"') + "</robot>",
+                        ['joint \'j1\' <limit effort="-5">: must be ≥ 0']),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_URDFS))
+def test_urdf_sweep_findings(tmp_path: Path, case: str) -> None:
+    path = tmp_path / f"{case}.urdf"
+    path.write_text(BAD_URDFS[case][0], encoding="utf-8")
+    one_line_error(run("model", path), *BAD_URDFS[case][1])
 
 
 def _urdf(tmp_path: Path, case: str) -> Path:
