@@ -160,7 +160,7 @@ class Fields:
 def to_number(value: Any, file: str, where: str, unit: str) -> float:
     """Convert a YAML/XML value to a finite float or raise a located :class:`ModelError`."""
     if isinstance(value, bool):
-        raise ModelError(f"{file}: {where}: expected a number in {unit}, got {value!r}")
+        raise ModelError(f"{file}: {where}: expected a number in {unit}, got {_shown(value)}")
     if isinstance(value, (int, float)):
         try:
             number = float(value)
@@ -171,12 +171,12 @@ def to_number(value: Any, file: str, where: str, unit: str) -> float:
             number = _eval_expression(ast.parse(value.strip(), mode="eval"))
         except (SyntaxError, ValueError, ZeroDivisionError, OverflowError, RecursionError, MemoryError):
             raise ModelError(
-                f"{file}: {where}: expected a number in {unit} (or an expression like 'pi/2'), got {value!r}"
+                f"{file}: {where}: expected a number in {unit} (or an expression like 'pi/2'), got {_shown(value)}"
             ) from None
     else:
         raise ModelError(f"{file}: {where}: expected a number in {unit}, got {_kind(value)}")
     if not math.isfinite(number):
-        raise ModelError(f"{file}: {where}: expected a finite number in {unit}, got {value!r}")
+        raise ModelError(f"{file}: {where}: expected a finite number in {unit}, got {_shown(value)}")
     return number
 
 
@@ -187,4 +187,11 @@ def _kind(value: Any) -> str:
         return f"a list of {len(value)}"
     if value is None:
         return "nothing"
-    return repr(value)
+    return _shown(value)
+
+
+def _shown(value: Any, most: int = 60) -> str:
+    """``repr(value)``, cut to about ``most`` characters: a whole file read as one string (a log
+    given as a model file) must not become the error line."""
+    text = repr(value)
+    return text if len(text) <= most else f"{text[:most]}... ({len(str(value))} characters)"

@@ -257,3 +257,13 @@ def test_validate_plot_as_svg(tmp_path: Path) -> None:
     res = run("validate", tmp_path / "fit.json", log, "--plot", tmp_path / "figure dir" / "v.svg")
     assert res.exit_code == 0, res.output
     assert b"<svg" in (tmp_path / "figure dir" / "v.svg").read_bytes()[:400]
+
+
+# -- 4. found by the sweep -----------------------------------------------------------------------
+def test_log_given_as_model_is_a_short_line(tmp_path: Path) -> None:
+    """A CSV log passed as the model file is read as one YAML string: the error quotes its start
+    and its length, not the whole file (it used to print all of a 2.5 MB log as the line)."""
+    log = tmp_path / "log.csv"
+    log.write_text("t,q_a,tau_a\n" + "".join(f"{k / 1000},{k},{k}\n" for k in range(20000)), encoding="utf-8")
+    line = one_line_error(run("model", log), "top level: expected a mapping of fields, got 't,q_a,tau_a", "characters)")
+    assert len(line) < 300, len(line)
