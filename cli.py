@@ -184,8 +184,8 @@ def _check_outputs(outputs: Iterable[Path | None], inputs: Iterable[Path | None]
         _fail(str(exc))
 
 
-def _check_figure(path: Path | None, option: str = "--plot") -> None:
-    """Refuse up front, before any long work, a figure name whose extension matplotlib cannot write."""
+def _check_figure(path: Path | None) -> None:
+    """Refuse up front, before any long work, a ``--plot`` name whose extension matplotlib cannot write."""
     if path is None:
         return
     from ident.errors import FigureFormatError
@@ -194,7 +194,7 @@ def _check_figure(path: Path | None, option: str = "--plot") -> None:
     try:
         figure_format(path)
     except FigureFormatError as exc:
-        _fail(f"{option} {exc}")
+        _fail(f"--plot {exc}")
 
 
 def _write(path: Path, data: str | bytes, force: bool) -> None:
