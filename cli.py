@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import functools
 import gc
+import importlib
 import inspect
 import math
 import shutil
 import signal
+import sys
 import warnings
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import ExitStack, contextmanager
@@ -28,6 +30,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
+from typer.core import TyperGroup
 
 from ident import __version__, defaults
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
@@ -40,7 +43,49 @@ if TYPE_CHECKING:
     from ident.fit_options import FitOptions
     from ident.model import Robot
 
+#: The exceptions module of the click that typer uses (its own vendored copy since typer 0.22).
+_click_errors = importlib.import_module(typer.BadParameter.__module__)
+
+
+class _Group(TyperGroup):
+    """The ``ident`` group: errors of the argument parser (unknown option or command, missing
+    argument, bad value or choice) follow the rule of every other error of the CLI, one line
+    ``error: ...`` on stderr and exit code 2, instead of typer's boxed panel."""
+
+    def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
+             standalone_mode: bool = True, **extra: Any) -> Any:
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except _click_errors.UsageError as exc:
+            if type(exc).__name__ != "NoArgsIsHelpError":  # its help is printed already
+                path = self._command_path(exc, args, prog_name)
+                message = " ".join(exc.format_message().split()).rstrip(".")
+                _error_line(f"{path}: {message}; see '{path} --help'")
+            sys.exit(exc.exit_code)
+        except _click_errors.ClickException as exc:
+            _error_line(" ".join(exc.format_message().split()))
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            _error_line("aborted")
+            sys.exit(1)
+        # without standalone mode, typer returns the code of a typer.Exit, or the command's None
+        sys.exit(code if isinstance(code, int) else 0)
+
+    def _command_path(self, exc: Exception, args: Any, prog_name: str | None) -> str:
+        """``ident <command>`` the usage error ``exc`` is about (some errors of click's option
+        parser carry no context: then the command is the first word that is not an option)."""
+        if exc.ctx is not None:  # type: ignore[attr-defined]
+            return exc.ctx.command_path  # type: ignore[attr-defined]
+        prog = prog_name or Path(sys.argv[0]).name
+        words = sys.argv[1:] if args is None else [str(a) for a in args]
+        name = next((w for w in words if not w.startswith("-")), None)
+        return f"{prog} {name}" if name in self.commands else prog
+
+
 app = typer.Typer(
+    cls=_Group,
     help="System identification of robot dynamics: models, base parameters, excitation, fitting.",
     no_args_is_help=True,
     add_completion=False,
@@ -66,8 +111,12 @@ FitFile = Annotated[Path, typer.Argument(metavar="FIT.json", help="Result writte
 ModelOverride = Annotated[Optional[Path], typer.Option("--model", help="Model file to use instead of the one the fit records (found relative to FIT.json, then by its absolute path).", show_default=False)]
 
 
-def _fail(message: str, code: int = 2) -> NoReturn:
+def _error_line(message: str) -> None:
     err.print(Text.assemble(("error:", "bold red"), " ", message), highlight=False, soft_wrap=True)
+
+
+def _fail(message: str, code: int = 2) -> NoReturn:
+    _error_line(message)
     raise typer.Exit(code)
 
 
@@ -133,6 +182,19 @@ def _check_outputs(outputs: Iterable[Path | None], inputs: Iterable[Path | None]
         check_outputs(outputs, inputs, force)
     except (OutputError, OutputExistsError) as exc:
         _fail(str(exc))
+
+
+def _check_figure(path: Path | None) -> None:
+    """Refuse up front, before any long work, a ``--plot`` name whose extension matplotlib cannot write."""
+    if path is None:
+        return
+    from ident.errors import FigureFormatError
+    from ident.figures import figure_format
+
+    try:
+        figure_format(path)
+    except FigureFormatError as exc:
+        _fail(f"--plot {exc}")
 
 
 def _write(path: Path, data: str | bytes, force: bool) -> None:
@@ -553,7 +615,7 @@ def validate(
     fit_file: FitFile,
     log: Annotated[Path, typer.Argument(metavar="LOG", help="A log not used for fitting (MCAP or CSV).", show_default=False)],
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.validation/1 document here.", show_default=False)] = None,
-    plot: Annotated[Optional[Path], typer.Option(help="Write a PNG of measured vs predicted torque per joint.", show_default=False)] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Write a figure (format from the extension: .png, .pdf, .svg, ...) of measured vs predicted torque per joint.", show_default=False)] = None,
     model_file: ModelOverride = None,
     topic: Topic = "/joint_states",
     effort_gain: EffortGain = None,
@@ -566,6 +628,7 @@ def validate(
     from ident.validate import validate as run_validate
 
     _check_outputs([output, plot], [fit_file, log, *(_model_inputs(model_file) if model_file else ())], force)
+    _check_figure(plot)
     result = _read_fit(fit_file)
     with _reported():
         setup = setup_from_fit(result.model, fit_file, model_file)
@@ -715,7 +778,7 @@ def design(
     max_iter: Annotated[int, typer.Option(help="IPOPT iterations per solve (≥ 1).")] = 500,
     trajectory: Annotated[Optional[Path], typer.Option(help="Also write t, q, dq, ddq per joint as CSV at --rate.", show_default=False)] = None,
     rate: Annotated[float, typer.Option(help="Controller rate for --trajectory, Hz (> 0).")] = 1000.0,
-    plot: Annotated[Optional[Path], typer.Option(help="Write a PNG: joint trajectories and the 3-D tool path.", show_default=False)] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Write a figure (format from the extension: .png, .pdf, .svg, ...): joint trajectories and the 3-D tool path.", show_default=False)] = None,
     friction: Friction = None,
     rotor_inertia: RotorInertia = None,
     force: Force = False,
@@ -730,6 +793,7 @@ def design(
     from ident.pipeline import joint_values, setup_model
 
     _check_outputs([output, trajectory, plot], [*_model_inputs(model_file), obstacles, limits], force)
+    _check_figure(plot)
     with _reported():
         if periods < 1:
             raise DesignError(f"--periods {periods}: need at least 1 period")
@@ -875,7 +939,7 @@ def size(
     motors: Annotated[Optional[Path], typer.Option(help="Motor datasheets per axis (YAML; see the README): checks each axis.", show_default=False)] = None,
     fit_file: Annotated[Optional[Path], typer.Option("--fit", help="Use this fit's identified parameters instead of the model's nominal ones.", show_default=False)] = None,
     output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.sizing/1 document here.", show_default=False)] = None,
-    plot: Annotated[Optional[Path], typer.Option(help="Write a PNG: speed, torque and power per axis against the limits.", show_default=False)] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Write a figure (format from the extension: .png, .pdf, .svg, ...): speed, torque and power per axis against the limits.", show_default=False)] = None,
     curves: Annotated[Optional[Path], typer.Option(help="Write the motor-side curves as CSV: t, speed_<joint>, torque_<joint>, power_<joint>.", show_default=False)] = None,
     rate: Annotated[float, typer.Option(help="Sample rate of the motion, Hz (> 0).")] = 1000.0,
     duration: Annotated[Optional[float], typer.Option(help="Length in s (default: the motion's own).", show_default=False)] = None,
@@ -898,6 +962,7 @@ def size(
 
     trajectory_file = None if trajectory.startswith(PREFIX) else Path(trajectory)
     _check_outputs([output, plot, curves], [*_model_inputs(model_file), trajectory_file, motors, fit_file], force)
+    _check_figure(plot)
     if not (math.isfinite(rate) and rate > 0):
         _fail(f"--rate {rate!r}: the sample rate (Hz) must be a finite number > 0")
     result = _read_fit(fit_file) if fit_file is not None else None
