@@ -55,8 +55,8 @@ from .replay import Budget, Replay, row_budget
 from .robust import Reweighting, irls
 from .signals import BLOCK, Processing, Rows
 from .uncertainty import (JointWeights, RowWeights, Uncertainty, UncertaintySettings, bootstrap_blocks,
-                          bootstrap_covariance, calibrated, choose_lags, hac_covariance, log_autocovariances, log_pilot, log_segments,
-                          pilot_shares, segment_length)
+                          bootstrap_covariance, calibrated, check_lags, choose_lags, hac_covariance, log_autocovariances,
+                          log_pilot, log_segments, pilot_shares, segment_length)
 
 if TYPE_CHECKING:
     from .physical import PhysicalOptions
@@ -378,11 +378,13 @@ def _hac(passes: _SecondPasses, samples: Sequence[int], rates: Sequence[float], 
     """The HAC covariance from per-log sums computed on the workers."""
     beta = est.values
     lags = settings.lags
-    if lags is None:
+    if lags is not None:
+        check_lags(lags, samples)
+    else:
         shares = pilot_shares(samples)
         products = passes.map([functools.partial(log_pilot, weights=weights.of_log(i), beta=beta, share=share) if share > 0 else None
                                for i, share in enumerate(shares)])
-        lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), sum(samples))
+        lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), samples)
     gammas = passes.map([functools.partial(log_autocovariances, weights=weights.of_log(i), beta=beta, lags=lags)
                          for i in range(len(samples))])
     return hac_covariance(sum(gammas[1:], gammas[0].copy()), est.r_inv, n_rows, settings, rates)

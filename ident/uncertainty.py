@@ -22,8 +22,13 @@ IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "b
   lags: the data-dependent rule of Andrews ("Heteroskedasticity and autocorrelation consistent
   covariance matrix estimation", Econometrica 59, 1991) for the Bartlett kernel with AR(1)
   models of the score components (:func:`andrews_lags`) of the first :data:`PILOT_SAMPLES`
-  used samples (all of them in a shorter fit), at most :data:`MAX_LAGS` and ``T/4`` (``T`` the
-  used samples of all logs): residuals coloured over longer times get more lags.
+  used samples (all of them in a shorter fit), at most :data:`MAX_LAGS` and :func:`lag_bound`:
+  residuals coloured over longer times get more lags. ``--lags L`` above :func:`lag_bound` is
+  refused: the scores at the estimate sum to zero (``Σ_t g_t = 0``, the normal equations), so
+  their lag products are biased down by about ``L/T_k`` of ``Ω`` per log of ``T_k`` samples and
+  ``Ω`` falls towards ``(Σ_t g_t)(Σ_t g_t)ᵀ = 0`` as ``L`` reaches the log's length (σ of a
+  2-DOF fit fell from 74.3 % to 1.15 % with ``L`` above the used samples; on a 60 s, 1481-sample
+  log the median σ was 0.98, 0.76, 0.50 and 0.36 of the 10-lag σ at ``L = T/15, T/4, T/2, T``).
   The fixed rule ``floor(4 (T/100)^{2/9})`` (Newey & West 1994) gave 5 lags on the coloured-noise
   check of ``tests/test_uncertainty.py`` and covered the truth for only 88 % of the parameters.
 * ``bootstrap``: moving-block bootstrap (Künsch, "The jackknife and the bootstrap for general
@@ -206,14 +211,14 @@ def covariance(settings: UncertaintySettings, classical: NDArray[np.float64], pa
     Raises
     ------
     ValueError
-        A bootstrap block longer than half a log.
+        HAC lags above :func:`lag_bound`, or a bootstrap block longer than a quarter of a log.
     ident.errors.IdentifiabilityError
         Too many bootstrap draws do not identify every parameter.
     """
     if settings.method == "classical":
         return calibrated(Uncertainty(classical, {"method": "classical"}))
     if settings.method == "hac":
-        return calibrated(_hac(settings, passes, beta, r_inv, weights, n_rows))
+        return calibrated(_hac(settings, passes, beta, r_inv, weights, n_rows, paths))
     return calibrated(_bootstrap(settings, passes, beta, r_inv, weights, paths))
 
 
@@ -272,8 +277,8 @@ class _Autocovariances:
 
 
 def _hac(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64], r_inv: NDArray[np.float64],
-         weights: RowWeights, n_rows: int) -> Uncertainty:
-    p, samples = len(beta), sum(passes.samples)
+         weights: RowWeights, n_rows: int, paths: Sequence[str]) -> Uncertainty:
+    p = len(beta)
     pilot: list[tuple[int, NDArray[np.float64]]] = []
     acov: list[_Autocovariances] = []  # made once the lags are known
 
@@ -290,7 +295,8 @@ def _hac(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64
             series.append(g)
             left -= len(g)
         products = [lag_products(g) for g in series]
-        start(choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(len(g) for g in series), samples))
+        start(choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(len(g) for g in series),
+                          passes.samples))
 
     def visit(log: int, offset: int, rows: Rows) -> None:
         g = _scores(rows, weights(log, offset, rows), beta)
@@ -302,6 +308,7 @@ def _hac(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64
             choose()
 
     if settings.lags is not None:
+        check_lags(settings.lags, passes.samples, paths)
         start(settings.lags)
     passes.run(visit)
     if not acov:
@@ -331,10 +338,37 @@ def lag_products(g: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[n
     return np.sum(g * g, axis=0), np.sum(g[1:] * g[:-1], axis=0)
 
 
-def choose_lags(d0: NDArray[np.float64], d1: NDArray[np.float64], pilot: int, samples: int) -> int:
+def choose_lags(d0: NDArray[np.float64], d1: NDArray[np.float64], pilot: int, samples: int | Sequence[int]) -> int:
     """The automatic HAC lags from the pilot's lag products summed over logs (``pilot`` samples
-    of them), at most :data:`MAX_LAGS` and a quarter of the ``samples`` used."""
-    return min(andrews_lags(d0, d1, pilot), MAX_LAGS, max(samples // 4, 0))
+    of them), at most :data:`MAX_LAGS` and :func:`lag_bound` of the used ``samples`` per log
+    (one number: the samples of a one-log fit)."""
+    return min(andrews_lags(d0, d1, pilot), MAX_LAGS, lag_bound(samples))
+
+
+def lag_bound(samples: int | Sequence[int]) -> int:
+    """The most HAC lags for logs of ``samples`` used samples each: a quarter of their mean,
+    ``T / (4 K)`` for ``K`` logs of ``T`` samples in all. The downward bias of ``Ω`` at the
+    estimate, about ``L/T_k`` of each log's share (module docstring), is then about ``L K / T``:
+    a quarter at the bound (measured: median σ 0.76 of the 10-lag σ at ``T/4`` on one log)."""
+    counts = [int(samples)] if np.ndim(samples) == 0 else [int(n) for n in samples]  # type: ignore[arg-type]
+    return max(sum(counts) // (4 * max(len(counts), 1)), 0)
+
+
+def check_lags(lags: int, samples: Sequence[int], paths: Sequence[str] = ()) -> None:
+    """Refuse ``--lags`` above :func:`lag_bound` of the fit's logs.
+
+    Raises
+    ------
+    ValueError
+        ``lags`` above the bound; the message gives the bound and the used samples.
+    """
+    bound = lag_bound(samples)
+    if lags > bound:
+        where = f"{len(samples)} logs of {sum(samples)} used samples in all" if len(samples) > 1 else \
+            f"{sum(samples)} used samples" + (f" of {paths[0]}" if paths else "")
+        raise ValueError(f"--lags {lags}: at most {bound} lags, a quarter of the used samples per log ({where}); "
+                         "more lags bias the HAC σ towards 0; leave --lags out (Andrews' rule) or give at most "
+                         f"{bound}")
 
 
 def pilot_shares(samples: Sequence[int]) -> tuple[int, ...]:
@@ -401,24 +435,31 @@ def bootstrap_blocks(settings: UncertaintySettings, segments: Sequence[Segments]
                      rates: Sequence[float], paths: Sequence[str]) -> list[int]:
     """Per log, the bootstrap's block length in used samples: ``settings.block_s``, else by
     ``settings.block_rule`` (Politis–White on the log's segment scores, :func:`log_segments`;
-    or ``ceil(T^{1/3})``).
+    or ``ceil(T^{1/3})``), at most a quarter of the log (:func:`lag_bound`, the bound of the HAC
+    lags, for the same reason: the draws of blocks that long vary less than the estimate, as
+    their few blocks overlap and the log's ends are rarely drawn; on a 60 s, 1481-sample log the
+    median σ with blocks of 3, 15 and 29 s was 1.08, 0.63 and 0.46 of the Politis–White σ).
+    The rules' blocks are cut to the bound (they reach it only on logs of fewer than 144 used
+    samples: Politis–White's own cap is ``3 √T``).
 
     Raises
     ------
     ValueError
-        A block longer than half its log.
+        A given block longer than a quarter of its log.
     """
     blocks = []
     for seg, n, rate, path in zip(segments, samples, rates, paths):
+        bound = max(1, lag_bound(n))
         if settings.block_s is not None:
             b = max(1, round(settings.block_s * rate))
+            if b > bound:
+                raise ValueError(f"bootstrap block length {b / rate:.3g} s ({b} samples) is longer than a quarter of "
+                                 f"{path} ({n / rate:.3g} s of used samples, at most {bound / rate:.3g} s): blocks that "
+                                 "long bias σ towards 0; choose a shorter --block-length or leave it out")
         elif settings.block_rule == "cube-root":
-            b = math.ceil(n ** (1.0 / 3.0))
+            b = min(math.ceil(n ** (1.0 / 3.0)), bound)
         else:
-            b = politis_white_block(seg.scores) * g
-        if 2 * b > n:
-            raise ValueError(f"bootstrap block length {b / rate:.3g} s ({b} samples) is longer than half of {path} "
-                             f"({n / rate:.3g} s of used samples); choose a shorter --block-length")
+            b = min(politis_white_block(seg.scores) * g, bound)
         blocks.append(b)
     return blocks
 

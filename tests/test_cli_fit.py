@@ -137,7 +137,7 @@ def test_uncertainty_options(fitted, logs, tmp_path) -> None:
     _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "jackknife"), "--uncertainty 'jackknife'")
     _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "bootstrap", "--draws", 0), "draws 0")
     _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "bootstrap", "--block-length", 60),
-                    "longer than half of", "--block-length")
+                    "longer than a quarter of", "--block-length")
     _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "hac", "--draws", 10),
                     "--draws applies to --uncertainty bootstrap")
     _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "hac", "--lags", -2), "lags -2")

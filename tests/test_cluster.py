@@ -143,7 +143,7 @@ def test_library_pieces_give_the_serial_fit(logs) -> None:
 
     shares = pilot_shares([p.samples for p in partials])
     products = [log_pilot(replay(log, p), weights, est.values, s) for log, p, s in zip(opened(), partials, shares) if s]
-    lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), acc.samples)
+    lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), [p.samples for p in partials])
     assert lags == reference.uncertainty["lags"]
     gamma = sum(log_autocovariances(replay(log, p), weights, est.values, lags) for log, p in zip(opened(), partials))
     unc = hac_covariance(gamma, est.r_inv, sum(f.rows for f in acc.factors), UncertaintySettings("hac"),

@@ -132,7 +132,7 @@ def test_bad_settings(kwargs, message) -> None:
 
 
 def test_block_longer_than_the_log(model) -> None:
-    with pytest.raises(ValueError, match=r"bootstrap block length 15 s \(375 samples\) is longer than half of a"):
+    with pytest.raises(ValueError, match=r"bootstrap block length 15 s \(375 samples\) is longer than a quarter of a"):
         _fits(model, UncertaintySettings("bootstrap", block_s=15.0))
 
 
