@@ -49,6 +49,9 @@ class Drive:
         quantities (seed 002: ``Y theta = R tau_m``).
     torque_constant
         Motor torque per unit of logged effort (N·m/A for currents, 1 for motor torques).
+    torque_constant_given
+        Whether the model file gives ``torque_constant`` (without it, what a log's effort is,
+        motor current, motor torque or joint torque, is unknown: ``--effort-gain model`` refuses).
     rotor_inertia
         Nominal rotor inertia reflected to the joint side, ``Ia`` (kg·m² or kg).
     model_rotor_inertia
@@ -59,6 +62,7 @@ class Drive:
     torque_constant: float = 1.0
     rotor_inertia: float = 0.0
     model_rotor_inertia: bool = False
+    torque_constant_given: bool = False
 
     @property
     def effort_scale(self) -> float:

@@ -370,7 +370,7 @@ def _with_extras(joint: Joint, f: Fields) -> Joint:
             if not np.isfinite(ia):
                 drv.fail(drv.path("motor_inertia"), "gear_ratio² × motor_inertia overflows; check the units (SI)")
         changes["drive"] = Drive(ratio, drv.number("torque_constant", "N·m per effort unit", 1.0),
-                                 ia, drv.has("rotor_inertia") or drv.has("motor_inertia"))
+                                 ia, drv.has("rotor_inertia") or drv.has("motor_inertia"), drv.has("torque_constant"))
     fr = f.sub("friction")
     if fr is not None:
         fr.unknown(set(FRICTION_TERMS))

@@ -175,10 +175,27 @@ def joint_values(text: str, robot: Robot, option: str, broadcast: bool = False) 
 
 
 def effort_gains(text: str | None, robot: Robot) -> NDArray[np.float64]:
-    """``--effort-gain``: one number, one per actuated joint (comma list), or ``model``."""
+    """``--effort-gain``: one number, one per actuated joint (comma list), or ``model``
+    (``gear_ratio × torque_constant`` of each joint's drive).
+
+    Raises
+    ------
+    ValueError
+        ``model`` for a model in which an actuated joint has no ``drive.torque_constant``: the
+        log's effort could then be a motor current, a motor torque or a joint torque, and
+        multiplying it by the gear ratio alone (a torque constant of 1) would be a guess.
+    """
     if text is None:
         return np.ones(robot.dof)
     if text.strip().lower() == "model":
+        missing = [j for j in robot.actuated_joints if not j.drive.torque_constant_given]
+        if missing:
+            named = ", ".join(j.name + (f" (gear_ratio {j.drive.gear_ratio:g})" if j.drive.gear_ratio != 1 else "")
+                              for j in missing)
+            raise ValueError(f"--effort-gain model: the model gives no drive.torque_constant for {named}, so what the "
+                             "log's effort is (motor current, motor torque or joint torque) is unknown; add "
+                             "drive.torque_constant to the model file (N·m per logged unit, 1 if the log holds motor "
+                             "torques), or give --effort-gain 1 if the log holds joint torques (or one gain per joint)")
         return robot.effort_scale
     return joint_values(text, robot, "--effort-gain", broadcast=True)
 
