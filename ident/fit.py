@@ -179,7 +179,10 @@ class FitResult:
     @classmethod
     def from_dict(cls, doc: Any) -> FitResult:
         """Rebuild a result from an ``ident.fit/1`` document (``null`` numbers read as NaN,
-        a ``null`` σ % as infinite).
+        a ``null`` σ % as infinite). The numbers a fit always writes finite (identified and
+        nominal values, the sample count) must be finite, and the
+        ``processing`` settings valid (:meth:`ident.signals.Processing.from_dict`): what reads
+        them (validate, torque, size, report, export) would otherwise give NaN torques or metrics.
 
         Raises
         ------
@@ -197,8 +200,8 @@ class FitResult:
         for i, raw in enumerate(rd.get("parameters", list)):
             p = _Reader(raw, f"parameters[{i}]")
             rsd = p.number("rsd_percent", null=float("inf"))
-            params.append(Parameter(p.get("name", str), p.number("value"), p.number("std"), rsd,
-                                    p.number("nominal"), p.get("unit", str), p.get("expression", str)))
+            params.append(Parameter(p.get("name", str), p.number("value", finite=True), p.number("std"), rsd,
+                                    p.number("nominal", finite=True), p.get("unit", str), p.get("expression", str)))
         names = [p.name for p in params]
         if len(set(names)) != len(names):
             raise ValueError(f"parameters: names repeat ({sorted({n for n in names if names.count(n) > 1})})")
@@ -210,16 +213,23 @@ class FitResult:
         standard = []
         for i, raw in enumerate(rd.get("standard_parameters", list) if physical is not None else []):
             p = _Reader(raw, f"standard_parameters[{i}]")
-            standard.append(StandardParameter(p.get("name", str), p.number("value"), p.number("nominal"), p.get("unit", str)))
+            standard.append(StandardParameter(p.get("name", str), p.number("value", finite=True), p.number("nominal", finite=True),
+                                              p.get("unit", str)))
         standard_names = [p.name for p in standard]
         if len(set(standard_names)) != len(standard_names):
             raise ValueError(f"standard_parameters: names repeat "
                              f"({sorted({n for n in standard_names if standard_names.count(n) > 1})})")
+        processing = rd.get("processing", dict)
+        try:
+            Processing.from_dict(processing)
+        except ValueError as exc:
+            raise ValueError(f"processing: {exc}") from None
         return cls(
-            tuple(params), covariance, rd.number("cond"), int(rd.number("samples")), rd.get("estimator", str),
+            tuple(params), covariance, rd.number("cond"), int(rd.number("samples", finite=True)),
+            rd.get("estimator", str),
             tuple(rd.get("joints", list)), rd.numbers("residual_rms"), rd.number("relative_error_percent"),
             rd.number("relative_error_unfiltered_percent") if "relative_error_unfiltered_percent" in doc else float("nan"),
-            rd.numbers("weights"), rd.get("processing", dict), rd.get("model", dict), tuple(rd.get("logs", list)),
+            rd.numbers("weights"), processing, rd.get("model", dict), tuple(rd.get("logs", list)),
             rd.get("success", bool), rd.get("message", str), dict(doc.get("extra") or {}), tuple(standard), physical,
             uncertainty=dict(uncertainty), robust=rd.get("robust", dict) if "robust" in doc else {},
             compute=rd.get("compute", dict) if "compute" in doc else {"engine": "serial"},  # older files: serial
@@ -258,11 +268,15 @@ class _Reader:
             raise ValueError(f"{self._path(key)}: expected a JSON {_json_kind(kind())}, got {_json_kind(value)}")
         return value
 
-    def number(self, key: str, null: float = float("nan")) -> float:
-        """A number; ``null`` reads as ``null`` (NaN by default)."""
+    def number(self, key: str, null: float = float("nan"), finite: bool = False) -> float:
+        """A number; ``null`` reads as ``null`` (NaN by default); with ``finite``, ``null`` is refused."""
         if key not in self.data:
             raise ValueError(f"{self._path(key)}: missing; the file is not a complete {SCHEMA} document")
-        return _to_float(self.data[key], self._path(key), null)
+        value = _to_float(self.data[key], self._path(key), null)
+        if finite and not np.isfinite(value):
+            raise ValueError(f"{self._path(key)}: {'null' if self.data[key] is None else value} where 'ident fit' writes "
+                             "a finite number; the file was edited or damaged: fit again (ident fit --out)")
+        return value
 
     def numbers(self, key: str) -> dict[str, float]:
         """An object of numbers, e.g. ``{"A1": 0.3}``."""

@@ -89,6 +89,7 @@ again) and become final when a later block moves.
 from __future__ import annotations
 
 import dataclasses
+import typing
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -158,12 +159,26 @@ class Processing:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Processing:
-        """Inverse of :meth:`to_dict` (unknown keys rejected)."""
+        """Inverse of :meth:`to_dict` (unknown keys rejected, values of the fields' types:
+        ``null`` only where ``None`` is a setting, a whole number where an integer is)."""
         names = {f.name for f in dataclasses.fields(cls)}
         extra = set(data) - names
         if extra:
             raise SignalError(f"unknown processing settings {sorted(extra)}; known: {sorted(names)}")
-        return cls(**data)
+        hints = typing.get_type_hints(cls)
+        values = {}
+        for key, value in data.items():
+            kinds = typing.get_args(hints[key]) or (hints[key],)
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if number and int in kinds and float(value).is_integer():
+                value = int(value)  # a whole number read from JSON as 4.0
+            elif not ((value is None and type(None) in kinds) or (isinstance(value, bool) and bool in kinds)
+                      or (number and float in kinds)):
+                wanted = " or ".join({int: "a whole number", float: "a number", bool: "true or false"}.get(k, "null")
+                                     for k in kinds)
+                raise SignalError(f"{key}: expected {wanted}, got {'null' if value is None else repr(value)}")
+            values[key] = value
+        return cls(**values)
 
 
 def margin_samples(settings: Processing, rate_hz: float) -> int:
