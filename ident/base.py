@@ -108,6 +108,16 @@ class BaseParameters:
         """Base parameter values of a standard parameter vector."""
         return self.kb @ np.asarray(params, dtype=float)
 
+    def nominal_beta(self, params: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`beta` of nominal values, with each sum that cancels to within the round-off of
+        its terms written as an exact 0: ``|Σ_j K_ij p_j| ≤`` :data:`_COEF_ROUNDOFF` ``· Σ_j |K_ij p_j|``
+        (the regrouping coefficients are exact to that, closed chains' to about 1e-10, and the
+        standard values to a few ulps). The KR15's ``XX6R = XX6 - YY6`` of a body with equal
+        nominal ``XX6`` and ``YY6`` gave -1.08e-19 instead of 0."""
+        terms = self.kb * np.asarray(params, dtype=float)
+        beta = terms.sum(axis=1)
+        return np.where(np.abs(beta) <= _COEF_ROUNDOFF * np.abs(terms).sum(axis=1), 0.0, beta)
+
     def reduce(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """Base regressor ``Y_b`` (last axis of ``y`` indexed by standard columns)."""
         return y[..., list(self.independent)]

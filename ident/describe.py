@@ -77,7 +77,7 @@ def describe_model(robot: Robot, regressor: Regressor, base: BaseParameters, set
                                                    "b": loop.cone.axis_b.tolist()}})}
         for loop in robot.loops
     ]
-    nominal_beta = base.beta(regressor.nominal)
+    nominal_beta = base.nominal_beta(regressor.nominal)
     source = robot.source
     return {
         "schema": SCHEMA,

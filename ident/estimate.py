@@ -210,6 +210,15 @@ def stacked_factor(acc: Accumulator, scales: Sequence[float]) -> tuple[NDArray[n
     return r, q.T @ z_all
 
 
+def unweighted_condition(acc: Accumulator) -> float:
+    """2-norm condition number of the accumulated rows without weights (every joint's rows as
+    logged): the matrix ``ident design`` reports for its trajectory. WLS and IRLS divide each
+    joint's rows by its residual scale, which changes the number without changing what the
+    trajectory excites."""
+    sv = scipy.linalg.svdvals(stacked_factor(acc, [1.0] * len(acc.factors))[0])
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+
 def _solve_stacked(acc: Accumulator, scales: Sequence[float]) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """Solve the scaled stacked problem; return beta, R^{-1} and the condition number."""
     r, z = stacked_factor(acc, scales)

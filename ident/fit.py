@@ -35,7 +35,7 @@ from threadpoolctl import threadpool_limits
 from . import defaults, threads
 from .base import BaseParameters
 from .errors import IdentifiabilityError, IdentWarning
-from .estimate import Accumulator, Estimate, relative_std, solve
+from .estimate import Accumulator, Estimate, relative_std, solve, unweighted_condition
 from .evaluate import BatchFunction
 from .outputs import json_text
 from .regressor import Regressor
@@ -121,6 +121,7 @@ class FitResult:
     uncertainty: dict[str, Any] = field(default_factory=lambda: {"method": "classical"})
     robust: dict[str, Any] = field(default_factory=dict)
     compute: dict[str, Any] = field(default_factory=lambda: {"engine": "serial"})
+    cond_unweighted: float | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -145,6 +146,7 @@ class FitResult:
             "message": self.message,
             "estimator": self.estimator,
             "cond": self.cond,
+            **({"cond_unweighted": self.cond_unweighted} if self.cond_unweighted is not None else {}),
             "samples": self.samples,
             "joints": list(self.joints),
             "residual_rms": self.residual_rms,
@@ -233,6 +235,7 @@ class FitResult:
             rd.get("success", bool), rd.get("message", str), dict(doc.get("extra") or {}), tuple(standard), physical,
             uncertainty=dict(uncertainty), robust=rd.get("robust", dict) if "robust" in doc else {},
             compute=rd.get("compute", dict) if "compute" in doc else {"engine": "serial"},  # older files: serial
+            cond_unweighted=rd.number("cond_unweighted") if "cond_unweighted" in doc else None,  # older files: not recorded
         )
 
 
@@ -686,7 +689,7 @@ def result(regressor: Regressor, base: BaseParameters, settings: Processing, est
                          for c, v in zip(regressor.columns, solution.standard))
     std = np.sqrt(np.diag(unc.covariance))
     rsd = relative_std(std, est.values)
-    nominal = base.beta(regressor.nominal)
+    nominal = base.nominal_beta(regressor.nominal)
     params = tuple(
         Parameter(name, float(est.values[i]), float(std[i]), float(rsd[i]), float(nominal[i]),
                   base.units[i], base.expression(i))
@@ -697,5 +700,5 @@ def result(regressor: Regressor, base: BaseParameters, settings: Processing, est
         est.relative_error_percent, est.relative_error_unfiltered_percent, est.weights, settings.to_dict(), dict(model_info or {}),
         tuple(p.info for p in partials),
         True, f"identified {len(params)} base parameters from {est.samples} samples", {}, standard, record,
-        uncertainty=unc.details, robust=robust, compute=dict(compute),
+        uncertainty=unc.details, robust=robust, compute=dict(compute), cond_unweighted=unweighted_condition(acc),
     )

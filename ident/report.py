@@ -129,6 +129,30 @@ def _method_note(method: str, details: dict[str, Any]) -> str:
             "residuals are coloured (filtered noise, model errors); see --uncertainty")
 
 
+def _weighted(result: FitResult) -> bool:
+    """Whether the fit's condition number is that of weighted rows (every estimator but OLS)."""
+    return result.estimator != "ols"
+
+
+def _weights_label(result: FitResult) -> str:
+    """What weighted the rows of the recorded condition number."""
+    return "WLS-weighted (the physical fit's reference)" if result.estimator == "physical" else \
+        f"{result.estimator.upper()}-weighted"
+
+
+def _judged_condition(result: FitResult) -> tuple[float, str]:
+    """The condition number the note judges and which matrix it is of: the unweighted rows',
+    which ``ident design`` minimises and reports, so the two compare like with like (the
+    weights of WLS, IRLS or a physical fit's WLS reference divide each joint's rows by its
+    residual scale: the KR15 design run of the README, 26.2 in the design, gave 27.9 unweighted
+    and 738 weighted). Older files without ``cond_unweighted``: the recorded one, named."""
+    if not _weighted(result):
+        return result.cond, "OLS rows, unweighted as in 'ident design'"
+    if result.cond_unweighted is not None:
+        return result.cond_unweighted, "unweighted rows, as 'ident design' reports it"
+    return result.cond, f"{_weights_label(result)} rows; 'ident design' reports the unweighted one"
+
+
 def summarize(result: FitResult) -> Summary:
     """Parameter table, footer and notes of a fit result."""
     notes: list[str] = []
@@ -142,9 +166,10 @@ def summarize(result: FitResult) -> Summary:
         if _NON_NEGATIVE.match(p.name) and p.value < 0:
             negative.append(p.name)
         rows.append((p.name, _num(p.nominal), _num(p.value), p.unit, rsd))
-    if result.cond > COND_WARN:
-        notes.append(f"condition number {result.cond:.4g} > {COND_WARN:g}: the trajectory excites some parameters weakly; "
-                     "design a better one with 'ident design'")
+    judged, which = _judged_condition(result)
+    if judged > COND_WARN:
+        notes.append(f"condition number {judged:.4g} > {COND_WARN:g} ({which}): the trajectory excites some "
+                     "parameters weakly; design a better one with 'ident design'")
     if high:
         notes.append(f"σ > {RSD_WARN:g} % (poorly identified): {', '.join(high)}")
     if negative:
@@ -156,8 +181,12 @@ def summarize(result: FitResult) -> Summary:
                      f"{r['scale']}): {r['iterations']} iterations, {r['downweighted_percent']:.3g} % of the joint rows "
                      "down-weighted")
     res = ", ".join(f"{j} {v:.4g}" for j, v in result.residual_rms.items())
+    cond = f"condition number {result.cond:.5g}"
+    if _weighted(result) and result.cond_unweighted is not None:
+        cond = (f"condition number {result.cond_unweighted:.5g} of the unweighted rows (as 'ident design' reports it), "
+                f"{result.cond:.5g} of the {_weights_label(result)} rows")
     footer = (
-        f"estimator {result.estimator.upper()}; condition number {result.cond:.5g}; samples {result.samples}",
+        f"estimator {result.estimator.upper()}; {cond}; samples {result.samples}",
         f"relative error {result.relative_error_percent:.3g} % against the filtered torque, "
         f"{result.relative_error_unfiltered_percent:.3g} % against the unfiltered torque (‖τ − Yβ‖/‖τ‖)",
         f"residual RMS per joint (N·m or N): {res}",
