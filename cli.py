@@ -658,12 +658,13 @@ def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, r
     """
     from ident.ptp import PREFIX, parse_ptp
     from ident.simulate import platform_multisine, platform_reference, reachable_multisine
-    from ident.trajectory import Multisine
+    from ident.trajectory import Multisine, check_nyquist
 
     if spec.startswith(PREFIX):
         move = parse_ptp(spec, robot.actuated_names)
         return move.evaluate, move.duration
     if spec == "multisine":
+        check_nyquist(base_frequency, harmonics, rate, f"--base-frequency {base_frequency:g} with --harmonics {harmonics}")
         if loops is not None and robot.platform:
             pose = platform_multisine(robot, loops, base_frequency, harmonics, rng)
             length = 60.0 if duration is None else duration
@@ -678,12 +679,13 @@ def _file_reference(spec: str, robot: Robot, loops: LoopSystem | None, duration:
     CSV (actuated joints, or a platform's coordinates: inverse kinematics), and its length."""
     from excitation.files import read_design
     from ident.simulate import platform_reference
-    from ident.trajectory import csv_reference, csv_spline
+    from ident.trajectory import check_nyquist, csv_reference, csv_spline
 
     if spec.lower().endswith(".json"):
         traj, length = read_design(spec)
         if traj.joint_names != robot.actuated_names:
             raise ValueError(f"{spec}: designed for joints {list(traj.joint_names)}, the model has {list(robot.actuated_names)}")
+        check_nyquist(traj.base_frequency, traj.harmonics, rate, spec, designed=True)
         return traj.evaluate, length
     if loops is not None and robot.platform:
         spline, length = csv_spline(spec, robot.platform, required=False)

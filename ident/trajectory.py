@@ -107,6 +107,30 @@ class Multisine:
         return cls(tuple(joint_names), base_frequency, q0, a * scale[:, None], b * scale[:, None])
 
 
+def check_nyquist(base_frequency: float, harmonics: int, rate_hz: float, source: str, designed: bool = False) -> None:
+    """Refuse a multisine whose highest harmonic ``harmonics × base_frequency`` is not below the
+    Nyquist frequency ``rate_hz / 2`` of the samples it is evaluated at: the samples would alias
+    it to a lower frequency (a base frequency that is a multiple of the rate puts every sample
+    at the same position). ``source`` names the trajectory in the message; ``designed``: its
+    frequencies are a file's (only the rate can change). A rate that is not a
+    finite positive number is left to the rate's own check.
+
+    Raises
+    ------
+    TrajectoryError
+        The highest harmonic at or above the Nyquist frequency.
+    """
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        return
+    top = base_frequency * harmonics
+    if not top < rate_hz / 2:
+        fix = (f"use --rate above {2 * top:g} Hz" if designed else
+               f"use a base frequency below {rate_hz / (2 * harmonics):g} Hz, fewer harmonics or a higher --rate")
+        raise TrajectoryError(f"{source}: the highest harmonic, {harmonics} × {base_frequency:g} Hz = {top:g} Hz, is not "
+                              f"below the Nyquist frequency {rate_hz / 2:g} Hz of --rate {rate_hz:g} Hz, so the samples "
+                              f"would alias it; {fix}")
+
+
 class TrajectoryFileError(TrajectoryError):
     """A trajectory file cannot be used."""
 
