@@ -619,6 +619,7 @@ def simulate(
     from ident.logs import write_joint_csv, write_joint_states_mcap
     from ident.model_file import load_model
     from ident.regressor import build_regressor
+    from ident.limit_check import warn_limits
     from ident.simulate import Noise, check_length, default_controller
     from ident.simulate import simulate as run_simulation
 
@@ -641,6 +642,9 @@ def simulate(
                                  friction_feedforward=feedforward == "full") if closed_loop else None
         with err.status(f"simulating {length:g} s at {rate:g} Hz" + (" (closed loop)" if closed_loop else "")):
             t, q, dq, tau = run_simulation(reg, reg.nominal, reference, length, rate, rng, noise, ctl)
+        grid = np.arange(check_length(length, rate, robot.dof)) / rate
+        warn_limits(robot, grid, *reference(grid))  # the motion asked for
+        warn_limits(robot, t, tau=tau)  # the torques logged
         if output.suffix.lower() == ".mcap":  # ROS time stamps are epoch seconds
             write_joint_states_mcap(output, t + SIMULATION_EPOCH, robot.actuated_names, q, dq, tau, topic=topic)
         else:
@@ -835,6 +839,7 @@ def torque(
     import numpy as np
 
     from ident.feedforward import feedforward
+    from ident.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
     from ident.pipeline import setup_from_fit
     from ident.simulate import check_length
@@ -863,6 +868,7 @@ def torque(
             t, q, dq, ddq = rows.t, rows.q, rows.dq, rows.ddq
             how = "velocities and accelerations from the file" if given else "velocities and accelerations from a cubic spline"
         ff = feedforward(reg, setup.base, result.values, t, q, dq, ddq, split)
+        warn_limits(robot, t, q, dq, ddq, ff.total)
         write_columns_csv(output, ff.columns())
     peak = ", ".join(f"{n} {v:.4g}" for n, v in zip(robot.actuated_names, np.abs(ff.total).max(axis=0)))
     out.print(Text(f"wrote {output}: {len(t)} samples over {t[-1] - t[0]:.4g} s ({how}); peak |torque|: {peak}"))
@@ -890,6 +896,7 @@ def size(
 
     from ident.feedforward import feedforward
     from ident.frame_inputs import parse_marker
+    from ident.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
     from ident.pipeline import setup_from_fit, setup_model
     from ident.plots import plot_sizing
@@ -921,6 +928,7 @@ def size(
         t = np.arange(check_length(length, rate, robot.dof)) / rate
         q, dq, ddq = reference(t)
         tau = feedforward(reg, base, beta, t, q, dq, ddq).total
+        warn_limits(robot, t, q, dq, ddq, tau)
         axes = size_axes(robot, dq, tau, table)
     doc = sizing_document(axes, {
         "model": setup.info, "trajectory": trajectory, "duration": float(length), "rate": rate,
@@ -940,6 +948,11 @@ def size(
             err.print(Text(f"wrote {plot}"))
 
 
+def _percent(share: float) -> str:
+    """A share as a percentage: whole percents, or 3 significant digits beyond ±10⁵ %."""
+    return f"{100 * share:.0f} %" if abs(share) < 1e3 else f"{100 * share:.3g} %"
+
+
 def _print_sizing(axes, checked: bool) -> None:  # noqa: ANN001 - AxisSizing, imported lazily
     table = Table(title="Motor sizing (motor side: speed rad/s, torque N·m, power W)", title_justify="left")
     for col in ("axis", "gear ratio", "peak speed", "peak torque", "RMS torque", "peak power", "mean power"):
@@ -951,8 +964,8 @@ def _print_sizing(axes, checked: bool) -> None:  # noqa: ANN001 - AxisSizing, im
         row = [Text(a.joint), f"{a.gear_ratio:g}", f"{st['speed']['peak']:.4g}", f"{st['torque']['peak']:.4g}",
                f"{st['torque']['rms']:.4g}", f"{st['power']['peak']:.4g}", f"{st['power']['mean']:.4g}"]
         if checked:
-            row.append(Text("; ".join(f"{c.name} {'pass' if c.passed else 'FAIL'} {100 * c.margin:.0f} %" for c in a.checks),
-                            style=None if a.passed else "bold red"))
+            row.append(Text("; ".join(f"{c.name} {'pass' if c.passed else 'FAIL'} " + (f"({c.note})" if c.note else _percent(c.margin))
+                                      for c in a.checks), style=None if a.passed else "bold red"))
         table.add_row(*row)
     out.print(table)
     if checked:

@@ -15,7 +15,9 @@ the seed lists:
 * ``speed``: ``max |w_m| <= max_speed``;
 * ``torque-speed envelope``: above the nominal speed the available torque falls below the
   nominal torque; modelled as the straight line from ``nominal_torque`` at ``nominal_speed``
-  to 0 at ``max_speed``, and every sample faster than ``nominal_speed`` must lie under it;
+  to 0 at ``max_speed``, and every sample faster than ``nominal_speed`` must lie under it; the
+  value is the largest share of the available torque used, infinite (``null`` in JSON, with a
+  ``note``) when torque is asked at or above ``max_speed``, where the motor has none;
 * ``RMS torque``: ``rms(tau_m) <= nominal_torque`` (heating; the motion repeated);
 * ``peak power``: ``max |P| <= rated_power`` (the seed's selection from Fig. 3's peak power).
 
@@ -123,11 +125,13 @@ def payload_parameters(regressor: Regressor, joint: str, mass: float, xyz: Seque
 
 @dataclass(frozen=True)
 class Check:
-    """One constraint of one axis: value, limit, margin ``1 - value / limit``."""
+    """One constraint of one axis: value, limit, margin ``1 - value / limit``; ``note`` says
+    why a value is not finite."""
 
     name: str
     value: float
     limit: float
+    note: str = ""
 
     @property
     def margin(self) -> float:
@@ -163,6 +167,20 @@ class AxisSizing:
         return all(c.passed for c in self.checks)
 
 
+def envelope_share(motor: Motor, speed: NDArray[np.float64], torque: NDArray[np.float64]) -> tuple[float, str]:
+    """The torque-speed envelope as one number: the largest share of the available torque used
+    by the samples faster than the nominal speed (0 if there are none); infinite, with a note,
+    when a sample asks for torque at or above the maximum speed (no torque available)."""
+    fast = np.abs(speed) > motor.nominal_speed
+    asked, available = np.abs(torque[fast]), motor.available_torque(speed[fast])
+    none = (available <= 0) & (asked > 0)
+    if none.any():
+        return float("inf"), (f"torque asked at {np.abs(speed[fast][none]).max():.4g} rad/s, at or above max_speed "
+                              f"{motor.max_speed:.4g} rad/s, where the motor has none")
+    shares = np.divide(asked, available, out=np.zeros_like(asked), where=available > 0)
+    return float(np.max(shares, initial=0.0)), ""
+
+
 def size_axes(robot: Robot, dq: NDArray[np.float64], tau: NDArray[np.float64],
               motors: dict[str, Motor] | None = None) -> tuple[AxisSizing, ...]:
     """Motor-side speed, torque and power of every actuated joint along a motion (velocities
@@ -177,13 +195,10 @@ def size_axes(robot: Robot, dq: NDArray[np.float64], tau: NDArray[np.float64],
         checks: tuple[Check, ...] = ()
         if motors is not None:
             m = motors[name]
-            fast = np.abs(speed) > m.nominal_speed
-            # the envelope as one number: the largest share of the available torque used above nominal speed
-            used = float(np.max(np.abs(torque[fast]) / np.maximum(m.available_torque(speed[fast]), 1e-300),
-                                initial=0.0))
+            used, note = envelope_share(m, speed, torque)
             checks = (Check("peak torque", float(np.max(np.abs(torque))), m.peak_torque),
                       Check("speed", float(np.max(np.abs(speed))), m.max_speed),
-                      Check("torque-speed envelope", used, 1.0),
+                      Check("torque-speed envelope", used, 1.0, note),
                       Check("RMS torque", float(np.sqrt(np.mean(torque**2))), m.nominal_torque),
                       Check("peak power", float(np.max(np.abs(power))), m.rated_power))
         out.append(AxisSizing(name, ratio, speed, torque, power, checks))
@@ -195,8 +210,8 @@ def sizing_document(axes: Sequence[AxisSizing], extra: dict[str, Any]) -> dict[s
     return {
         "schema": SCHEMA,
         "axes": [{"joint": a.joint, "gear_ratio": a.gear_ratio, **a.stats(),
-                  "checks": [{"name": c.name, "value": c.value, "limit": c.limit, "margin": c.margin, "pass": c.passed}
-                             for c in a.checks],
+                  "checks": [{"name": c.name, "value": c.value, "limit": c.limit, "margin": c.margin, "pass": c.passed,
+                              **({"note": c.note} if c.note else {})} for c in a.checks],
                   **({"pass": a.passed} if a.checks else {})} for a in axes],
         **({"pass": all(a.passed for a in axes)} if any(a.checks for a in axes) else {}),
         **extra,
