@@ -26,9 +26,10 @@ IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "b
   residuals coloured over longer times get more lags. ``--lags L`` above :func:`lag_bound` is
   refused: the scores at the estimate sum to zero (``Σ_t g_t = 0``, the normal equations), so
   their lag products are biased down by about ``L/T_k`` of ``Ω`` per log of ``T_k`` samples and
-  ``Ω`` falls towards ``(Σ_t g_t)(Σ_t g_t)ᵀ = 0`` as ``L`` reaches the log's length (σ of a
-  2-DOF fit fell from 74.3 % to 1.15 % with ``L`` above the used samples; on a 60 s, 1481-sample
-  log the median σ was 0.98, 0.76, 0.50 and 0.36 of the 10-lag σ at ``L = T/15, T/4, T/2, T``).
+  ``Ω`` falls towards ``(Σ_t g_t)(Σ_t g_t)ᵀ = 0`` as ``L`` reaches the log's length (the 2-DOF
+  pick-and-place robot's MY2 had σ 879 % with the rule's 7 lags on 481 used samples, 366 % with
+  1000 lags and 36.6 % with 100000; on a 60 s, 1481-sample log the median σ was 0.98, 0.76, 0.50
+  and 0.36 of the 10-lag σ at ``L = T/15, T/4, T/2, T``).
   The fixed rule ``floor(4 (T/100)^{2/9})`` (Newey & West 1994) gave 5 lags on the coloured-noise
   check of ``tests/test_uncertainty.py`` and covered the truth for only 88 % of the parameters.
 * ``bootstrap``: moving-block bootstrap (Künsch, "The jackknife and the bootstrap for general
