@@ -619,7 +619,7 @@ def simulate(
     from ident.logs import write_joint_csv, write_joint_states_mcap
     from ident.model_file import load_model
     from ident.regressor import build_regressor
-    from ident.limit_check import warn_limits
+    from ident.limit_check import warn_reference_limits
     from ident.simulate import Noise, check_length, default_controller
     from ident.simulate import simulate as run_simulation
 
@@ -642,9 +642,8 @@ def simulate(
                                  friction_feedforward=feedforward == "full") if closed_loop else None
         with err.status(f"simulating {length:g} s at {rate:g} Hz" + (" (closed loop)" if closed_loop else "")):
             t, q, dq, tau = run_simulation(reg, reg.nominal, reference, length, rate, rng, noise, ctl)
-        grid = np.arange(check_length(length, rate, robot.dof)) / rate
-        warn_limits(robot, grid, *reference(grid))  # the motion asked for
-        warn_limits(robot, t, tau=tau)  # the torques logged
+        # the motion asked for, and the torques logged
+        warn_reference_limits(robot, reference, np.arange(check_length(length, rate, robot.dof)) / rate, t, tau)
         if output.suffix.lower() == ".mcap":  # ROS time stamps are epoch seconds
             write_joint_states_mcap(output, t + SIMULATION_EPOCH, robot.actuated_names, q, dq, tau, topic=topic)
         else:

@@ -12,6 +12,8 @@ on a limit is within it.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,53 +26,112 @@ _UNITS = {"position": ("rad", "m"), "velocity": ("rad/s", "m/s"), "acceleration"
           "torque": ("N·m", "N")}
 
 
+#: Samples of a reference evaluated at once by :func:`warn_reference_limits`.
+CHUNK = 1 << 16
+
+
 class LimitWarning(IdentWarning):
     """A motion leaves the model's joint limits (see the message)."""
 
 
-def _beyond(t: NDArray[np.float64], x: NDArray[np.float64], lo: float, hi: float) -> tuple[int, float, float] | None:
-    """Index of the worst sample of ``x`` outside ``[lo, hi]``, its excess and the time spent outside."""
-    excess = np.maximum(x - hi, lo - x)
-    outside = excess > 0
-    if not outside.any():
-        return None
-    worst = int(np.argmax(excess))
-    dt = np.diff(t, append=t[-1]) if len(t) > 1 else np.zeros(1)
-    return worst, float(excess[worst]), float(dt[outside].sum())
+@dataclass
+class _Worst:
+    """The worst sample of one joint beyond one limit so far, and how many samples were beyond."""
+
+    excess: float = 0.0
+    value: float = 0.0
+    time: float = 0.0
+    count: int = 0
 
 
-def limit_messages(robot: Robot, t: NDArray[np.float64], q: NDArray[np.float64] | None = None,
-                   dq: NDArray[np.float64] | None = None,
-                   ddq: NDArray[np.float64] | None = None, tau: NDArray[np.float64] | None = None) -> list[str]:
-    """One message per kind of limit the motion exceeds (module docstring); ``(N, dof)`` arrays
-    in the robot's actuated-joint order at times ``t`` (s); ``None`` skips a kind."""
-    t = np.asarray(t, dtype=float)
-    out = []
-    for kind, values in (("position", q), ("velocity", dq), ("acceleration", ddq), ("torque", tau)):
-        if values is None:
-            continue
-        parts = []
-        for k, joint in enumerate(robot.actuated_joints):
-            limit = getattr(joint.limits, kind)
-            if limit is None:
+@dataclass
+class _Seen:
+    """Samples of one kind seen so far: how many, first and last time."""
+
+    count: int = 0
+    first: float = np.inf
+    last: float = -np.inf
+
+
+class LimitScan:
+    """The worst excess of every joint over every kind of limit along a motion given in pieces
+    (time order within a kind), so that a long motion need not be held whole."""
+
+    def __init__(self, robot: Robot) -> None:
+        self.robot = robot
+        self.worst: dict[tuple[str, int], _Worst] = {}
+        self.seen: dict[str, _Seen] = {}
+
+    def add(self, t: NDArray[np.float64], q: NDArray[np.float64] | None = None, dq: NDArray[np.float64] | None = None,
+            ddq: NDArray[np.float64] | None = None, tau: NDArray[np.float64] | None = None) -> None:
+        """Fold samples at times ``t`` (s): ``(N, dof)`` arrays in the robot's actuated-joint order;
+        ``None`` skips a kind."""
+        t = np.asarray(t, dtype=float)
+        for kind, values in (("position", q), ("velocity", dq), ("acceleration", ddq), ("torque", tau)):
+            if values is None or not len(t):
                 continue
-            lo, hi = limit if kind == "position" else (-limit, limit)
-            found = _beyond(t, np.asarray(values)[:, k], lo, hi)
-            if found is None:
-                continue
-            i, excess, span = found
-            unit = _UNITS[kind][joint.type == "prismatic"]
-            bound = f"range [{lo:.4g}, {hi:.4g}] {unit}" if kind == "position" else f"limit ±{hi:.4g} {unit}"
-            parts.append(f"{joint.name} {values[i, k]:.4g} {unit} at t = {t[i]:.4g} s, {excess:.4g} {unit} beyond its "
-                         f"{bound} (beyond it for {span:.3g} s of {t[-1] - t[0]:.3g} s)")
-        if parts:
-            out.append(f"the motion exceeds the model's {kind} limits: " + "; ".join(parts))
-    return out
+            seen = self.seen.setdefault(kind, _Seen())
+            seen.count, seen.first, seen.last = seen.count + len(t), min(seen.first, t[0]), max(seen.last, t[-1])
+            for k, joint in enumerate(self.robot.actuated_joints):
+                limit = getattr(joint.limits, kind)
+                if limit is None:
+                    continue
+                lo, hi = limit if kind == "position" else (-limit, limit)
+                x = np.asarray(values)[:, k]
+                excess = np.maximum(x - hi, lo - x)
+                beyond = int(np.count_nonzero(excess > 0))
+                if not beyond:
+                    continue
+                worst = self.worst.setdefault((kind, k), _Worst())
+                i = int(np.argmax(excess))
+                if excess[i] > worst.excess:
+                    worst.excess, worst.value, worst.time = float(excess[i]), float(x[i]), float(t[i])
+                worst.count += beyond
+
+    def messages(self) -> list[str]:
+        """One message per kind of limit exceeded (module docstring)."""
+        out = []
+        for kind, seen in self.seen.items():
+            spacing = (seen.last - seen.first) / max(seen.count - 1, 1)
+            parts = []
+            for k, joint in enumerate(self.robot.actuated_joints):
+                worst = self.worst.get((kind, k))
+                if worst is None:
+                    continue
+                limit = getattr(joint.limits, kind)
+                unit = _UNITS[kind][joint.type == "prismatic"]
+                bound = f"range [{limit[0]:.4g}, {limit[1]:.4g}] {unit}" if kind == "position" else f"limit ±{limit:.4g} {unit}"
+                parts.append(f"{joint.name} {worst.value:.4g} {unit} at t = {worst.time:.4g} s, {worst.excess:.4g} {unit} "
+                             f"beyond its {bound} (beyond it for {worst.count * spacing:.3g} s of "
+                             f"{seen.last - seen.first:.3g} s)")
+            if parts:
+                out.append(f"the motion exceeds the model's {kind} limits: " + "; ".join(parts))
+        return out
+
+    def warn(self) -> None:
+        """Warn (:class:`LimitWarning`) once per kind of limit exceeded."""
+        for message in self.messages():
+            warnings.warn(LimitWarning(message), stacklevel=2)
 
 
 def warn_limits(robot: Robot, t: NDArray[np.float64], q: NDArray[np.float64] | None = None,
-                dq: NDArray[np.float64] | None = None,
-                ddq: NDArray[np.float64] | None = None, tau: NDArray[np.float64] | None = None) -> None:
-    """Warn (:class:`LimitWarning`) once per kind of limit the motion exceeds (:func:`limit_messages`)."""
-    for message in limit_messages(robot, t, q, dq, ddq, tau):
-        warnings.warn(LimitWarning(message), stacklevel=2)
+                dq: NDArray[np.float64] | None = None, ddq: NDArray[np.float64] | None = None,
+                tau: NDArray[np.float64] | None = None) -> None:
+    """Warn (:class:`LimitWarning`) once per kind of limit a motion held whole exceeds (:class:`LimitScan`)."""
+    scan = LimitScan(robot)
+    scan.add(t, q, dq, ddq, tau)
+    scan.warn()
+
+
+def warn_reference_limits(robot: Robot, reference: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], ...]],
+                          t: NDArray[np.float64], tau_t: NDArray[np.float64] | None = None,
+                          tau: NDArray[np.float64] | None = None, chunk: int = CHUNK) -> None:
+    """Warn once per kind of limit that a reference ``t -> (q, dq, ddq)`` exceeds at times ``t``
+    (evaluated ``chunk`` samples at a time) or that torques ``tau`` at times ``tau_t`` exceed."""
+    scan = LimitScan(robot)
+    for first in range(0, len(t), chunk):
+        part = t[first:first + chunk]
+        scan.add(part, *reference(part))
+    if tau is not None and tau_t is not None:
+        scan.add(tau_t, tau=tau)
+    scan.warn()

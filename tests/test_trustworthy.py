@@ -280,3 +280,22 @@ def test_kr15_xx6r_nominal_is_an_exact_zero() -> None:
     assert res.exit_code == 0, res.output
     nominal = {b["name"]: b["nominal"] for b in json.loads(res.stdout)["base"]}
     assert nominal["XX6R"] == 0.0
+
+
+def test_limit_scan_in_pieces_gives_the_whole_motions_messages() -> None:
+    from ident.limit_check import LimitScan
+    from ident.model_file import load_model
+    from ident.ptp import parse_ptp
+
+    robot = load_model(MODEL)
+    move = parse_ptp(FAR, robot.actuated_names)
+    t = np.arange(1501) / 1000.0
+    whole = LimitScan(robot)
+    whole.add(t, *move.evaluate(t))
+    pieces = LimitScan(robot)
+    for first in range(0, len(t), 7):
+        pieces.add(t[first:first + 7], *move.evaluate(t[first:first + 7]))
+    assert pieces.messages() == whole.messages() and len(whole.messages()) == 3
+    inside = LimitScan(robot)
+    inside.add(t, *parse_ptp("ptp:-0.6,0.3;0.6,-0.3;1.5", robot.actuated_names).evaluate(t))  # on the limits: within
+    assert inside.messages() == []
