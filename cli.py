@@ -616,10 +616,10 @@ def simulate(
     """Write a synthetic log of a model moving along a trajectory, with realistic defects."""
     import numpy as np
 
+    from ident.limit_check import warn_reference_limits
     from ident.logs import write_joint_csv, write_joint_states_mcap
     from ident.model_file import load_model
     from ident.regressor import build_regressor
-    from ident.limit_check import warn_reference_limits
     from ident.simulate import Noise, check_length, default_controller
     from ident.simulate import simulate as run_simulation
 
