@@ -272,7 +272,7 @@ class _Reader:
         return value
 
     def number(self, key: str, null: float = float("nan"), finite: bool = False) -> float:
-        """A number; ``null`` reads as ``null`` (NaN by default); with ``finite``, ``null`` is refused."""
+        """A number; ``null`` reads as ``null`` (NaN by default); with ``finite``, ``null`` and non-finite numbers are refused."""
         if key not in self.data:
             raise ValueError(f"{self._path(key)}: missing; the file is not a complete {SCHEMA} document")
         value = _to_float(self.data[key], self._path(key), null)
