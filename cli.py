@@ -679,6 +679,7 @@ def simulate(
     """Write a synthetic log of a model moving along a trajectory, with realistic defects."""
     import numpy as np
 
+    from ident.limit_check import warn_reference_limits
     from ident.logs import write_joint_csv, write_joint_states_mcap
     from ident.model_file import load_model
     from ident.regressor import build_regressor
@@ -704,6 +705,8 @@ def simulate(
                                  friction_feedforward=feedforward == "full") if closed_loop else None
         with err.status(f"simulating {length:g} s at {rate:g} Hz" + (" (closed loop)" if closed_loop else "")):
             t, q, dq, tau = run_simulation(reg, reg.nominal, reference, length, rate, rng, noise, ctl)
+        # the motion asked for, and the torques logged
+        warn_reference_limits(robot, reference, np.arange(check_length(length, rate, robot.dof)) / rate, t, tau)
         if output.suffix.lower() == ".mcap":  # ROS time stamps are epoch seconds
             write_joint_states_mcap(output, t + SIMULATION_EPOCH, robot.actuated_names, q, dq, tau, topic=topic)
         else:
@@ -721,12 +724,13 @@ def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, r
     """
     from ident.ptp import PREFIX, parse_ptp
     from ident.simulate import platform_multisine, platform_reference, reachable_multisine
-    from ident.trajectory import Multisine
+    from ident.trajectory import Multisine, check_nyquist
 
     if spec.startswith(PREFIX):
         move = parse_ptp(spec, robot.actuated_names)
         return move.evaluate, move.duration
     if spec == "multisine":
+        check_nyquist(base_frequency, harmonics, rate, f"--base-frequency {base_frequency:g} with --harmonics {harmonics}")
         if loops is not None and robot.platform:
             pose = platform_multisine(robot, loops, base_frequency, harmonics, rng)
             length = 60.0 if duration is None else duration
@@ -741,12 +745,13 @@ def _file_reference(spec: str, robot: Robot, loops: LoopSystem | None, duration:
     CSV (actuated joints, or a platform's coordinates: inverse kinematics), and its length."""
     from excitation.files import read_design
     from ident.simulate import platform_reference
-    from ident.trajectory import csv_reference, csv_spline
+    from ident.trajectory import check_nyquist, csv_reference, csv_spline
 
     if spec.lower().endswith(".json"):
         traj, length = read_design(spec)
         if traj.joint_names != robot.actuated_names:
             raise ValueError(f"{spec}: designed for joints {list(traj.joint_names)}, the model has {list(robot.actuated_names)}")
+        check_nyquist(traj.base_frequency, traj.harmonics, rate, spec, designed=True)
         return traj.evaluate, length
     if loops is not None and robot.platform:
         spline, length = csv_spline(spec, robot.platform, required=False)
@@ -897,6 +902,7 @@ def torque(
     import numpy as np
 
     from ident.feedforward import feedforward
+    from ident.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
     from ident.pipeline import setup_from_fit
     from ident.simulate import check_length
@@ -925,6 +931,7 @@ def torque(
             t, q, dq, ddq = rows.t, rows.q, rows.dq, rows.ddq
             how = "velocities and accelerations from the file" if given else "velocities and accelerations from a cubic spline"
         ff = feedforward(reg, setup.base, result.values, t, q, dq, ddq, split)
+        warn_limits(robot, t, q, dq, ddq, ff.total)
         write_columns_csv(output, ff.columns())
     peak = ", ".join(f"{n} {v:.4g}" for n, v in zip(robot.actuated_names, np.abs(ff.total).max(axis=0)))
     out.print(Text(f"wrote {output}: {len(t)} samples over {t[-1] - t[0]:.4g} s ({how}); peak |torque|: {peak}"))
@@ -952,6 +959,7 @@ def size(
 
     from ident.feedforward import feedforward
     from ident.frame_inputs import parse_marker
+    from ident.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
     from ident.pipeline import setup_from_fit, setup_model
     from ident.plots import plot_sizing
@@ -984,6 +992,7 @@ def size(
         t = np.arange(check_length(length, rate, robot.dof)) / rate
         q, dq, ddq = reference(t)
         tau = feedforward(reg, base, beta, t, q, dq, ddq).total
+        warn_limits(robot, t, q, dq, ddq, tau)
         axes = size_axes(robot, dq, tau, table)
     doc = sizing_document(axes, {
         "model": setup.info, "trajectory": trajectory, "duration": float(length), "rate": rate,
@@ -1003,6 +1012,11 @@ def size(
             err.print(Text(f"wrote {plot}"))
 
 
+def _percent(share: float) -> str:
+    """A share as a percentage: whole percents, or 3 significant digits beyond ±10⁵ %."""
+    return f"{100 * share:.0f} %" if abs(share) < 1e3 else f"{100 * share:.3g} %"
+
+
 def _print_sizing(axes, checked: bool) -> None:  # noqa: ANN001 - AxisSizing, imported lazily
     table = Table(title="Motor sizing (motor side: speed rad/s, torque N·m, power W)", title_justify="left")
     for col in ("axis", "gear ratio", "peak speed", "peak torque", "RMS torque", "peak power", "mean power"):
@@ -1014,8 +1028,8 @@ def _print_sizing(axes, checked: bool) -> None:  # noqa: ANN001 - AxisSizing, im
         row = [Text(a.joint), f"{a.gear_ratio:g}", f"{st['speed']['peak']:.4g}", f"{st['torque']['peak']:.4g}",
                f"{st['torque']['rms']:.4g}", f"{st['power']['peak']:.4g}", f"{st['power']['mean']:.4g}"]
         if checked:
-            row.append(Text("; ".join(f"{c.name} {'pass' if c.passed else 'FAIL'} {100 * c.margin:.0f} %" for c in a.checks),
-                            style=None if a.passed else "bold red"))
+            row.append(Text("; ".join(f"{c.name} {'pass' if c.passed else 'FAIL'} " + (f"({c.note})" if c.note else _percent(c.margin))
+                                      for c in a.checks), style=None if a.passed else "bold red"))
         table.add_row(*row)
     out.print(table)
     if checked:
