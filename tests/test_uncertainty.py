@@ -3,11 +3,17 @@
 * Coverage on coloured noise (the issue's check): the bundled 2-DOF pick-and-place model with
   viscous friction (the model class matches the simulation exactly), a 24 s multisine at 500 Hz,
   torque noise that is white noise low-passed at 2 Hz (a disturbance correlated over a few
-  decimated samples, as model errors are), 24 seeds, default processing and OLS. The default
-  method must put ≥ 90 % of the base parameters within ±2σ of the truth; classical σ, printed
-  beside it, cover far less (asserted below 75 %, so the check can tell them apart), and the
-  bootstrap is printed too. (The binomial-band checks at ±1/2/3σ of the default are
-  ``tests/test_calibration.py``'s white-noise test and ``tests/test_sigma_panda.py`` on real data.)
+  decimated samples, as model errors are), 72 seeds, default processing and OLS. Two-sided:
+  the default method must put ≥ 90 % of the base parameters within ±2σ of the truth (σ too
+  small fails: blocks of one sample give 59.5 %), and no more of its whitened errors
+  ``L⁻¹(estimate − truth)`` (``L Lᵀ`` the reported covariance; 504 independent standard normals
+  when it is right) within ±1 and ±2 than the binomial interval of the normal rate allows
+  (``scipy.stats.binom``, the α of ``tests/test_calibration.py``): σ too large fails (checked
+  on the same draws with σ × 1.5). Measured: 91.3 % per parameter within ±2σ; whitened 58.7 /
+  88.1 / 98.0 % within ±1/2/3 (RMS 1.24): on this case the default σ is about 20 % too small,
+  which the lower bound of 90 % accepts and a nominal two-sided band would not. Classical σ
+  cover far less (asserted below 75 %, so the check can tell them apart). (Nominal bands on
+  white noise: ``tests/test_calibration.py``; on real data: ``tests/test_sigma_panda.py``.)
 * The bootstrap's draws are exact least-squares refits of the rows they take (against
   ``numpy.linalg.lstsq``).
 * The row passes behind HAC, the bootstrap and IRLS give the same result whether the rows are
@@ -26,6 +32,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 import scipy.signal
+import scipy.stats
 
 import ident.replay
 from ident import defaults
@@ -36,10 +43,11 @@ from ident.signals import Processing
 from ident.simulate import simulate
 from ident.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings
+from test_calibration import ALPHA, LEVELS, NORMAL_RATE
 
 PICK_AND_PLACE = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_2dof" / "model.yaml"
 RATE = 500.0
-SEEDS = 24
+SEEDS = 72
 
 
 @pytest.fixture(scope="module")
@@ -62,18 +70,36 @@ def coloured(rng: np.random.Generator, shape: tuple[int, int], std: float) -> np
 def test_default_covers_the_truth_on_coloured_noise(model) -> None:
     reg, base, t, q, tau = model
     truth = base.beta(reg.nominal)
-    methods = {"default": None, "classical": UncertaintySettings("classical"), "bootstrap": UncertaintySettings("bootstrap")}
+    methods = {"default": None, "classical": UncertaintySettings("classical")}
     inside = {name: [] for name in methods}
+    whitened = []
     for seed in range(SEEDS):
         noisy = tau + coloured(np.random.default_rng(seed), tau.shape, 0.5)
         for name, settings in methods.items():
             res = fit(reg, base, [LogData("coloured", t, q, None, noisy)], Processing(), uncertainty=settings)
             inside[name].append(np.abs(res.values - truth) <= 2 * res.std)
             assert res.uncertainty["method"] == (settings.method if settings else defaults.UNCERTAINTY)
+            if settings is None:
+                whitened.append(np.linalg.solve(np.linalg.cholesky(res.covariance), res.values - truth))
     share = {name: float(np.mean(v)) for name, v in inside.items()}
-    print("within ±2σ over", SEEDS, "seeds:", ", ".join(f"{n} {100 * s:.1f} %" for n, s in share.items()))
     assert share["default"] >= 0.90, share
     assert share["classical"] < 0.75, share
+    w = np.abs(np.ravel(whitened))
+    assert not too_wide(w), too_wide(w)
+    assert too_wide(w / 1.5), "the check would not notice σ 1.5 times too large"
+
+
+def too_wide(w: np.ndarray) -> list[str]:
+    """Levels ±1σ, ±2σ at which more of the whitened errors ``|w|`` lie inside than the central
+    binomial interval of the normal rate allows (:func:`test_calibration.coverage_problems`'
+    interval and α): a σ inflated beyond what the sampling explains."""
+    out = []
+    for k in LEVELS[:2]:
+        _, hi = scipy.stats.binom.interval(1.0 - ALPHA / 2, len(w), NORMAL_RATE[k])
+        if np.sum(w <= k) > hi:
+            out.append(f"{100 * np.mean(w <= k):.2f} % of {len(w)} whitened errors within ±{k:g}σ, "
+                       f"expected {100 * NORMAL_RATE[k]:.2f} % (at most {100 * hi / len(w):.2f} %)")
+    return out
 
 
 def _fits(model, settings: UncertaintySettings, estimator: str = "ols", tau=None) -> FitResult:
