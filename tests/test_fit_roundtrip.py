@@ -5,12 +5,15 @@
   parameters whose truth is zero).
 * Realistic noise (20-bit encoders, 1e-5 rad position noise, 1 % torque noise) over a 60 s
   multisine, 20 seeds, default processing and WLS: the truth lies within ±3σ for ≥ 95 % of the
-  base parameters, so the reported σ % are honest.
+  base parameters, and the whitened errors lie within ±1σ and ±2σ no more often than the
+  binomial interval of the normal rates allows (:func:`coverage_bands.too_wide`; σ × 1.5 on
+  the same draws must fail it), so the reported σ % are neither too small nor too large.
 * Closed-loop tracking (PD + feedforward, RK4 forward dynamics, Karnopp stick–slip friction):
   with the rigid-body feedforward the measured path deviates from the reference, and the
   logged samples are consistent with the model where no joint sticks; along a designed
   excitation with the default full-model feedforward, realistic noise and default fit options
-  (every row kept), the truth is within ±3σ for ≥ 97 % of the base parameters.
+  (every row kept), the truth is within ±3σ for ≥ 97 % of the base parameters, and σ is not
+  too large by the same whitened-error check (8 seeds: σ × 2 must fail it).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from ident.signals import Processing
 from ident.simulate import Noise, default_controller, measure, simulate
 from ident.trajectory import Multisine
 from excitation.files import read_design
+from coverage_bands import too_wide, whitened
 
 KR15 = Path(__file__).resolve().parents[1] / "datasets" / "kuka_kr15" / "model.yaml"
 #: ``ident design datasets/kuka_kr15/model.yaml --obstacles datasets/kuka_kr15/obstacles.yaml --starts 1``
@@ -56,13 +60,16 @@ def test_noise_free_recovery(kr15) -> None:
 def test_sigma_is_honest_over_seeds(kr15) -> None:
     robot, reg, base, traj = kr15
     truth = base.beta(reg.nominal)
-    inside = []
+    inside, white = [], []
     for seed in range(20):
         t, q, _, tau = simulate(reg, reg.nominal, traj.evaluate, 60.0, 1000.0, np.random.default_rng(100 + seed), REALISTIC)
         res = fit(reg, base, [LogData("sim", t, q, None, tau)], Processing(), "wls")
         inside.append(np.abs(res.values - truth) <= 3 * res.std)
+        white.append(whitened(res.values, truth, res.covariance))
     coverage = np.mean(inside)
     assert coverage >= 0.95, f"truth within ±3σ for only {100 * coverage:.1f} % of the parameters"
+    assert not too_wide(np.ravel(white)), too_wide(np.ravel(white))
+    assert too_wide(np.ravel(white) / 1.5), "the check would not notice σ 1.5 times too large"
 
 
 def test_closed_loop_tracking(kr15) -> None:
@@ -100,13 +107,17 @@ def test_closed_loop_design_round_trip_with_default_options(kr15) -> None:
         t, q, dq, tau = simulate(reg, reg.nominal, traj.evaluate, 30.0, 1000.0, np.random.default_rng(1), controller=ctl)
         clean[full] = fit(reg, base, [LogData("clean", t, q, None, tau)], Processing()).values
         if full:
-            inside = []
+            inside, white = [], []
             for seed in range(8):
                 t_n, q_n, _, tau_n = measure(t, q, dq, tau, REALISTIC, np.random.default_rng(100 + seed))
                 noisy = fit(reg, base, [LogData("noisy", t_n, q_n, None, tau_n)], Processing())
                 inside.append(np.abs(noisy.values - truth) <= 3 * noisy.std)
+                white.append(whitened(noisy.values, truth, noisy.covariance))
             coverage = np.mean(inside)
             assert coverage >= 0.97, f"truth within ±3σ for only {100 * coverage:.1f} % of the parameters"
+            w = np.ravel(white)
+            assert not too_wide(w), too_wide(w)
+            assert too_wide(w / 2), "the check would not notice σ 2 times too large"  # 8 seeds: less sensitive
     bias = {full: np.abs(values - truth) / noisy.std for full, values in clean.items()}
     assert bias[True].max() < 3, dict(zip(base.names, bias[True].round(2)))
     assert bias[False].max() > 3, bias[False].max()

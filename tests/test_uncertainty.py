@@ -8,7 +8,7 @@
   small fails: blocks of one sample give 59.5 %), and no more of its whitened errors
   ``L⁻¹(estimate − truth)`` (``L Lᵀ`` the reported covariance; 504 independent standard normals
   when it is right) within ±1 and ±2 than the binomial interval of the normal rate allows
-  (``scipy.stats.binom``, the α of ``tests/test_calibration.py``): σ too large fails (checked
+  (:func:`coverage_bands.too_wide`): σ too large fails (checked
   on the same draws with σ × 1.5). Measured: 91.3 % per parameter within ±2σ; whitened 58.7 /
   88.1 / 98.0 % within ±1/2/3 (RMS 1.24): on this case the default σ is about 20 % too small,
   which the lower bound of 90 % accepts and a nominal two-sided band would not. Classical σ
@@ -32,7 +32,6 @@ import numpy as np
 import pytest
 import scipy.linalg
 import scipy.signal
-import scipy.stats
 
 import ident.replay
 from ident import defaults
@@ -43,7 +42,7 @@ from ident.signals import Processing
 from ident.simulate import simulate
 from ident.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings
-from test_calibration import ALPHA, LEVELS, NORMAL_RATE
+from coverage_bands import too_wide, whitened
 
 PICK_AND_PLACE = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_2dof" / "model.yaml"
 RATE = 500.0
@@ -72,7 +71,7 @@ def test_default_covers_the_truth_on_coloured_noise(model) -> None:
     truth = base.beta(reg.nominal)
     methods = {"default": None, "classical": UncertaintySettings("classical")}
     inside = {name: [] for name in methods}
-    whitened = []
+    white = []
     for seed in range(SEEDS):
         noisy = tau + coloured(np.random.default_rng(seed), tau.shape, 0.5)
         for name, settings in methods.items():
@@ -80,26 +79,13 @@ def test_default_covers_the_truth_on_coloured_noise(model) -> None:
             inside[name].append(np.abs(res.values - truth) <= 2 * res.std)
             assert res.uncertainty["method"] == (settings.method if settings else defaults.UNCERTAINTY)
             if settings is None:
-                whitened.append(np.linalg.solve(np.linalg.cholesky(res.covariance), res.values - truth))
+                white.append(whitened(res.values, truth, res.covariance))
     share = {name: float(np.mean(v)) for name, v in inside.items()}
     assert share["default"] >= 0.90, share
     assert share["classical"] < 0.75, share
-    w = np.abs(np.ravel(whitened))
+    w = np.ravel(white)
     assert not too_wide(w), too_wide(w)
     assert too_wide(w / 1.5), "the check would not notice σ 1.5 times too large"
-
-
-def too_wide(w: np.ndarray) -> list[str]:
-    """Levels ±1σ, ±2σ at which more of the whitened errors ``|w|`` lie inside than the central
-    binomial interval of the normal rate allows (:func:`test_calibration.coverage_problems`'
-    interval and α): a σ inflated beyond what the sampling explains."""
-    out = []
-    for k in LEVELS[:2]:
-        _, hi = scipy.stats.binom.interval(1.0 - ALPHA / 2, len(w), NORMAL_RATE[k])
-        if np.sum(w <= k) > hi:
-            out.append(f"{100 * np.mean(w <= k):.2f} % of {len(w)} whitened errors within ±{k:g}σ, "
-                       f"expected {100 * NORMAL_RATE[k]:.2f} % (at most {100 * hi / len(w):.2f} %)")
-    return out
 
 
 def _fits(model, settings: UncertaintySettings, estimator: str = "ols", tau=None) -> FitResult:
