@@ -5,7 +5,7 @@
   torque noise that is white noise low-passed at 2 Hz (a disturbance correlated over a few
   decimated samples, as model errors are), 72 seeds, default processing and OLS. Two-sided:
   the default method must put ≥ 90 % of the base parameters within ±2σ of the truth (σ too
-  small fails: blocks of one sample give 59.5 %), and no more of its whitened errors
+  small fails: blocks of one sample gave 60.1 %), and no more of its whitened errors
   ``L⁻¹(estimate − truth)`` (``L Lᵀ`` the reported covariance; 504 independent standard normals
   when it is right) within ±1 and ±2 than the binomial interval of the normal rate allows
   (:func:`coverage_bands.too_wide`): σ too large fails (checked
