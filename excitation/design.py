@@ -42,8 +42,8 @@ improved by less than ``ftol`` over ``patience`` iterations, and the best feasib
 
 from __future__ import annotations
 
+import math
 import multiprocessing
-import os
 import pickle
 import time
 from collections.abc import Callable, Iterator
@@ -63,6 +63,7 @@ from ident.environ import environ
 from ident.base import BaseParameters
 from ident.closure import LoopError
 from ident.evaluate import BatchFunction
+from ident.limits import check_starts, cores, local_workers, require_memory
 from ident.model import Robot
 from ident.regressor import Regressor
 from ident.simulate import SimulationError, reachable_multisine
@@ -152,6 +153,7 @@ class DesignSettings:
             positive("the base frequency (Hz)", self.base_frequency, "--base-frequency")
         need(self.criterion in CRITERIA, f"--criterion {self.criterion!r}: choose {' or '.join(CRITERIA)}")
         need(self.starts >= 1, f"--starts {self.starts!r}: need at least 1 start")
+        check_starts(self.starts)
         need(self.seed >= 0, f"--seed {self.seed!r}: seeds are integers ≥ 0")
         need(self.grid >= max(10, 4 * self.harmonics),
              f"--grid {self.grid!r}: {self.harmonics} harmonics need at least {max(10, 4 * self.harmonics)} grid points "
@@ -165,6 +167,10 @@ class DesignSettings:
              f"--base-frequency {self.frequency:g}: the highest harmonic ({self.harmonics * self.frequency:g} Hz) needs "
              f"a check rate of at least {4 * self.harmonics * self.frequency:g} Hz (have {self.fine_rate:g}); lower "
              "--base-frequency or --harmonics")
+        per_period = self.fine_rate / self.frequency
+        need(self.grid <= per_period,
+             f"--grid {self.grid!r}: more points per period than the {self.fine_rate:g} Hz grid the design is checked on "
+             f"has ({per_period:.6g}); use at most --grid {math.floor(per_period)}")
         need(samples >= 2, f"--duration {self.duration:g}: shorter than two samples of the {self.fine_rate:g} Hz check")
         if self.tool_speed is not None:
             positive("the tool-speed limit (m/s)", self.tool_speed, "--tool-speed")
@@ -278,6 +284,11 @@ class Designer:
         self.robot, self.regressor, self.base, self.env, self.s = robot, regressor, base, env, settings
         self.progress = progress or (lambda _msg: None)
         self.dof = robot.dof
+        # Per grid point: the base-regressor rows and their Jacobian with respect to (q, dq, ddq),
+        # and the basis rows and joint-limit rows of the decision vector (1 + 2L per joint).
+        width = 1 + 2 * settings.harmonics
+        require_memory("--grid", settings.grid, 8 * (self.dof * base.count * (1 + 3 * self.dof) + 3 * width * (1 + self.dof)),
+                       f"the design problem of {base.count} base parameters and {settings.harmonics} harmonics")
         self.loops = regressor.loops
         self.spheres: Spheres = collision_spheres(robot)
         self.kin = kinematics_function(robot, self.spheres)
@@ -648,8 +659,9 @@ class Designer:
                             time.perf_counter() - t0)
 
     def _workers(self) -> int:
-        wanted = self.s.workers or (os.cpu_count() or 1)
-        return max(1, min(wanted, self.s.starts))
+        if not self.s.workers:  # automatic: one per start, at most one per core
+            return max(1, min(cores(), self.s.starts))
+        return local_workers("--workers", self.s.workers, self.s.starts, "starts")
 
     def _results(self) -> list[_StartResult]:
         """Every start's result, in start order (parallel processes when more than one worker)."""

@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 
 from .defaults import RTOL, SINGULARITY
 from .errors import IdentifiabilityError
+from .limits import require_memory
 from .spatial import INERTIAL_NAMES
 
 if TYPE_CHECKING:
@@ -204,6 +205,9 @@ def base_parameters(
     rng = rng if rng is not None else np.random.default_rng(0)
     p = len(regressor.names)
     n = samples or max(100, 4 * p)
+    dof = len(bounds[1])
+    # the states, the regressor evaluated at them and the scaled copy and QR factor of its stacked rows
+    require_memory("--samples", n, 8 * dof * (3 + 3 * p), "the random states and their stacked regressor")
     loops = getattr(regressor, "loops", None)
     if loops is None:
         q, dq, ddq = sample_states(*bounds, n=n, rng=rng)

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from . import defaults
 from .fit import FitResult, LogSource, Progress, fit
+from .limits import check_draws
 from .pipeline import LogFile, ModelSetup, effort_gains, load_logs
 from .physical import PhysicalOptions
 from .signals import Processing
@@ -53,6 +54,8 @@ class FitOptions:
     ------
     ValueError
         An unknown estimator, or a prior weight without ``"physical"``.
+    ident.limits.LimitError
+        More bootstrap draws than :data:`ident.limits.MAX_DRAWS`.
     """
 
     estimator: str = "ols"
@@ -70,6 +73,8 @@ class FitOptions:
             raise ValueError(f"--estimator {self.estimator!r}: choose one of {', '.join(defaults.ESTIMATORS)}")
         if self.prior_weight != 0 and self.estimator != "physical":
             raise ValueError(f"--prior-weight {self.prior_weight:g}: only --estimator physical has a prior")
+        if self.uncertainty.method == "bootstrap":
+            check_draws(self.uncertainty.draws)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain, canonical dictionary (sorted friction terms; for JSON and for comparing settings)."""

@@ -98,6 +98,7 @@ import scipy.ndimage
 from numpy.typing import NDArray
 
 from . import defaults
+from .limits import check_guard, check_resampling
 from .lowpass import butterworth, zero_phase, zero_phase_inplace
 
 #: Samples of margin per cut-off period used to pad the filters at the ends of a log.
@@ -320,6 +321,8 @@ class LogProcessor:
                               + (f" and these look like {unit}: divide t by {_UNITS[unit]:g}" if unit != "seconds"
                                  else " (is this a log of joint samples?)"))
         rate = s.rate_hz or float(np.round(measured))
+        if s.rate_hz is not None:
+            check_resampling(self.source, rate, measured)
         if s.cutoff_hz is not None and not rate > 2 * s.cutoff_hz:
             raise SignalError(
                 f"{self.source}: sample rate {rate:g} Hz is too low for a {s.cutoff_hz:g} Hz cut-off; "
@@ -402,6 +405,8 @@ class LogProcessor:
         grid = np.arange(self._next, n) / self.rate_hz
         self._append(np.array([last[0]]), last[1][None, :], grid)  # beyond the last sample: its value
         self._n = n
+        if self._guard:  # before the guard's filter takes memory of its length
+            check_guard(self.source, s.min_speed_guard, self._guard, n, self.rate_hz)
         need = 2 * self._margin
         if n < need:
             raise SignalError(
