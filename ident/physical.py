@@ -494,12 +494,30 @@ def scaled_problem(acc: Accumulator, est: Estimate, columns: Sequence[Column], b
     d = _column_scales(a0, units, sigma)
     centre = nominal.copy()
     centre[list(base.independent)] += est.values - base.kb @ nominal  # K centre = beta_hat
+    _check_representable(centre, nominal, names, base, est)
     delta = cp.Variable(len(names))
     constraints, checks, pseudo = _constraints(cp, centre + cp.multiply(d, delta), body_list, names, nominal, d,
                                                options.bounds)
     non_negative = tuple(k for k, name in enumerate(names) if _kind(name) in NON_NEGATIVE)
     return ScaledProblem(centre, d, a0 * d / sigma, (centre - nominal) / d, sum(f.rows for f in acc.factors),
                          tuple(checks), tuple(pseudo), non_negative, delta, constraints)
+
+
+def _check_representable(centre: NDArray[np.float64], nominal: NDArray[np.float64], names: Sequence[str],
+                         base: BaseParameters, est: Estimate) -> None:
+    """Raise :class:`PhysicalFitError` if the nominal values are so large (or not finite) that, in
+    double precision, the problem's centre no longer reproduces the identified base parameters
+    within their σ: the nominal swamps the data (e.g. a mass of 1e300 kg in the model file), and
+    the solver would receive numbers it cannot represent (Clarabel panicked)."""
+    miss = np.abs(base.kb @ centre - est.values)
+    # a miss within the σ, or within the solvers' relative tolerance (about 1e-8) of the value, is harmless
+    allowed = np.maximum(np.where(np.isfinite(est.std), est.std, np.inf), 1e-8 * np.abs(est.values))
+    if not (np.isfinite(centre).all() and np.isfinite(nominal).all()) or np.any(miss > allowed):
+        k = int(np.argmax(np.where(np.isfinite(nominal), np.abs(nominal), np.inf)))
+        raise PhysicalFitError(f"the model file's nominal {names[k]} = {nominal[k]:.6g} is too large for the "
+                               "physically consistent fit: next to it, double precision cannot carry the identified "
+                               "values (the base parameters are missed by more than their σ); fix the model file's "
+                               "inertial values, or use --estimator wls")
 
 
 def solve_physical(acc: Accumulator, est: Estimate, columns: Sequence[Column], base: BaseParameters,
@@ -652,6 +670,11 @@ def _solve(cp: Any, problem: Any, only: str | None,
                 problem.solve(solver=solver, **SOLVER_SETTINGS[solver])
         except cp.error.SolverError as exc:
             failures.append(f"{solver}: {str(exc).splitlines()[0] if str(exc) else 'solver error'}")
+            continue
+        except BaseException as exc:  # Clarabel's Rust panics reach Python as pyo3's PanicException, a BaseException
+            if type(exc).__name__ != "PanicException":
+                raise
+            failures.append(f"{solver}: the solver failed ({str(exc).splitlines()[0] if str(exc) else 'panic'})")
             continue
         if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and variable.value is not None:
             try:
