@@ -21,6 +21,7 @@ import json
 import math
 import os
 import secrets
+import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -93,7 +94,8 @@ def check_outputs(outputs: Iterable[str | Path | None], inputs: Iterable[str | P
     OutputError
         An output is an input (same file, through links too, or a file inside an input
         directory), two outputs are the same path, an
-        output is a directory, its parent is not a directory, or its name is too long.
+        output is a directory, its parent is not a directory, its name is too long, or its
+        directory cannot take a new file (:func:`_check_writable`).
     OutputExistsError
         An output exists and ``force`` is false.
     """
@@ -118,6 +120,8 @@ def check_outputs(outputs: Iterable[str | Path | None], inputs: Iterable[str | P
             raise OutputError(f"{out}: is a directory; give a file name")
         if not force:
             raise OutputExistsError(f"{out}: already exists; choose another path or pass --force to overwrite")
+    for out, _ in seen:  # after the rules above, whose messages say more
+        _check_writable(out)
 
 
 def _check_name(path: Path) -> None:
@@ -139,6 +143,20 @@ def _check_name(path: Path) -> None:
             raise OutputError(f"{part[:40]}...: directory name is too long for the file system ({limit} bytes)")
     if parent != path.parent and parent.exists() and not parent.is_dir():
         raise OutputError(f"{path}: {parent} is a file, not a directory")
+
+
+def _check_writable(path: Path) -> None:
+    """A one-line error, before any work, for an output whose directory (or, if that is still to
+    be created, its nearest existing ancestor) cannot take a new file: a file is created there
+    and removed at once, since permission bits do not tell (for root, on read-only mounts or on
+    ``/proc`` and ``/sys``), and the output is written through a new file beside it anyway."""
+    parent = _existing_parent(path)
+    try:
+        handle, name = tempfile.mkstemp(prefix=".ident-probe.", suffix=".tmp", dir=parent)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write in {parent} ({exc.strerror or exc}); choose another path") from None
+    os.close(handle)
+    os.unlink(name)
 
 
 def _existing_parent(path: Path) -> Path:
