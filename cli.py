@@ -616,6 +616,7 @@ def simulate(
     """Write a synthetic log of a model moving along a trajectory, with realistic defects."""
     import numpy as np
 
+    from ident.limits import check_harmonics
     from ident.logs import write_joint_csv, write_joint_states_mcap
     from ident.model_file import load_model
     from ident.regressor import build_regressor
@@ -634,6 +635,8 @@ def simulate(
         robot = load_model(model_file, parse_friction(friction), rotor_inertia)
         if duration is not None:  # refuse nonsense before any work; a trajectory's own length is checked later
             check_length(duration, rate, robot.dof)
+        if trajectory == "multisine" and harmonics >= 1 and math.isfinite(base_frequency) and base_frequency > 0:
+            check_harmonics(harmonics, base_frequency, rate, check_length(duration or 60.0, rate, robot.dof), robot.dof)
         reg = build_regressor(robot)
         reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng, reg.loops, duration, rate)
         length = length if duration is None else duration
