@@ -122,6 +122,8 @@ def _reported(*errors: type[Exception], collect: bool = True) -> Iterator[None]:
         try:
             yield
         except (errors or _USER_ERRORS) as exc:
+            if _SIGNALLED:  # e.g. Dask's error for a worker the same SIGTERM (to the process group) ended first
+                raise Terminated(128 + _SIGNALLED[0]) from None
             _show_warnings(caught)
             _fail(str(exc))
     _show_warnings(caught)
@@ -344,14 +346,27 @@ def _check_cluster(workers: int | None, scheduler: str | None, scheduler_timeout
         _fail(f"--scheduler-timeout {scheduler_timeout:g}: must be > 0 seconds")
 
 
-def _connect(stack: ExitStack, workers: int | None, scheduler: str | None, scheduler_timeout: float):  # noqa: ANN202 - dask Client, imported lazily
-    """A Dask client of a local cluster of ``workers`` processes or of ``scheduler``, closed with ``stack``."""
+def _connect(stack: ExitStack, workers: int | None, scheduler: str | None, scheduler_timeout: float,  # noqa: ANN202 - dask Client, imported lazily
+             tasks: int) -> Any:
+    """A Dask client of a local cluster of ``workers`` processes (at most one per core and per
+    one of the ``tasks``) or of ``scheduler``, closed with ``stack``. A command ended by SIGTERM or
+    SIGHUP while it has a local cluster says so in one line once the cluster is shut down."""
     from ident.cluster import connect
 
     if scheduler is None:  # no spinner: its thread must not be running while the local workers fork
-        return stack.enter_context(connect(workers))
+        stack.push(_say_terminated)  # runs after the cluster's shutdown (an exit stack unwinds in reverse)
+        return stack.enter_context(connect(workers, tasks=tasks))
     with err.status(f"connecting to {scheduler}"):
         return stack.enter_context(connect(scheduler=scheduler, timeout=scheduler_timeout))
+
+
+def _say_terminated(kind: type[BaseException] | None, exc: BaseException | None, _tb: object) -> bool:
+    """Exit-stack callback: one line on stderr when the command is ending on a signal (:func:`_terminate`)."""
+    if isinstance(exc, Terminated) or _SIGNALLED:
+        name = signal.Signals(_SIGNALLED[0]).name if _SIGNALLED else "a signal"
+        err.print(Text.assemble(("error:", "bold red"), f" ended by {name}; the local Dask cluster is shut down"),
+                  highlight=False, soft_wrap=True)
+    return False
 
 
 SchedulerTimeout = Annotated[float, typer.Option(help="--scheduler: give up connecting after this many seconds.")]
@@ -393,7 +408,7 @@ def fit(
                 setup = setup_model(model_file, options.friction, options.rotor_inertia)
         client = None
         if distributed:
-            client = _connect(stack, workers, scheduler, scheduler_timeout)
+            client = _connect(stack, workers, scheduler, scheduler_timeout, len(logs))
             warming = cluster.warm(client, str(model_file.resolve()), options.friction, options.rotor_inertia)  # workers that did not fork
         data = open_logs(setup, logs, options)
         columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
@@ -462,7 +477,7 @@ def fleet(
         if todo and (workers is not None or scheduler is not None):
             with err.status("building the models"):  # before local workers fork: they start with them
                 prepare_models(todo, options)
-            client = _connect(stack, workers, scheduler, scheduler_timeout)
+            client = _connect(stack, workers, scheduler, scheduler_timeout, len(todo))
         start, failures = time.monotonic(), 0
         for done, outcome in enumerate(run(todo, options, client), start=1):
             outcomes[outcome.entry.folder] = outcome
@@ -1120,7 +1135,12 @@ class Terminated(SystemExit):
     """Raised in the main thread when the process receives SIGTERM or SIGHUP."""
 
 
+#: Signals received (:func:`_terminate`): the command is ending, whatever error the work raises meanwhile.
+_SIGNALLED: list[int] = []
+
+
 def _terminate(signum: int, _frame: object) -> None:
+    _SIGNALLED.append(signum)
     raise Terminated(128 + signum)
 
 

@@ -43,12 +43,13 @@ from dask.distributed import Client, Future, LocalCluster, as_completed, get_wor
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from . import threads
+from . import threads, worker_guard
 from .environ import environ
 from .estimate import Estimate
 from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, partial_fit_keeping,
                   replay_log, result)
 from .fit_options import FitOptions, gains, physical_options
+from .limits import local_workers
 from .logs import LogBlocks
 from .pipeline import LogFile, ModelSetup, built_model
 from .replay import Budget, Replay, row_budget
@@ -246,47 +247,48 @@ def _worker_environ(workers: int) -> dict[str, Any]:
     """Environment of local worker processes: Dask's, without its fixed ``MALLOC_TRIM_THRESHOLD_``
     (it turns off glibc's adaptive mmap threshold, so every block's arrays were mapped and
     unmapped again: 20 s of system time per 16 ten-minute logs), with the cores per worker as
-    ident's thread count (``N`` workers' pools would oversubscribe the cores otherwise)."""
+    ident's thread count (``N`` workers' pools would oversubscribe the cores otherwise), and this
+    process's id, which the workers watch (:mod:`ident.worker_guard`)."""
     env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
     env[threads.ENV] = str(max(1, threads.count() // workers))
+    env[worker_guard.PARENT_ENV] = str(os.getpid())
     return env
 
 
+#: Seconds the local cluster may take to close after an interruption before its workers are killed.
+CLOSE_TIMEOUT = 5.0
+
+
 @contextmanager
-def connect(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0) -> Iterator[Client]:
+def connect(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0,
+            tasks: int | None = None) -> Iterator[Client]:
     """A client of a local cluster of ``workers`` processes (one Dask thread each, the cores
     shared out between their own threads), or of the scheduler at ``scheduler``.
+
+    Local workers are at most one per core, per task (``tasks``: logs or fleet rows, when given)
+    and per share of the memory (:func:`ident.limits.local_workers`, a
+    :class:`~ident.limits.LimitWarning` says when fewer start than asked). They never outlive
+    this process: on any exit (an exception, SIGTERM turned into one by ``cli.py``, Ctrl-C) the
+    cluster is closed without Dask's own error logs, and workers still running after
+    :data:`CLOSE_TIMEOUT` are killed; if this process is killed outright, each worker ends by
+    itself (:mod:`ident.worker_guard`).
 
     Raises
     ------
     ValueError
         Neither or both given, ``workers`` < 1, or a bad :data:`START_ENV`.
+    ident.limits.LimitError
+        Not even one worker process fits in memory.
     ClusterError
         The scheduler does not answer within ``timeout`` seconds.
     """
     if (workers is None) == (scheduler is None):
         raise ValueError("give either a number of local workers or a scheduler address, not both")
     if scheduler is None:
-        if workers is None or workers < 1:
-            raise ValueError(f"--workers {workers}: need at least 1 worker process")
-        start, env = first_start(), _worker_environ(workers)
-        # Dask's nanny sets its workers' environment in this process before starting them (with its
-        # own PYTHONHASHSEED, and its mark for child processes' titles): undone on exit.
-        restore = [*env, "PYTHONHASHSEED", "__DASK_PARENT_PID"]
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), environ(restore=restore):
-            # No work stealing: it moved second-pass tasks away from the worker holding their log's
-            # rows (which then processed the log again); the scheduler's queue balances the first passes.
-            # No statistical profiler: it samples every thread's stack every 10 ms, for a dashboard
-            # that is not started (about 5 % of the workers' CPU on the 16 logs of bench/fleet.py).
-            with dask.config.set({"distributed.worker.multiprocessing-method": start,
-                                  "distributed.scheduler.work-stealing": False,
-                                  "distributed.worker.profile.enabled": False}):
-                # No dashboard; the scheduler's HTTP server (health and metrics) on a free port of the
-                # loopback interface, not on 8787, which the user's own Dask may hold.
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                       scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.ERROR)
-            with cluster, Client(cluster) as client:
-                yield client
+        assert workers is not None
+        start = first_start()  # a bad setting is an error before any warning about the count
+        with _local(local_workers("--workers", workers, tasks if tasks is not None else workers), start) as client:
+            yield client
         return
     try:
         client = Client(scheduler, timeout=timeout)
@@ -295,6 +297,77 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
                            "check the address (e.g. tcp://host:8786) and that the scheduler runs") from None
     with client:
         yield client
+
+
+@contextmanager
+def _local(workers: int, start: str | None = None) -> Iterator[Client]:
+    """A client of a local cluster of ``workers`` processes started by ``start`` (default
+    :func:`first_start`), shut down on exit (:func:`connect`)."""
+    start, env = start or first_start(), _worker_environ(workers)
+    # Dask's nanny sets its workers' environment in this process before starting them (with its
+    # own PYTHONHASHSEED, and its mark for child processes' titles): undone on exit.
+    restore = [*env, "PYTHONHASHSEED", "__DASK_PARENT_PID"]
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), environ(restore=restore):
+        # No work stealing: it moved second-pass tasks away from the worker holding their log's
+        # rows (which then processed the log again); the scheduler's queue balances the first passes.
+        # No statistical profiler: it samples every thread's stack every 10 ms, for a dashboard
+        # that is not started (about 5 % of the workers' CPU on the 16 logs of bench/fleet.py).
+        # The preload makes each worker watch this process (ident.worker_guard).
+        with dask.config.set({"distributed.worker.multiprocessing-method": start,
+                              "distributed.scheduler.work-stealing": False,
+                              "distributed.worker.profile.enabled": False,
+                              "distributed.worker.preload": [worker_guard.__name__]}):
+            # No dashboard; the scheduler's HTTP server (health and metrics) on a free port of the
+            # loopback interface, not on 8787, which the user's own Dask may hold. Dask's logs only
+            # when critical: a failed task reaches the client as its exception, and a worker that
+            # dies (killed, or with its process group on SIGTERM) made the scheduler log one
+            # "broadcast ... failed" error per connection before the command's own one line.
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.CRITICAL)
+        client = None
+        try:
+            client = Client(cluster)
+            yield client
+        except BaseException:
+            _shut_down(cluster, client, quiet=True)
+            raise
+        _shut_down(cluster, client, quiet=False)
+
+
+def _shut_down(cluster: LocalCluster, client: Client | None, quiet: bool) -> None:
+    """Close ``client`` and ``cluster``, then kill any of its worker processes still running.
+
+    ``quiet`` (an exception is on its way out, e.g. SIGTERM): Dask's logs are silenced and errors
+    of closing (workers already gone, broken connections) ignored, so that only the exception
+    that ended the command is reported.
+    """
+    pids = [nanny.pid for nanny in cluster.workers.values() if getattr(nanny, "pid", None)]
+    if quiet:  # the workers hold nothing to save (they write no file): end them first, then the cluster
+        for name in ("distributed", "tornado", "asyncio"):
+            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+        _kill(pids)
+    try:
+        if client is not None:
+            client.close(timeout=CLOSE_TIMEOUT)
+        cluster.close(timeout=CLOSE_TIMEOUT)
+    except Exception:
+        if not quiet:
+            raise
+    finally:
+        _kill(pids)
+
+
+def _kill(pids: Sequence[int]) -> None:
+    """SIGKILL those of ``pids`` that are still this process's running children."""
+    me = os.getpid()
+    for pid in pids:
+        try:
+            child = psutil.Process(pid)
+            if child.ppid() == me and child.status() != psutil.STATUS_ZOMBIE:
+                child.kill()
+                child.wait(CLOSE_TIMEOUT)
+        except (psutil.Error, ChildProcessError):
+            continue
 
 
 def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, progress: Progress | None = None,
