@@ -302,20 +302,33 @@ def _workers(pid: int) -> list[psutil.Process]:
     return [p for p in psutil.Process(pid).children(recursive=True) if "resource_tracker" not in " ".join(p.cmdline())]
 
 
+def _first_fit(proc: subprocess.Popen, out: Path) -> None:
+    """Wait for the event: the run's first fit.json; then freeze the run (SIGSTOP) at once, so that
+    what it has written stays as it is, however fast its fits are. ``ident fleet`` holds the Dask
+    scheduler and writes every fit itself: while it is stopped, no fit is written or handed out."""
+    deadline = time.monotonic() + 120
+    while not _fits(out) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGSTOP)
+
+
 def test_a_killed_worker_loses_no_result(tmp_path) -> None:
+    """A worker killed while the run holds work for it (a task running, or a result not yet
+    fetched: Dask keeps results on the worker)."""
     manifest = tmp_path / "fleet" / "manifest.csv"
     simulate_fleet(MODEL, manifest, robots=6, seed=3, faults={}, duration=60.0, rate=1000.0)
     out = tmp_path / "out"
-    fit = ["--uncertainty", "bootstrap", "--draws", "600"]  # about 2 s per fit: both workers are busy when one is killed
+    fit = ["--uncertainty", "bootstrap"]
     command = [sys.executable, str(ROOT / "cli.py"), "fleet", str(manifest), "--out", str(out), "--workers", "2", *fit]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
-    deadline = time.monotonic() + 120
-    while not _fits(out) and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
-    workers = _workers(proc.pid)
-    done_at_kill = len(_fits(out))
-    assert proc.poll() is None and len(workers) == 2 and done_at_kill < 6, (done_at_kill, workers)
-    workers[0].send_signal(signal.SIGKILL)
+    try:
+        _first_fit(proc, out)
+        workers = _workers(proc.pid)
+        done_at_kill = len(_fits(out))
+        assert proc.poll() is None and len(workers) == 2 and done_at_kill < 6, (done_at_kill, workers)
+        workers[0].send_signal(signal.SIGKILL)
+    finally:
+        proc.send_signal(signal.SIGCONT)
     output, _ = proc.communicate(timeout=180)
     assert not workers[0].is_running()
     after = _fits(out)
@@ -334,12 +347,10 @@ def test_an_interrupted_run_is_finished_by_a_rerun(tmp_path) -> None:
     manifest = tmp_path / "fleet" / "manifest.csv"
     simulate_fleet(MODEL, manifest, robots=4, seed=5, faults={}, duration=60.0, rate=1000.0)
     out = tmp_path / "out"
-    fit = ["--uncertainty", "bootstrap", "--draws", "600"]  # about 2 s per fit: the kill lands mid-run
+    fit = ["--uncertainty", "bootstrap"]
     command = [sys.executable, str(ROOT / "cli.py"), "fleet", str(manifest), "--out", str(out), *fit]
     proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
-    deadline = time.monotonic() + 120
-    while not _fits(out) and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
+    _first_fit(proc, out)
     assert proc.poll() is None, "the fleet run ended before it could be interrupted"
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
