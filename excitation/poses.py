@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from excitation.environment import Box, load_yaml, read_boxes
 from ident.frame import FrameError, design_matrix, frame_cond
 from ident.frame_inputs import Marker, marker_positions
+from ident.limits import require_memory
 from ident.model import Robot
 from ident.spatial import rpy_matrix
 
@@ -189,11 +190,17 @@ def design_poses(robot: Robot, marker: Marker, view: View, count: int, rng: np.r
     FrameError
         ``count`` below 4 or above the visible candidates (the message says how many the
         camera sees and what to change).
+    ident.limits.LimitError
+        The candidates do not fit in memory.
     """
     if count < 4:
         raise FrameError(f"--design {count}: need at least 4 poses (H_c0 has 12 unknown elements, 3 per pose)")
     if candidates < count:
         raise FrameError(f"--candidates {candidates}: need at least as many candidates as poses ({count})")
+    dof = len(robot.actuated_names)
+    # per candidate: its joint values, the marker in both frames, two 4x4 transforms of the
+    # forward kinematics at a time and its three rows of the design matrix (12 columns each)
+    require_memory("--candidates", candidates, 8 * (dof + 2 * 3 + 2 * 16 + 3 * 12), "the candidate poses")
     bounds = np.array(robot.sampling_bounds()[0], dtype=float)
     q = rng.uniform(bounds[:, 0], bounds[:, 1], (candidates, len(bounds)))
     p0, _ = marker_positions(robot, marker, q)

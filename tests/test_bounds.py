@@ -2,7 +2,8 @@
 
 * Each case of the issue ends with one line (exit code 2) before anything large is allocated,
   naming the option, what it would take, the limit and the value to use: ``model --samples``,
-  ``simulate --harmonics`` (Nyquist, memory), ``design --starts``, ``design --grid``, ``fit
+  ``simulate --harmonics`` (Nyquist, memory), ``design --starts``, ``design --grid``, ``frame
+  --candidates``, ``fit
   --rate``, ``fit --min-speed-guard``, ``--draws``, a 1e300 kg mass with ``--estimator physical``
   (a warning and the error, no solver panic); ``--workers`` above the cores, tasks or memory is
   lowered with a warning and gives the same fit.
@@ -104,6 +105,12 @@ def test_design_grid_memory(tmp_path, memory) -> None:
     # 2000 s checked at 1 kHz: 2e6 points per period are allowed by the data, not by 2 GiB
     error_line(run("design", MODEL, "--out", tmp_path / "d.json", "--duration", 2000, "--grid", 2_000_000),
                "--grid 2000000 needs about", "use at most --grid")
+
+
+def test_frame_design_candidates(tmp_path, memory) -> None:
+    four = ROOT / "datasets" / "pick_and_place_4dof"
+    error_line(run("frame", "--design", 10, "--candidates", 1_000_000_000, "--model", four / "model.yaml",
+                   "--view", four / "camera_view.yaml"), "--candidates 1000000000 needs about", "use at most --candidates")
 
 
 def test_fit_rate_and_guard(log) -> None:
