@@ -11,9 +11,9 @@
 * An output that cannot be written (``/proc``, ``/sys``: not writable even for root) is refused
   before the work starts.
 * Local Dask workers never outlive their command: SIGKILL of the process holding the cluster
-  ends its workers (the watcher of :mod:`ident.worker_guard`; without it, measured, three of four
-  forked workers were still running 10 s later); SIGTERM of ``ident fit --workers 2``, alone or
-  with its process group, prints one line, exits 143 and leaves no process behind.
+  ends its workers (the watcher of :mod:`ident.worker_guard`, tested with Dask's own pipes off;
+  without the watcher they stay); SIGKILL of ``ident fit --workers 2`` leaves none; SIGTERM,
+  alone or to its process group, prints one line, exits 143 and leaves no process behind.
 
 The signal tests wait on events, not on a fit's speed: the worker processes appearing, then the
 command frozen with SIGSTOP (it holds the scheduler: nothing finishes while it is stopped) before
@@ -216,20 +216,44 @@ def _gone(workers: list[psutil.Process]) -> list[int]:
     return [p.pid for p in alive]
 
 
-def test_killed_command_leaves_no_worker() -> None:
-    """SIGKILL of a process holding a local cluster of three forked workers (more than Dask's own
-    parent-alive pipes survive): every worker ends by itself."""
-    code = ("import os, sys\nfrom ident.cluster import _local\nwith _local(3) as client:\n"
-            "    client.wait_for_workers(3)\n    print(*client.run(os.getpid).values(), flush=True)\n    sys.stdin.readline()\n")
-    proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                            cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT), "IDENT_DASK_START": "fork"})
+#: A process holding a local cluster of 3 forked workers, with Dask's own parent-alive pipes
+#: switched off (so that only ident's watcher can end the workers: those pipes fail anyway when
+#: forked siblings inherit each other's ends, 2 runs of 6 left 3 of 4 workers running here), and
+#: with or without the watcher; it prints its workers' pids and waits.
+_HOLDER = """
+import os, sys
+from distributed.process import AsyncProcess
+from ident import worker_guard
+from ident.cluster import _local
+AsyncProcess._immediate_exit_when_closed = classmethod(lambda cls, pipe: None)
+if sys.argv[1] == "unguarded":
+    worker_guard.dask_setup = lambda worker: None
+with _local(3, "fork") as client:
+    client.wait_for_workers(3)
+    print(*client.run(os.getpid).values(), flush=True)
+    sys.stdin.readline()
+"""
+
+
+@pytest.mark.parametrize("guard", ["guarded", "unguarded"])
+def test_killed_command_leaves_no_worker(guard) -> None:
+    """SIGKILL of a process holding a local cluster: every worker ends by itself, by the watcher
+    (unguarded, the control: the workers outlive it, so this test can see an orphan)."""
+    proc = subprocess.Popen([sys.executable, "-c", _HOLDER, guard], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            text=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     try:
         pids = [int(p) for p in proc.stdout.readline().split()]  # the event: the cluster is up
         workers = [psutil.Process(p) for p in pids]
         assert len(workers) == 3 and all(w.ppid() == proc.pid for w in workers)
         proc.kill()
         proc.wait(EVENT_TIMEOUT)
-        assert _gone(workers) == []
+        if guard == "guarded":
+            assert _gone(workers) == []
+        else:
+            _, alive = psutil.wait_procs(workers, timeout=5 * worker_guard.POLL_S + 2)
+            assert len(alive) == 3
+            for p in alive:
+                p.kill()
     finally:
         proc.kill()
 
