@@ -346,8 +346,8 @@ def _check_cluster(workers: int | None, scheduler: str | None, scheduler_timeout
         _fail(f"--scheduler-timeout {scheduler_timeout:g}: must be > 0 seconds")
 
 
-def _connect(stack: ExitStack, workers: int | None, scheduler: str | None, scheduler_timeout: float,  # noqa: ANN202 - dask Client, imported lazily
-             tasks: int) -> Any:
+def _connect(stack: ExitStack, workers: int | None, scheduler: str | None, scheduler_timeout: float,
+             tasks: int) -> Any:  # a dask Client, imported lazily
     """A Dask client of a local cluster of ``workers`` processes (at most one per core and per
     one of the ``tasks``) or of ``scheduler``, closed with ``stack``. A command ended by SIGTERM or
     SIGHUP while it has a local cluster says so in one line once the cluster is shut down."""
@@ -360,7 +360,7 @@ def _connect(stack: ExitStack, workers: int | None, scheduler: str | None, sched
         return stack.enter_context(connect(scheduler=scheduler, timeout=scheduler_timeout))
 
 
-def _say_terminated(kind: type[BaseException] | None, exc: BaseException | None, _tb: object) -> bool:
+def _say_terminated(_kind: type[BaseException] | None, exc: BaseException | None, _tb: object) -> bool:
     """Exit-stack callback: one line on stderr when the command is ending on a signal (:func:`_terminate`)."""
     if isinstance(exc, Terminated) or _SIGNALLED:
         name = signal.Signals(_SIGNALLED[0]).name if _SIGNALLED else "a signal"
@@ -468,6 +468,11 @@ def fleet(
         prepare_output(out_dir, manifest)
         with err.status("comparing the inputs with the fits already made"):
             todo, kept = plan(entries, out_dir, options, redo, rehash)
+    if todo and workers is not None:  # the count the line below names (connect() then keeps it)
+        from ident.limits import local_workers
+
+        with _reported():
+            workers = local_workers("--workers", workers, len(todo), "rows to fit")
     where = "" if not todo or (workers is None and scheduler is None) else (
         f" on {workers} local Dask workers" if scheduler is None else f" on the Dask cluster at {scheduler}")
     err.print(Text(f"{len(entries)} fits: {len(kept)} up to date, {len(todo)} to fit{where}"), highlight=False)
