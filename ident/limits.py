@@ -38,9 +38,9 @@ MAX_UPSAMPLING = 10.0
 #: ``1/sqrt(2B)`` (0.22 % here), far below the σ's own uncertainty; more draws only take time
 #: (the draws are made on one core, about 50 µs each for a 2-DOF fit, longer for more parameters).
 MAX_DRAWS = 100_000
-#: Memory a local Dask worker process of ``ident fit --workers`` takes before it holds any rows
-#: (interpreter, numpy, scipy, casadi, dask, the built model: about 250 MB resident measured on a
-#: 2-DOF model, more for larger models), the unit of :func:`local_workers`'s memory bound.
+#: Memory counted per local Dask worker process (:func:`local_workers`): a forked worker of the
+#: 2-DOF model held 89 MB resident in the middle of a fit (interpreter, numpy, scipy, casadi, dask,
+#: the model; ``ps``), a larger model and the rows a worker keeps for second passes take more.
 WORKER_BYTES = 400 * 2**20
 #: Most starts of ``ident design``: each is an IPOPT solve of seconds to minutes.
 MAX_STARTS = 1000
