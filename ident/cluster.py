@@ -346,10 +346,11 @@ def _shut_down(cluster: LocalCluster, client: Client | None, quiet: bool) -> Non
         for name in ("distributed", "tornado", "asyncio"):
             logging.getLogger(name).setLevel(logging.CRITICAL + 1)
         _kill(pids)
+    limit = {"timeout": CLOSE_TIMEOUT} if quiet else {}  # Dask's own defaults after a normal end, as before
     try:
         if client is not None:
-            client.close(timeout=CLOSE_TIMEOUT)
-        cluster.close(timeout=CLOSE_TIMEOUT)
+            client.close(**limit)
+        cluster.close(**limit)
     except Exception:
         if not quiet:
             raise
