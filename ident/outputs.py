@@ -120,8 +120,12 @@ def check_outputs(outputs: Iterable[str | Path | None], inputs: Iterable[str | P
             raise OutputError(f"{out}: is a directory; give a file name")
         if not force:
             raise OutputExistsError(f"{out}: already exists; choose another path or pass --force to overwrite")
-    for out, _ in seen:  # after the rules above, whose messages say more
-        _check_writable(out)
+    probed: set[Path] = set()
+    for out, _ in seen:  # after the rules above, whose messages say more; each directory once
+        parent = _existing_parent(out)
+        if parent not in probed:
+            _check_writable(out, parent)
+            probed.add(parent)
 
 
 def _check_name(path: Path) -> None:
@@ -145,12 +149,12 @@ def _check_name(path: Path) -> None:
         raise OutputError(f"{path}: {parent} is a file, not a directory")
 
 
-def _check_writable(path: Path) -> None:
+def _check_writable(path: Path, parent: Path) -> None:
     """A one-line error, before any work, for an output whose directory (or, if that is still to
-    be created, its nearest existing ancestor) cannot take a new file: a file is created there
-    and removed at once, since permission bits do not tell (for root, on read-only mounts or on
-    ``/proc`` and ``/sys``), and the output is written through a new file beside it anyway."""
-    parent = _existing_parent(path)
+    be created, its nearest existing ancestor ``parent``) cannot take a new file: a file is
+    created there and removed at once, since permission bits do not tell (for root, on read-only
+    mounts or on ``/proc`` and ``/sys``), and the output is written through a new file beside it
+    anyway."""
     try:
         handle, name = tempfile.mkstemp(prefix=".ident-probe.", suffix=".tmp", dir=parent)
     except OSError as exc:
