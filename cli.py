@@ -706,6 +706,7 @@ def simulate(
     from ident.regressor import build_regressor
     from ident.simulate import Noise, check_length, default_controller
     from ident.simulate import simulate as run_simulation
+    from ident.trajectory import check_nyquist
 
     trajectory_file = None if trajectory == "multisine" or trajectory.startswith("ptp:") else Path(trajectory)
     _check_outputs([output], [*_model_inputs(model_file), trajectory_file], force)
@@ -720,7 +721,8 @@ def simulate(
         if duration is not None:  # refuse nonsense before any work; a trajectory's own length is checked later
             check_length(duration, rate, robot.dof)
         if trajectory == "multisine" and harmonics >= 1 and math.isfinite(base_frequency) and base_frequency > 0:
-            check_harmonics(harmonics, base_frequency, rate, check_length(duration or 60.0, rate, robot.dof), robot.dof)
+            check_nyquist(base_frequency, harmonics, rate, f"--base-frequency {base_frequency:g} with --harmonics {harmonics}")
+            check_harmonics(harmonics, check_length(duration or 60.0, rate, robot.dof), robot.dof)
         reg = build_regressor(robot)
         reference, length = _reference(trajectory, robot, harmonics, base_frequency, rng, reg.loops, duration, rate)
         length = length if duration is None else duration

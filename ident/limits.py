@@ -11,7 +11,7 @@ instead, rather than with a ``MemoryError``, the kernel's OOM killer or a hang:
   other arrays and other processes need the rest;
 * **data** bounds: a resampling rate far above the log's own (:func:`check_resampling`), a
   min-speed guard longer than the log (:func:`check_guard`), multisine harmonics above the
-  Nyquist frequency (:func:`check_harmonics`), bootstrap draws beyond any use
+  Nyquist frequency (:func:`ident.trajectory.check_nyquist`), bootstrap draws beyond any use
   (:func:`check_draws`);
 * **processes** (:func:`local_workers`): local worker processes are at most one per core, per
   task and per :data:`WORKER_BYTES` of available memory; more are clamped with a
@@ -154,21 +154,16 @@ def check_guard(source: str, guard: float, guard_samples: int, samples: int, rat
                          f"joint's rows; use at most --min-speed-guard {most:.3g}")
 
 
-def check_harmonics(harmonics: int, base_frequency: float, rate_hz: float, samples: int, dof: int) -> None:
-    """Refuse multisine ``harmonics`` whose highest (``harmonics · base_frequency``) reaches the
-    Nyquist frequency of a log sampled at ``rate_hz``, or whose evaluation over ``samples`` (four
-    ``samples × harmonics`` arrays, and the ``dof × harmonics`` coefficients) does not fit memory.
+def check_harmonics(harmonics: int, samples: int, dof: int) -> None:
+    """Refuse multisine ``harmonics`` whose evaluation over ``samples`` (four ``samples ×
+    harmonics`` arrays, and the ``dof × harmonics`` coefficients) does not fit memory; the
+    Nyquist bound is :func:`ident.trajectory.check_nyquist`'s.
 
     Raises
     ------
     LimitError
-        Too many harmonics for the rate or for the memory.
+        Too many harmonics for the memory.
     """
-    if harmonics * base_frequency >= rate_hz / 2:
-        most = max(0, math.ceil(rate_hz / 2 / base_frequency) - 1)
-        raise LimitError(f"--harmonics {harmonics}: the highest harmonic ({harmonics * base_frequency:g} Hz at "
-                         f"--base-frequency {base_frequency:g}) must stay below the Nyquist frequency of --rate "
-                         f"{rate_hz:g} ({rate_hz / 2:g} Hz): use at most --harmonics {most}")
     require_memory("--harmonics", harmonics, 8 * (4 * samples + 2 * dof), f"a multisine evaluated at {samples} samples")
 
 

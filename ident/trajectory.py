@@ -10,6 +10,8 @@ Per joint ``j``, base pulsation ``w = 2 pi f`` and ``L`` harmonics (the conventi
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -124,8 +126,10 @@ def check_nyquist(base_frequency: float, harmonics: int, rate_hz: float, source:
         return
     top = base_frequency * harmonics
     if not top < rate_hz / 2:
+        most = math.ceil(rate_hz / 2 / base_frequency) - 1  # harmonics below the Nyquist frequency
+        fewer = f"at most --harmonics {most}" if most >= 1 else "fewer harmonics"
         fix = (f"use --rate above {2 * top:g} Hz" if designed else
-               f"use a base frequency below {rate_hz / (2 * harmonics):g} Hz, fewer harmonics or a higher --rate")
+               f"use a base frequency below {rate_hz / (2 * harmonics):g} Hz, {fewer} or a higher --rate")
         raise TrajectoryError(f"{source}: the highest harmonic, {harmonics} × {base_frequency:g} Hz = {top:g} Hz, is not "
                               f"below the Nyquist frequency {rate_hz / 2:g} Hz of --rate {rate_hz:g} Hz, so the samples "
                               f"would alias it; {fix}")

@@ -85,7 +85,7 @@ def test_model_samples(memory) -> None:
 def test_simulate_harmonics(tmp_path, memory) -> None:
     out = tmp_path / "log.csv"
     error_line(run("simulate", MODEL, "--trajectory", "multisine", "--harmonics", 1_000_000_000, "--out", out),
-               "Nyquist frequency of --rate 1000 (500 Hz)", "use at most --harmonics 4999")
+               "Nyquist frequency 500 Hz of --rate 1000 Hz", "at most --harmonics 4999")
     error_line(run("simulate", MODEL, "--trajectory", "multisine", "--harmonics", 5000, "--out", out),
                "--harmonics 5000", "at most --harmonics 4999")  # 5000 · 0.1 Hz is the Nyquist frequency itself
     error_line(run("simulate", MODEL, "--trajectory", "multisine", "--harmonics", 4000, "--duration", 600, "--out", out),
