@@ -174,8 +174,27 @@ def _reported(*errors: type[Exception], collect: bool = True) -> Iterator[None]:
             if _SIGNALLED:  # e.g. Dask's error for a worker the same SIGTERM (to the process group) ended first
                 raise Terminated(128 + _SIGNALLED[0]) from None
             _show_warnings(caught)
-            _fail(str(exc))
+            _fail(_message(exc))
     _show_warnings(caught)
+
+
+#: How to fix the operating system's errors about a file the user named.
+_OS_FIXES: dict[type[OSError], str] = {
+    IsADirectoryError: "is a directory; give a file",
+    NotADirectoryError: "a part of the path is not a directory; check the path",
+    FileNotFoundError: "no such file; check the path",
+    PermissionError: "permission denied; check the file's permissions",
+}
+
+
+def _message(exc: Exception) -> str:
+    """The one-line message of a user error; an operating-system error about a named file says
+    which file, what is wrong and how to fix it instead of Python's ``[Errno N] ...``."""
+    if isinstance(exc, OSError) and exc.filename is not None:
+        fix = next((text for kind, text in _OS_FIXES.items() if isinstance(exc, kind)),
+                   f"{(exc.strerror or 'cannot be used').lower()}; check the path")
+        return f"{exc.filename}: {fix}"
+    return str(exc)
 
 
 def _check_outputs(outputs: Iterable[Path | None], inputs: Iterable[Path | None], force: bool) -> None:
@@ -298,7 +317,7 @@ def model(
     output: Annotated[Optional[Path], typer.Option("--out", help="Also write the ident.model/1 JSON document to this file.", show_default=False)] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite --out if it exists.")] = False,
     samples: Annotated[Optional[int], typer.Option(help="Random states for the rank decision (default: 4 per parameter, at least 100).", min=1, show_default=False)] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the random states.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the random states.")] = 0,
     rtol: Annotated[float, typer.Option(help="Relative rank tolerance on unit-norm regressor columns (1e-12 to 0.01).")] = defaults.RTOL,
 ) -> None:
     """Show a model's joints, standard parameters and base parameters with their regrouping."""
@@ -344,7 +363,7 @@ def _fit_options(
     lags: Annotated[Optional[int], typer.Option(help="HAC: lags of the Bartlett window, in used samples; default: Andrews' AR(1) rule, at most 64.", show_default=False)] = None,
     draws: Annotated[int, typer.Option(help="Bootstrap: number of draws.")] = defaults.BOOTSTRAP_DRAWS,
     block_length: Annotated[Optional[float], typer.Option(help="Bootstrap: block length in seconds; default: Politis–White's data-driven length per log.", show_default=False)] = None,
-    seed: Annotated[int, typer.Option(help="Bootstrap: seed of the random draws.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Bootstrap: seed of the random draws.")] = 0,
     topic: Topic = "/joint_states",
     friction: Friction = None,
     rotor_inertia: RotorInertia = None,
@@ -679,7 +698,7 @@ def simulate(
     trajectory: Annotated[str, typer.Option(help="design.json (from 'ident design'), a CSV (t + one position column per joint, named q_<joint> or <joint>), 'multisine', or a rest-to-rest move 'ptp:q_start;q_end;duration' (comma lists per joint, minimum-jerk profile).")],
     output: Annotated[Path, typer.Option("--out", help="Log to write: .mcap (rosbag2-style) or .csv.", show_default=False)],
     rate: Annotated[float, typer.Option(help="Sample rate of the log, Hz.")] = 1000.0,
-    seed: Annotated[int, typer.Option(help="Seed of every random choice (trajectory and noise).")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of every random choice (trajectory and noise).")] = 0,
     duration: Annotated[Optional[float], typer.Option(help="Length in s (default: 60 for a multisine, the trajectory's length otherwise).", show_default=False)] = None,
     harmonics: Annotated[int, typer.Option(help="Multisine harmonics L.")] = 5,
     base_frequency: Annotated[float, typer.Option(help="Multisine base frequency f, Hz.")] = 0.1,
@@ -801,7 +820,7 @@ def design(
     criterion: Annotated[str, typer.Option(help="cond (condition number) or logdet (D-optimality).")] = "cond",
     sigma_weight: Annotated[float, typer.Option(help="Weight of the predicted mean relative σ next to the condition number (--criterion cond): 0 minimises cond alone, larger values trade cond for lower σ %.")] = defaults.SIGMA_WEIGHT,
     singularity: Annotated[float, typer.Option(help="Closed chains: keep the singularity measure (σ_min/σ_max of the scaled passive-joint Jacobian) above this share of its value at the reference configuration, in (0, 1).")] = defaults.SINGULARITY,
-    seed: Annotated[int, typer.Option(help="Seed of the first start (≥ 0).")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the first start (≥ 0).")] = 0,
     starts: Annotated[int, typer.Option(help="Seeded starts; the best feasible is kept (≥ 1).")] = 3,
     workers: Annotated[int, typer.Option(help="Processes running the starts in parallel (0: one per start, at most one per CPU core).")] = 0,
     grid: Annotated[int, typer.Option(help="Optimisation grid points per period (≥ 10 and ≥ 4 per harmonic).")] = 100,
@@ -1075,7 +1094,7 @@ def frame(
     design_count: Annotated[Optional[int], typer.Option("--design", metavar="N", help="Instead of fitting, choose N poses within the joint limits that the camera sees and that minimise the condition number.", show_default=False)] = None,
     view: Annotated[Optional[Path], typer.Option(help="View file for --design: the camera's approximate pose, field of view, blind boxes.", show_default=False)] = None,
     candidates: Annotated[int, typer.Option(help="--design: random configurations sampled within the joint limits.")] = 2000,
-    seed: Annotated[int, typer.Option(help="Seed of the random draws (--design candidates; four-point subsets above 20000).")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the random draws (--design candidates; four-point subsets above 20000).")] = 0,
     force: Force = False,
 ) -> None:
     """Identify the camera-to-robot frame H_c0 (P0 = H_c0 Pc) from marker positions, or design the poses."""

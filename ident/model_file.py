@@ -12,6 +12,7 @@ rotor inertia, springs, drive gains, couplings, limits).
 from __future__ import annotations
 
 import dataclasses
+import os
 import warnings
 from pathlib import Path
 from typing import Any
@@ -58,7 +59,8 @@ def load_model(path: str | Path, friction: frozenset[str] | None = None, rotor_i
     """
     file = str(path)
     if not is_file(file):
-        raise ModelError(f"{file}: no such model file; give a YAML model file or a URDF")
+        what = "is a directory, not a model file" if os.path.isdir(file) else "no such model file"
+        raise ModelError(f"{file}: {what}; give a YAML model file or a URDF")
     if _is_urdf(file):
         robot = read_urdf(file)
         if friction is None:

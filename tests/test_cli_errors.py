@@ -267,3 +267,16 @@ def test_log_given_as_model_is_a_short_line(tmp_path: Path) -> None:
     log.write_text("t,q_a,tau_a\n" + "".join(f"{k / 1000},{k},{k}\n" for k in range(20000)), encoding="utf-8")
     line = one_line_error(run("model", log), "top level: expected a mapping of fields, got 't,q_a,tau_a", "characters)")
     assert len(line) < 300, len(line)
+
+
+@pytest.mark.parametrize("command", [["model"], ["fit", str(MODEL), "--model"], ["frame"]])
+def test_a_directory_where_a_file_is_expected(tmp_path, command) -> None:
+    """A directory given for a model file or a points CSV is named as such, not as a missing
+    file or Python's ``[Errno 21]``."""
+    one_line_error(run(*command, tmp_path), str(tmp_path), "is a directory")
+
+
+@pytest.mark.parametrize("command", ["model", "simulate", "design"])
+def test_negative_seed_is_a_parser_error(tmp_path, command) -> None:
+    """numpy refuses negative seeds deep inside the work; the parser refuses them up front."""
+    one_line_error(run(command, MODEL, "--seed", -1, "--out", tmp_path / "x.csv"), "'--seed'", f"{command} --help")
