@@ -40,7 +40,6 @@ import dask.config
 import numpy as np
 import psutil
 from dask.distributed import Client, Future, LocalCluster, as_completed, get_worker
-from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from . import threads, worker_guard
@@ -54,7 +53,7 @@ from .logs import LogBlocks
 from .pipeline import LogFile, ModelSetup, built_model
 from .replay import Budget, Replay, row_budget
 from .robust import Reweighting, irls
-from .signals import BLOCK, Processing, Rows
+from .signals import BLOCK, Rows
 from .uncertainty import (JointWeights, RowWeights, Uncertainty, UncertaintySettings, bootstrap_blocks,
                           bootstrap_covariance, calibrated, check_lags, choose_lags, hac_covariance, log_autocovariances,
                           log_pilot, log_segments, pilot_shares, segment_length)

@@ -42,7 +42,7 @@ from .regressor import Regressor
 from .logs import NotStreamable
 from .replay import Budget, Forward, Passes, RowStore, Sink, observe
 from .robust import Reweighting, irls
-from .signals import BLOCK, Block, Evaluate, LogProcessor, Processing, Rows
+from .signals import BLOCK, Block, LogProcessor, Processing, Rows
 from .uncertainty import JointWeights, Uncertainty, UncertaintySettings, covariance
 
 if TYPE_CHECKING:

@@ -31,9 +31,8 @@ from pathlib import Path
 
 import psutil
 import pytest
-from typer.testing import CliRunner
 
-from cli import app
+from cli_checks import error_line, run
 from ident import limits, worker_guard
 from ident.limits import LimitError, LimitWarning
 
@@ -45,19 +44,8 @@ EVENT_TIMEOUT = 120.0
 ORPHAN_BOUND = worker_guard.POLL_S + 30.0
 
 
-def run(*args: object):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
-def error_line(res, *fragments: str) -> str:
-    """The one error line of a refused command (warnings may precede it); exit code 2, no traceback."""
-    assert res.exit_code == 2, (res.exit_code, res.output)
-    assert "Traceback" not in res.output
-    lines = res.stderr.strip().splitlines()
-    assert all(line.startswith("warning:") for line in lines[:-1]) and lines[-1].startswith("error:"), res.stderr
-    for fragment in fragments:
-        assert fragment in lines[-1], (fragment, lines[-1])
-    return lines[-1]
 
 
 @pytest.fixture(scope="module")

@@ -19,27 +19,16 @@ import sys
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
-from cli import app
+from cli_checks import one_line_error, run
 from ident.errors import FigureFormatError, ModelError
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
 
 
-def run(*args: object):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
-def one_line_error(res, *fragments: str) -> str:
-    assert res.exit_code == 2, (res.exit_code, res.output)
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:"), res.stderr
-    assert res.stdout == "" and "Traceback" not in res.output and "╭" not in res.output
-    for fragment in fragments:
-        assert fragment in lines[0], (fragment, lines[0])
-    return lines[0]
 
 
 # -- 1. argument-parser errors -------------------------------------------------------------------

@@ -15,16 +15,13 @@ import json
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
-from cli import app
+from cli_checks import one_line_error, run
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
 
 
-def run(*args: object):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
 @pytest.fixture(scope="module")
@@ -97,23 +94,17 @@ def test_outputs_are_not_overwritten(fitted, logs) -> None:
     assert out.read_bytes() == before
 
 
-def _one_line_error(res, *fragments: str) -> None:
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:"), res.stderr
-    for f in fragments:
-        assert f in lines[0]
 
 
 def test_bad_inputs(fitted, logs, tmp_path) -> None:
     out, _ = fitted
-    _one_line_error(run("fit", logs / "fit.mcap", "--model", MODEL, "--estimator", "gls"), "gls")
+    one_line_error(run("fit", logs / "fit.mcap", "--model", MODEL, "--estimator", "gls"), "gls")
     other = ROOT / "datasets" / "kuka_kr15" / "model.yaml"
-    _one_line_error(run("fit", logs / "fit.mcap", "--model", other), "A1")
+    one_line_error(run("fit", logs / "fit.mcap", "--model", other), "A1")
     broken = tmp_path / "broken.json"
     broken.write_text(out.read_text()[:100])
-    _one_line_error(run("report", broken), str(broken))
-    _one_line_error(run("validate", out, tmp_path / "missing.mcap"), "missing.mcap")
+    one_line_error(run("report", broken), str(broken))
+    one_line_error(run("validate", out, tmp_path / "missing.mcap"), "missing.mcap")
 
 
 def test_uncertainty_options(fitted, logs, tmp_path) -> None:
@@ -134,13 +125,13 @@ def test_uncertainty_options(fitted, logs, tmp_path) -> None:
         "method": "bootstrap", "draws": 30, "seed": 4, "block_s": [0.4]}
     assert "moving-block bootstrap: 30 draws (seed 4" in res.stdout and "IRLS with Huber weights" in res.stdout
     fit_log = logs / "fit.mcap"
-    _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "jackknife"), "--uncertainty 'jackknife'")
-    _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "bootstrap", "--draws", 0), "draws 0")
-    _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "bootstrap", "--block-length", 60),
+    one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "jackknife"), "--uncertainty 'jackknife'")
+    one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "bootstrap", "--draws", 0), "draws 0")
+    one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "bootstrap", "--block-length", 60),
                     "longer than a quarter of", "--block-length")
-    _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "hac", "--draws", 10),
+    one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "hac", "--draws", 10),
                     "--draws applies to --uncertainty bootstrap")
-    _one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "hac", "--lags", -2), "lags -2")
+    one_line_error(run("fit", fit_log, "--model", MODEL, "--uncertainty", "hac", "--lags", -2), "lags -2")
 
 
 def test_simulate_is_deterministic(tmp_path) -> None:

@@ -28,26 +28,15 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from typer.testing import CliRunner
 
-from cli import app
+from cli_checks import one_line_error, run
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
 
 
-def run(*args: object):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
-def one_line_error(res, *fragments: str) -> str:
-    assert res.exit_code == 2, (res.exit_code, res.output)
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:"), res.stderr
-    assert "Traceback" not in res.output
-    for fragment in fragments:
-        assert fragment in lines[0], (fragment, lines[0])
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

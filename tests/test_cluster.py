@@ -16,17 +16,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from cli import app
+from cli_checks import one_line_error, run
 from ident import defaults
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
 
 
-def run(*args: object):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
 @pytest.fixture(scope="module")
@@ -173,22 +170,16 @@ def test_dask_imported_while_the_collector_is_off(logs, tmp_path) -> None:
     assert proc.stdout.strip().splitlines()[-1] == "True"
 
 
-def _one_line_error(res, *fragments: str) -> None:
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:"), res.stderr
-    for f in fragments:
-        assert f in lines[0], lines[0]
 
 
 def test_bad_cluster_options(logs) -> None:
     base = ("fit", logs[0], "--model", MODEL)
-    _one_line_error(run(*base, "--workers", 0), "--workers 0")
-    _one_line_error(run(*base, "--workers", 2, "--scheduler", "tcp://127.0.0.1:1"), "--workers and --scheduler")
+    one_line_error(run(*base, "--workers", 0), "--workers 0")
+    one_line_error(run(*base, "--workers", 2, "--scheduler", "tcp://127.0.0.1:1"), "--workers and --scheduler")
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("IDENT_DASK_START", "teleport")
-        _one_line_error(run(*base, "--workers", 2), "IDENT_DASK_START='teleport'", "fork")
-    _one_line_error(run(*base, "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", 1), "tcp://127.0.0.1:1",
+        one_line_error(run(*base, "--workers", 2), "IDENT_DASK_START='teleport'", "fork")
+    one_line_error(run(*base, "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", 1), "tcp://127.0.0.1:1",
                     "no Dask scheduler answered")
 
 

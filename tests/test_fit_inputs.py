@@ -24,9 +24,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from typer.testing import CliRunner
 
-from cli import app
+from cli_checks import one_line_error, run
 from ident.errors import LogFormatError
 from ident.fit import FitResult
 from ident.logs import LogBlocks, read_log, write_joint_csv
@@ -36,16 +35,8 @@ MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
 JOINTS = ("z0b", "alpha")
 
 
-def run(*args: object):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
-def one_line_error(res, *fragments: str) -> None:
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:"), res.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
 
 
 @pytest.fixture(scope="module")

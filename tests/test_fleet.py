@@ -28,9 +28,8 @@ from pathlib import Path
 import numpy as np
 import psutil
 import pytest
-from typer.testing import CliRunner
 
-from cli import app
+from cli_checks import run
 from ident.fit_options import FitOptions
 from ident.fleet import ManifestError, read_manifest
 from ident.fleet_report import deviations
@@ -42,8 +41,6 @@ sys.path.insert(0, str(ROOT / "datasets"))
 from simulate_fleet import FAULTS, simulate_fleet  # noqa: E402
 
 
-def run(*args: object):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
 @pytest.fixture(scope="module")

@@ -26,9 +26,8 @@ import numpy as np
 import pandas as pd
 import pytest
 from mcap.reader import make_reader
-from typer.testing import CliRunner
 
-from cli import app
+from cli_checks import one_line_error, run
 from ident import base_parameters, build_regressor, load_model
 from ident.errors import LogWarning
 from ident.fit import LogData, base_rows, fit
@@ -45,8 +44,6 @@ RATE = 1000.0
 CLASSICAL = ("--uncertainty", "classical")
 
 
-def run(*args: object):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
 # -- in memory ------------------------------------------------------------------------------------
@@ -268,15 +265,9 @@ def test_short_segment_dropped_and_too_short_log_refused(simulated, gap_free, tm
     path = tmp_path / "short.csv"
     short.to_csv(path, index=False)
     res = run("fit", path, "--model", MODEL, "--out", tmp_path / "short.json")
-    _one_line_error(res, "short.csv", "its longest stretch between gaps longer than 20 samples has 1999 samples (2 s), fewer than the 2400")
+    one_line_error(res, "short.csv", "its longest stretch between gaps longer than 20 samples has 1999 samples (2 s), fewer than the 2400")
 
 
-def _one_line_error(res, *fragments: str) -> None:
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:"), res.stderr
-    for f in fragments:
-        assert f in lines[0], lines[0]
 
 
 def test_repeated_csv_column_is_an_error(simulated, tmp_path) -> None:
@@ -286,7 +277,7 @@ def test_repeated_csv_column_is_an_error(simulated, tmp_path) -> None:
     path = tmp_path / "twice.csv"
     path.write_text("\n".join([text[0] + ",q_alpha"] + [line + ",0" for line in text[1:]]) + "\n")
     res = run("fit", path, "--model", MODEL, "--out", tmp_path / "twice.json")
-    _one_line_error(res, "twice.csv", "q_alpha", "columns 3, 8", "remove or rename")
+    one_line_error(res, "twice.csv", "q_alpha", "columns 3, 8", "remove or rename")
     other = tmp_path / "unused.csv"  # a column that is not read may repeat
     other.write_text("\n".join([text[0] + ",note,note"] + [line + ",x,y" for line in text[1:]]) + "\n")
     assert run("fit", other, "--model", MODEL, "--out", tmp_path / "unused.json").exit_code == 0

@@ -35,9 +35,8 @@ import numpy as np
 import pytest
 import yaml
 from threadpoolctl import threadpool_limits
-from typer.testing import CliRunner
 
-from cli import app
+from cli_checks import run
 from ident import base_parameters, build_regressor, load_model
 from ident.errors import ModelError
 from ident.fit import FitResult, LogData, fit
@@ -55,8 +54,6 @@ KR15 = ROOT / "datasets" / "kuka_kr15" / "model.yaml"
 NOISE = Noise(encoder_counts=2**20, position_std=1e-5, torque_relative=0.01)
 
 
-def run(*args: object):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
 # -- bundled robots through the command line ---------------------------------------------------

@@ -30,9 +30,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from cli import app
+from cli_checks import one_line_error, run
 from ident.base import BaseParameters
 from ident.fit import FitResult
 from ident.report import summarize
@@ -46,17 +45,8 @@ MOTORS4 = ROOT / "datasets" / "pick_and_place_4dof" / "motors.yaml"
 FAR = "ptp:-0.6,0.3;5,-0.3;1.5"
 
 
-def run(*args: object):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
-def one_line_error(res, *fragments: str) -> str:
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:"), res.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
-    return lines[0]
 
 
 def warnings_of(res) -> list[str]:
