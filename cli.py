@@ -295,6 +295,7 @@ def _fit_options(
     trim_rest: Annotated[bool, typer.Option("--trim-rest/--no-trim-rest", help="Drop rest at the start and end of each log.")] = True,
     logged_velocity: Annotated[bool, typer.Option("--logged-velocity/--differentiate", help="Use the logged velocities instead of differentiating positions.")] = False,
     parallel_filter: Annotated[bool, typer.Option("--parallel-filter/--no-parallel-filter", help="Filter the regressor columns like the torques.")] = True,
+    clock: Annotated[str, typer.Option(help="Time stamps: auto (rebuilt from the controller's ticks when the log shows receive times: its position increments over its velocities span whole ticks that its stamps miss), logged (as logged) or ticks (always rebuilt from the ticks).")] = defaults.CLOCK,
 ) -> FitOptions:
     """The options of a fit (``ident fit``, ``ident fleet``), checked: bad values end the command
     with a one-line error (exit code 2)."""
@@ -310,11 +311,13 @@ def _fit_options(
     for option, value, method in given:
         if value and uncertainty != method:
             _fail(f"{option} applies to --uncertainty {method}, not {uncertainty}")
+    if clock not in defaults.CLOCKS:
+        _fail(f"--clock {clock!r}: choose one of {', '.join(defaults.CLOCKS)}")
     with _reported(collect=False):  # the command then imports what it needs
         settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
                               parallel_filter, min_speed_guard)
         return FitOptions(estimator, prior_weight, UncertaintySettings(uncertainty, lags, draws, block_length, seed), topic,
-                          parse_friction(friction), rotor_inertia, effort_gain, parse_fraction(fraction), settings)
+                          parse_friction(friction), rotor_inertia, effort_gain, parse_fraction(fraction), settings, clock)
 
 
 def _with_fit_options(command: Callable[..., None]) -> Callable[..., None]:
@@ -561,7 +564,7 @@ def validate(
     force: Force = False,
 ) -> None:
     """Predict the torques of a validation log with a fit and compare with the measurement."""
-    from ident.pipeline import effort_gains, load_logs, parse_fraction, setup_from_fit
+    from ident.pipeline import effort_gains, load_logs, parse_fraction, recorded_clock, setup_from_fit
     from ident.plots import plot_validation
     from ident.validate import validate as run_validate
 
@@ -571,7 +574,7 @@ def validate(
         setup = setup_from_fit(result.model, fit_file, model_file)
         _check_outputs([output, plot], _model_inputs(Path(setup.info["path"])), force)
         gains = effort_gains(effort_gain, setup.robot)
-        (data,) = load_logs([log], setup.robot, topic, gains, parse_fraction(fraction))
+        (data,) = load_logs([log], setup.robot, topic, gains, parse_fraction(fraction), recorded_clock(result.processing))
         val = run_validate(setup.regressor, setup.base, result, data)
     doc = val.to_dict(str(fit_file))
     table = Table(title=f"Validation on {log} ({doc['samples']} samples)", title_justify="left")

@@ -48,7 +48,7 @@ from .environ import environ
 from .estimate import Estimate
 from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, partial_fit_keeping,
                   replay_log, result)
-from .fit_options import FitOptions, gains, physical_options
+from .fit_options import FitOptions, gains, physical_options, with_clock
 from .logs import LogBlocks
 from .pipeline import LogFile, ModelSetup, built_model
 from .replay import Budget, Replay, row_budget
@@ -126,7 +126,8 @@ def _model(job: Job) -> tuple[ModelSetup, BaseRows]:
 
 def _open(job: Job, path: str, setup: ModelSetup) -> LogFile:
     options = job.options
-    return LogFile(path, LogBlocks(path, setup.robot.actuated_names, options.topic), gains(setup, options), options.fraction)
+    return LogFile(path, LogBlocks(path, setup.robot.actuated_names, options.topic), gains(setup, options), options.fraction,
+                   clock=options.clock)
 
 
 #: Per worker process: the rows first passes kept for the second, by token, within worker_budget() bytes in all.
@@ -369,8 +370,8 @@ def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, esti
         unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
     workers = len(client.scheduler_info().get("workers", {}))
     compute = {"engine": "dask", "workers": workers, "scheduler": scheduler or "local"}
-    return result(setup.regressor, setup.base, job.options.processing, estimator, acc, est, unc, partials, setup.info, progress,
-                  physical, robust, compute)
+    return with_clock(result(setup.regressor, setup.base, job.options.processing, estimator, acc, est, unc, partials,
+                             setup.info, progress, physical, robust, compute), job.options)
 
 
 def _hac(passes: _SecondPasses, samples: Sequence[int], rates: Sequence[float], est: Estimate, weights: RowWeights,

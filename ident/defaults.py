@@ -47,3 +47,8 @@ PHYSICAL_TOLERANCE = 1e-6
 #: ``ident fleet --k``: a robot is an outlier on a base parameter when its deviation from the fleet
 #: median exceeds this many robust spreads (:mod:`ident.fleet_report`).
 FLEET_K = 3.5
+#: ``ident fit --clock`` (:mod:`ident.logs.clock`): rebuild a log's time stamps from its controller's
+#: ticks when the log shows receive-time stamps (``auto``), never (``logged``) or always (``ticks``);
+#: the default chosen by ``bench/defaults.py``.
+CLOCKS: tuple[str, ...] = ("auto", "logged", "ticks")
+CLOCK = "auto"

@@ -48,11 +48,13 @@ class FitOptions:
         Part of each log used, fractions of its duration.
     processing
         Signal processing.
+    clock
+        How each log is dated: ``"auto"``, ``"logged"`` or ``"ticks"`` (:class:`ident.logs.clock.ClockRule`).
 
     Raises
     ------
     ValueError
-        An unknown estimator, or a prior weight without ``"physical"``.
+        An unknown estimator or clock rule, or a prior weight without ``"physical"``.
     """
 
     estimator: str = "ols"
@@ -64,8 +66,11 @@ class FitOptions:
     effort_gain: str | None = None
     fraction: tuple[float, float] = (0.0, 1.0)
     processing: Processing = field(default_factory=Processing)
+    clock: str = defaults.CLOCK
 
     def __post_init__(self) -> None:
+        if self.clock not in defaults.CLOCKS:
+            raise ValueError(f"--clock {self.clock!r}: choose one of {', '.join(defaults.CLOCKS)}")
         if self.estimator not in defaults.ESTIMATORS:
             raise ValueError(f"--estimator {self.estimator!r}: choose one of {', '.join(defaults.ESTIMATORS)}")
         if self.prior_weight != 0 and self.estimator != "physical":
@@ -81,7 +86,7 @@ class FitOptions:
 
 def open_logs(setup: ModelSetup, paths: Sequence[str | Path], options: FitOptions) -> list[LogFile]:
     """The logs opened as ``options`` say (:func:`ident.pipeline.load_logs`)."""
-    return load_logs(paths, setup.robot, options.topic, gains(setup, options), options.fraction)
+    return load_logs(paths, setup.robot, options.topic, gains(setup, options), options.fraction, options.clock)
 
 
 def gains(setup: ModelSetup, options: FitOptions) -> NDArray[np.float64]:
@@ -104,5 +109,12 @@ def fit_logs(setup: ModelSetup, logs: Sequence[LogSource], options: FitOptions, 
     ident.errors.IdentifiabilityError
         The logs do not excite every base parameter.
     """
-    return fit(setup.regressor, setup.base, logs, options.processing, options.estimator, setup.info, progress=progress,
-               physical=physical_options(setup, options), uncertainty=options.uncertainty)
+    return with_clock(fit(setup.regressor, setup.base, logs, options.processing, options.estimator, setup.info,
+                          progress=progress, physical=physical_options(setup, options), uncertainty=options.uncertainty),
+                      options)
+
+
+def with_clock(result: FitResult, options: FitOptions) -> FitResult:
+    """``result`` recording the clock rule its logs were read with among its processing settings
+    (``ident validate`` reads a log with the same rule, :func:`ident.pipeline.recorded_clock`)."""
+    return dataclasses.replace(result, processing={**result.processing, "clock": options.clock})

@@ -22,11 +22,13 @@ from numpy.typing import NDArray
 from .base import RTOL, BaseParameters, base_parameters
 from .describe import file_sha256
 from .errors import IdentWarning, ModelError
+from . import defaults
 from .logs import LogBlocks
+from .logs.clock import ClockRule
 from .model import Robot
 from .model_file import is_file, load_model, model_inputs
 from .regressor import Regressor, build_regressor
-from .signals import Block
+from .signals import Block, Processing
 
 
 class ModelChangedWarning(IdentWarning):
@@ -148,6 +150,23 @@ def setup_from_fit(model: dict[str, Any], document: str | Path, override: str | 
     return setup
 
 
+def recorded_clock(processing: dict[str, Any]) -> str:
+    """The ``--clock`` rule a fit recorded in its processing settings (``logged`` for a fit made
+    before the rule existed: its logs were read as logged)."""
+    return str(processing.get("clock", "logged"))
+
+
+def recorded_processing(processing: dict[str, Any]) -> Processing:
+    """The signal processing a fit recorded, without its clock rule (:func:`recorded_clock`).
+
+    Raises
+    ------
+    ident.signals.SignalError
+        Unknown or bad settings.
+    """
+    return Processing.from_dict({k: v for k, v in processing.items() if k != "clock"})
+
+
 def parse_fraction(text: str) -> tuple[float, float]:
     """``"0:0.6"`` to ``(0.0, 0.6)``, fractions of a log's duration."""
     try:
@@ -185,14 +204,17 @@ def effort_gains(text: str | None, robot: Robot) -> NDArray[np.float64]:
 
 @dataclass
 class LogFile:
-    """A log file read block by block for :func:`ident.fit.fit`: the requested time window, effort
-    converted to joint torque. ``notes`` is complete once :meth:`blocks` is exhausted."""
+    """A log file read block by block for :func:`ident.fit.fit`: its clock (``clock``, a rule of
+    :class:`ident.logs.clock.ClockRule`, applied to the whole log before the window), the
+    requested time window, effort converted to joint torque. ``notes`` is complete once
+    :meth:`blocks` is exhausted."""
 
     path: str
     reader: LogBlocks
     gains: NDArray[np.float64]
     fraction: tuple[float, float] = (0.0, 1.0)
     notes: tuple[str, ...] = ()
+    clock: str = defaults.CLOCK
 
     def blocks(self, whole: bool = False) -> Iterator[Block]:
         """Cleaned samples of the window in time order (see :meth:`ident.logs.LogBlocks.blocks`)."""
@@ -201,19 +223,20 @@ class LogFile:
             t0 = t1 = None
             with warnings.catch_warnings():  # the second pass warns about a damaged file
                 warnings.simplefilter("ignore", IdentWarning)
-                for samples in self.reader.blocks(whole):
+                for samples in ClockRule(self.clock, self.path).blocks(self.reader.blocks(whole)):
                     t0 = samples.t[0] if t0 is None else t0
                     t1 = samples.t[-1]
             lo, hi = t0 + self.fraction[0] * (t1 - t0), t0 + self.fraction[1] * (t1 - t0)
             note = (f"used {self.fraction[0]:g}..{self.fraction[1]:g} of the log ({lo - t0:.3g} s to {hi - t0:.3g} s)",)
-        for samples in self.reader.blocks(whole):
+        rule = ClockRule(self.clock, self.path)
+        for samples in rule.blocks(self.reader.blocks(whole)):
             sel = (samples.t >= lo) & (samples.t <= hi)
             if not sel.any():
                 continue
             pick = slice(None) if sel.all() else sel  # the whole log, usually: views, no copies
             yield Block(samples.t[pick], samples.q[pick], None if samples.dq is None else samples.dq[pick],
                         samples.effort[pick] * self.gains)
-        self.notes = self.reader.notes + note
+        self.notes = self.reader.notes + rule.notes + note
 
     def read_fraction(self) -> float:
         """Share of the file read so far (by the current pass)."""
@@ -221,8 +244,8 @@ class LogFile:
 
 
 def load_logs(paths: Sequence[str | Path], robot: Robot, topic: str, gains: NDArray[np.float64],
-              fraction: tuple[float, float] = (0.0, 1.0)) -> list[LogFile]:
-    """Open logs to be read block by block: the time window, effort to joint torque.
+              fraction: tuple[float, float] = (0.0, 1.0), clock: str = defaults.CLOCK) -> list[LogFile]:
+    """Open logs to be read block by block: the clock (``--clock``), the time window, effort to joint torque.
 
     The arguments and each file's format are checked here; the samples are read while fitting.
 
@@ -235,7 +258,10 @@ def load_logs(paths: Sequence[str | Path], robot: Robot, topic: str, gains: NDAr
     bad = [f"{name} ({g:g})" for name, g in zip(robot.actuated_names, gains) if not (np.isfinite(g) and g != 0)]
     if bad:
         raise ValueError(f"--effort-gain for {', '.join(bad)}: a gain must be a finite number other than 0")
-    files = [LogFile(str(path), LogBlocks(path, robot.actuated_names, topic), gains, fraction) for path in paths]
+    if clock not in defaults.CLOCKS:
+        raise ValueError(f"--clock {clock!r}: choose one of {', '.join(defaults.CLOCKS)}")
+    files = [LogFile(str(path), LogBlocks(path, robot.actuated_names, topic), gains, fraction, clock=clock)
+             for path in paths]
     _refuse_duplicates([f.reader.file for f in files])
     return files
 

@@ -19,7 +19,8 @@ from .base import BaseParameters
 from .fit import FitResult, LogSource, base_rows
 from .logs import NotStreamable
 from .regressor import Regressor
-from .signals import LogProcessor, Processing
+from .pipeline import recorded_processing
+from .signals import LogProcessor
 
 SCHEMA = "ident.validation/1"
 
@@ -93,7 +94,7 @@ def validate(regressor: Regressor, base: BaseParameters, result: FitResult, log:
         The model's base parameters differ from the fit's (the model file changed).
     """
     check_base_names(base, result, "validate")
-    settings = Processing.from_dict(result.processing)
+    settings = recorded_processing(result.processing)
     evaluate = base_rows(regressor, base)
     beta = result.values
     for whole in (False, True):

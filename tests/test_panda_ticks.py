@@ -66,8 +66,10 @@ def test_tick_clock_on_the_panda_log(tmp_path: Path) -> None:
     errors = {}
     for name, log in (("pc", pc), ("ticks", ticks)):
         fit_json, val_json = tmp_path / f"{name}_fit.json", tmp_path / f"{name}_val.json"
+        # the PC times as logged (ident fit's default --clock auto would rebuild them: tests/test_clock.py)
         res = runner.invoke(app, ["fit", str(log), "--model", str(MODEL), "--friction", "viscous,coulomb,offset",
-                                  "--fraction", "0:0.6", "--uncertainty", "classical", "--out", str(fit_json)])
+                                  "--fraction", "0:0.6", "--uncertainty", "classical", "--clock", "logged",
+                                  "--out", str(fit_json)])
         assert res.exit_code == 0, res.output
         res = runner.invoke(app, ["validate", str(fit_json), str(log), "--fraction", "0.6:1", "--out", str(val_json)])
         assert res.exit_code == 0, res.output

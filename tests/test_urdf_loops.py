@@ -40,8 +40,8 @@ from ident import base_parameters, build_regressor, load_model
 from ident.base import REACH_CONDITIONING, reduce_stacked, sample_reachable
 from ident.closure import FAIL_TOL
 from ident.fit import FitResult, base_rows
-from ident.pipeline import load_logs, setup_from_fit
-from ident.signals import LogProcessor, Processing
+from ident.pipeline import load_logs, recorded_processing, setup_from_fit
+from ident.signals import LogProcessor
 from physical_checks import check_document
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -211,7 +211,7 @@ def _held_out(directory: Path) -> tuple[FitResult, np.ndarray, np.ndarray]:
     result = FitResult.from_dict(json.loads((directory / "fit.json").read_text()))
     setup = setup_from_fit(result.model, directory / "fit.json")
     (log,) = load_logs([directory / "other.mcap"], setup.robot, "/joint_states", np.ones(setup.robot.dof))
-    processor = LogProcessor(Processing.from_dict(result.processing), base_rows(setup.regressor, setup.base),
+    processor = LogProcessor(recorded_processing(result.processing), base_rows(setup.regressor, setup.base),
                              log.path, decimate=1)
     rows = list(processor.rows(log.blocks(True)))
     y = np.concatenate([r.yb for r in rows]).reshape(-1, len(result.names))

@@ -17,7 +17,8 @@ stays the logging PC's receive time, and the rows that repeat the previous sampl
 packets) are kept: fixing either is a processing step, not a format conversion.
 
 Opt-in, ``--tick-clock`` rebuilds the time column from the robot's 1 ms control ticks
-(:func:`tick_clock`). The realdata README (``../shared/realdata/README.md``) documents that the
+(:func:`tick_clock`, ident's :class:`ident.logs.clock.TickCounter` with this robot's tick; ``ident
+fit --clock auto``, the default, does the same to the CSV written without the flag). The realdata README (``../shared/realdata/README.md``) documents that the
 logged times are the PC's receive times, not the robot's ticks: a row's position increment
 divided by its measured velocity comes out as a whole number of 1 ms ticks, and rebuilding the
 tick clock lowers the fit error (``bench/defaults.py``, column ``ticks``). With the flag, the rows
@@ -45,7 +46,12 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # ident, when run as a script from anywhere
+
+from ident.logs.clock import TickCounter  # noqa: E402
 
 #: Log files per quantity, in the column order of the CSV.
 SIGNAL_FILES: dict[str, str] = {
@@ -245,12 +251,14 @@ def write_atomic(path: Path, text: str, force: bool) -> None:
 def tick_clock(time: Sequence[str], signals: dict[str, list[list[str]]]) -> list[int | None]:
     """The robot's tick of each row, rebuilt from its motion; ``None`` for a row to drop.
 
-    A row repeating its predecessor (every signal equal) is a missed packet and is
-    dropped. Otherwise a row whose fastest joint ``j`` moves more than :data:`TICK_MOVE` per tick
-    advances by ``round((q[j] - q_prev[j]) / (dq[j] * TICK))`` ticks, the whole number of control
-    periods its position increment spans at its measured velocity; a row advancing by zero ticks
-    (the same tick as the row before) is dropped. A row at rest advances by its PC interval in
-    whole ticks, at least one.
+    ident's own rule (:class:`ident.logs.clock.TickCounter`, which ``ident fit --clock`` applies to
+    any log) with this robot's period, :data:`TICK`, and :data:`TICK_MOVE`: a row repeating its
+    predecessor (every signal equal) is a missed packet and is dropped; otherwise a row whose
+    fastest joint ``j`` moves more than :data:`TICK_MOVE` per tick advances by
+    ``round((q[j] - q_prev[j]) / (dq[j] * TICK))`` ticks from the last row kept, the whole number
+    of control periods its position increment spans at its measured velocity; a row advancing
+    by zero ticks (the same tick as the row before) is dropped. A row at rest advances by its PC
+    interval in whole ticks, at least one.
 
     Parameters
     ----------
@@ -262,26 +270,9 @@ def tick_clock(time: Sequence[str], signals: dict[str, list[list[str]]]) -> list
     list of int or None
         Tick count since the first row (0), strictly increasing over the rows kept.
     """
-    q, dq = signals["q"], signals["dq"]
-    ticks: list[int | None] = [0]
-    tick, last = 0, 0
-    for k in range(1, len(time)):
-        if all(signals[key][k] == signals[key][k - 1] for key in SIGNAL_FILES):
-            ticks.append(None)
-            continue
-        step = [float(a) - float(b) for a, b in zip(q[k], q[last])]
-        speed = [float(v) for v in dq[k]]
-        j = max(range(len(speed)), key=lambda i: abs(speed[i]))
-        if abs(speed[j]) * TICK > TICK_MOVE:
-            advance = max(round(step[j] / (speed[j] * TICK)), 0)
-        else:
-            advance = max(round((float(time[k]) - float(time[last])) / TICK), 1)
-        if advance == 0:
-            ticks.append(None)
-            continue
-        tick, last = tick + advance, k
-        ticks.append(tick)
-    return ticks
+    values = {key: np.array(rows, dtype=float) for key, rows in signals.items()}
+    ticks = TickCounter(TICK, TICK_MOVE).count(np.array(time, dtype=float), values["q"], values["dq"], values["tau"])
+    return [None if n < 0 else int(n) for n in ticks]
 
 
 def convert(source: Path, output: Path, model: Path = DEFAULT_MODEL, force: bool = False, ticks: bool = False) -> str:
