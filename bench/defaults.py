@@ -29,9 +29,19 @@ noise-free KR15 and five-bar runs rest at exactly zero velocity, and how long th
 0.02 rad/s last, measured and in the reference, against the Panda log's passes below 0.02 rad/s
 (its logged velocity; it never reads exactly zero).
 
-The Panda's time column holds the logging PC's receive times (realdata README); ``ticks`` repeats
-the Panda held-out error (yardstick) on the log with its time column rebuilt from the robot's
-1 ms ticks (``datasets/panda_gaz2019/to_csv.py --tick-clock``).
+The Panda's time column holds the logging PC's receive times (realdata README); the table's Panda
+columns read it as logged (``--clock logged``), and ``ticks`` repeats the held-out error
+(yardstick) with its time rebuilt from the robot's 1 ms ticks (``--clock auto``, the default:
+:mod:`ident.logs.clock`).
+
+**Clock** (``ident fit --clock``, :mod:`ident.logs.clock`): after the table, one row per clock rule
+(``logged``, ``ticks``, ``auto``) with the library's processing defaults: the Panda held-out error
+(yardstick) from the CSV converted *without* ``--tick-clock`` (the PC times) and whether the
+rule rebuilt its clock; and the KR15 closed-loop logs above with their velocities logged,
+as ``ident simulate`` writes them, once as simulated and once with ``ident simulate --jitter``'s
+stamp noise (std 0.2 ms on the 1 ms grid; the samples stay on the grid): how many of the seeds'
+clocks the rule rebuilt, and the RMS over parameters and seeds of the error against the truth
+in units of the σ of the fit with the stamps as simulated (1.0: as good as the true times).
 
 Targets (issue 19): Panda held-out ≤ 1.50 %, KR15 closed-loop coverage ≥ 97 % with the default σ,
 and no setting that drops more than 15 % of the rows of the real log or of the slow arm without
@@ -72,6 +82,8 @@ from ident import defaults  # noqa: E402
 from ident.fit import FitResult, LogData, base_rows, fit  # noqa: E402
 from ident.fit_options import FitOptions, fit_logs, open_logs  # noqa: E402
 from ident.pipeline import ModelSetup, setup_model  # noqa: E402
+from ident.logs import Samples  # noqa: E402
+from ident.logs.clock import ClockRule  # noqa: E402
 from ident.signals import LogProcessor, Processing  # noqa: E402
 from ident.simulate import Noise, default_controller, measure, reachable_multisine, simulate  # noqa: E402
 from ident.trajectory import Multisine  # noqa: E402
@@ -91,6 +103,10 @@ FIT_PART, HELD_OUT = (0.0, 0.6), (0.6, 1.0)
 #: Targets of issue 19.
 PANDA_TARGET, COVERAGE_TARGET, DROP_TARGET = 1.50, 0.97, 0.15
 SLOW_RMS_SPEED = 0.16  # rad/s
+#: ``ident simulate --jitter`` of the clock study (s, std of the stamps' noise).
+JITTER = 2e-4
+#: The clock rules compared (``ident fit --clock``).
+CLOCKS = ("logged", "ticks", "auto")
 #: Speed (rad/s) below which a reversing joint's pass is timed (:func:`reversal_ms`).
 SLOW_PASS = 0.02
 
@@ -131,15 +147,14 @@ CANDIDATES = (
 
 
 # -- data ------------------------------------------------------------------------------------
-def panda_csv(directory: Path, ticks: bool = False) -> Path:
-    """The Panda log converted by the dataset's own script, in ``directory`` (``ticks``: with
-    ``--tick-clock``, the time column rebuilt from the robot's 1 ms ticks)."""
+def panda_csv(directory: Path) -> Path:
+    """The Panda log converted by the dataset's own script, in ``directory`` (PC times, as logged)."""
     spec = importlib.util.spec_from_file_location("panda_to_csv", PANDA / "to_csv.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    out = directory / ("panda_ticks.csv" if ticks else "panda.csv")
-    module.convert(PANDA_DATA, out, force=True, ticks=ticks)
+    out = directory / "panda.csv"
+    module.convert(PANDA_DATA, out, force=True)
     return out
 
 
@@ -151,6 +166,9 @@ class Simulated:
     exact: tuple[NDArray[np.float64], ...]
     noisy: tuple[LogData, ...]
     reference: Callable
+    #: The noisy copies with their logged velocities, and with ``ident simulate --jitter``'s stamps.
+    with_velocity: tuple[LogData, ...] = ()
+    jittered: tuple[LogData, ...] = ()
 
     @property
     def truth(self) -> NDArray[np.float64]:
@@ -164,11 +182,14 @@ def closed_loop(setup: ModelSetup, reference: Callable, duration: float, rate: f
     reg = setup.regressor
     ctl = default_controller(reg, reg.nominal, reference(np.zeros(1))[0][0], friction_feedforward=full)
     t, q, dq, tau = simulate(reg, reg.nominal, reference, duration, rate, np.random.default_rng(1), controller=ctl)
-    noisy = []
+    noisy, with_velocity, jittered = [], [], []
     for seed in range(seeds):
-        t_n, q_n, _, tau_n = measure(t, q, dq, tau, NOISE, np.random.default_rng(100 + seed))
+        t_n, q_n, dq_n, tau_n = measure(t, q, dq, tau, NOISE, np.random.default_rng(100 + seed))
         noisy.append(LogData(label, t_n, q_n, None, tau_n))
-    return Simulated(setup, (t, q, dq, tau), tuple(noisy), reference)
+        with_velocity.append(LogData(label, t_n, q_n, dq_n, tau_n))
+        t_j = measure(t, q, dq, tau, dataclasses.replace(NOISE, jitter_std=JITTER), np.random.default_rng(100 + seed))[0]
+        jittered.append(LogData(label, t_j, q_n, dq_n, tau_n))
+    return Simulated(setup, (t, q, dq, tau), tuple(noisy), reference, tuple(with_velocity), tuple(jittered))
 
 
 def kr15_run(seeds: int, full: bool) -> Simulated:
@@ -201,6 +222,14 @@ def part(log: LogData, fraction: tuple[float, float]) -> LogData:
     t0, t1 = log.t[0], log.t[-1]
     sel = (log.t >= t0 + fraction[0] * (t1 - t0)) & (log.t <= t0 + fraction[1] * (t1 - t0))
     return LogData(log.path, log.t[sel], log.q[sel], None, log.tau[sel])
+
+
+def clocked(log: LogData, clock: str) -> tuple[LogData, bool]:
+    """``log`` dated by the clock rule ``clock`` (as ``ident fit --clock`` reads a file), and whether it was rebuilt."""
+    rule = ClockRule(clock, log.path)
+    out = list(rule.blocks([Samples(log.t, log.q, log.dq, log.tau)]))
+    t, q, dq, tau = (np.concatenate([getattr(b, a) for b in out]) for a in ("t", "q", "dq", "effort"))
+    return LogData(log.path, t, q, dq, tau), rule.rebuilt
 
 
 # -- measurements ----------------------------------------------------------------------------
@@ -254,19 +283,21 @@ def simulated_held_out(sim: Simulated, settings: Processing, method: str) -> tup
     return held_out(sim.setup, fitted, part(log, HELD_OUT))[0], fitted, part(log, FIT_PART)
 
 
-def panda_fit(setup: ModelSetup, csv: Path, candidate: Candidate, method: str) -> tuple[float, float, FitOptions]:
-    """Held-out errors (yardstick, own filter) of a fit of the first 60 % of the log, and its options."""
+def panda_fit(setup: ModelSetup, csv: Path, candidate: Candidate, method: str, clock: str) -> tuple[float, float, FitOptions]:
+    """Held-out errors (yardstick, own filter) of a fit of the first 60 % of the log read with the
+    clock rule ``clock``, and its options."""
     options = FitOptions(uncertainty=UncertaintySettings(method), friction=PANDA_FRICTION, fraction=FIT_PART,
-                         processing=candidate.processing(1000.0))
+                         processing=candidate.processing(1000.0), clock=clock)
     result = fit_logs(setup, open_logs(setup, [csv], options), options)
     validation = open_logs(setup, [csv], dataclasses.replace(options, fraction=HELD_OUT))[0]
     return (*held_out(setup, result, validation), options)
 
 
-def panda_row(setup: ModelSetup, csvs: tuple[Path, Path], candidate: Candidate, method: str) -> dict[str, float]:
-    fixed, own, options = panda_fit(setup, csvs[0], candidate, method)
-    used = used_share(setup, open_logs(setup, [csvs[0]], options)[0], options.processing)
-    return {"panda": fixed, "panda_own": own, "panda_used": used, "panda_ticks": panda_fit(setup, csvs[1], candidate, method)[0]}
+def panda_row(setup: ModelSetup, csv: Path, candidate: Candidate, method: str) -> dict[str, float]:
+    """The Panda figures of a candidate: as logged (PC times), and ``ticks`` with ``--clock auto`` (rebuilt)."""
+    fixed, own, options = panda_fit(setup, csv, candidate, method, "logged")
+    used = used_share(setup, open_logs(setup, [csv], options)[0], options.processing)
+    return {"panda": fixed, "panda_own": own, "panda_used": used, "panda_ticks": panda_fit(setup, csv, candidate, method, "auto")[0]}
 
 
 def simulated_rows(sims: dict[str, Simulated], slow: Simulated, candidate: Candidate, method: str) -> dict[str, float]:
@@ -281,6 +312,46 @@ def simulated_rows(sims: dict[str, Simulated], slow: Simulated, candidate: Candi
     error, fitted, fitted_log = simulated_held_out(slow, settings, method)
     row.update(slow_used=used_share(slow.setup, fitted_log, settings), slow_cond=fitted.cond, slow_ho=error)
     return row
+
+
+def clock_rows(setup: ModelSetup, csv: Path | None, sim: Simulated, method: str) -> dict[str, dict[str, float]]:
+    """Per clock rule: the Panda held-out error from the PC-time CSV and whether it was rebuilt;
+    for the KR15 closed-loop logs with velocities, as simulated and with stamp jitter, the seeds
+    rebuilt and the RMS error/σ against the truth (σ of the fits of the logs as simulated)."""
+    settings = Processing()
+    fits = [fit(sim.setup.regressor, sim.setup.base, [log], settings, uncertainty=UncertaintySettings(method))
+            for log in sim.with_velocity]
+    sigma = np.array([f.std for f in fits])
+    rows = {}
+    for clock in CLOCKS:
+        row: dict[str, float] = {"panda": np.nan, "panda_rebuilt": np.nan}
+        if csv is not None:
+            options = FitOptions(uncertainty=UncertaintySettings(method), friction=PANDA_FRICTION, fraction=FIT_PART, clock=clock)
+            result = fit_logs(setup, open_logs(setup, [csv], options), options)
+            validation = open_logs(setup, [csv], dataclasses.replace(options, fraction=HELD_OUT))[0]
+            row["panda"] = held_out(setup, result, validation)[0]
+            row["panda_rebuilt"] = float(any(n.startswith("time rebuilt") for n in validation.notes))
+        for name, logs in (("sim", sim.with_velocity), ("jitter", sim.jittered)):
+            errors, rebuilt = [], 0
+            for log in logs:
+                dated, was = clocked(log, clock)
+                rebuilt += was
+                res = fit(sim.setup.regressor, sim.setup.base, [dated], settings, uncertainty=UncertaintySettings(method))
+                errors.append(res.values - sim.truth)
+            row[f"{name}_rebuilt"] = rebuilt
+            row[f"{name}_error"] = float(np.sqrt(np.mean((np.array(errors) / sigma) ** 2)))
+        rows[clock] = row
+    return rows
+
+
+def print_clock(rows: dict[str, dict[str, float]], seeds: int) -> None:
+    """The clock table (module docstring)."""
+    print(f"clock rule (--clock) | Panda ho (PC-time CSV) | KR15 closed loop, velocities logged: rebuilt, RMS error/σ | "
+          f"same, simulate --jitter {1e3 * JITTER:g} ms: rebuilt, RMS error/σ")
+    for clock, row in rows.items():
+        rebuilt = "" if np.isnan(row["panda_rebuilt"]) else (" (rebuilt)" if row["panda_rebuilt"] else " (kept)")
+        print(f"  {clock:8s}: {row['panda']:.3f} %{rebuilt} | {row['sim_rebuilt']:.0f}/{seeds}, {row['sim_error']:.3f} | "
+              f"{row['jitter_rebuilt']:.0f}/{seeds}, {row['jitter_error']:.3f}")
 
 
 def print_reversals(sims: dict[str, Simulated], csv: Path | None) -> None:
@@ -355,8 +426,8 @@ def main() -> None:
         slow = slow_run(full)
         speed = np.sqrt(np.mean(slow.exact[2] ** 2))
         print(f"slow arm: RMS joint speed {speed:.3g} rad/s; simulated in {time.perf_counter() - start:.0f} s", flush=True)
-        csvs = (panda_csv(Path(tmp)), panda_csv(Path(tmp), ticks=True)) if PANDA_DATA.is_dir() else None
-        print_reversals(sims, None if csvs is None else csvs[0])
+        csv = panda_csv(Path(tmp)) if PANDA_DATA.is_dir() else None
+        print_reversals(sims, csv)
         panda = setup_model(PANDA / "model.yaml", PANDA_FRICTION, None)
         default = Processing()
         print(f"library defaults: --min-speed {default.min_speed:g} --min-speed-guard {default.min_speed_guard:g} "
@@ -365,14 +436,15 @@ def main() -> None:
         print("-" * len(HEADER))
         rows = {}
         for candidate in CANDIDATES:
-            row = panda_row(panda, csvs, candidate, args.uncertainty) if csvs is not None else \
+            row = panda_row(panda, csv, candidate, args.uncertainty) if csv is not None else \
                 {"panda": np.nan, "panda_own": np.nan, "panda_used": np.nan, "panda_ticks": np.nan}
             row.update(simulated_rows(sims, slow, candidate, args.uncertainty))
             rows[candidate.label] = row
             print(line(candidate.label, row), flush=True)
+        print_clock(clock_rows(panda, csv, sims["kr15"], args.uncertainty), seeds)
     print(f"Panda: fit {FIT_PART[0]:g}..{FIT_PART[1]:g}, held-out (ho) error on {HELD_OUT[0]:g}..{HELD_OUT[1]:g} against the "
           f"torque filtered at {YARDSTICK.cutoff_hz:g} Hz (own: against the candidate's own filter); used: joint rows kept; "
-          "ticks: held-out error with the log's time column rebuilt from its 1 ms ticks (to_csv.py --tick-clock)")
+          "ticks: held-out error with the log's time rebuilt from its 1 ms ticks (ident fit --clock auto, the default)")
     for panda_figure, what in (("panda", "the Panda log as logged"), ("panda_ticks", "the Panda's tick clock rebuilt")):
         passing = [label for label, row in rows.items() if met(row, panda_figure)]
         print(f"meets all targets ({what}): " + ("; ".join(passing) if passing else "none"))

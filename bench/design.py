@@ -17,9 +17,10 @@ is checked on the 1 kHz grid (``Designer.fine_check``) and only feasible ones co
   member counts. Both peers' ratios are taken against our worst cond over the seeds.
 
 Round trip (the issue's σ criterion): our design and the random-best multisine are each run in a
-30 s closed-loop simulation (``ident.simulate``: 5 Hz PD servo with a rigid-body feedforward,
-1 kHz, 1 % torque noise, 2^20-count encoders) and identified (``ident.fit``: WLS, 10 Hz cut-off,
-joint rows slower than 0.05 rad/s excluded); printed: the mean σ % over the base parameters
+30 s closed-loop simulation (``ident.simulate``: 5 Hz PD servo with the full-model feedforward,
+friction included, as ``ident simulate --closed-loop`` runs it; Karnopp stick–slip friction;
+1 kHz, 1 % torque noise, 2^20-count encoders) and identified (``ident.fit``: WLS with the
+library's processing and σ defaults, as ``ident fit --estimator wls``); printed: the mean σ % over the base parameters
 whose truth is not zero, the share of parameters whose truth is within ±3σ, and the ratio of
 the mean σ %.
 
@@ -124,7 +125,7 @@ def round_trip(setup: ModelSetup, traj: Multisine) -> tuple[float, float]:
     noise = Noise(encoder_counts=2**20, position_std=1e-5, torque_relative=0.01)
     ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0])
     t, q, _, tau = simulate(reg, reg.nominal, traj.evaluate, 30.0, 1000.0, np.random.default_rng(1), noise, ctl)
-    res = fit(reg, base, [LogData("round trip", t, q, None, tau)], Processing(min_speed=0.05), "wls")
+    res = fit(reg, base, [LogData("round trip", t, q, None, tau)], Processing(), "wls")
     within = float(np.mean(np.abs(res.values - truth) <= 3 * res.std))
     return float(np.mean(100 * res.std[nonzero] / np.abs(truth[nonzero]))), within
 

@@ -290,22 +290,22 @@ class ClockRule:
         if not held:
             return
         window, rest = _split(_concatenate(held), WINDOW)  # the same window whatever the blocks
-        stream = itertools.chain(rest, stream)
         evidence = self.evidence = detect(window.t, window.q, window.dq)
         if self.clock == "ticks" and not evidence.on_ticks:
             raise ClockError(f"--clock ticks: {self.source}: {evidence.describe()}: its samples are not on a controller's "
                              "ticks; use --clock logged (or auto)")
         self.rebuilt = evidence.on_ticks if self.clock == "ticks" else evidence.receive_times
-        if not self.rebuilt:
-            yield window
+        if not self.rebuilt:  # the blocks as they came: the same samples, bit for bit, as "logged"
+            yield from held
             yield from stream
             return
+        stream = itertools.chain(rest, stream)
         counter = TickCounter(evidence.period, evidence.min_step)
         first = _rebuild_window(window, counter)
         origin, length = float(window.t[0]), first[1]
         self.length = length
         moved, kept = 0.0, 0
-        for block, ticks in [(window, first[0])] + [(b, None) for b in stream]:
+        for block, ticks in itertools.chain([(window, first[0])], ((b, None) for b in stream)):  # streamed
             if ticks is None:
                 ticks = counter.count(block.t, block.q, block.dq, block.effort)
             keep = ticks >= 0
