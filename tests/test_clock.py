@@ -17,7 +17,6 @@ itself shows receive-time stamps (:mod:`ident.logs.clock`).
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -143,11 +143,13 @@ class TickCounter:
 
     period: float
     min_step: float
-    tick: int = 0
-    _ref: tuple[float, NDArray[np.float64]] | None = None  # last row kept: time, positions
-    _previous: tuple[NDArray[np.float64], ...] | None = None  # last row seen: q, dq, effort
-    dropped_repeats: int = 0
-    dropped_same_tick: int = 0
+    #: Tick of the last row kept; rows dropped as repeating every signal of the row before, and
+    #: (the others) as on the tick of the last row kept.
+    tick: int = field(default=0, init=False)
+    dropped_repeats: int = field(default=0, init=False)
+    dropped_same_tick: int = field(default=0, init=False)
+    _ref: tuple[float, NDArray[np.float64]] | None = field(default=None, init=False, repr=False)  # last row kept: t, q
+    _previous: tuple[NDArray[np.float64], ...] | None = field(default=None, init=False, repr=False)  # last row: q, dq, effort
 
     def count(self, t: NDArray[np.float64], q: NDArray[np.float64], dq: NDArray[np.float64],
               effort: NDArray[np.float64]) -> NDArray[np.int64]:
