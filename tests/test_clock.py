@@ -236,3 +236,13 @@ def test_panda_clock_rebuilt_by_default(tmp_path: Path) -> None:
         assert code == 0, out
         errors[clock] = json.loads(val_json.read_text())["relative_error_percent"]
     assert errors["auto"] <= 1.50 < errors["logged"], errors
+
+
+def test_recorded_rule() -> None:
+    """A fit records its rule among its processing settings; a fit made before the rule read its logs as logged."""
+    from ident.pipeline import recorded_clock, recorded_processing
+    from ident.signals import Processing
+
+    doc = {**Processing().to_dict(), "clock": "auto"}
+    assert recorded_clock(doc) == "auto" and recorded_processing(doc) == Processing()
+    assert recorded_clock(Processing().to_dict()) == "logged"
