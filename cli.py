@@ -311,8 +311,6 @@ def _fit_options(
     for option, value, method in given:
         if value and uncertainty != method:
             _fail(f"{option} applies to --uncertainty {method}, not {uncertainty}")
-    if clock not in defaults.CLOCKS:
-        _fail(f"--clock {clock!r}: choose one of {', '.join(defaults.CLOCKS)}")
     with _reported(collect=False):  # the command then imports what it needs
         settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
                               parallel_filter, min_speed_guard)

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from . import defaults
 from .fit import FitResult, LogSource, Progress, fit
+from .logs.clock import check_clock
 from .pipeline import LogFile, ModelSetup, effort_gains, load_logs
 from .physical import PhysicalOptions
 from .signals import Processing
@@ -69,8 +70,7 @@ class FitOptions:
     clock: str = defaults.CLOCK
 
     def __post_init__(self) -> None:
-        if self.clock not in defaults.CLOCKS:
-            raise ValueError(f"--clock {self.clock!r}: choose one of {', '.join(defaults.CLOCKS)}")
+        check_clock(self.clock)
         if self.estimator not in defaults.ESTIMATORS:
             raise ValueError(f"--estimator {self.estimator!r}: choose one of {', '.join(defaults.ESTIMATORS)}")
         if self.prior_weight != 0 and self.estimator != "physical":

@@ -24,7 +24,7 @@ from .describe import file_sha256
 from .errors import IdentWarning, ModelError
 from . import defaults
 from .logs import LogBlocks
-from .logs.clock import ClockRule
+from .logs.clock import ClockRule, check_clock
 from .model import Robot
 from .model_file import is_file, load_model, model_inputs
 from .regressor import Regressor, build_regressor
@@ -252,15 +252,13 @@ def load_logs(paths: Sequence[str | Path], robot: Robot, topic: str, gains: NDAr
     Raises
     ------
     ValueError
-        A gain is zero or not finite, or two logs are the same file or have the same content
-        (their samples would count twice and every σ would shrink by √2).
+        A gain is zero or not finite, an unknown clock rule, or two logs are the same file or
+        have the same content (their samples would count twice and every σ would shrink by √2).
     """
     bad = [f"{name} ({g:g})" for name, g in zip(robot.actuated_names, gains) if not (np.isfinite(g) and g != 0)]
     if bad:
         raise ValueError(f"--effort-gain for {', '.join(bad)}: a gain must be a finite number other than 0")
-    if clock not in defaults.CLOCKS:
-        raise ValueError(f"--clock {clock!r}: choose one of {', '.join(defaults.CLOCKS)}")
-    files = [LogFile(str(path), LogBlocks(path, robot.actuated_names, topic), gains, fraction, clock=clock)
+    files = [LogFile(str(path), LogBlocks(path, robot.actuated_names, topic), gains, fraction, clock=check_clock(clock))
              for path in paths]
     _refuse_duplicates([f.reader.file for f in files])
     return files

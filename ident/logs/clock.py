@@ -63,6 +63,19 @@ class ClockError(ValueError):
     """``--clock ticks`` on a log whose samples show no controller ticks."""
 
 
+def check_clock(clock: str) -> str:
+    """``clock`` if it is a rule of :data:`CLOCKS`.
+
+    Raises
+    ------
+    ValueError
+        Another word (the message lists the rules).
+    """
+    if clock not in CLOCKS:
+        raise ValueError(f"--clock {clock!r}: choose one of {', '.join(CLOCKS)}")
+    return clock
+
+
 @dataclass(frozen=True)
 class ClockEvidence:
     """What the first rows of a log say about its clock (:func:`detect`).
@@ -263,9 +276,7 @@ class ClockRule:
     """
 
     def __init__(self, clock: str, source: str) -> None:
-        if clock not in CLOCKS:
-            raise ValueError(f"--clock {clock!r}: choose one of {', '.join(CLOCKS)}")
-        self.clock, self.source = clock, source
+        self.clock, self.source = check_clock(clock), source
         self.evidence: ClockEvidence | None = None
         self.rebuilt = False
         self.length = float("nan")  # s, the rebuilt tick's length on the logged clock
