@@ -8,16 +8,18 @@ number of ticks. When the logged intervals disagree with those whole numbers, ea
 re-dated by the ticks it spans.
 
 **Evidence** (:func:`detect`, on the first :data:`WINDOW` rows of a log, held back until it is
-decided): a row *moves* when its fastest joint moves at least :data:`QUANTA` position quanta (the
+decided): a row *moves* when its fastest joint moves more than :data:`QUANTA` position quanta (the
 smallest position step the log shows) per tick. The tick period is the median of the moving
 rows' ratios over their nearest whole counts (the largest of the median ratio and its halves,
 thirds, quarters for which :data:`EVIDENCE` of the ratios fall within :data:`CLEAR` of a whole
 number: a log that skips ticks). Samples taken at irregular true times give ratios spread
 evenly between whole numbers (about ``2·CLEAR``, 20 %, within ``CLEAR`` of one); samples on
-ticks give nearly all (Panda: 98.6 %). The clock is rebuilt when the ratios give whole numbers
+ticks give nearly all (Panda: 98.8 %). The clock is rebuilt when the ratios give whole numbers
 and the *logged* intervals miss those counts by more than ``CLEAR`` on at least :data:`MISSED`
-of the rows where the count is clear. Stamps that are the true sample times (a simulation,
-jittered or not) agree with the counts wherever these are clear and are kept.
+of the rows where the count is clear. Stamps that are the true sample times (a simulation's,
+or irregular sample times stamped as taken) agree with the counts wherever these are clear and
+are kept; ``ident simulate --jitter`` moves the stamps of samples taken on a uniform grid, so
+its stamps are not the sample times, and they are rebuilt (to the grid).
 
 **Rebuild** (:class:`ClockRule`, streamed block by block, causal): as
 ``datasets/panda_gaz2019/to_csv.py --tick-clock`` does, a row repeating its predecessor in every
