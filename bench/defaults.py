@@ -54,7 +54,8 @@ builds from its options). Seeded; ``--quick`` uses 3 seeds instead of 12.
 
 Run: ``.venv/bin/python bench/defaults.py [--quick] [--seeds N] [--uncertainty hac|bootstrap|classical]
 [--feedforward full|rigid]`` (measured on the shared 2-core machine, full feedforward, bootstrap
-default σ plus classical and HAC: 232 s with 12 seeds, of which 57 s for the three simulations).
+default σ plus classical and HAC: 232 s with 12 seeds, of which 57 s for the three simulations;
+with the clock table, 568 s on the machine loaded by other jobs, 256 s of it simulating).
 """
 
 from __future__ import annotations
