@@ -3,7 +3,8 @@ itself shows receive-time stamps (:mod:`ident.logs.clock`).
 
 * The Panda log as converted without ``--tick-clock`` (PC receive times; skips when
   ``../shared`` is absent): ``--clock auto`` (the default) rebuilds its clock, the rows kept and
-  their tick intervals are those of ``to_csv.py --tick-clock`` once the robot moves, and the
+  their tick intervals are those of ``to_csv.py --tick-clock`` once the robot moves (but for rows
+  counted by a PC interval within the two tick lengths' difference of a half tick), and the
   README's fit validates on the last 40 % below the issue's 1.50 % (measured 1.35 %, as on the
   ``--tick-clock`` CSV; 1.54 % with ``--clock logged``).
 * Logs whose stamps are their samples' times are kept: ``ident simulate`` logs (same fit as
@@ -137,11 +138,13 @@ def test_streamed_in_any_blocks() -> None:
 
 def test_counter_from_the_last_row_kept() -> None:
     """A row after a dropped one counts its ticks from the last row kept, as ``to_csv.py`` does."""
-    t = np.array([0.0, 0.0011, 0.0019, 0.0031])
-    q = np.array([[0.0], [0.0004], [0.002], [0.003]])  # 0.4 tick: the same tick; then 2 ticks from row 0
-    dq = np.ones((4, 1))
+    t = np.array([0.0, 0.0011, 0.0019, 0.0031, 0.0046])
+    # 0.09 tick: the same tick as row 0; then 1.95 ticks from row 0 (1.86 from row 1, unclear:
+    # it would count by its 0.8 ms interval, 1 tick); then 1 tick; then 0.5 tick, unclear: by its
+    # logged 1.5 ms interval, 2 ticks (round half to even)
+    q = np.array([[0.0], [0.00009], [0.00195], [0.00295], [0.00345]])
     counter = TickCounter(PERIOD, 1e-5)
-    assert counter.count(t, q, dq, np.zeros((4, 1))).tolist() == [0, -1, 2, 3]
+    assert counter.count(t, q, np.ones((5, 1)), np.zeros((5, 1))).tolist() == [0, -1, 2, 3, 5]
 
 
 def _cli(args: list[str]) -> tuple[int, str]:
@@ -223,7 +226,19 @@ def test_panda_clock_rebuilt_by_default(tmp_path: Path) -> None:
     assert np.array_equal(q[start:], ref[:, 1:8])
     length = float(np.median(np.diff(t[start:]) / np.diff(ref[:, 0]))) * 1e-3
     assert abs(length - 1e-3) < 1e-6  # the logged clock's tick, within 0.1 % of the robot's 1 ms
-    assert np.array_equal(np.rint(np.diff(t[start:]) / length), np.rint(np.diff(ref[:, 0]) / 1e-3))
+    mine, theirs = np.rint(np.diff(t[start:]) / length), np.rint(np.diff(ref[:, 0]) / 1e-3)
+    # Both count with the same code, the converter with the robot's 1 ms, ident with its estimate:
+    # they can differ only on a row counted by its PC interval whose interval in ticks lies within
+    # the two periods' difference of a half tick.
+    logged = np.loadtxt(pc, delimiter=",", skiprows=1)
+    rows, k = [], 0
+    for values in ref[:, 1:]:
+        while not np.array_equal(logged[k, 1:], values):
+            k += 1
+        rows.append(k)
+    interval = np.diff(logged[rows, 0]) / 1e-3
+    half = np.abs(interval - np.floor(interval) - 0.5) <= interval * abs(1 - length / 1e-3)
+    assert np.all((mine == theirs) | half), np.flatnonzero((mine != theirs) & ~half)
 
     errors = {}
     for clock in ("auto", "logged"):

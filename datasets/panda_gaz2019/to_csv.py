@@ -254,10 +254,11 @@ def tick_clock(time: Sequence[str], signals: dict[str, list[list[str]]]) -> list
     ident's own rule (:class:`ident.logs.clock.TickCounter`, which ``ident fit --clock`` applies to
     any log) with this robot's period, :data:`TICK`, and :data:`TICK_MOVE`: a row repeating its
     predecessor (every signal equal) is a missed packet and is dropped; otherwise a row whose
-    fastest joint ``j`` moves more than :data:`TICK_MOVE` per tick advances by
-    ``round((q[j] - q_prev[j]) / (dq[j] * TICK))`` ticks from the last row kept, the whole number
-    of control periods its position increment spans at its measured velocity; a row advancing
-    by zero ticks (the same tick as the row before) is dropped. A row at rest advances by its PC
+    fastest joint ``j`` moves more than :data:`TICK_MOVE` per tick, and whose ratio
+    ``(q[j] - q_prev[j]) / (dq[j] * TICK)`` from the last row kept is within 0.1 of a whole
+    number, advances by that whole number of control periods (its position increment at its
+    measured velocity); a row advancing by zero ticks (the same tick as the row before) is
+    dropped. Any other row (at rest, or its ratio between whole numbers) advances by its PC
     interval in whole ticks, at least one.
 
     Parameters

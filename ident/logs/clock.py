@@ -23,10 +23,13 @@ its stamps are not the sample times, and they are rebuilt (to the grid).
 
 **Rebuild** (:class:`ClockRule`, streamed block by block, causal): as
 ``datasets/panda_gaz2019/to_csv.py --tick-clock`` does, a row repeating its predecessor in every
-signal is a missed packet and is dropped; a moving row advances by
-``round((q_j − q_j,ref) / (dq_j · period))`` ticks from the last row kept (``j`` its fastest
-joint), and a row advancing by none (the same tick) is dropped; a row at rest advances by its
-logged interval in whole ticks, at least one. The rebuilt time of a row is the first row's
+signal is a missed packet and is dropped; a moving row whose ratio
+``(q_j − q_j,ref) / (dq_j · period)`` from the last row kept (``j`` its fastest joint) is within
+:data:`CLEAR` of a whole number advances by that many ticks, and a row advancing by none (the
+same tick) is dropped; any other row (at rest, or its ratio between whole numbers: a velocity
+near zero, a lagging velocity under strong acceleration) advances by its logged interval in
+whole ticks, at least one. (Rounding every moving row's ratio instead miscounted the Panda's
+ambiguous rows: its rebuilt clock then drifted 22.7 ms from the PC's, against 7.7 ms.) The rebuilt time of a row is the first row's
 logged time plus its ticks times the tick's length on the logged clock: the logged span of the
 detection window over the ticks counted in it, so that the rebuilt clock runs at the logged
 clock's rate and only the rows' jitter is removed.
@@ -134,14 +137,16 @@ def _fastest(q: NDArray[np.float64], dq: NDArray[np.float64], q_ref: NDArray[np.
 
 def _advance(t: NDArray[np.float64], q: NDArray[np.float64], dq: NDArray[np.float64], t_ref: NDArray[np.float64],
              q_ref: NDArray[np.float64], period: float, min_step: float) -> NDArray[np.int64]:
-    """Ticks each row advances from its reference row (module docstring; 0: the same tick)."""
+    """Ticks each row advances from its reference row (module docstring; 0: the same tick): the
+    ratio's whole number when it is clear, else the logged interval's (at least one)."""
     step, speed = _fastest(q, dq, q_ref)
     moving = np.abs(speed) * period > min_step
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(moving, step / np.where(moving, speed, 1.0) / period, 0.0)
-    by_motion = np.maximum(np.rint(ratio), 0)
+    count = np.rint(ratio)
     by_clock = np.maximum(np.rint((t - t_ref) / period), 1)
-    return np.where(moving, by_motion, by_clock).astype(np.int64)
+    clear = moving & (np.abs(ratio - count) <= CLEAR)
+    return np.where(clear, np.maximum(count, 0), by_clock).astype(np.int64)
 
 
 @dataclass
