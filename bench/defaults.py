@@ -55,7 +55,7 @@ builds from its options). Seeded; ``--quick`` uses 3 seeds instead of 12.
 Run: ``.venv/bin/python bench/defaults.py [--quick] [--seeds N] [--uncertainty hac|bootstrap|classical]
 [--feedforward full|rigid]`` (measured on the shared 2-core machine, full feedforward, bootstrap
 default σ plus classical and HAC: 232 s with 12 seeds, of which 57 s for the three simulations;
-with the clock table, 568 s on the machine loaded by other jobs, 256 s of it simulating).
+with the clock table 252 s, and 568 s when other jobs loaded the machine).
 """
 
 from __future__ import annotations
