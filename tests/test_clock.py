@@ -261,3 +261,12 @@ def test_recorded_rule() -> None:
     doc = {**Processing().to_dict(), "clock": "auto"}
     assert recorded_clock(doc) == "auto" and recorded_processing(doc) == Processing()
     assert recorded_clock(Processing().to_dict()) == "logged"
+
+
+def test_stamps_in_other_units_are_not_a_clock_question() -> None:
+    """Stamps in ms (or velocities in deg/s) disagree with the ratios by a scale, not by jitter:
+    kept, so that the processing's unit check names the cause."""
+    true, stamped = receive_times(np.random.default_rng(4))
+    log = samples(stamped * 1e3, true)
+    rule, out = rebuilt("auto", log)
+    assert not rule.rebuilt and np.array_equal(out.t, log.t) and "not in SI units" in rule.evidence.reason

@@ -62,6 +62,9 @@ WINDOW = 1 << 14
 MIN_MOVING = 100
 #: A row moves when its fastest joint moves more than this many position quanta per tick.
 QUANTA = 10
+#: The logged intervals and the increments over velocities must agree within this factor (median
+#: against median) for their disagreement to be a question of the clock rather than of units.
+SCALE = 2.0
 
 
 class ClockError(ValueError):
@@ -256,6 +259,10 @@ def detect(t: NDArray[np.float64], q: NDArray[np.float64], dq: NDArray[np.float6
     interval = interval[moving]
     positive = ratio[ratio > 0]
     base = float(np.median(positive)) if positive.size else coarse
+    if not 1 / SCALE <= coarse / base <= SCALE:  # not a question of jitter: units (ns, ms, deg/s) or no ticks
+        return ClockEvidence(rows, int(ratio.size), float("nan"), min_step, 0.0, 0.0,
+                             f"the median logged interval ({coarse:.4g}) and the median position increment over "
+                             f"velocity ({base:.4g} s) differ by more than a factor {SCALE:g}: time or velocity not in SI units")
     # a log that skips ticks has a median ratio of several: the longest of its fractions that counts clearly
     parts = next((n for n in (1, 2, 3, 4) if _clear(ratio, base / n)[1].mean() >= EVIDENCE), 1)
     count, clear = _clear(ratio, base / parts)
