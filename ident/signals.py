@@ -84,8 +84,8 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    decimation (5 samples per period) makes classical σ optimistic (87 %); the cut-off stays at
    10 Hz (5 and 20 Hz are worse on the Panda; 15 Hz gains 0.011 points there). No processing
    setting reaches 1.50 % on the Panda as logged: its time column holds the PC's receive
-   times; rebuilt from the robot's 1 ms ticks (``datasets/panda_gaz2019/to_csv.py
-   --tick-clock``) every setting gains about 0.19 points (every row 1.350 %).
+   times; rebuilt from the robot's 1 ms ticks (``ident fit --clock auto``, the default:
+   :mod:`ident.logs.clock`) every setting gains about 0.19 points (every row 1.352 %).
 
 **Streaming.** :class:`LogProcessor` takes a log as blocks of cleaned samples and yields
 estimation rows (:class:`Rows`) block by block; memory is bounded by the block size whatever
