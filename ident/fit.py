@@ -38,6 +38,7 @@ from .errors import IdentifiabilityError, IdentWarning
 from .estimate import Accumulator, Estimate, relative_std, solve, unweighted_condition
 from .evaluate import BatchFunction
 from .outputs import json_text
+from .pipeline import recorded_processing
 from .regressor import Regressor
 from .logs import NotStreamable
 from .replay import Budget, Forward, Passes, RowStore, Sink, observe
@@ -183,7 +184,7 @@ class FitResult:
         """Rebuild a result from an ``ident.fit/1`` document (``null`` numbers read as NaN,
         a ``null`` σ % as infinite). The numbers a fit always writes finite (identified and
         nominal values, the sample count) must be finite, and the
-        ``processing`` settings valid (:meth:`ident.signals.Processing.from_dict`): what reads
+        ``processing`` settings valid (:func:`ident.pipeline.recorded_processing`): what reads
         them (validate, torque, size, report, export) would otherwise give NaN torques or metrics.
 
         Raises
@@ -223,7 +224,7 @@ class FitResult:
                              f"({sorted({n for n in standard_names if standard_names.count(n) > 1})})")
         processing = rd.get("processing", dict)
         try:
-            Processing.from_dict(processing)
+            recorded_processing(processing)
         except ValueError as exc:
             raise ValueError(f"processing: {exc}") from None
         return cls(

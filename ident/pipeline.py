@@ -157,13 +157,15 @@ def recorded_clock(processing: dict[str, Any]) -> str:
 
 
 def recorded_processing(processing: dict[str, Any]) -> Processing:
-    """The signal processing a fit recorded, without its clock rule (:func:`recorded_clock`).
+    """The signal processing a fit recorded, without its clock rule (:func:`recorded_clock`,
+    checked here too).
 
     Raises
     ------
-    ident.signals.SignalError
-        Unknown or bad settings.
+    ValueError
+        Unknown or bad settings (:class:`ident.signals.SignalError`), or an unknown clock rule.
     """
+    check_clock(recorded_clock(processing))
     return Processing.from_dict({k: v for k, v in processing.items() if k != "clock"})
 
 
