@@ -49,6 +49,7 @@ from math import erf, sqrt
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg
 import scipy.signal
 import scipy.stats
 
@@ -196,6 +197,11 @@ def closed_loop(seeds: int) -> None:
                    truth)
 
 
+def _wishart_inflation(draws: int, p: int) -> float:
+    """``E[S⁻¹] = D/(D − p − 1) Σ⁻¹`` for a covariance ``S`` estimated from ``D`` draws of ``p`` values."""
+    return draws / (draws - p - 1)
+
+
 def closed_chain(seeds: int) -> None:
     """RMS of error/σ and coverage on the Delta's open-loop round trip, and the noise-free bias."""
     model = DATASETS / "delta" / "model.yaml"
@@ -203,6 +209,7 @@ def closed_chain(seeds: int) -> None:
     gains = effort_gains(None, setup.robot)
     settings = dataclasses.replace(Processing(), min_speed=0.0)
     zs: dict[str, list[np.ndarray]] = {label: [] for label, _ in CANDIDATES}
+    whitened: dict[str, list[np.ndarray]] = {label: [] for label, _ in CANDIDATES}
     bias: dict[str, list[np.ndarray]] = {"clean": [], "quantised": []}
 
     def first_half(log: Path, uncertainty: UncertaintySettings) -> FitResult:
@@ -224,15 +231,26 @@ def closed_chain(seeds: int) -> None:
             for label, make in CANDIDATES:
                 res = first_half(logs["noisy"], make(used))
                 zs[label].append((res.values - truth) / res.std)
+                whitened[label].append(scipy.linalg.solve_triangular(np.linalg.cholesky(res.covariance),
+                                                                     res.values - truth, lower=True))
                 if label == "bootstrap, Politis–White blocks":
                     for kind, errors in bias.items():
                         errors.append((first_half(logs[kind], UncertaintySettings("classical")).values - truth) / res.std)
     n = sum(len(z) for z in zs["classical"])
     header(f"Closed chain (Delta, open loop, 80 s, first half, WLS, every row kept, {seeds} seeds)", n,
-           "RMS of z (1 if honest) |")
+           "RMS of z (1 if honest) | mean whitened z² (99 % band if honest) |")
+    dof = sum(len(w) for w in whitened["classical"])
+    low, high = (scipy.stats.chi2.ppf(q, dof) / dof for q in (0.005, 0.995))
     for label, _ in CANDIDATES:
-        z = np.concatenate(zs[label])
-        print(coverage_row(label, z, f"{np.sqrt(np.mean(z**2)):.2f} |"))
+        z, w = np.concatenate(zs[label]), np.concatenate(whitened[label])
+        mark = "" if low <= np.mean(w**2) <= high else " ✗"
+        print(coverage_row(label, z, f"{np.sqrt(np.mean(z**2)):.2f} | {np.mean(w**2):.2f}{mark} ({low:.2f}..{high:.2f}) |"))
+    print(f"\nThe parameters of one fit are correlated, so the per-parameter bands above assume more independent "
+          f"draws than there are; the whitened errors L⁻¹(β − truth) (L: Cholesky factor of the fit's covariance) are "
+          f"independent standard normal for honest σ, and their mean square follows χ²({dof})/{dof}. A covariance "
+          f"estimated from {defaults.BOOTSTRAP_DRAWS} bootstrap draws is itself noisy, and whitening with it inflates "
+          f"that mean by about D/(D − p − 1) = {_wishart_inflation(defaults.BOOTSTRAP_DRAWS, dof // seeds):.2f} "
+          f"even for honest σ (the mean of an inverse Wishart matrix): read the bootstrap rows against that.")
     for kind, what in (("clean", "noise-free"), ("quantised", "20-bit encoders only, no torque noise")):
         b = np.concatenate(bias[kind])
         print(f"\nThe same paths simulated {what}: error of the estimate in σ of the default (Politis–White) "
@@ -261,7 +279,7 @@ def main() -> None:
         print(f"\n(Panda halves skipped: {REALDATA} not present)")
     coloured_noise(8 if args.quick else 24)
     closed_loop(3 if args.quick else 8)
-    closed_chain(1 if args.quick else 3)
+    closed_chain(1 if args.quick else 10)
 
 
 if __name__ == "__main__":
