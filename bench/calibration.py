@@ -31,7 +31,7 @@ many independent draws: the parameters of one fit are correlated, so the effecti
 draws is smaller than the count and the true band is wider; a rate outside the printed band is
 a strong sign, one inside it no proof. Processing: the library's defaults at run time
 (:class:`ident.signals.Processing`, values printed). Seeded throughout; ``--quick`` runs fewer
-seeds (46 s measured on the 2-core machine, one thread; the full run about 4 min).
+seeds (46 s measured on the 2-core machine, one thread; the full run about 6 min, of which the Delta over 10 seeds 178 s).
 
 Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/calibration.py [--quick] [--csv build/panda.csv]``.
 """
