@@ -22,13 +22,14 @@ Limits (YAML), overriding the model's per joint or for all joints::
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.errors import ModelError
+from ident.errors import IdentWarning, ModelError
 from ident.fields import Fields, read_yaml
 from ident.model import Robot
 from ident.model_file import is_file
@@ -59,11 +60,15 @@ class Environment:
 
 
 def load_yaml(path: str | Path, what: str) -> Fields:
-    """The top level of a YAML ``what`` file (an empty one reads as no fields)."""
+    """The top level of a YAML ``what`` file (an empty one reads as no fields, with an
+    :class:`ident.errors.IdentWarning`: a file given on purpose is rarely empty)."""
     file = str(path)
     if not is_file(file):
         raise ModelError(f"{file}: no such {what} file")
     data = read_yaml(file)
+    if data is None:
+        warnings.warn(f"{file}: the {what} file is empty, so it changes nothing; check that it is the file meant",
+                      IdentWarning, stacklevel=2)
     return Fields({} if data is None else data, file)
 
 

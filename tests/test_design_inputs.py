@@ -78,3 +78,18 @@ def test_settings_fuzz(duration, frequency, tool, harmonics, grid, weight) -> No
     assert math.isfinite(s.duration) and s.duration > 0 and s.frequency > 0 and np.isfinite(s.frequency)
     assert s.grid >= 4 * s.harmonics >= 4 and (s.tool_speed is None or s.tool_speed > 0)
     assert s.fine_rate >= 4 * s.harmonics * s.frequency and s.duration * s.fine_rate >= 2
+
+
+@pytest.mark.parametrize("what", ["obstacle", "limits"])
+def test_an_empty_obstacle_or_limit_file_is_said(tmp_path, what) -> None:
+    """An empty file reads as "no obstacles" / "no changed limits", with a warning naming it."""
+    from excitation.environment import Environment, apply_limits, load_environment
+    from ident.errors import IdentWarning
+    from ident.model_file import load_model
+
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    robot = load_model(MODEL, None, None)
+    with pytest.warns(IdentWarning, match=f"empty.yaml: the {what} file is empty"):
+        result = load_environment(empty) if what == "obstacle" else apply_limits(robot, empty)
+    assert result == Environment() if what == "obstacle" else result.joints == robot.joints
