@@ -5,8 +5,9 @@
 calls :func:`dask_setup` in every worker process it starts (forked or spawned, and every
 replacement of a worker that died). There:
 
-* a daemon thread checks every :data:`POLL_S` seconds that the worker's parent is still that
-  process and ends the worker at once (``os._exit``) when it is not: a command killed with
+* a daemon thread checks every :data:`POLL_S` seconds that the worker's parent is still the
+  process it started under (the command, or the forkserver with ``IDENT_DASK_START=forkserver``)
+  and that the command still exists, and ends the worker at once (``os._exit``) when not: a command killed with
   SIGKILL (or by the kernel's OOM killer) cannot shut its cluster down, and Dask's own
   parent-alive pipe does not notice, because forked siblings inherit each other's ends of it
   (measured: after ``kill -9`` of ``ident fit --workers 6`` the workers were still running two
@@ -35,8 +36,20 @@ POLL_S = 0.25
 ORPHANED = 3
 
 
-def _watch(parent: int) -> None:
-    while os.getppid() == parent:
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by another user
+        return True
+    return True
+
+
+def _watch(parent: int, command: int) -> None:
+    """End the worker once its parent process changes or the command is gone. The parent is the
+    command for forked and spawned workers, the forkserver under ``forkserver`` starts."""
+    while os.getppid() == parent and _alive(command):
         time.sleep(POLL_S)
     os._exit(ORPHANED)
 
@@ -54,7 +67,7 @@ def dask_setup(worker: Any) -> None:  # noqa: ARG001 - Dask's preload interface
     if not value.isdigit():
         return
     _worker_signals()
-    threading.Thread(target=_watch, args=(int(value),), name="ident-parent-watch", daemon=True).start()
+    threading.Thread(target=_watch, args=(os.getppid(), int(value)), name="ident-parent-watch", daemon=True).start()
 
 
 #: Signals that end a command (``cli.py``): blocked in the forking thread while a worker is forked.
