@@ -114,15 +114,16 @@ def check_nyquist(base_frequency: float, harmonics: int, rate_hz: float, source:
     Nyquist frequency ``rate_hz / 2`` of the samples it is evaluated at: the samples would alias
     it to a lower frequency (a base frequency that is a multiple of the rate puts every sample
     at the same position). ``source`` names the trajectory in the message; ``designed``: its
-    frequencies are a file's (only the rate can change). A rate that is not a
-    finite positive number is left to the rate's own check.
+    frequencies are a file's (only the rate can change). A rate, base frequency or harmonic count
+    that is not a finite positive number is left to its own check.
 
     Raises
     ------
     TrajectoryError
         The highest harmonic at or above the Nyquist frequency.
     """
-    if not (np.isfinite(rate_hz) and rate_hz > 0):
+    if not (np.isfinite(rate_hz) and rate_hz > 0 and np.isfinite(base_frequency) and base_frequency > 0
+            and harmonics >= 1):
         return
     top = base_frequency * harmonics
     if not top < rate_hz / 2:

@@ -289,3 +289,10 @@ def test_limit_scan_in_pieces_gives_the_whole_motions_messages() -> None:
     inside = LimitScan(robot)
     inside.add(t, *parse_ptp("ptp:-0.6,0.3;0.6,-0.3;1.5", robot.actuated_names).evaluate(t))  # on the limits: within
     assert inside.messages() == []
+
+
+@pytest.mark.parametrize("value", ["nan", "inf"])
+def test_base_frequency_that_is_not_a_number_is_named(tmp_path, value) -> None:
+    """The Nyquist check leaves a non-finite base frequency to its own one-line check."""
+    one_line_error(run("simulate", MODEL, "--trajectory", "multisine", "--base-frequency", value,
+                       "--out", tmp_path / "x.csv"), f"--base-frequency {value}: must be a finite number of Hz > 0")
