@@ -536,9 +536,9 @@ class LogProcessor:
         grid = np.arange(self._next, n) / self.rate_hz
         self._append(np.array([last[0]]), last[1][None, :], grid)  # beyond the last sample: its value
         self._n, self._log_end = n, log_end
-        if self._guard:  # before the guard's filter takes memory of its length
-            check_guard(self.source, self.settings.min_speed_guard, self._guard, n, self.rate_hz)
-        if self._splits.segment(n, n >= 2 * self._margin):
+        if self._splits.segment(n, n >= 2 * self._margin):  # a segment too short to use is dropped, not checked
+            if self._guard:  # before the guard's filter takes memory of its length
+                check_guard(self.source, self.settings.min_speed_guard, self._guard, n, self.rate_hz)
             yield from self._process(final=True)
             self._span = (self._offset if self._span is None else self._span[0], self._offset + n)
 

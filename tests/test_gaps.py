@@ -260,6 +260,8 @@ def test_short_segment_dropped_and_too_short_log_refused(simulated, gap_free, tm
     assert len(split) == 1 and split[0].endswith("; dropped 1 segment shorter than the 2400 samples (2.4 s) the filter needs")
     table[table.t > 1.0].to_csv(tmp_path / "late.csv", index=False)
     _same_fit(doc, _fit(tmp_path / "late.csv", *CLASSICAL)[0])  # the log after the gap alone
+    guarded, _ = _fit(path, *CLASSICAL, "--min-speed", "1e-6", "--min-speed-guard", "10.5")  # 1.05 s > the 1 s piece
+    assert guarded["samples"] > 0  # the piece is dropped, not checked against the guard
     short = table[table.t < 9.0].copy()  # 1 s and 3 s - 2 s = 2 s: both too short
     short = short[(short.t < 1.0) | (short.t > 7.0)]
     path = tmp_path / "short.csv"
