@@ -133,7 +133,7 @@ def test_streamed_in_any_blocks() -> None:
         rule, out = rebuilt("auto", log, size)
         assert rule.notes == whole[0].notes
         assert all(np.array_equal(getattr(out, a), getattr(whole[1], a)) for a in ("t", "q", "dq", "effort"))
-    assert "8 repeated rows dropped (5 on the tick of the row before)" in whole[0].notes[0]
+    assert "5 rows on the tick of the row before dropped, 3 repeating the row before" in whole[0].notes[0]
 
 
 def test_counter_from_the_last_row_kept() -> None:

@@ -341,9 +341,9 @@ class ClockRule:
             kept += int(np.count_nonzero(keep))
             if keep.any():
                 yield Samples(t, block.q[keep], block.dq[keep], block.effort[keep])
-        dropped = counter.dropped_repeats + counter.dropped_same_tick
+        repeats = f", {counter.dropped_repeats} repeating the row before" if counter.dropped_repeats else ""
         self.notes = (f"time rebuilt from {1e3 * length:.3g} ms ticks: {kept} rows' stamps moved by up to {1e3 * moved:.3g} ms; "
-                      f"{dropped} repeated rows dropped ({counter.dropped_same_tick} on the tick of the row before); "
+                      f"{counter.dropped_same_tick} rows on the tick of the row before dropped{repeats}; "
                       f"--clock {self.clock}: {evidence.describe()}",)
 
 
