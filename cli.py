@@ -442,12 +442,10 @@ def _connect(stack: ExitStack, workers: int | None, scheduler: str | None, sched
         return stack.enter_context(connect(scheduler=scheduler, timeout=scheduler_timeout))
 
 
-def _say_terminated(_kind: type[BaseException] | None, exc: BaseException | None, _tb: object) -> bool:
+def _say_terminated(_kind: type[BaseException] | None, _exc: BaseException | None, _tb: object) -> bool:
     """Exit-stack callback: one line on stderr when the command is ending on a signal (:func:`_terminate`)."""
-    if isinstance(exc, Terminated) or _SIGNALLED:
-        name = signal.Signals(_SIGNALLED[0]).name if _SIGNALLED else "a signal"
-        err.print(Text.assemble(("error:", "bold red"), f" ended by {name}; the local Dask cluster is shut down"),
-                  highlight=False, soft_wrap=True)
+    if _SIGNALLED:
+        _error_line(f"ended by {signal.Signals(_SIGNALLED[0]).name}; the local Dask cluster is shut down")
     return False
 
 

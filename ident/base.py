@@ -286,8 +286,7 @@ def reduce_stacked(w: NDArray[np.float64], names: Sequence[str], units: Sequence
     norms = np.linalg.norm(w, axis=0)
     if not np.all(np.isfinite(norms)):
         raise IdentifiabilityError("the regressor has non-finite values at the sampled states")
-    scale = norms.max()
-    if scale == 0:
+    if not norms.any():
         raise IdentifiabilityError("the regressor is identically zero: no parameter acts on the torques")
     row_scale = np.abs(w).max(axis=1, keepdims=True)
     acting = np.any(np.abs(w) > _NO_EFFECT * row_scale, axis=0)

@@ -342,9 +342,11 @@ def _shut_down(cluster: LocalCluster, client: Client | None, quiet: bool) -> Non
     that ended the command is reported.
     """
     pids = [nanny.pid for nanny in cluster.workers.values() if getattr(nanny, "pid", None)]
+    loggers = [logging.getLogger(name) for name in ("distributed", "tornado", "asyncio")] if quiet else []
+    levels = [logger.level for logger in loggers]
     if quiet:  # the workers hold nothing to save (they write no file): end them first, then the cluster
-        for name in ("distributed", "tornado", "asyncio"):
-            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+        for logger in loggers:
+            logger.setLevel(logging.CRITICAL + 1)
         _kill(pids)
     limit = {"timeout": CLOSE_TIMEOUT} if quiet else {}  # Dask's own defaults after a normal end, as before
     try:
@@ -356,6 +358,8 @@ def _shut_down(cluster: LocalCluster, client: Client | None, quiet: bool) -> Non
             raise
     finally:
         _kill(pids)
+        for logger, level in zip(loggers, levels):  # the process may start other clusters
+            logger.setLevel(level)
 
 
 def _kill(pids: Sequence[int]) -> None:
@@ -430,15 +434,16 @@ def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, esti
         est, weights, robust = fitted.estimate, fitted.weights, fitted.details
     samples, rates = [p.samples for p in partials], [p.rate for p in partials]
     if uncertainty.method == "classical":
-        unc = calibrated(Uncertainty(est.covariance, {"method": "classical"}))
+        unc = Uncertainty(est.covariance, {"method": "classical"})
     elif uncertainty.method == "hac":
-        unc = calibrated(_hac(passes, samples, rates, est, weights, sum(f.rows for f in acc.factors), uncertainty))
+        unc = _hac(passes, samples, rates, est, weights, sum(f.rows for f in acc.factors), uncertainty)
     else:
         g = segment_length(samples, len(names))
         segments = passes.map([functools.partial(log_segments, weights=weights.of_log(i), g=g, beta=est.values, r_inv=est.r_inv)
                                for i in range(len(paths))])
         blocks = bootstrap_blocks(uncertainty, segments, g, samples, rates, [p.info["path"] for p in partials])
-        unc = calibrated(bootstrap_covariance(uncertainty, segments, blocks, g, rates, est.r_inv))
+        unc = bootstrap_covariance(uncertainty, segments, blocks, g, rates, est.r_inv)
+    unc = calibrated(unc)
     if estimator == "irls" or uncertainty.method != "classical":
         unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
     workers = len(client.scheduler_info().get("workers", {}))

@@ -3,7 +3,7 @@
 A motion given by hand (``ptp:q_start;q_end;duration``, a trajectory CSV, a design.json made
 for other limits) can ask for what the robot cannot do: 5 m on a ±0.6 m rail, 489 N from a
 300 N axis. The commands still compute what was asked (the numbers are right for that motion)
-but say so: one :class:`LimitWarning` per kind of limit that is exceeded (position range,
+but say so: one :class:`JointLimitWarning` per kind of limit that is exceeded (position range,
 velocity, acceleration, torque), naming every joint that exceeds it, by how much, when it is
 worst and for how long it is beyond. Limits the model does not give are not checked; a value
 on a limit is within it.
@@ -30,7 +30,7 @@ _UNITS = {"position": ("rad", "m"), "velocity": ("rad/s", "m/s"), "acceleration"
 CHUNK = 1 << 16
 
 
-class LimitWarning(IdentWarning):
+class JointLimitWarning(IdentWarning):
     """A motion leaves the model's joint limits (see the message)."""
 
 
@@ -109,15 +109,15 @@ class LimitScan:
         return out
 
     def warn(self) -> None:
-        """Warn (:class:`LimitWarning`) once per kind of limit exceeded."""
+        """Warn (:class:`JointLimitWarning`) once per kind of limit exceeded."""
         for message in self.messages():
-            warnings.warn(LimitWarning(message), stacklevel=2)
+            warnings.warn(JointLimitWarning(message), stacklevel=2)
 
 
 def warn_limits(robot: Robot, t: NDArray[np.float64], q: NDArray[np.float64] | None = None,
                 dq: NDArray[np.float64] | None = None, ddq: NDArray[np.float64] | None = None,
                 tau: NDArray[np.float64] | None = None) -> None:
-    """Warn (:class:`LimitWarning`) once per kind of limit a motion held whole exceeds (:class:`LimitScan`)."""
+    """Warn (:class:`JointLimitWarning`) once per kind of limit a motion held whole exceeds (:class:`LimitScan`)."""
     scan = LimitScan(robot)
     scan.add(t, q, dq, ddq, tau)
     scan.warn()

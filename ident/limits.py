@@ -1,6 +1,6 @@
 """Bounds of the options by what the machine and the data allow, checked before anything is allocated.
 
-One place knows the machine (:func:`available_memory`, :func:`cores`) and how large the big
+One place knows the machine (:func:`available_memory`, :func:`ident.threads.cores`) and how large the big
 allocations of a command are; every option that sizes one is checked here, so that a request
 the machine cannot meet ends with one line saying what, how much, the limit and what to use
 instead, rather than with a ``MemoryError``, the kernel's OOM killer or a hang:
@@ -21,12 +21,12 @@ instead, rather than with a ``MemoryError``, the kernel's OOM killer or a hang:
 from __future__ import annotations
 
 import math
-import os
 import resource
 import warnings
 from pathlib import Path
 
 from .errors import IdentWarning
+from .threads import cores
 
 #: Share of the available memory one allocation may take.
 MEMORY_SHARE = 0.5
@@ -71,11 +71,6 @@ def available_memory() -> int:
     except (OSError, ValueError):
         pass
     return int(memory)
-
-
-def cores() -> int:
-    """CPU cores this process may run on (its affinity mask, not every core of the machine)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def gigabytes(nbytes: float) -> str:

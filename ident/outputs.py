@@ -159,8 +159,10 @@ def _check_writable(path: Path, parent: Path) -> None:
         handle, name = tempfile.mkstemp(prefix=".ident-probe.", suffix=".tmp", dir=parent)
     except OSError as exc:
         raise OutputError(f"{path}: cannot write in {parent} ({exc.strerror or exc}); choose another path") from None
-    os.close(handle)
-    os.unlink(name)
+    try:
+        os.close(handle)
+    finally:  # also on a signal in between: no probe file is left behind
+        os.unlink(name)
 
 
 def _existing_parent(path: Path) -> Path:

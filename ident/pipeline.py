@@ -277,7 +277,8 @@ def load_logs(paths: Sequence[str | Path], robot: Robot, topic: str, gains: NDAr
     bad = [f"{name} ({g:g})" for name, g in zip(robot.actuated_names, gains) if not (np.isfinite(g) and g != 0)]
     if bad:
         raise ValueError(f"--effort-gain for {', '.join(bad)}: a gain must be a finite number other than 0")
-    files = [LogFile(str(path), LogBlocks(path, robot.actuated_names, topic), gains, fraction, clock=check_clock(clock))
+    check_clock(clock)
+    files = [LogFile(str(path), LogBlocks(path, robot.actuated_names, topic), gains, fraction, clock=clock)
              for path in paths]
     _refuse_duplicates([f.reader.file for f in files])
     return files

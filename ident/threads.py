@@ -21,6 +21,11 @@ ENV = "IDENT_THREADS"
 _POOLS: dict[tuple[str, int], ThreadPoolExecutor] = {}
 
 
+def cores() -> int:
+    """CPU cores this process may run on (its affinity mask, not every core of the machine)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def count(cap: int | None = None) -> int:
     """Threads ident's pools may use (at most ``cap``).
 
@@ -35,7 +40,7 @@ def count(cap: int | None = None) -> int:
             raise ValueError(f"environment variable {ENV}={value!r}: give a whole number of threads ≥ 1, or unset it")
         n = int(value)
     else:
-        n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        n = cores()
     return max(1, min(n, cap) if cap is not None else n)
 
 

@@ -216,10 +216,12 @@ def covariance(settings: UncertaintySettings, classical: NDArray[np.float64], pa
         Too many bootstrap draws do not identify every parameter.
     """
     if settings.method == "classical":
-        return calibrated(Uncertainty(classical, {"method": "classical"}))
-    if settings.method == "hac":
-        return calibrated(_hac(settings, passes, beta, r_inv, weights, n_rows, paths))
-    return calibrated(_bootstrap(settings, passes, beta, r_inv, weights, paths))
+        unc = Uncertainty(classical, {"method": "classical"})
+    elif settings.method == "hac":
+        unc = _hac(settings, passes, beta, r_inv, weights, n_rows, paths)
+    else:
+        unc = _bootstrap(settings, passes, beta, r_inv, weights, paths)
+    return calibrated(unc)
 
 
 def calibrated(unc: Uncertainty) -> Uncertainty:
