@@ -186,10 +186,15 @@ def test_unwritable_output_is_refused_before_the_work(log, out, monkeypatch) -> 
 # -- the Dask cluster never outlives its command ---------------------------------------------------
 def _wait_for_workers(pid: int, count: int) -> list[psutil.Process]:
     """The ``count`` Dask worker processes of process ``pid`` once they exist (not multiprocessing's resource tracker)."""
+    def worker(p: psutil.Process) -> bool:
+        try:
+            return p.status() != psutil.STATUS_ZOMBIE and "resource_tracker" not in " ".join(p.cmdline())
+        except psutil.Error:  # ended meanwhile
+            return False
+
     deadline = time.monotonic() + EVENT_TIMEOUT
     while time.monotonic() < deadline:
-        workers = [p for p in psutil.Process(pid).children(recursive=True)
-                   if "resource_tracker" not in " ".join(p.cmdline())]
+        workers = [p for p in psutil.Process(pid).children(recursive=True) if worker(p)]
         if len(workers) >= count:
             return workers
         time.sleep(0.02)
@@ -247,8 +252,10 @@ def test_killed_command_leaves_no_worker(guard) -> None:
 
 
 def _fit_command(log: Path, out: Path) -> list[str]:
+    """A fit on 2 local workers that lasts well beyond their start (the most bootstrap draws: seconds
+    on the client while the cluster is up), so a signal sent once the workers are seen finds it running."""
     return [sys.executable, str(ROOT / "cli.py"), "fit", str(log), str(log.with_name("log2.csv")), "--model", str(MODEL),
-            "--workers", "2", "--out", str(out)]
+            "--workers", "2", "--uncertainty", "bootstrap", "--draws", str(limits.MAX_DRAWS), "--out", str(out)]
 
 
 @pytest.fixture(scope="module")
