@@ -661,7 +661,13 @@ def validate(
     force: Force = False,
 ) -> None:
     """Predict the torques of a validation log with a fit and compare with the measurement."""
-    from ident.pipeline import effort_gains, load_logs, parse_fraction, recorded_clock, setup_from_fit
+    from ident.pipeline import (
+        effort_gains,
+        load_logs,
+        parse_fraction,
+        recorded_clock,
+        setup_from_fit,
+    )
     from ident.plots import plot_validation
     from ident.validate import validate as run_validate
 
@@ -1127,7 +1133,13 @@ def frame(
 
     from ident.describe import file_sha256
     from ident.frame import FrameError, fit_frame
-    from ident.frame_inputs import marker_positions, match_log, parse_marker, read_camera, read_points
+    from ident.frame_inputs import (
+        marker_positions,
+        match_log,
+        parse_marker,
+        read_camera,
+        read_points,
+    )
     from ident.logs import read_log
     from ident.model_file import load_model
 

@@ -26,8 +26,8 @@ from numpy.typing import NDArray
 
 from ident.model import Robot
 
-from .environment import Box, Environment
-from .kinematics import Spheres
+from excitation.environment import Box, Environment
+from excitation.kinematics import Spheres
 
 ACTIVE, SKIPPED, DISABLED = 0, 1, 2
 #: Configurations sampled within the joint limits to classify the pairs.

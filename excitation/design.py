@@ -69,12 +69,21 @@ from ident.regressor import Regressor
 from ident.simulate import SimulationError, reachable_multisine
 from ident.trajectory import Multisine
 
-from .collision import ACTIVE, DISABLED, SAMPLES, SKIP_DISTANCE, SKIPPED, CollisionPairs, screen_pairs, self_clearance
-from .environment import Environment
-from .kinematics import Spheres, collision_spheres, kinematics_function
-from .loops import LoopGrid
-from .problem import Basis, Bounds, GridProblem, PointFunctions
-from .solver import CONVERGED, FEASIBILITY_TOL, STALLED, IpoptSolver
+from excitation.collision import (
+    ACTIVE,
+    DISABLED,
+    SAMPLES,
+    SKIP_DISTANCE,
+    SKIPPED,
+    CollisionPairs,
+    screen_pairs,
+    self_clearance,
+)
+from excitation.environment import Environment
+from excitation.kinematics import Spheres, collision_spheres, kinematics_function
+from excitation.loops import LoopGrid
+from excitation.problem import Basis, Bounds, GridProblem, PointFunctions
+from excitation.solver import CONVERGED, FEASIBILITY_TOL, STALLED, IpoptSolver
 
 #: Beyond this condition number a design is refused: the weakest base parameter's σ would be
 #: 1e5 times the strongest's, so the limits leave too little motion for the chosen harmonics.

@@ -12,7 +12,7 @@ import numpy as np
 from ident.outputs import write_atomic
 from ident.trajectory import Multisine
 
-from .design import Design
+from excitation.design import Design
 
 SCHEMA = "ident.design/1"
 #: Most rows a trajectory CSV may have.

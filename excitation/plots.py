@@ -15,7 +15,7 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection  # noqa: E402
 
 from ident.figures import save_figure  # noqa: E402
 
-from .design import Design, Designer  # noqa: E402
+from excitation.design import Design, Designer  # noqa: E402
 
 
 def plot_design(designer: Designer, design: Design, path: str | Path, force: bool = False) -> Path:

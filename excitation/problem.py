@@ -38,11 +38,11 @@ from ident.base import BaseParameters
 from ident.evaluate import BatchFunction
 from ident.regressor import Regressor
 
-from .collision import ACTIVE, CollisionPairs, Obstacle
-from .kinematics import Spheres
+from excitation.collision import ACTIVE, CollisionPairs, Obstacle
+from excitation.kinematics import Spheres
 
 if TYPE_CHECKING:
-    from .loops import LoopGrid
+    from excitation.loops import LoopGrid
 
 #: Exponent of the eigenvalue p-norms of the condition-number surrogate.
 P_NORM = 8

@@ -13,7 +13,7 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
-from .problem import GridProblem
+from excitation.problem import GridProblem
 
 #: IPOPT's return statuses that mean a local optimum was found.
 CONVERGED = {"Solve_Succeeded": "converged", "Solved_To_Acceptable_Level": "converged to acceptable tolerance"}

@@ -38,13 +38,13 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from .defaults import RTOL, SINGULARITY
-from .errors import IdentifiabilityError
-from .limits import require_memory
-from .spatial import INERTIAL_NAMES
+from ident.defaults import RTOL, SINGULARITY
+from ident.errors import IdentifiabilityError
+from ident.limits import require_memory
+from ident.spatial import INERTIAL_NAMES
 
 if TYPE_CHECKING:
-    from .closure import LoopSystem
+    from ident.closure import LoopSystem
 
 #: Rounds of random directions drawn to find enough reachable configurations of a closed chain.
 _MAX_DRAWS = 20

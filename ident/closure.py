@@ -27,11 +27,11 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ModelError
-from .evaluate import BatchFunction
-from .model import Loop, LoopFrame, Robot
-from .newton import MotionBatch, NewtonBatch
-from .newton_euler import link_pose
+from ident.errors import ModelError
+from ident.evaluate import BatchFunction
+from ident.model import Loop, LoopFrame, Robot
+from ident.newton import MotionBatch, NewtonBatch
+from ident.newton_euler import link_pose
 
 #: A loop is closed when every constraint residual is below this (m or rad).
 CLOSURE_TOL = 1e-12

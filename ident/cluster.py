@@ -42,24 +42,49 @@ import psutil
 from dask.distributed import Client, Future, LocalCluster, as_completed, get_worker
 from threadpoolctl import threadpool_limits
 
-from . import threads, worker_guard
-from .environ import environ
-from .estimate import Estimate
-from .fit import (BaseRows, FitResult, LogPartial, Progress, base_rows, estimate, merge, partial_fit, partial_fit_keeping,
-                  replay_log, result)
-from .fit_options import FitOptions, gains, physical_options, with_clock
-from .limits import local_workers
-from .logs import LogBlocks
-from .pipeline import LogFile, ModelSetup, built_model
-from .replay import Budget, Replay, row_budget
-from .robust import Reweighting, irls
-from .signals import BLOCK, Rows
-from .uncertainty import (JointWeights, RowWeights, Uncertainty, UncertaintySettings, bootstrap_blocks,
-                          bootstrap_covariance, calibrated, check_lags, choose_lags, hac_covariance, log_autocovariances,
-                          log_pilot, log_segments, pilot_shares, segment_length)
+from ident import threads, worker_guard
+from ident.environ import environ
+from ident.estimate import Estimate
+from ident.fit import (
+    BaseRows,
+    FitResult,
+    LogPartial,
+    Progress,
+    base_rows,
+    estimate,
+    merge,
+    partial_fit,
+    partial_fit_keeping,
+    replay_log,
+    result,
+)
+from ident.fit_options import FitOptions, gains, physical_options, with_clock
+from ident.limits import local_workers
+from ident.logs import LogBlocks
+from ident.pipeline import LogFile, ModelSetup, built_model
+from ident.replay import Budget, Replay, row_budget
+from ident.robust import Reweighting, irls
+from ident.signals import BLOCK, Rows
+from ident.uncertainty import (
+    JointWeights,
+    RowWeights,
+    Uncertainty,
+    UncertaintySettings,
+    bootstrap_blocks,
+    bootstrap_covariance,
+    calibrated,
+    check_lags,
+    choose_lags,
+    hac_covariance,
+    log_autocovariances,
+    log_pilot,
+    log_segments,
+    pilot_shares,
+    segment_length,
+)
 
 if TYPE_CHECKING:
-    from .physical import PhysicalOptions
+    from ident.physical import PhysicalOptions
 
 T = TypeVar("T")
 

@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from .base import BaseParameters
-from .model import Robot
-from .regressor import Regressor
+from ident.base import BaseParameters
+from ident.model import Robot
+from ident.regressor import Regressor
 
 SCHEMA = "ident.model/1"
 

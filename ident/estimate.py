@@ -27,7 +27,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from .errors import IdentifiabilityError
+from ident.errors import IdentifiabilityError
 
 #: Observation matrices with a larger 2-norm condition number are treated as rank deficient.
 MAX_CONDITION = 1e10

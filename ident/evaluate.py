@@ -27,8 +27,8 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
-from . import threads as pools
-from .errors import CompilerWarning
+from ident import threads as pools
+from ident.errors import CompilerWarning
 
 _DRIVER = """
 #include <stddef.h>

@@ -34,16 +34,16 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import BaseParameters
-from .defaults import PHYSICAL_TOLERANCE
-from .errors import ModelError
-from .fit import FitResult
-from .model import Robot
-from .regressor import Regressor
-from .spatial import INERTIAL_NAMES, inertia_matrix, pseudo_inertia, skew
-from .urdf import read_urdf
-from .urdf_edit import Document, Element, comment, locate, splice
-from .validate import check_base_names
+from ident.base import BaseParameters
+from ident.defaults import PHYSICAL_TOLERANCE
+from ident.errors import ModelError
+from ident.fit import FitResult
+from ident.model import Robot
+from ident.regressor import Regressor
+from ident.spatial import INERTIAL_NAMES, inertia_matrix, pseudo_inertia, skew
+from ident.urdf import read_urdf
+from ident.urdf_edit import Document, Element, comment, locate, splice
+from ident.validate import check_base_names
 
 #: Joint frames of the URDF and of the fit's model must agree within this (m, and rotation entries).
 FRAME_TOLERANCE = 1e-9

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import BaseParameters
-from .regressor import CHUNK, Regressor
+from ident.base import BaseParameters
+from ident.regressor import CHUNK, Regressor
 
 #: Friction terms (column name prefixes) of the regressor.
 FRICTION = ("Fv", "Fc", "Fcp", "Fcn", "Fo")

@@ -14,7 +14,7 @@ from typing import Any, NoReturn
 
 import yaml
 
-from .errors import ModelError
+from ident.errors import ModelError
 
 _OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv}
 _NAMES = {"pi": math.pi}

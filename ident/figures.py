@@ -13,8 +13,8 @@ import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import FigureFormatError
-from .outputs import write_atomic
+from ident.errors import FigureFormatError
+from ident.outputs import write_atomic
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

@@ -32,22 +32,22 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from . import defaults, threads
-from .base import BaseParameters
-from .errors import IdentifiabilityError, IdentWarning
-from .estimate import Accumulator, Estimate, relative_std, solve, unweighted_condition
-from .evaluate import BatchFunction
-from .outputs import json_text
-from .pipeline import recorded_processing
-from .regressor import Regressor
-from .logs import NotStreamable
-from .replay import Budget, Forward, Passes, RowStore, Sink, observe
-from .robust import Reweighting, irls
-from .signals import BLOCK, Block, LogProcessor, Processing, Rows
-from .uncertainty import JointWeights, Uncertainty, UncertaintySettings, covariance
+from ident import defaults, threads
+from ident.base import BaseParameters
+from ident.errors import IdentifiabilityError, IdentWarning
+from ident.estimate import Accumulator, Estimate, relative_std, solve, unweighted_condition
+from ident.evaluate import BatchFunction
+from ident.outputs import json_text
+from ident.pipeline import recorded_processing
+from ident.regressor import Regressor
+from ident.logs import NotStreamable
+from ident.replay import Budget, Forward, Passes, RowStore, Sink, observe
+from ident.robust import Reweighting, irls
+from ident.signals import BLOCK, Block, LogProcessor, Processing, Rows
+from ident.uncertainty import JointWeights, Uncertainty, UncertaintySettings, covariance
 
 if TYPE_CHECKING:
-    from .physical import PhysicalOptions
+    from ident.physical import PhysicalOptions
 
 SCHEMA = "ident.fit/1"
 
@@ -680,7 +680,7 @@ def result(regressor: Regressor, base: BaseParameters, settings: Processing, est
     standard: tuple[StandardParameter, ...] = ()
     record = None
     if estimator == "physical":
-        from .physical import solve_physical
+        from ident.physical import solve_physical
 
         if progress is not None:
             progress(1.0, "solving the physically consistent fit")

@@ -18,14 +18,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import defaults
-from .fit import FitResult, LogSource, Progress, fit
-from .limits import check_draws
-from .logs.clock import check_clock
-from .pipeline import LogFile, ModelSetup, effort_gains, load_logs
-from .physical import PhysicalOptions
-from .signals import Processing
-from .uncertainty import UncertaintySettings
+from ident import defaults
+from ident.fit import FitResult, LogSource, Progress, fit
+from ident.limits import check_draws
+from ident.logs.clock import check_clock
+from ident.pipeline import LogFile, ModelSetup, effort_gains, load_logs
+from ident.physical import PhysicalOptions
+from ident.signals import Processing
+from ident.uncertainty import UncertaintySettings
 
 
 @dataclass(frozen=True)

@@ -31,13 +31,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .describe import file_sha256
-from .errors import IdentifiabilityError, IdentWarning, ModelError
-from .fields import read_yaml
-from .fit_options import FitOptions, fit_logs, open_logs
-from .model_file import is_file, model_inputs
-from .outputs import json_text, write_atomic
-from .pipeline import built_model, model_record
+from ident.describe import file_sha256
+from ident.errors import IdentifiabilityError, IdentWarning, ModelError
+from ident.fields import read_yaml
+from ident.fit_options import FitOptions, fit_logs, open_logs
+from ident.model_file import is_file, model_inputs
+from ident.outputs import json_text, write_atomic
+from ident.pipeline import built_model, model_record
 
 if TYPE_CHECKING:
     from dask.distributed import Client
@@ -426,7 +426,7 @@ def run(tasks: Sequence[Task], options: FitOptions, client: Client | None = None
     if client is None:
         results: Iterator[Outcome] = (run_task(task, options) for task in tasks)
     else:
-        from .fleet_dask import outcomes
+        from ident.fleet_dask import outcomes
 
         results = outcomes(client, tasks, options)
     for outcome in results:

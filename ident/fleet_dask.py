@@ -16,8 +16,8 @@ from collections.abc import Iterator, Sequence
 
 from dask.distributed import Client, as_completed
 
-from .fit_options import FitOptions
-from .fleet import Outcome, Task, one_line, run_task
+from ident.fit_options import FitOptions
+from ident.fleet import Outcome, Task, one_line, run_task
 
 
 def outcomes(client: Client, tasks: Sequence[Task], options: FitOptions) -> Iterator[Outcome]:

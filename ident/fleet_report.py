@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import defaults
-from .fit import FitResult
-from .outputs import json_text, write_atomic
+from ident import defaults
+from ident.fit import FitResult
+from ident.outputs import json_text, write_atomic
 
 SCHEMA = "ident.fleet/1"
 #: Default outlier threshold on |z|.
@@ -252,7 +252,7 @@ def render_html(doc: dict[str, Any]) -> str:
 
 def write_report(out: str | Path, doc: dict[str, Any]) -> list[Path]:
     """Write ``fleet.json``, ``fleet.md``, ``fleet.html`` and the plots into ``out`` (atomically, replacing)."""
-    from .plots import plot_fleet_parameter
+    from ident.plots import plot_fleet_parameter
 
     out = Path(out)
     written = [plot_fleet_parameter(p, doc["k"], out / p["plot"], force=True) for g in doc["groups"] for p in g["parameters"]]

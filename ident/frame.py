@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import solve_triangular
 
-from .errors import IdentWarning
+from ident.errors import IdentWarning
 
 #: Names of the 12 unknown elements, row-major: ``h11 h12 h13 h14 h21 ... h34``.
 ELEMENT_NAMES: tuple[str, ...] = tuple(f"h{i}{j}" for i in range(1, 4) for j in range(1, 5))

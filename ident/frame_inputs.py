@@ -24,10 +24,10 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from .closure import loop_system, tree_frames
-from .frame import FrameError
-from .logs.cleaning import listing
-from .model import Robot
+from ident.closure import loop_system, tree_frames
+from ident.frame import FrameError
+from ident.logs.cleaning import listing
+from ident.model import Robot
 
 #: Camera-frame columns of points and camera files.
 CAMERA_COLUMNS = ("xc", "yc", "zc")

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import IdentWarning
-from .model import Robot
+from ident.errors import IdentWarning
+from ident.model import Robot
 
 #: Kinds of limits, with the units of a revolute and of a prismatic joint.
 _UNITS = {"position": ("rad", "m"), "velocity": ("rad/s", "m/s"), "acceleration": ("rad/s²", "m/s²"),

@@ -25,8 +25,8 @@ import resource
 import warnings
 from pathlib import Path
 
-from .errors import IdentWarning
-from .threads import cores
+from ident.errors import IdentWarning
+from ident.threads import cores
 
 #: Share of the available memory one allocation may take.
 MEMORY_SHARE = 0.5

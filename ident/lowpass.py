@@ -27,8 +27,8 @@ from functools import cache
 import numpy as np
 from numpy.typing import NDArray
 
-from . import threads as pools
-from .evaluate import compile_library
+from ident import threads as pools
+from ident.evaluate import compile_library
 
 _SOURCE = """
 /* Biquad cascade (rows of scipy's sos: b0 b1 b2 a0 a1 a2, a0 = 1), transposed direct form II

@@ -21,9 +21,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from .defaults import FRICTION_TERMS
-from .errors import ModelError
-from .spatial import INERTIAL_NAMES
+from ident.defaults import FRICTION_TERMS
+from ident.errors import ModelError
+from ident.spatial import INERTIAL_NAMES
 
 JointType = Literal["revolute", "prismatic"]
 

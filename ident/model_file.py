@@ -19,12 +19,38 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ImplausibleModelWarning, ModelError
-from .fields import Fields, read_yaml
-from .model import (FRICTION_TERMS, LOOP_EQUATIONS, Capsule, Cone, Coupling, Drive, Friction, InertialBounds, Joint,
-                    Limits, Loop, LoopFrame, Robot, Spring, Tool, move_shapes)
-from .spatial import INERTIAL_NAMES, from_com, physical_margin, rot_x, rot_z, rpy_matrix, snap, snap_angle, transform
-from .urdf import read_urdf
+from ident.errors import ImplausibleModelWarning, ModelError
+from ident.fields import Fields, read_yaml
+from ident.model import (
+    FRICTION_TERMS,
+    LOOP_EQUATIONS,
+    Capsule,
+    Cone,
+    Coupling,
+    Drive,
+    Friction,
+    InertialBounds,
+    Joint,
+    Limits,
+    Loop,
+    LoopFrame,
+    Robot,
+    Spring,
+    Tool,
+    move_shapes,
+)
+from ident.spatial import (
+    INERTIAL_NAMES,
+    from_com,
+    physical_margin,
+    rot_x,
+    rot_z,
+    rpy_matrix,
+    snap,
+    snap_angle,
+    transform,
+)
+from ident.urdf import read_urdf
 
 #: Terms a bare URDF models at every actuated joint unless the caller chooses otherwise.
 URDF_DEFAULT_FRICTION = frozenset({"viscous", "coulomb"})

@@ -24,8 +24,8 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
-from . import threads as pools
-from .evaluate import compile_library
+from ident import threads as pools
+from ident.evaluate import compile_library
 
 #: Dense LU with partial pivoting for the drivers below (row-major ``n x n``).
 _LU = """

@@ -73,11 +73,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import BaseParameters
-from .estimate import Accumulator, Estimate, relative_std, residual_statistics, stacked_factor
-from .model import InertialBounds, Robot
-from .regressor import Column
-from .spatial import INERTIAL_NAMES, physical_margin, pseudo_inertia
+from ident.base import BaseParameters
+from ident.estimate import Accumulator, Estimate, relative_std, residual_statistics, stacked_factor
+from ident.model import InertialBounds, Robot
+from ident.regressor import Column
+from ident.spatial import INERTIAL_NAMES, physical_margin, pseudo_inertia
 
 #: Drive and friction columns constrained to be ≥ 0, by name prefix.
 NON_NEGATIVE = ("Ia", "Fv", "Fc", "Fcp", "Fcn")

@@ -19,16 +19,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import RTOL, BaseParameters, base_parameters
-from .describe import file_sha256
-from .errors import IdentWarning, ModelError
-from . import defaults
-from .logs import LogBlocks
-from .logs.clock import ClockRule, check_clock
-from .model import Robot
-from .model_file import is_file, load_model, model_inputs
-from .regressor import Regressor, build_regressor
-from .signals import Block, Processing
+from ident.base import RTOL, BaseParameters, base_parameters
+from ident.describe import file_sha256
+from ident.errors import IdentWarning, ModelError
+from ident import defaults
+from ident.logs import LogBlocks
+from ident.logs.clock import ClockRule, check_clock
+from ident.model import Robot
+from ident.model_file import is_file, load_model, model_inputs
+from ident.regressor import Regressor, build_regressor
+from ident.signals import Block, Processing
 
 
 class ModelChangedWarning(IdentWarning):

@@ -15,9 +15,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from .figures import save_figure  # noqa: E402
-from .sizing import AxisSizing, Motor  # noqa: E402
-from .validate import Validation  # noqa: E402
+from ident.figures import save_figure  # noqa: E402
+from ident.sizing import AxisSizing, Motor  # noqa: E402
+from ident.validate import Validation  # noqa: E402
 
 
 def _save(fig: Figure, path: str | Path, force: bool, dpi: int) -> Path:

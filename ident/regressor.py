@@ -25,11 +25,11 @@ import casadi as cs
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .closure import LoopSystem, loop_system, tree_frames
-from .evaluate import BatchFunction
-from .model import Joint, Robot, standard_names
-from .newton_euler import rigid_body_regressor
-from .spatial import INERTIAL_UNITS
+from ident.closure import LoopSystem, loop_system, tree_frames
+from ident.evaluate import BatchFunction
+from ident.model import Joint, Robot, standard_names
+from ident.newton_euler import rigid_body_regressor
+from ident.spatial import INERTIAL_UNITS
 
 #: Default number of samples evaluated at once by chunked operations.
 CHUNK = 20_000

@@ -28,7 +28,7 @@ from typing import Protocol, TypeVar
 
 import psutil
 
-from .signals import Rows
+from ident.signals import Rows
 
 #: The first pass keeps the estimation rows in memory up to this many bytes (over all logs; less
 #: when memory is short, :func:`row_budget`).

@@ -16,8 +16,8 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from .defaults import FORMATS
-from .fit import FitResult
+from ident.defaults import FORMATS
+from ident.fit import FitResult
 
 #: Above this condition number the observation matrix is flagged (seed 001 reports 24.9).
 COND_WARN = 200.0

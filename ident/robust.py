@@ -45,9 +45,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .estimate import Accumulator, Estimate, residual_statistics, solve
-from .replay import Replay
-from .signals import Rows
+from ident.estimate import Accumulator, Estimate, residual_statistics, solve
+from ident.replay import Replay
+from ident.signals import Rows
 
 #: Huber's tuning constant (95 % efficiency on Gaussian residuals).
 HUBER_C = 1.345

@@ -111,9 +111,9 @@ import numpy as np
 import scipy.ndimage
 from numpy.typing import NDArray
 
-from . import defaults
-from .limits import check_guard, check_resampling
-from .lowpass import butterworth, zero_phase, zero_phase_inplace
+from ident import defaults
+from ident.limits import check_guard, check_resampling
+from ident.lowpass import butterworth, zero_phase, zero_phase_inplace
 
 #: Samples of margin per cut-off period used to pad the filters at the ends of a log.
 _PERIODS_OF_MARGIN = 3.0

@@ -27,11 +27,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .closure import LoopError, LoopSystem
-from .model import Robot
-from .regressor import Regressor
-from .spatial import INERTIAL_NAMES
-from .trajectory import Multisine
+from ident.closure import LoopError, LoopSystem
+from ident.model import Robot
+from ident.regressor import Regressor
+from ident.spatial import INERTIAL_NAMES
+from ident.trajectory import Multisine
 
 Reference = Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
 

@@ -35,11 +35,11 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from .errors import ModelError
-from .fields import Fields
-from .model import Robot
-from .regressor import Regressor
-from .spatial import INERTIAL_NAMES, from_com
+from ident.errors import ModelError
+from ident.fields import Fields
+from ident.model import Robot
+from ident.regressor import Regressor
+from ident.spatial import INERTIAL_NAMES, from_com
 
 SCHEMA = "ident.sizing/1"
 #: Datasheet fields of one axis and their units (motor side).

@@ -70,12 +70,12 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from . import defaults
-from .block_length import MIN_OBSERVATIONS, circular_block_length
-from .errors import IdentifiabilityError
-from .estimate import MAX_CONDITION
-from .replay import Passes, Replay
-from .signals import Rows
+from ident import defaults
+from ident.block_length import MIN_OBSERVATIONS, circular_block_length
+from ident.errors import IdentifiabilityError
+from ident.estimate import MAX_CONDITION
+from ident.replay import Passes, Replay
+from ident.signals import Rows
 
 #: HAC: at most this many lags are chosen by the automatic rule.
 MAX_LAGS = 64

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ModelError
-from .fields import to_number
-from .model import Capsule, Coupling, Joint, Limits, Robot, move_shapes
-from .spatial import axis_rotation, from_com, rpy_matrix, snap, transform
+from ident.errors import ModelError
+from ident.fields import to_number
+from ident.model import Capsule, Coupling, Joint, Limits, Robot, move_shapes
+from ident.spatial import axis_rotation, from_com, rpy_matrix, snap, transform
 
 _MOVING = ("revolute", "continuous", "prismatic")
 

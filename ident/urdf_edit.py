@@ -15,7 +15,7 @@ import xml.parsers.expat
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from .errors import ModelError
+from ident.errors import ModelError
 
 
 @dataclass

@@ -15,12 +15,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import BaseParameters
-from .fit import FitResult, LogSource, base_rows
-from .logs import NotStreamable
-from .regressor import Regressor
-from .pipeline import recorded_processing
-from .signals import LogProcessor
+from ident.base import BaseParameters
+from ident.fit import FitResult, LogSource, base_rows
+from ident.logs import NotStreamable
+from ident.regressor import Regressor
+from ident.pipeline import recorded_processing
+from ident.signals import LogProcessor
 
 SCHEMA = "ident.validation/1"
 

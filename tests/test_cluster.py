@@ -118,8 +118,15 @@ def test_library_pieces_give_the_serial_fit(logs) -> None:
     from ident.fit import base_rows, estimate, fit, merge, partial_fit, replay_log
     from ident.pipeline import effort_gains, load_logs, setup_model
     from ident.signals import Processing
-    from ident.uncertainty import (JointWeights, UncertaintySettings, choose_lags, hac_covariance, log_autocovariances,
-                                   log_pilot, pilot_shares)
+    from ident.uncertainty import (
+        JointWeights,
+        UncertaintySettings,
+        choose_lags,
+        hac_covariance,
+        log_autocovariances,
+        log_pilot,
+        pilot_shares,
+    )
 
     setup = setup_model(MODEL, None, None)
     settings = Processing()

@@ -28,8 +28,16 @@ from hypothesis import strategies as st
 from scipy.stats import binom, t as student
 
 from excitation.poses import View, design_poses, load_view
-from ident.frame import (ELEMENT_NAMES, FrameError, FrameWarning, fit_frame, four_point_spread, frame_cond,
-                         linear_frame, rigid_motion)
+from ident.frame import (
+    ELEMENT_NAMES,
+    FrameError,
+    FrameWarning,
+    fit_frame,
+    four_point_spread,
+    frame_cond,
+    linear_frame,
+    rigid_motion,
+)
 from ident.frame_inputs import match_log, marker_positions, parse_marker
 from ident.model_file import load_model
 from ident.spatial import rpy_matrix

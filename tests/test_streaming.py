@@ -27,7 +27,14 @@ import scipy.signal
 import ident.uncertainty
 from ident import base_parameters, build_regressor, load_model
 from ident.fit import LogData, fit
-from ident.logs import LogBlocks, NotStreamable, Samples, read_log, write_joint_csv, write_joint_states_mcap
+from ident.logs import (
+    LogBlocks,
+    NotStreamable,
+    Samples,
+    read_log,
+    write_joint_csv,
+    write_joint_states_mcap,
+)
 from ident.logs.cleaning import Cleaner, clean
 from ident.signals import Processing
 from ident.trajectory import Multisine

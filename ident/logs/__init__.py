@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import LogFormatError, LogWarning
-from .cleaning import Cleaner, NotStreamable, Samples, clean, listing
-from .csv_reader import CsvBlocks, read_csv, write_joint_csv
-from .mcap_reader import MAGIC, McapBlocks, read_mcap
-from .mcap_writer import write_joint_states_mcap
+from ident.errors import LogFormatError, LogWarning
+from ident.logs.cleaning import Cleaner, NotStreamable, Samples, clean, listing
+from ident.logs.csv_reader import CsvBlocks, read_csv, write_joint_csv
+from ident.logs.mcap_reader import MAGIC, McapBlocks, read_mcap
+from ident.logs.mcap_writer import write_joint_states_mcap
 
 __all__ = ["JointLog", "LogBlocks", "NotStreamable", "Samples", "read_log", "write_joint_csv", "write_joint_states_mcap"]
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import LogFormatError
+from ident.errors import LogFormatError
 
 #: Payload offset that CDR alignment is relative to (the end of the encapsulation header).
 ORIGIN = 4

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import LogFormatError
+from ident.errors import LogFormatError
 
 #: Values beyond this magnitude (in q, dq or effort) are garbage, not measurements.
 ABSURD = 1e6

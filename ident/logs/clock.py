@@ -44,8 +44,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import defaults
-from .cleaning import Samples
+from ident import defaults
+from ident.logs.cleaning import Samples
 
 #: ``--clock`` rules: ``auto`` rebuilds when the log shows receive-time stamps, ``logged`` keeps the
 #: time stamps as logged, ``ticks`` rebuilds whenever the log's samples are on ticks.

@@ -12,9 +12,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import LogFormatError
-from .cleaning import Samples, check_joint_arrays, listing
-from ..outputs import atomic_output
+from ident.errors import LogFormatError
+from ident.logs.cleaning import Samples, check_joint_arrays, listing
+from ident.outputs import atomic_output
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -30,9 +30,9 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Schema
 from numpy.typing import NDArray
 
-from ..errors import LogFormatError
-from . import cdr
-from .cleaning import NotStreamable, Samples, listing
+from ident.errors import LogFormatError
+from ident.logs import cdr
+from ident.logs.cleaning import NotStreamable, Samples, listing
 
 MAGIC = b"\x89MCAP0\r\n"
 JOINT_STATE_TYPES = frozenset({"sensor_msgs/msg/JointState", "sensor_msgs/JointState"})

@@ -12,9 +12,9 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 from numpy.typing import ArrayLike
 
-from ..outputs import atomic_output
-from . import cdr
-from .cleaning import check_joint_arrays
+from ident.outputs import atomic_output
+from ident.logs import cdr
+from ident.logs.cleaning import check_joint_arrays
 
 #: The schema text rosbag2 stores: the type, then each dependency after a line of 80 "=".
 JOINT_STATE_MSGDEF = "\n".join([
