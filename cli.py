@@ -549,7 +549,7 @@ def fleet(
         with err.status("comparing the inputs with the fits already made"):
             todo, kept = plan(entries, out_dir, options, redo, rehash)
     if todo and workers is not None:  # the count the line below names (connect() then keeps it)
-        from ident.limits import local_workers
+        from ident.runtime.limits import local_workers
 
         with _reported():
             workers = local_workers("--workers", workers, len(todo), "rows to fit")
@@ -724,7 +724,7 @@ def simulate(
     import numpy as np
 
     from ident.limit_check import warn_reference_limits
-    from ident.limits import check_harmonics
+    from ident.runtime.limits import check_harmonics
     from ident.logs import write_joint_csv, write_joint_states_mcap
     from ident.model_file import load_model
     from ident.regressor import build_regressor

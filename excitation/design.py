@@ -59,11 +59,11 @@ from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from ident import defaults
-from ident.environ import environ
+from ident.runtime.environ import environ
 from ident.base import BaseParameters
 from ident.closure import LoopError
-from ident.evaluate import BatchFunction
-from ident.limits import check_starts, cores, local_workers, require_memory
+from ident.runtime.compiled import BatchFunction
+from ident.runtime.limits import check_starts, cores, local_workers, require_memory
 from ident.model import Robot
 from ident.regressor import Regressor
 from ident.simulate import SimulationError, reachable_multisine

@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.closure import LoopSystem
-from ident.evaluate import BatchFunction
+from ident.runtime.compiled import BatchFunction
 
 from excitation.problem import log_sum_exp, softmax
 

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from excitation.environment import Box, load_yaml, read_boxes
 from ident.frame import FrameError, design_matrix, frame_cond
 from ident.frame_inputs import Marker, marker_positions
-from ident.limits import require_memory
+from ident.runtime.limits import require_memory
 from ident.model import Robot
 from ident.spatial import rpy_matrix
 
@@ -190,7 +190,7 @@ def design_poses(robot: Robot, marker: Marker, view: View, count: int, rng: np.r
     FrameError
         ``count`` below 4 or above the visible candidates (the message says how many the
         camera sees and what to change).
-    ident.limits.LimitError
+    ident.runtime.limits.LimitError
         The candidates do not fit in memory.
     """
     if count < 4:

@@ -6,7 +6,7 @@ order one. On the grid ``t_k`` the samples ``z_k = (q_k, dq_k, ddq_k)`` are line
 map. The per-point work (base regressor, joint torques, collision-sphere centres, tool speed,
 their Jacobians with respect to ``z_k``, and the objective's vector-Jacobian product through the
 regressor) is generated from the model's own CasADi expressions and compiled to C
-(:class:`ident.evaluate.BatchFunction`); NumPy does the rest. Forward-mode AD through the whole
+(:class:`ident.runtime.compiled.BatchFunction`); NumPy does the rest. Forward-mode AD through the whole
 grid would instead propagate one direction per decision variable through every point.
 
 Objective (see :mod:`excitation.design`): with the singular values ``s_i`` of the stacked base
@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 
 from ident.base import BaseParameters
-from ident.evaluate import BatchFunction
+from ident.runtime.compiled import BatchFunction
 from ident.regressor import Regressor
 
 from excitation.collision import ACTIVE, CollisionPairs, Obstacle

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 
 from ident.defaults import RTOL, SINGULARITY
 from ident.errors import IdentifiabilityError
-from ident.limits import require_memory
+from ident.runtime.limits import require_memory
 from ident.spatial import INERTIAL_NAMES
 
 if TYPE_CHECKING:

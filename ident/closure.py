@@ -16,7 +16,7 @@ rows kept, chosen at the reference configuration):
 
 Everything is derived once as CasADi SX expressions from the model's own link poses
 (:func:`ident.newton_euler.link_pose`); the numeric paths compile those expressions to C
-(:mod:`ident.evaluate`).
+(:mod:`ident.runtime.compiled`).
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.errors import ModelError
-from ident.evaluate import BatchFunction
+from ident.runtime.compiled import BatchFunction
 from ident.model import Loop, LoopFrame, Robot
-from ident.newton import MotionBatch, NewtonBatch
+from ident.runtime.batch_newton import MotionBatch, NewtonBatch
 from ident.newton_euler import link_pose
 
 #: A loop is closed when every constraint residual is below this (m or rad).

@@ -42,8 +42,8 @@ import psutil
 from dask.distributed import Client, Future, LocalCluster, as_completed, get_worker
 from threadpoolctl import threadpool_limits
 
-from ident import threads, worker_guard
-from ident.environ import environ
+from ident.runtime import threads, worker_guard
+from ident.runtime.environ import environ
 from ident.estimate import Estimate
 from ident.fit import (
     BaseRows,
@@ -59,7 +59,7 @@ from ident.fit import (
     result,
 )
 from ident.fit_options import FitOptions, gains, physical_options, with_clock
-from ident.limits import local_workers
+from ident.runtime.limits import local_workers
 from ident.logs import LogBlocks
 from ident.pipeline import LogFile, ModelSetup, built_model
 from ident.replay import Budget, Replay, row_budget
@@ -273,7 +273,7 @@ def _worker_environ(workers: int) -> dict[str, Any]:
     (it turns off glibc's adaptive mmap threshold, so every block's arrays were mapped and
     unmapped again: 20 s of system time per 16 ten-minute logs), with the cores per worker as
     ident's thread count (``N`` workers' pools would oversubscribe the cores otherwise), and this
-    process's id, which the workers watch (:mod:`ident.worker_guard`)."""
+    process's id, which the workers watch (:mod:`ident.runtime.worker_guard`)."""
     env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
     env[threads.ENV] = str(max(1, threads.count() // workers))
     env[worker_guard.PARENT_ENV] = str(os.getpid())
@@ -291,18 +291,18 @@ def connect(workers: int | None = None, scheduler: str | None = None, timeout: f
     shared out between their own threads), or of the scheduler at ``scheduler``.
 
     Local workers are at most one per core, per task (``tasks``: logs or fleet rows, when given)
-    and per share of the memory (:func:`ident.limits.local_workers`, a
-    :class:`~ident.limits.LimitWarning` says when fewer start than asked). They never outlive
+    and per share of the memory (:func:`ident.runtime.limits.local_workers`, a
+    :class:`~ident.runtime.limits.LimitWarning` says when fewer start than asked). They never outlive
     this process: on any exit (an exception, SIGTERM turned into one by ``cli.py``, Ctrl-C) the
     cluster is closed without Dask's own error logs, and workers still running after
     :data:`CLOSE_TIMEOUT` are killed; if this process is killed outright, each worker ends by
-    itself (:mod:`ident.worker_guard`).
+    itself (:mod:`ident.runtime.worker_guard`).
 
     Raises
     ------
     ValueError
         Neither or both given, ``workers`` < 1, or a bad :data:`START_ENV`.
-    ident.limits.LimitError
+    ident.runtime.limits.LimitError
         Not even one worker process fits in memory.
     ClusterError
         The scheduler does not answer within ``timeout`` seconds.
@@ -337,7 +337,7 @@ def _local(workers: int, start: str | None = None) -> Iterator[Client]:
         # rows (which then processed the log again); the scheduler's queue balances the first passes.
         # No statistical profiler: it samples every thread's stack every 10 ms, for a dashboard
         # that is not started (about 5 % of the workers' CPU on the 16 logs of bench/fleet.py).
-        # The preload makes each worker watch this process (ident.worker_guard).
+        # The preload makes each worker watch this process (ident.runtime.worker_guard).
         with dask.config.set({"distributed.worker.multiprocessing-method": start,
                               "distributed.scheduler.work-stealing": False,
                               "distributed.worker.profile.enabled": False,

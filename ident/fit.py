@@ -32,11 +32,12 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from ident import defaults, threads
+from ident import defaults
+from ident.runtime import threads
 from ident.base import BaseParameters
 from ident.errors import IdentifiabilityError, IdentWarning
 from ident.estimate import Accumulator, Estimate, relative_std, solve, unweighted_condition
-from ident.evaluate import BatchFunction
+from ident.runtime.compiled import BatchFunction
 from ident.outputs import json_text
 from ident.pipeline import recorded_processing
 from ident.regressor import Regressor
@@ -335,7 +336,7 @@ class BaseRows:
     For the parallel filter, the entries of the base rows that are not the constant zero in the
     regressor's expression graph (a link's parameters seen from a joint beyond it are: 135 of
     the UR5's 288) are evaluated by a function of their own (generated C, see
-    :mod:`ident.evaluate`, of the regressor's batch inputs, so closed chains too) straight into
+    :mod:`ident.runtime.compiled`, of the regressor's batch inputs, so closed chains too) straight into
     the filter's buffer; the zeros need no filtering.
     """
 
@@ -372,7 +373,7 @@ def prefetched(items: Iterator[Block], depth: int = 2) -> Iterator[Block]:
     """The same items, produced by a background thread up to ``depth`` ahead (reading and
     decompressing overlap with processing; exceptions are re-raised here).
 
-    A process allowed one thread (:func:`ident.threads.count`, e.g. each worker of
+    A process allowed one thread (:func:`ident.runtime.threads.count`, e.g. each worker of
     ``ident fit --workers`` with one core) reads in the consuming thread instead: a reader thread
     could only take turns with it on that core, and the hand-overs cost CPU (about 0.2 s per
     ten-minute 1 kHz log measured, 10 %).

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from ident import defaults
 from ident.fit import FitResult, LogSource, Progress, fit
-from ident.limits import check_draws
+from ident.runtime.limits import check_draws
 from ident.logs.clock import check_clock
 from ident.pipeline import LogFile, ModelSetup, effort_gains, load_logs
 from ident.physical import PhysicalOptions
@@ -57,8 +57,8 @@ class FitOptions:
     ------
     ValueError
         An unknown estimator or clock rule, or a prior weight without ``"physical"``.
-    ident.limits.LimitError
-        More bootstrap draws than :data:`ident.limits.MAX_DRAWS`.
+    ident.runtime.limits.LimitError
+        More bootstrap draws than :data:`ident.runtime.limits.MAX_DRAWS`.
     """
 
     estimator: str = "ols"

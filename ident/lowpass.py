@@ -5,7 +5,7 @@ padlen=pad)`` gives (same odd extension, same initial states, same recursion, bi
 for ``x`` laid out as ``(samples, signals)`` in C order, the layout of regressor rows. scipy
 runs the recursion one signal at a time along a strided axis and copies the data several
 times; here a small C loop (compiled once with the system compiler and cached, like the
-regressor, see :mod:`ident.evaluate`) runs every biquad section of a sample over all signals
+regressor, see :mod:`ident.runtime.compiled`) runs every biquad section of a sample over all signals
 before the next sample, so the inner loop is contiguous and vectorised and a row stays in
 cache through every section. Measured on 20 000 x 288 UR5 base-regressor values: scipy along
 axis 0 28.6 ns/value, scipy along the contiguous axis 19.5, this loop 3.0 (both passes).
@@ -27,8 +27,8 @@ from functools import cache
 import numpy as np
 from numpy.typing import NDArray
 
-from ident import threads as pools
-from ident.evaluate import compile_library
+from ident.runtime import threads as pools
+from ident.runtime.compiled import compile_library
 
 _SOURCE = """
 /* Biquad cascade (rows of scipy's sos: b0 b1 b2 a0 a1 a2, a0 = 1), transposed direct form II
@@ -135,7 +135,7 @@ def zero_phase_inplace(ext: NDArray[np.float64], pad: int, sos: NDArray[np.float
                        threads: int = 1) -> NDArray[np.float64]:
     """:func:`zero_phase` of ``ext[pad:-pad, :columns]``, computed in ``ext`` (C-contiguous
     ``(n + 2 pad, m)``), whose first and last ``pad`` rows are overwritten; returns the view of
-    the ``n`` filtered rows. Up to ``threads`` threads (at most :func:`ident.threads.count`) share the columns."""
+    the ``n`` filtered rows. Up to ``threads`` threads (at most :func:`ident.runtime.threads.count`) share the columns."""
     n, m = len(ext) - 2 * pad, ext.shape[1] if columns is None else columns
     x = ext[pad : pad + n, :m]
     lib = _kernel()

@@ -1,7 +1,7 @@
 """Symbolic Newton–Euler derivation of the joint-torque regressor (CasADi SX).
 
 This is the one derivation of the dynamics in the toolkit: the same expression graph is
-compiled for batched numeric evaluation (:mod:`ident.evaluate`) and embedded in CasADi
+compiled for batched numeric evaluation (:mod:`ident.runtime.compiled`) and embedded in CasADi
 problems that need exact derivatives (excitation design).
 
 For link ``k`` with standard parameters ``phi_k`` (Khalil order), the Newton–Euler wrench

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ident.closure import LoopSystem, loop_system, tree_frames
-from ident.evaluate import BatchFunction
+from ident.runtime.compiled import BatchFunction
 from ident.model import Joint, Robot, standard_names
 from ident.newton_euler import rigid_body_regressor
 from ident.spatial import INERTIAL_UNITS

@@ -11,7 +11,7 @@
 * An output that cannot be written (``/proc``, ``/sys``: not writable even for root) is refused
   before the work starts.
 * Local Dask workers never outlive their command: SIGKILL of the process holding the cluster
-  ends its workers (the watcher of :mod:`ident.worker_guard`, tested with Dask's own pipes off;
+  ends its workers (the watcher of :mod:`ident.runtime.worker_guard`, tested with Dask's own pipes off;
   without the watcher they stay); SIGKILL of ``ident fit --workers 2`` leaves none; SIGTERM,
   alone or to its process group, prints one line, exits 143 and leaves no process behind.
 
@@ -33,8 +33,8 @@ import psutil
 import pytest
 
 from cli_checks import error_line, run
-from ident import limits, worker_guard
-from ident.limits import LimitError, LimitWarning
+from ident.runtime import limits, worker_guard
+from ident.runtime.limits import LimitError, LimitWarning
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
@@ -144,7 +144,7 @@ def test_memory_bound_names_the_largest_value(memory) -> None:
 def test_available_memory_follows_the_address_space_limit() -> None:
     """Under ``ulimit -v`` the memory available is what the limit leaves, not the system's."""
     room = 300 * 2**20
-    code = ("import resource, psutil; from ident.limits import available_memory; "
+    code = ("import resource, psutil; from ident.runtime.limits import available_memory; "
             f"resource.setrlimit(resource.RLIMIT_AS, (psutil.Process().memory_info().vms + {room}, resource.RLIM_INFINITY)); "
             "print(available_memory())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True,

@@ -198,7 +198,7 @@ def test_local_workers_configured_for_batch_fits() -> None:
 
     import dask.config
 
-    from ident import threads
+    from ident.runtime import threads
     from ident.cluster import connect
 
     before = dict(os.environ)

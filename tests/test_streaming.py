@@ -254,7 +254,7 @@ def test_prefetched_blocks_in_order_and_errors_raised(threads, monkeypatch) -> N
     import threading
 
     from ident.fit import prefetched
-    from ident.threads import ENV
+    from ident.runtime.threads import ENV
 
     monkeypatch.setenv(ENV, threads)
     readers: set[str] = set()

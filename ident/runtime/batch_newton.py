@@ -24,8 +24,8 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
-from ident import threads as pools
-from ident.evaluate import compile_library
+from ident.runtime import threads as pools
+from ident.runtime.compiled import compile_library
 
 #: Dense LU with partial pivoting for the drivers below (row-major ``n x n``).
 _LU = """
@@ -110,7 +110,7 @@ _BLOCK = 2_048
 
 class _Driver:
     """A compiled C driver (``_lib``, ``None`` without a compiler) run on up to ``threads``
-    threads (:mod:`ident.threads`); pickles without the library and compiles again (from the
+    threads (:mod:`ident.runtime.threads`); pickles without the library and compiles again (from the
     disk cache) when unpickled."""
 
     _lib: ctypes.CDLL | None

@@ -1,6 +1,6 @@
 """Bounds of the options by what the machine and the data allow, checked before anything is allocated.
 
-One place knows the machine (:func:`available_memory`, :func:`ident.threads.cores`) and how large the big
+One place knows the machine (:func:`available_memory`, :func:`ident.runtime.threads.cores`) and how large the big
 allocations of a command are; every option that sizes one is checked here, so that a request
 the machine cannot meet ends with one line saying what, how much, the limit and what to use
 instead, rather than with a ``MemoryError``, the kernel's OOM killer or a hang:
@@ -26,7 +26,7 @@ import warnings
 from pathlib import Path
 
 from ident.errors import IdentWarning
-from ident.threads import cores
+from ident.runtime.threads import cores
 
 #: Share of the available memory one allocation may take.
 MEMORY_SHARE = 0.5

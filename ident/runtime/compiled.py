@@ -27,7 +27,7 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
-from ident import threads as pools
+from ident.runtime import threads as pools
 from ident.errors import CompilerWarning
 
 _DRIVER = """
@@ -106,7 +106,7 @@ class BatchFunction:
     compile
         Try to compile to C (falls back to CasADi's VM with a warning if no compiler works).
     threads
-        Worker threads for large batches; default (decided at each call) ``min(ident.threads.count(), 4)``.
+        Worker threads for large batches; default (decided at each call) ``min(ident.runtime.threads.count(), 4)``.
     """
 
     def __init__(self, function: cs.Function, compile: bool = True, threads: int | None = None) -> None:
