@@ -1,10 +1,10 @@
 """Command-line interface of ident (Typer). Thin: parse options, call the library, render.
 
 Start-up is kept short (``ident --help`` must not wait for numpy, scipy or casadi): only typer,
-rich and the light modules ``ident.defaults``, ``ident.errors`` and ``ident.outputs`` are
+rich and the light modules ``ident.defaults``, ``ident.errors`` and ``ident.files.outputs`` are
 imported here at the top; each command imports the parts of the library it uses.
 
-Every command follows one rule for its outputs (:mod:`ident.outputs`): an output that is one of
+Every command follows one rule for its outputs (:mod:`ident.files.outputs`): an output that is one of
 the command's inputs is refused whatever ``--force`` says, an existing output is replaced only
 with ``--force``, missing parent directories are created, and files are written atomically (an
 interrupted run, Ctrl-C or SIGTERM, leaves no partial or temporary file behind).
@@ -34,7 +34,13 @@ from typer.core import TyperGroup
 
 from ident import __version__, defaults
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
-from ident.outputs import OutputError, OutputExistsError, check_outputs, json_text, write_atomic
+from ident.files.outputs import (
+    OutputError,
+    OutputExistsError,
+    check_outputs,
+    json_text,
+    write_atomic,
+)
 
 if TYPE_CHECKING:
     import numpy as np
@@ -210,7 +216,7 @@ def _check_figure(path: Path | None) -> None:
     if path is None:
         return
     from ident.errors import FigureFormatError
-    from ident.figures import figure_format
+    from ident.files.figures import figure_format
 
     try:
         figure_format(path)

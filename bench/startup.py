@@ -2,7 +2,7 @@
 
 ``ident --help`` (and each command's ``--help``) should answer at once: the target is <= 0.5 s.
 The CLI imports typer, rich and the light modules ``ident.defaults``, ``ident.errors`` and
-``ident.outputs`` only; every command imports the library parts it needs when it runs.
+``ident.files.outputs`` only; every command imports the library parts it needs when it runs.
 
 Peer, same run: a Python process that imports the modules the commands use (numpy, scipy,
 casadi, pandas, matplotlib, mcap through ``ident.fit``, ``ident.logs``, ``ident.simulate``,

@@ -24,7 +24,7 @@ sys.path.insert(0, str(HERE.parent))
 
 from ident.model import Joint, LoopFrame, Robot  # noqa: E402
 from ident.model_file import load_model  # noqa: E402
-from ident.outputs import write_atomic  # noqa: E402
+from ident.files.outputs import write_atomic  # noqa: E402
 from ident.spatial import inertia_matrix, matrix_rpy as rpy, skew  # noqa: E402
 from ident.urdf_edit import urdf_number as number, urdf_vector as numbers  # noqa: E402
 

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.errors import IdentWarning, ModelError
-from ident.fields import Fields, read_yaml
+from ident.files.typed_yaml import Fields, read_yaml
 from ident.model import Robot
 from ident.model_file import is_file
 from ident.spatial import rpy_matrix

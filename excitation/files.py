@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ident.outputs import write_atomic
+from ident.files.outputs import write_atomic
 from ident.trajectory import Multisine
 
 from excitation.design import Design

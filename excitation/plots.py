@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Line3DCollection  # noqa: E402
 
-from ident.figures import save_figure  # noqa: E402
+from ident.files.figures import save_figure  # noqa: E402
 
 from excitation.design import Design, Designer  # noqa: E402
 

@@ -38,7 +38,7 @@ from ident.base import BaseParameters
 from ident.errors import IdentifiabilityError, IdentWarning
 from ident.estimate import Accumulator, Estimate, relative_std, solve, unweighted_condition
 from ident.runtime.compiled import BatchFunction
-from ident.outputs import json_text
+from ident.files.outputs import json_text
 from ident.pipeline import recorded_processing
 from ident.regressor import Regressor
 from ident.logs import NotStreamable

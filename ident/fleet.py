@@ -33,10 +33,10 @@ from typing import TYPE_CHECKING, Any
 
 from ident.describe import file_sha256
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
-from ident.fields import read_yaml
+from ident.files.typed_yaml import read_yaml
 from ident.fit_options import FitOptions, fit_logs, open_logs
 from ident.model_file import is_file, model_inputs
-from ident.outputs import json_text, write_atomic
+from ident.files.outputs import json_text, write_atomic
 from ident.pipeline import built_model, model_record
 
 if TYPE_CHECKING:

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from ident import defaults
 from ident.fit import FitResult
-from ident.outputs import json_text, write_atomic
+from ident.files.outputs import json_text, write_atomic
 
 SCHEMA = "ident.fleet/1"
 #: Default outlier threshold on |z|.

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ident.errors import ImplausibleModelWarning, ModelError
-from ident.fields import Fields, read_yaml
+from ident.files.typed_yaml import Fields, read_yaml
 from ident.model import (
     FRICTION_TERMS,
     LOOP_EQUATIONS,

@@ -15,13 +15,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from ident.figures import save_figure  # noqa: E402
+from ident.files.figures import save_figure  # noqa: E402
 from ident.sizing import AxisSizing, Motor  # noqa: E402
 from ident.validate import Validation  # noqa: E402
 
 
 def _save(fig: Figure, path: str | Path, force: bool, dpi: int) -> Path:
-    """Lay out ``fig`` and write it in the format of ``path``'s extension (:mod:`ident.figures`)."""
+    """Lay out ``fig`` and write it in the format of ``path``'s extension (:mod:`ident.files.figures`)."""
     fig.tight_layout()
     return save_figure(fig, path, force, dpi)
 

@@ -36,7 +36,7 @@ import yaml
 from numpy.typing import NDArray
 
 from ident.errors import ModelError
-from ident.fields import Fields
+from ident.files.typed_yaml import Fields
 from ident.model import Robot
 from ident.regressor import Regressor
 from ident.spatial import INERTIAL_NAMES, from_com

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.errors import ModelError
-from ident.fields import to_number
+from ident.files.typed_yaml import to_number
 from ident.model import Capsule, Coupling, Joint, Limits, Robot, move_shapes
 from ident.spatial import axis_rotation, from_com, rpy_matrix, snap, transform
 

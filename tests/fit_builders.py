@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ident.fit import FitResult, Parameter
-from ident.outputs import json_text, write_atomic
+from ident.files.outputs import json_text, write_atomic
 from ident.pipeline import ModelSetup, model_record
 from ident.signals import Processing
 from ident.spatial import INERTIAL_NAMES, from_com, inertia_matrix, skew

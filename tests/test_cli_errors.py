@@ -192,7 +192,7 @@ def test_urdf_tree_still_read(tmp_path: Path) -> None:
 # -- 3. figure formats ---------------------------------------------------------------------------
 @pytest.mark.parametrize(("name", "fmt"), [("a.png", "png"), ("b.PDF", "pdf"), ("c.svg", "svg"), ("d e/ü.jpg", "jpg")])
 def test_figure_format_from_extension(name: str, fmt: str) -> None:
-    from ident.figures import figure_format
+    from ident.files.figures import figure_format
 
     assert figure_format(name) == fmt
 
@@ -200,7 +200,7 @@ def test_figure_format_from_extension(name: str, fmt: str) -> None:
 @pytest.mark.parametrize(("name", "fragment"), [("x.txt", "'.txt' is not a figure format"), ("x", "no extension"),
                                                 ("x.png.bak", "'.bak'")])
 def test_figure_format_refused(name: str, fragment: str) -> None:
-    from ident.figures import figure_format
+    from ident.files.figures import figure_format
 
     with pytest.raises(FigureFormatError) as info:
         figure_format(name)
@@ -211,7 +211,7 @@ def test_pgf_only_with_its_tex() -> None:
     """matplotlib's pgf writer runs TeX: offered only when that program is installed."""
     import matplotlib
 
-    from ident.figures import figure_formats
+    from ident.files.figures import figure_formats
 
     assert ("pgf" in figure_formats()) == (shutil.which(matplotlib.rcParams["pgf.texsystem"]) is not None)
 
@@ -220,7 +220,7 @@ def test_pgf_only_with_its_tex() -> None:
 def test_save_figure_writes_the_extensions_format(tmp_path: Path, name: str, magic: bytes) -> None:
     import matplotlib.pyplot as plt
 
-    from ident.figures import save_figure
+    from ident.files.figures import save_figure
 
     fig = plt.figure()
     fig.gca().plot([0, 1], [1, 0])

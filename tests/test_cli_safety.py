@@ -315,7 +315,7 @@ def test_json_outputs_are_strict_json(work, tmp_path) -> None:
                         lambda kids: st.lists(kids, max_size=3) | st.dictionaries(st.text(max_size=5), kids, max_size=3),
                         max_leaves=12))
 def test_json_text_is_always_valid_json(doc) -> None:
-    from ident.outputs import finite_or_none, json_text
+    from ident.files.outputs import finite_or_none, json_text
 
     text = json_text(doc)
     back = json.loads(text, parse_constant=lambda c: pytest.fail(f"emitted {c}"))

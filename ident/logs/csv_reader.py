@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike
 
 from ident.errors import LogFormatError
 from ident.logs.cleaning import Samples, check_joint_arrays, listing
-from ident.outputs import atomic_output
+from ident.files.outputs import atomic_output
 
 if TYPE_CHECKING:
     import pandas as pd

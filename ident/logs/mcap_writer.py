@@ -1,6 +1,6 @@
 """Write joint samples as a rosbag2-style MCAP file of ``sensor_msgs/msg/JointState`` (CDR).
 
-Written through :func:`ident.outputs.atomic_output`.
+Written through :func:`ident.files.outputs.atomic_output`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 from numpy.typing import ArrayLike
 
-from ident.outputs import atomic_output
+from ident.files.outputs import atomic_output
 from ident.logs import cdr
 from ident.logs.cleaning import check_joint_arrays
 

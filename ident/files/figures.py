@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ident.errors import FigureFormatError
-from ident.outputs import write_atomic
+from ident.files.outputs import write_atomic
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
