@@ -47,7 +47,7 @@ if TYPE_CHECKING:
 
     from ident.closure import LoopSystem
     from ident.fit_options import FitOptions
-    from ident.model import Robot
+    from ident.models.robot import Robot
 
 #: The exceptions module of the click that typer uses (its own vendored copy since typer 0.22).
 _click_errors = importlib.import_module(typer.BadParameter.__module__)
@@ -234,7 +234,7 @@ def _write(path: Path, data: str | bytes, force: bool) -> None:
 
 
 def _model_inputs(path: Path) -> tuple[Path, ...]:
-    from ident.model_file import model_inputs
+    from ident.models.model_file import model_inputs
 
     return model_inputs(path)
 
@@ -319,8 +319,8 @@ def model(
     model_file: Annotated[Path, typer.Argument(metavar="MODEL", help="YAML model file or URDF.", show_default=False)],
     friction: Friction = None,
     rotor_inertia: RotorInertia = None,
-    json_: Annotated[bool, typer.Option("--json", help="Print the ident.model/1 JSON document instead of tables.")] = False,
-    output: Annotated[Optional[Path], typer.Option("--out", help="Also write the ident.model/1 JSON document to this file.", show_default=False)] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print the ident.models.robot/1 JSON document instead of tables.")] = False,
+    output: Annotated[Optional[Path], typer.Option("--out", help="Also write the ident.models.robot/1 JSON document to this file.", show_default=False)] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite --out if it exists.")] = False,
     samples: Annotated[Optional[int], typer.Option(help="Random states for the rank decision (default: 4 per parameter, at least 100).", min=1, show_default=False)] = None,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the random states.")] = 0,
@@ -732,7 +732,7 @@ def simulate(
     from ident.limit_check import warn_reference_limits
     from ident.runtime.limits import check_harmonics
     from ident.logs import write_joint_csv, write_joint_states_mcap
-    from ident.model_file import load_model
+    from ident.models.model_file import load_model
     from ident.regressor import build_regressor
     from ident.simulate import Noise, check_length, default_controller
     from ident.simulate import simulate as run_simulation
@@ -1147,7 +1147,7 @@ def frame(
         read_points,
     )
     from ident.logs import read_log
-    from ident.model_file import load_model
+    from ident.models.model_file import load_model
 
     inputs: dict[str, Any] = {"points": None if points is None else str(points), "log": None if log is None else str(log),
                               "camera": None if camera is None else str(camera), "model": None, "marker": None}
@@ -1225,7 +1225,7 @@ def _frame_design(model_file: Path, view_file: Path, marker: str | None, count: 
     from excitation.poses import design_document, design_poses, load_view, poses_csv
     from ident.describe import file_sha256
     from ident.frame_inputs import parse_marker
-    from ident.model_file import load_model
+    from ident.models.model_file import load_model
 
     with _reported():
         robot = load_model(model_file)

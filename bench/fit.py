@@ -85,7 +85,7 @@ def peer(log: Path, out: Path) -> None:
     from mcap.reader import make_reader
 
     from ident.base import base_parameters
-    from ident.model_file import load_model
+    from ident.models.model_file import load_model
     from ident.regressor import build_regressor
 
     robot = load_model(URDF)

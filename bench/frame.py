@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 from excitation.poses import design_poses, load_view  # noqa: E402
 from ident.frame import linear_frame  # noqa: E402
 from ident.frame_inputs import parse_marker  # noqa: E402
-from ident.model_file import load_model  # noqa: E402
+from ident.models.model_file import load_model  # noqa: E402
 
 PP = ROOT / "datasets" / "pick_and_place_4dof"
 NOISE = 1e-3

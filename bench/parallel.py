@@ -37,10 +37,10 @@ import pinocchio as pin
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ident.model_file import load_model  # noqa: E402
+from ident.models.model_file import load_model  # noqa: E402
 from ident.regressor import build_regressor  # noqa: E402
 from ident.simulate import platform_multisine, platform_reference  # noqa: E402
-from ident.spatial import inertia_matrix, skew  # noqa: E402
+from ident.models.spatial import inertia_matrix, skew  # noqa: E402
 
 DELTA = ROOT / "datasets" / "delta" / "model.yaml"
 URDF = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix/share/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"

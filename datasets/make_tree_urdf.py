@@ -22,11 +22,11 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from ident.model import Joint, LoopFrame, Robot  # noqa: E402
-from ident.model_file import load_model  # noqa: E402
+from ident.models.robot import Joint, LoopFrame, Robot  # noqa: E402
+from ident.models.model_file import load_model  # noqa: E402
 from ident.files.outputs import write_atomic  # noqa: E402
-from ident.spatial import inertia_matrix, matrix_rpy as rpy, skew  # noqa: E402
-from ident.urdf_edit import urdf_number as number, urdf_vector as numbers  # noqa: E402
+from ident.models.spatial import inertia_matrix, matrix_rpy as rpy, skew  # noqa: E402
+from ident.models.urdf_edit import urdf_number as number, urdf_vector as numbers  # noqa: E402
 
 #: The models written this way (folders of ``datasets/``).
 MODELS = ("five_bar", "delta")

@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ident.logs import write_joint_csv  # noqa: E402
-from ident.model_file import load_model  # noqa: E402
+from ident.models.model_file import load_model  # noqa: E402
 from ident.files.outputs import json_text, write_atomic  # noqa: E402
 from ident.regressor import build_regressor  # noqa: E402
 from ident.simulate import Noise, simulate  # noqa: E402

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.model import Robot
+from ident.models.robot import Robot
 
 from excitation.environment import Box, Environment
 from excitation.kinematics import Spheres

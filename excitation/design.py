@@ -64,7 +64,7 @@ from ident.base import BaseParameters
 from ident.closure import LoopError
 from ident.runtime.compiled import BatchFunction
 from ident.runtime.limits import check_starts, cores, local_workers, require_memory
-from ident.model import Robot
+from ident.models.robot import Robot
 from ident.regressor import Regressor
 from ident.simulate import SimulationError, reachable_multisine
 from ident.trajectory import Multisine

@@ -31,9 +31,9 @@ from numpy.typing import NDArray
 
 from ident.errors import IdentWarning, ModelError
 from ident.files.typed_yaml import Fields, read_yaml
-from ident.model import Robot
-from ident.model_file import is_file
-from ident.spatial import rpy_matrix
+from ident.models.robot import Robot
+from ident.models.model_file import is_file
+from ident.models.spatial import rpy_matrix
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """Symbolic forward kinematics for excitation design: link poses, collision spheres, tool point.
 
 Poses come from the same joint description as the dynamics (:func:`ident.newton_euler.link_pose`),
-as functions of the free coordinates (:attr:`ident.model.Robot.free_names`: the actuated joints,
+as functions of the free coordinates (:attr:`ident.models.robot.Robot.free_names`: the actuated joints,
 and for a mechanism with loops the passive joints the loops determine, solved numerically by the
 caller), linearly coupled joints resolved. Collision shapes are capsules
 in link frames; each is covered by a chain of spheres (spacing ``s``, radius
@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.closure import tree_frames
-from ident.model import Capsule, Robot, Tool
+from ident.models.robot import Capsule, Robot, Tool
 
 #: Radius of the capsules assumed for links without collision shapes, m.
 DEFAULT_RADIUS = 0.06
@@ -60,7 +60,7 @@ def _cover(capsule: Capsule) -> list[tuple[NDArray[np.float64], float]]:
 def tool_point(robot: Robot) -> Tool:
     """The point whose speed ``--tool-speed`` limits: the model's ``tool``; by default the
     platform's origin for a model written as a platform and legs, otherwise the origin of the
-    link farthest from the base (:attr:`ident.model.Robot.tool_point`)."""
+    link farthest from the base (:attr:`ident.models.robot.Robot.tool_point`)."""
     if robot.tool is None and robot.platform:
         return Tool(robot.joint_names.index(robot.platform[-1]))
     return robot.tool_point

@@ -36,8 +36,8 @@ from excitation.environment import Box, load_yaml, read_boxes
 from ident.frame import FrameError, design_matrix, frame_cond
 from ident.frame_inputs import Marker, marker_positions
 from ident.runtime.limits import require_memory
-from ident.model import Robot
-from ident.spatial import rpy_matrix
+from ident.models.robot import Robot
+from ident.models.spatial import rpy_matrix
 
 #: Random starts of the exchange; the best result is kept.
 STARTS = 4

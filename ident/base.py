@@ -25,7 +25,7 @@ on the scaled columns of an exact model) and genuine pivots (≥ 0.4 on the UR5 
 sampled over their limits; a 1 mm offset gives ≈1e-3). Rounded angles in model files
 (``rpy="1.5708"`` for pi/2) would tilt axes that should be parallel by 3.7e-6 rad and create
 pivots of ≈5e-5 on the Panda, so loaders snap fixed angles within 1e-4 rad of a multiple of
-pi/2 (:data:`ident.spatial.ANGLE_SNAP`) before the model reaches this module.
+pi/2 (:data:`ident.models.spatial.ANGLE_SNAP`) before the model reaches this module.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from ident.defaults import RTOL, SINGULARITY
 from ident.errors import IdentifiabilityError
 from ident.runtime.limits import require_memory
-from ident.spatial import INERTIAL_NAMES
+from ident.models.spatial import INERTIAL_NAMES
 
 if TYPE_CHECKING:
     from ident.closure import LoopSystem

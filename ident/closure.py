@@ -1,7 +1,7 @@
 """Closed kinematic chains: loop-closure constraints and the passive joints they determine.
 
 A mechanism with loops (a parallel robot, a parallelogram arm) is described as a spanning tree of
-its bodies (the model's joints) plus loop closures, or cut joints (:class:`ident.model.Loop`):
+its bodies (the model's joints) plus loop closures, or cut joints (:class:`ident.models.robot.Loop`):
 pairs of frames on two bodies that must coincide. The tree's free coordinates ``q`` (joints that
 are not linearly coupled) split into the actuated ones ``q_a`` and the passive ones ``q_p``; the
 loops give ``m`` equations ``Φ(q) = 0``. With ``J = ∂Φ/∂q = [J_a, J_p]`` (``n_p`` independent
@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from ident.errors import ModelError
 from ident.runtime.compiled import BatchFunction
-from ident.model import Loop, LoopFrame, Robot
+from ident.models.robot import Loop, LoopFrame, Robot
 from ident.runtime.batch_newton import MotionBatch, NewtonBatch
 from ident.newton_euler import link_pose
 
@@ -73,7 +73,7 @@ def _frame(frames: list[tuple[cs.SX, cs.SX]], frame: LoopFrame) -> tuple[cs.SX, 
 
 
 def cone_measure(loop: Loop, frames: list[tuple[cs.SX, cs.SX]]) -> cs.SX:
-    """``1 - cos`` of the angle between the two directions of a loop's :class:`ident.model.Cone`."""
+    """``1 - cos`` of the angle between the two directions of a loop's :class:`ident.models.robot.Cone`."""
     assert loop.cone is not None
     ra, _ = _frame(frames, loop.a)
     rb, _ = _frame(frames, loop.b)
@@ -124,7 +124,7 @@ class LoopSystem:
     gamma
         ``(d/dt J) v`` at ``(q, v)``: the velocity-product term of the accelerations.
     cones
-        ``1 - cos`` of the angle of every ball joint with a cone (:class:`ident.model.Cone`), in
+        ``1 - cos`` of the angle of every ball joint with a cone (:class:`ident.models.robot.Cone`), in
         the order of ``cone_loops``.
     cone_loops
         The loops with a cone.

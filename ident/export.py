@@ -17,7 +17,7 @@ them into the robot's URDF:
   inertia as ``armature``, asymmetric Coulomb, offset, spring, compensator) are written as a
   comment inside the joint, ``<!-- ident: armature 0.0123 kg·m² (...) -->``.
 
-Everything else is copied byte for byte (:mod:`ident.urdf_edit`). The URDF must describe the
+Everything else is copied byte for byte (:mod:`ident.models.urdf_edit`). The URDF must describe the
 fit's model: the same moving joints (names, types, parents, pre-motion frames and axes within
 1e-9), read with ident's URDF reader; so a model built from that URDF (bare or with a YAML
 file over it) always matches, and a modified Denavit–Hartenberg model matches a URDF whose
@@ -38,11 +38,11 @@ from ident.base import BaseParameters
 from ident.defaults import PHYSICAL_TOLERANCE
 from ident.errors import ModelError
 from ident.fit import FitResult
-from ident.model import Robot
+from ident.models.robot import Robot
 from ident.regressor import Regressor
-from ident.spatial import INERTIAL_NAMES, inertia_matrix, pseudo_inertia, skew
-from ident.urdf import read_urdf
-from ident.urdf_edit import Document, Element, comment, locate, splice
+from ident.models.spatial import INERTIAL_NAMES, inertia_matrix, pseudo_inertia, skew
+from ident.models.urdf import read_urdf
+from ident.models.urdf_edit import Document, Element, comment, locate, splice
 from ident.validate import check_base_names
 
 #: Joint frames of the URDF and of the fit's model must agree within this (m, and rotation entries).

@@ -35,7 +35,7 @@ from ident.describe import file_sha256
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
 from ident.files.typed_yaml import read_yaml
 from ident.fit_options import FitOptions, fit_logs, open_logs
-from ident.model_file import is_file, model_inputs
+from ident.models.model_file import is_file, model_inputs
 from ident.files.outputs import json_text, write_atomic
 from ident.pipeline import built_model, model_record
 

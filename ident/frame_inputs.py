@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from ident.closure import loop_system, tree_frames
 from ident.frame import FrameError
 from ident.logs.cleaning import listing
-from ident.model import Robot
+from ident.models.robot import Robot
 
 #: Camera-frame columns of points and camera files.
 CAMERA_COLUMNS = ("xc", "yc", "zc")
@@ -81,7 +81,7 @@ def parse_marker(text: str | None, robot: Robot, option: str = "--marker") -> Ma
 
 def marker_function(robot: Robot, marker: Marker) -> cs.Function:
     """``Function(q_free) -> p0 (3,)``: the marker in the base frame from the free coordinates
-    (:attr:`ident.model.Robot.free_names`; linear couplings resolved)."""
+    (:attr:`ident.models.robot.Robot.free_names`; linear couplings resolved)."""
     q = cs.SX.sym("q", len(robot.free_names))
     g, c = robot.coupling_matrix
     rot, pos = tree_frames(robot, cs.mtimes(cs.SX(g), q) + cs.SX(c))[marker.joint]

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.errors import IdentWarning
-from ident.model import Robot
+from ident.models.robot import Robot
 
 #: Kinds of limits, with the units of a revolute and of a prismatic joint.
 _UNITS = {"position": ("rad", "m"), "velocity": ("rad/s", "m/s"), "acceleration": ("rad/s²", "m/s²"),

@@ -23,7 +23,7 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.model import Joint, Robot
+from ident.models.robot import Joint, Robot
 
 
 def _cross(a: cs.SX, b: cs.SX) -> cs.SX:

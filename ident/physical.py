@@ -17,7 +17,7 @@ the base model,
   distribution; this implies ``m ≥ 0`` and the triangle inequalities);
 * rotor inertias ``Ia``, viscous ``Fv`` and Coulomb ``Fc``/``Fcp``/``Fcn`` coefficients ≥ 0
   (offsets ``Fo``, springs ``K`` and compensators ``Mcomp`` are free);
-* the model file's optional bounds per body (:class:`ident.model.InertialBounds`): mass within
+* the model file's optional bounds per body (:class:`ident.models.robot.InertialBounds`): mass within
   ± x % of the nominal, centre of mass in a box (``m c_min ≤ m c ≤ m c_max``, linear);
 
 plus an optional pull towards the nominal (CAD) parameters ``p0``, a weighted squared distance
@@ -75,9 +75,9 @@ from numpy.typing import NDArray
 
 from ident.base import BaseParameters
 from ident.estimate import Accumulator, Estimate, relative_std, residual_statistics, stacked_factor
-from ident.model import InertialBounds, Robot
+from ident.models.robot import InertialBounds, Robot
 from ident.regressor import Column
-from ident.spatial import INERTIAL_NAMES, physical_margin, pseudo_inertia
+from ident.models.spatial import INERTIAL_NAMES, physical_margin, pseudo_inertia
 
 #: Drive and friction columns constrained to be ≥ 0, by name prefix.
 NON_NEGATIVE = ("Ia", "Fv", "Fc", "Fcp", "Fcn")

@@ -25,8 +25,8 @@ from ident.errors import IdentWarning, ModelError
 from ident import defaults
 from ident.logs import LogBlocks
 from ident.logs.clock import ClockRule, check_clock
-from ident.model import Robot
-from ident.model_file import is_file, load_model, model_inputs
+from ident.models.robot import Robot
+from ident.models.model_file import is_file, load_model, model_inputs
 from ident.regressor import Regressor, build_regressor
 from ident.signals import Block, Processing
 

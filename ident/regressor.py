@@ -1,6 +1,6 @@
 """Linear-in-parameters joint-torque model ``tau = Y(q, dq, ddq) @ p`` with named columns.
 
-:func:`build_regressor` turns a :class:`~ident.model.Robot` into a :class:`Regressor`: the
+:func:`build_regressor` turns a :class:`~ident.models.robot.Robot` into a :class:`Regressor`: the
 symbolic CasADi function (for optimisers that differentiate through the dynamics), the column
 names, units and nominal values, and a compiled batch evaluator for numeric work.
 
@@ -27,9 +27,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from ident.closure import LoopSystem, loop_system, tree_frames
 from ident.runtime.compiled import BatchFunction
-from ident.model import Joint, Robot, standard_names
+from ident.models.robot import Joint, Robot, standard_names
 from ident.newton_euler import rigid_body_regressor
-from ident.spatial import INERTIAL_UNITS
+from ident.models.spatial import INERTIAL_UNITS
 
 #: Default number of samples evaluated at once by chunked operations.
 CHUNK = 20_000

@@ -28,9 +28,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.closure import LoopError, LoopSystem
-from ident.model import Robot
+from ident.models.robot import Robot
 from ident.regressor import Regressor
-from ident.spatial import INERTIAL_NAMES
+from ident.models.spatial import INERTIAL_NAMES
 from ident.trajectory import Multisine
 
 Reference = Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
@@ -169,7 +169,7 @@ def platform_reference(robot: Robot, loops: LoopSystem, pose: Callable[[NDArray[
     robot, loops
         A model written as a platform and legs, and its loop system.
     pose
-        ``t -> (N, n)`` platform coordinates (:attr:`ident.model.Robot.platform` order).
+        ``t -> (N, n)`` platform coordinates (:attr:`ident.models.robot.Robot.platform` order).
 
     Raises
     ------

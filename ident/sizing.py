@@ -37,9 +37,9 @@ from numpy.typing import NDArray
 
 from ident.errors import ModelError
 from ident.files.typed_yaml import Fields
-from ident.model import Robot
+from ident.models.robot import Robot
 from ident.regressor import Regressor
-from ident.spatial import INERTIAL_NAMES, from_com
+from ident.models.spatial import INERTIAL_NAMES, from_com
 
 SCHEMA = "ident.sizing/1"
 #: Datasheet fields of one axis and their units (motor side).

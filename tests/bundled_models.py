@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ident.model_file import load_model
+from ident.models.model_file import load_model
 
 DATASETS = Path(__file__).resolve().parents[1] / "datasets"
 

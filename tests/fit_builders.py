@@ -20,7 +20,7 @@ from ident.fit import FitResult, Parameter
 from ident.files.outputs import json_text, write_atomic
 from ident.pipeline import ModelSetup, model_record
 from ident.signals import Processing
-from ident.spatial import INERTIAL_NAMES, from_com, inertia_matrix, skew
+from ident.models.spatial import INERTIAL_NAMES, from_com, inertia_matrix, skew
 
 
 def random_body(nominal: np.ndarray, rng: np.random.Generator, spread: float = 0.2) -> np.ndarray:

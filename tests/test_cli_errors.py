@@ -164,7 +164,7 @@ def _urdf(tmp_path: Path, case: str) -> Path:
 
 @pytest.mark.parametrize("case", sorted(BAD_TREES))
 def test_urdf_not_one_tree(tmp_path: Path, case: str) -> None:
-    from ident.urdf import read_urdf
+    from ident.models.urdf import read_urdf
 
     path = _urdf(tmp_path, case)
     with pytest.raises(ModelError) as info:
@@ -182,7 +182,7 @@ def test_urdf_loop_from_the_command_line(tmp_path: Path, case: str) -> None:
 
 def test_urdf_tree_still_read(tmp_path: Path) -> None:
     """The same links as a tree (j4 left out, as a loop closure would be) is read."""
-    from ident.urdf import read_urdf
+    from ident.models.urdf import read_urdf
 
     path = tmp_path / "tree.urdf"
     path.write_text('<robot name="r">' + "".join(BAD_TREES["two_parents"][0][:-1]) + "</robot>", encoding="utf-8")

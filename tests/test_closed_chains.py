@@ -26,10 +26,10 @@ import yaml
 
 from ident.closure import LoopError, tree_frames
 from ident.errors import ModelError
-from ident.model_file import load_model
+from ident.models.model_file import load_model
 from ident.pipeline import setup_model
 from ident.regressor import build_regressor
-from ident.spatial import inertia_matrix, skew
+from ident.models.spatial import inertia_matrix, skew
 
 ROOT = Path(__file__).resolve().parents[1]
 FIVE_BAR = ROOT / "datasets" / "five_bar" / "model.yaml"

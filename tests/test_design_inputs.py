@@ -85,7 +85,7 @@ def test_an_empty_obstacle_or_limit_file_is_said(tmp_path, what) -> None:
     """An empty file reads as "no obstacles" / "no changed limits", with a warning naming it."""
     from excitation.environment import Environment, apply_limits, load_environment
     from ident.errors import IdentWarning
-    from ident.model_file import load_model
+    from ident.models.model_file import load_model
 
     empty = tmp_path / "empty.yaml"
     empty.write_text("")

@@ -33,7 +33,7 @@ from typer.testing import CliRunner
 from cli import app
 from excitation.design import Designer, DesignError, DesignSettings
 from excitation.environment import Box, Environment
-from ident.model_file import load_model
+from ident.models.model_file import load_model
 from ident.pipeline import setup_model
 from ident.regressor import build_regressor
 from ident.simulate import SimulationError, reachable_multisine

@@ -23,7 +23,7 @@ from excitation.design import Designer, DesignSettings
 from excitation.environment import Box, load_environment
 from excitation.problem import objective_and_gradient, objective_value
 from ident.pipeline import setup_model
-from ident.spatial import rpy_matrix
+from ident.models.spatial import rpy_matrix
 from design_checks import central_differences
 
 ROOT = Path(__file__).resolve().parents[1]

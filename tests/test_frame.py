@@ -39,8 +39,8 @@ from ident.frame import (
     rigid_motion,
 )
 from ident.frame_inputs import match_log, marker_positions, parse_marker
-from ident.model_file import load_model
-from ident.spatial import rpy_matrix
+from ident.models.model_file import load_model
+from ident.models.spatial import rpy_matrix
 from test_cli_safety import one_line_error, run
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -42,7 +42,7 @@ from ident.errors import ModelError
 from ident.fit import FitResult, LogData, fit
 import ident.physical as physical
 from ident.physical import PhysicalFitError, PhysicalOptions
-from ident.model import InertialBounds
+from ident.models.robot import InertialBounds
 from ident.signals import Processing
 from ident.simulate import Noise, simulate
 from ident.trajectory import Multisine

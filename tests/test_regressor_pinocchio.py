@@ -35,7 +35,7 @@ import pytest
 
 from ident import build_regressor, load_model
 from ident.errors import CompilerWarning
-from ident.spatial import INERTIAL_NAMES
+from ident.models.spatial import INERTIAL_NAMES
 
 pin = pytest.importorskip("pinocchio")
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ident.model_file import load_model
+from ident.models.model_file import load_model
 from ident.sizing import Motor, size_axes
 
 PP = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_4dof" / "model.yaml"

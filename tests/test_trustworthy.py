@@ -124,7 +124,7 @@ def test_effort_gain_model_without_torque_constant_is_refused(made) -> None:
 
 
 def test_effort_gain_model_with_torque_constants(tmp_path) -> None:
-    from ident.model_file import load_model
+    from ident.models.model_file import load_model
     from ident.pipeline import effort_gains
 
     text = MODEL.read_text()
@@ -274,7 +274,7 @@ def test_kr15_xx6r_nominal_is_an_exact_zero() -> None:
 
 def test_limit_scan_in_pieces_gives_the_whole_motions_messages() -> None:
     from ident.limit_check import LimitScan
-    from ident.model_file import load_model
+    from ident.models.model_file import load_model
     from ident.ptp import parse_ptp
 
     robot = load_model(MODEL)

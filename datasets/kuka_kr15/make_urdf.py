@@ -18,10 +18,10 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))
 
-from ident.model_file import load_model  # noqa: E402
+from ident.models.model_file import load_model  # noqa: E402
 from ident.files.outputs import write_atomic  # noqa: E402
-from ident.spatial import inertia_matrix, matrix_rpy as rpy, skew  # noqa: E402
-from ident.urdf_edit import urdf_number as number, urdf_vector as numbers  # noqa: E402
+from ident.models.spatial import inertia_matrix, matrix_rpy as rpy, skew  # noqa: E402
+from ident.models.urdf_edit import urdf_number as number, urdf_vector as numbers  # noqa: E402
 
 
 def main() -> None:

@@ -32,9 +32,9 @@ sys.path.insert(0, str(ROOT))
 
 from excitation.poses import View, load_view  # noqa: E402
 from ident.frame_inputs import marker_positions, parse_marker  # noqa: E402
-from ident.model_file import load_model  # noqa: E402
+from ident.models.model_file import load_model  # noqa: E402
 from ident.files.outputs import write_atomic  # noqa: E402
-from ident.spatial import rpy_matrix  # noqa: E402
+from ident.models.spatial import rpy_matrix  # noqa: E402
 
 #: The camera frame in the robot base frame used to simulate the measurements, m and rad.
 TRUE_XYZ = (-0.62, 0.03, 1.83)

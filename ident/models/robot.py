@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from ident.defaults import FRICTION_TERMS
 from ident.errors import ModelError
-from ident.spatial import INERTIAL_NAMES
+from ident.models.spatial import INERTIAL_NAMES
 
 JointType = Literal["revolute", "prismatic"]
 

@@ -19,8 +19,8 @@ from numpy.typing import NDArray
 
 from ident.errors import ModelError
 from ident.files.typed_yaml import to_number
-from ident.model import Capsule, Coupling, Joint, Limits, Robot, move_shapes
-from ident.spatial import axis_rotation, from_com, rpy_matrix, snap, transform
+from ident.models.robot import Capsule, Coupling, Joint, Limits, Robot, move_shapes
+from ident.models.spatial import axis_rotation, from_com, rpy_matrix, snap, transform
 
 _MOVING = ("revolute", "continuous", "prismatic")
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from ident.errors import ImplausibleModelWarning, ModelError
 from ident.files.typed_yaml import Fields, read_yaml
-from ident.model import (
+from ident.models.robot import (
     FRICTION_TERMS,
     LOOP_EQUATIONS,
     Capsule,
@@ -39,7 +39,7 @@ from ident.model import (
     Tool,
     move_shapes,
 )
-from ident.spatial import (
+from ident.models.spatial import (
     INERTIAL_NAMES,
     from_com,
     physical_margin,
@@ -50,7 +50,7 @@ from ident.spatial import (
     snap_angle,
     transform,
 )
-from ident.urdf import read_urdf
+from ident.models.urdf import read_urdf
 
 #: Terms a bare URDF models at every actuated joint unless the caller chooses otherwise.
 URDF_DEFAULT_FRICTION = frozenset({"viscous", "coulomb"})
@@ -73,7 +73,7 @@ def load_model(path: str | Path, friction: frozenset[str] | None = None, rotor_i
     path
         A YAML model file or a URDF.
     friction
-        Friction terms for every actuated joint (subset of :data:`~ident.model.FRICTION_TERMS`,
+        Friction terms for every actuated joint (subset of :data:`~ident.models.robot.FRICTION_TERMS`,
         empty for none); ``None`` keeps the file's choice (a bare URDF: viscous + Coulomb).
     rotor_inertia
         Model a rotor inertia ``Ia`` at every actuated joint; ``None`` keeps the file's choice.

@@ -1,0 +1,1 @@
+"""Robot models: the kinematic tree, model files (modified DH YAML, URDF, YAML over URDF), spatial algebra."""
