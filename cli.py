@@ -45,7 +45,7 @@ from ident.files.outputs import (
 if TYPE_CHECKING:
     import numpy as np
 
-    from ident.closure import LoopSystem
+    from ident.dynamics.closure import LoopSystem
     from ident.fit_options import FitOptions
     from ident.models.robot import Robot
 
@@ -327,7 +327,7 @@ def model(
     rtol: Annotated[float, typer.Option(help="Relative rank tolerance on unit-norm regressor columns (1e-12 to 0.01).")] = defaults.RTOL,
 ) -> None:
     """Show a model's joints, standard parameters and base parameters with their regrouping."""
-    from ident.describe import describe_model
+    from ident.dynamics.describe import describe_model
     from ident.pipeline import setup_model
 
     _check_outputs([output], _model_inputs(model_file), force)
@@ -733,7 +733,7 @@ def simulate(
     from ident.runtime.limits import check_harmonics
     from ident.logs import write_joint_csv, write_joint_states_mcap
     from ident.models.model_file import load_model
-    from ident.regressor import build_regressor
+    from ident.dynamics.regressor import build_regressor
     from ident.simulate import Noise, check_length, default_controller
     from ident.simulate import simulate as run_simulation
     from ident.trajectory import check_nyquist
@@ -1137,7 +1137,7 @@ def frame(
 
     import numpy as np
 
-    from ident.describe import file_sha256
+    from ident.dynamics.describe import file_sha256
     from ident.frame import FrameError, fit_frame
     from ident.frame_inputs import (
         marker_positions,
@@ -1223,7 +1223,7 @@ def _frame_design(model_file: Path, view_file: Path, marker: str | None, count: 
     import numpy as np
 
     from excitation.poses import design_document, design_poses, load_view, poses_csv
-    from ident.describe import file_sha256
+    from ident.dynamics.describe import file_sha256
     from ident.frame_inputs import parse_marker
     from ident.models.model_file import load_model
 

@@ -57,10 +57,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ident import base_parameters, build_regressor, defaults, load_model  # noqa: E402
-from ident.base import BaseParameters  # noqa: E402
+from ident.dynamics.base import BaseParameters  # noqa: E402
 from ident.fit import FitResult, LogData, fit  # noqa: E402
 from ident.pipeline import effort_gains, load_logs, setup_model  # noqa: E402
-from ident.regressor import Regressor  # noqa: E402
+from ident.dynamics.regressor import Regressor  # noqa: E402
 from ident.signals import Processing  # noqa: E402
 from ident.simulate import Noise, default_controller, measure, simulate  # noqa: E402
 from ident.trajectory import Multisine  # noqa: E402

@@ -84,9 +84,9 @@ def peer(log: Path, out: Path) -> None:
     import scipy.signal
     from mcap.reader import make_reader
 
-    from ident.base import base_parameters
+    from ident.dynamics.base import base_parameters
     from ident.models.model_file import load_model
-    from ident.regressor import build_regressor
+    from ident.dynamics.regressor import build_regressor
 
     robot = load_model(URDF)
     reg = build_regressor(robot)

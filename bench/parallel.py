@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ident.models.model_file import load_model  # noqa: E402
-from ident.regressor import build_regressor  # noqa: E402
+from ident.dynamics.regressor import build_regressor  # noqa: E402
 from ident.simulate import platform_multisine, platform_reference  # noqa: E402
 from ident.models.spatial import inertia_matrix, skew  # noqa: E402
 

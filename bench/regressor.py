@@ -23,7 +23,7 @@ import pinocchio as pin
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ident.models.model_file import load_model  # noqa: E402
-from ident.regressor import build_regressor  # noqa: E402
+from ident.dynamics.regressor import build_regressor  # noqa: E402
 from ident.models.urdf import read_urdf  # noqa: E402
 
 ROBOTS = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix/share/example-robot-data/robots"

@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 from ident.logs import write_joint_csv  # noqa: E402
 from ident.models.model_file import load_model  # noqa: E402
 from ident.files.outputs import json_text, write_atomic  # noqa: E402
-from ident.regressor import build_regressor  # noqa: E402
+from ident.dynamics.regressor import build_regressor  # noqa: E402
 from ident.simulate import Noise, simulate  # noqa: E402
 from ident.trajectory import Multisine  # noqa: E402
 

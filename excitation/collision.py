@@ -1,6 +1,6 @@
 """Which collision pairs a design must constrain, decided before solving.
 
-Every link is covered by spheres (:mod:`excitation.kinematics`). A *pair* is a sphere and an
+Every link is covered by spheres (:mod:`ident.dynamics.kinematics`). A *pair* is a sphere and an
 obstacle (a box or the floor), or two spheres on different links that are not adjacent in the
 kinematic tree (a joint between them: their capsules meet at that joint by construction). As
 MoveIt's setup assistant does for its disabled-collisions matrix, configurations are sampled
@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from ident.models.robot import Robot
 
 from excitation.environment import Box, Environment
-from excitation.kinematics import Spheres
+from ident.dynamics.kinematics import Spheres
 
 ACTIVE, SKIPPED, DISABLED = 0, 1, 2
 #: Configurations sampled within the joint limits to classify the pairs.

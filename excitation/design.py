@@ -60,12 +60,12 @@ from threadpoolctl import threadpool_limits
 
 from ident import defaults
 from ident.runtime.environ import environ
-from ident.base import BaseParameters
-from ident.closure import LoopError
+from ident.dynamics.base import BaseParameters
+from ident.dynamics.closure import LoopError
 from ident.runtime.compiled import BatchFunction
 from ident.runtime.limits import check_starts, cores, local_workers, require_memory
 from ident.models.robot import Robot
-from ident.regressor import Regressor
+from ident.dynamics.regressor import Regressor
 from ident.simulate import SimulationError, reachable_multisine
 from ident.trajectory import Multisine
 
@@ -80,7 +80,7 @@ from excitation.collision import (
     self_clearance,
 )
 from excitation.environment import Environment
-from excitation.kinematics import Spheres, collision_spheres, kinematics_function
+from ident.dynamics.kinematics import Spheres, collision_spheres, kinematics_function
 from excitation.loops import LoopGrid
 from excitation.problem import Basis, Bounds, GridProblem, PointFunctions
 from excitation.solver import CONVERGED, FEASIBILITY_TOL, STALLED, IpoptSolver
@@ -429,7 +429,7 @@ class Designer:
 
         Raises
         ------
-        ident.closure.LoopError
+        ident.dynamics.closure.LoopError
             A loop does not close, or closes only near a singularity, along the motion.
         """
         if self.loops is None:

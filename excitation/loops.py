@@ -2,11 +2,11 @@
 loop constraints by the implicit-function theorem, and the singularity measure.
 
 At grid point ``k`` the actuated samples ``z_k = (q_a, dq_a, ddq_a)`` are linear in the decision
-vector. The regressor's batch inputs (:attr:`ident.regressor.Regressor.batch_function`) are the
+vector. The regressor's batch inputs (:attr:`ident.dynamics.regressor.Regressor.batch_function`) are the
 free positions ``q`` (the passive ones solved by Newton's method, every grid point continued from
 its solution at the previous evaluation: the multisine is periodic and IPOPT's steps are small),
 ``G = ∂q/∂q_a``, the free velocities ``v = G dq_a`` and accelerations ``a`` (``a_A = ddq_a``,
-``J a + γ(q, v) = 0``; :class:`ident.closure.LoopSystem`). Per-point values of ``(q, G, v, a)``
+``J a + γ(q, v) = 0``; :class:`ident.dynamics.closure.LoopSystem`). Per-point values of ``(q, G, v, a)``
 and their partial derivatives are compiled from SX (:class:`excitation.problem.PointFunctions`);
 ``G``, ``v`` and ``a`` depend on ``q`` through solves with ``J_p``, differentiated here by the
 implicit-function theorem in adjoint form. For a row ``ḡ = (ḡ_q, ḡ_G, ḡ_v, ḡ_a)`` of partial
@@ -41,7 +41,7 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.closure import LoopSystem
+from ident.dynamics.closure import LoopSystem
 from ident.runtime.compiled import BatchFunction
 
 from excitation.problem import log_sum_exp, softmax
@@ -59,7 +59,7 @@ class LoopGrid:
     Parameters
     ----------
     system
-        The loop constraints (:attr:`ident.regressor.Regressor.loops`).
+        The loop constraints (:attr:`ident.dynamics.regressor.Regressor.loops`).
     limited
         Indices among the free coordinates of the passive joints with position limits.
     points

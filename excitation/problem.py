@@ -34,12 +34,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 
-from ident.base import BaseParameters
+from ident.dynamics.base import BaseParameters
 from ident.runtime.compiled import BatchFunction
-from ident.regressor import Regressor
+from ident.dynamics.regressor import Regressor
 
 from excitation.collision import ACTIVE, CollisionPairs, Obstacle
-from excitation.kinematics import Spheres
+from ident.dynamics.kinematics import Spheres
 
 if TYPE_CHECKING:
     from excitation.loops import LoopGrid
@@ -63,7 +63,7 @@ class PointFunctions:
     objective's VJP.
 
     They are generated as functions of the regressor's batch inputs
-    (:attr:`ident.regressor.Regressor.batch_function`): ``z`` itself for a tree; for a closed
+    (:attr:`ident.dynamics.regressor.Regressor.batch_function`): ``z`` itself for a tree; for a closed
     chain the free coordinates, ``G`` and the free velocities and accelerations, from which
     ``loops`` (:class:`excitation.loops.LoopGrid`) solves the passive joints at the grid points
     and pulls the derivatives back to the actuated samples.

@@ -2,7 +2,7 @@
 
 This module imports nothing beyond the standard library, so that ``ident --help`` and option
 parsing start without loading numpy, scipy or casadi. The modules that use a value re-export it
-(``ident.base.RTOL``, ``ident.models.robot.FRICTION_TERMS``, ``ident.report.FORMATS``,
+(``ident.dynamics.base.RTOL``, ``ident.models.robot.FRICTION_TERMS``, ``ident.report.FORMATS``,
 ``ident.signals.Processing``, ``excitation.design.DesignSettings``).
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 #: Friction / drive terms that can be modelled per joint, in column order.
 FRICTION_TERMS: tuple[str, ...] = ("viscous", "coulomb", "coulomb_positive", "coulomb_negative", "offset")
-#: Relative rank tolerance on unit-norm regressor columns (see :mod:`ident.base`).
+#: Relative rank tolerance on unit-norm regressor columns (see :mod:`ident.dynamics.base`).
 RTOL = 1e-6
 #: Parameter-table formats of ``ident fit`` and ``ident report``.
 FORMATS: tuple[str, ...] = ("text", "md", "csv", "tex", "html")

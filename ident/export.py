@@ -34,12 +34,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.base import BaseParameters
+from ident.dynamics.base import BaseParameters
 from ident.defaults import PHYSICAL_TOLERANCE
 from ident.errors import ModelError
 from ident.fit import FitResult
 from ident.models.robot import Robot
-from ident.regressor import Regressor
+from ident.dynamics.regressor import Regressor
 from ident.models.spatial import INERTIAL_NAMES, inertia_matrix, pseudo_inertia, skew
 from ident.models.urdf import read_urdf
 from ident.models.urdf_edit import Document, Element, comment, locate, splice

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.base import BaseParameters
-from ident.regressor import CHUNK, Regressor
+from ident.dynamics.base import BaseParameters
+from ident.dynamics.regressor import CHUNK, Regressor
 
 #: Friction terms (column name prefixes) of the regressor.
 FRICTION = ("Fv", "Fc", "Fcp", "Fcn", "Fo")
@@ -82,7 +82,7 @@ def feedforward(regressor: Regressor, base: BaseParameters, beta: NDArray[np.flo
     ------
     ValueError
         Shapes that disagree, or ``split`` without a split.
-    ident.closure.LoopError
+    ident.dynamics.closure.LoopError
         A closed chain's loops do not close along the motion (the message names the sample).
     """
     beta = np.asarray(beta, dtype=float)

@@ -34,13 +34,13 @@ from threadpoolctl import threadpool_limits
 
 from ident import defaults
 from ident.runtime import threads
-from ident.base import BaseParameters
+from ident.dynamics.base import BaseParameters
 from ident.errors import IdentifiabilityError, IdentWarning
 from ident.estimate import Accumulator, Estimate, relative_std, solve, unweighted_condition
 from ident.runtime.compiled import BatchFunction
 from ident.files.outputs import json_text
 from ident.pipeline import recorded_processing
-from ident.regressor import Regressor
+from ident.dynamics.regressor import Regressor
 from ident.logs import NotStreamable
 from ident.replay import Budget, Forward, Passes, RowStore, Sink, observe
 from ident.robust import Reweighting, irls

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ident.describe import file_sha256
+from ident.dynamics.describe import file_sha256
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
 from ident.files.typed_yaml import read_yaml
 from ident.fit_options import FitOptions, fit_logs, open_logs

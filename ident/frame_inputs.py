@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from ident.closure import loop_system, tree_frames
+from ident.dynamics.closure import loop_system, tree_frames
 from ident.frame import FrameError
 from ident.logs.cleaning import listing
 from ident.models.robot import Robot
@@ -58,7 +58,7 @@ def parse_marker(text: str | None, robot: Robot, option: str = "--marker") -> Ma
     """
     names = robot.joint_names
     if text is None:
-        from excitation.kinematics import tool_point  # the tool point as ident design defines it
+        from ident.dynamics.kinematics import tool_point  # the tool point as ident design defines it
 
         tool = tool_point(robot)
         return Marker(tool.joint, names[tool.joint], tuple(float(v) for v in tool.point))  # type: ignore[arg-type]
@@ -99,7 +99,7 @@ def marker_positions(robot: Robot, marker: Marker, q: NDArray[np.float64], motio
 
     Raises
     ------
-    ident.closure.LoopError
+    ident.dynamics.closure.LoopError
         ``motion`` and a sample where the loops do not close.
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))

@@ -10,7 +10,7 @@ the base model,
     ||W (tau - Y_b K p)||^2 = ||R (K p - beta_hat)||^2 + const,
 
 (``R`` the stacked weighted triangular factor of the streamed fit, ``K`` the base map
-``beta = K p`` of :class:`ident.base.BaseParameters`) subject to
+``beta = K p`` of :class:`ident.dynamics.base.BaseParameters`) subject to
 
 * every body's 4x4 pseudo-inertia ``J(p) = [[½tr(I)·1 − I, m c], [(m c)ᵀ, m]]`` positive
   semidefinite (Wensing, Kim, Slotine, IEEE RA-L 2017: the body is a non-negative mass
@@ -73,10 +73,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.base import BaseParameters
+from ident.dynamics.base import BaseParameters
 from ident.estimate import Accumulator, Estimate, relative_std, residual_statistics, stacked_factor
 from ident.models.robot import InertialBounds, Robot
-from ident.regressor import Column
+from ident.dynamics.regressor import Column
 from ident.models.spatial import INERTIAL_NAMES, physical_margin, pseudo_inertia
 
 #: Drive and friction columns constrained to be ≥ 0, by name prefix.

@@ -19,15 +19,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.base import RTOL, BaseParameters, base_parameters
-from ident.describe import file_sha256
+from ident.dynamics.base import RTOL, BaseParameters, base_parameters
+from ident.dynamics.describe import file_sha256
 from ident.errors import IdentWarning, ModelError
 from ident import defaults
 from ident.logs import LogBlocks
 from ident.logs.clock import ClockRule, check_clock
 from ident.models.robot import Robot
 from ident.models.model_file import is_file, load_model, model_inputs
-from ident.regressor import Regressor, build_regressor
+from ident.dynamics.regressor import Regressor, build_regressor
 from ident.signals import Block, Processing
 
 

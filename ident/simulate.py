@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.closure import LoopError, LoopSystem
+from ident.dynamics.closure import LoopError, LoopSystem
 from ident.models.robot import Robot
-from ident.regressor import Regressor
+from ident.dynamics.regressor import Regressor
 from ident.models.spatial import INERTIAL_NAMES
 from ident.trajectory import Multisine
 
@@ -173,7 +173,7 @@ def platform_reference(robot: Robot, loops: LoopSystem, pose: Callable[[NDArray[
 
     Raises
     ------
-    ident.closure.LoopError
+    ident.dynamics.closure.LoopError
         The platform leaves the workspace (the message names the sample).
     SimulationError
         The actuated joints leave their position limits.
@@ -525,7 +525,7 @@ class _ClosedLoop:
 def _mass_and_bias(regressor: Regressor, params: NDArray[np.float64], coordinates: NDArray[np.float64],
                    dq: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``M(q)`` and ``h(q, dq)`` from one regressor batch of ``dof + 2`` samples at the solved
-    :meth:`~ident.regressor.Regressor.coordinates` of ``q``."""
+    :meth:`~ident.dynamics.regressor.Regressor.coordinates` of ``q``."""
     dof = len(dq)
     dqs = np.zeros((dof + 2, dof))
     dqs[0] = dq

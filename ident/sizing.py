@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from ident.errors import ModelError
 from ident.files.typed_yaml import Fields
 from ident.models.robot import Robot
-from ident.regressor import Regressor
+from ident.dynamics.regressor import Regressor
 from ident.models.spatial import INERTIAL_NAMES, from_com
 
 SCHEMA = "ident.sizing/1"

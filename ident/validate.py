@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.base import BaseParameters
+from ident.dynamics.base import BaseParameters
 from ident.fit import FitResult, LogSource, base_rows
 from ident.logs import NotStreamable
-from ident.regressor import Regressor
+from ident.dynamics.regressor import Regressor
 from ident.pipeline import recorded_processing
 from ident.signals import LogProcessor
 

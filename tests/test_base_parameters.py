@@ -87,7 +87,7 @@ import pytest
 
 from conftest import PANDA_FINGERS, write_panda_model
 from ident import base_parameters, build_regressor, load_model
-from ident.base import sample_states
+from ident.dynamics.base import sample_states
 
 pin = pytest.importorskip("pinocchio")
 

@@ -24,11 +24,11 @@ import numpy as np
 import pytest
 import yaml
 
-from ident.closure import LoopError, tree_frames
+from ident.dynamics.closure import LoopError, tree_frames
 from ident.errors import ModelError
 from ident.models.model_file import load_model
 from ident.pipeline import setup_model
-from ident.regressor import build_regressor
+from ident.dynamics.regressor import build_regressor
 from ident.models.spatial import inertia_matrix, skew
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -447,7 +447,7 @@ def test_compiled_and_numpy_solvers_agree_across_jumps() -> None:
     """A motion that jumps (two unrelated configurations in a row): the compiled chain continues
     through the gap in small steps like the NumPy path and stays in the same assembly mode; an
     empty motion is empty; build_regressor(compile=False) compiles nothing."""
-    from ident.closure import loop_system
+    from ident.dynamics.closure import loop_system
 
     robot = load_model(FIVE_BAR)
     compiled, numpy_only = loop_system(robot), loop_system(robot, compile=False)

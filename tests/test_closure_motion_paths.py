@@ -1,14 +1,14 @@
 """The two paths of a closed chain's motion agree, and agree with finite differences (issue #20 §2).
 
 A closed chain's passive accelerations are ``q̈_p = −J_p⁻¹ (J_a q̈_a + γ)``, ``γ = (d/dt J) q̇``,
-computed twice: by the compiled batch path (:meth:`ident.closure.LoopSystem.motion`, behind
-``Regressor.__call__`` and every fit) and by CasADi MX nodes (:meth:`ident.closure.LoopSystem.motion_mx`,
+computed twice: by the compiled batch path (:meth:`ident.dynamics.closure.LoopSystem.motion`, behind
+``Regressor.__call__`` and every fit) and by CasADi MX nodes (:meth:`ident.dynamics.closure.LoopSystem.motion_mx`,
 behind ``Regressor.function``, which the excitation optimiser differentiates). For every bundled
 parallel robot, at three states near its reference configuration:
 
 * ``Regressor.function`` equals the batch regressor to 1e-9 of its largest entry (both close the
   loops to 1e-12: CasADi's root finder to ``abstol`` 1e-12, the batch Newton to
-  :data:`ident.closure.CLOSURE_TOL`; measured ≤ 5e-15);
+  :data:`ident.dynamics.closure.CLOSURE_TOL`; measured ≤ 5e-15);
 * the batch path's passive accelerations equal central differences (step ``h = 1e-5`` s) of its
   passive velocities along the motion ``q_a(t) = q_a + q̇_a t + q̈_a t²/2``, which do not use
   ``γ``: to 1e-6 of the largest acceleration (truncation ``h²`` ≈ 1e-10; the positions, closed

@@ -35,7 +35,7 @@ from excitation.design import Designer, DesignError, DesignSettings
 from excitation.environment import Box, Environment
 from ident.models.model_file import load_model
 from ident.pipeline import setup_model
-from ident.regressor import build_regressor
+from ident.dynamics.regressor import build_regressor
 from ident.simulate import SimulationError, reachable_multisine
 from ident.trajectory import Multisine
 from test_closed_chains import _home_angles, _points

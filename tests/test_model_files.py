@@ -453,7 +453,7 @@ def test_yaml_over_urdf_defects_named(tmp_path):
 
 def test_model_content_follows_the_yaml_and_the_urdf_it_names(tmp_path):
     """The per-process model caches' key: a changed URDF, or a YAML naming another one, changes it."""
-    from ident.describe import file_sha256
+    from ident.dynamics.describe import file_sha256
     from ident.pipeline import model_content
 
     for name in ("fuzzbot.urdf", "other.urdf"):
@@ -759,7 +759,7 @@ def test_bundled_kr15_urdf_is_the_yaml_model(tmp_path) -> None:
     import subprocess
     import sys
 
-    from ident.regressor import build_regressor
+    from ident.dynamics.regressor import build_regressor
 
     kr15 = Path(__file__).resolve().parents[1] / "datasets" / "kuka_kr15"
     copy = tmp_path / "kuka_kr15"

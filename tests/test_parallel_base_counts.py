@@ -1,7 +1,7 @@
 """Base-parameter counts of every bundled parallel robot, pinned and recomputed independently (issue #20 §2).
 
 :func:`ident.base_parameters` decides the rank from the diagonal of a column-pivoted QR factor
-at a relative tolerance (:data:`ident.base.RTOL` = 1e-6). Here the rank of the same stacked,
+at a relative tolerance (:data:`ident.dynamics.base.RTOL` = 1e-6). Here the rank of the same stacked,
 column-scaled regressor (the same reachable states) is found from its singular values instead,
 by their gap: every singular value kept is ≥ 1e-4 of the largest and every one dropped ≤ 1e-10
 (measured: smallest kept 4.6e-3 on the hexapod, largest dropped 2.4e-13 on the five-bar), so any
@@ -20,7 +20,7 @@ import pytest
 
 from bundled_models import DATASETS, closed_chain_models
 from ident import base_parameters, build_regressor, load_model
-from ident.base import sample_reachable
+from ident.dynamics.base import sample_reachable
 
 #: Base parameters of each bundled parallel robot's model file (``ident model datasets/<name>/model.yaml``).
 COUNTS = {"delta": 43, "five_bar": 17, "hexapod": 88, "isoglide4_t3r1": 34}

@@ -16,7 +16,7 @@ import casadi as cs
 import numpy as np
 import pytest
 
-from excitation.kinematics import link_frames
+from ident.dynamics.kinematics import link_frames
 from ident.errors import ModelError
 from ident.pipeline import setup_model
 from ident.ptp import parse_ptp

@@ -32,7 +32,7 @@ import numpy as np
 import pytest
 
 from cli_checks import one_line_error, run
-from ident.base import BaseParameters
+from ident.dynamics.base import BaseParameters
 from ident.fit import FitResult
 from ident.report import summarize
 from ident.uncertainty import UncertaintySettings, bootstrap_blocks, choose_lags, lag_bound

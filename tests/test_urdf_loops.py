@@ -37,8 +37,8 @@ from typer.testing import CliRunner
 
 from cli import app
 from ident import base_parameters, build_regressor, load_model
-from ident.base import REACH_CONDITIONING, reduce_stacked, sample_reachable
-from ident.closure import FAIL_TOL
+from ident.dynamics.base import REACH_CONDITIONING, reduce_stacked, sample_reachable
+from ident.dynamics.closure import FAIL_TOL
 from ident.fit import FitResult, base_rows
 from ident.pipeline import load_logs, recorded_processing, setup_from_fit
 from ident.signals import LogProcessor
@@ -47,7 +47,7 @@ from physical_checks import check_document
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ("five_bar", "delta")
 #: Coefficients of the regroupings agree to this (kg, kg·m or kg·m² per unit): the module's own
-#: round-off bound for coefficients on unit-norm columns (:data:`ident.base._COEF_ROUNDOFF`);
+#: round-off bound for coefficients on unit-norm columns (:data:`ident.dynamics.base._COEF_ROUNDOFF`);
 #: measured 6e-13 (five-bar) and 2e-15 (Delta).
 COEF_TOL = 1e-8
 #: Probability that the estimate's variance alone pushes the held-out error above the bound of

@@ -297,7 +297,7 @@ class Robot:
             raise ModelError(f"{self.source or self.name}: tool joint index {self.tool.joint} out of range")
 
     def _check_loops(self) -> None:
-        """Structural checks of the loop closures (the numeric ones are in :mod:`ident.closure`)."""
+        """Structural checks of the loop closures (the numeric ones are in :mod:`ident.dynamics.closure`)."""
         where = self.source or self.name
         names = [loop.name for loop in self.loops]
         if len(set(names)) != len(names):

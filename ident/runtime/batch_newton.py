@@ -10,7 +10,7 @@ from the previous sample's solution (continuation along a path). For every sampl
 reports the final residual and the Hadamard ratio ``|det J| / prod ||columns of J||`` at the
 solution (1: well conditioned, 0: singular).
 
-This is the hot path of closed-chain mechanisms (:mod:`ident.closure`): in Python, the
+This is the hot path of closed-chain mechanisms (:mod:`ident.dynamics.closure`): in Python, the
 per-iteration overhead of small solves dominated (about 20 µs per sample of a Delta log); here
 it is a few µs. Without a C compiler :meth:`NewtonBatch.solve` returns ``None`` and the caller
 uses its NumPy path.
@@ -258,7 +258,7 @@ class MotionBatch(_Driver):
     ``jacobian(q) -> vec(J)`` (kept loop equations by free coordinates, column by column) and
     ``gamma(q, v) -> (d/dt J) v`` are compiled with a driver that, per sample, factorises the
     passive columns ``J_p``, solves ``G_p = -J_p^-1 J_a``, forms ``q̇ = G q̇_a``, evaluates ``γ``
-    and solves ``q̈_p = -J_p^-1 (J_a q̈_a + γ)`` (:meth:`ident.closure.LoopSystem.motion`).
+    and solves ``q̈_p = -J_p^-1 (J_a q̈_a + γ)`` (:meth:`ident.dynamics.closure.LoopSystem.motion`).
     """
 
     def __init__(self, jacobian: cs.Function, gamma: cs.Function, actuated: tuple[int, ...], passive: tuple[int, ...],

@@ -44,12 +44,12 @@ from ident.runtime.limits import require_memory
 from ident.models.spatial import INERTIAL_NAMES
 
 if TYPE_CHECKING:
-    from ident.closure import LoopSystem
+    from ident.dynamics.closure import LoopSystem
 
 #: Rounds of random directions drawn to find enough reachable configurations of a closed chain.
 _MAX_DRAWS = 20
 #: Sampled configurations of a closed chain keep the conditioning of the passive-joint Jacobian
-#: (:meth:`ident.closure.LoopSystem.conditioning`) above this share of its value at the reference
+#: (:meth:`ident.dynamics.closure.LoopSystem.conditioning`) above this share of its value at the reference
 #: configuration, the share ``ident design`` keeps by default (:data:`ident.defaults.SINGULARITY`).
 REACH_CONDITIONING = SINGULARITY
 #: A column has no effect when every entry is at most this times the largest entry of its row:
@@ -199,7 +199,7 @@ def base_parameters(
     ----------
     regressor
         Callable ``(q, dq, ddq) -> Y`` of shape ``(N, dof, p)`` with ``names`` and ``units``; a
-        closed chain's (:class:`ident.regressor.Regressor` with ``loops``) is evaluated with
+        closed chain's (:class:`ident.dynamics.regressor.Regressor` with ``loops``) is evaluated with
         ``at(q_free, dq, ddq)`` at the configurations of :func:`sample_reachable`.
     bounds
         ``(position ranges, velocity bounds, acceleration bounds)`` per actuated joint to sample
@@ -237,7 +237,7 @@ def sample_reachable(
     towards a uniform random target within the actuated joints' position ranges, along the part
     of that line the mechanism follows from the reference configuration with its loops closed
     and the passive joints at least :data:`REACH_CONDITIONING` times as well determined as there
-    (:meth:`ident.closure.LoopSystem.reachable`). Samples near a singularity, where the passive
+    (:meth:`ident.dynamics.closure.LoopSystem.reachable`). Samples near a singularity, where the passive
     joints' velocities and accelerations grow without bound and a few states would outweigh all
     others in the stacked regressor, are thus never drawn, however wide the ranges are.
 

@@ -12,7 +12,7 @@ inertia, ``Ia*ddq``), ``Fvj`` (viscous, ``Fv*dq``), ``Fcj`` (Coulomb, ``Fc*sign(
 001 eq. 4: a constant force ``Mcomp * (g . axis)``, in kg). Rows are the actuated joints: passive
 joints are projected with the principle of virtual power, ``Y = G^T Y_all(q_all, G dq, ...)``;
 ``G`` is constant for linearly coupled joints (``q_all = G q + c``) and follows from the loop
-constraints of a closed chain (:mod:`ident.closure`), whose friction, springs and bodies in
+constraints of a closed chain (:mod:`ident.dynamics.closure`), whose friction, springs and bodies in
 passive joints thus act on the actuated joints too.
 """
 
@@ -25,10 +25,10 @@ import casadi as cs
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ident.closure import LoopSystem, loop_system, tree_frames
+from ident.dynamics.closure import LoopSystem, loop_system, tree_frames
 from ident.runtime.compiled import BatchFunction
 from ident.models.robot import Joint, Robot, standard_names
-from ident.newton_euler import rigid_body_regressor
+from ident.dynamics.newton_euler import rigid_body_regressor
 from ident.models.spatial import INERTIAL_UNITS
 
 #: Default number of samples evaluated at once by chunked operations.
@@ -159,7 +159,7 @@ class Regressor:
 
         Raises
         ------
-        ident.closure.LoopError
+        ident.dynamics.closure.LoopError
             A loop does not close, or closes only near a singularity, at a sample.
         """
         q = np.ascontiguousarray(np.atleast_2d(np.asarray(q, dtype=float)))
@@ -291,7 +291,7 @@ def symbolic_regressor(robot: Robot, compile: bool = True) -> tuple[cs.Function,
         ``Function('Y', [q, dq, ddq], [Y])``, ``Y`` of shape ``(dof, n_params)``. For a mechanism
         with loops, ``Function('Y', [q, G, dq, ddq], [Y])`` of the solved free coordinates,
         ``G`` (flattened column by column) and the free-coordinate velocities and accelerations
-        (:meth:`ident.closure.LoopSystem.motion`): ``Y = (G_c G)ᵀ Y_tree``.
+        (:meth:`ident.dynamics.closure.LoopSystem.motion`): ``Y = (G_c G)ᵀ Y_tree``.
     columns
         The parameter of each column.
     loops

@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from ident.base import BaseParameters
+from ident.dynamics.base import BaseParameters
 from ident.models.robot import Robot
-from ident.regressor import Regressor
+from ident.dynamics.regressor import Regressor
 
 SCHEMA = "ident.models.robot/1"
 

@@ -1,6 +1,6 @@
 """Symbolic forward kinematics for excitation design: link poses, collision spheres, tool point.
 
-Poses come from the same joint description as the dynamics (:func:`ident.newton_euler.link_pose`),
+Poses come from the same joint description as the dynamics (:func:`ident.dynamics.newton_euler.link_pose`),
 as functions of the free coordinates (:attr:`ident.models.robot.Robot.free_names`: the actuated joints,
 and for a mechanism with loops the passive joints the loops determine, solved numerically by the
 caller), linearly coupled joints resolved. Collision shapes are capsules
@@ -20,7 +20,7 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.closure import tree_frames
+from ident.dynamics.closure import tree_frames
 from ident.models.robot import Capsule, Robot, Tool
 
 #: Radius of the capsules assumed for links without collision shapes, m.
@@ -41,7 +41,7 @@ class Spheres:
 
 def link_frames(robot: Robot, q: cs.SX) -> list[tuple[cs.SX, cs.SX]]:
     """Rotation and origin of every link frame in the base frame, from the free coordinates ``q``
-    (linearly coupled joints resolved; the tree's poses are :func:`ident.closure.tree_frames`)."""
+    (linearly coupled joints resolved; the tree's poses are :func:`ident.dynamics.closure.tree_frames`)."""
     g, c = robot.coupling_matrix
     return tree_frames(robot, cs.mtimes(cs.SX(g), q) + cs.SX(c))
 

@@ -15,7 +15,7 @@ rows kept, chosen at the reference configuration):
   columns, so the numerical base-parameter reduction finds the regroupings the loops add.
 
 Everything is derived once as CasADi SX expressions from the model's own link poses
-(:func:`ident.newton_euler.link_pose`); the numeric paths compile those expressions to C
+(:func:`ident.dynamics.newton_euler.link_pose`); the numeric paths compile those expressions to C
 (:mod:`ident.runtime.compiled`).
 """
 
@@ -31,7 +31,7 @@ from ident.errors import ModelError
 from ident.runtime.compiled import BatchFunction
 from ident.models.robot import Loop, LoopFrame, Robot
 from ident.runtime.batch_newton import MotionBatch, NewtonBatch
-from ident.newton_euler import link_pose
+from ident.dynamics.newton_euler import link_pose
 
 #: A loop is closed when every constraint residual is below this (m or rad).
 CLOSURE_TOL = 1e-12
