@@ -729,14 +729,14 @@ def simulate(
     """Write a synthetic log of a model moving along a trajectory, with realistic defects."""
     import numpy as np
 
-    from ident.limit_check import warn_reference_limits
+    from ident.motion.limit_check import warn_reference_limits
     from ident.runtime.limits import check_harmonics
     from ident.logs import write_joint_csv, write_joint_states_mcap
     from ident.models.model_file import load_model
     from ident.dynamics.regressor import build_regressor
-    from ident.simulate import Noise, check_length, default_controller
-    from ident.simulate import simulate as run_simulation
-    from ident.trajectory import check_nyquist
+    from ident.motion.simulate import Noise, check_length, default_controller
+    from ident.motion.simulate import simulate as run_simulation
+    from ident.motion.trajectory import check_nyquist
 
     trajectory_file = None if trajectory == "multisine" or trajectory.startswith("ptp:") else Path(trajectory)
     _check_outputs([output], [*_model_inputs(model_file), trajectory_file], force)
@@ -777,9 +777,9 @@ def _reference(spec: str, robot: Robot, harmonics: int, base_frequency: float, r
     it moves the platform (task space) and inverse kinematics gives the actuated motion, as does
     a CSV of platform coordinates.
     """
-    from ident.ptp import PREFIX, parse_ptp
-    from ident.simulate import platform_multisine, platform_reference, reachable_multisine
-    from ident.trajectory import Multisine, check_nyquist
+    from ident.motion.ptp import PREFIX, parse_ptp
+    from ident.motion.simulate import platform_multisine, platform_reference, reachable_multisine
+    from ident.motion.trajectory import Multisine, check_nyquist
 
     if spec.startswith(PREFIX):
         move = parse_ptp(spec, robot.actuated_names)
@@ -799,8 +799,8 @@ def _file_reference(spec: str, robot: Robot, loops: LoopSystem | None, duration:
     """Reference ``t -> (q, dq, ddq)`` of the actuated joints from a design.json or a trajectory
     CSV (actuated joints, or a platform's coordinates: inverse kinematics), and its length."""
     from excitation.files import read_design
-    from ident.simulate import platform_reference
-    from ident.trajectory import check_nyquist, csv_reference, csv_spline
+    from ident.motion.simulate import platform_reference
+    from ident.motion.trajectory import check_nyquist, csv_reference, csv_spline
 
     if spec.lower().endswith(".json"):
         traj, length = read_design(spec)
@@ -957,11 +957,11 @@ def torque(
     import numpy as np
 
     from ident.feedforward import feedforward
-    from ident.limit_check import warn_limits
+    from ident.motion.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
     from ident.pipeline import setup_from_fit
-    from ident.simulate import check_length
-    from ident.trajectory import csv_motion, read_trajectory_csv
+    from ident.motion.simulate import check_length
+    from ident.motion.trajectory import csv_motion, read_trajectory_csv
     from ident.validate import check_base_names
 
     _check_outputs([output], [fit_file, trajectory, *(_model_inputs(model_file) if model_file else ())], force)
@@ -1014,12 +1014,12 @@ def size(
 
     from ident.feedforward import feedforward
     from ident.frame_inputs import parse_marker
-    from ident.limit_check import warn_limits
+    from ident.motion.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
     from ident.pipeline import setup_from_fit, setup_model
     from ident.plots import plot_sizing
-    from ident.ptp import PREFIX
-    from ident.simulate import check_length
+    from ident.motion.ptp import PREFIX
+    from ident.motion.simulate import check_length
     from ident.sizing import load_motors, payload_parameters, size_axes, sizing_document
     from ident.validate import check_base_names
 

@@ -62,8 +62,8 @@ from ident.fit import FitResult, LogData, fit  # noqa: E402
 from ident.pipeline import effort_gains, load_logs, setup_model  # noqa: E402
 from ident.dynamics.regressor import Regressor  # noqa: E402
 from ident.signals import Processing  # noqa: E402
-from ident.simulate import Noise, default_controller, measure, simulate  # noqa: E402
-from ident.trajectory import Multisine  # noqa: E402
+from ident.motion.simulate import Noise, default_controller, measure, simulate  # noqa: E402
+from ident.motion.trajectory import Multisine  # noqa: E402
 from ident.uncertainty import UncertaintySettings  # noqa: E402
 
 LEVELS = (1.0, 2.0, 3.0)

@@ -86,8 +86,8 @@ from ident.pipeline import ModelSetup, setup_model  # noqa: E402
 from ident.logs import Samples  # noqa: E402
 from ident.logs.clock import ClockRule  # noqa: E402
 from ident.signals import LogProcessor, Processing  # noqa: E402
-from ident.simulate import Noise, default_controller, measure, reachable_multisine, simulate  # noqa: E402
-from ident.trajectory import Multisine  # noqa: E402
+from ident.motion.simulate import Noise, default_controller, measure, reachable_multisine, simulate  # noqa: E402
+from ident.motion.trajectory import Multisine  # noqa: E402
 from ident.uncertainty import UncertaintySettings  # noqa: E402
 from ident.validate import validate  # noqa: E402
 

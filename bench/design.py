@@ -17,7 +17,7 @@ is checked on the 1 kHz grid (``Designer.fine_check``) and only feasible ones co
   member counts. Both peers' ratios are taken against our worst cond over the seeds.
 
 Round trip (the issue's σ criterion): our design and the random-best multisine are each run in a
-30 s closed-loop simulation (``ident.simulate``: 5 Hz PD servo with the full-model feedforward,
+30 s closed-loop simulation (``ident.motion.simulate``: 5 Hz PD servo with the full-model feedforward,
 friction included, as ``ident simulate --closed-loop`` runs it; Karnopp stick–slip friction;
 1 kHz, 1 % torque noise, 2^20-count encoders) and identified (``ident.fit``: WLS with the
 library's processing and σ defaults, as ``ident fit --estimator wls``); printed: the mean σ % over the base parameters
@@ -48,8 +48,8 @@ from excitation.environment import load_environment  # noqa: E402
 from ident.fit import LogData, fit  # noqa: E402
 from ident.pipeline import ModelSetup, setup_model  # noqa: E402
 from ident.signals import Processing  # noqa: E402
-from ident.simulate import Noise, default_controller, simulate  # noqa: E402
-from ident.trajectory import Multisine  # noqa: E402
+from ident.motion.simulate import Noise, default_controller, simulate  # noqa: E402
+from ident.motion.trajectory import Multisine  # noqa: E402
 
 MODEL = ROOT / "datasets/kuka_kr15/model.yaml"
 ENV = load_environment(ROOT / "datasets/kuka_kr15/obstacles.yaml")  # table, pillar, floor z = 0, margin 0.05 m

@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from ident.models.model_file import load_model  # noqa: E402
 from ident.dynamics.regressor import build_regressor  # noqa: E402
-from ident.simulate import platform_multisine, platform_reference  # noqa: E402
+from ident.motion.simulate import platform_multisine, platform_reference  # noqa: E402
 from ident.models.spatial import inertia_matrix, skew  # noqa: E402
 
 DELTA = ROOT / "datasets" / "delta" / "model.yaml"

@@ -36,8 +36,8 @@ from ident.logs import write_joint_csv  # noqa: E402
 from ident.models.model_file import load_model  # noqa: E402
 from ident.files.outputs import json_text, write_atomic  # noqa: E402
 from ident.dynamics.regressor import build_regressor  # noqa: E402
-from ident.simulate import Noise, simulate  # noqa: E402
-from ident.trajectory import Multisine  # noqa: E402
+from ident.motion.simulate import Noise, simulate  # noqa: E402
+from ident.motion.trajectory import Multisine  # noqa: E402
 
 #: Two robots with one friction coefficient raised by 50 %: robot index -> (parameter, factor).
 FAULTS = {3: ("Fv2", 1.5), 8: ("Fc1", 1.5)}

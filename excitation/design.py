@@ -1,6 +1,6 @@
 """Excitation design: a multisine that minimises the condition number of the base regressor.
 
-Decision variables: the multisine's ``q0``, ``a`` and ``b`` (:class:`ident.trajectory.Multisine`),
+Decision variables: the multisine's ``q0``, ``a`` and ``b`` (:class:`ident.motion.trajectory.Multisine`),
 scaled to order one. The objective comes from the model's own regressor (the one derivation of
 the dynamics), evaluated on a time grid over one period and stacked into ``W`` (``K*dof x r``,
 the base columns ``ident fit`` will estimate). IPOPT minimises a smooth surrogate of
@@ -66,8 +66,8 @@ from ident.runtime.compiled import BatchFunction
 from ident.runtime.limits import check_starts, cores, local_workers, require_memory
 from ident.models.robot import Robot
 from ident.dynamics.regressor import Regressor
-from ident.simulate import SimulationError, reachable_multisine
-from ident.trajectory import Multisine
+from ident.motion.simulate import SimulationError, reachable_multisine
+from ident.motion.trajectory import Multisine
 
 from excitation.collision import (
     ACTIVE,
@@ -566,7 +566,7 @@ class Designer:
 
     def _reachable_start(self, rng: np.random.Generator) -> Multisine:
         """A closed chain's start: a random multisine about the reference configuration, shrunk
-        until the loops can follow it (:func:`ident.simulate.reachable_multisine`), with half the
+        until the loops can follow it (:func:`ident.motion.simulate.reachable_multisine`), with half the
         velocity and acceleration limits or less until, on a 100 Hz grid, it also keeps its
         singularity, passive-joint and collision margins.
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ident.files.outputs import write_atomic
-from ident.trajectory import Multisine
+from ident.motion.trajectory import Multisine
 
 from excitation.design import Design
 

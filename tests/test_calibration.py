@@ -50,8 +50,8 @@ from ident import base_parameters, build_regressor, load_model
 from ident.estimate import Accumulator, solve
 from ident.fit import LogData, fit
 from ident.signals import Processing
-from ident.simulate import Noise, measure, simulate
-from ident.trajectory import Multisine
+from ident.motion.simulate import Noise, measure, simulate
+from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings
 
 ALPHA = 1e-4

@@ -31,8 +31,8 @@ from ident import base_parameters, build_regressor, load_model
 from ident.errors import ModelError
 from ident.fit import LogData, fit
 from ident.signals import Processing
-from ident.simulate import Noise, default_controller, simulate
-from ident.trajectory import Multisine
+from ident.motion.simulate import Noise, default_controller, simulate
+from ident.motion.trajectory import Multisine
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"

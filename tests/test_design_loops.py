@@ -36,8 +36,8 @@ from excitation.environment import Box, Environment
 from ident.models.model_file import load_model
 from ident.pipeline import setup_model
 from ident.dynamics.regressor import build_regressor
-from ident.simulate import SimulationError, reachable_multisine
-from ident.trajectory import Multisine
+from ident.motion.simulate import SimulationError, reachable_multisine
+from ident.motion.trajectory import Multisine
 from test_closed_chains import _home_angles, _points
 from design_checks import central_differences
 

@@ -26,8 +26,8 @@ import pytest
 from ident import base_parameters, build_regressor, load_model
 from ident.fit import LogData, fit
 from ident.signals import Processing
-from ident.simulate import Noise, default_controller, measure, simulate
-from ident.trajectory import Multisine
+from ident.motion.simulate import Noise, default_controller, measure, simulate
+from ident.motion.trajectory import Multisine
 from excitation.files import read_design
 from coverage_bands import too_wide, whitened
 

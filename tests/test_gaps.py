@@ -33,7 +33,7 @@ from ident.errors import LogWarning
 from ident.fit import LogData, base_rows, fit
 from ident.logs import read_log, write_joint_csv
 from ident.signals import Block, LogProcessor, Processing, gap_samples
-from ident.trajectory import Multisine
+from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings, _within_stretches, draw_counts
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -29,8 +29,8 @@ from ident import base_parameters, build_regressor, load_model
 from ident.fit import LogData, fit
 from ident.robust import HUBER_C
 from ident.signals import Processing
-from ident.simulate import simulate
-from ident.trajectory import Multisine
+from ident.motion.simulate import simulate
+from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings
 
 PICK_AND_PLACE = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_2dof" / "model.yaml"

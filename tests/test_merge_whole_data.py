@@ -23,8 +23,8 @@ import scipy.linalg
 from ident import base_parameters, build_regressor, load_model
 from ident.fit import LogData, base_rows, fit, partial_fit
 from ident.signals import Processing
-from ident.simulate import simulate
-from ident.trajectory import Multisine
+from ident.motion.simulate import simulate
+from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings
 
 PICK_AND_PLACE = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_2dof" / "model.yaml"

@@ -44,8 +44,8 @@ import ident.physical as physical
 from ident.physical import PhysicalFitError, PhysicalOptions
 from ident.models.robot import InertialBounds
 from ident.signals import Processing
-from ident.simulate import Noise, simulate
-from ident.trajectory import Multisine
+from ident.motion.simulate import Noise, simulate
+from ident.motion.trajectory import Multisine
 from ident.validate import validate
 from physical_checks import check_document, consistent, min_pseudo_eigenvalue
 

@@ -19,9 +19,9 @@ import pytest
 from ident.dynamics.kinematics import link_frames
 from ident.errors import ModelError
 from ident.pipeline import setup_model
-from ident.ptp import parse_ptp
+from ident.motion.ptp import parse_ptp
 from ident.sizing import Motor, load_motors, payload_parameters, size_axes
-from ident.trajectory import TrajectoryError
+from ident.motion.trajectory import TrajectoryError
 
 ROOT = Path(__file__).resolve().parents[1]
 PP = ROOT / "datasets" / "pick_and_place_4dof" / "model.yaml"

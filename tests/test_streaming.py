@@ -37,7 +37,7 @@ from ident.logs import (
 )
 from ident.logs.cleaning import Cleaner, clean
 from ident.signals import Processing
-from ident.trajectory import Multisine
+from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings
 
 MODEL = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_2dof" / "model.yaml"

@@ -273,9 +273,9 @@ def test_kr15_xx6r_nominal_is_an_exact_zero() -> None:
 
 
 def test_limit_scan_in_pieces_gives_the_whole_motions_messages() -> None:
-    from ident.limit_check import LimitScan
+    from ident.motion.limit_check import LimitScan
     from ident.models.model_file import load_model
-    from ident.ptp import parse_ptp
+    from ident.motion.ptp import parse_ptp
 
     robot = load_model(MODEL)
     move = parse_ptp(FAR, robot.actuated_names)

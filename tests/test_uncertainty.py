@@ -39,8 +39,8 @@ from ident import base_parameters, build_regressor, load_model
 from ident.fit import FitResult, LogData, fit
 from ident.report import summarize
 from ident.signals import Processing
-from ident.simulate import simulate
-from ident.trajectory import Multisine
+from ident.motion.simulate import simulate
+from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings
 from coverage_bands import too_wide, whitened
 

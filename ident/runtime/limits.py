@@ -11,7 +11,7 @@ instead, rather than with a ``MemoryError``, the kernel's OOM killer or a hang:
   other arrays and other processes need the rest;
 * **data** bounds: a resampling rate far above the log's own (:func:`check_resampling`), a
   min-speed guard longer than the log (:func:`check_guard`), multisine harmonics above the
-  Nyquist frequency (:func:`ident.trajectory.check_nyquist`), bootstrap draws beyond any use
+  Nyquist frequency (:func:`ident.motion.trajectory.check_nyquist`), bootstrap draws beyond any use
   (:func:`check_draws`);
 * **processes** (:func:`local_workers`): local worker processes are at most one per core, per
   task and per :data:`WORKER_BYTES` of available memory; more are clamped with a
@@ -152,7 +152,7 @@ def check_guard(source: str, guard: float, guard_samples: int, samples: int, rat
 def check_harmonics(harmonics: int, samples: int, dof: int) -> None:
     """Refuse multisine ``harmonics`` whose evaluation over ``samples`` (four ``samples ×
     harmonics`` arrays, and the ``dof × harmonics`` coefficients) does not fit memory; the
-    Nyquist bound is :func:`ident.trajectory.check_nyquist`'s.
+    Nyquist bound is :func:`ident.motion.trajectory.check_nyquist`'s.
 
     Raises
     ------

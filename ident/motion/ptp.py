@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ident.trajectory import TrajectoryError
+from ident.motion.trajectory import TrajectoryError
 
 #: Prefix of the text form.
 PREFIX = "ptp:"

@@ -31,7 +31,7 @@ from ident.dynamics.closure import LoopError, LoopSystem
 from ident.models.robot import Robot
 from ident.dynamics.regressor import Regressor
 from ident.models.spatial import INERTIAL_NAMES
-from ident.trajectory import Multisine
+from ident.motion.trajectory import Multisine
 
 Reference = Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
 

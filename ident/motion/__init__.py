@@ -1,0 +1,1 @@
+"""Motions of a model: multisine and point-to-point trajectories, simulation, limit checks."""
