@@ -390,7 +390,7 @@ def _fit_options(
     with a one-line error (exit code 2)."""
     from ident.fit_options import FitOptions
     from ident.pipeline import parse_fraction
-    from ident.signals import Processing
+    from ident.logs.processing import Processing
     from ident.uncertainty import UncertaintySettings
 
     if uncertainty not in defaults.UNCERTAINTY_METHODS:

@@ -30,7 +30,7 @@ Simulated coverages are over seeds × parameters, with a central 99 % binomial b
 many independent draws: the parameters of one fit are correlated, so the effective number of
 draws is smaller than the count and the true band is wider; a rate outside the printed band is
 a strong sign, one inside it no proof. Processing: the library's defaults at run time
-(:class:`ident.signals.Processing`, values printed). Seeded throughout; ``--quick`` runs fewer
+(:class:`ident.logs.processing.Processing`, values printed). Seeded throughout; ``--quick`` runs fewer
 seeds (46 s measured on the 2-core machine, one thread; the full run about 6 min, of which the Delta over 10 seeds 178 s).
 
 Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/calibration.py [--quick] [--csv build/panda.csv]``.
@@ -61,7 +61,7 @@ from ident.dynamics.base import BaseParameters  # noqa: E402
 from ident.fit import FitResult, LogData, fit  # noqa: E402
 from ident.pipeline import effort_gains, load_logs, setup_model  # noqa: E402
 from ident.dynamics.regressor import Regressor  # noqa: E402
-from ident.signals import Processing  # noqa: E402
+from ident.logs.processing import Processing  # noqa: E402
 from ident.motion.simulate import Noise, default_controller, measure, simulate  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
 from ident.uncertainty import UncertaintySettings  # noqa: E402

@@ -49,7 +49,7 @@ the fit's note saying why (it does whenever ``--min-speed`` excludes more than 1
 "noted"); the last column lists the targets a candidate misses, and the last lines which
 candidates meet them all, on the Panda log as logged and with its tick clock rebuilt.
 Everything goes through the library
-(``ident.fit_options.FitOptions`` and ``ident.signals.Processing``, the objects ``ident fit``
+(``ident.fit_options.FitOptions`` and ``ident.logs.processing.Processing``, the objects ``ident fit``
 builds from its options). Seeded; ``--quick`` uses 3 seeds instead of 12.
 
 Run: ``.venv/bin/python bench/defaults.py [--quick] [--seeds N] [--uncertainty hac|bootstrap|classical]
@@ -85,7 +85,7 @@ from ident.fit_options import FitOptions, fit_logs, open_logs  # noqa: E402
 from ident.pipeline import ModelSetup, setup_model  # noqa: E402
 from ident.logs import Samples  # noqa: E402
 from ident.logs.clock import ClockRule  # noqa: E402
-from ident.signals import LogProcessor, Processing  # noqa: E402
+from ident.logs.processing import LogProcessor, Processing  # noqa: E402
 from ident.motion.simulate import Noise, default_controller, measure, reachable_multisine, simulate  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
 from ident.uncertainty import UncertaintySettings  # noqa: E402
@@ -260,7 +260,7 @@ def held_out(setup: ModelSetup, result: FitResult, log: Any) -> tuple[float, flo
 
 
 def used_share(setup: ModelSetup, log: Any, settings: Processing) -> float:
-    """Share of the joint rows ``settings`` keep (:attr:`ident.signals.LogProcessor.excluded_share`)."""
+    """Share of the joint rows ``settings`` keep (:attr:`ident.logs.processing.LogProcessor.excluded_share`)."""
     processor = LogProcessor(settings, base_rows(setup.regressor, setup.base), log.path)
     for _ in processor.rows(log.blocks()):
         pass

@@ -47,7 +47,7 @@ from excitation.design import Designer, DesignSettings, relative_weights  # noqa
 from excitation.environment import load_environment  # noqa: E402
 from ident.fit import LogData, fit  # noqa: E402
 from ident.pipeline import ModelSetup, setup_model  # noqa: E402
-from ident.signals import Processing  # noqa: E402
+from ident.logs.processing import Processing  # noqa: E402
 from ident.motion.simulate import Noise, default_controller, simulate  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
 

@@ -154,7 +154,7 @@ def stages(log: Path) -> dict[str, float]:
     """Seconds per stage of one in-process fit (module docstring)."""
     from ident.fit import fit
     from ident.pipeline import load_logs, setup_model
-    from ident.signals import Processing
+    from ident.logs.processing import Processing
     from ident.uncertainty import UncertaintySettings
 
     setup = setup_model(URDF, None, None)

@@ -45,7 +45,7 @@ def sdp_alone(log: Path, repeat: int) -> list[float]:
     import ident.physical as physical
     from ident.fit import fit
     from ident.pipeline import load_logs, setup_model
-    from ident.signals import Processing
+    from ident.logs.processing import Processing
 
     setup = setup_model(MODEL, None, None)
     inputs = []

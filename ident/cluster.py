@@ -64,7 +64,7 @@ from ident.logs import LogBlocks
 from ident.pipeline import LogFile, ModelSetup, built_model
 from ident.replay import Budget, Replay, row_budget
 from ident.robust import Reweighting, irls
-from ident.signals import BLOCK, Rows
+from ident.logs.processing import BLOCK, Rows
 from ident.uncertainty import (
     JointWeights,
     RowWeights,

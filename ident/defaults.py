@@ -3,7 +3,7 @@
 This module imports nothing beyond the standard library, so that ``ident --help`` and option
 parsing start without loading numpy, scipy or casadi. The modules that use a value re-export it
 (``ident.dynamics.base.RTOL``, ``ident.models.robot.FRICTION_TERMS``, ``ident.report.FORMATS``,
-``ident.signals.Processing``, ``excitation.design.DesignSettings``).
+``ident.logs.processing.Processing``, ``excitation.design.DesignSettings``).
 """
 
 from __future__ import annotations
@@ -27,11 +27,11 @@ BOOTSTRAP_DRAWS = 200
 BOOTSTRAP_BLOCK_RULES: tuple[str, ...] = ("politis-white", "cube-root")
 BOOTSTRAP_BLOCK_RULE = "politis-white"
 #: Low-pass cut-off (Hz) and Butterworth order of ``ident fit``'s signal processing (chosen by
-#: ``bench/defaults.py``, see :mod:`ident.signals`).
+#: ``bench/defaults.py``, see :mod:`ident.logs.processing`).
 CUTOFF_HZ = 10.0
 FILTER_ORDER = 4
 #: Joint rows slower than this (rad/s or m/s) are excluded from ``ident fit``'s estimation (see
-#: :mod:`ident.signals`: a stopping joint sticks; chosen by ``bench/defaults.py``).
+#: :mod:`ident.logs.processing`: a stopping joint sticks; chosen by ``bench/defaults.py``).
 MIN_SPEED = 0.02
 #: Cut-off periods excluded on each side of a joint row slower than ``--min-speed``.
 MIN_SPEED_GUARD = 0.0

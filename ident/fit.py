@@ -2,7 +2,7 @@
 
 :func:`fit` takes one or more logs (time, positions, optional velocities, joint torques), in
 memory (:class:`LogData`) or read block by block from files, processes each block by block
-with :class:`ident.signals.LogProcessor` (resampling, filtering, differentiation, base
+with :class:`ident.logs.processing.LogProcessor` (resampling, filtering, differentiation, base
 regressor, parallel filter, decimation), folds the rows into per-joint QR factors
 (:class:`ident.estimate.Accumulator`) and solves by OLS or WLS: memory stays bounded whatever
 the logs' length. The covariance is then computed by the chosen method of
@@ -44,7 +44,7 @@ from ident.dynamics.regressor import Regressor
 from ident.logs import NotStreamable
 from ident.replay import Budget, Forward, Passes, RowStore, Sink, observe
 from ident.robust import Reweighting, irls
-from ident.signals import BLOCK, Block, LogProcessor, Processing, Rows
+from ident.logs.processing import BLOCK, Block, LogProcessor, Processing, Rows
 from ident.uncertainty import JointWeights, Uncertainty, UncertaintySettings, covariance
 
 if TYPE_CHECKING:
@@ -331,7 +331,7 @@ Progress = Callable[[float, str], None]
 
 
 class BaseRows:
-    """Base-regressor rows of filtered samples (:class:`ident.signals.Evaluate`).
+    """Base-regressor rows of filtered samples (:class:`ident.logs.processing.Evaluate`).
 
     For the parallel filter, the entries of the base rows that are not the constant zero in the
     regressor's expression graph (a link's parameters seen from a joint beyond it are: 135 of
@@ -357,7 +357,7 @@ class BaseRows:
 
     def active(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64],
                out: Callable[[int], NDArray[np.float64]]) -> NDArray[np.intp]:
-        """See :meth:`ident.signals.Evaluate.active`."""
+        """See :meth:`ident.logs.processing.Evaluate.active`."""
         target = out(len(self.order))
         reg = self.regressor
         self._batch(*reg.batch_inputs(reg.coordinates(q), np.ascontiguousarray(dq), np.ascontiguousarray(ddq)), out=target)
@@ -365,7 +365,7 @@ class BaseRows:
 
 
 def base_rows(regressor: Regressor, base: BaseParameters) -> BaseRows:
-    """Base-regressor rows of filtered samples, for :class:`ident.signals.LogProcessor`."""
+    """Base-regressor rows of filtered samples, for :class:`ident.logs.processing.LogProcessor`."""
     return BaseRows(regressor, base)
 
 
@@ -481,7 +481,7 @@ def fit(
     ------
     ident.errors.IdentifiabilityError
         The data do not excite every base parameter (the message names them).
-    ident.signals.SignalError
+    ident.logs.processing.SignalError
         A log is too short or does not move.
     ident.physical.PhysicalFitError
         ``"physical"``: bad bounds or prior, or the solver failed.
@@ -570,7 +570,7 @@ def partial_fit(log: LogSource, rows: BaseRows, base: BaseParameters, settings: 
 
     Raises
     ------
-    ident.signals.SignalError
+    ident.logs.processing.SignalError
         The log is too short or does not move.
     """
     with threadpool_limits(1, user_api="blas"):

@@ -24,7 +24,7 @@ from ident.runtime.limits import check_draws
 from ident.logs.clock import check_clock
 from ident.pipeline import LogFile, ModelSetup, effort_gains, load_logs
 from ident.physical import PhysicalOptions
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.uncertainty import UncertaintySettings
 
 

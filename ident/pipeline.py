@@ -28,7 +28,7 @@ from ident.logs.clock import ClockRule, check_clock
 from ident.models.robot import Robot
 from ident.models.model_file import is_file, load_model, model_inputs
 from ident.dynamics.regressor import Regressor, build_regressor
-from ident.signals import Block, Processing
+from ident.logs.processing import Block, Processing
 
 
 class ModelChangedWarning(IdentWarning):
@@ -163,7 +163,7 @@ def recorded_processing(processing: dict[str, Any]) -> Processing:
     Raises
     ------
     ValueError
-        Unknown or bad settings (:class:`ident.signals.SignalError`), or an unknown clock rule.
+        Unknown or bad settings (:class:`ident.logs.processing.SignalError`), or an unknown clock rule.
     """
     check_clock(recorded_clock(processing))
     return Processing.from_dict({k: v for k, v in processing.items() if k != "clock"})

@@ -16,7 +16,7 @@ they visit the rows again (:class:`Passes`):
   bounded whatever the logs' length, at the price of one more processing of the logs per pass.
 
 A pass yields the rows that the first pass used, in time order, per log; rows of a stretch that
-may turn out to be trailing rest (``tentative``, :mod:`ident.signals`) wait, as in the first
+may turn out to be trailing rest (``tentative``, :mod:`ident.logs.processing`) wait, as in the first
 pass, until a later row moves (a :class:`Sink` forks a pending sink and merges it).
 """
 
@@ -28,7 +28,7 @@ from typing import Protocol, TypeVar
 
 import psutil
 
-from ident.signals import Rows
+from ident.logs.processing import Rows
 
 #: The first pass keeps the estimation rows in memory up to this many bytes (over all logs; less
 #: when memory is short, :func:`row_budget`).

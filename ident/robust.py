@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 
 from ident.estimate import Accumulator, Estimate, residual_statistics, solve
 from ident.replay import Replay
-from ident.signals import Rows
+from ident.logs.processing import Rows
 
 #: Huber's tuning constant (95 % efficiency on Gaussian residuals).
 HUBER_C = 1.345

@@ -7,7 +7,7 @@ IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "b
 
 * ``classical``: ``s² R^{-1} R^{-T}``, ``s²`` the weighted residual variance: right when the
   weighted residuals of different rows are uncorrelated with equal variance. After the low-pass
-  and the decimation of :mod:`ident.signals` they are not (white torque noise filtered at 10 Hz
+  and the decimation of :mod:`ident.logs.processing` they are not (white torque noise filtered at 10 Hz
   and decimated to 2.5 samples per cut-off period keeps a lag-1 autocorrelation of 0.32), and
   model errors on real logs are coloured over seconds: classical σ are then too small.
 * ``hac``: heteroskedasticity- and autocorrelation-consistent sandwich (Newey & West, "A simple,
@@ -75,7 +75,7 @@ from ident.block_length import MIN_OBSERVATIONS, circular_block_length
 from ident.errors import IdentifiabilityError
 from ident.estimate import MAX_CONDITION
 from ident.replay import Passes, Replay
-from ident.signals import Rows
+from ident.logs.processing import Rows
 
 #: HAC: at most this many lags are chosen by the automatic rule.
 MAX_LAGS = 64
@@ -262,7 +262,7 @@ def andrews_lags(d0: NDArray[np.float64], d1: NDArray[np.float64], samples: int)
 @dataclass
 class _Autocovariances:
     """``Γ_l = Σ_t g_t g_{t-l}ᵀ`` for ``l = 0..L`` within each segment of each log (lags do not
-    cross a gap that splits a log, :mod:`ident.signals`), accumulated chunk by chunk."""
+    cross a gap that splits a log, :mod:`ident.logs.processing`), accumulated chunk by chunk."""
 
     gamma: NDArray[np.float64]
     previous: dict[int, tuple[int, NDArray[np.float64]]] = field(default_factory=dict)
@@ -504,7 +504,7 @@ class Segments:
         ``R^{-T}`` times the scores, ``(segments, p)``.
     pieces
         The first segment of each stretch of consecutive samples: ``[0]``, and one more per gap
-        that splits the log (:mod:`ident.signals`); a bootstrap block stays within a stretch.
+        that splits the log (:mod:`ident.logs.processing`); a bootstrap block stays within a stretch.
     """
 
     grams: NDArray[np.float64]

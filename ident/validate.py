@@ -20,7 +20,7 @@ from ident.fit import FitResult, LogSource, base_rows
 from ident.logs import NotStreamable
 from ident.dynamics.regressor import Regressor
 from ident.pipeline import recorded_processing
-from ident.signals import LogProcessor
+from ident.logs.processing import LogProcessor
 
 SCHEMA = "ident.validation/1"
 

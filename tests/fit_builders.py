@@ -19,7 +19,7 @@ import numpy as np
 from ident.fit import FitResult, Parameter
 from ident.files.outputs import json_text, write_atomic
 from ident.pipeline import ModelSetup, model_record
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.models.spatial import INERTIAL_NAMES, from_com, inertia_matrix, skew
 
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ident.signals import Rows
+from ident.logs.processing import Rows
 from ident.uncertainty import JointWeights, UncertaintySettings, bootstrap_covariance, log_segments
 
 N, BLOCK, DRAWS = 240, 12, 4000

@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 from ident import base_parameters, build_regressor, load_model
 from ident.estimate import Accumulator, solve
 from ident.fit import LogData, fit
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, measure, simulate
 from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings
@@ -207,7 +207,7 @@ def test_fit_sigma_calibrated_unfiltered(pick_and_place, estimator: str, noise: 
 
 def test_fit_sigma_calibrated_filtered_default_decimation(pick_and_place) -> None:
     """10 Hz low-pass, parallel filtering, decimation from 250 Hz to 25 Hz (2.5 samples per
-    cut-off period: ``rate // (2.5 · cutoff)``, the rule :func:`ident.signals.prepare` applies
+    cut-off period: ``rate // (2.5 · cutoff)``, the rule :func:`ident.logs.processing.prepare` applies
     when ``decimate`` is not given), white torque noise, OLS, 120 s: the default covariance (the
     moving-block bootstrap with Politis–White blocks; HAC passed this test too) is calibrated at
     ±1/2/3σ, per parameter and pooled whitened; the classical one, on the same draws, is not."""

@@ -256,7 +256,7 @@ def test_panda_clock_rebuilt_by_default(tmp_path: Path) -> None:
 def test_recorded_rule() -> None:
     """A fit records its rule among its processing settings; a fit made before the rule read its logs as logged."""
     from ident.pipeline import recorded_clock, recorded_processing
-    from ident.signals import Processing
+    from ident.logs.processing import Processing
 
     doc = {**Processing().to_dict(), "clock": "auto"}
     assert recorded_clock(doc) == "auto" and recorded_processing(doc) == Processing()

@@ -117,7 +117,7 @@ def test_an_existing_cluster_gives_the_serial_fit(logs, serial, remote, tmp_path
 def test_library_pieces_give_the_serial_fit(logs) -> None:
     from ident.fit import base_rows, estimate, fit, merge, partial_fit, replay_log
     from ident.pipeline import effort_gains, load_logs, setup_model
-    from ident.signals import Processing
+    from ident.logs.processing import Processing
     from ident.uncertainty import (
         JointWeights,
         UncertaintySettings,

@@ -30,7 +30,7 @@ from excitation.files import read_design
 from ident import base_parameters, build_regressor, load_model
 from ident.errors import ModelError
 from ident.fit import LogData, fit
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, default_controller, simulate
 from ident.motion.trajectory import Multisine
 

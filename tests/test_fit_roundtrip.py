@@ -25,7 +25,7 @@ import pytest
 
 from ident import base_parameters, build_regressor, load_model
 from ident.fit import LogData, fit
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, default_controller, measure, simulate
 from ident.motion.trajectory import Multisine
 from excitation.files import read_design

@@ -32,7 +32,7 @@ from ident import base_parameters, build_regressor, load_model
 from ident.errors import LogWarning
 from ident.fit import LogData, base_rows, fit
 from ident.logs import read_log, write_joint_csv
-from ident.signals import Block, LogProcessor, Processing, gap_samples
+from ident.logs.processing import Block, LogProcessor, Processing, gap_samples
 from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings, _within_stretches, draw_counts
 

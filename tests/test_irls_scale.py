@@ -28,7 +28,7 @@ import scipy.stats
 from ident import base_parameters, build_regressor, load_model
 from ident.fit import LogData, fit
 from ident.robust import HUBER_C
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.motion.simulate import simulate
 from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings

@@ -1,4 +1,4 @@
-"""The zero-phase low-pass (:mod:`ident.lowpass`) against scipy.signal, which it replaces at run time."""
+"""The zero-phase low-pass (:mod:`ident.logs.lowpass`) against scipy.signal, which it replaces at run time."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from ident.lowpass import butterworth, step_states, zero_phase
+from ident.logs.lowpass import butterworth, step_states, zero_phase
 
 CUTOFFS = np.geomspace(0.01, 499.9, 37)
 
@@ -44,7 +44,7 @@ def test_zero_phase_equals_sosfiltfilt(order: int) -> None:
 
 
 def test_fitting_does_not_import_scipy_signal() -> None:
-    code = ("import sys, cli, ident.fit, ident.fit_options, ident.signals, ident.lowpass; "
+    code = ("import sys, cli, ident.fit, ident.fit_options, ident.logs.processing, ident.logs.lowpass; "
             "print(sorted(m for m in ('scipy.signal', 'scipy.stats', 'scipy.optimize') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

@@ -22,7 +22,7 @@ import scipy.linalg
 
 from ident import base_parameters, build_regressor, load_model
 from ident.fit import LogData, base_rows, fit, partial_fit
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.motion.simulate import simulate
 from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings

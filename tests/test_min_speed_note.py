@@ -1,8 +1,8 @@
-"""The ``min_speed`` exclusion's share and note (``ident.signals.LogProcessor``).
+"""The ``min_speed`` exclusion's share and note (``ident.logs.processing.LogProcessor``).
 
 Without a filter, with the logged velocities and no guard, the excluded share is exactly the
 share of joint rows slower than ``min_speed`` among the rows used (the stencil's 4 samples at
-each end are not used). The note gives the share, and above :data:`ident.signals.NOTE_EXCLUDED`
+each end are not used). The note gives the share, and above :data:`ident.logs.processing.NOTE_EXCLUDED`
 (15 %) says why rows were dropped and how to keep them; ``min_speed`` 0 excludes nothing and
 writes no such note.
 """
@@ -16,7 +16,7 @@ import pytest
 
 from ident import base_parameters, build_regressor, load_model
 from ident.fit import LogData, base_rows
-from ident.signals import NOTE_EXCLUDED, LogProcessor, Processing
+from ident.logs.processing import NOTE_EXCLUDED, LogProcessor, Processing
 
 KR15 = Path(__file__).resolve().parents[1] / "datasets" / "kuka_kr15" / "model.yaml"
 

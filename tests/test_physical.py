@@ -43,7 +43,7 @@ from ident.fit import FitResult, LogData, fit
 import ident.physical as physical
 from ident.physical import PhysicalFitError, PhysicalOptions
 from ident.models.robot import InertialBounds
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, simulate
 from ident.motion.trajectory import Multisine
 from ident.validate import validate
@@ -471,7 +471,7 @@ import json, sys
 from ident.fit import fit
 from ident.physical import PhysicalOptions
 from ident.pipeline import load_logs, setup_model
-from ident.signals import Processing
+from ident.logs.processing import Processing
 setup = setup_model(sys.argv[1], None, None)
 logs = load_logs([sys.argv[2]], setup.robot, "/joint_states", [1.0] * setup.robot.dof)
 res = fit(setup.regressor, setup.base, logs, Processing(), "physical", setup.info,

@@ -71,7 +71,7 @@ from typer.testing import CliRunner
 from cli import app
 from ident.fit import FitResult, fit
 from ident.pipeline import ModelSetup, effort_gains, load_logs, setup_model
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.uncertainty import UncertaintySettings
 from ident.validate import validate
 

@@ -27,7 +27,7 @@ import scipy.stats
 
 from ident.fit import fit
 from ident.pipeline import effort_gains, load_logs, setup_model
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.uncertainty import UncertaintySettings
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -36,7 +36,7 @@ from ident.logs import (
     write_joint_states_mcap,
 )
 from ident.logs.cleaning import Cleaner, clean
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings
 

@@ -38,7 +38,7 @@ from ident import defaults
 from ident import base_parameters, build_regressor, load_model
 from ident.fit import FitResult, LogData, fit
 from ident.report import summarize
-from ident.signals import Processing
+from ident.logs.processing import Processing
 from ident.motion.simulate import simulate
 from ident.motion.trajectory import Multisine
 from ident.uncertainty import UncertaintySettings
@@ -180,7 +180,7 @@ def test_bootstrap_draws_are_exact_refits() -> None:
     each draw's least-squares refit: against ``numpy.linalg.lstsq`` on the draw's rows, taken
     again (each segment as often as the draw takes it), per-joint weights, masked rows,
     segments of 4 samples across chunk boundaries, two logs, columns of scale 1e-3..1e3."""
-    from ident.signals import Rows
+    from ident.logs.processing import Rows
     from ident.uncertainty import JointWeights, bootstrap_covariance, draw_counts, log_segments
 
     rng = np.random.default_rng(3)

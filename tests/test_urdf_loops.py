@@ -41,7 +41,7 @@ from ident.dynamics.base import REACH_CONDITIONING, reduce_stacked, sample_reach
 from ident.dynamics.closure import FAIL_TOL
 from ident.fit import FitResult, base_rows
 from ident.pipeline import load_logs, recorded_processing, setup_from_fit
-from ident.signals import LogProcessor
+from ident.logs.processing import LogProcessor
 from physical_checks import check_document
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from ident.fit import fit  # noqa: E402
 from ident.pipeline import effort_gains, load_logs, setup_model  # noqa: E402
-from ident.signals import Processing  # noqa: E402
+from ident.logs.processing import Processing  # noqa: E402
 from ident.uncertainty import UncertaintySettings  # noqa: E402
 
 MODEL = Path(__file__).resolve().parent / "model.yaml"

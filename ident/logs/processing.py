@@ -113,7 +113,7 @@ from numpy.typing import NDArray
 
 from ident import defaults
 from ident.runtime.limits import check_guard, check_resampling
-from ident.lowpass import butterworth, zero_phase, zero_phase_inplace
+from ident.logs.lowpass import butterworth, zero_phase, zero_phase_inplace
 
 #: Samples of margin per cut-off period used to pad the filters at the ends of a log.
 _PERIODS_OF_MARGIN = 3.0
