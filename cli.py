@@ -46,7 +46,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from ident.dynamics.closure import LoopSystem
-    from ident.fit_options import FitOptions
+    from ident.estimation.options import FitOptions
     from ident.models.robot import Robot
 
 #: The exceptions module of the click that typer uses (its own vendored copy since typer 0.22).
@@ -328,7 +328,7 @@ def model(
 ) -> None:
     """Show a model's joints, standard parameters and base parameters with their regrouping."""
     from ident.dynamics.describe import describe_model
-    from ident.pipeline import setup_model
+    from ident.estimation.inputs import setup_model
 
     _check_outputs([output], _model_inputs(model_file), force)
     with _reported(ModelError, IdentifiabilityError, ValueError):
@@ -388,10 +388,10 @@ def _fit_options(
 ) -> FitOptions:
     """The options of a fit (``ident fit``, ``ident fleet``), checked: bad values end the command
     with a one-line error (exit code 2)."""
-    from ident.fit_options import FitOptions
-    from ident.pipeline import parse_fraction
+    from ident.estimation.options import FitOptions
+    from ident.estimation.inputs import parse_fraction
     from ident.logs.processing import Processing
-    from ident.uncertainty import UncertaintySettings
+    from ident.estimation.uncertainty import UncertaintySettings
 
     if uncertainty not in defaults.UNCERTAINTY_METHODS:
         _fail(f"--uncertainty {uncertainty!r}: choose one of {', '.join(defaults.UNCERTAINTY_METHODS)}")
@@ -439,7 +439,7 @@ def _connect(stack: ExitStack, workers: int | None, scheduler: str | None, sched
     """A Dask client of a local cluster of ``workers`` processes (at most one per core and per
     one of the ``tasks``) or of ``scheduler``, closed with ``stack``. A command ended by SIGTERM or
     SIGHUP while it has a local cluster says so in one line once the cluster is shut down."""
-    from ident.cluster import connect
+    from ident.estimation.dask_fit import connect
 
     if scheduler is None:  # no spinner: its thread must not be running while the local workers fork
         stack.push(_say_terminated)  # runs after the cluster's shutdown (an exit stack unwinds in reverse)
@@ -463,7 +463,7 @@ SchedulerTimeout = Annotated[float, typer.Option(help="--scheduler: give up conn
 def fit(
     logs: Annotated[list[Path], typer.Argument(metavar="LOG...", help="Logs (MCAP or CSV) to fit together.", show_default=False)],
     model_file: Annotated[Path, typer.Option("--model", help="YAML model file or URDF.", show_default=False)],
-    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.fit/1 result here.", show_default=False)] = None,
+    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.estimation.fit/1 result here.", show_default=False)] = None,
     fmt: Annotated[str, typer.Option("--format", help="Table format: text, md, csv, tex or html.")] = "text",
     workers: Annotated[Optional[int], typer.Option(help="Process the logs in parallel on a local Dask cluster of this many worker processes (same result as without).", show_default=False)] = None,
     scheduler: Annotated[Optional[str], typer.Option(help="Process the logs on the existing Dask cluster whose scheduler is at this address (e.g. tcp://host:8786).", show_default=False)] = None,
@@ -475,8 +475,8 @@ def fit(
     """Identify the base parameters from recorded logs and print the parameter table."""
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 
-    from ident.fit_options import fit_logs, open_logs
-    from ident.pipeline import model_record, setup_model
+    from ident.estimation.options import fit_logs, open_logs
+    from ident.estimation.inputs import model_record, setup_model
     from ident.report import summarize
 
     _check_outputs([output], [*logs, *_model_inputs(model_file)], force)
@@ -485,7 +485,7 @@ def fit(
     _check_cluster(workers, scheduler, scheduler_timeout)
     distributed = workers is not None or scheduler is not None
     if distributed:  # imports Dask, with the rest of the library (before _reported: see _collect_from_here)
-        from ident import cluster
+        from ident.estimation import dask_fit as cluster
     with _reported(), ExitStack() as stack:
         with err.status("building the model"):
             if distributed:  # built as the workers build it, before local workers fork: they start with it
@@ -619,7 +619,7 @@ def _read_fit(path: Path):  # noqa: ANN202 - FitResult, imported lazily
     """The fit result in ``path``, or a one-line error."""
     import json
 
-    from ident.fit import FitResult
+    from ident.estimation.fit import FitResult
 
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
@@ -667,7 +667,7 @@ def validate(
     force: Force = False,
 ) -> None:
     """Predict the torques of a validation log with a fit and compare with the measurement."""
-    from ident.pipeline import (
+    from ident.estimation.inputs import (
         effort_gains,
         load_logs,
         parse_fraction,
@@ -850,7 +850,7 @@ def design(
     from excitation.environment import Environment, apply_limits, load_environment
     from excitation.files import check_trajectory_rate, design_document, write_trajectory_csv
     from excitation.plots import plot_design
-    from ident.pipeline import joint_values, setup_model
+    from ident.estimation.inputs import joint_values, setup_model
 
     _check_outputs([output, trajectory, plot], [*_model_inputs(model_file), obstacles, limits], force)
     _check_figure(plot)
@@ -916,7 +916,7 @@ def export(
 ) -> None:
     """Write the robot's URDF with a physically consistent fit's link inertials and joint friction."""
     from ident.export import body_parameters, check_physical, export_urdf, read_standard_parameters
-    from ident.pipeline import setup_from_fit
+    from ident.estimation.inputs import setup_from_fit
 
     _check_outputs([output], [fit_file, urdf, *(_model_inputs(model_file) if model_file else ())], force)
     if not 0 <= tolerance < 1:
@@ -959,7 +959,7 @@ def torque(
     from ident.feedforward import feedforward
     from ident.motion.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
-    from ident.pipeline import setup_from_fit
+    from ident.estimation.inputs import setup_from_fit
     from ident.motion.simulate import check_length
     from ident.motion.trajectory import csv_motion, read_trajectory_csv
     from ident.validate import check_base_names
@@ -1016,7 +1016,7 @@ def size(
     from ident.frame_inputs import parse_marker
     from ident.motion.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
-    from ident.pipeline import setup_from_fit, setup_model
+    from ident.estimation.inputs import setup_from_fit, setup_model
     from ident.plots import plot_sizing
     from ident.motion.ptp import PREFIX
     from ident.motion.simulate import check_length

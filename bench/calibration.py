@@ -2,7 +2,7 @@
 
 For each candidate covariance (classical; HAC with Andrews' lags and with 1 s of lags; the
 moving-block bootstrap with ``T^(1/3)`` blocks, 1 s blocks and Politis–White data-driven
-blocks, :func:`ident.uncertainty.politis_white_block`) it prints Markdown tables of:
+blocks, :func:`ident.estimation.uncertainty.politis_white_block`) it prints Markdown tables of:
 
 * **Panda halves** (real data, Gaz et al. 2019, ``../shared/realdata/panda_gaz2019``, converted
   by ``datasets/panda_gaz2019/to_csv.py``): each half of the log fitted alone (OLS, the
@@ -58,13 +58,13 @@ sys.path.insert(0, str(ROOT))
 
 from ident import base_parameters, build_regressor, defaults, load_model  # noqa: E402
 from ident.dynamics.base import BaseParameters  # noqa: E402
-from ident.fit import FitResult, LogData, fit  # noqa: E402
-from ident.pipeline import effort_gains, load_logs, setup_model  # noqa: E402
+from ident.estimation.fit import FitResult, LogData, fit  # noqa: E402
+from ident.estimation.inputs import effort_gains, load_logs, setup_model  # noqa: E402
 from ident.dynamics.regressor import Regressor  # noqa: E402
 from ident.logs.processing import Processing  # noqa: E402
 from ident.motion.simulate import Noise, default_controller, measure, simulate  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
-from ident.uncertainty import UncertaintySettings  # noqa: E402
+from ident.estimation.uncertainty import UncertaintySettings  # noqa: E402
 
 LEVELS = (1.0, 2.0, 3.0)
 NORMAL = {k: erf(k / sqrt(2.0)) for k in LEVELS}

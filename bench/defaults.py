@@ -49,7 +49,7 @@ the fit's note saying why (it does whenever ``--min-speed`` excludes more than 1
 "noted"); the last column lists the targets a candidate misses, and the last lines which
 candidates meet them all, on the Panda log as logged and with its tick clock rebuilt.
 Everything goes through the library
-(``ident.fit_options.FitOptions`` and ``ident.logs.processing.Processing``, the objects ``ident fit``
+(``ident.estimation.options.FitOptions`` and ``ident.logs.processing.Processing``, the objects ``ident fit``
 builds from its options). Seeded; ``--quick`` uses 3 seeds instead of 12.
 
 Run: ``.venv/bin/python bench/defaults.py [--quick] [--seeds N] [--uncertainty hac|bootstrap|classical]
@@ -80,15 +80,15 @@ sys.path.insert(0, str(ROOT))
 
 from excitation.files import read_design  # noqa: E402
 from ident import defaults  # noqa: E402
-from ident.fit import FitResult, LogData, base_rows, fit  # noqa: E402
-from ident.fit_options import FitOptions, fit_logs, open_logs  # noqa: E402
-from ident.pipeline import ModelSetup, setup_model  # noqa: E402
+from ident.estimation.fit import FitResult, LogData, base_rows, fit  # noqa: E402
+from ident.estimation.options import FitOptions, fit_logs, open_logs  # noqa: E402
+from ident.estimation.inputs import ModelSetup, setup_model  # noqa: E402
 from ident.logs import Samples  # noqa: E402
 from ident.logs.clock import ClockRule  # noqa: E402
 from ident.logs.processing import LogProcessor, Processing  # noqa: E402
 from ident.motion.simulate import Noise, default_controller, measure, reachable_multisine, simulate  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
-from ident.uncertainty import UncertaintySettings  # noqa: E402
+from ident.estimation.uncertainty import UncertaintySettings  # noqa: E402
 from ident.validate import validate  # noqa: E402
 
 PANDA_DATA = ROOT.parent / "shared" / "realdata" / "panda_gaz2019"

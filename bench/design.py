@@ -19,7 +19,7 @@ is checked on the 1 kHz grid (``Designer.fine_check``) and only feasible ones co
 Round trip (the issue's σ criterion): our design and the random-best multisine are each run in a
 30 s closed-loop simulation (``ident.motion.simulate``: 5 Hz PD servo with the full-model feedforward,
 friction included, as ``ident simulate --closed-loop`` runs it; Karnopp stick–slip friction;
-1 kHz, 1 % torque noise, 2^20-count encoders) and identified (``ident.fit``: WLS with the
+1 kHz, 1 % torque noise, 2^20-count encoders) and identified (``ident.estimation.fit``: WLS with the
 library's processing and σ defaults, as ``ident fit --estimator wls``); printed: the mean σ % over the base parameters
 whose truth is not zero, the share of parameters whose truth is within ±3σ, and the ratio of
 the mean σ %.
@@ -45,8 +45,8 @@ sys.path.insert(0, str(ROOT))
 
 from excitation.design import Designer, DesignSettings, relative_weights  # noqa: E402
 from excitation.environment import load_environment  # noqa: E402
-from ident.fit import LogData, fit  # noqa: E402
-from ident.pipeline import ModelSetup, setup_model  # noqa: E402
+from ident.estimation.fit import LogData, fit  # noqa: E402
+from ident.estimation.inputs import ModelSetup, setup_model  # noqa: E402
 from ident.logs.processing import Processing  # noqa: E402
 from ident.motion.simulate import Noise, default_controller, simulate  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402

@@ -152,10 +152,10 @@ def _cdr_offsets(data: bytes, dof: int) -> tuple[int, int]:
 # -- our stage shares ----------------------------------------------------------------------------
 def stages(log: Path) -> dict[str, float]:
     """Seconds per stage of one in-process fit (module docstring)."""
-    from ident.fit import fit
-    from ident.pipeline import load_logs, setup_model
+    from ident.estimation.fit import fit
+    from ident.estimation.inputs import load_logs, setup_model
     from ident.logs.processing import Processing
-    from ident.uncertainty import UncertaintySettings
+    from ident.estimation.uncertainty import UncertaintySettings
 
     setup = setup_model(URDF, None, None)
     (source,) = load_logs([log], setup.robot, "/joint_states", np.ones(setup.robot.dof))

@@ -14,7 +14,7 @@ time (medians): below 1 since the physical fit does everything the OLS fit does 
 and then solves the SDP; the seconds it adds are printed beside it (the target: seconds, not
 minutes). On a shared machine the end-to-end difference drowns in the noise of the processing
 (tens of seconds), so the SDP is also timed alone: one more in-process physical fit captures its
-inputs, then ``ident.physical.solve_physical`` (both solves of the no-prior case) runs
+inputs, then ``ident.estimation.physical.solve_physical`` (both solves of the no-prior case) runs
 ``--repeat`` times on them.
 
 Run: ``make bench`` or ``.venv/bin/python bench/physical.py [--repeat N] [--minutes M]``.
@@ -40,11 +40,11 @@ MODEL = ROOT / "datasets" / "panda_gaz2019" / "model.yaml"
 
 
 def sdp_alone(log: Path, repeat: int) -> list[float]:
-    """Seconds of ``repeat`` SDP solves (``ident.physical.solve_physical``) on the observations of
+    """Seconds of ``repeat`` SDP solves (``ident.estimation.physical.solve_physical``) on the observations of
     one in-process physical fit of ``log``."""
-    import ident.physical as physical
-    from ident.fit import fit
-    from ident.pipeline import load_logs, setup_model
+    import ident.estimation.physical as physical
+    from ident.estimation.fit import fit
+    from ident.estimation.inputs import load_logs, setup_model
     from ident.logs.processing import Processing
 
     setup = setup_model(MODEL, None, None)
@@ -97,7 +97,7 @@ def main() -> None:
           f"{record['residual_increase_percent']:+.4f} points over WLS, {len(record['active_constraints'])} active "
           f"constraints, smallest pseudo-inertia eigenvalue {min(record['min_pseudo_inertia_eigenvalue'].values()):.3g}")
     seconds = sdp_alone(log, args.repeat)
-    print(f"{label}: the SDP alone (in process, ident.physical.solve_physical, no prior: two solves): "
+    print(f"{label}: the SDP alone (in process, ident.estimation.physical.solve_physical, no prior: two solves): "
           f"min {min(seconds):.2f} s, median {np.median(seconds):.2f} s")
 
 if __name__ == "__main__":

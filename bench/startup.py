@@ -5,7 +5,7 @@ The CLI imports typer, rich and the light modules ``ident.defaults``, ``ident.er
 ``ident.files.outputs`` only; every command imports the library parts it needs when it runs.
 
 Peer, same run: a Python process that imports the modules the commands use (numpy, scipy,
-casadi, pandas, matplotlib, mcap through ``ident.fit``, ``ident.logs``, ``ident.motion.simulate``,
+casadi, pandas, matplotlib, mcap through ``ident.estimation.fit``, ``ident.logs``, ``ident.motion.simulate``,
 ``ident.plots``, ``excitation.design``, ``excitation.plots``) before printing the help, which is
 what ``ident --help`` did when cli.py imported everything at the top.
 
@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-EAGER = ("import ident.fit, ident.logs, ident.motion.simulate, ident.plots, ident.validate, ident.report, "
+EAGER = ("import ident.estimation.fit, ident.logs, ident.motion.simulate, ident.plots, ident.validate, ident.report, "
          "excitation.design, excitation.plots, excitation.files, cli; cli.app(['--help'])")
 
 

@@ -16,14 +16,14 @@ RTOL = 1e-6
 FORMATS: tuple[str, ...] = ("text", "md", "csv", "tex", "html")
 #: Estimators of ``ident fit``.
 ESTIMATORS: tuple[str, ...] = ("ols", "wls", "physical", "irls")
-#: Covariance methods of ``ident fit --uncertainty`` (:mod:`ident.uncertainty`) and the default,
+#: Covariance methods of ``ident fit --uncertainty`` (:mod:`ident.estimation.uncertainty`) and the default,
 #: the one whose σ cover the truth on real data (the Panda log's halves, ``tests/test_sigma_panda.py``) and in
 #: simulations (``tests/test_uncertainty.py``, ``tests/test_calibration.py``): ``bench/calibration.py``.
 UNCERTAINTY_METHODS: tuple[str, ...] = ("classical", "hac", "bootstrap")
 UNCERTAINTY = "bootstrap"
 #: Draws of the moving-block bootstrap.
 BOOTSTRAP_DRAWS = 200
-#: Block-length rules of the moving-block bootstrap (:mod:`ident.uncertainty`) and the default.
+#: Block-length rules of the moving-block bootstrap (:mod:`ident.estimation.uncertainty`) and the default.
 BOOTSTRAP_BLOCK_RULES: tuple[str, ...] = ("politis-white", "cube-root")
 BOOTSTRAP_BLOCK_RULE = "politis-white"
 #: Low-pass cut-off (Hz) and Butterworth order of ``ident fit``'s signal processing (chosen by

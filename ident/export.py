@@ -1,7 +1,7 @@
 """The identified model as a URDF: ``ident export``.
 
 A physically consistent fit (``ident fit --estimator physical``) records its standard
-parameters (``standard_parameters`` of ``ident.fit/1``: every body's ten inertial parameters
+parameters (``standard_parameters`` of ``ident.estimation.fit/1``: every body's ten inertial parameters
 about its link-frame origin, then the drive and friction terms). :func:`export_urdf` writes
 them into the robot's URDF:
 
@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from ident.dynamics.base import BaseParameters
 from ident.defaults import PHYSICAL_TOLERANCE
 from ident.errors import ModelError
-from ident.fit import FitResult
+from ident.estimation.fit import FitResult
 from ident.models.robot import Robot
 from ident.dynamics.regressor import Regressor
 from ident.models.spatial import INERTIAL_NAMES, inertia_matrix, pseudo_inertia, skew
@@ -78,7 +78,7 @@ class StandardParameters:
 
 
 def read_standard_parameters(result: FitResult) -> StandardParameters:
-    """The standard parameters a fit records (read by :meth:`ident.fit.FitResult.from_dict`).
+    """The standard parameters a fit records (read by :meth:`ident.estimation.fit.FitResult.from_dict`).
 
     Raises
     ------

@@ -2,8 +2,8 @@
 
 A manifest (CSV or YAML, :func:`read_manifest`) lists per row a robot id, its model file, its
 logs (globs allowed) and optionally a date and a label. Each row is fitted as ``ident fit``
-would (:func:`ident.fit_options.fit_logs`) into ``OUT/<robot>/<date>/fit.json`` (``undated``
-without a date), a valid ``ident.fit/1`` document whose ``extra.fleet`` records the row and the
+would (:func:`ident.estimation.options.fit_logs`) into ``OUT/<robot>/<date>/fit.json`` (``undated``
+without a date), a valid ``ident.estimation.fit/1`` document whose ``extra.fleet`` records the row and the
 sha256 of its inputs: the model file(s), each log's bytes and the fit options. A later run with
 the same inputs keeps the fit (:func:`plan`); a changed, added or removed input, or other fit
 options, redo it. A file whose size and modification time are those recorded is not read again
@@ -34,10 +34,10 @@ from typing import TYPE_CHECKING, Any
 from ident.dynamics.describe import file_sha256
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
 from ident.files.typed_yaml import read_yaml
-from ident.fit_options import FitOptions, fit_logs, open_logs
+from ident.estimation.options import FitOptions, fit_logs, open_logs
 from ident.models.model_file import is_file, model_inputs
 from ident.files.outputs import json_text, write_atomic
-from ident.pipeline import built_model, model_record
+from ident.estimation.inputs import built_model, model_record
 
 if TYPE_CHECKING:
     from dask.distributed import Client
@@ -360,7 +360,7 @@ def plan(entries: Sequence[Entry], out: str | Path, options: FitOptions, redo: b
 
 @dataclass(frozen=True)
 class Outcome:
-    """What a task returns: the ``ident.fit/1`` document to write, or a one-line error."""
+    """What a task returns: the ``ident.estimation.fit/1`` document to write, or a one-line error."""
 
     entry: Entry
     path: str

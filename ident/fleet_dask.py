@@ -16,7 +16,7 @@ from collections.abc import Iterator, Sequence
 
 from dask.distributed import Client, as_completed
 
-from ident.fit_options import FitOptions
+from ident.estimation.options import FitOptions
 from ident.fleet import Outcome, Task, one_line, run_task
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ident.defaults import FORMATS
-from ident.fit import FitResult
+from ident.estimation.fit import FitResult
 
 #: Above this condition number the observation matrix is flagged (seed 001 reports 24.9).
 COND_WARN = 200.0
@@ -93,7 +93,7 @@ def _num(x: float) -> str:
 
 
 def _physical_lines(record: dict) -> tuple[str, ...]:
-    """Footer lines of a physically consistent fit (see :mod:`ident.physical`)."""
+    """Footer lines of a physically consistent fit (see :mod:`ident.estimation.physical`)."""
     eig = ", ".join(f"{body} {value:.3g}" for body, value in record["min_pseudo_inertia_eigenvalue"].items())
     prior = "none" if not record["prior_weight"] else f"{record['prior']}, weight {record['prior_weight']:g}"
     return (

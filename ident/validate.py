@@ -16,10 +16,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.dynamics.base import BaseParameters
-from ident.fit import FitResult, LogSource, base_rows
+from ident.estimation.fit import FitResult, LogSource, base_rows
 from ident.logs import NotStreamable
 from ident.dynamics.regressor import Regressor
-from ident.pipeline import recorded_processing
+from ident.estimation.inputs import recorded_processing
 from ident.logs.processing import LogProcessor
 
 SCHEMA = "ident.validation/1"

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ident.physical import NEAR_FEASIBLE, POLISH_CHI_SQUARE, PSD_MARGIN
+from ident.estimation.physical import NEAR_FEASIBLE, POLISH_CHI_SQUARE, PSD_MARGIN
 
 #: Drive columns that must not be negative.
 NON_NEGATIVE = ("Ia", "Fv", "Fc", "Fcp", "Fcn")
@@ -59,7 +59,7 @@ def check_document(doc: dict, kb: np.ndarray) -> None:
         assert min_pseudo_eigenvalue(body) >= 0
         assert min_pseudo_eigenvalue(body) == pytest.approx(eig, rel=1e-6, abs=1e-12)
     assert all(v >= 0 for n, v in std.items() if n.rstrip("0123456789") in NON_NEGATIVE)
-    # the acceptance (ident.physical.accept_solution): near-feasible, polished onto the margin at a bounded cost
+    # the acceptance (ident.estimation.physical.accept_solution): near-feasible, polished onto the margin at a bounded cost
     assert isinstance(phys["polished"], bool) and (phys["polished"] or phys["polish_chi_square_change"] == 0)
     assert 0 <= phys["margin_shortfall"] <= NEAR_FEASIBLE * phys["feasibility_tolerance"] * phys["solution_scale"]
     assert phys["achieved_margin"] >= PSD_MARGIN * (1 - 1e-6)  # the margin, up to the eigensolver's round-off

@@ -1,4 +1,4 @@
-"""Politis–White block length (:mod:`ident.block_length`) against the closed form of an AR(1)
+"""Politis–White block length (:mod:`ident.estimation.block_length`) against the closed form of an AR(1)
 series and against an independent implementation (``arch.bootstrap.optimal_block_length``).
 
 For ``x_t = φ x_{t−1} + e_t`` the autocovariances are ``γ(k) ∝ φ^|k| / (1 − φ²)``, so
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from ident.block_length import MIN_OBSERVATIONS, circular_block_length
+from ident.estimation.block_length import MIN_OBSERVATIONS, circular_block_length
 
 N = 100_000
 

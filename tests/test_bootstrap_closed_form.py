@@ -24,7 +24,12 @@ import numpy as np
 import pytest
 
 from ident.logs.processing import Rows
-from ident.uncertainty import JointWeights, UncertaintySettings, bootstrap_covariance, log_segments
+from ident.estimation.uncertainty import (
+    JointWeights,
+    UncertaintySettings,
+    bootstrap_covariance,
+    log_segments,
+)
 
 N, BLOCK, DRAWS = 240, 12, 4000
 
@@ -61,7 +66,7 @@ def closed_form(x: np.ndarray, b: int, draws: int) -> tuple[float, float, float]
 
 
 def library_variance(x: np.ndarray, b: int, draws: int, seed: int) -> tuple[float, dict]:
-    """The bootstrap variance of the mean as :func:`ident.uncertainty.bootstrap_covariance` computes
+    """The bootstrap variance of the mean as :func:`ident.estimation.uncertainty.bootstrap_covariance` computes
     it, and what it records."""
     n = len(x)
     yb, keep = np.ones((n, 1, 1)), np.ones((n, 1), dtype=bool)

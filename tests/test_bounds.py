@@ -171,12 +171,12 @@ def test_local_workers(monkeypatch) -> None:
 # -- outputs that cannot be written ----------------------------------------------------------------
 @pytest.mark.parametrize("out", ["/proc/ident-test.json", "/sys/ident-test.json", "/proc/ident-test/new/fit.json"])
 def test_unwritable_output_is_refused_before_the_work(log, out, monkeypatch) -> None:
-    import ident.fit_options
+    import ident.estimation.options
 
     def no_work(*_args, **_kwargs):
         raise AssertionError("the work started before the output was checked")
 
-    monkeypatch.setattr(ident.fit_options, "open_logs", no_work)
+    monkeypatch.setattr(ident.estimation.options, "open_logs", no_work)
     error_line(run("fit", log, "--model", MODEL, "--out", out), out, "cannot write in")
     error_line(run("model", MODEL, "--out", out), "cannot write in")
     error_line(run("design", MODEL, "--out", log.parent / "d.json", "--plot", out), "cannot write in")
@@ -217,7 +217,7 @@ _HOLDER = """
 import os, sys
 from distributed.process import AsyncProcess
 from ident import worker_guard
-from ident.cluster import _local
+from ident.estimation.dask_fit import _local
 AsyncProcess._immediate_exit_when_closed = classmethod(lambda cls, pipe: None)
 if sys.argv[1] == "unguarded":
     worker_guard.dask_setup = lambda worker: None

@@ -16,12 +16,12 @@ at most 1e-4 (the seeds are fixed, so a run is reproducible). For 3000 draws and
 accepted ±1σ band is 64.4..72.1 %, for 1500 draws and 21 comparisons 62.7..73.7 %; σ scaled by 0.8 or by 1.25 moves the ±1σ rate by about
 11 points, and every test checks on its own draws that it would reject those two scalings.
 
-* Estimator level (:class:`ident.estimate.Accumulator` and :func:`ident.estimate.solve`):
+* Estimator level (:class:`ident.estimation.least_squares.Accumulator` and :func:`ident.estimation.least_squares.solve`):
   synthetic regressors with correlated columns of unequal scale (so that a transposed
   covariance ``R⁻ᵀR⁻¹`` differs from ``R⁻¹R⁻ᵀ``), white noise of known level; per-parameter
   coverage for OLS (equal noise on every joint, σ = 0.3 so that a covariance without the
   residual variance ``σ²`` is 3.3 times too wide) and WLS (noise levels 0.05, 1 and 0.2).
-* End to end (:func:`ident.fit.fit` on logs simulated with the bundled 2-DOF pick-and-place
+* End to end (:func:`ident.estimation.fit.fit` on logs simulated with the bundled 2-DOF pick-and-place
   model, viscous friction, so the model class matches exactly): per-parameter coverage, and the
   coverage of the whitened errors ``L⁻¹(estimate − truth)`` (``L Lᵀ`` the reported covariance),
   whose components are independent standard normals when the covariance is right, so that they
@@ -47,12 +47,12 @@ import scipy.stats
 from numpy.typing import NDArray
 
 from ident import base_parameters, build_regressor, load_model
-from ident.estimate import Accumulator, solve
-from ident.fit import LogData, fit
+from ident.estimation.least_squares import Accumulator, solve
+from ident.estimation.fit import LogData, fit
 from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, measure, simulate
 from ident.motion.trajectory import Multisine
-from ident.uncertainty import UncertaintySettings
+from ident.estimation.uncertainty import UncertaintySettings
 
 ALPHA = 1e-4
 LEVELS = (1.0, 2.0, 3.0)
@@ -150,7 +150,7 @@ def test_wls_sigma_calibrated() -> None:
     assert_calibrated(synthetic_z("wls", np.array([0.05, 1.0, 0.2]), seed=12), NAMES)
 
 
-# --- end to end through ident.fit ----------------------------------------------------------------
+# --- end to end through ident.estimation.fit ----------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
@@ -167,7 +167,7 @@ def pick_and_place():
 def fit_z(model, duration: float, rate_hz: float, noise: Noise, settings: Processing, estimator: str, draws: int,
           seed: int, uncertainty: UncertaintySettings | None = None
           ) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[str, ...]]:
-    """Per-parameter and whitened normalised errors of :func:`ident.fit.fit` over noise draws.
+    """Per-parameter and whitened normalised errors of :func:`ident.estimation.fit.fit` over noise draws.
 
     Returns
     -------

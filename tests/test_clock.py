@@ -210,7 +210,7 @@ def _to_csv(out: Path, *flags: str) -> Path:
 @pytest.mark.skipif(not DATA.is_dir(), reason="../shared/realdata/panda_gaz2019 not present")
 def test_panda_clock_rebuilt_by_default(tmp_path: Path) -> None:
     pc, ticks = _to_csv(tmp_path / "panda.csv"), _to_csv(tmp_path / "panda_ticks.csv", "--tick-clock")
-    from ident.pipeline import load_logs, setup_model
+    from ident.estimation.inputs import load_logs, setup_model
 
     setup = setup_model(PANDA, frozenset({"viscous", "coulomb", "offset"}), None)
     (log,) = load_logs([pc], setup.robot, "/joint_states", np.ones(7))
@@ -255,7 +255,7 @@ def test_panda_clock_rebuilt_by_default(tmp_path: Path) -> None:
 
 def test_recorded_rule() -> None:
     """A fit records its rule among its processing settings; a fit made before the rule read its logs as logged."""
-    from ident.pipeline import recorded_clock, recorded_processing
+    from ident.estimation.inputs import recorded_clock, recorded_processing
     from ident.logs.processing import Processing
 
     doc = {**Processing().to_dict(), "clock": "auto"}

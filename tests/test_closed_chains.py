@@ -27,7 +27,7 @@ import yaml
 from ident.dynamics.closure import LoopError, tree_frames
 from ident.errors import ModelError
 from ident.models.model_file import load_model
-from ident.pipeline import setup_model
+from ident.estimation.inputs import setup_model
 from ident.dynamics.regressor import build_regressor
 from ident.models.spatial import inertia_matrix, skew
 

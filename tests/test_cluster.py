@@ -2,7 +2,7 @@
 
 The merged per-log QR factors and the per-log HAC sums computed on a local cluster of two worker
 processes give the serial fit's parameters and σ to 1e-10 relative; the library pieces
-(:func:`ident.fit.partial_fit`, :func:`ident.fit.merge`, :func:`ident.uncertainty.log_autocovariances`)
+(:func:`ident.estimation.fit.partial_fit`, :func:`ident.estimation.fit.merge`, :func:`ident.estimation.uncertainty.log_autocovariances`)
 reproduce the serial fit without Dask; the serial path imports no Dask; bad options end with a
 one-line error.
 """
@@ -77,12 +77,12 @@ def test_every_method_on_workers_gives_the_serial_fit(logs, tmp_path, monkeypatc
     equal the serial fit; with no row budget (``budget`` 0: the local workers are forked from
     this process, so they inherit it) every pass processes the logs again, to the same result;
     workers started as fresh interpreters (``IDENT_DASK_START=spawn``) too."""
-    import ident.replay
+    import ident.estimation.passes
 
     if start is not None:
         monkeypatch.setenv("IDENT_DASK_START", start)
     if budget is not None:
-        monkeypatch.setattr(ident.replay, "ROW_BUDGET", budget)
+        monkeypatch.setattr(ident.estimation.passes, "ROW_BUDGET", budget)
     args = (*logs, "--model", MODEL, "--estimator", estimator, "--uncertainty", uncertainty)
     docs = []
     for name, extra in (("serial", ()), ("dask", ("--workers", 2))):
@@ -115,10 +115,10 @@ def test_an_existing_cluster_gives_the_serial_fit(logs, serial, remote, tmp_path
 
 
 def test_library_pieces_give_the_serial_fit(logs) -> None:
-    from ident.fit import base_rows, estimate, fit, merge, partial_fit, replay_log
-    from ident.pipeline import effort_gains, load_logs, setup_model
+    from ident.estimation.fit import base_rows, estimate, fit, merge, partial_fit, replay_log
+    from ident.estimation.inputs import effort_gains, load_logs, setup_model
     from ident.logs.processing import Processing
-    from ident.uncertainty import (
+    from ident.estimation.uncertainty import (
         JointWeights,
         UncertaintySettings,
         choose_lags,
@@ -199,7 +199,7 @@ def test_local_workers_configured_for_batch_fits() -> None:
     import dask.config
 
     from ident.runtime import threads
-    from ident.cluster import connect
+    from ident.estimation.dask_fit import connect
 
     before = dict(os.environ)
 

@@ -34,7 +34,7 @@ from cli import app
 from excitation.design import Designer, DesignError, DesignSettings
 from excitation.environment import Box, Environment
 from ident.models.model_file import load_model
-from ident.pipeline import setup_model
+from ident.estimation.inputs import setup_model
 from ident.dynamics.regressor import build_regressor
 from ident.motion.simulate import SimulationError, reachable_multisine
 from ident.motion.trajectory import Multisine

@@ -22,7 +22,7 @@ from excitation.collision import Obstacle
 from excitation.design import Designer, DesignSettings
 from excitation.environment import Box, load_environment
 from excitation.problem import objective_and_gradient, objective_value
-from ident.pipeline import setup_model
+from ident.estimation.inputs import setup_model
 from ident.models.spatial import rpy_matrix
 from design_checks import central_differences
 

@@ -1,4 +1,4 @@
-"""Least-squares estimation (:mod:`ident.estimate`) against direct solutions and known truth.
+"""Least-squares estimation (:mod:`ident.estimation.least_squares`) against direct solutions and known truth.
 
 * The chunked per-joint QR accumulation gives the same OLS estimate as ``numpy.linalg.lstsq``
   on the whole stacked matrix, and the same residuals.
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from ident.errors import IdentifiabilityError
-from ident.estimate import Accumulator, solve
+from ident.estimation.least_squares import Accumulator, solve
 
 DOF, P = 3, 6
 NAMES = tuple(f"b{k}" for k in range(P))

@@ -39,10 +39,10 @@ from test_cli_safety import one_line_error, run
 
 from ident.errors import ModelError
 from ident.export import ExportError, export_urdf, read_standard_parameters
-from ident.fit import FitResult
+from ident.estimation.fit import FitResult
 from ident.logs.csv_reader import write_columns_csv
 from ident.models.model_file import load_model
-from ident.pipeline import setup_model
+from ident.estimation.inputs import setup_model
 from ident.models.spatial import INERTIAL_NAMES, from_com
 
 pin = pytest.importorskip("pinocchio")

@@ -34,7 +34,7 @@ from test_cli_safety import one_line_error, run
 
 from excitation.files import read_design, write_trajectory_csv
 from ident.logs.csv_reader import write_columns_csv
-from ident.pipeline import setup_model
+from ident.estimation.inputs import setup_model
 from ident.motion.trajectory import TrajectoryFileError, csv_motion
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from ident import base_parameters, build_regressor, load_model
-from ident.fit import LogData, fit
+from ident.estimation.fit import LogData, fit
 from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, default_controller, measure, simulate
 from ident.motion.trajectory import Multisine

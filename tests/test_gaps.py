@@ -30,11 +30,11 @@ from mcap.reader import make_reader
 from cli_checks import one_line_error, run
 from ident import base_parameters, build_regressor, load_model
 from ident.errors import LogWarning
-from ident.fit import LogData, base_rows, fit
+from ident.estimation.fit import LogData, base_rows, fit
 from ident.logs import read_log, write_joint_csv
 from ident.logs.processing import Block, LogProcessor, Processing, gap_samples
 from ident.motion.trajectory import Multisine
-from ident.uncertainty import UncertaintySettings, _within_stretches, draw_counts
+from ident.estimation.uncertainty import UncertaintySettings, _within_stretches, draw_counts
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
@@ -124,7 +124,7 @@ def test_bootstrap_blocks_stay_within_a_stretch() -> None:
 
 
 def test_split_log_bootstrap_segments_mark_the_gap(robot) -> None:
-    from ident.uncertainty import JointWeights, log_segments
+    from ident.estimation.uncertainty import JointWeights, log_segments
 
     _, reg, base = robot
     t, q, tau = _moving_log(*robot[:2], duration=20.0)
@@ -153,7 +153,7 @@ def simulated(tmp_path_factory):
 
 
 def _fit(*logs: Path | str) -> tuple[dict, str]:
-    """Fit the logs (paths, then options); the ``ident.fit/1`` document and stderr."""
+    """Fit the logs (paths, then options); the ``ident.estimation.fit/1`` document and stderr."""
     paths = [p for p in logs if isinstance(p, Path)]
     out = paths[0].with_suffix(".json")
     res = run("fit", *paths, "--model", MODEL, "--out", out, "--force", *(o for o in logs if not isinstance(o, Path)))

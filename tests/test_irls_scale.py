@@ -26,12 +26,12 @@ import pytest
 import scipy.stats
 
 from ident import base_parameters, build_regressor, load_model
-from ident.fit import LogData, fit
-from ident.robust import HUBER_C
+from ident.estimation.fit import LogData, fit
+from ident.estimation.robust import HUBER_C
 from ident.logs.processing import Processing
 from ident.motion.simulate import simulate
 from ident.motion.trajectory import Multisine
-from ident.uncertainty import UncertaintySettings
+from ident.estimation.uncertainty import UncertaintySettings
 
 PICK_AND_PLACE = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_2dof" / "model.yaml"
 SIGMA = np.array([0.5, 0.1])  # per joint, N·m (and N): different, so each joint's scale is its own

@@ -44,7 +44,7 @@ def test_zero_phase_equals_sosfiltfilt(order: int) -> None:
 
 
 def test_fitting_does_not_import_scipy_signal() -> None:
-    code = ("import sys, cli, ident.fit, ident.fit_options, ident.logs.processing, ident.logs.lowpass; "
+    code = ("import sys, cli, ident.estimation.fit, ident.estimation.options, ident.logs.processing, ident.logs.lowpass; "
             "print(sorted(m for m in ('scipy.signal', 'scipy.stats', 'scipy.optimize') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

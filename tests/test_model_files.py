@@ -454,7 +454,7 @@ def test_yaml_over_urdf_defects_named(tmp_path):
 def test_model_content_follows_the_yaml_and_the_urdf_it_names(tmp_path):
     """The per-process model caches' key: a changed URDF, or a YAML naming another one, changes it."""
     from ident.dynamics.describe import file_sha256
-    from ident.pipeline import model_content
+    from ident.estimation.inputs import model_content
 
     for name in ("fuzzbot.urdf", "other.urdf"):
         (tmp_path / name).write_text(VALID_URDF)

@@ -1,4 +1,4 @@
-"""Physically consistent fits (``--estimator physical``, :mod:`ident.physical`) on bundled robots.
+"""Physically consistent fits (``--estimator physical``, :mod:`ident.estimation.physical`) on bundled robots.
 
 Checks are independent of the SDP's own formulation:
 
@@ -39,9 +39,9 @@ from threadpoolctl import threadpool_limits
 from cli_checks import run
 from ident import base_parameters, build_regressor, load_model
 from ident.errors import ModelError
-from ident.fit import FitResult, LogData, fit
-import ident.physical as physical
-from ident.physical import PhysicalFitError, PhysicalOptions
+from ident.estimation.fit import FitResult, LogData, fit
+import ident.estimation.physical as physical
+from ident.estimation.physical import PhysicalFitError, PhysicalOptions
 from ident.models.robot import InertialBounds
 from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, simulate
@@ -148,7 +148,7 @@ def captured(kr15):
 
 
 def _objective(acc, est, kb: np.ndarray, p: np.ndarray, nominal: np.ndarray, weight: float) -> float:
-    """The physical fit's objective from the per-joint factors (module docstring of ident.physical)."""
+    """The physical fit's objective from the per-joint factors (module docstring of ident.estimation.physical)."""
     w = [est.weights[j] for j in acc.joints]
     beta = kb @ p
     rows = sum(f.rows for f in acc.factors)
@@ -468,9 +468,9 @@ def kr15_short_log(tmp_path_factory) -> Path:
 #: A forced solver, as a subprocess: the library (the command line has no solver option).
 _FORCED = """
 import json, sys
-from ident.fit import fit
-from ident.physical import PhysicalOptions
-from ident.pipeline import load_logs, setup_model
+from ident.estimation.fit import fit
+from ident.estimation.physical import PhysicalOptions
+from ident.estimation.inputs import load_logs, setup_model
 from ident.logs.processing import Processing
 setup = setup_model(sys.argv[1], None, None)
 logs = load_logs([sys.argv[2]], setup.robot, "/joint_states", [1.0] * setup.robot.dof)

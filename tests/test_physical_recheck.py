@@ -1,6 +1,6 @@
 """The physical fit re-checks every constraint after polishing (issue #20 §2).
 
-:func:`ident.physical.accept_solution` accepts a solver's near-feasible point (no constraint
+:func:`ident.estimation.physical.accept_solution` accepts a solver's near-feasible point (no constraint
 short of its margin by more than ``NEAR_FEASIBLE × tolerance × scale``, the allowance), polishes
 it onto the margins, and checks every constraint again: the polish moves only what it repairs
 (pseudo-inertias, friction), and can push a bound that was near its allowance beyond it. A
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from ident import physical
+from ident.estimation import physical
 
 TOLERANCE = physical.FEASIBILITY_TOLERANCE["CLARABEL"]
 ALLOWANCE = physical.NEAR_FEASIBLE * TOLERANCE  # the solution's scale is 1 here (every size ≤ 1)
@@ -29,7 +29,7 @@ ALLOWANCE = physical.NEAR_FEASIBLE * TOLERANCE  # the solution's scale is 1 here
 
 @dataclass(frozen=True)
 class TwoParameters:
-    """The duck-typed scaled problem :func:`ident.physical.accept_solution` reads."""
+    """The duck-typed scaled problem :func:`ident.estimation.physical.accept_solution` reads."""
 
     centre: np.ndarray = field(default_factory=lambda: np.zeros(2))
     d: np.ndarray = field(default_factory=lambda: np.ones(2))

@@ -69,10 +69,10 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
-from ident.fit import FitResult, fit
-from ident.pipeline import ModelSetup, effort_gains, load_logs, setup_model
+from ident.estimation.fit import FitResult, fit
+from ident.estimation.inputs import ModelSetup, effort_gains, load_logs, setup_model
 from ident.logs.processing import Processing
-from ident.uncertainty import UncertaintySettings
+from ident.estimation.uncertainty import UncertaintySettings
 from ident.validate import validate
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -25,10 +25,10 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from ident.fit import fit
-from ident.pipeline import effort_gains, load_logs, setup_model
+from ident.estimation.fit import fit
+from ident.estimation.inputs import effort_gains, load_logs, setup_model
 from ident.logs.processing import Processing
-from ident.uncertainty import UncertaintySettings
+from ident.estimation.uncertainty import UncertaintySettings
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "realdata" / "panda_gaz2019"

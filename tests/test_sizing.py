@@ -18,7 +18,7 @@ import pytest
 
 from ident.dynamics.kinematics import link_frames
 from ident.errors import ModelError
-from ident.pipeline import setup_model
+from ident.estimation.inputs import setup_model
 from ident.motion.ptp import parse_ptp
 from ident.sizing import Motor, load_motors, payload_parameters, size_axes
 from ident.motion.trajectory import TrajectoryError

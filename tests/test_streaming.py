@@ -24,9 +24,9 @@ import pytest
 import scipy.ndimage
 import scipy.signal
 
-import ident.uncertainty
+import ident.estimation.uncertainty
 from ident import base_parameters, build_regressor, load_model
-from ident.fit import LogData, fit
+from ident.estimation.fit import LogData, fit
 from ident.logs import (
     LogBlocks,
     NotStreamable,
@@ -38,7 +38,7 @@ from ident.logs import (
 from ident.logs.cleaning import Cleaner, clean
 from ident.logs.processing import Processing
 from ident.motion.trajectory import Multisine
-from ident.uncertainty import UncertaintySettings
+from ident.estimation.uncertainty import UncertaintySettings
 
 MODEL = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_2dof" / "model.yaml"
 RATE = 1000.0
@@ -144,7 +144,7 @@ def test_streamed_fit_equals_whole_log(robot, monkeypatch) -> None:
     np.testing.assert_allclose(classical.values, beta, rtol=1e-9, atol=1e-12 * np.abs(beta).max())
     np.testing.assert_allclose(classical.std, std, rtol=1e-9)
     np.testing.assert_allclose(one_block.values, beta, rtol=1e-9, atol=1e-12 * np.abs(beta).max())
-    monkeypatch.setattr(ident.uncertainty, "PILOT_SAMPLES", 500)  # lags from the first 500 of 1847 samples
+    monkeypatch.setattr(ident.estimation.uncertainty, "PILOT_SAMPLES", 500)  # lags from the first 500 of 1847 samples
     piloted = fit(reg, base, [log], settings, block=2048, uncertainty=hac)
     assert piloted.uncertainty["lags"] != streamed.uncertainty["lags"]
     np.testing.assert_allclose(piloted.std, _whole_log_fit(reg, base, log, settings, pilot=500)[2], rtol=1e-9)
@@ -195,7 +195,7 @@ def test_far_out_of_order_reads_whole(robot, tmp_path) -> None:
     reader = LogBlocks(path, robot_.actuated_names)
     with pytest.raises(NotStreamable):
         list(reader.blocks())
-    from ident.pipeline import load_logs
+    from ident.estimation.inputs import load_logs
 
     (source,) = load_logs([path], robot_, "/joint_states", np.ones(2))
     res = fit(reg, base, [source], Processing())
@@ -253,7 +253,7 @@ def test_prefetched_blocks_in_order_and_errors_raised(threads, monkeypatch) -> N
     by a background thread or, in a process allowed one thread, in the consuming thread."""
     import threading
 
-    from ident.fit import prefetched
+    from ident.estimation.fit import prefetched
     from ident.runtime.threads import ENV
 
     monkeypatch.setenv(ENV, threads)

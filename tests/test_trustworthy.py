@@ -33,9 +33,14 @@ import pytest
 
 from cli_checks import one_line_error, run
 from ident.dynamics.base import BaseParameters
-from ident.fit import FitResult
+from ident.estimation.fit import FitResult
 from ident.report import summarize
-from ident.uncertainty import UncertaintySettings, bootstrap_blocks, choose_lags, lag_bound
+from ident.estimation.uncertainty import (
+    UncertaintySettings,
+    bootstrap_blocks,
+    choose_lags,
+    lag_bound,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
@@ -125,7 +130,7 @@ def test_effort_gain_model_without_torque_constant_is_refused(made) -> None:
 
 def test_effort_gain_model_with_torque_constants(tmp_path) -> None:
     from ident.models.model_file import load_model
-    from ident.pipeline import effort_gains
+    from ident.estimation.inputs import effort_gains
 
     text = MODEL.read_text()
     given = text.replace("drive: {gear_ratio: 31.4159,", "drive: {gear_ratio: 31.4159, torque_constant: 0.5,")

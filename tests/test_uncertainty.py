@@ -1,4 +1,4 @@
-"""Uncertainty methods (:mod:`ident.uncertainty`) and the robust estimator (:mod:`ident.robust`).
+"""Uncertainty methods (:mod:`ident.estimation.uncertainty`) and the robust estimator (:mod:`ident.estimation.robust`).
 
 * Coverage on coloured noise (the issue's check): the bundled 2-DOF pick-and-place model with
   viscous friction (the model class matches the simulation exactly), a 24 s multisine at 500 Hz,
@@ -33,15 +33,15 @@ import pytest
 import scipy.linalg
 import scipy.signal
 
-import ident.replay
+import ident.estimation.passes
 from ident import defaults
 from ident import base_parameters, build_regressor, load_model
-from ident.fit import FitResult, LogData, fit
+from ident.estimation.fit import FitResult, LogData, fit
 from ident.report import summarize
 from ident.logs.processing import Processing
 from ident.motion.simulate import simulate
 from ident.motion.trajectory import Multisine
-from ident.uncertainty import UncertaintySettings
+from ident.estimation.uncertainty import UncertaintySettings
 from coverage_bands import too_wide, whitened
 
 PICK_AND_PLACE = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_2dof" / "model.yaml"
@@ -103,7 +103,7 @@ def _fits(model, settings: UncertaintySettings, estimator: str = "ols", tau=None
 ])
 def test_second_pass_from_memory_or_by_processing_again(model, monkeypatch, settings, estimator) -> None:
     kept = _fits(model, settings, estimator)
-    monkeypatch.setattr(ident.replay, "ROW_BUDGET", 0)
+    monkeypatch.setattr(ident.estimation.passes, "ROW_BUDGET", 0)
     again = _fits(model, settings, estimator)
     assert kept.uncertainty.pop("rows_in_memory") is True and again.uncertainty.pop("rows_in_memory") is False
     assert kept.uncertainty == again.uncertainty
@@ -176,12 +176,17 @@ def test_irls_resists_torque_spikes(model) -> None:
 
 
 def test_bootstrap_draws_are_exact_refits() -> None:
-    """The whitened per-segment Gram sums (:func:`ident.uncertainty.bootstrap_covariance`) give
+    """The whitened per-segment Gram sums (:func:`ident.estimation.uncertainty.bootstrap_covariance`) give
     each draw's least-squares refit: against ``numpy.linalg.lstsq`` on the draw's rows, taken
     again (each segment as often as the draw takes it), per-joint weights, masked rows,
     segments of 4 samples across chunk boundaries, two logs, columns of scale 1e-3..1e3."""
     from ident.logs.processing import Rows
-    from ident.uncertainty import JointWeights, bootstrap_covariance, draw_counts, log_segments
+    from ident.estimation.uncertainty import (
+        JointWeights,
+        bootstrap_covariance,
+        draw_counts,
+        log_segments,
+    )
 
     rng = np.random.default_rng(3)
     p, dof, g, scales = 5, 3, 4, np.array([0.5, 2.0, 1.0])

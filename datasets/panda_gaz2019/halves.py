@@ -26,10 +26,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from ident.fit import fit  # noqa: E402
-from ident.pipeline import effort_gains, load_logs, setup_model  # noqa: E402
+from ident.estimation.fit import fit  # noqa: E402
+from ident.estimation.inputs import effort_gains, load_logs, setup_model  # noqa: E402
 from ident.logs.processing import Processing  # noqa: E402
-from ident.uncertainty import UncertaintySettings  # noqa: E402
+from ident.estimation.uncertainty import UncertaintySettings  # noqa: E402
 
 MODEL = Path(__file__).resolve().parent / "model.yaml"
 FRICTION = frozenset({"viscous", "coulomb", "offset"})

@@ -11,7 +11,7 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    own (padded at both ends, the filter transient dropped at each side of the gap, a segment
    shorter than the filter's ``2 margin_samples`` dropped), and the rows of all segments are
    fitted together; rows (:attr:`Rows.segment`) never span a gap, nor do HAC lags or bootstrap
-   blocks (:mod:`ident.uncertainty`). Rest is trimmed at the log's start and end only (a gap in
+   blocks (:mod:`ident.estimation.uncertainty`). Rest is trimmed at the log's start and end only (a gap in
    motion is no rest). Bridging a hole of ``d`` by a chord errs in the acceleration by a share
    growing as ``(2π f_c d)³``; measured on a simulated 30 s log of the 2-DOF pick-and-place
    robot (1 kHz, 10 Hz cut-off, 1 % torque noise, gap-free error 0.135 %), a hole of 10, 20,
@@ -328,7 +328,7 @@ class _Splits:
 
 class Evaluate(Protocol):
     """Base-regressor rows at filtered positions, velocities and accelerations (e.g.
-    :class:`ident.fit.BaseRows`)."""
+    :class:`ident.estimation.fit.BaseRows`)."""
 
     def __call__(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> NDArray[np.float64]:
         """Rows ``(N, dof, r)``."""

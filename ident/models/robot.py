@@ -116,7 +116,7 @@ class Capsule:
 @dataclass(frozen=True)
 class InertialBounds:
     """Bounds on a link's inertial parameters for physically consistent fits (``bounds:`` in a
-    model file; see :mod:`ident.physical`).
+    model file; see :mod:`ident.estimation.physical`).
 
     Attributes
     ----------

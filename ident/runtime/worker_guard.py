@@ -1,6 +1,6 @@
 """Local Dask worker processes never outlive the ``ident`` command that started them.
 
-:func:`ident.cluster.connect` names this module as the workers' Dask preload
+:func:`ident.estimation.dask_fit.connect` names this module as the workers' Dask preload
 (``distributed.worker.preload``) and puts its own process id in :data:`PARENT_ENV`; Dask then
 calls :func:`dask_setup` in every worker process it starts (forked or spawned, and every
 replacement of a worker that died). There:

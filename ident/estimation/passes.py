@@ -1,8 +1,8 @@
 """Passes over a fit's estimation rows after the first: rows kept in memory, or the logs processed again.
 
-The first pass of :func:`ident.fit.fit` folds the rows into QR factors and forgets them. The
-covariances of :mod:`ident.uncertainty` (HAC, bootstrap) and the robust estimator of
-:mod:`ident.robust` need every row's residual at an estimate known only after that pass, so
+The first pass of :func:`ident.estimation.fit.fit` folds the rows into QR factors and forgets them. The
+covariances of :mod:`ident.estimation.uncertainty` (HAC, bootstrap) and the robust estimator of
+:mod:`ident.estimation.robust` need every row's residual at an estimate known only after that pass, so
 they visit the rows again (:class:`Passes`):
 
 * while the rows of all logs take at most :func:`row_budget` bytes (base rows
@@ -37,7 +37,7 @@ ROW_BUDGET = 2 * 2**30
 T = TypeVar("T")
 
 #: ``replay(push)`` calls ``push`` with one log's used rows in time order (e.g. :meth:`Passes.replay`,
-#: :func:`ident.fit.replay_log`).
+#: :func:`ident.estimation.fit.replay_log`).
 Replay = Callable[[Callable[[Rows], None]], None]
 
 #: ``visit(log_index, offset, rows)``: ``offset`` is the position of ``rows``' first sample among

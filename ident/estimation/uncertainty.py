@@ -48,7 +48,7 @@ IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "b
   ``T^{1/3}`` blocks 14 %, with Politis–White blocks 4.7 % (honest: 4.6 %).
 
 Streaming. Both need the rows again once the estimate and its weights are known (HAC: the
-residuals at the estimate; the bootstrap: the rows with the final weights); :class:`ident.replay.Passes`
+residuals at the estimate; the bootstrap: the rows with the final weights); :class:`ident.estimation.passes.Passes`
 visits them once more, from memory or by processing the logs again (one pass, whatever
 the method). HAC keeps the scores of the pilot samples until it has chosen ``L``, then ``L + 1``
 matrices ``p × p`` and the last ``L`` scores of each log (cost ``O(T L p²)``). The bootstrap
@@ -71,10 +71,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident import defaults
-from ident.block_length import MIN_OBSERVATIONS, circular_block_length
+from ident.estimation.block_length import MIN_OBSERVATIONS, circular_block_length
 from ident.errors import IdentifiabilityError
-from ident.estimate import MAX_CONDITION
-from ident.replay import Passes, Replay
+from ident.estimation.least_squares import MAX_CONDITION
+from ident.estimation.passes import Passes, Replay
 from ident.logs.processing import Rows
 
 #: HAC: at most this many lags are chosen by the automatic rule.
@@ -470,7 +470,7 @@ def bootstrap_blocks(settings: UncertaintySettings, segments: Sequence[Segments]
 
 def politis_white_block(scores: NDArray[np.float64]) -> int:
     """The block length (in rows of ``scores``) of Politis & White's rule
-    (:func:`ident.block_length.circular_block_length`) per score component; the median over the
+    (:func:`ident.estimation.block_length.circular_block_length`) per score component; the median over the
     components that vary, at least 1. (The largest over the components gave σ too wide on the
     Panda halves, 100 % within ±2 for the 64 parameters; the median 93.8 %, measured with
     ``arch``'s implementation and the processing defaults then: ``bench/calibration.py``.)
@@ -478,7 +478,7 @@ def politis_white_block(scores: NDArray[np.float64]) -> int:
     Raises
     ------
     ValueError
-        Fewer than :data:`ident.block_length.MIN_OBSERVATIONS` rows.
+        Fewer than :data:`ident.estimation.block_length.MIN_OBSERVATIONS` rows.
     """
     if len(scores) < MIN_OBSERVATIONS:
         raise ValueError(f"{len(scores)} bootstrap segments: the Politis–White block rule needs at least "

@@ -178,7 +178,7 @@ class Estimate:
         Per joint name, the standard deviation used as weight (WLS) or 1 (OLS).
     r_inv
         ``R^{-1}`` of the (weighted) stacked observations, ``(W^T W)^{-1} = R^{-1} R^{-T}``:
-        the "bread" of the sandwich covariances of :mod:`ident.uncertainty`.
+        the "bread" of the sandwich covariances of :mod:`ident.estimation.uncertainty`.
     """
 
     names: tuple[str, ...]

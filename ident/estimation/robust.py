@@ -24,11 +24,11 @@ times the torque range, OLS 75.7, IRLS 0.35; 20 one-sample spikes at 20 times, 1
 c = 4.685, from the Huber estimate) was tried and gave 0.58, 0.33 and 2.91: no consistent
 gain for a non-convex objective, so it is not used. The reported covariance treats the
 final weights as fixed (the classical covariance of that weighted fit, or the HAC / bootstrap
-one of :mod:`ident.uncertainty` with those weights).
+one of :mod:`ident.estimation.uncertainty` with those weights).
 
 Memory and time. Each iteration visits the rows twice (residuals, then the weighted fit)
-through :class:`ident.replay.Passes`: from memory when the first pass could keep them (within
-:func:`ident.replay.row_budget`: a quarter of the memory available, at most 2 GiB), otherwise by processing the logs again, twice per
+through :class:`ident.estimation.passes.Passes`: from memory when the first pass could keep them (within
+:func:`ident.estimation.passes.row_budget`: a quarter of the memory available, at most 2 GiB), otherwise by processing the logs again, twice per
 iteration (10 to 11 iterations in the tests). The residuals and weights of
 every used joint row are kept: ``samples × joints`` doubles twice (1.2 MiB for 10 000 samples of 7
 joints).
@@ -45,8 +45,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.estimate import Accumulator, Estimate, residual_statistics, solve
-from ident.replay import Replay
+from ident.estimation.least_squares import Accumulator, Estimate, residual_statistics, solve
+from ident.estimation.passes import Replay
 from ident.logs.processing import Rows
 
 #: Huber's tuning constant (95 % efficiency on Gaussian residuals).
@@ -110,7 +110,7 @@ def log_weighted(replay: Replay, weights: NDArray[np.float64], names: tuple[str,
 
 
 #: ``per_log(works)``: ``works[i]`` called with log ``i``'s replay, for every log, results in order
-#: (in this process: :meth:`ident.replay.Passes.per_log`; on Dask workers: :mod:`ident.cluster`).
+#: (in this process: :meth:`ident.estimation.passes.Passes.per_log`; on Dask workers: :mod:`ident.estimation.dask_fit`).
 PerLog = Callable[[Sequence[Callable[[Replay], Any]]], list[Any]]
 
 

@@ -74,7 +74,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.dynamics.base import BaseParameters
-from ident.estimate import Accumulator, Estimate, relative_std, residual_statistics, stacked_factor
+from ident.estimation.least_squares import (
+    Accumulator,
+    Estimate,
+    relative_std,
+    residual_statistics,
+    stacked_factor,
+)
 from ident.models.robot import InertialBounds, Robot
 from ident.dynamics.regressor import Column
 from ident.models.spatial import INERTIAL_NAMES, physical_margin, pseudo_inertia

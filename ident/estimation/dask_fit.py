@@ -1,17 +1,17 @@
 """``ident fit --workers N`` / ``--scheduler ADDRESS``: the logs of one fit processed on a Dask cluster.
 
-Each log's first pass (reading, processing, QR accumulation: :func:`ident.fit.partial_fit`)
+Each log's first pass (reading, processing, QR accumulation: :func:`ident.estimation.fit.partial_fit`)
 runs as one task on a worker; the small per-joint factors come back to the client, which merges
-them in the logs' order (:func:`ident.fit.merge`, the same factors as the serial fit) and
+them in the logs' order (:func:`ident.estimation.fit.merge`, the same factors as the serial fit) and
 solves. Whatever needs the rows again at the estimate runs per log on the workers too, next to
 the log's first pass (from the rows it kept, while they fit the worker's row budget, a quarter
 of its memory limit: :func:`worker_budget`; else by processing the log again), and only small
 per-log results come back: for HAC the lag products of the pilot samples
-(:func:`ident.uncertainty.log_pilot`) and the score autocovariances
-(:func:`ident.uncertainty.log_autocovariances`; lags do not cross logs, so they add up); for
-the bootstrap each log's whitened segment sums (:func:`ident.uncertainty.log_segments`), the draws
+(:func:`ident.estimation.uncertainty.log_pilot`) and the score autocovariances
+(:func:`ident.estimation.uncertainty.log_autocovariances`; lags do not cross logs, so they add up); for
+the bootstrap each log's whitened segment sums (:func:`ident.estimation.uncertainty.log_segments`), the draws
 being made here; for IRLS, per iteration, each log's residuals (the robust scales are medians
-over all logs) and then its reweighted QR factors (:mod:`ident.robust`). The result equals the
+over all logs) and then its reweighted QR factors (:mod:`ident.estimation.robust`). The result equals the
 serial fit up to round-off (summation order).
 
 Workers rebuild the model from its file (path, friction, rotor-inertia settings: a
@@ -44,8 +44,8 @@ from threadpoolctl import threadpool_limits
 
 from ident.runtime import threads, worker_guard
 from ident.runtime.environ import environ
-from ident.estimate import Estimate
-from ident.fit import (
+from ident.estimation.least_squares import Estimate
+from ident.estimation.fit import (
     BaseRows,
     FitResult,
     LogPartial,
@@ -58,14 +58,14 @@ from ident.fit import (
     replay_log,
     result,
 )
-from ident.fit_options import FitOptions, gains, physical_options, with_clock
+from ident.estimation.options import FitOptions, gains, physical_options, with_clock
 from ident.runtime.limits import local_workers
 from ident.logs import LogBlocks
-from ident.pipeline import LogFile, ModelSetup, built_model
-from ident.replay import Budget, Replay, row_budget
-from ident.robust import Reweighting, irls
+from ident.estimation.inputs import LogFile, ModelSetup, built_model
+from ident.estimation.passes import Budget, Replay, row_budget
+from ident.estimation.robust import Reweighting, irls
 from ident.logs.processing import BLOCK, Rows
-from ident.uncertainty import (
+from ident.estimation.uncertainty import (
     JointWeights,
     RowWeights,
     Uncertainty,
@@ -84,7 +84,7 @@ from ident.uncertainty import (
 )
 
 if TYPE_CHECKING:
-    from ident.physical import PhysicalOptions
+    from ident.estimation.physical import PhysicalOptions
 
 T = TypeVar("T")
 
@@ -102,7 +102,7 @@ class Job:
     model
         The model file.
     options
-        How the logs are read and fitted (the same as the serial fit's, :func:`ident.fit_options.fit_logs`).
+        How the logs are read and fitted (the same as the serial fit's, :func:`ident.estimation.options.fit_logs`).
     block
         Resampled samples processed at once.
     """
@@ -112,7 +112,7 @@ class Job:
     block: int = BLOCK
 
 
-#: Per worker process: each model built (:func:`ident.pipeline.built_model`) with its base rows, by the model's identity.
+#: Per worker process: each model built (:func:`ident.estimation.inputs.built_model`) with its base rows, by the model's identity.
 _ROWS: dict[int, tuple[ModelSetup, BaseRows]] = {}
 _ROWS_LOCK = threading.Lock()
 
@@ -162,7 +162,7 @@ _KEEPING = threading.Lock()
 
 @cache
 def worker_budget() -> int:
-    """Bytes of rows this worker keeps for second passes: :func:`ident.replay.row_budget` of
+    """Bytes of rows this worker keeps for second passes: :func:`ident.estimation.passes.row_budget` of
     the smaller of the memory available and the worker's Dask memory limit (decided once per
     worker process)."""
     memory = psutil.virtual_memory().available
@@ -213,7 +213,7 @@ def _replay(job: Job, path: str, partial: LogPartial, token: str) -> Replay:
 
 
 def _again(job: Job, path: str, partial: LogPartial, token: str, work: Callable[[Replay], T]) -> tuple[T, bool]:
-    """Worker task: ``work`` (a per-log piece of a second pass, e.g. :func:`ident.uncertainty.log_autocovariances`)
+    """Worker task: ``work`` (a per-log piece of a second pass, e.g. :func:`ident.estimation.uncertainty.log_autocovariances`)
     on the log's used rows, and whether they came from this worker's memory."""
     kept = token in _KEPT
     with threadpool_limits(1, user_api="blas"):
@@ -402,7 +402,7 @@ def _kill(pids: Sequence[int]) -> None:
 
 def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, progress: Progress | None = None,
                    scheduler: str | None = None) -> FitResult:
-    """:func:`ident.fit_options.fit_logs` of the logs at ``paths`` with every pass over the rows on
+    """:func:`ident.estimation.options.fit_logs` of the logs at ``paths`` with every pass over the rows on
     ``client``'s workers (any estimator and uncertainty method of ``job.options``).
 
     Parameters

@@ -19,13 +19,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident import defaults
-from ident.fit import FitResult, LogSource, Progress, fit
+from ident.estimation.fit import FitResult, LogSource, Progress, fit
 from ident.runtime.limits import check_draws
 from ident.logs.clock import check_clock
-from ident.pipeline import LogFile, ModelSetup, effort_gains, load_logs
-from ident.physical import PhysicalOptions
+from ident.estimation.inputs import LogFile, ModelSetup, effort_gains, load_logs
+from ident.estimation.physical import PhysicalOptions
 from ident.logs.processing import Processing
-from ident.uncertainty import UncertaintySettings
+from ident.estimation.uncertainty import UncertaintySettings
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,7 @@ class FitOptions:
     Parameters
     ----------
     estimator
-        ``"ols"``, ``"wls"``, ``"physical"`` or ``"irls"`` (:func:`ident.fit.fit`).
+        ``"ols"``, ``"wls"``, ``"physical"`` or ``"irls"`` (:func:`ident.estimation.fit.fit`).
     prior_weight
         ``"physical"``: weight of the pull towards the nominal parameters.
     uncertainty
@@ -45,7 +45,7 @@ class FitOptions:
     friction, rotor_inertia
         The model's drive terms (``None``: the model file's choice).
     effort_gain
-        Logged effort to joint torque (:func:`ident.pipeline.effort_gains`; ``None``: 1).
+        Logged effort to joint torque (:func:`ident.estimation.inputs.effort_gains`; ``None``: 1).
     fraction
         Part of each log used, fractions of its duration.
     processing
@@ -90,7 +90,7 @@ class FitOptions:
 
 
 def open_logs(setup: ModelSetup, paths: Sequence[str | Path], options: FitOptions) -> list[LogFile]:
-    """The logs opened as ``options`` say (:func:`ident.pipeline.load_logs`)."""
+    """The logs opened as ``options`` say (:func:`ident.estimation.inputs.load_logs`)."""
     return load_logs(paths, setup.robot, options.topic, gains(setup, options), options.fraction, options.clock)
 
 
@@ -110,7 +110,7 @@ def fit_logs(setup: ModelSetup, logs: Sequence[LogSource], options: FitOptions, 
     Raises
     ------
     ValueError, OSError
-        Bad logs or settings (one-line messages, see :func:`ident.fit.fit`).
+        Bad logs or settings (one-line messages, see :func:`ident.estimation.fit.fit`).
     ident.errors.IdentifiabilityError
         The logs do not excite every base parameter.
     """
@@ -121,5 +121,5 @@ def fit_logs(setup: ModelSetup, logs: Sequence[LogSource], options: FitOptions, 
 
 def with_clock(result: FitResult, options: FitOptions) -> FitResult:
     """``result`` recording the clock rule its logs were read with among its processing settings
-    (``ident validate`` reads a log with the same rule, :func:`ident.pipeline.recorded_clock`)."""
+    (``ident validate`` reads a log with the same rule, :func:`ident.estimation.inputs.recorded_clock`)."""
     return dataclasses.replace(result, processing={**result.processing, "clock": options.clock})

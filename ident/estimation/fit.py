@@ -4,17 +4,17 @@
 memory (:class:`LogData`) or read block by block from files, processes each block by block
 with :class:`ident.logs.processing.LogProcessor` (resampling, filtering, differentiation, base
 regressor, parallel filter, decimation), folds the rows into per-joint QR factors
-(:class:`ident.estimate.Accumulator`) and solves by OLS or WLS: memory stays bounded whatever
+(:class:`ident.estimation.least_squares.Accumulator`) and solves by OLS or WLS: memory stays bounded whatever
 the logs' length. The covariance is then computed by the chosen method of
-:mod:`ident.uncertainty` and ``--estimator irls`` reweights by :mod:`ident.robust`; both visit the
-used rows again (:mod:`ident.replay`: kept in memory up to 64 MiB, else the logs processed
-again). The result is a frozen :class:`FitResult` that serialises to ``ident.fit/1``
+:mod:`ident.estimation.uncertainty` and ``--estimator irls`` reweights by :mod:`ident.estimation.robust`; both visit the
+used rows again (:mod:`ident.estimation.passes`: kept in memory up to 64 MiB, else the logs processed
+again). The result is a frozen :class:`FitResult` that serialises to ``ident.estimation.fit/1``
 JSON.
 
-The pieces run log by log anywhere (another process, a Dask worker: :mod:`ident.cluster`):
+The pieces run log by log anywhere (another process, a Dask worker: :mod:`ident.estimation.dask_fit`):
 :func:`partial_fit` gives one log's picklable :class:`LogPartial`, :func:`merge` combines them in
 the logs' order into the factors :func:`fit` would have, :func:`estimate` solves them and
-:func:`replay_log` visits a log's rows again for the per-log sums of :mod:`ident.uncertainty`.
+:func:`replay_log` visits a log's rows again for the per-log sums of :mod:`ident.estimation.uncertainty`.
 """
 
 from __future__ import annotations
@@ -36,21 +36,27 @@ from ident import defaults
 from ident.runtime import threads
 from ident.dynamics.base import BaseParameters
 from ident.errors import IdentifiabilityError, IdentWarning
-from ident.estimate import Accumulator, Estimate, relative_std, solve, unweighted_condition
+from ident.estimation.least_squares import (
+    Accumulator,
+    Estimate,
+    relative_std,
+    solve,
+    unweighted_condition,
+)
 from ident.runtime.compiled import BatchFunction
 from ident.files.outputs import json_text
-from ident.pipeline import recorded_processing
+from ident.estimation.inputs import recorded_processing
 from ident.dynamics.regressor import Regressor
 from ident.logs import NotStreamable
-from ident.replay import Budget, Forward, Passes, RowStore, Sink, observe
-from ident.robust import Reweighting, irls
+from ident.estimation.passes import Budget, Forward, Passes, RowStore, Sink, observe
+from ident.estimation.robust import Reweighting, irls
 from ident.logs.processing import BLOCK, Block, LogProcessor, Processing, Rows
-from ident.uncertainty import JointWeights, Uncertainty, UncertaintySettings, covariance
+from ident.estimation.uncertainty import JointWeights, Uncertainty, UncertaintySettings, covariance
 
 if TYPE_CHECKING:
-    from ident.physical import PhysicalOptions
+    from ident.estimation.physical import PhysicalOptions
 
-SCHEMA = "ident.fit/1"
+SCHEMA = "ident.estimation.fit/1"
 
 
 @dataclass(frozen=True)
@@ -141,7 +147,7 @@ class FitResult:
         return np.array([p.std for p in self.parameters])
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``ident.fit/1`` document."""
+        """The ``ident.estimation.fit/1`` document."""
         return {
             "schema": SCHEMA,
             "success": self.success,
@@ -173,7 +179,7 @@ class FitResult:
         }
 
     def to_json(self) -> str:
-        """``ident.fit/1`` JSON text (non-finite numbers as ``null``)."""
+        """``ident.estimation.fit/1`` JSON text (non-finite numbers as ``null``)."""
         return json_text(self.to_dict())
 
     def with_model(self, model: dict[str, Any]) -> FitResult:
@@ -182,16 +188,16 @@ class FitResult:
 
     @classmethod
     def from_dict(cls, doc: Any) -> FitResult:
-        """Rebuild a result from an ``ident.fit/1`` document (``null`` numbers read as NaN,
+        """Rebuild a result from an ``ident.estimation.fit/1`` document (``null`` numbers read as NaN,
         a ``null`` σ % as infinite). The numbers a fit always writes finite (identified and
         nominal values, the sample count) must be finite, and the
-        ``processing`` settings valid (:func:`ident.pipeline.recorded_processing`): what reads
+        ``processing`` settings valid (:func:`ident.estimation.inputs.recorded_processing`): what reads
         them (validate, torque, size, report, export) would otherwise give NaN torques or metrics.
 
         Raises
         ------
         ValueError
-            Not an ``ident.fit/1`` document, or a field is missing or malformed (the message
+            Not an ``ident.estimation.fit/1`` document, or a field is missing or malformed (the message
             names the field, e.g. ``parameters[3].value``).
         """
         if not isinstance(doc, dict):
@@ -242,7 +248,7 @@ class FitResult:
 
 
 def _physical_record(raw: dict[str, Any]) -> dict[str, Any]:
-    """The ``physical`` record of a fit.json, its fields checked (:mod:`ident.physical`)."""
+    """The ``physical`` record of a fit.json, its fields checked (:mod:`ident.estimation.physical`)."""
     rd = _Reader(raw, "physical")
     for key in ("solver", "status", "prior", "reference_estimator"):
         rd.get(key, str)
@@ -310,7 +316,7 @@ def _json_kind(value: Any) -> str:
 
 
 class LogSource(Protocol):
-    """A log read block by block (e.g. :class:`ident.pipeline.LogFile`); :class:`LogData` is one too.
+    """A log read block by block (e.g. :class:`ident.estimation.inputs.LogFile`); :class:`LogData` is one too.
 
     ``notes`` and ``path`` describe it; ``notes`` is complete once ``blocks`` is exhausted.
     ``read_fraction`` tells how much of it was read so far (for progress reports).
@@ -415,7 +421,7 @@ def prefetched(items: Iterator[Block], depth: int = 2) -> Iterator[Block]:
 
 @dataclass
 class _Fold:
-    """A :class:`~ident.replay.Sink` folding rows into an accumulator."""
+    """A :class:`~ident.estimation.passes.Sink` folding rows into an accumulator."""
 
     acc: Accumulator
 
@@ -434,7 +440,7 @@ class _Fold:
 
 
 def _observe(log: LogSource, processor: LogProcessor, sinks: Sequence[Sink], whole: bool, report: Callable[[], None]) -> None:
-    """Feed one log's rows to ``sinks`` (trailing-rest rows wait, see :func:`ident.replay.observe`)."""
+    """Feed one log's rows to ``sinks`` (trailing-rest rows wait, see :func:`ident.estimation.passes.observe`)."""
     observe(processor.rows(prefetched(log.blocks(whole))), sinks, report)
 
 
@@ -463,8 +469,8 @@ def fit(
         Signal processing (recorded in the result).
     estimator
         ``"ols"``, ``"wls"``, ``"physical"`` (physically consistent standard parameters,
-        :mod:`ident.physical`, with WLS weights and WLS as the reference fit) or ``"irls"``
-        (outlier-robust, :mod:`ident.robust`).
+        :mod:`ident.estimation.physical`, with WLS weights and WLS as the reference fit) or ``"irls"``
+        (outlier-robust, :mod:`ident.estimation.robust`).
     model_info
         What to record about the model (path, hash, drive terms).
     progress
@@ -474,7 +480,7 @@ def fit(
     physical
         Prior weight, bounds and solver of ``"physical"`` (default: no prior, no bounds).
     uncertainty
-        How the covariance is computed (:mod:`ident.uncertainty`; default: the default method);
+        How the covariance is computed (:mod:`ident.estimation.uncertainty`; default: the default method);
         for ``"physical"``, that of the reference WLS fit.
 
     Raises
@@ -483,7 +489,7 @@ def fit(
         The data do not excite every base parameter (the message names them).
     ident.logs.processing.SignalError
         A log is too short or does not move.
-    ident.physical.PhysicalFitError
+    ident.estimation.physical.PhysicalFitError
         ``"physical"``: bad bounds or prior, or the solver failed.
     """
     if estimator not in defaults.ESTIMATORS:
@@ -605,7 +611,7 @@ def merge(partials: Sequence[LogPartial]) -> Accumulator:
 def replay_log(log: LogSource, rows: BaseRows, settings: Processing, partial: LogPartial,
                push: Callable[[Rows], None], block: int = BLOCK) -> None:
     """Process a log again as its first pass did (:func:`partial_fit`), calling ``push`` with its
-    used rows in time order (the rows a second pass visits, :mod:`ident.uncertainty`)."""
+    used rows in time order (the rows a second pass visits, :mod:`ident.estimation.uncertainty`)."""
     with warnings.catch_warnings():  # the first pass showed them
         warnings.simplefilter("ignore", IdentWarning)
         _observe(log, LogProcessor(settings, rows, log.path, block=block), [Forward(push)], partial.whole, lambda: None)
@@ -675,13 +681,13 @@ def result(regressor: Regressor, base: BaseParameters, settings: Processing, est
 
     Raises
     ------
-    ident.physical.PhysicalFitError
+    ident.estimation.physical.PhysicalFitError
         ``"physical"``: bad bounds or prior, or the solver failed.
     """
     standard: tuple[StandardParameter, ...] = ()
     record = None
     if estimator == "physical":
-        from ident.physical import solve_physical
+        from ident.estimation.physical import solve_physical
 
         if progress is not None:
             progress(1.0, "solving the physically consistent fit")

@@ -1,0 +1,1 @@
+"""From processed logs to parameters: least squares, IRLS, physical consistency, uncertainty, the fit."""
