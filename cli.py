@@ -675,7 +675,7 @@ def validate(
         setup_from_fit,
     )
     from ident.plots import plot_validation
-    from ident.validate import validate as run_validate
+    from ident.use.validate import validate as run_validate
 
     _check_outputs([output, plot], [fit_file, log, *(_model_inputs(model_file) if model_file else ())], force)
     _check_figure(plot)
@@ -915,7 +915,12 @@ def export(
     force: Force = False,
 ) -> None:
     """Write the robot's URDF with a physically consistent fit's link inertials and joint friction."""
-    from ident.export import body_parameters, check_physical, export_urdf, read_standard_parameters
+    from ident.use.export import (
+        body_parameters,
+        check_physical,
+        export_urdf,
+        read_standard_parameters,
+    )
     from ident.estimation.inputs import setup_from_fit
 
     _check_outputs([output], [fit_file, urdf, *(_model_inputs(model_file) if model_file else ())], force)
@@ -956,13 +961,13 @@ def torque(
     """Feedforward (computed-torque) joint torques of a trajectory from a fit, friction included."""
     import numpy as np
 
-    from ident.feedforward import feedforward
+    from ident.use.feedforward import feedforward
     from ident.motion.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
     from ident.estimation.inputs import setup_from_fit
     from ident.motion.simulate import check_length
     from ident.motion.trajectory import csv_motion, read_trajectory_csv
-    from ident.validate import check_base_names
+    from ident.use.validate import check_base_names
 
     _check_outputs([output], [fit_file, trajectory, *(_model_inputs(model_file) if model_file else ())], force)
     if output.suffix.lower() != ".csv":
@@ -1000,7 +1005,7 @@ def size(
     payload_at: Annotated[Optional[str], typer.Option(help="Where the payload sits: JOINT:x,y,z (m, in that joint's link frame) or JOINT (its origin); default the tool point (as ident design's).", show_default=False)] = None,
     motors: Annotated[Optional[Path], typer.Option(help="Motor datasheets per axis (YAML; see the README): checks each axis.", show_default=False)] = None,
     fit_file: Annotated[Optional[Path], typer.Option("--fit", help="Use this fit's identified parameters instead of the model's nominal ones.", show_default=False)] = None,
-    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.sizing/1 document here.", show_default=False)] = None,
+    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.use.sizing/1 document here.", show_default=False)] = None,
     plot: Annotated[Optional[Path], typer.Option(help="Write a figure (format from the extension: .png, .pdf, .svg, ...): speed, torque and power per axis against the limits.", show_default=False)] = None,
     curves: Annotated[Optional[Path], typer.Option(help="Write the motor-side curves as CSV: t, speed_<joint>, torque_<joint>, power_<joint>.", show_default=False)] = None,
     rate: Annotated[float, typer.Option(help="Sample rate of the motion, Hz (> 0).")] = 1000.0,
@@ -1012,7 +1017,7 @@ def size(
     """Motor speed, torque and power per axis along a motion, checked against motor datasheets."""
     import numpy as np
 
-    from ident.feedforward import feedforward
+    from ident.use.feedforward import feedforward
     from ident.frame_inputs import parse_marker
     from ident.motion.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
@@ -1020,8 +1025,8 @@ def size(
     from ident.plots import plot_sizing
     from ident.motion.ptp import PREFIX
     from ident.motion.simulate import check_length
-    from ident.sizing import load_motors, payload_parameters, size_axes, sizing_document
-    from ident.validate import check_base_names
+    from ident.use.sizing import load_motors, payload_parameters, size_axes, sizing_document
+    from ident.use.validate import check_base_names
 
     trajectory_file = None if trajectory.startswith(PREFIX) else Path(trajectory)
     _check_outputs([output, plot, curves], [*_model_inputs(model_file), trajectory_file, motors, fit_file], force)

@@ -89,7 +89,7 @@ from ident.logs.processing import LogProcessor, Processing  # noqa: E402
 from ident.motion.simulate import Noise, default_controller, measure, reachable_multisine, simulate  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
 from ident.estimation.uncertainty import UncertaintySettings  # noqa: E402
-from ident.validate import validate  # noqa: E402
+from ident.use.validate import validate  # noqa: E402
 
 PANDA_DATA = ROOT.parent / "shared" / "realdata" / "panda_gaz2019"
 PANDA = ROOT / "datasets" / "panda_gaz2019"

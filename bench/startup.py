@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-EAGER = ("import ident.estimation.fit, ident.logs, ident.motion.simulate, ident.plots, ident.validate, ident.report, "
+EAGER = ("import ident.estimation.fit, ident.logs, ident.motion.simulate, ident.plots, ident.use.validate, ident.report, "
          "excitation.design, excitation.plots, excitation.files, cli; cli.app(['--help'])")
 
 

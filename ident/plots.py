@@ -16,8 +16,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from ident.files.figures import save_figure  # noqa: E402
-from ident.sizing import AxisSizing, Motor  # noqa: E402
-from ident.validate import Validation  # noqa: E402
+from ident.use.sizing import AxisSizing, Motor  # noqa: E402
+from ident.use.validate import Validation  # noqa: E402
 
 
 def _save(fig: Figure, path: str | Path, force: bool, dpi: int) -> Path:

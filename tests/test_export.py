@@ -38,7 +38,7 @@ from fit_builders import consistent_parameters, ols_fit, physical_fit
 from test_cli_safety import one_line_error, run
 
 from ident.errors import ModelError
-from ident.export import ExportError, export_urdf, read_standard_parameters
+from ident.use.export import ExportError, export_urdf, read_standard_parameters
 from ident.estimation.fit import FitResult
 from ident.logs.csv_reader import write_columns_csv
 from ident.models.model_file import load_model

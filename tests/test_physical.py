@@ -46,7 +46,7 @@ from ident.models.robot import InertialBounds
 from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, simulate
 from ident.motion.trajectory import Multisine
-from ident.validate import validate
+from ident.use.validate import validate
 from physical_checks import check_document, consistent, min_pseudo_eigenvalue
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,7 +91,7 @@ def test_bundled_robot_physical_fit(name: str, options: tuple[str, ...], tmp_pat
     assert report.exit_code == 0 and "smallest pseudo-inertia eigenvalue per body" in report.output
     assert "status optimal" in report.output and "residual increase" in report.output
     urdf = model.parent / "model.urdf"
-    if urdf.is_file():  # the consistent fit is what ident export takes (ident/export.py checks it again)
+    if urdf.is_file():  # the consistent fit is what ident export takes (ident/use/export.py checks it again)
         res = run("export", tmp_path / "physical.json", "--urdf", urdf, "--out", tmp_path / "identified.urdf")
         assert res.exit_code == 0, res.output
 

@@ -73,7 +73,7 @@ from ident.estimation.fit import FitResult, fit
 from ident.estimation.inputs import ModelSetup, effort_gains, load_logs, setup_model
 from ident.logs.processing import Processing
 from ident.estimation.uncertainty import UncertaintySettings
-from ident.validate import validate
+from ident.use.validate import validate
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "realdata" / "panda_gaz2019"

@@ -20,7 +20,7 @@ from ident.dynamics.kinematics import link_frames
 from ident.errors import ModelError
 from ident.estimation.inputs import setup_model
 from ident.motion.ptp import parse_ptp
-from ident.sizing import Motor, load_motors, payload_parameters, size_axes
+from ident.use.sizing import Motor, load_motors, payload_parameters, size_axes
 from ident.motion.trajectory import TrajectoryError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -184,7 +184,7 @@ def test_size_equals_simulate_and_flags_an_undersized_motor(tmp_path) -> None:
             np.testing.assert_allclose(ours[f"power_{joint.name}"], ours[f"torque_{joint.name}"] * ours[f"speed_{joint.name}"],
                                        rtol=1e-12, atol=1e-12)
     doc = json.loads(out.read_text())
-    assert doc["schema"] == "ident.sizing/1" and doc["pass"] is True
+    assert doc["schema"] == "ident.use.sizing/1" and doc["pass"] is True
     weak = yaml.safe_load(MOTORS.read_text())
     weak["motors"]["z0b"].update(nominal_torque=1.0, peak_torque=2.0)  # needs 2.47 N·m peak, 1.47 RMS
     small = tmp_path / "weak.yaml"

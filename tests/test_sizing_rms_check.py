@@ -3,7 +3,7 @@
 A motor-side torque that is ``A`` during a share ``d`` of the motion and 0 otherwise has RMS
 ``A √d`` and mean magnitude ``A d``; with ``d = 0.1`` they differ by a factor 3.2, so a motor
 whose nominal torque lies between them must fail the "RMS torque" check, and the check's value
-must be ``A √d`` (the statistic :meth:`ident.sizing.AxisSizing.stats` reports is tested in
+must be ``A √d`` (the statistic :meth:`ident.use.sizing.AxisSizing.stats` reports is tested in
 ``tests/test_sizing.py``; this tests the check itself).
 """
 
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ident.models.model_file import load_model
-from ident.sizing import Motor, size_axes
+from ident.use.sizing import Motor, size_axes
 
 PP = Path(__file__).resolve().parents[1] / "datasets" / "pick_and_place_4dof" / "model.yaml"
 PEAK, DUTY, SAMPLES = 2.0, 0.1, 1000  # N·m motor side, share of the samples at the peak

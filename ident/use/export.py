@@ -43,7 +43,7 @@ from ident.dynamics.regressor import Regressor
 from ident.models.spatial import INERTIAL_NAMES, inertia_matrix, pseudo_inertia, skew
 from ident.models.urdf import read_urdf
 from ident.models.urdf_edit import Document, Element, comment, locate, splice
-from ident.validate import check_base_names
+from ident.use.validate import check_base_names
 
 #: Joint frames of the URDF and of the fit's model must agree within this (m, and rotation entries).
 FRAME_TOLERANCE = 1e-9

@@ -1,0 +1,1 @@
+"""Using an identified model: validation, feedforward torques, motor sizing, export."""
