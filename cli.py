@@ -1018,7 +1018,7 @@ def size(
     import numpy as np
 
     from ident.use.feedforward import feedforward
-    from ident.frame_inputs import parse_marker
+    from ident.frame.inputs import parse_marker
     from ident.motion.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
     from ident.estimation.inputs import setup_from_fit, setup_model
@@ -1101,7 +1101,7 @@ def _print_sizing(axes, checked: bool) -> None:  # noqa: ANN001 - AxisSizing, im
 @app.command()
 def frame(
     points: Annotated[Optional[Path], typer.Argument(metavar="POINTS.csv", help="Point pairs: x0,y0,z0 (or q_<joint> per actuated joint, with --model) and xc,yc,zc; m, rad.", show_default=False)] = None,
-    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.frame/1 result here; with --design the poses (.csv, or .json for ident.frame_design/1).", show_default=False)] = None,
+    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.frame.solve/1 result here; with --design the poses (.csv, or .json for ident.frame_design/1).", show_default=False)] = None,
     model_file: Annotated[Optional[Path], typer.Option("--model", help="Model whose forward kinematics gives the marker's robot-frame positions (q_<joint> columns, --log, --design).", show_default=False)] = None,
     marker: Annotated[Optional[str], typer.Option(help="The marker: JOINT:x,y,z (m, in that joint's link frame) or JOINT (its origin). Default: the model's tool point.", show_default=False)] = None,
     log: Annotated[Optional[Path], typer.Option(help="Joint log (MCAP or CSV): joint positions at the --camera time stamps, interpolated.", show_default=False)] = None,
@@ -1143,8 +1143,8 @@ def frame(
     import numpy as np
 
     from ident.dynamics.describe import file_sha256
-    from ident.frame import FrameError, fit_frame
-    from ident.frame_inputs import (
+    from ident.frame.solve import FrameError, fit_frame
+    from ident.frame.inputs import (
         marker_positions,
         match_log,
         parse_marker,
@@ -1227,9 +1227,9 @@ def _frame_design(model_file: Path, view_file: Path, marker: str | None, count: 
     """``ident frame --design N``: choose the poses, print them, write them as CSV or JSON."""
     import numpy as np
 
-    from excitation.poses import design_document, design_poses, load_view, poses_csv
+    from ident.frame.poses import design_document, design_poses, load_view, poses_csv
     from ident.dynamics.describe import file_sha256
-    from ident.frame_inputs import parse_marker
+    from ident.frame.inputs import parse_marker
     from ident.models.model_file import load_model
 
     with _reported():

@@ -33,9 +33,9 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from excitation.poses import design_poses, load_view  # noqa: E402
-from ident.frame import linear_frame  # noqa: E402
-from ident.frame_inputs import parse_marker  # noqa: E402
+from ident.frame.poses import design_poses, load_view  # noqa: E402
+from ident.frame.solve import linear_frame  # noqa: E402
+from ident.frame.inputs import parse_marker  # noqa: E402
 from ident.models.model_file import load_model  # noqa: E402
 
 PP = ROOT / "datasets" / "pick_and_place_4dof"

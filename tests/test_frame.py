@@ -27,8 +27,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.stats import binom, t as student
 
-from excitation.poses import View, design_poses, load_view
-from ident.frame import (
+from ident.frame.poses import View, design_poses, load_view
+from ident.frame.solve import (
     ELEMENT_NAMES,
     FrameError,
     FrameWarning,
@@ -38,7 +38,7 @@ from ident.frame import (
     linear_frame,
     rigid_motion,
 )
-from ident.frame_inputs import match_log, marker_positions, parse_marker
+from ident.frame.inputs import match_log, marker_positions, parse_marker
 from ident.models.model_file import load_model
 from ident.models.spatial import rpy_matrix
 from test_cli_safety import one_line_error, run
@@ -265,8 +265,8 @@ def test_designed_poses_beat_random_poses_and_respect_limits_and_view() -> None:
 def test_design_is_a_local_optimum_of_single_exchanges() -> None:
     """No replacement of one chosen pose by another candidate lowers cond (brute force with
     frame_cond, independent of the design's QR/SVD update)."""
-    from excitation.poses import _exchange
-    from ident.frame import design_matrix
+    from ident.frame.poses import _exchange
+    from ident.frame.solve import design_matrix
 
     rng = np.random.default_rng(4)
     pc = rng.uniform(-0.4, 0.4, (60, 3)) + [0, 0, 1.6]
@@ -334,7 +334,7 @@ def test_fit_from_joint_positions_equals_fit_from_base_positions(designed, tmp_p
     res = run("frame", points, "--out", tmp_path / "direct.json")
     assert res.exit_code == 0, res.output
     direct = json.loads((tmp_path / "direct.json").read_text())
-    assert fk["schema"] == direct["schema"] == "ident.frame/1"
+    assert fk["schema"] == direct["schema"] == "ident.frame.solve/1"
     assert fk["inputs"]["marker"] == {"joint": "gamma", "xyz": [0.0, 0.0, -0.25]}
     for a, b in zip(fk["elements"], direct["elements"]):
         assert a["linear"] == pytest.approx(b["linear"], abs=1e-9)
@@ -437,7 +437,7 @@ def test_view_file_errors(tmp_path: Path) -> None:
 @given(cell=st.text(max_size=12), raw=st.binary(max_size=60))
 def test_points_reader_fuzz(tmp_path: Path, cell: str, raw: bytes) -> None:
     """Any entry in a points file, or any bytes as a points file: the numbers, or one FrameError line."""
-    from ident.frame_inputs import read_points
+    from ident.frame.inputs import read_points
 
     path = write_points(tmp_path / "p.csv")
     table = pd.read_csv(path, dtype=str)

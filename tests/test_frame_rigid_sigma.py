@@ -1,6 +1,6 @@
 """The rigid camera frame's σ against Student's t with ``3N − 6`` degrees of freedom (issue #20 §2).
 
-:func:`ident.frame.rigid_motion`'s first-order σ uses the residual variance ``RSS / (3N − 6)``
+:func:`ident.frame.solve.rigid_motion`'s first-order σ uses the residual variance ``RSS / (3N − 6)``
 (``3N`` coordinates, 6 parameters of a rigid motion). With isotropic Gaussian noise on both
 point sets (camera side rotated into the base frame stays isotropic) and noise far below the
 points' spread, each element's error over its σ follows Student's t with ``3N − 6`` degrees of
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.stats
 
-from ident.frame import ELEMENT_NAMES, rigid_motion
+from ident.frame.solve import ELEMENT_NAMES, rigid_motion
 from test_frame import camera_case
 
 POINTS, DRAWS, ALPHA = 5, 1500, 1e-4

@@ -30,8 +30,8 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 sys.path.insert(0, str(ROOT))
 
-from excitation.poses import View, load_view  # noqa: E402
-from ident.frame_inputs import marker_positions, parse_marker  # noqa: E402
+from ident.frame.poses import View, load_view  # noqa: E402
+from ident.frame.inputs import marker_positions, parse_marker  # noqa: E402
 from ident.models.model_file import load_model  # noqa: E402
 from ident.files.outputs import write_atomic  # noqa: E402
 from ident.models.spatial import rpy_matrix  # noqa: E402

@@ -10,7 +10,7 @@
 * The **marker** is a point fixed to a link, ``JOINT:x,y,z`` (m, in the link frame of that
   joint) or ``JOINT`` (its origin); by default the model's tool point.
 
-Every problem is a one-line :class:`ident.frame.FrameError` naming the file, the column and the
+Every problem is a one-line :class:`ident.frame.solve.FrameError` naming the file, the column and the
 row (file line) where it was found.
 """
 
@@ -25,7 +25,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ident.dynamics.closure import loop_system, tree_frames
-from ident.frame import FrameError
+from ident.frame.solve import FrameError
 from ident.logs.cleaning import listing
 from ident.models.robot import Robot
 

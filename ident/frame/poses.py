@@ -1,6 +1,6 @@
 """Poses of the robot for identifying the camera frame ``H_c0`` (``ident frame --design N``).
 
-The precision of the linear solution of :mod:`ident.frame` depends on where the marker is shown
+The precision of the linear solution of :mod:`ident.frame.solve` depends on where the marker is shown
 to the camera: its covariance is ``S ⊗ (AᵀA)⁻¹`` with ``A = [xc yc zc 1]`` the camera-frame
 positions. Seed 002 (§III-B) found random poses a poor choice and proposed pre-defined points
 whose condition number is as small as possible. Here ``N`` poses are chosen from candidate
@@ -33,8 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from excitation.environment import Box, load_yaml, read_boxes
-from ident.frame import FrameError, design_matrix, frame_cond
-from ident.frame_inputs import Marker, marker_positions
+from ident.frame.solve import FrameError, design_matrix, frame_cond
+from ident.frame.inputs import Marker, marker_positions
 from ident.runtime.limits import require_memory
 from ident.models.robot import Robot
 from ident.models.spatial import rpy_matrix

@@ -1,0 +1,1 @@
+"""The camera-to-robot frame: its estimation, its input files, and the design of calibration poses."""
