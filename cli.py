@@ -477,7 +477,7 @@ def fit(
 
     from ident.estimation.options import fit_logs, open_logs
     from ident.estimation.inputs import model_record, setup_model
-    from ident.report import summarize
+    from ident.reports.parameter_table import summarize
 
     _check_outputs([output], [*logs, *_model_inputs(model_file)], force)
     if fmt not in defaults.FORMATS:
@@ -641,7 +641,7 @@ def report(
     force: Force = False,
 ) -> None:
     """Print a fit's parameter table from its JSON file alone."""
-    from ident.report import summarize
+    from ident.reports.parameter_table import summarize
 
     _check_outputs([output], [fit_file], force)
     if fmt not in defaults.FORMATS:
@@ -674,7 +674,7 @@ def validate(
         recorded_clock,
         setup_from_fit,
     )
-    from ident.plots import plot_validation
+    from ident.reports.plots import plot_validation
     from ident.use.validate import validate as run_validate
 
     _check_outputs([output, plot], [fit_file, log, *(_model_inputs(model_file) if model_file else ())], force)
@@ -1022,7 +1022,7 @@ def size(
     from ident.motion.limit_check import warn_limits
     from ident.logs.csv_reader import write_columns_csv
     from ident.estimation.inputs import setup_from_fit, setup_model
-    from ident.plots import plot_sizing
+    from ident.reports.plots import plot_sizing
     from ident.motion.ptp import PREFIX
     from ident.motion.simulate import check_length
     from ident.use.sizing import load_motors, payload_parameters, size_axes, sizing_document

@@ -6,7 +6,7 @@ The CLI imports typer, rich and the light modules ``ident.defaults``, ``ident.er
 
 Peer, same run: a Python process that imports the modules the commands use (numpy, scipy,
 casadi, pandas, matplotlib, mcap through ``ident.estimation.fit``, ``ident.logs``, ``ident.motion.simulate``,
-``ident.plots``, ``excitation.design``, ``excitation.plots``) before printing the help, which is
+``ident.reports.plots``, ``excitation.design``, ``excitation.plots``) before printing the help, which is
 what ``ident --help`` did when cli.py imported everything at the top.
 
 Run: ``.venv/bin/python bench/startup.py [--repeat N]``. Prints min and median wall time over N
@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-EAGER = ("import ident.estimation.fit, ident.logs, ident.motion.simulate, ident.plots, ident.use.validate, ident.report, "
+EAGER = ("import ident.estimation.fit, ident.logs, ident.motion.simulate, ident.reports.plots, ident.use.validate, ident.reports.parameter_table, "
          "excitation.design, excitation.plots, excitation.files, cli; cli.app(['--help'])")
 
 

@@ -2,7 +2,7 @@
 
 This module imports nothing beyond the standard library, so that ``ident --help`` and option
 parsing start without loading numpy, scipy or casadi. The modules that use a value re-export it
-(``ident.dynamics.base.RTOL``, ``ident.models.robot.FRICTION_TERMS``, ``ident.report.FORMATS``,
+(``ident.dynamics.base.RTOL``, ``ident.models.robot.FRICTION_TERMS``, ``ident.reports.parameter_table.FORMATS``,
 ``ident.logs.processing.Processing``, ``excitation.design.DesignSettings``).
 """
 

@@ -17,7 +17,7 @@ Earlier dates of a robot get their ``z`` against the same median and spread, so 
 parameter drifting away from the fleet (wear) shows over dates.
 
 :func:`fleet_document` builds the ``ident.fleet/1`` document; :func:`write_report` writes it with
-``fleet.md``, ``fleet.html`` and a plot per parameter (:func:`ident.plots.plot_fleet_parameter`).
+``fleet.md``, ``fleet.html`` and a plot per parameter (:func:`ident.reports.plots.plot_fleet_parameter`).
 """
 
 from __future__ import annotations
@@ -252,7 +252,7 @@ def render_html(doc: dict[str, Any]) -> str:
 
 def write_report(out: str | Path, doc: dict[str, Any]) -> list[Path]:
     """Write ``fleet.json``, ``fleet.md``, ``fleet.html`` and the plots into ``out`` (atomically, replacing)."""
-    from ident.plots import plot_fleet_parameter
+    from ident.reports.plots import plot_fleet_parameter
 
     out = Path(out)
     written = [plot_fleet_parameter(p, doc["k"], out / p["plot"], force=True) for g in doc["groups"] for p in g["parameters"]]

@@ -100,9 +100,9 @@ def test_collector_off_while_importing_then_on_without_the_imports() -> None:
 
 def test_report_runs_with_the_collector_on(work) -> None:
     """``ident report`` too turns the collector on once its work starts (the command's `_reported`)."""
-    code = ("import gc, sys, cli, ident.report\n"
-            "summarize = ident.report.summarize\n"
-            "ident.report.summarize = lambda r: (print('collector', gc.isenabled(), file=sys.stderr), summarize(r))[1]\n"
+    code = ("import gc, sys, cli, ident.reports.parameter_table\n"
+            "summarize = ident.reports.parameter_table.summarize\n"
+            "ident.reports.parameter_table.summarize = lambda r: (print('collector', gc.isenabled(), file=sys.stderr), summarize(r))[1]\n"
             f"sys.argv = ['ident', 'report', {str(work / 'fits' / 'fit.json')!r}]\n"
             "cli.main()\n")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)

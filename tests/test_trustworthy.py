@@ -34,7 +34,7 @@ import pytest
 from cli_checks import one_line_error, run
 from ident.dynamics.base import BaseParameters
 from ident.estimation.fit import FitResult
-from ident.report import summarize
+from ident.reports.parameter_table import summarize
 from ident.estimation.uncertainty import (
     UncertaintySettings,
     bootstrap_blocks,

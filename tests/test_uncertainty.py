@@ -37,7 +37,7 @@ import ident.estimation.passes
 from ident import defaults
 from ident import base_parameters, build_regressor, load_model
 from ident.estimation.fit import FitResult, LogData, fit
-from ident.report import summarize
+from ident.reports.parameter_table import summarize
 from ident.logs.processing import Processing
 from ident.motion.simulate import simulate
 from ident.motion.trajectory import Multisine

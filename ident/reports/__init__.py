@@ -1,0 +1,1 @@
+"""What a fit says to a person: parameter tables and figures."""
