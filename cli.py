@@ -539,8 +539,8 @@ def fleet(
     """
     import time
 
-    from ident.fleet import plan, prepare_models, prepare_output, read_manifest, run
-    from ident.fleet_report import Row, fleet_document, write_report
+    from ident.fleet.runs import plan, prepare_models, prepare_output, read_manifest, run
+    from ident.fleet.report import Row, fleet_document, write_report
 
     _check_cluster(workers, scheduler, scheduler_timeout)
     if not (math.isfinite(k) and k > 0):

@@ -45,7 +45,7 @@ SINGULARITY = 0.3
 #: to minus this times the largest of their kind.
 PHYSICAL_TOLERANCE = 1e-6
 #: ``ident fleet --k``: a robot is an outlier on a base parameter when its deviation from the fleet
-#: median exceeds this many robust spreads (:mod:`ident.fleet_report`).
+#: median exceeds this many robust spreads (:mod:`ident.fleet.report`).
 FLEET_K = 3.5
 #: ``ident fit --clock`` (:mod:`ident.logs.clock`): rebuild a log's time stamps from its controller's
 #: ticks when the log shows receive-time stamps (``auto``), never (``logged``) or always (``ticks``);

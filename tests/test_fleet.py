@@ -31,8 +31,8 @@ import pytest
 
 from cli_checks import run
 from ident.estimation.options import FitOptions
-from ident.fleet import ManifestError, read_manifest
-from ident.fleet_report import deviations
+from ident.fleet.runs import ManifestError, read_manifest
+from ident.fleet.report import deviations
 from ident.estimation.uncertainty import UncertaintySettings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -244,7 +244,7 @@ def test_report_flags_exactly_the_two_robots_with_raised_friction(tmp_path) -> N
     res = run("fleet", manifest, "--out", out)
     assert res.exit_code == 0, res.output
     doc = json.loads((out / "fleet.json").read_text())
-    assert doc["schema"] == "ident.fleet/1" and doc["k"] == 3.5 and doc["counts"]["fitted"] == 22
+    assert doc["schema"] == "ident.fleet.runs/1" and doc["k"] == 3.5 and doc["counts"]["fitted"] == 22
     faulty = {(f"pp{r + 1:02d}", name) for r, (name, _) in FAULTS.items()}
     assert {(o["robot"], o["parameter"]) for o in doc["outliers"]} == faulty
     (group,) = doc["groups"]

@@ -1,6 +1,6 @@
 """One fit from files: the settings of ``ident fit`` (all but the files) and the serial pipeline.
 
-``ident fit`` and each robot of ``ident fleet`` (:mod:`ident.fleet`) run the same steps: build
+``ident fit`` and each robot of ``ident fleet`` (:mod:`ident.fleet.runs`) run the same steps: build
 the model, open the logs with the effort gains and time window, fit with the estimator and
 uncertainty method. :class:`FitOptions` holds those settings (picklable, and recorded in
 canonical JSON so that a fleet can tell whether a fit was made with the same ones);

@@ -1,8 +1,8 @@
 """``ident fleet --workers N`` / ``--scheduler ADDRESS``: one Dask task per robot and date.
 
-Each task is :func:`ident.fleet.run_task` (it reads the files, fits, and returns the document;
+Each task is :func:`ident.fleet.runs.run_task` (it reads the files, fits, and returns the document;
 workers write nothing, so they may run elsewhere, seeing the same paths). The outcomes come
-back in the order they finish and are written by the client at once (:func:`ident.fleet.run`).
+back in the order they finish and are written by the client at once (:func:`ident.fleet.runs.run`).
 A worker that dies is replaced by its nanny and the scheduler runs its task again elsewhere;
 a task that Dask itself gives up on (e.g. its worker died several times) becomes that row's
 one-line failure while the others go on.
@@ -17,7 +17,7 @@ from collections.abc import Iterator, Sequence
 from dask.distributed import Client, as_completed
 
 from ident.estimation.options import FitOptions
-from ident.fleet import Outcome, Task, one_line, run_task
+from ident.fleet.runs import Outcome, Task, one_line, run_task
 
 
 def outcomes(client: Client, tasks: Sequence[Task], options: FitOptions) -> Iterator[Outcome]:

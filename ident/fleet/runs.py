@@ -11,7 +11,7 @@ options, redo it. A file whose size and modification time are those recorded is 
 
 :func:`run_task` is the per-row job (picklable arguments; it never raises: a failure comes back
 as a one-line message), run here one after the other (:func:`run`) or one task per row on Dask
-(:mod:`ident.fleet_dask`). Each fit is written atomically as soon as it is done, so an
+(:mod:`ident.fleet.dask`). Each fit is written atomically as soon as it is done, so an
 interrupted run loses only the fits still running.
 """
 
@@ -426,7 +426,7 @@ def run(tasks: Sequence[Task], options: FitOptions, client: Client | None = None
     if client is None:
         results: Iterator[Outcome] = (run_task(task, options) for task in tasks)
     else:
-        from ident.fleet_dask import outcomes
+        from ident.fleet.dask import outcomes
 
         results = outcomes(client, tasks, options)
     for outcome in results:
@@ -449,4 +449,4 @@ def prepare_output(out: str | Path, manifest: str | Path) -> None:
         raise ManifestError(f"--out {out}: a directory that 'ident fleet' did not write (no {MARKER}); "
                             "give a new or empty directory")
     if not (out / MARKER).is_file():
-        write_atomic(out / MARKER, json_text({"schema": "ident.fleet/1", "manifest": str(Path(manifest).resolve())}), force=True)
+        write_atomic(out / MARKER, json_text({"schema": "ident.fleet.runs/1", "manifest": str(Path(manifest).resolve())}), force=True)
