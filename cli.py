@@ -319,8 +319,8 @@ def model(
     model_file: Annotated[Path, typer.Argument(metavar="MODEL", help="YAML model file or URDF.", show_default=False)],
     friction: Friction = None,
     rotor_inertia: RotorInertia = None,
-    json_: Annotated[bool, typer.Option("--json", help="Print the ident.models.robot/1 JSON document instead of tables.")] = False,
-    output: Annotated[Optional[Path], typer.Option("--out", help="Also write the ident.models.robot/1 JSON document to this file.", show_default=False)] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print the ident.model/1 JSON document instead of tables.")] = False,
+    output: Annotated[Optional[Path], typer.Option("--out", help="Also write the ident.model/1 JSON document to this file.", show_default=False)] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite --out if it exists.")] = False,
     samples: Annotated[Optional[int], typer.Option(help="Random states for the rank decision (default: 4 per parameter, at least 100).", min=1, show_default=False)] = None,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the random states.")] = 0,
@@ -463,7 +463,7 @@ SchedulerTimeout = Annotated[float, typer.Option(help="--scheduler: give up conn
 def fit(
     logs: Annotated[list[Path], typer.Argument(metavar="LOG...", help="Logs (MCAP or CSV) to fit together.", show_default=False)],
     model_file: Annotated[Path, typer.Option("--model", help="YAML model file or URDF.", show_default=False)],
-    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.estimation.fit/1 result here.", show_default=False)] = None,
+    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.fit/1 result here.", show_default=False)] = None,
     fmt: Annotated[str, typer.Option("--format", help="Table format: text, md, csv, tex or html.")] = "text",
     workers: Annotated[Optional[int], typer.Option(help="Process the logs in parallel on a local Dask cluster of this many worker processes (same result as without).", show_default=False)] = None,
     scheduler: Annotated[Optional[str], typer.Option(help="Process the logs on the existing Dask cluster whose scheduler is at this address (e.g. tcp://host:8786).", show_default=False)] = None,
@@ -485,17 +485,17 @@ def fit(
     _check_cluster(workers, scheduler, scheduler_timeout)
     distributed = workers is not None or scheduler is not None
     if distributed:  # imports Dask, with the rest of the library (before _reported: see _collect_from_here)
-        from ident.estimation import dask_fit as cluster
+        from ident.estimation import dask_fit
     with _reported(), ExitStack() as stack:
         with err.status("building the model"):
             if distributed:  # built as the workers build it, before local workers fork: they start with it
-                setup = cluster.prepare(str(model_file.resolve()), options.friction, options.rotor_inertia)
+                setup = dask_fit.prepare(str(model_file.resolve()), options.friction, options.rotor_inertia)
             else:
                 setup = setup_model(model_file, options.friction, options.rotor_inertia)
         client = None
         if distributed:
             client = _connect(stack, workers, scheduler, scheduler_timeout, len(logs))
-            warming = cluster.warm(client, str(model_file.resolve()), options.friction, options.rotor_inertia)  # workers that did not fork
+            warming = dask_fit.warm(client, str(model_file.resolve()), options.friction, options.rotor_inertia)  # workers that did not fork
         data = open_logs(setup, logs, options)
         columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
         with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
@@ -507,7 +507,7 @@ def fit(
             if client is None:
                 result = fit_logs(setup, data, options, progress)
             else:
-                result = cluster.fit_on_cluster(client, cluster.Job(str(model_file.resolve()), options),
+                result = dask_fit.fit_on_cluster(client, dask_fit.Job(str(model_file.resolve()), options),
                                                 [log.path for log in data], setup, progress, scheduler)
                 del warming
     for log in result.logs:
@@ -1005,7 +1005,7 @@ def size(
     payload_at: Annotated[Optional[str], typer.Option(help="Where the payload sits: JOINT:x,y,z (m, in that joint's link frame) or JOINT (its origin); default the tool point (as ident design's).", show_default=False)] = None,
     motors: Annotated[Optional[Path], typer.Option(help="Motor datasheets per axis (YAML; see the README): checks each axis.", show_default=False)] = None,
     fit_file: Annotated[Optional[Path], typer.Option("--fit", help="Use this fit's identified parameters instead of the model's nominal ones.", show_default=False)] = None,
-    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.use.sizing/1 document here.", show_default=False)] = None,
+    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.sizing/1 document here.", show_default=False)] = None,
     plot: Annotated[Optional[Path], typer.Option(help="Write a figure (format from the extension: .png, .pdf, .svg, ...): speed, torque and power per axis against the limits.", show_default=False)] = None,
     curves: Annotated[Optional[Path], typer.Option(help="Write the motor-side curves as CSV: t, speed_<joint>, torque_<joint>, power_<joint>.", show_default=False)] = None,
     rate: Annotated[float, typer.Option(help="Sample rate of the motion, Hz (> 0).")] = 1000.0,
@@ -1101,7 +1101,7 @@ def _print_sizing(axes, checked: bool) -> None:  # noqa: ANN001 - AxisSizing, im
 @app.command()
 def frame(
     points: Annotated[Optional[Path], typer.Argument(metavar="POINTS.csv", help="Point pairs: x0,y0,z0 (or q_<joint> per actuated joint, with --model) and xc,yc,zc; m, rad.", show_default=False)] = None,
-    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.frame.solve/1 result here; with --design the poses (.csv, or .json for ident.frame_design/1).", show_default=False)] = None,
+    output: Annotated[Optional[Path], typer.Option("--out", help="Write the ident.frame/1 result here; with --design the poses (.csv, or .json for ident.frame_design/1).", show_default=False)] = None,
     model_file: Annotated[Optional[Path], typer.Option("--model", help="Model whose forward kinematics gives the marker's robot-frame positions (q_<joint> columns, --log, --design).", show_default=False)] = None,
     marker: Annotated[Optional[str], typer.Option(help="The marker: JOINT:x,y,z (m, in that joint's link frame) or JOINT (its origin). Default: the model's tool point.", show_default=False)] = None,
     log: Annotated[Optional[Path], typer.Option(help="Joint log (MCAP or CSV): joint positions at the --camera time stamps, interpolated.", show_default=False)] = None,

@@ -17,15 +17,15 @@ __version__ = "0.1.0"
 
 #: Public name -> submodule defining it.
 _EXPORTS = {
-    "BaseParameters": ".base",
-    "base_parameters": ".base",
+    "BaseParameters": ".dynamics.base",
+    "base_parameters": ".dynamics.base",
     "IdentWarning": ".errors",
     "IdentifiabilityError": ".errors",
     "ModelError": ".errors",
-    "Robot": ".model",
-    "load_model": ".model_file",
-    "Regressor": ".regressor",
-    "build_regressor": ".regressor",
+    "Robot": ".models.robot",
+    "load_model": ".models.model_file",
+    "Regressor": ".dynamics.regressor",
+    "build_regressor": ".dynamics.regressor",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,7 +1,7 @@
 """Fit documents with known, physically consistent standard parameters, for the export and
 feedforward tests.
 
-Until ``ident fit --estimator physical`` exists, a physical fit's ``ident.estimation.fit/1`` document is
+Until ``ident fit --estimator physical`` exists, a physical fit's ``ident.fit/1`` document is
 built here as that estimator writes it (see the issue 10 contract): a :class:`ident.estimation.fit.FitResult`
 whose base parameters are those the standard parameters imply (``BaseParameters.beta``),
 serialised by ``FitResult.to_dict``, plus ``standard_parameters`` (regressor column order,
@@ -59,7 +59,7 @@ def consistent_parameters(setup: ModelSetup, rng: np.random.Generator, spread: f
 
 
 def physical_fit(setup: ModelSetup, params: np.ndarray, path: Path) -> Path:
-    """Write the ``ident.estimation.fit/1`` document of a physical fit whose estimate is ``params``."""
+    """Write the ``ident.fit/1`` document of a physical fit whose estimate is ``params``."""
     base, reg = setup.base, setup.regressor
     beta, nominal = base.beta(params), base.beta(reg.nominal)
     parameters = tuple(Parameter(name, float(beta[i]), 0.0, 0.0, float(nominal[i]), base.units[i], base.expression(i))

@@ -1,6 +1,6 @@
 """End to end from the command line: simulate → fit → report → validate, as a user runs it.
 
-Checks the interface contracts of issue #3: ``ident.estimation.fit/1`` fields (per parameter ``name``,
+Checks the interface contracts of issue #3: ``ident.fit/1`` fields (per parameter ``name``,
 ``value``, ``std``, ``rsd_percent``, ``nominal``, ``unit``, ``expression``; ``cond``,
 ``samples``, ``estimator``, ``residual_rms`` by joint, ``relative_error_percent``, processing
 settings, model path and hash), ``ident report`` rebuilding the same table from the file alone
@@ -45,7 +45,7 @@ def fitted(logs):
 def test_fit_json_contract(fitted) -> None:
     out, stdout = fitted
     doc = json.loads(out.read_text())
-    assert doc["schema"] == "ident.estimation.fit/1"
+    assert doc["schema"] == "ident.fit/1"
     assert doc["estimator"] == "wls" and doc["samples"] > 100 and doc["cond"] > 1
     assert set(doc["residual_rms"]) == {"z0b", "alpha"}
     assert 0 < doc["relative_error_percent"] < 5

@@ -173,7 +173,7 @@ def test_resume_refits_only_what_changed(small, tmp_path) -> None:
     first = _fits(out)
     assert list(first) == ["pp01/2024-01-15", "pp02/2024-01-15", "pp03/2024-01-15"]
     doc = json.loads((out / "pp02" / "2024-01-15" / "fit.json").read_text())
-    assert doc["schema"] == "ident.estimation.fit/1" and doc["extra"]["fleet"]["robot"] == "pp02"
+    assert doc["schema"] == "ident.fit/1" and doc["extra"]["fleet"]["robot"] == "pp02"
     assert run("report", out / "pp02" / "2024-01-15" / "fit.json").exit_code == 0  # a fit as ident fit writes it
 
     res = run("fleet", manifest, "--out", out, "--uncertainty", "classical")
@@ -244,7 +244,7 @@ def test_report_flags_exactly_the_two_robots_with_raised_friction(tmp_path) -> N
     res = run("fleet", manifest, "--out", out)
     assert res.exit_code == 0, res.output
     doc = json.loads((out / "fleet.json").read_text())
-    assert doc["schema"] == "ident.fleet.runs/1" and doc["k"] == 3.5 and doc["counts"]["fitted"] == 22
+    assert doc["schema"] == "ident.fleet/1" and doc["k"] == 3.5 and doc["counts"]["fitted"] == 22
     faulty = {(f"pp{r + 1:02d}", name) for r, (name, _) in FAULTS.items()}
     assert {(o["robot"], o["parameter"]) for o in doc["outliers"]} == faulty
     (group,) = doc["groups"]
@@ -354,7 +354,7 @@ def test_an_interrupted_run_is_finished_by_a_rerun(tmp_path) -> None:
     before = _fits(out)
     assert 1 <= len(before) < 4, before
     for path in out.glob("*/*/fit.json"):  # written atomically: complete documents only
-        assert json.loads(path.read_text())["schema"] == "ident.estimation.fit/1"
+        assert json.loads(path.read_text())["schema"] == "ident.fit/1"
     rerun = run("fleet", manifest, "--out", out, *fit)
     assert rerun.exit_code == 0, rerun.output
     assert _to_fit(rerun) == 4 - len(before), rerun.output

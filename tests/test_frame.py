@@ -334,7 +334,7 @@ def test_fit_from_joint_positions_equals_fit_from_base_positions(designed, tmp_p
     res = run("frame", points, "--out", tmp_path / "direct.json")
     assert res.exit_code == 0, res.output
     direct = json.loads((tmp_path / "direct.json").read_text())
-    assert fk["schema"] == direct["schema"] == "ident.frame.solve/1"
+    assert fk["schema"] == direct["schema"] == "ident.frame/1"
     assert fk["inputs"]["marker"] == {"joint": "gamma", "xyz": [0.0, 0.0, -0.25]}
     for a, b in zip(fk["elements"], direct["elements"]):
         assert a["linear"] == pytest.approx(b["linear"], abs=1e-9)

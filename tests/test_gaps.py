@@ -153,7 +153,7 @@ def simulated(tmp_path_factory):
 
 
 def _fit(*logs: Path | str) -> tuple[dict, str]:
-    """Fit the logs (paths, then options); the ``ident.estimation.fit/1`` document and stderr."""
+    """Fit the logs (paths, then options); the ``ident.fit/1`` document and stderr."""
     paths = [p for p in logs if isinstance(p, Path)]
     out = paths[0].with_suffix(".json")
     res = run("fit", *paths, "--model", MODEL, "--out", out, "--force", *(o for o in logs if not isinstance(o, Path)))

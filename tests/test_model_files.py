@@ -13,7 +13,7 @@ What is checked against what
 * **Explicit cases** for each kind of defect, asserting the message names the field.
 * **CLI** through ``typer.testing.CliRunner`` on ``cli.app``: exit code 2 and one ``error:``
   line on stderr for bad files (no traceback); the ``--json`` document (schema
-  ``ident.models.robot/1``) against the library's own base parameters; ``--out``/``--force``; and
+  ``ident.model/1``) against the library's own base parameters; ``--out``/``--force``; and
   ``--friction``/``--rotor-inertia`` against the UR5 base counts cross-checked with pinocchio in
   ``test_base_parameters.py`` (36 rigid, 40 with rotor inertia, 48 with the bare URDF's
   default viscous + Coulomb friction, 54 with offsets too, 58 with everything).
@@ -679,7 +679,7 @@ def test_cli_json_document(cli, planar_file):
     result = cli("model", planar_file, "--json")
     assert result.exit_code == 0, result.stderr
     doc = json.loads(result.stdout)
-    assert doc["schema"] == "ident.models.robot/1"
+    assert doc["schema"] == "ident.model/1"
     assert {"joints", "standard", "base", "unidentifiable"} <= set(doc)
     assert [j["name"] for j in doc["joints"]] == ["j1", "j2"]
     for entry in doc["standard"]:
@@ -710,7 +710,7 @@ def test_cli_out_and_force(cli, planar_file, tmp_path):
     target = tmp_path / "out" / "model.json"
     first = cli("model", planar_file, "--out", target)
     assert first.exit_code == 0, first.stderr
-    assert json.loads(target.read_text())["schema"] == "ident.models.robot/1"
+    assert json.loads(target.read_text())["schema"] == "ident.model/1"
     target.write_text("keep me")
     refused = cli("model", planar_file, "--out", target)
     _assert_one_line_error(refused, str(target), "--force")

@@ -184,7 +184,7 @@ def test_size_equals_simulate_and_flags_an_undersized_motor(tmp_path) -> None:
             np.testing.assert_allclose(ours[f"power_{joint.name}"], ours[f"torque_{joint.name}"] * ours[f"speed_{joint.name}"],
                                        rtol=1e-12, atol=1e-12)
     doc = json.loads(out.read_text())
-    assert doc["schema"] == "ident.use.sizing/1" and doc["pass"] is True
+    assert doc["schema"] == "ident.sizing/1" and doc["pass"] is True
     weak = yaml.safe_load(MOTORS.read_text())
     weak["motors"]["z0b"].update(nominal_torque=1.0, peak_torque=2.0)  # needs 2.47 N·m peak, 1.47 RMS
     small = tmp_path / "weak.yaml"

@@ -1,6 +1,6 @@
 """Machine-readable description of a model: joints, standard and base parameters.
 
-:func:`describe_model` builds the ``ident.models.robot/1`` document that ``ident model --json``
+:func:`describe_model` builds the ``ident.model/1`` document that ``ident model --json``
 writes and that the command's tables are rendered from.
 """
 
@@ -16,7 +16,7 @@ from ident.dynamics.base import BaseParameters
 from ident.models.robot import Robot
 from ident.dynamics.regressor import Regressor
 
-SCHEMA = "ident.models.robot/1"
+SCHEMA = "ident.model/1"
 
 
 def file_sha256(path: str | Path) -> str:
@@ -26,7 +26,7 @@ def file_sha256(path: str | Path) -> str:
 
 
 def describe_model(robot: Robot, regressor: Regressor, base: BaseParameters, settings: dict[str, Any]) -> dict[str, Any]:
-    """The ``ident.models.robot/1`` document.
+    """The ``ident.model/1`` document.
 
     Parameters
     ----------

@@ -8,7 +8,7 @@ regressor, parallel filter, decimation), folds the rows into per-joint QR factor
 the logs' length. The covariance is then computed by the chosen method of
 :mod:`ident.estimation.uncertainty` and ``--estimator irls`` reweights by :mod:`ident.estimation.robust`; both visit the
 used rows again (:mod:`ident.estimation.passes`: kept in memory up to 64 MiB, else the logs processed
-again). The result is a frozen :class:`FitResult` that serialises to ``ident.estimation.fit/1``
+again). The result is a frozen :class:`FitResult` that serialises to ``ident.fit/1``
 JSON.
 
 The pieces run log by log anywhere (another process, a Dask worker: :mod:`ident.estimation.dask_fit`):
@@ -56,7 +56,7 @@ from ident.estimation.uncertainty import JointWeights, Uncertainty, UncertaintyS
 if TYPE_CHECKING:
     from ident.estimation.physical import PhysicalOptions
 
-SCHEMA = "ident.estimation.fit/1"
+SCHEMA = "ident.fit/1"
 
 
 @dataclass(frozen=True)
@@ -147,7 +147,7 @@ class FitResult:
         return np.array([p.std for p in self.parameters])
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``ident.estimation.fit/1`` document."""
+        """The ``ident.fit/1`` document."""
         return {
             "schema": SCHEMA,
             "success": self.success,
@@ -179,7 +179,7 @@ class FitResult:
         }
 
     def to_json(self) -> str:
-        """``ident.estimation.fit/1`` JSON text (non-finite numbers as ``null``)."""
+        """``ident.fit/1`` JSON text (non-finite numbers as ``null``)."""
         return json_text(self.to_dict())
 
     def with_model(self, model: dict[str, Any]) -> FitResult:
@@ -188,7 +188,7 @@ class FitResult:
 
     @classmethod
     def from_dict(cls, doc: Any) -> FitResult:
-        """Rebuild a result from an ``ident.estimation.fit/1`` document (``null`` numbers read as NaN,
+        """Rebuild a result from an ``ident.fit/1`` document (``null`` numbers read as NaN,
         a ``null`` σ % as infinite). The numbers a fit always writes finite (identified and
         nominal values, the sample count) must be finite, and the
         ``processing`` settings valid (:func:`ident.estimation.inputs.recorded_processing`): what reads
@@ -197,7 +197,7 @@ class FitResult:
         Raises
         ------
         ValueError
-            Not an ``ident.estimation.fit/1`` document, or a field is missing or malformed (the message
+            Not an ``ident.fit/1`` document, or a field is missing or malformed (the message
             names the field, e.g. ``parameters[3].value``).
         """
         if not isinstance(doc, dict):

@@ -2,7 +2,7 @@
 
 A fit records how its model was built (path, hash, drive terms, base-parameter settings) so
 that ``ident validate`` and ``ident report`` can rebuild exactly the same base parameters
-from the ``ident.estimation.fit/1`` file alone.
+from the ``ident.fit/1`` file alone.
 """
 
 from __future__ import annotations
@@ -134,7 +134,7 @@ def setup_from_fit(model: dict[str, Any], document: str | Path, override: str | 
     Parameters
     ----------
     model
-        The ``model`` record of an ``ident.estimation.fit/1`` document.
+        The ``model`` record of an ``ident.fit/1`` document.
     document
         The fit file (its recorded model path is relative to it).
     override

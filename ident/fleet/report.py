@@ -16,7 +16,7 @@ and base parameter, over the robots' latest fits (the latest date of each robot)
 Earlier dates of a robot get their ``z`` against the same median and spread, so that a
 parameter drifting away from the fleet (wear) shows over dates.
 
-:func:`fleet_document` builds the ``ident.fleet.runs/1`` document; :func:`write_report` writes it with
+:func:`fleet_document` builds the ``ident.fleet/1`` document; :func:`write_report` writes it with
 ``fleet.md``, ``fleet.html`` and a plot per parameter (:func:`ident.reports.plots.plot_fleet_parameter`).
 """
 
@@ -36,7 +36,7 @@ from ident import defaults
 from ident.estimation.fit import FitResult
 from ident.files.outputs import json_text, write_atomic
 
-SCHEMA = "ident.fleet.runs/1"
+SCHEMA = "ident.fleet/1"
 #: Default outlier threshold on |z|.
 K = defaults.FLEET_K
 #: MAD to the standard deviation of normally spread values (1 / Φ⁻¹(3/4)).
@@ -152,7 +152,7 @@ def _group(rows: list[Row], k: float, slug: str) -> dict[str, Any]:
 
 
 def fleet_document(rows: Sequence[Row], k: float = K, manifest: str = "", options: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The ``ident.fleet.runs/1`` document of a run (see the module docstring for the statistics).
+    """The ``ident.fleet/1`` document of a run (see the module docstring for the statistics).
 
     Raises
     ------

@@ -3,7 +3,7 @@
 A manifest (CSV or YAML, :func:`read_manifest`) lists per row a robot id, its model file, its
 logs (globs allowed) and optionally a date and a label. Each row is fitted as ``ident fit``
 would (:func:`ident.estimation.options.fit_logs`) into ``OUT/<robot>/<date>/fit.json`` (``undated``
-without a date), a valid ``ident.estimation.fit/1`` document whose ``extra.fleet`` records the row and the
+without a date), a valid ``ident.fit/1`` document whose ``extra.fleet`` records the row and the
 sha256 of its inputs: the model file(s), each log's bytes and the fit options. A later run with
 the same inputs keeps the fit (:func:`plan`); a changed, added or removed input, or other fit
 options, redo it. A file whose size and modification time are those recorded is not read again
@@ -360,7 +360,7 @@ def plan(entries: Sequence[Entry], out: str | Path, options: FitOptions, redo: b
 
 @dataclass(frozen=True)
 class Outcome:
-    """What a task returns: the ``ident.estimation.fit/1`` document to write, or a one-line error."""
+    """What a task returns: the ``ident.fit/1`` document to write, or a one-line error."""
 
     entry: Entry
     path: str
@@ -449,4 +449,4 @@ def prepare_output(out: str | Path, manifest: str | Path) -> None:
         raise ManifestError(f"--out {out}: a directory that 'ident fleet' did not write (no {MARKER}); "
                             "give a new or empty directory")
     if not (out / MARKER).is_file():
-        write_atomic(out / MARKER, json_text({"schema": "ident.fleet.runs/1", "manifest": str(Path(manifest).resolve())}), force=True)
+        write_atomic(out / MARKER, json_text({"schema": "ident.fleet/1", "manifest": str(Path(manifest).resolve())}), force=True)

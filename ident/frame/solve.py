@@ -155,11 +155,11 @@ class FrameFit:
     spread: Spread | None
 
     def to_dict(self, inputs: dict | None = None) -> dict:
-        """The ``ident.frame.solve/1`` document; ``inputs`` records where the points came from."""
+        """The ``ident.frame/1`` document; ``inputs`` records where the points came from."""
         lin, rig = self.linear, self.rigid
         rot_err = float(np.linalg.norm(rig.rotation.T @ rig.rotation - np.eye(3), 2))
         doc = {
-            "schema": "ident.frame.solve/1",
+            "schema": "ident.frame/1",
             "inputs": inputs or {},
             "points": self.points,
             "elements": [

@@ -88,7 +88,7 @@ def plot_sizing(t: NDArray[np.float64], axes: Sequence[AxisSizing], motors: dict
 
 
 def plot_fleet_parameter(parameter: dict[str, Any], k: float, path: str | Path, force: bool = False) -> Path:
-    """One base parameter across a fleet (a parameter of an ``ident.fleet.runs/1`` group,
+    """One base parameter across a fleet (a parameter of an ``ident.fleet/1`` group,
     :mod:`ident.fleet.report`): each robot's latest value with ±σ error bars against the fleet
     median and the band median ± k·s (outliers in red); below, the values over dates of the
     robots fitted on several dates."""

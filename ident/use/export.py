@@ -1,7 +1,7 @@
 """The identified model as a URDF: ``ident export``.
 
 A physically consistent fit (``ident fit --estimator physical``) records its standard
-parameters (``standard_parameters`` of ``ident.estimation.fit/1``: every body's ten inertial parameters
+parameters (``standard_parameters`` of ``ident.fit/1``: every body's ten inertial parameters
 about its link-frame origin, then the drive and friction terms). :func:`export_urdf` writes
 them into the robot's URDF:
 

@@ -41,7 +41,7 @@ from ident.models.robot import Robot
 from ident.dynamics.regressor import Regressor
 from ident.models.spatial import INERTIAL_NAMES, from_com
 
-SCHEMA = "ident.use.sizing/1"
+SCHEMA = "ident.sizing/1"
 #: Datasheet fields of one axis and their units (motor side).
 MOTOR_FIELDS = {"nominal_torque": "N·m", "peak_torque": "N·m", "nominal_speed": "rad/s", "max_speed": "rad/s",
                 "rated_power": "W"}
@@ -206,7 +206,7 @@ def size_axes(robot: Robot, dq: NDArray[np.float64], tau: NDArray[np.float64],
 
 
 def sizing_document(axes: Sequence[AxisSizing], extra: dict[str, Any]) -> dict[str, Any]:
-    """The ``ident.use.sizing/1`` document: per axis its gear ratio, statistics and checks."""
+    """The ``ident.sizing/1`` document: per axis its gear ratio, statistics and checks."""
     return {
         "schema": SCHEMA,
         "axes": [{"joint": a.joint, "gear_ratio": a.gear_ratio, **a.stats(),
