@@ -17,11 +17,11 @@ blocks, :func:`ident.estimation.uncertainty.politis_white_block`) it prints Mark
 * **Closed loop** (simulation): the KUKA KR15 along its designed excitation
   (``tests/data/kr15_cell_design.json``), 5 Hz PD servo with rigid-body feed-forward, 30 s,
   20-bit encoders, 1e-5 rad position noise and 1 % torque noise, one path and noise seeds, OLS,
-  default processing (``tests/test_fit_roundtrip.py``'s round trip).
+  default processing (``tests/estimation/test_fit_roundtrip.py``'s round trip).
 * **Closed chain** (simulation): the Delta (``datasets/delta``), open loop, 80 s platform
   multisine (``ident simulate --trajectory multisine --base-frequency 0.25 --torque-noise 0.01
   --encoder-counts 1048576``), WLS on the first half, every row kept (``min_speed`` 0, as in
-  ``tests/test_closed_chains.py``), default decimation: RMS of ``(β − truth)/σ`` (1 if honest)
+  ``tests/dynamics/test_closed_chains.py``), default decimation: RMS of ``(β − truth)/σ`` (1 if honest)
   and coverage, over simulation seeds.
 * **Cost**: wall time of one fit of the whole Panda log per method over classical (in process).
   The cost on the 1 h UR5 fit is measured by ``bench/fit.py`` (``ratio`` lines).

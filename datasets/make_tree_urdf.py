@@ -4,7 +4,7 @@ For ``datasets/five_bar`` and ``datasets/delta`` this writes ``tree.urdf`` (the 
 and inertials, every revolute joint limited to ±pi rad and no acceleration limits, as URDF
 exporters write them) and ``urdf_overlay.yaml`` (``urdf: tree.urdf`` plus what URDF cannot say:
 passive joints, homes, drives, friction, massless links and the loop closures). Both describe the
-same mechanism as ``model.yaml`` (its limits aside); ``tests/test_urdf_loops.py`` checks that the
+same mechanism as ``model.yaml`` (its limits aside); ``tests/models/test_urdf_loops.py`` checks that the
 files are current and that they give the same base parameters and fits. Run from the repository
 root after editing a ``model.yaml``::
 

@@ -17,8 +17,8 @@ FORMATS: tuple[str, ...] = ("text", "md", "csv", "tex", "html")
 #: Estimators of ``ident fit``.
 ESTIMATORS: tuple[str, ...] = ("ols", "wls", "physical", "irls")
 #: Covariance methods of ``ident fit --uncertainty`` (:mod:`ident.estimation.uncertainty`) and the default,
-#: the one whose σ cover the truth on real data (the Panda log's halves, ``tests/test_sigma_panda.py``) and in
-#: simulations (``tests/test_uncertainty.py``, ``tests/test_calibration.py``): ``bench/calibration.py``.
+#: the one whose σ cover the truth on real data (the Panda log's halves, ``tests/estimation/test_sigma_panda.py``) and in
+#: simulations (``tests/estimation/test_uncertainty.py``, ``tests/estimation/test_calibration.py``): ``bench/calibration.py``.
 UNCERTAINTY_METHODS: tuple[str, ...] = ("classical", "hac", "bootstrap")
 UNCERTAINTY = "bootstrap"
 #: Draws of the moving-block bootstrap.

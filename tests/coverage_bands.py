@@ -2,19 +2,25 @@
 
 Whitened errors ``L⁻¹(estimate − truth)`` (``L Lᵀ`` the reported covariance) are independent
 standard normals when the covariance is right, so their count within ±k is Binomial(n, p_k)
-and a count above the central binomial interval of probability ``1 − α`` (the ``α`` of
-``tests/test_calibration.py``; ``scipy.stats.binom``) means σ too large beyond what the
+and a count above the central binomial interval of probability ``1 − α`` (``ALPHA``, shared with the calibration tests; ``scipy.stats.binom``) means σ too large beyond what the
 sampling explains. Tests whose lower side is a documented share (e.g. ≥ 95 % within ±3σ) add
 this upper side, so an inflated σ fails too.
 """
 
 from __future__ import annotations
 
+from math import erf, sqrt
+
 import numpy as np
 import scipy.stats
 from numpy.typing import NDArray
 
-from test_calibration import ALPHA, NORMAL_RATE
+#: Probability that a right σ fails a coverage check by chance (per check; Bonferroni inside).
+ALPHA = 1e-4
+#: The ±kσ levels the coverage checks count at.
+LEVELS = (1.0, 2.0, 3.0)
+#: Share of a standard normal within ±k: 68.27 %, 95.45 %, 99.73 %.
+NORMAL_RATE = {k: erf(k / sqrt(2.0)) for k in LEVELS}
 
 
 def whitened(values: NDArray[np.float64], truth: NDArray[np.float64], covariance: NDArray[np.float64]

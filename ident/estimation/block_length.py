@@ -17,7 +17,7 @@ Written here from the papers (a few lines of numpy) rather than imported from ``
 import pulls in pandas, statsmodels and matplotlib: 1.8–2.4 s of a default fit's start-up, more
 than the whole σ step. ``arch.bootstrap.optimal_block_length`` implements the same rule with its
 own sample autocorrelations (over the overlapping parts) and counts the ``K_n`` lags from ``m̂``
-rather than ``m̂ + 1``; ``tests/test_block_length.py`` checks this one against the closed form
+rather than ``m̂ + 1``; ``tests/estimation/test_block_length.py`` checks this one against the closed form
 of an AR(1) series and against ``arch``.
 """
 

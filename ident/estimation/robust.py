@@ -17,7 +17,7 @@ iteratively reweighted least-squares", Commun. Statist. A6, 1977): starting from
 
 until no parameter moves by more than :data:`TOLERANCE` of its σ (at most
 :data:`MAX_ITERATIONS`; more raises, never a silent stop). Huber's objective is convex, so the
-result does not depend on the start. Measured on the 48 s log of ``tests/test_uncertainty.py``
+result does not depend on the start. Measured on the 48 s log of ``tests/estimation/test_uncertainty.py``
 (largest error in σ of the OLS fit of the same log without spikes): 10 spikes of 10 ms at 10
 times the torque range, OLS 75.7, IRLS 0.35; 20 one-sample spikes at 20 times, 111.8 and 1.06;
 30 spikes of 20 ms at 10 times, 939 and 1.71. A redescending second stage (Tukey's bisquare,

@@ -31,7 +31,7 @@ IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "b
   1000 lags and 36.6 % with 100000; on a 60 s, 1481-sample log the median σ was 0.98, 0.76, 0.50
   and 0.36 of the 10-lag σ at ``L = T/15, T/4, T/2, T``).
   The fixed rule ``floor(4 (T/100)^{2/9})`` (Newey & West 1994) gave 5 lags on the coloured-noise
-  check of ``tests/test_uncertainty.py`` and covered the truth for only 88 % of the parameters.
+  check of ``tests/estimation/test_uncertainty.py`` and covered the truth for only 88 % of the parameters.
 * ``bootstrap``: moving-block bootstrap (Künsch, "The jackknife and the bootstrap for general
   stationary observations", Ann. Statist. 17, 1989): each draw rebuilds every log from blocks of
   ``b`` consecutive samples starting anywhere (uniformly, with replacement) until it is as long

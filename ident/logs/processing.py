@@ -80,7 +80,7 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    the Panda's, 13 % of the slow arm's) cost nothing on the Panda and are excluded by default:
    a joint that slow is sticking or about to, where ``Fc·sign(dq)`` is the sign of noise (of
    round-off, at an exact rest of a simulated log, which made a fit depend on summation order
-   with every row kept: ``tests/test_streaming.py``). Denser
+   with every row kept: ``tests/estimation/test_streaming.py``). Denser
    decimation (5 samples per period) makes classical σ optimistic (87 %); the cut-off stays at
    10 Hz (5 and 20 Hz are worse on the Panda; 15 Hz gains 0.011 points there). No processing
    setting reaches 1.50 % on the Panda as logged: its time column holds the PC's receive
