@@ -216,7 +216,7 @@ def _gone(workers: list[psutil.Process]) -> list[int]:
 _HOLDER = """
 import os, sys
 from distributed.process import AsyncProcess
-from ident import worker_guard
+from ident.runtime import worker_guard
 from ident.estimation.dask_fit import _local
 AsyncProcess._immediate_exit_when_closed = classmethod(lambda cls, pipe: None)
 if sys.argv[1] == "unguarded":
