@@ -3,11 +3,12 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+DOCS_STAMP := $(VENV)/.installed-docs
 # The exact versions the test suite passed with (CI runs `make test`, so it installs these);
 # `pip install .` keeps pyproject.toml's ranges. `make lock` writes it anew from pyproject.toml.
 LOCK := requirements.lock
 
-.PHONY: demo demo-parallel demo-fleet test bench lock clean
+.PHONY: demo demo-parallel demo-fleet test bench docs lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -17,11 +18,16 @@ $(STAMP): pyproject.toml $(LOCK) | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --constraint $(LOCK) -e ".[test]"
 	touch $(STAMP)
 
-# Resolve pyproject.toml's dependencies (with the test extras) to the newest versions that satisfy
-# them and pin those; then run `make test` before committing the new lock.
+$(DOCS_STAMP): pyproject.toml $(LOCK) | $(BIN)/python
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet --constraint $(LOCK) -e ".[docs]"
+	touch $(DOCS_STAMP)
+
+# Resolve pyproject.toml's dependencies (with the test and docs extras) to the newest versions that
+# satisfy them and pin those; then run `make test` and `make docs` before committing the new lock.
 lock: | $(BIN)/python
 	$(BIN)/python -m pip install --quiet pip-tools
-	$(BIN)/pip-compile --quiet --extra test --strip-extras --no-emit-index-url --no-emit-find-links --output-file $(LOCK) pyproject.toml
+	$(BIN)/pip-compile --quiet --extra test --extra docs --strip-extras --no-emit-index-url --no-emit-find-links --output-file $(LOCK) pyproject.toml
 
 KR15 := datasets/kuka_kr15/model.yaml
 DEMO := build/demo
@@ -67,6 +73,11 @@ demo-fleet: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+# The documentation site (mkdocs.yml, pages under docs/) into build/site; a warning (a broken link,
+# a page missing from the navigation) fails the build.
+docs: $(DOCS_STAMP)
+	$(BIN)/mkdocs build --strict --site-dir build/site
 
 bench: $(STAMP)
 	$(BIN)/python bench/startup.py
