@@ -1,12 +1,17 @@
-"""The README as a new user reads it: its commands run as written from the repository root.
+"""The README and the documentation site as a new user reads them: their commands run as written
+from the repository root.
 
-Checked without running the long jobs (``make demo`` and the clean-clone check run them):
+One reading order: ``README.md``, then every page of ``mkdocs.yml``'s navigation in its order
+(the site's home page, ``docs/index.md``, is the README itself). Checked without running the
+long jobs (``make demo`` and the clean-clone check run them):
 
-* every ``ident ...`` line of the README's shell blocks parses against the real command line
+* every ``ident ...`` line of their shell blocks parses against the real command line
   (options exist, values convert, required arguments are there);
-* every file it reads is bundled in the repository (or in ``../shared``) or written by an earlier
-  line of the README, in reading order: no ``robot.urdf`` or ``other.mcap`` that nobody made;
-* every default the README states for an option (``[--rate 1000]``, ``--cutoff HZ (10)``) is the
+* no file is written twice without ``--force`` (the second command would refuse it);
+* every file it reads is bundled in the repository (or in ``../shared``, or in the virtual
+  environment ``make`` creates, ``.venv``) or written by an earlier line, in reading order: no
+  ``robot.urdf`` or ``other.mcap`` that nobody made;
+* every default they state for an option (``[--rate 1000]``, ``--cutoff HZ (10)``) is the
   default ``--help`` shows.
 """
 
@@ -14,16 +19,19 @@ from __future__ import annotations
 
 import re
 import shlex
+import sys
 from pathlib import Path
 
 import pytest
 import typer
+import yaml
 from typer.core import TyperOption
 
 from cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
-README = (ROOT / "README.md").read_text(encoding="utf-8")
+#: The site's home page: the README's text, put there when the site is built (docs/_hooks/readme.py).
+HOME = "index.md"
 GROUP = typer.main.get_command(app)
 #: Options whose value is a file the command writes, per command (every other path is read).
 OUTPUT_OPTIONS = {"--out", "--plot"}
@@ -31,14 +39,44 @@ OUTPUT_OPTIONS_OF = {"design": {"--trajectory"}}
 FILE_SUFFIXES = (".urdf", ".xml", ".yaml", ".yml", ".mcap", ".csv", ".json", ".png")
 
 
+def _nav_pages(nav: list) -> list[str]:  # type: ignore[type-arg] - mkdocs' nav: lists of {title: page or list}
+    pages = []
+    for entry in nav:
+        for item in entry.values() if isinstance(entry, dict) else [entry]:
+            pages.extend(_nav_pages(item) if isinstance(item, list) else [item])
+    return pages
+
+
+def pages() -> list[Path]:
+    """The README, then the site's pages in the order of ``mkdocs.yml``'s navigation."""
+    config = yaml.safe_load((ROOT / "mkdocs.yml").read_text(encoding="utf-8"))
+    docs = ROOT / config.get("docs_dir", "docs")
+    nav = _nav_pages(config["nav"])
+    assert nav[0] == HOME, f"mkdocs.yml: the first page is {nav[0]}, not the README's {HOME}"
+    return [ROOT / "README.md"] + [docs / page for page in nav[1:]]
+
+
+TEXTS = {path: path.read_text(encoding="utf-8") for path in pages()}
+TEXT = "\n\n".join(TEXTS.values())
+
+
+def test_every_page_is_read_and_the_home_page_is_the_readme() -> None:
+    docs = ROOT / "docs"
+    on_disk = {p for p in docs.rglob("*.md") if "_hooks" not in p.parts} - {docs / HOME}
+    assert on_disk == set(TEXTS) - {ROOT / "README.md"}, "pages missing from mkdocs.yml's nav, or nav pages missing"
+    assert "```" not in (docs / HOME).read_text(encoding="utf-8"), f"{HOME} is the README's; its commands would run twice"
+
+
 def shell_lines() -> list[str]:
-    """Command lines of the README's ``sh`` blocks, in reading order, comments removed."""
+    """Command lines of the ``sh`` blocks of the README and the site, in reading order, comments
+    removed, each as ``PAGE: LINE`` (the page relative to the repository)."""
     lines = []
-    for block in re.findall(r"```sh\n(.*?)```", README, flags=re.S):
-        for line in block.splitlines():
-            words = shlex.split(line, comments=True)
-            if words:
-                lines.append(shlex.join(words))
+    for path, text in TEXTS.items():
+        for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S):
+            for line in block.splitlines():
+                words = shlex.split(line, comments=True)
+                if words:
+                    lines.append(f"{path.relative_to(ROOT)}: {shlex.join(words)}")
     return lines
 
 
@@ -48,11 +86,18 @@ def command(words: list[str]):  # noqa: ANN201 - typer's vendored click Command
     return cmd
 
 
+def exists(path: Path) -> bool:
+    """A bundled file: in the repository, ``../shared``, or (``.venv/...``) the environment running the tests."""
+    if path.parts[:1] == (".venv",):
+        return Path(sys.prefix, *path.parts[1:]).exists()
+    return (ROOT / path).exists()
+
+
 def test_readme_commands_parse_and_read_only_existing_files() -> None:
     produced: set[Path] = set()
     checked = 0
     for line in shell_lines():
-        words = shlex.split(line)
+        words = shlex.split(line.split(": ", 1)[1])
         if words[:1] == ["make"] or words[:1] == ["."]:
             continue
         redirect = None
@@ -61,7 +106,7 @@ def test_readme_commands_parse_and_read_only_existing_files() -> None:
             redirect, words = Path(words[at + 1]), words[:at]
         if words[0] == "python":  # the converter script: its arguments are input dir, output file
             script, source, target = words[1], words[2], words[3]
-            assert (ROOT / script).is_file() and (ROOT / source).exists(), line
+            assert (ROOT / script).is_file() and exists(Path(source)), line
             produced.add(Path(target))
             continue
         assert words[0] == "ident", f"README line does not start with ident: {line}"
@@ -72,10 +117,11 @@ def test_readme_commands_parse_and_read_only_existing_files() -> None:
             if word.startswith("-") or not ("/" in word or word.lower().endswith(FILE_SUFFIXES)):
                 continue
             path = Path(word)
-            if words[k - 1] in outputs:
+            if words[k - 1] in outputs:  # run top to bottom, a second write of a file needs --force
+                assert path not in produced or "--force" in words, f"{line}: writes {word} again without --force"
                 produced.add(path)
             else:
-                assert path in produced or (ROOT / path).exists(), f"{line}: reads {word}, which nothing made"
+                assert path in produced or exists(path), f"{line}: reads {word}, which nothing made"
         if redirect is not None:
             produced.add(redirect)
         checked += 1
@@ -90,10 +136,10 @@ def _defaults() -> dict[str, dict[str, object]]:
 
 
 def documented_defaults() -> list[tuple[str, str, str]]:
-    """``(command, option, value)`` for every default the README states next to an option of a
-    command synopsis (a paragraph starting with `` `ident COMMAND ``)."""
+    """``(command, option, value)`` for every default the README or a page states next to an
+    option of a command synopsis (a paragraph starting with `` `ident COMMAND ``)."""
     found = []
-    for paragraph in README.split("\n\n"):
+    for paragraph in TEXT.split("\n\n"):
         m = re.match(r"`ident (\w+)", paragraph.strip())
         if not m:
             continue
