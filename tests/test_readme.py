@@ -17,9 +17,11 @@ long jobs (``make demo`` and the clean-clone check run them):
 
 from __future__ import annotations
 
+import importlib.util
 import re
 import shlex
 import sys
+import types
 from pathlib import Path
 
 import pytest
@@ -65,6 +67,24 @@ def test_every_page_is_read_and_the_home_page_is_the_readme() -> None:
     on_disk = {p for p in docs.rglob("*.md") if "_hooks" not in p.parts} - {docs / HOME}
     assert on_disk == set(TEXTS) - {ROOT / "README.md"}, "pages missing from mkdocs.yml's nav, or nav pages missing"
     assert "```" not in (docs / HOME).read_text(encoding="utf-8"), f"{HOME} is the README's; its commands would run twice"
+
+
+def test_links_resolve() -> None:
+    """Every relative link of the README and the pages names a file that exists (as on GitHub;
+    ``make docs`` checks the site's links and anchors too), and the home page gets the README's
+    text with its ``docs/`` links made relative to the site (``docs/_hooks/readme.py``)."""
+    for path, text in TEXTS.items():
+        for target in re.findall(r"\]\(([^)\s]+)\)", text):
+            if re.match(r"[a-z]+:", target) or target.startswith("#"):
+                continue
+            file = (path.parent / target.split("#")[0]).resolve()
+            assert file.exists(), f"{path.relative_to(ROOT)}: link to {target}, which does not exist"
+    spec = importlib.util.spec_from_file_location("readme_hook", ROOT / "docs" / "_hooks" / "readme.py")
+    hook = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hook)
+    home = hook.on_page_markdown("", types.SimpleNamespace(file=types.SimpleNamespace(src_uri=HOME)))
+    assert home == TEXTS[ROOT / "README.md"].replace("](docs/", "](")
+    assert hook.on_page_markdown("text", types.SimpleNamespace(file=types.SimpleNamespace(src_uri="python.md"))) == "text"
 
 
 def shell_lines() -> list[str]:
