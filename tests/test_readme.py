@@ -11,8 +11,8 @@ long jobs (``make demo`` and the clean-clone check run them):
 * every file it reads is bundled in the repository (or in ``../shared``, or in the virtual
   environment ``make`` creates, ``.venv``) or written by an earlier line, in reading order: no
   ``robot.urdf`` or ``other.mcap`` that nobody made;
-* every default they state for an option (``[--rate 1000]``, ``--cutoff HZ (10)``) is the
-  default ``--help`` shows.
+* every default they state for an option (``[--rate 1000]``, ``--cutoff HZ (10)``, a
+  ``default`` column of a command page's option table) is the default ``--help`` shows.
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def shell_lines() -> list[str]:
 
 def command(words: list[str]):  # noqa: ANN201 - typer's vendored click Command
     cmd = GROUP.commands.get(words[1])
-    assert cmd is not None, f"README runs unknown command {words[1]!r}"
+    assert cmd is not None, f"the docs run unknown command {words[1]!r}"
     return cmd
 
 
@@ -129,7 +129,7 @@ def test_readme_commands_parse_and_read_only_existing_files() -> None:
             assert (ROOT / script).is_file() and exists(Path(source)), line
             produced.add(Path(target))
             continue
-        assert words[0] == "ident", f"README line does not start with ident: {line}"
+        assert words[0] == "ident", f"a shell line of the docs does not start with ident: {line}"
         cmd = command(words)
         cmd.make_context(words[1], words[2:])  # raises on unknown options or bad values
         outputs = OUTPUT_OPTIONS | OUTPUT_OPTIONS_OF.get(words[1], set())
@@ -155,10 +155,32 @@ def _defaults() -> dict[str, dict[str, object]]:
     return out
 
 
+def _table_defaults() -> list[tuple[str, str, str]]:
+    """``(command, option, value)`` from the option tables of the command pages
+    (``docs/commands/COMMAND.md``): a table with a ``default`` column, a row per option whose
+    first cell names one option and whose default is a number."""
+    found = []
+    for path, text in TEXTS.items():
+        if path.parent.name != "commands":
+            continue
+        for table in re.findall(r"(?m)^(\|.*\|\n\|[-| :]+\|\n(?:\|.*\|\n?)+)", text):
+            rows = [[cell.strip() for cell in re.split(r"(?<!\\)\|", row)[1:-1]] for row in table.strip().split("\n")]
+            if "default" not in rows[0]:
+                continue
+            column = rows[0].index("default")
+            for row in rows[2:]:
+                options = set(re.findall(r"`(--[a-z-]+)", row[0]))
+                value = row[column].strip("`")
+                if len(options) == 1 and re.fullmatch(r"-?[0-9][0-9.e+-]*", value):
+                    found.append((path.stem, options.pop(), value))
+    return found
+
+
 def documented_defaults() -> list[tuple[str, str, str]]:
     """``(command, option, value)`` for every default the README or a page states next to an
-    option of a command synopsis (a paragraph starting with `` `ident COMMAND ``)."""
-    found = []
+    option of a command synopsis (a paragraph starting with `` `ident COMMAND ``) or in a command
+    page's option table."""
+    found = _table_defaults()
     for paragraph in TEXT.split("\n\n"):
         m = re.match(r"`ident (\w+)", paragraph.strip())
         if not m:
@@ -176,7 +198,7 @@ def test_readme_defaults_match_help() -> None:
     stated = documented_defaults()
     assert len(stated) >= 7, stated
     for cmd, option, value in stated:
-        assert option in defaults[cmd], f"README documents {option} for ident {cmd}, which has no such option"
+        assert option in defaults[cmd], f"the docs document {option} for ident {cmd}, which has no such option"
         default = defaults[cmd][option]
         assert default is not None and float(default) == pytest.approx(float(value)), \
-            f"README: ident {cmd} {option} defaults to {value}; --help says {default}"
+            f"the docs: ident {cmd} {option} defaults to {value}; --help says {default}"
