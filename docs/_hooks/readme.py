@@ -2,7 +2,7 @@
 
 The README links to the site's pages as ``docs/PAGE.md`` so that the links work on GitHub; on
 the site, where the pages sit at the root, those links lose their ``docs/`` prefix. One copy of
-the text (and of its commands, which ``tests/test_readme.py`` runs in order) is kept.
+the text (and of its commands, which ``tests/cli/test_readme.py`` runs in order) is kept.
 """
 
 from __future__ import annotations
