@@ -5,7 +5,7 @@ padlen=pad)`` gives (same odd extension, same initial states, same recursion, bi
 for ``x`` laid out as ``(samples, signals)`` in C order, the layout of regressor rows. scipy
 runs the recursion one signal at a time along a strided axis and copies the data several
 times; here a small C loop (compiled once with the system compiler and cached, like the
-regressor, see :mod:`ident.runtime.compiled`) runs every biquad section of a sample over all signals
+regressor, see :mod:`ident.runtime.codegen`) runs every biquad section of a sample over all signals
 before the next sample, so the inner loop is contiguous and vectorised and a row stays in
 cache through every section. Measured on 20 000 x 288 UR5 base-regressor values: scipy along
 axis 0 28.6 ns/value, scipy along the contiguous axis 19.5, this loop 3.0 (both passes).
@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.runtime import threads as pools
-from ident.runtime.compiled import compile_library
+from ident.runtime import codegen
 
 _SOURCE = """
 /* Biquad cascade (rows of scipy's sos: b0 b1 b2 a0 a1 a2, a0 = 1), transposed direct form II
@@ -58,12 +58,9 @@ void ident_sosfilt(const double* sos, long long sections, double* x, long long n
 
 @cache
 def _kernel() -> ctypes.CDLL | None:
-    lib = compile_library(_SOURCE, ["-O3"], "low-pass filtering with scipy (slower)")
-    if lib is not None:
-        p, n = ctypes.c_void_p, ctypes.c_longlong
-        lib.ident_sosfilt.argtypes = [p, n, p, n, n, n, n, p]
-        lib.ident_sosfilt.restype = None
-    return lib
+    p, n = ctypes.c_void_p, ctypes.c_longlong
+    return codegen.load(_SOURCE, "ident_sosfilt", [p, n, p, n, n, n, n, p], "low-pass filtering with scipy (slower)",
+                        restype=None, optimisation=["-O3"])
 
 
 @cache

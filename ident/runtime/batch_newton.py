@@ -10,10 +10,10 @@ from the previous sample's solution (continuation along a path). For every sampl
 reports the final residual and the Hadamard ratio ``|det J| / prod ||columns of J||`` at the
 solution (1: well conditioned, 0: singular).
 
-This is the hot path of closed-chain mechanisms (:mod:`ident.dynamics.closure`): in Python, the
-per-iteration overhead of small solves dominated (about 20 µs per sample of a Delta log); here
-it is a few µs. Without a C compiler :meth:`NewtonBatch.solve` returns ``None`` and the caller
-uses its NumPy path.
+This is the hot path of closed-chain mechanisms (:mod:`ident.dynamics.closure`): in Python the
+per-iteration overhead of many small solves dominates; in C it does not (``bench/regressor.py``
+times both). The drivers are generated and compiled by :mod:`ident.runtime.codegen`. Without a C
+compiler :meth:`NewtonBatch.solve` returns ``None`` and the caller uses its NumPy path.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
+from ident.runtime import codegen
 from ident.runtime import threads as pools
-from ident.runtime.compiled import compile_library
 
 #: Dense LU with partial pivoting for the drivers below (row-major ``n x n``).
 _LU = """
@@ -108,21 +108,11 @@ int ident_newton(const casadi_real* x0, const casadi_real* p, casadi_real* x_out
 _BLOCK = 2_048
 
 
-class _Driver:
+class _Driver(codegen.Compiled):
     """A compiled C driver (``_lib``, ``None`` without a compiler) run on up to ``threads``
-    threads (:mod:`ident.runtime.threads`); pickles without the library and compiles again (from the
-    disk cache) when unpickled."""
+    threads (:mod:`ident.runtime.threads`); pickles as :class:`ident.runtime.codegen.Compiled` does."""
 
-    _lib: ctypes.CDLL | None
     threads: int
-
-    @property
-    def compiled(self) -> bool:
-        """Whether the driver is compiled (otherwise calls return ``None``)."""
-        return self._lib is not None
-
-    def _compile(self) -> ctypes.CDLL | None:
-        raise NotImplementedError
 
     def _blocks(self, n: int, run, chain: bool = False) -> None:  # noqa: ANN001
         """``run(lo, hi)`` over ``n`` samples: at once, or in threaded blocks."""
@@ -131,16 +121,6 @@ class _Driver:
             run(0, n)
             return
         list(pools.pool("loops", threads).map(lambda lo: run(lo, min(lo + _BLOCK, n)), range(0, n, _BLOCK)))
-
-    def __getstate__(self) -> dict[str, object]:
-        state = dict(self.__dict__)
-        state["_recompile"] = state.pop("_lib") is not None
-        return state
-
-    def __setstate__(self, state: dict[str, object]) -> None:
-        recompile = state.pop("_recompile", False)
-        self.__dict__.update(state)
-        self._lib = self._compile() if recompile else None
 
 
 class NewtonBatch(_Driver):
@@ -164,17 +144,11 @@ class NewtonBatch(_Driver):
 
     def _compile(self) -> ctypes.CDLL | None:
         f = self.function
-        gen = cs.CodeGenerator("ident_newton_model", {"with_header": False, "casadi_real": "double",
-                                                       "casadi_int": "long long"})
-        gen.add(f)
-        source = gen.dump() + _LU + _DRIVER.format(n=self.n, m=self.m, sz_arg=f.sz_arg(), sz_res=f.sz_res(), sz_iw=f.sz_iw(),
-                                             sz_w=f.sz_w(), name=f.name())
-        lib = compile_library(source, ["-O2"], "solving the loops with NumPy (slower)")
-        if lib is not None:
-            lib.ident_newton.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_longlong, ctypes.c_int, ctypes.c_int,
-                                                                  ctypes.c_double, ctypes.c_double]
-            lib.ident_newton.restype = ctypes.c_int
-        return lib
+        source = codegen.generate("ident_newton_model", [f]) + _LU + _DRIVER.format(
+            n=self.n, m=self.m, sz_arg=f.sz_arg(), sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w(), name=f.name())
+        return codegen.load(source, "ident_newton", [ctypes.c_void_p] * 4 + [ctypes.c_longlong, ctypes.c_int, ctypes.c_int,
+                                                                             ctypes.c_double, ctypes.c_double],
+                            "solving the loops with NumPy (slower)")
 
     def solve(self, x0: NDArray[np.float64], p: NDArray[np.float64], chain: bool = False, max_iter: int = 30,
               tol: float = 1e-12, max_step: float = 0.5,
@@ -198,7 +172,6 @@ class NewtonBatch(_Driver):
 
         self._blocks(n, run, chain)
         return x, info[:, 0], info[:, 1]
-
 
 
 _MOTION = """
@@ -270,19 +243,11 @@ class MotionBatch(_Driver):
 
     def _compile(self) -> ctypes.CDLL | None:
         j, g = self.jacobian, self.gamma
-        gen = cs.CodeGenerator("ident_motion_model", {"with_header": False, "casadi_real": "double",
-                                                       "casadi_int": "long long"})
-        gen.add(j)
-        gen.add(g)
-        source = gen.dump() + _LU + _MOTION.format(
+        source = codegen.generate("ident_motion_model", [j, g]) + _LU + _MOTION.format(
             nf=self.n_free, na=len(self.actuated), npp=len(self.passive), act=", ".join(map(str, self.actuated)),
-            pas=", ".join(map(str, self.passive)), sz_arg=max(j.sz_arg(), g.sz_arg()), sz_res=max(j.sz_res(), g.sz_res()),
-            sz_iw=max(j.sz_iw(), g.sz_iw()), sz_w=max(j.sz_w(), g.sz_w()), jacobian=j.name(), gamma=g.name())
-        lib = compile_library(source, ["-O2"], "computing closed-chain motions with NumPy (slower)")
-        if lib is not None:
-            lib.ident_motion.argtypes = [ctypes.c_void_p] * 6 + [ctypes.c_longlong]
-            lib.ident_motion.restype = ctypes.c_int
-        return lib
+            pas=", ".join(map(str, self.passive)), **codegen.work_sizes([j, g]), jacobian=j.name(), gamma=g.name())
+        return codegen.load(source, "ident_motion", [ctypes.c_void_p] * 6 + [ctypes.c_longlong],
+                            "computing closed-chain motions with NumPy (slower)")
 
     def __call__(self, q: NDArray[np.float64], dq_a: NDArray[np.float64], ddq_a: NDArray[np.float64],
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:

@@ -1,12 +1,10 @@
-"""Fast batched evaluation of CasADi functions: generated C, compiled once, cached on disk.
+"""Fast batched evaluation of CasADi functions in generated C.
 
-A CasADi ``Function`` with column-vector inputs and one column-vector output is turned into C
-(``Function.generate``), wrapped in a small loop over samples, compiled with the system C
-compiler into a shared library and called through :mod:`ctypes` on NumPy arrays without
-copies. Libraries are cached under ``$IDENT_CACHE_DIR`` (default ``$XDG_CACHE_HOME/ident`` or
-``~/.cache/ident``), keyed by a hash of the generated source, so a model compiles once per
-machine (about a second for a 7-DOF arm). Batches are split over threads: ``ctypes`` releases
-the GIL during the call.
+A CasADi ``Function`` with column-vector inputs and one column-vector output is turned into C,
+wrapped in a small loop over samples, compiled into a cached shared library
+(:mod:`ident.runtime.codegen`: compiled once per machine, about a second for a 7-DOF arm) and
+called through :mod:`ctypes` on NumPy arrays without copies. Batches are split over threads:
+``ctypes`` releases the GIL during the call.
 
 Without a compiler, evaluation falls back to CasADi's virtual machine (``Function.map``),
 several times slower, with a :class:`~ident.errors.CompilerWarning`.
@@ -15,20 +13,13 @@ several times slower, with a :class:`~ident.errors.CompilerWarning`.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
-import warnings
-from pathlib import Path
 
 import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
+from ident.runtime import codegen
 from ident.runtime import threads as pools
-from ident.errors import CompilerWarning
 
 _DRIVER = """
 #include <stddef.h>
@@ -51,52 +42,7 @@ int ident_batch(const casadi_real* const* inputs, casadi_real* out, long long n)
 _BLOCK = 1_024
 
 
-
-def cache_dir() -> Path:
-    """Directory of compiled models."""
-    if os.environ.get("IDENT_CACHE_DIR"):
-        return Path(os.environ["IDENT_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "ident"
-
-
-def _compiler() -> str | None:
-    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
-
-
-def compile_library(source: str, optimisation: list[str], fallback: str) -> ctypes.CDLL | None:
-    """Compile C ``source`` into a shared library cached by hash, and load it.
-
-    Returns ``None`` with a :class:`~ident.errors.CompilerWarning` (ending in ``fallback``,
-    what the caller does instead) when no compiler is found or compiling fails.
-    """
-    cc = _compiler()
-    if cc is None:
-        warnings.warn(f"no C compiler found (set CC); {fallback}", CompilerWarning, stacklevel=4)
-        return None
-    flags = [*optimisation, "-shared", "-fPIC", "-fno-math-errno"]
-    key = hashlib.sha256((source + cc + " ".join(flags)).encode()).hexdigest()[:24]
-    lib_path = cache_dir() / f"model_{key}.so"
-    if not lib_path.exists():
-        try:
-            lib_path.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=lib_path.parent) as tmp:
-                src, tmp_lib = Path(tmp) / "model.c", Path(tmp) / "model.so"
-                src.write_text(source)
-                subprocess.run([cc, *flags, str(src), "-o", str(tmp_lib), "-lm"], check=True, capture_output=True, text=True)
-                os.replace(tmp_lib, lib_path)
-        except (OSError, subprocess.CalledProcessError) as exc:
-            detail = getattr(exc, "stderr", "") or str(exc)
-            warnings.warn(
-                f"compiling with {cc} failed ({detail.strip().splitlines()[-1] if detail.strip() else exc}); {fallback}",
-                CompilerWarning,
-                stacklevel=4,
-            )
-            return None
-    return ctypes.CDLL(str(lib_path))
-
-
-class BatchFunction:
+class BatchFunction(codegen.Compiled):
     """Evaluate a CasADi function over many samples at once.
 
     Parameters
@@ -118,29 +64,19 @@ class BatchFunction:
         self.threads = threads
         self._lib: ctypes.CDLL | None = None
         if compile:
-            self._lib = self._load_compiled()
-
-    @property
-    def compiled(self) -> bool:
-        """Whether evaluation runs compiled C code."""
-        return self._lib is not None
+            self._lib = self._compile()
 
     # -- compilation ------------------------------------------------------------------------
     def _source(self) -> str:
         f = self.function
-        gen = cs.CodeGenerator("ident_model", {"with_header": False, "casadi_real": "double", "casadi_int": "long long"})
-        gen.add(f)
-        return gen.dump() + _DRIVER.format(
+        return codegen.generate("ident_model", [f]) + _DRIVER.format(
             sz_arg=f.sz_arg(), sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w(), n_in=f.n_in(),
             in_dims=", ".join(map(str, self.in_dims)), out_dim=self.out_dim, name=f.name(),
         )
 
-    def _load_compiled(self) -> ctypes.CDLL | None:
-        lib = compile_library(self._source(), ["-O2"], "evaluating the model with CasADi's slower VM")
-        if lib is not None:
-            lib.ident_batch.argtypes = [ctypes.POINTER(ctypes.c_void_p), ctypes.c_void_p, ctypes.c_longlong]
-            lib.ident_batch.restype = ctypes.c_int
-        return lib
+    def _compile(self) -> ctypes.CDLL | None:
+        return codegen.load(self._source(), "ident_batch", [ctypes.POINTER(ctypes.c_void_p), ctypes.c_void_p, ctypes.c_longlong],
+                            "evaluating the model with CasADi's slower VM")
 
     # -- evaluation -------------------------------------------------------------------------
     def __call__(self, *inputs: NDArray[np.float64], out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
@@ -182,15 +118,3 @@ class BatchFunction:
         ptrs = (ctypes.c_void_p * len(arrays))(*[a[start:stop].ctypes.data for a in arrays])
         if self._lib.ident_batch(ptrs, out[start:stop].ctypes.data, stop - start):
             raise RuntimeError(f"evaluation of {self.function.name()} failed")
-
-    def __getstate__(self) -> dict[str, object]:
-        state = dict(self.__dict__)
-        state["_lib"] = None
-        state["_recompile"] = self._lib is not None
-        return state
-
-    def __setstate__(self, state: dict[str, object]) -> None:
-        recompile = state.pop("_recompile", False)
-        self.__dict__.update(state)
-        if recompile:
-            self._lib = self._load_compiled()
