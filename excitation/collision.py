@@ -110,6 +110,33 @@ class CollisionPairs:
         own[pairs & (own == SKIPPED)] = ACTIVE
         return dataclasses.replace(self, obstacle_state=obs, self_state=own)
 
+    def margins(self, clearances: tuple[list[NDArray[np.float64]], NDArray[np.float64]],
+                states: tuple[int, ...]) -> dict[str, float]:
+        """Worst clearance per obstacle and between links over the pairs in ``states``, from the
+        clearances of every sphere to every obstacle and of every self pair (N samples each)."""
+        obstacles, own = clearances
+        out = {}
+        for o, obstacle in enumerate(self.obstacles):
+            keep = np.isin(self.obstacle_state[o], states)
+            if keep.any():
+                out[f"clearance {obstacle.name}"] = float(obstacles[o][:, keep].min())
+        keep = np.isin(self.self_state, states)
+        if keep.any():
+            out["self-collision"] = float(own[:, keep].min())
+        return out
+
+    def worst(self, obstacles: list[NDArray[np.float64]], own: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Per sample, the smallest of the clearances (as for :meth:`margins`) over the pairs not disabled."""
+        worst = np.full(len(own), np.inf)
+        for o, clearance in enumerate(obstacles):
+            keep = self.obstacle_state[o] != DISABLED
+            if keep.any():
+                worst = np.minimum(worst, clearance[:, keep].min(axis=1))
+        keep = self.self_state != DISABLED
+        if keep.any():
+            worst = np.minimum(worst, own[:, keep].min(axis=1))
+        return worst
+
     def summary(self, robot: Robot, spheres: Spheres) -> dict[str, list[str]]:
         """Link-level pairs by state: ``{"checked": [...], "disabled": [...], "skipped": [...]}``.
 

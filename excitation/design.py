@@ -24,7 +24,7 @@ matrix of weighted least squares when each joint's torque error is proportional 
 torque ``rms_j`` along the trajectory (what Gautier's weights estimate when model errors scale
 with the load); it is computed from factors of the weighted ``W``, never from ``F`` itself. Since
 ``cond`` is minimal where its gradient vanishes, a moderate weight buys a large σ reduction for
-little cond (measured in :class:`DesignSettings`). The true condition number is what is reported.
+little cond (``bench/design.py`` measures both). The true condition number is what is reported.
 
 Constraints on the grid (:mod:`excitation.problem`): joint position, velocity and acceleration
 limits, joint torques under the nominal parameters, the tool-point speed, the clearance of every
@@ -33,7 +33,8 @@ link (its collision spheres) to every obstacle box and to the floor, and between
 that are in contact at every configuration within the limits are disabled and pairs that never
 come close are skipped before solving (:mod:`excitation.collision`). After solving, everything is
 checked exactly on a fine grid (default 1 kHz); a violated limit is tightened by the violation
-and the problem solved again from the solution. Starts run in parallel processes.
+and the problem solved again from the solution. Starts run in parallel processes
+(:mod:`ident.runtime.processes`).
 
 IPOPT's Hessian is its limited-memory approximation; with it the KKT tolerance is seldom met on
 this non-convex problem, so a solve also ends when its best feasible objective (a log) has
@@ -42,14 +43,8 @@ improved by less than ``ftol`` over ``patience`` iterations, and the best feasib
 
 from __future__ import annotations
 
-import math
-import multiprocessing
-import pickle
 import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
-from contextlib import contextmanager
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Any
 
 import casadi as cs
@@ -58,219 +53,38 @@ import scipy.linalg
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from ident import defaults
-from ident.runtime.environ import environ
 from ident.dynamics.base import BaseParameters
 from ident.dynamics.closure import LoopError
+from ident.runtime import processes
 from ident.runtime.compiled import BatchFunction
-from ident.runtime.limits import check_starts, cores, local_workers, require_memory
+from ident.runtime.limits import cores, local_workers, require_memory
 from ident.models.robot import Robot
 from ident.dynamics.regressor import Regressor
 from ident.motion.simulate import SimulationError, reachable_multisine
 from ident.motion.trajectory import Multisine
 
-from excitation.collision import (
-    ACTIVE,
-    DISABLED,
-    SAMPLES,
-    SKIP_DISTANCE,
-    SKIPPED,
-    CollisionPairs,
-    screen_pairs,
-    self_clearance,
-)
-from excitation.environment import Environment
 from ident.dynamics.kinematics import Spheres, collision_spheres, kinematics_function
+
+from excitation.collision import (ACTIVE, SAMPLES, SKIP_DISTANCE, SKIPPED, CollisionPairs, screen_pairs,
+                                  self_clearance)
+from excitation.environment import Environment
 from excitation.loops import LoopGrid
+from excitation.objective import relative_weights
 from excitation.problem import Basis, Bounds, GridProblem, PointFunctions
-from excitation.solver import CONVERGED, FEASIBILITY_TOL, STALLED, IpoptSolver
+from excitation.results import Design, Margins, StartResult, solve_status
+from excitation.settings import DesignError, DesignSettings
+from excitation.solver import IpoptSolver
+from excitation.tightening import tighten
 
 #: Beyond this condition number a design is refused: the weakest base parameter's σ would be
 #: 1e5 times the strongest's, so the limits leave too little motion for the chosen harmonics.
 MAX_DESIGN_COND = 1e5
-#: Largest fine grid (samples over the duration) a design is checked on.
-MAX_FINE_SAMPLES = 10_000_000
-CRITERIA = ("cond", "logdet")
-#: Environment variables that set the thread count of BLAS libraries when they load.
-_BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: Configurations a start's centre is chosen from, and the shares of the velocity and
 #: acceleration limits its random multisine tries in turn (:meth:`Designer.random_start`).
 START_CANDIDATES = 200
 START_SHARES = (0.5, 0.3, 0.2, 0.12, 0.08, 0.05)
 #: Margins a closed chain's start keeps (besides the clearances): :meth:`Designer._reachable_start`.
 _START_MARGINS = ("singularity", "passive position", "cone", "self-collision")
-
-
-class DesignError(ValueError):
-    """A design request cannot be met; the message names the constraint and the violation."""
-
-
-@dataclass(frozen=True)
-class DesignSettings:
-    """What to design (SI units; see ``ident design --help``).
-
-    Raises
-    ------
-    DesignError
-        A setting is out of range (one line naming it and the accepted range).
-    """
-
-    duration: float = 10.0
-    harmonics: int = 5
-    base_frequency: float | None = None
-    criterion: str = "cond"
-    starts: int = 3
-    seed: int = 0
-    grid: int = 100
-    fine_rate: float = 1000.0
-    tool_speed: float | None = None
-    rest: NDArray[np.float64] | None = None
-    max_iter: int = 500
-    retightenings: int = 3
-    #: Weight of the predicted mean relative σ next to the condition number (module doc): 0
-    #: minimises cond alone; larger values trade some cond for lower σ %. Measured with the
-    #: previous solver (CasADi forward AD, commit a6d653e), KR15 cell, seed 0, mean σ % of
-    #: bench/design.py's closed-loop round trip: 0 → cond 26.7, σ 0.84 %; 0.25 → 27.2, 0.53 %;
-    #: 0.5 → 28.7-29.0, 0.38 % (random-best multisine: 72.0, 0.87 %).
-    sigma_weight: float = defaults.SIGMA_WEIGHT
-    #: A solve ends when its best feasible objective improved by less than ``ftol`` over the
-    #: last ``patience`` iterations (module doc).
-    ftol: float = 1e-3
-    patience: int = 30
-    #: Processes running the starts (0: one per start, at most one per CPU core).
-    workers: int = 0
-    #: Closed chains: the lowest singularity measure allowed on the grid (``σ_min / σ_max`` of the
-    #: passive-joint Jacobian scaled at the reference configuration, :mod:`excitation.loops`), as
-    #: a share of its value at the reference configuration (measured there: five-bar 0.96, Delta
-    #: 0.23, hexapod 0.13, Isoglide-4 0.14; the lowest along random reachable multisines of
-    #: ``ident simulate``: 0.15, 0.11, 0.05, 0.02).
-    singularity: float = defaults.SINGULARITY
-
-    def __post_init__(self) -> None:
-        def need(ok: bool, what: str) -> None:
-            if not ok:
-                raise DesignError(what)
-
-        def positive(name: str, value: float | None, option: str) -> None:
-            need(value is not None and bool(np.isfinite(value)) and value > 0,
-                 f"{option} {value!r}: {name} must be a finite number > 0")
-
-        positive("the duration (s)", self.duration, "--duration")
-        need(isinstance(self.harmonics, (int, np.integer)) and self.harmonics >= 1,
-             f"--harmonics {self.harmonics!r}: need at least 1 harmonic")
-        if self.base_frequency is not None:
-            positive("the base frequency (Hz)", self.base_frequency, "--base-frequency")
-        need(self.criterion in CRITERIA, f"--criterion {self.criterion!r}: choose {' or '.join(CRITERIA)}")
-        need(self.starts >= 1, f"--starts {self.starts!r}: need at least 1 start")
-        check_starts(self.starts)
-        need(self.seed >= 0, f"--seed {self.seed!r}: seeds are integers ≥ 0")
-        need(self.grid >= max(10, 4 * self.harmonics),
-             f"--grid {self.grid!r}: {self.harmonics} harmonics need at least {max(10, 4 * self.harmonics)} grid points "
-             "per period (4 per period of the highest harmonic); raise --grid or lower --harmonics")
-        positive("the fine-grid rate (Hz)", self.fine_rate, "fine rate")
-        samples = self.duration * self.fine_rate
-        need(samples <= MAX_FINE_SAMPLES, f"--duration {self.duration:g}: the design is checked at {self.fine_rate:g} Hz, "
-             f"at most {MAX_FINE_SAMPLES:.0e} samples ({MAX_FINE_SAMPLES / self.fine_rate:g} s); shorten it and "
-             "repeat it with --periods")
-        need(self.fine_rate >= 4 * self.harmonics * self.frequency,
-             f"--base-frequency {self.frequency:g}: the highest harmonic ({self.harmonics * self.frequency:g} Hz) needs "
-             f"a check rate of at least {4 * self.harmonics * self.frequency:g} Hz (have {self.fine_rate:g}); lower "
-             "--base-frequency or --harmonics")
-        per_period = self.fine_rate / self.frequency
-        need(self.grid <= per_period,
-             f"--grid {self.grid!r}: more points per period than the {self.fine_rate:g} Hz grid the design is checked on "
-             f"has ({per_period:.6g}); use at most --grid {math.floor(per_period)}")
-        need(samples >= 2, f"--duration {self.duration:g}: shorter than two samples of the {self.fine_rate:g} Hz check")
-        if self.tool_speed is not None:
-            positive("the tool-speed limit (m/s)", self.tool_speed, "--tool-speed")
-        need(self.max_iter >= 1, f"--max-iter {self.max_iter!r}: need at least 1 iteration")
-        need(self.retightenings >= 0, f"retightenings {self.retightenings!r}: must be ≥ 0")
-        need(bool(np.isfinite(self.sigma_weight)) and self.sigma_weight >= 0,
-             f"--sigma-weight {self.sigma_weight!r}: must be a finite number ≥ 0")
-        need(bool(np.isfinite(self.ftol)) and self.ftol >= 0, f"ftol {self.ftol!r}: must be ≥ 0")
-        need(self.patience >= 1, f"patience {self.patience!r}: must be ≥ 1")
-        need(self.workers >= 0, f"--workers {self.workers!r}: must be ≥ 0 (0: automatic)")
-        need(bool(np.isfinite(self.singularity)) and 0 < self.singularity < 1,
-             f"singularity {self.singularity!r}: the share of the reference configuration's conditioning must be in (0, 1)")
-        if self.rest is not None:
-            need(bool(np.all(np.isfinite(np.asarray(self.rest, dtype=float)))), "--rest-at: values must be finite")
-
-    @property
-    def frequency(self) -> float:
-        """Base frequency f (Hz): by default one period over the whole duration."""
-        return self.base_frequency or 1.0 / self.duration
-
-
-@dataclass(frozen=True)
-class Margins:
-    """Worst margin of every constraint on the fine grid (negative: violated), SI units."""
-
-    values: dict[str, float]
-
-    @property
-    def feasible(self) -> bool:
-        """All margins non-negative (within 1e-9)."""
-        return all(v >= -1e-9 for v in self.values.values())
-
-    def worst(self) -> tuple[str, float]:
-        """Name and value of the smallest margin."""
-        name = min(self.values, key=self.values.__getitem__)
-        return name, self.values[name]
-
-
-@dataclass(frozen=True)
-class Design:
-    """A designed trajectory with its achieved criterion and fine-grid margins.
-
-    ``status`` says what the kept start's solve achieved, in words; ``starts`` keeps IPOPT's
-    raw return status of every start (``ipopt_status``).
-    """
-
-    trajectory: Multisine
-    duration: float
-    cond: float
-    criterion: str
-    criterion_value: float
-    margins: Margins
-    seeds: tuple[int, ...]
-    status: str
-    solve_time: float
-    starts: tuple[dict[str, Any], ...] = field(default_factory=tuple)
-    notes: tuple[str, ...] = ()
-    predicted_rsd: float = float("nan")
-    collision_pairs: dict[str, list[str]] = field(default_factory=dict)
-    #: Closed chains: the lowest singularity measure allowed (the ``singularity`` margin is the
-    #: lowest measure on the fine grid minus this); ``None`` for a tree.
-    singularity_bound: float | None = None
-
-
-@dataclass(frozen=True)
-class _StartResult:
-    """What one start returns from its worker."""
-
-    index: int
-    seed: int
-    x: NDArray[np.float64]
-    ipopt_status: str
-    iterations: int
-    margins: Margins
-    cond: float
-    messages: tuple[str, ...]
-    activated: tuple[str, ...]
-    seconds: float
-
-
-def solve_status(ipopt_status: str, feasible: bool) -> str:
-    """What a solve achieved, in words, from IPOPT's return status and the fine-grid check."""
-    if not feasible:
-        return f"infeasible on the fine grid (IPOPT: {ipopt_status})"
-    if ipopt_status in CONVERGED:
-        return CONVERGED[ipopt_status]
-    if ipopt_status == STALLED:
-        return "converged: the objective stopped improving"
-    if ipopt_status == "Maximum_Iterations_Exceeded":
-        return "stopped at the iteration limit; the result is feasible on the fine grid and is the best found"
-    return f"stopped early (IPOPT: {ipopt_status}); the result is feasible on the fine grid and is the best found"
 
 
 class Designer:
@@ -352,14 +166,10 @@ class Designer:
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["progress"] = None  # callables of the caller stay in the caller's process
-        # the loop constraints of a closed chain hold SX expressions, which pickle only in one
-        # CasADi context (symbols shared between them stay shared)
-        with cs.global_pickle_context():
-            return {"pickled": pickle.dumps(state)}
+        return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        with cs.global_unpickle_context():
-            self.__dict__.update(pickle.loads(state["pickled"]))
+        self.__dict__.update(state)
         self.progress = lambda _msg: None
 
     # -- trajectories and decision vectors -----------------------------------------------------
@@ -443,20 +253,6 @@ class Designer:
         obstacles = [o.distance(centers) - self.spheres.radius - self.env.margin for o in self.pairs.obstacles]
         return obstacles, self_clearance(centers, self.spheres, self.pairs.self_pairs) - self.env.self_margin
 
-    def _collision_margins(self, clearances: tuple[list[NDArray[np.float64]], NDArray[np.float64]],
-                           pairs: CollisionPairs, states: tuple[int, ...]) -> dict[str, float]:
-        """Worst clearance per obstacle and between links over the pairs in ``states``."""
-        obstacles, own = clearances
-        out = {}
-        for o, obstacle in enumerate(pairs.obstacles):
-            keep = np.isin(pairs.obstacle_state[o], states)
-            if keep.any():
-                out[f"clearance {obstacle.name}"] = float(obstacles[o][:, keep].min())
-        keep = np.isin(pairs.self_state, states)
-        if keep.any():
-            out["self-collision"] = float(own[:, keep].min())
-        return out
-
     def margins_at(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> Margins:
         """Worst margin of every constraint over the given samples (exact, no soft maxima); the
         collision pairs disabled before solving are left out."""
@@ -497,8 +293,8 @@ class Designer:
         if self.s.tool_speed is not None:
             vals["tool speed"] = float(self.s.tool_speed - out[:, -1].max())
         clearances = self._clearances(out[:, : 3 * len(self.spheres.link)].reshape(len(q), -1, 3))
-        return (Margins({**vals, **self._collision_margins(clearances, pairs, (ACTIVE, SKIPPED))}),
-                Margins({**vals, **self._collision_margins(clearances, pairs, (ACTIVE,))}), clearances)
+        return (Margins({**vals, **pairs.margins(clearances, (ACTIVE, SKIPPED))}),
+                Margins({**vals, **pairs.margins(clearances, (ACTIVE,))}), clearances)
 
     def fine_times(self) -> NDArray[np.float64]:
         """Times of the fine verification grid (``fine_rate`` over ``duration``)."""
@@ -613,17 +409,9 @@ class Designer:
     def _collision_clearance(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> NDArray[np.float64]:
         """Per sample, the smallest clearance beyond its margin over the pairs not disabled."""
         obstacles, own = self._clearances(self._kin_batch(q, dq)[:, : 3 * len(self.spheres.link)].reshape(len(q), -1, 3))
-        worst = np.full(len(q), np.inf)
-        for o, clearance in enumerate(obstacles):
-            keep = self.pairs.obstacle_state[o] != DISABLED
-            if keep.any():
-                worst = np.minimum(worst, clearance[:, keep].min(axis=1))
-        keep = self.pairs.self_state != DISABLED
-        if keep.any():
-            worst = np.minimum(worst, own[:, keep].min(axis=1))
-        return worst
+        return self.pairs.worst(obstacles, own)
 
-    def _run_start(self, index: int) -> _StartResult:
+    def _run_start(self, index: int) -> StartResult:
         """One start: solve, check on the fine grid, tighten violated limits (or constrain a
         skipped collision pair found violated) and re-solve."""
         t0 = time.perf_counter()
@@ -659,12 +447,12 @@ class Designer:
                 problem.bounds = bounds
                 messages.append(f"{label}: fine grid violates pairs skipped before solving ({', '.join(newly) or 'partly'}); "
                                 f"constraining them and re-solving ({round_ + 1}/{self.s.retightenings})")
-            _tighten(problem.bounds, self.scales, active_margins, [o.name for o in pairs.obstacles])
+            tighten(problem.bounds, self.scales, active_margins, [o.name for o in pairs.obstacles])
             name, value = margins.worst()
             if not skipped_hit:
                 messages.append(f"{label}: fine grid violates {name} by {-value:.3g}; tightened and re-solving "
                                 f"({round_ + 1}/{self.s.retightenings})")
-        return _StartResult(index, seed, x, status, iterations, margins, cond, tuple(messages), tuple(activated),
+        return StartResult(index, seed, x, status, iterations, margins, cond, tuple(messages), tuple(activated),
                             time.perf_counter() - t0)
 
     def _workers(self) -> int:
@@ -672,12 +460,12 @@ class Designer:
             return max(1, min(cores(), self.s.starts))
         return local_workers("--workers", self.s.workers, self.s.starts, "starts")
 
-    def _results(self) -> list[_StartResult]:
+    def _results(self) -> list[StartResult]:
         """Every start's result, in start order (parallel processes when more than one worker)."""
         workers = self._workers()
-        results: list[_StartResult] = []
+        results: list[StartResult] = []
 
-        def report(res: _StartResult) -> None:
+        def report(res: StartResult) -> None:
             for message in res.messages:
                 self.progress(message)
             self.progress(f"start {res.index + 1}/{self.s.starts} (seed {res.seed}): cond {res.cond:.4g}, "
@@ -690,10 +478,11 @@ class Designer:
                 for k in range(self.s.starts):
                     report(self._run_start(k))
         else:
-            context = multiprocessing.get_context("spawn")
-            with _worker_environment(), ProcessPoolExecutor(workers, mp_context=context,
-                                                            initializer=_single_threaded_blas) as pool:
-                for res in pool.map(_run_start, [self] * self.s.starts, range(self.s.starts)):
+            # one pickle for every start (closed chains hold SX expressions: ident.runtime.processes);
+            # each start unpickles its own copy, so none sees another's state
+            pickled = processes.dumps(self)
+            with processes.spawn_pool(workers) as pool:
+                for res in pool.map(_run_start, [pickled] * self.s.starts, range(self.s.starts)):
                     report(res)
         return results
 
@@ -789,77 +578,6 @@ class Designer:
         return float(2 * np.sum(np.log(np.abs(np.diag(self._stacked_r(*self._fine_samples(traj)))))))
 
 
-def _tighten(bounds: Bounds, scales: Bounds, margins: Margins, obstacles: list[str]) -> None:
-    """Shrink the limits whose fine-grid margin is negative by 1.5 times the violation plus
-    :data:`~excitation.solver.FEASIBILITY_TOL` in the row's unit (what a kept iterate may violate
-    its rows by: a share of the limit, or metres of clearance); ``obstacles``: the names in the
-    order of ``bounds.clearance``."""
-    unit = {"position": float(np.min(scales.qhi - scales.qlo) / 2), "velocity": float(np.min(scales.velocity)),
-            "acceleration": float(np.min(scales.acceleration)), "tool speed": scales.tool_speed or 1.0}
-    finite = scales.torque[np.isfinite(scales.torque)]
-    unit["torque"] = float(finite.min()) if len(finite) else 1.0
-    unit["passive position"] = float(np.min(scales.passive_hi - scales.passive_lo, initial=2.0) / 2)
-    unit["cone"] = float(np.min(np.arccos(1 - scales.cone), initial=1.0))
-    for name, value in margins.values.items():
-        if value >= 0:
-            continue
-        v = 1.5 * -value + FEASIBILITY_TOL * unit.get(name, 1.0)
-        if name == "position":
-            bounds.qlo, bounds.qhi = _shrink(bounds.qlo, bounds.qhi, v, scales.qhi - scales.qlo)
-        elif name == "passive position":
-            bounds.passive_lo, bounds.passive_hi = _shrink(bounds.passive_lo, bounds.passive_hi, v,
-                                                           scales.passive_hi - scales.passive_lo)
-        elif name == "cone":  # v in rad: narrow every cone's angle by it
-            largest = np.arccos(1 - bounds.cone)
-            bounds.cone = 1 - np.cos(np.maximum(largest - v, 1e-3 * np.arccos(1 - scales.cone)))
-        elif name == "singularity":
-            bounds.singularity = min(bounds.singularity + v, 0.99)
-        elif name == "velocity":
-            bounds.velocity = np.maximum(bounds.velocity - v, 1e-3 * bounds.velocity)
-        elif name == "acceleration":
-            bounds.acceleration = np.maximum(bounds.acceleration - v, 1e-3 * bounds.acceleration)
-        elif name == "torque":
-            bounds.torque = np.maximum(bounds.torque - v, 1e-3 * bounds.torque)
-        elif name == "tool speed" and bounds.tool_speed is not None:
-            bounds.tool_speed = max(bounds.tool_speed - v, 1e-3)
-        elif name == "self-collision":
-            bounds.self_clearance += v
-        elif name.startswith("clearance "):
-            bounds.clearance[obstacles.index(name[len("clearance ") :])] += v
-
-
-def _shrink(lo: NDArray[np.float64], hi: NDArray[np.float64], by: float,
-            span: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """A position range ``[lo, hi]`` narrowed by ``by`` on each side, keeping at least 1e-3 of ``span``."""
-    mid, half = (hi + lo) / 2, (hi - lo) / 2
-    half = np.maximum(half - by, 1e-3 * span / 2)
-    return mid - half, mid + half
-
-
-@contextmanager
-def _worker_environment() -> Iterator[None]:
-    """While the worker processes start: BLAS libraries single-threaded from their loading.
-
-    Limiting them only afterwards (:func:`_single_threaded_blas` alone) was measured 1.5-2x
-    slower per start on the KR15, with different round-off."""
-    with environ({name: "1" for name in _BLAS_VARIABLES}):
-        yield
-
-
-def _single_threaded_blas() -> None:
-    """Worker initializer: BLAS threads would only spin next to the other workers."""
-    threadpool_limits(1)
-
-
-def _run_start(designer: Designer, index: int) -> _StartResult:
-    """One start in a worker process."""
-    return designer._run_start(index)
-
-
-def relative_weights(beta: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``1 / |beta_i|`` for base parameters whose nominal value is not zero (≥ 1e-3 of the RMS), else 0."""
-    beta = np.abs(np.asarray(beta, dtype=float))
-    nonzero = beta > 1e-3 * np.sqrt(np.mean(beta**2))
-    if not nonzero.any():
-        return np.ones_like(beta)
-    return np.where(nonzero, 1.0 / np.where(nonzero, beta, 1.0), 0.0)
+def _run_start(pickled: bytes, index: int) -> StartResult:
+    """One start in a worker process, on its own copy of the pickled :class:`Designer`."""
+    return processes.loads(pickled)._run_start(index)

@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from ident.dynamics.closure import LoopSystem
 from ident.runtime.compiled import BatchFunction
 
-from excitation.problem import log_sum_exp, softmax
+from excitation.objective import log_sum_exp, softmax
 
 #: Exponent of the singular-value p-norms of the singularity measure's smooth lower bound: it
 #: under-estimates ``σ_min / σ_max`` by a factor of at most ``n_p^(1/p)`` (1.2 for the hexapod's 18).

@@ -1,5 +1,6 @@
 """Figure of a design: joint trajectories and the 3-D tool path coloured by speed with the
-obstacle boxes (seed 002, Fig. 4 style)."""
+obstacle boxes (in the style of Fig. 4 of Teodorescu et al., "A fast pick-and-place prototype robot:
+design and control", CCA 2016)."""
 
 from __future__ import annotations
 

@@ -9,11 +9,8 @@ regressor) is generated from the model's own CasADi expressions and compiled to 
 (:class:`ident.runtime.compiled.BatchFunction`); NumPy does the rest. Forward-mode AD through the whole
 grid would instead propagate one direction per decision variable through every point.
 
-Objective (see :mod:`excitation.design`): with the singular values ``s_i`` of the stacked base
-regressor ``W``, ``(1/p) log sum s^2p + (1/p) log sum s^-2p`` (or ``-(2/r) sum log s + log
-mean s^2`` for log-det), plus ``sigma_weight`` times the log of the predicted mean relative σ,
-computed from the singular value decomposition of ``W`` with each joint's rows divided by its RMS
-torque (no normal equations are formed).
+Objective: :mod:`excitation.objective`, a function of the stacked base regressor ``W`` and the
+torques on the grid.
 
 Constraints: joint position, velocity and acceleration limits at every grid point (linear in
 ``x``: one sparse row each). The nonlinear limits are aggregated over the grid (and, for
@@ -32,25 +29,22 @@ from typing import TYPE_CHECKING
 import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solve_triangular
 
 from ident.dynamics.base import BaseParameters
-from ident.runtime.compiled import BatchFunction
+from ident.dynamics.kinematics import Spheres
 from ident.dynamics.regressor import Regressor
+from ident.runtime.compiled import BatchFunction
 
 from excitation.collision import ACTIVE, CollisionPairs, Obstacle
-from ident.dynamics.kinematics import Spheres
+from excitation.objective import objective_and_gradient, objective_value
 
 if TYPE_CHECKING:
     from excitation.loops import LoopGrid
 
-#: Exponent of the eigenvalue p-norms of the condition-number surrogate.
-P_NORM = 8
 #: Sharpness of the soft maxima, per unit of each constraint's scale.
 BETA = 200.0
 #: Sharpness of the soft maxima of the joint limits, which are also linear rows at a few points
-#: (KR15 cell, starts 0-5: cond 27.2, 29.1, 32.0, 26.7, 26.9, 27.1 against 30.0, 29.5, 27.2, 28.2,
-#: 28.1, 29.7 with 200 and 27.8, 29.6, 28.7, 27.4, 32.3, 28.3 with 3000).
+#: (chosen between 200 and 3000 by the condition numbers six starts of the KR15 cell reached).
 JOINT_BETA = 1000.0
 #: Scale of clearances in the soft maxima, m.
 CLEARANCE_SCALE = 0.01
@@ -534,86 +528,3 @@ def _soft_max(u: NDArray[np.float64], starts: NDArray[np.int64], beta: float) ->
     e = np.exp(beta * (u - top[row_of]))
     total = np.add.reduceat(e.sum(axis=0), starts)
     return top + np.log(total) / beta, e / total[row_of]
-
-
-def objective_and_gradient(w: NDArray[np.float64], tau: NDArray[np.float64], criterion: str, sigma_weight: float,
-                           weights: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
-    """The design objective of the stacked base regressor and its gradients.
-
-    Parameters
-    ----------
-    w
-        Base regressor on the grid, (K, dof, r).
-    tau
-        Joint torques under the nominal parameters, (K, dof).
-    criterion, sigma_weight, weights
-        As for :class:`GridProblem`.
-
-    Returns
-    -------
-    value, d value / d w, d value / d tau
-    """
-    k, dof, r = w.shape
-    flat = w.reshape(k * dof, r)
-    u, s, vt = _svd(flat)
-    if criterion == "logdet":
-        total = float(np.sum(s**2))
-        value = float(-2 / r * np.sum(np.log(s)) + np.log(total / r))
-        grad = (u * (-2 / r / s)) @ vt + 2 * flat / total
-        return value, grad.reshape(w.shape), np.zeros_like(tau)
-    log_s = np.log(s)
-    up, down = 2 * P_NORM * log_s, -2 * P_NORM * log_s
-    value = float((log_sum_exp(up) + log_sum_exp(down)) / P_NORM)
-    d_s = 2 / s * (softmax(up) - softmax(down))
-    grad = ((u * d_s) @ vt).reshape(w.shape)
-    g_tau = np.zeros_like(tau)
-    if sigma_weight > 0:
-        rho = np.sqrt(np.mean(tau**2, axis=0) + 1e-12)
-        scaled = (w / rho[None, :, None]).reshape(k * dof, r)
-        u2, s2, vt2 = _svd(scaled)
-        sigma = np.sqrt(np.sum((vt2.T / s2) ** 2, axis=1))
-        phi = float(weights @ sigma)
-        value += sigma_weight * float(np.log(phi))
-        d = weights / (2 * sigma * phi)
-        b = (vt2 * d) @ vt2.T
-        g_scaled = (-2 * (u2 / s2) @ (b / s2**2) @ vt2).reshape(w.shape)
-        grad += sigma_weight * g_scaled / rho[None, :, None]
-        g_rho = -np.einsum("kjc,kjc->j", g_scaled, scaled.reshape(w.shape)) / rho
-        g_tau = sigma_weight * g_rho * tau / (k * rho)
-    return value, grad, g_tau
-
-
-def objective_value(w: NDArray[np.float64], tau: NDArray[np.float64], criterion: str, sigma_weight: float,
-                    weights: NDArray[np.float64]) -> float:
-    """The value of :func:`objective_and_gradient` alone (singular values and a QR factor only)."""
-    k, dof, r = w.shape
-    s = np.linalg.svd(np.linalg.qr(w.reshape(k * dof, r), mode="r"), compute_uv=False)
-    if criterion == "logdet":
-        return float(-2 / r * np.sum(np.log(s)) + np.log(np.sum(s**2) / r))
-    log_s = np.log(s)
-    value = (log_sum_exp(2 * P_NORM * log_s) + log_sum_exp(-2 * P_NORM * log_s)) / P_NORM
-    if sigma_weight > 0:
-        rho = np.sqrt(np.mean(tau**2, axis=0) + 1e-12)
-        factor = np.linalg.qr((w / rho[None, :, None]).reshape(k * dof, r), mode="r")
-        inverse = solve_triangular(factor, np.eye(r))
-        value += sigma_weight * float(np.log(weights @ np.sqrt(np.sum(inverse**2, axis=1))))
-    return float(value)
-
-
-def _svd(a: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Thin SVD of a tall matrix through its QR factors (faster than a direct SVD here)."""
-    q, r = np.linalg.qr(a)
-    u, s, vt = np.linalg.svd(r)
-    return q @ u, s, vt
-
-
-def log_sum_exp(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``log sum exp(v)`` along the last axis, without overflow."""
-    top = v.max(axis=-1, keepdims=True)
-    return top[..., 0] + np.log(np.sum(np.exp(v - top), axis=-1))
-
-
-def softmax(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``exp(v) / sum exp(v)`` along the last axis (the gradient of :func:`log_sum_exp`)."""
-    e = np.exp(v - v.max(axis=-1, keepdims=True))
-    return e / e.sum(axis=-1, keepdims=True)

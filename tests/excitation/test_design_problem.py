@@ -21,7 +21,7 @@ import pytest
 from excitation.collision import Obstacle
 from excitation.design import Designer, DesignSettings
 from excitation.environment import Box, load_environment
-from excitation.problem import objective_and_gradient, objective_value
+from excitation.objective import objective_and_gradient, objective_value
 from ident.estimation.inputs import setup_model
 from ident.models.spatial import rpy_matrix
 from design_checks import central_differences
