@@ -16,7 +16,7 @@ is checked on the 1 kHz grid (``Designer.fine_check``) and only feasible ones co
   median wall time; its population is then checked on the 1 kHz grid and the best feasible
   member counts. Both peers' ratios are taken against our worst cond over the seeds.
 
-Round trip (the issue's σ criterion): our design and the random-best multisine are each run in a
+Round trip (the σ criterion): our design and the random-best multisine are each run in a
 30 s closed-loop simulation (``ident.motion.simulate``: 5 Hz PD servo with the full-model feedforward,
 friction included, as ``ident simulate --closed-loop`` runs it; Karnopp stick–slip friction;
 1 kHz, 1 % torque noise, 2^20-count encoders) and identified (``ident.estimation.fit``: WLS with the

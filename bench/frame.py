@@ -1,7 +1,8 @@
 """Benchmark: poses designed by ``ident frame --design`` against random poses, for identifying H_c0.
 
 Robot: the 4-DOF pick-and-place robot with the camera of ``datasets/pick_and_place_4dof/
-camera_view.yaml`` (marker at the tool point), 10 poses as in seed 002 (§III-B, Fig. 9: "we have
+camera_view.yaml`` (marker at the tool point), 10 poses as in Teodorescu et al., "A fast
+pick-and-place prototype robot: design and control", CCA 2016 (§III-B, Fig. 9: "we have
 used 10 randomly measured points ... randomly positioning the robot was not a good idea").
 
 Peers, same run and same candidate configurations (per seed): the best and the median of 200

@@ -10,8 +10,9 @@ rows kept, chosen at the reference configuration):
 * positions: ``q_p(q_a)`` by Newton's method on ``Φ(q_a, q_p) = 0``, continued along a log;
 * velocities: ``q̇ = G q̇_a`` with ``G = [1; -J_p⁻¹ J_a]``, the admissible motions;
 * accelerations: ``q̈ = G q̈_a + [0; -J_p⁻¹ γ]``, ``γ = (d/dt J) q̇``;
-* dynamics: by the principle of virtual power (Jourdain; seed 000 §3.1, eq. 25-26; seed 001
-  eq. 1), the actuated-joint regressor is ``Y_a = Gᵀ Y_tree(q, q̇, q̈)``, with the tree's named
+* dynamics: by the principle of virtual power (Jourdain; the book chapter on uniform
+  model-based control of serial and parallel industrial robots, §3.1, eq. 25-26; "Enhancing tracking
+  performances of parallel kinematic machines", eq. 1), the actuated-joint regressor is ``Y_a = Gᵀ Y_tree(q, q̇, q̈)``, with the tree's named
   columns, so the numerical base-parameter reduction finds the regroupings the loops add.
 
 Everything is derived once as CasADi SX expressions from the model's own link poses

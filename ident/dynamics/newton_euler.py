@@ -13,7 +13,8 @@ about the link-frame origin, in the link frame, is linear in ``phi_k``::
 with ``v̇_k`` the acceleration of the origin including gravity (``v̇_0 = -g``). Propagating
 the 6x10 block of each link towards the base and projecting on the joint axes gives the
 regressor columns of that link (Khalil & Dombre, *Modeling, Identification and Control of
-Robots*, ch. 9; seed 000, section 2). Instead of moving each 6x10 block up the chain, each
+Robots*, ch. 9; the book chapter on uniform model-based control of serial and parallel
+industrial robots, section 2). Instead of moving each 6x10 block up the chain, each
 ancestor joint's axis is carried down to the link as a screw, which needs fewer operations.
 """
 

@@ -46,7 +46,8 @@ class Drive:
     ----------
     gear_ratio
         ``R`` such that joint torque = ``R * torque_constant * effort`` when a log holds motor
-        quantities (seed 002: ``Y theta = R tau_m``).
+        quantities (Teodorescu et al., "A fast pick-and-place prototype
+        robot: design and control", CCA 2016: ``Y theta = R tau_m``).
     torque_constant
         Motor torque per unit of logged effort (N·m/A for currents, 1 for motor torques).
     torque_constant_given
@@ -164,7 +165,8 @@ class Joint:
         Position (rad or m) in the reference configuration of a closed-chain mechanism, where
         every loop closes; the start of every passive-joint solve.
     compensator
-        Nominal mass (kg) of a gravity compensator on a prismatic axis (seed 001 eq. 4), or
+        Nominal mass (kg) of a gravity compensator on a prismatic axis ("Enhancing
+        tracking performances of parallel kinematic machines", eq. 4), or
         ``None``.
     massless
         The link carries no body (a virtual link, e.g. between a platform's pose coordinates):

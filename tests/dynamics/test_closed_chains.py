@@ -1,11 +1,11 @@
-"""Closed kinematic chains (issue 9): loop closures, passive joints, the projected regressor.
+"""Closed kinematic chains: loop closures, passive joints, the projected regressor.
 
 Independent routes, none of which goes through ident's Jourdain projection:
 
 * a planar five-bar against a closed-form Lagrangian: positions from circle intersection,
   Jacobians by complex-step differentiation, the mass matrix's derivatives by central
   differences, friction in the passive elbows through the power balance;
-* the seed 002 4-DOF pick-and-place parallelogram written with a loop closure against the same
+* the 4-DOF pick-and-place parallelogram (Teodorescu et al., CCA 2016) written with a loop closure against the same
   robot with linearly coupled joints (today's route): torques and base parameters;
 * energy balance for every bundled model with loops: along a motion, actuated power equals the
   rate of kinetic + potential energy (from link poses differentiated in time) plus friction losses;

@@ -1,4 +1,4 @@
-"""The two paths of a closed chain's motion agree, and agree with finite differences (issue #20 §2).
+"""The two paths of a closed chain's motion agree, and agree with finite differences.
 
 A closed chain's passive accelerations are ``q̈_p = −J_p⁻¹ (J_a q̈_a + γ)``, ``γ = (d/dt J) q̇``,
 computed twice: by the compiled batch path (:meth:`ident.dynamics.closure.LoopSystem.motion`, behind

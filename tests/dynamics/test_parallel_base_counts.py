@@ -1,4 +1,4 @@
-"""Base-parameter counts of every bundled parallel robot, pinned and recomputed independently (issue #20 §2).
+"""Base-parameter counts of every bundled parallel robot, pinned and recomputed independently.
 
 :func:`ident.base_parameters` decides the rank from the diagonal of a column-pivoted QR factor
 at a relative tolerance (:data:`ident.dynamics.base.RTOL` = 1e-6). Here the rank of the same stacked,

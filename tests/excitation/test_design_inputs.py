@@ -1,8 +1,8 @@
 """Bad ``ident design`` input ends with one line ``error: ...`` and exit code 2, before any solve.
 
-The checks live in the library (:class:`excitation.design.DesignSettings` raises
-:class:`~excitation.design.DesignError`, a ``ValueError``); the CLI only reports them. The
-issue's cases (``--duration 0`` was a traceback, ``--base-frequency 0`` was silently ignored,
+The checks live in the library (:class:`excitation.settings.DesignSettings` raises
+:class:`~excitation.settings.DesignError`, a ``ValueError``); the CLI only reports them. The
+cases that once failed (``--duration 0`` was a traceback, ``--base-frequency 0`` was silently ignored,
 ``--tool-speed -1`` ran four solves) and the other options' ranges are tested one by one, and
 the settings are fuzzed: any numbers either give valid settings or a one-line ``DesignError``.
 """

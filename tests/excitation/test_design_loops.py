@@ -1,4 +1,4 @@
-"""``ident design`` on closed chains (issue 9): the planar five-bar and the Delta.
+"""``ident design`` on closed chains: the planar five-bar and the Delta.
 
 * Derivatives of the grid problem (passive joints solved at the grid points, derivatives through
   the loops by the implicit-function theorem, :mod:`excitation.loops`) against central finite

@@ -4,7 +4,7 @@
   separate: the shoulder link's capsule sits at a fixed height below the floor margin (it used
   to end every start with "'clearance floor' violated by 0.02688"). The design says so in a
   note, never constrains them, and succeeds.
-* Independent check of ``design.json`` (issue 8, section 6): q(t) is rebuilt here from the
+* Independent check of ``design.json``: q(t) is rebuilt here from the
   file's coefficients with the documented convention (README "ident design":
   ``q = q0 + sum_l a_l/(w l) sin(w l t) - b_l/(w l) cos(w l t)``), differentiated by hand; the
   limits come from pinocchio's own URDF parser, the torques from ``pinocchio.rnea``, the

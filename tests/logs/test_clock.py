@@ -5,7 +5,7 @@ itself shows receive-time stamps (:mod:`ident.logs.clock`).
   ``../shared`` is absent): ``--clock auto`` (the default) rebuilds its clock, the rows kept and
   their tick intervals are those of ``to_csv.py --tick-clock`` once the robot moves (but for rows
   counted by a PC interval within the two tick lengths' difference of a half tick), and the
-  README's fit validates on the last 40 % below the issue's 1.50 % (measured 1.35 %, as on the
+  README's fit validates on the last 40 % below 1.50 % (measured 1.35 %, as on the
   ``--tick-clock`` CSV; 1.54 % with ``--clock logged``).
 * Logs whose stamps are their samples' times are kept: ``ident simulate`` logs (same fit as
   ``--clock logged``, bit for bit), samples taken at irregular times and stamped with them

@@ -1,4 +1,4 @@
-"""Gaps in a log's time stamps (issue #20): a long one splits the log, a short one is bridged.
+"""Gaps in a log's time stamps: a long one splits the log, a short one is bridged.
 
 * In memory: a log whose second part is shifted by 100 s gives, block by block, the rows of
   its two parts processed as two logs (the same samples, filter padding and edge trimming at

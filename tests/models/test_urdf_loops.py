@@ -1,4 +1,4 @@
-"""Closed chains written as a spanning-tree URDF plus a YAML overlay with ``loops`` (issue 19, part 4).
+"""Closed chains written as a spanning-tree URDF plus a YAML overlay with ``loops``.
 
 The bundled five-bar and Delta are re-written as ``tree.urdf`` (±pi position limits on every
 revolute joint, no acceleration limits) plus ``urdf_overlay.yaml`` (passive joints, homes, drives,
@@ -111,7 +111,7 @@ def test_shipped_files_are_current(folder: str) -> None:
 def test_same_base_parameters_as_the_yaml_model(folder: str) -> None:
     urdf = _setup(ROOT / "datasets" / folder / "urdf_overlay.yaml")
     yaml_model = _setup(ROOT / "datasets" / folder / "model.yaml")
-    for joint in urdf[0].actuated_joints:  # the case of the issue: nothing but ±pi to sample in
+    for joint in urdf[0].actuated_joints:  # the case covered: nothing but ±pi to sample in
         assert joint.limits.position == pytest.approx((-np.pi, np.pi)) and joint.limits.acceleration is None
     assert urdf[2].count == yaml_model[2].count == {"five_bar": 17, "delta": 43}[folder]
     coulomb = [n for n in urdf[2].standard if n.startswith("Fc")]
@@ -261,7 +261,7 @@ def test_fit_predicts_what_the_yaml_models_fit_predicts(round_trip) -> None:
 
 
 def test_physical_fit_succeeds(round_trip) -> None:
-    """``--estimator physical`` with the URDF + overlay (the issue's case is the Delta: before the
+    """``--estimator physical`` with the URDF + overlay (the case that failed is the Delta: before the
     fix, with its arms' drive and friction columns lost, Clarabel failed and SCS was inaccurate)."""
     folder, directory, _ = round_trip
     model = ROOT / "datasets" / folder / "urdf_overlay.yaml"
