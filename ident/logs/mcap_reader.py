@@ -14,9 +14,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import io
-import json
 import struct
-import zlib
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,8 +22,6 @@ from collections.abc import Callable, Iterator
 from typing import Any, BinaryIO
 
 import numpy as np
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Schema
 from numpy.typing import NDArray
@@ -33,50 +29,16 @@ from numpy.typing import NDArray
 from ident.errors import LogFormatError
 from ident.logs import cdr
 from ident.logs.cleaning import NotStreamable, Samples, listing
+from ident.logs.mcap_records import (
+    CORRUPT, MissingCodec, PAYLOAD, RECORD_HEADER, chunk_data, equal_bytes, expand, log_times, json_joint_state, parse, record_rows,
+    scan_records, seconds,
+)
 
 MAGIC = b"\x89MCAP0\r\n"
 JOINT_STATE_TYPES = frozenset({"sensor_msgs/msg/JointState", "sensor_msgs/JointState"})
-_RECORD_HEADER = struct.Struct("<BQ")
-_CHUNK_HEADER = struct.Struct("<QQQII")  # start and end time, uncompressed size and CRC, compression name length
 _OPCODES = frozenset(int(op) for op in Opcode)
-_MESSAGE = int(Opcode.MESSAGE)
-_MESSAGE_HEADER = 22  # channel id u16, sequence u32, log time u64, publish time u64
-_PAYLOAD = 9 + _MESSAGE_HEADER  # payload offset within a message record
-_MAX_CHUNK = 1 << 30  # larger claims are corruption, not data
 _FAST_MIN = 4  # smaller groups of equal layout are decoded one message at a time
 _TOPLEVEL_BATCH = 1 << 22  # bytes of un-chunked message records decoded together
-
-try:
-    import zstandard
-except ImportError:  # pragma: no cover - mcap depends on it
-    zstandard = None
-try:
-    import lz4.frame as lz4_frame
-except ImportError:  # pragma: no cover - mcap depends on it
-    lz4_frame = None
-
-#: Errors that mean "these bytes are corrupt" (as opposed to a bug or a usage error); lz4 reports
-#: corrupt frames as RuntimeError.
-_CORRUPT = (EndOfFile, McapError, struct.error, ValueError, OverflowError, IndexError, KeyError,
-            RuntimeError, MemoryError) + ((zstandard.ZstdError,) if zstandard else ())
-
-
-class _Corrupt(ValueError):
-    """Bytes that cannot be a valid record; the enclosing chunk is skipped."""
-
-
-class _ExactStream(ReadDataStream):
-    """mcap's record stream, but a short read is an error instead of truncated data."""
-
-    def read(self, length: int) -> bytes:
-        data = super().read(length)
-        if len(data) != length:
-            raise EndOfFile()
-        return data
-
-
-def _parse(record: type, body: bytes | memoryview) -> Any:
-    return record.read(_ExactStream(io.BytesIO(body)))
 
 
 @dataclass
@@ -154,22 +116,6 @@ def _count_problem(names: tuple[str, ...], position: int, velocity: int, effort:
     return f"{n} names but {position} positions, {velocity} velocities, {effort} efforts"
 
 
-def _json_message(data: bytes) -> tuple[int, int, tuple[str, ...], list[NDArray[np.float64]]]:
-    """Decode a Foxglove JSON JointState: header.stamp {sec, nanosec|nsec}, name, position, ..."""
-    try:
-        message = json.loads(data)
-        stamp = (message.get("header") or {}).get("stamp") or {}
-        sec, nanosec = int(stamp.get("sec", 0)), int(stamp.get("nanosec", stamp.get("nsec", 0)))
-        names = tuple(message["name"])
-        arrays = [np.array([np.nan if v is None else v for v in message.get(key) or []], np.float64)
-                  for key in ("position", "velocity", "effort")]
-    except (ValueError, TypeError, KeyError, AttributeError, RecursionError) as exc:
-        raise cdr.PayloadError(f"not a JSON JointState: {type(exc).__name__}") from None
-    if not all(isinstance(n, str) for n in names) or any(a.ndim != 1 for a in arrays):
-        raise cdr.PayloadError("not a JSON JointState: name must be strings, values numbers")
-    return sec, nanosec, names, arrays
-
-
 class _McapScan:
     """One pass over an MCAP file, keeping the requested joints of one topic."""
 
@@ -196,10 +142,10 @@ class _McapScan:
         try:
             while True:
                 header = stream.read(9)
-                if len(header) < 9 or position + 9 + _RECORD_HEADER.unpack(header)[1] > size:
+                if len(header) < 9 or position + 9 + RECORD_HEADER.unpack(header)[1] > size:
                     self._truncated(position, size, header)
                     break
-                opcode, length = _RECORD_HEADER.unpack(header)
+                opcode, length = RECORD_HEADER.unpack(header)
                 if opcode == Opcode.MESSAGE:
                     pending += header + stream.read(length)
                     if len(pending) > _TOPLEVEL_BATCH:
@@ -228,7 +174,7 @@ class _McapScan:
                         self._definition(opcode, body)
                     except LogFormatError:
                         raise
-                    except _CORRUPT as exc:
+                    except CORRUPT as exc:
                         self._skip(position, length, exc, Opcode(opcode).name.lower() + " record")
                 else:
                     if opcode not in _OPCODES:
@@ -261,7 +207,7 @@ class _McapScan:
             return
         stream.seek(footer_at)
         tail = stream.read(9 + 20 + len(MAGIC))
-        if tail[:9] != _RECORD_HEADER.pack(Opcode.FOOTER, 20) or tail[-len(MAGIC):] != MAGIC:
+        if tail[:9] != RECORD_HEADER.pack(Opcode.FOOTER, 20) or tail[-len(MAGIC):] != MAGIC:
             return
         (start,) = struct.unpack_from("<Q", tail, 9)
         if not len(MAGIC) < start < footer_at:
@@ -269,11 +215,11 @@ class _McapScan:
         stream.seek(start)
         summary = stream.read(footer_at - start)
         try:
-            _, others = _scan_records(summary)
+            _, others = scan_records(summary)
             for opcode, body, length in others:
                 if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
                     self._definition(opcode, summary[body : body + length])
-        except _CORRUPT:  # LogFormatError included: a damaged summary must not stop the read
+        except CORRUPT:  # LogFormatError included: a damaged summary must not stop the read
             self.channels.clear()
             self.schemas.clear()
             self.encodings.clear()
@@ -295,10 +241,10 @@ class _McapScan:
     def _definition(self, opcode: int, body: bytes) -> None:
         """Register a Schema or Channel record; learn how the topic's channels are encoded."""
         if opcode == Opcode.SCHEMA:
-            schema = _parse(Schema, body)
+            schema = parse(Schema, body)
             self.schemas[schema.id] = schema
             return
-        channel = _parse(Channel, body)
+        channel = parse(Channel, body)
         self.channels[channel.id] = channel
         self.encodings.pop(channel.id, None)
         self.tally.topics.add(channel.topic)
@@ -319,11 +265,11 @@ class _McapScan:
     def _chunk(self, body: memoryview, position: int) -> None:
         """Decompress one chunk record and decode its messages; skip it (with a warning) if corrupt."""
         try:
-            data = _chunk_data(body)
-        except _MissingCodec as exc:
+            data = chunk_data(body)
+        except MissingCodec as exc:
             raise LogFormatError(f"{self.path.name} has {exc} chunks but the Python package for them is missing; "
                                  f"pip install {'zstandard' if str(exc) == 'zstd' else 'lz4'}") from None
-        except _CORRUPT as exc:
+        except CORRUPT as exc:
             self._skip(position, len(body), exc)
             return
         self._chunk_records(data, position, complete_chunk=True)
@@ -340,13 +286,13 @@ class _McapScan:
     def _chunk_records(self, data: bytes, position: int, complete_chunk: bool) -> None:
         """Decode the records of one decompressed chunk (or of a batch of top-level messages)."""
         try:
-            runs, others = _scan_records(data)
+            runs, others = scan_records(data)
             for opcode, start, length in others:
                 if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
                     self._definition(opcode, data[start : start + length])
         except LogFormatError:
             raise
-        except _CORRUPT as exc:
+        except CORRUPT as exc:
             self._skip(position, len(data), exc)
             return
         self.tally.chunks += complete_chunk
@@ -354,7 +300,7 @@ class _McapScan:
         if not self.encodings or not runs:
             return
         buffer = np.frombuffer(data, np.uint8)
-        offsets, strides = _expand(runs)
+        offsets, strides = expand(runs)
         channel = buffer[offsets + 9].astype(np.uint16) | (buffer[offsets + 10].astype(np.uint16) << 8)
         wanted = np.fromiter(self.encodings, np.uint16)
         keep = channel == wanted[0] if len(wanted) == 1 else np.isin(channel, wanted)
@@ -369,7 +315,7 @@ class _McapScan:
         for group in [int(groups[0])] if single else np.unique(groups).tolist():
             stride, channel_id = group >> 16, group & 0xFFFF
             mine = offsets if single else offsets[groups == group]
-            rows = _rows(buffer, mine, stride)
+            rows = record_rows(buffer, mine, stride)
             if self.encodings[channel_id] == "cdr":
                 self._cdr_rows(rows, base + mine)
             else:
@@ -379,28 +325,28 @@ class _McapScan:
 
     def _cdr_rows(self, rows: NDArray[np.uint8], order: NDArray[np.int64]) -> None:
         """Decode CDR message records of equal length, grouped by layout."""
-        log_time = _log_times(rows)
+        log_time = log_times(rows)
         if len(rows) < _FAST_MIN:
             for i in range(len(rows)):
-                self._one_cdr(rows[i, _PAYLOAD:], int(order[i]), int(log_time[i]))
+                self._one_cdr(rows[i, PAYLOAD:], int(order[i]), int(log_time[i]))
             return
         pending = np.ones(len(rows), bool)
         while pending.any():
             first = int(np.argmax(pending))
             try:
-                _, _, layout = cdr.parse_layout(rows[first, _PAYLOAD:])
+                _, _, layout = cdr.parse_layout(rows[first, PAYLOAD:])
             except cdr.PayloadError as exc:
                 self._malformed(1, str(exc))
                 pending[first] = False
                 continue
-            same = pending & _equal_bytes(rows, first, [(_PAYLOAD + a, _PAYLOAD + b) for a, b in layout.key_spans])
+            same = pending & equal_bytes(rows, first, [(PAYLOAD + a, PAYLOAD + b) for a, b in layout.key_spans])
             pending &= ~same
             counts = (layout.position.count, layout.velocity.count, layout.effort.count)
             if problem := _count_problem(layout.names, *counts):
                 self._malformed(int(same.sum()), problem)
                 continue
             pick = slice(None) if same.all() else same  # all, usually: views, no copy of the rows
-            items = rows[pick].view(cdr.layout_dtype(layout, _PAYLOAD, rows.shape[1]))[:, 0]
+            items = rows[pick].view(cdr.layout_dtype(layout, PAYLOAD, rows.shape[1]))[:, 0]
             self._select(_Block(
                 order[pick], items["sec"].astype(np.int64), items["nanosec"].astype(np.int64),
                 log_time[pick], layout.names, items["position"],
@@ -416,10 +362,10 @@ class _McapScan:
         self._add_one(order, sec, nanosec, log_time, layout.names, arrays)
 
     def _json_rows(self, rows: NDArray[np.uint8], order: NDArray[np.int64]) -> None:
-        log_time = _log_times(rows)
+        log_time = log_times(rows)
         for i in range(len(rows)):
             try:
-                sec, nanosec, names, arrays = _json_message(rows[i, _PAYLOAD:].tobytes())
+                sec, nanosec, names, arrays = json_joint_state(rows[i, PAYLOAD:].tobytes())
             except cdr.PayloadError as exc:
                 self._malformed(1, str(exc))
                 continue
@@ -463,7 +409,7 @@ class _McapScan:
         def take(values: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
             return None if values is None else np.asarray(values[:, columns], dtype=np.float64)
 
-        t = _seconds(sec, nanosec)
+        t = seconds(sec, nanosec)
         self.parts.append(_Part(block.order, t, take(block.position), take(block.velocity), take(block.effort)))
 
     # --- result -----------------------------------------------------------------------------
@@ -563,165 +509,6 @@ class _McapScan:
             return (f"none of the {self.tally.malformed} messages on {where} could be decoded as JointState "
                     f"(e.g. {self.tally.malformed_reason})")
         return f"{where} has no messages" + (" left in the readable part" if self.warnings else "")
-
-
-class _MissingCodec(Exception):
-    """The chunk's compression (the message) is known but its Python package is not installed."""
-
-
-def _chunk_data(body: memoryview) -> bytes:
-    """The decompressed records of a chunk record's ``body``, their CRC checked when it has one.
-
-    Raises
-    ------
-    _Corrupt
-        Fields or sizes that cannot be right (claims beyond the record or above
-        :data:`_MAX_CHUNK`, which would make decompression allocate absurd amounts of memory;
-        frames are never decompressed beyond the size the chunk claims), an unknown
-        compression, or a CRC mismatch.
-    _MissingCodec
-        zstd or lz4 chunks without the package to decompress them.
-    """
-    _, _, size, crc, name_length = _CHUNK_HEADER.unpack_from(body)
-    at = _CHUNK_HEADER.size + name_length
-    compression = str(body[_CHUNK_HEADER.size : at], "utf-8")
-    (length,) = struct.unpack_from("<Q", body, at)
-    records = body[at + 8 : at + 8 + length]
-    if len(records) != length:
-        raise _Corrupt(f"its records claim {length} bytes, the record holds {len(records)}")
-    if size > _MAX_CHUNK:
-        raise _Corrupt(f"claims {size} uncompressed bytes")
-    if compression == "zstd":
-        if zstandard is None:
-            raise _MissingCodec(compression)
-        claimed = zstandard.frame_content_size(records)
-        if claimed > size:
-            raise _Corrupt(f"its zstd frame claims {claimed} bytes, the chunk {size}")
-        data = zstandard.decompress(records, size)
-    elif compression == "lz4":
-        if lz4_frame is None:
-            raise _MissingCodec(compression)
-        claimed = lz4_frame.get_frame_info(records)["content_size"]
-        if claimed > size:
-            raise _Corrupt(f"its lz4 frame claims {claimed} bytes, the chunk {size}")
-        decompressor = lz4_frame.LZ4FrameDecompressor()  # at most the chunk's size, even if the frame claims none
-        data = decompressor.decompress(records, max_length=size)
-        if not decompressor.eof:
-            raise _Corrupt(f"its lz4 frame holds more than the {size} bytes its header says")
-    elif compression == "":
-        data = bytes(records)  # a copy: the buffer is reused for the next chunk
-    else:
-        raise _Corrupt(f"unknown compression {compression!r}")
-    if len(data) != size:
-        raise _Corrupt(f"it holds {len(data)} bytes, its header says {size}")
-    if crc != 0 and (actual := zlib.crc32(data)) != crc:
-        raise _Corrupt(f"its records' CRC is {actual:#010x}, its header says {crc:#010x}")
-    return data
-
-
-def _scan_records(data: bytes) -> tuple[list[tuple[int, int, int]], list[tuple[int, int, int]]]:
-    """Walk the records of a chunk.
-
-    Returns
-    -------
-    runs
-        ``(start, stride, count)``: ``count`` consecutive message records of equal length.
-    others
-        ``(opcode, body_start, length)`` of every other record.
-    """
-    size, position = len(data), 0
-    runs: list[tuple[int, int, int]] = []
-    others: list[tuple[int, int, int]] = []
-    unpack = _RECORD_HEADER.unpack_from
-    while position < size:
-        if size - position < 9:
-            raise _Corrupt(f"record header at byte {position} of the chunk is cut short")
-        opcode, length = unpack(data, position)
-        stride = 9 + length
-        if position + stride > size:
-            raise _Corrupt(f"record at byte {position} of the chunk runs past its end")
-        if opcode != _MESSAGE:
-            others.append((opcode, position + 9, length))
-            position += stride
-            continue
-        if length < _MESSAGE_HEADER:
-            raise _Corrupt(f"message record at byte {position} of the chunk is {length} bytes long")
-        nxt = position + stride  # cheap test of the next record before asking numpy for a run
-        if nxt + 9 <= size and data[nxt] == _MESSAGE and unpack(data, nxt)[1] == length:
-            count = _run_length(data, position, length)
-        else:
-            count = 1
-        runs.append((position, stride, count))
-        position += count * stride
-    return runs, others
-
-
-def _run_length(data: bytes, start: int, length: int) -> int:
-    """How many message records of ``length`` follow each other from ``start`` (at least 2 known)."""
-    stride = 9 + length
-    most = (len(data) - start) // stride
-    headers = np.dtype({"names": ["op", "len"], "formats": ["u1", "<u8"], "offsets": [0, 1], "itemsize": stride})
-    count, window = 2, 16
-    while count < most:
-        take = min(window, most - count)
-        found = np.ndarray((take,), headers, data, start + count * stride)
-        same = (found["op"] == _MESSAGE) & (found["len"] == length)
-        if not same.all():
-            return count + int(np.argmin(same))
-        count, window = count + take, window * 8
-    return min(count, most)
-
-
-def _expand(runs: list[tuple[int, int, int]]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Offsets and strides of every message record from ``(start, stride, count)`` runs."""
-    starts, strides, counts = (np.array(column, np.int64) for column in zip(*runs, strict=True))
-    within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    strides = np.repeat(strides, counts)
-    return np.repeat(starts, counts) + within * strides, strides
-
-
-def _rows(buffer: NDArray[np.uint8], offsets: NDArray[np.int64], stride: int) -> NDArray[np.uint8]:
-    """Records of equal length as an ``(k, stride)`` array: a view if they are contiguous."""
-    first = int(offsets[0])
-    if len(offsets) == 1 or (np.diff(offsets) == stride).all():
-        return buffer[first : first + stride * len(offsets)].reshape(len(offsets), stride)
-    return np.lib.stride_tricks.sliding_window_view(buffer, stride)[offsets]
-
-
-def _equal_bytes(rows: NDArray[np.uint8], first: int, spans: list[tuple[int, int]]) -> NDArray[np.bool_]:
-    """Which rows hold the same bytes as row ``first`` in every ``(start, stop)`` column span.
-
-    The spans are compared as the widest unsigned integers that tile them (the last one may
-    overlap its neighbour): a few integer comparisons per row instead of one per byte.
-    """
-    fields: list[tuple[int, int]] = []  # (offset, bytes)
-    for start, stop in spans:
-        size = next((s for s in (8, 4, 2, 1) if stop - start >= s), 0)
-        if size:
-            fields += [(o, size) for o in range(start, stop - size + 1, size)]
-            if (stop - start) % size:
-                fields.append((stop - size, size))
-    same = np.ones(len(rows), bool)
-    if not fields:
-        return same
-    dtype = np.dtype({"names": [f"k{i}" for i in range(len(fields))], "formats": [f"u{size}" for _, size in fields],
-                      "offsets": [offset for offset, _ in fields], "itemsize": rows.shape[1]})
-    keys = np.ascontiguousarray(rows).view(dtype)[:, 0]
-    for name in dtype.names:
-        same &= keys[name] == keys[name][first]
-    return same
-
-
-def _seconds(sec: NDArray[np.int64], nanosec: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Stamps in seconds: exactly the double nearest to the stamp while the nanosecond count fits
-    a double (about 104 days), within one unit in the last place beyond."""
-    total = sec * 10**9 + nanosec
-    exact = np.abs(total) < 2**53
-    return np.where(exact, total / 1e9, sec + nanosec / 1e9)
-
-
-def _log_times(rows: NDArray[np.uint8]) -> NDArray[np.uint64]:
-    return np.ascontiguousarray(rows[:, 9 + 6 : 9 + 14]).view("<u8")[:, 0]
 
 
 def read_mcap(path: Path, joints: tuple[str, ...], topic: str) -> tuple[Samples, list[str]]:

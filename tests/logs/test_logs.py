@@ -32,7 +32,8 @@ from mcap.reader import make_reader
 from ident.errors import LogFormatError, LogWarning
 from ident.logs import JointLog, read_log, write_joint_csv, write_joint_states_mcap
 from ident.logs.cleaning import clean
-from ident.logs.mcap_reader import _chunk_data, _McapScan
+from ident.logs.mcap_reader import _McapScan
+from ident.logs.mcap_records import chunk_data
 
 ARM = tuple(f"joint_{i}" for i in range(1, 8))
 GRIPPER = ("finger_joint_1", "finger_joint_2")
@@ -405,7 +406,7 @@ def test_lz4_frame_without_size_is_not_inflated_beyond_its_chunk():
     tracemalloc.start()
     try:
         with pytest.raises(ValueError, match="holds more than the 2000000 bytes"):
-            _chunk_data(memoryview(body))
+            chunk_data(memoryview(body))
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
@@ -481,7 +482,7 @@ spans = st.lists(st.tuples(st.integers(0, 40), st.integers(0, 21)), max_size=5)
 def test_record_keys_compared_as_words_equal_bytewise(seed, spans, first):
     """The reader's word-wise test of a layout's key bytes against a first record equals the
     byte-by-byte comparison, for spans of any length and alignment (overlapping tail words)."""
-    from ident.logs.mcap_reader import _equal_bytes
+    from ident.logs.mcap_records import equal_bytes
 
     rng = np.random.default_rng(seed)
     rows = np.repeat(rng.integers(0, 256, (1, 64), dtype=np.uint8), 30, axis=0)
@@ -491,7 +492,7 @@ def test_record_keys_compared_as_words_equal_bytewise(seed, spans, first):
     expected = np.ones(len(rows), bool)
     for a, b in spans:
         expected &= (rows[:, a:b] == rows[first, a:b]).all(axis=1)
-    assert np.array_equal(_equal_bytes(rows, first, spans), expected)
+    assert np.array_equal(equal_bytes(rows, first, spans), expected)
 
 
 # --- fuzz ------------------------------------------------------------------------------------------
