@@ -5,7 +5,8 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
 1. **Uniform resampling** at ``rate_hz`` (default: the log's median rate over its first
    :data:`RATE_SAMPLES` intervals, rounded to 1 Hz) by linear interpolation on the real time
    stamps, so irregular intervals and dropped packets do not distort derivatives.
-   **Gaps.** A time step longer than :func:`gap_samples` intervals (:data:`GAP_PERIODS` = 0.2
+   **Gaps.** A time step longer than :func:`~ident.logs.settings.gap_samples` intervals
+   (:data:`~ident.logs.settings.GAP_PERIODS` = 0.2
    cut-off periods, at least 2; 5 without a filter) is no dropped packet but a hole (a lost
    MCAP chunk, a clock jump): it splits the log into segments, each processed as a log of its
    own (padded at both ends, the filter transient dropped at each side of the gap, a segment
@@ -13,11 +14,8 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    fitted together; rows (:attr:`Rows.segment`) never span a gap, nor do HAC lags or bootstrap
    blocks (:mod:`ident.estimation.uncertainty`). Rest is trimmed at the log's start and end only (a gap in
    motion is no rest). Bridging a hole of ``d`` by a chord errs in the acceleration by a share
-   growing as ``(2π f_c d)³``; measured on a simulated 30 s log of the 2-DOF pick-and-place
-   robot (1 kHz, 10 Hz cut-off, 1 % torque noise, gap-free error 0.135 %), a hole of 10, 20,
-   40 or 80 ms bridged gave 0.135, 0.143, 0.392 or 2.14 %, split (40 and 80 ms) 0.135 %; the
-   real Panda log's longest step between samples (missed packets: 15.5 ms once its repeated
-   rows are dropped) stays below the 20 ms limit and is bridged, as before.
+   growing as ``(2π f_c d)³``, so a short hole (such as the real Panda log's missed packets) is
+   bridged and a longer one split (``tests/logs/test_gaps.py`` checks both on simulated logs).
 2. **Zero-phase Butterworth low-pass** (forward-backward, order ``order``, cut-off
    ``cutoff_hz``; ``None`` disables filtering, for noise-free data) of the positions;
    velocities and accelerations by fourth-order central differences of the filtered positions
@@ -29,9 +27,7 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    the equation ``tau = Y beta`` still holds after filtering; then **decimation** by
    ``decimate`` (default: 2.5 samples per cut-off period, i.e. the cut-off at 0.8 times the
    decimated Nyquist frequency as in Gautier's procedure). Denser samples of the filtered
-   signals have correlated residuals and make the least-squares σ optimistic: on the KR15
-   closed-loop round trip (table below), keeping 5 samples per period put the truth within
-   classical ±3σ for only 87 % of the parameters, 2.5 samples for 95 %.
+   signals have correlated residuals and make the least-squares σ optimistic.
 4. **Trimming of rest** at the start and end (all joints slower than ``rest_speed``) and
    exclusion, per joint, of rows slower than ``min_speed`` (default 0.02 rad/s or m/s). A joint
    that stops sticks: its friction balances whatever torque is applied and the model's
@@ -41,56 +37,26 @@ Pipeline (all settings in :class:`Processing`, recorded in every result):
    through such slow rows. When the exclusion takes more than :data:`NOTE_EXCLUDED` of a log's
    joint rows, the fit's note says so and why.
 
-   How the defaults were chosen: ``bench/defaults.py`` prints, per candidate, the held-out
-   error on the real Panda log (``../shared/realdata/panda_gaz2019``, fit on the first 60 %,
-   error on the last 40 % against the torque filtered at 10 Hz for every candidate), the
-   coverage of closed-loop round trips (``ident simulate --closed-loop``: 5 Hz PD servo with
-   the full-model feedforward, friction included, and Karnopp stick–slip friction; KR15 along
-   the design of ``tests/data/kr15_cell_design.json`` and a five-bar, 30 s, 1 % torque noise,
-   20-bit encoders, 12 noise seeds; share of base parameters whose truth is within ±3σ, with
-   the default σ (bootstrap), classical and HAC σ), and a slow KR15 (RMS joint speed
-   0.16 rad/s, logged at 100 Hz). Measured (2-core machine, one run, ``--seeds 12``, 232 s):
-
-   =================================  ========  =====  ==================  ==================  ==========  =======
-   setting                            Panda     rows   KR15 ±3σ            five-bar ±3σ        slow arm    slow
-                                      held-out  used   boot. / cl. / HAC   boot. / cl. / HAC   rows used   cond
-   =================================  ========  =====  ==================  ==================  ==========  =======
-   every row (``min_speed`` 0)        1.542 %   100 %  100 / 94.9 / 99.7   99.5 / 97.1 / 99.0  100 %       1.17e4
-   every row, 5 Hz                    1.592 %   100 %  99.5 / 95.2 / 96.0  99.5 / 97.5 / 100   100 %       1.17e4
-   every row, 15 Hz                   1.531 %   100 %  100 / 93.9 / 99.2   99.0 / 97.5 / 98.0  100 %       1.16e4
-   every row, 20 Hz                   1.843 %   100 %  100 / 95.7 / 99.7   99.0 / 97.5 / 98.0  100 %       1.16e4
-   every row, 5 samples/period        1.542 %   100 %  100 / 87.3 / 99.7   98.5 / 86.8 / 98.5  100 %       1.17e4
-   0.05 rad/s, guard 2 (former)       1.575 %   76 %   99.8 / 98.9 / 99.5  99.5 / 99.0 / 99.5  46 %        1.59e4
-   0.05 rad/s, guard 1                1.558 %   86 %   99.7 / 98.6 / 99.2  99.5 / 98.5 / 99.5  57 %        1.44e4
-   0.02 rad/s, guard 2                1.570 %   78 %   99.5 / 99.0 / 99.2  99.0 / 98.0 / 99.5  62 %        1.56e4
-   0.02 rad/s, guard 1 (previous)     1.562 %   88 %   99.5 / 97.4 / 99.0  100 / 99.0 / 100    74 %        1.42e4
-   0.02 rad/s, guard 0 (default)      1.542 %   98 %   99.5 / 97.8 / 98.7  99.5 / 97.1 / 99.0  87 %        1.22e4
-   0.01 rad/s, guard 1                1.563 %   89 %   99.5 / 97.4 / 99.2  100 / 99.0 / 100    81 %        1.36e4
-   0.02, guard 1, 15 Hz               1.561 %   92 %   99.7 / 98.2 / 99.7  100 / 100 / 100     78 %        1.36e4
-   =================================  ========  =====  ==================  ==================  ==========  =======
-
-   Every row gives the best real fit and, now that the simulated controller compensates
-   friction in its feedforward as industrial controllers do, the closed-loop round trips cover
-   the truth too (KR15 100 %, five-bar 99.5 % with the default σ): a reversing joint rests for
-   2 ms (median per joint; the former rigid-body feedforward left friction to the PD error and
-   held it for 33–233 ms, which biased the Coulomb terms and made every-row fits cover only
-   72 %), and its passes below 0.02 rad/s last as long as the reference's (16–85 ms on the
-   KR15 design; 23–38 ms on the Panda log). A guard around slow rows costs the Panda
-   0.02–0.03 points and buys no coverage. The rows slower than 0.02 rad/s themselves (1.5 % of
-   the Panda's, 13 % of the slow arm's) cost nothing on the Panda and are excluded by default:
-   a joint that slow is sticking or about to, where ``Fc·sign(dq)`` is the sign of noise (of
-   round-off, at an exact rest of a simulated log, which made a fit depend on summation order
-   with every row kept: ``tests/estimation/test_streaming.py``). Denser
-   decimation (5 samples per period) makes classical σ optimistic (87 %); the cut-off stays at
-   10 Hz (5 and 20 Hz are worse on the Panda; 15 Hz gains 0.011 points there). No processing
-   setting reaches 1.50 % on the Panda as logged: its time column holds the PC's receive
-   times; rebuilt from the robot's 1 ms ticks (``ident fit --clock auto``, the default:
-   :mod:`ident.logs.clock`) every setting gains about 0.19 points (every row 1.352 %).
+   How the defaults were chosen: ``bench/defaults.py`` prints, per candidate setting, the
+   held-out error on the real Panda log (``../shared/realdata/panda_gaz2019``, fit on the first
+   60 %, error on the last 40 %), the coverage of closed-loop round trips (``ident simulate
+   --closed-loop``, KR15 along ``tests/data/kr15_cell_design.json`` and a five-bar: the share of
+   base parameters whose truth is within ±3σ, for each σ method) and the rows a slow arm keeps
+   (the benchmarks page lists its figures). Keeping every row gives the best real fit and,
+   with friction compensated in the simulated controller's feedforward as industrial
+   controllers do, covers the truth in the round trips; a guard around slow rows buys no
+   coverage. The rows slower than ``min_speed`` themselves are excluded by default: a joint
+   that slow is sticking or about to, where ``Fc·sign(dq)`` is the sign of noise (of round-off,
+   at an exact rest of a simulated log, which made a fit depend on summation order with every
+   row kept: ``tests/estimation/test_streaming.py``). The default cut-off is the best of those
+   compared on the Panda log, whose time column holds the PC's receive times: rebuilt from
+   the robot's 1 ms ticks (``ident fit --clock auto``, the default: :mod:`ident.logs.clock`)
+   every setting fits it better.
 
 **Streaming.** :class:`LogProcessor` takes a log as blocks of cleaned samples and yields
 estimation rows (:class:`Rows`) block by block; memory is bounded by the block size whatever
 the log's length. Every stage works on a window of the resampled log that reaches
-:func:`settle_samples` beyond the block on each side (plus the derivative stencils and the
+:func:`~ident.logs.settings.settle_samples` beyond the block on each side (plus the derivative stencils and the
 guard): a zero-phase filter's response to what lies beyond the window decays below
 ``exp(-30)`` (1e-13) of the signal within that reach (the slowest Butterworth pole decays at
 ``2π·cutoff·sin(π/(2·order))``), so a streamed log gives the rows of the whole log processed at
@@ -102,137 +68,31 @@ again) and become final when a later block moves.
 from __future__ import annotations
 
 import dataclasses
-import typing
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 import scipy.ndimage
 from numpy.typing import NDArray
 
-from ident import defaults
 from ident.runtime.limits import check_guard, check_resampling
 from ident.logs.lowpass import butterworth, zero_phase, zero_phase_inplace
+from ident.logs.settings import (
+    Processing, SignalError, edge_samples, gap_samples, guard_samples, margin_samples, settle_samples,
+)
 
-#: Samples of margin per cut-off period used to pad the filters at the ends of a log.
-_PERIODS_OF_MARGIN = 3.0
-#: A filter's response to samples beyond a block's window is ``exp(-_SETTLE)`` of the signal.
-_SETTLE = 30.0
 #: The default resampling rate is the median rate of the log's first intervals (or all of them).
 RATE_SAMPLES = 1 << 17
 #: Default block of resampled samples processed at once.
 BLOCK = 1 << 15
 #: The note on ``min_speed``'s exclusion says why when it excludes more than this share of a log's joint rows.
 NOTE_EXCLUDED = 0.15
-#: A time step longer than this many cut-off periods splits a log (:func:`gap_samples`).
-GAP_PERIODS = 0.2
 #: The split note lists this many gaps.
 _LISTED_GAPS = 5
 
 
 _UNITS = {"nanoseconds": 1e9, "microseconds": 1e6, "milliseconds": 1e3}
-
-
-class SignalError(ValueError):
-    """A log cannot be processed with the requested settings."""
-
-
-@dataclass(frozen=True)
-class Processing:
-    """Signal-processing settings (see module docstring); SI units, Hz for rates."""
-
-    cutoff_hz: float | None = defaults.CUTOFF_HZ
-    order: int = defaults.FILTER_ORDER
-    rate_hz: float | None = None
-    decimate: int | None = None
-    trim_rest: bool = True
-    rest_speed: float = 0.02
-    min_speed: float = defaults.MIN_SPEED
-    use_logged_velocity: bool = False
-    parallel_filter: bool = True
-    min_speed_guard: float = defaults.MIN_SPEED_GUARD
-
-    def __post_init__(self) -> None:
-        if self.cutoff_hz is not None and not (np.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
-            raise SignalError(f"cutoff {self.cutoff_hz} Hz: must be a finite number > 0 (or None for no filtering)")
-        if not 1 <= self.order <= 10:
-            raise SignalError(f"filter order {self.order}: choose 1..10")
-        if self.rate_hz is not None and not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
-            raise SignalError(f"rate {self.rate_hz} Hz: must be a finite number > 0")
-        if self.rate_hz is not None and self.cutoff_hz is not None and not self.rate_hz > 2 * self.cutoff_hz:
-            raise SignalError(f"rate {self.rate_hz} Hz must exceed twice the cut-off ({self.cutoff_hz} Hz)")
-        if self.decimate is not None and self.decimate < 1:
-            raise SignalError(f"decimate {self.decimate}: must be ≥ 1")
-        if not (np.isfinite(self.rest_speed) and self.rest_speed >= 0):
-            raise SignalError(f"rest speed {self.rest_speed}: must be a finite number ≥ 0")
-        if not (np.isfinite(self.min_speed) and self.min_speed >= 0):
-            raise SignalError(f"min speed {self.min_speed}: must be a finite number ≥ 0 (rad/s or m/s)")
-        if not (np.isfinite(self.min_speed_guard) and self.min_speed_guard >= 0):
-            raise SignalError(f"min-speed guard {self.min_speed_guard}: must be a finite number ≥ 0 cut-off periods")
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain dictionary (for JSON)."""
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> Processing:
-        """Inverse of :meth:`to_dict` (unknown keys rejected, values of the fields' types:
-        ``null`` only where ``None`` is a setting, a whole number where an integer is)."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        extra = set(data) - names
-        if extra:
-            raise SignalError(f"unknown processing settings {sorted(extra)}; known: {sorted(names)}")
-        hints = typing.get_type_hints(cls)
-        values = {}
-        for key, value in data.items():
-            kinds = typing.get_args(hints[key]) or (hints[key],)
-            number = isinstance(value, (int, float)) and not isinstance(value, bool)
-            if number and int in kinds and float(value).is_integer():
-                value = int(value)  # a whole number read from JSON as 4.0
-            elif not ((value is None and type(None) in kinds) or (isinstance(value, bool) and bool in kinds)
-                      or (number and float in kinds)):
-                wanted = " or ".join({int: "a whole number", float: "a number", bool: "true or false"}.get(k, "null")
-                                     for k in kinds)
-                raise SignalError(f"{key}: expected {wanted}, got {'null' if value is None else repr(value)}")
-            values[key] = value
-        return cls(**values)
-
-
-def margin_samples(settings: Processing, rate_hz: float) -> int:
-    """Padding at the ends of a log: a few cut-off periods, in samples (2 without filtering)."""
-    if settings.cutoff_hz is None:
-        return 2
-    return int(np.ceil(_PERIODS_OF_MARGIN * settings.order * rate_hz / settings.cutoff_hz))
-
-
-def settle_samples(settings: Processing, rate_hz: float) -> int:
-    """Reach of the zero-phase filter beyond a block (module docstring), in samples."""
-    if settings.cutoff_hz is None:
-        return 0
-    decay = 2 * np.pi * settings.cutoff_hz * np.sin(np.pi / (2 * settings.order))  # 1/s, slowest pole
-    return int(np.ceil(_SETTLE / decay * rate_hz))
-
-
-def edge_samples(settings: Processing, rate_hz: float) -> int:
-    """Samples dropped at an end of a log that starts or ends in motion (filter transient,
-    measured ≤ 1e-4 rad/s² beyond it), or the stencil's reach without a filter."""
-    return 4 if settings.cutoff_hz is None else int(np.ceil(settings.order * rate_hz / settings.cutoff_hz))
-
-
-def guard_samples(settings: Processing, rate_hz: float) -> int:
-    """Half-width of the exclusion around a slow row, in samples."""
-    reach = 2 if settings.cutoff_hz is None else rate_hz / settings.cutoff_hz  # stencil, or one cut-off period
-    return int(np.ceil(settings.min_speed_guard * reach)) if settings.min_speed > 0 else 0
-
-
-def gap_samples(settings: Processing, rate_hz: float) -> int:
-    """The longest time step bridged by interpolation, in sample intervals: :data:`GAP_PERIODS`
-    cut-off periods, at least 2 (one missed sample); 5 without a filter (the derivative stencil).
-    A longer step splits the log into segments processed separately (module docstring)."""
-    if settings.cutoff_hz is None:
-        return 5
-    return max(2, int(np.ceil(GAP_PERIODS * rate_hz / settings.cutoff_hz)))
 
 
 def log_rate(t: NDArray[np.float64]) -> float:

@@ -25,7 +25,6 @@ from ident.models.robot import (
     FRICTION_TERMS,
     LOOP_EQUATIONS,
     Capsule,
-    Cone,
     Coupling,
     Drive,
     Friction,
@@ -36,7 +35,6 @@ from ident.models.robot import (
     LoopFrame,
     Robot,
     Spring,
-    Tool,
     move_shapes,
 )
 from ident.models.spatial import (
@@ -50,6 +48,7 @@ from ident.models.spatial import (
     snap_angle,
     transform,
 )
+from ident.models.model_frames import frame_on, read_cone, read_loops, read_tool
 from ident.models.urdf import read_urdf
 
 #: Terms a bare URDF models at every actuated joint unless the caller chooses otherwise.
@@ -171,7 +170,7 @@ def _read_yaml(file: str) -> Robot:
         top.fail("joints", "expected a non-empty list of joints")
     for k, item in enumerate(raw or []):
         tree.parse(item, f"joints[{k}]")
-    loops = list(_loops(top, tree.index, tree.fixed))
+    loops = list(read_loops(top, tree.index, tree.fixed))
     platform: tuple[str, ...] = ()
     if legs:
         platform, leg_loops = _platform_and_legs(top, tree)
@@ -179,7 +178,7 @@ def _read_yaml(file: str) -> Robot:
     joints = _merge_fixed(tree.joints, tree.inertia_of_fixed, tree.shapes_of_fixed)
     if not joints:
         top.fail("joints", "no moving joints; at least one joint must be revolute or prismatic")
-    tool = _tool(top, tree.index, tree.fixed)
+    tool = read_tool(top, tree.index, tree.fixed)
     return Robot(top.string("name", default=Path(file).stem), tuple(joints), gravity, file, tool, loops=tuple(loops),
                  platform=platform)
 
@@ -318,10 +317,10 @@ def _platform_and_legs(top: Fields, tree: _Tree) -> tuple[tuple[str, ...], list[
         attach = np.array(leg.vector("attach", 3, "m", default=[0.0, 0.0, 0.0]))
         anchor = np.array(leg.vector("platform", 3, "m"))
         kind = leg.string("type", default="point", choices=tuple(LOOP_EQUATIONS))
-        end = _frame_on(last, np.eye(3), attach, tree.index, tree.fixed)
+        end = frame_on(last, np.eye(3), attach, tree.index, tree.fixed)
         assert end is not None  # the leg's own last joint
         loops.append(Loop(leg_name, kind, LoopFrame(tree.index[platform_joint], np.eye(3), anchor), end,
-                          _cone(leg, kind)))
+                          read_cone(leg, kind)))
     return tuple(f"{name}_{coord}" for coord in ordered), loops
 
 
@@ -496,87 +495,6 @@ def _shapes(f: Fields) -> tuple[Capsule, ...]:
     return tuple(out)
 
 
-def _frame_on(body: str, rot: np.ndarray, xyz: np.ndarray, index: dict[str, int],
-              fixed: dict[str, tuple[int, np.ndarray, np.ndarray]]) -> LoopFrame | None:
-    """A frame ``(rot, xyz)`` given in the frame of ``body`` (``base``, a moving joint's link or a
-    fixed joint's frame) as a frame of the moving link (or base) that carries it; ``None`` if
-    ``body`` is none of these."""
-    if body == "base":
-        return LoopFrame(-1, rot, xyz)
-    if body in index:
-        return LoopFrame(index[body], rot, xyz)
-    if body in fixed:
-        parent, r0, p0 = fixed[body]
-        return LoopFrame(parent, snap(r0 @ rot), r0 @ xyz + p0)
-    return None
-
-
-def _tool(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.ndarray, np.ndarray]]) -> Tool | None:
-    """``tool: {joint: NAME, xyz: [x, y, z]}``: a point in the frame of a moving or fixed joint."""
-    sub = top.sub("tool")
-    if sub is None:
-        return None
-    sub.unknown({"joint", "xyz"})
-    name = sub.string("joint")
-    xyz = np.array(sub.vector("xyz", 3, "m", default=[0.0, 0.0, 0.0]))
-    frame = None if name == "base" else _frame_on(name, np.eye(3), xyz, index, fixed)
-    if frame is None or frame.joint < 0:
-        sub.fail(sub.path("joint"), f"{name!r} is not a joint that moves with the robot; expected one of {list(index)}")
-    return Tool(frame.joint, tuple(float(v) for v in frame.translation))  # type: ignore[arg-type]
-
-
-def _loops(top: Fields, index: dict[str, int], fixed: dict[str, tuple[int, np.ndarray, np.ndarray]]) -> tuple[Loop, ...]:
-    """``loops:`` list of ``{name, type, a: {joint, xyz, rpy}, b: {...}}`` (loop closures)."""
-    raw = top.data.get("loops")
-    if raw is None:
-        return ()
-    if not isinstance(raw, list) or not raw:
-        top.fail("loops", "expected a non-empty list of loop closures {name, type, a, b}")
-    loops = []
-    for k, item in enumerate(raw):
-        f = Fields(item, top.file, f"loops[{k}]")
-        f.unknown({"name", "type", "a", "b", "cone"})
-        name = f.string("name", default=f"loop{k + 1}")
-        kind = f.string("type", choices=tuple(LOOP_EQUATIONS))
-        frames = []
-        for side in ("a", "b"):
-            sub = f.sub(side)
-            if sub is None:
-                f.fail(f.path(side), "missing; expected {joint: NAME or base, xyz: [x, y, z], rpy: [r, p, y]}")
-            assert sub is not None
-            sub.unknown({"joint", "xyz", "rpy"})
-            body = sub.string("joint")
-            xyz = np.array(sub.vector("xyz", 3, "m", default=[0.0, 0.0, 0.0]))
-            rot = rpy_matrix(sub.vector("rpy", 3, "rad", default=[0.0, 0.0, 0.0]))
-            frame = _frame_on(body, rot, xyz, index, fixed)
-            if frame is None:
-                sub.fail(sub.path("joint"), f"{body!r} is not a joint; expected 'base' or one of {list(index)}")
-            frames.append(frame)
-        loops.append(Loop(name, kind, frames[0], frames[1], _cone(f, kind)))
-    return tuple(loops)
-
-
-def _cone(f: Fields, kind: str) -> Cone | None:
-    """``cone: {angle, a: [x, y, z], b: [x, y, z]}`` of a point loop (directions in frames a and
-    b, default their z axes), or ``None``."""
-    sub = f.sub("cone")
-    if sub is None:
-        return None
-    if kind != "point":
-        f.fail(f.path("cone"), f"a cone limits a ball joint: only 'point' loops have one, this one is {kind!r}")
-    sub.unknown({"angle", "a", "b"})
-    angle = sub.number("angle", "rad", positive=True)
-    if angle >= np.pi:
-        sub.fail(sub.path("angle"), f"must be < pi rad, got {angle:g}")
-    axes = []
-    for side in ("a", "b"):
-        axis = np.array(sub.vector(side, 3, "", default=[0.0, 0.0, 1.0]))
-        if not np.linalg.norm(axis) > 0:
-            sub.fail(sub.path(side), "the direction must not be zero")
-        axes.append(axis / np.linalg.norm(axis))
-    return Cone(angle, axes[0], axes[1])
-
-
 def _yaml_over_urdf(top: Fields, file: str, gravity: np.ndarray) -> Robot:
     """A URDF named by ``urdf:`` (relative to the YAML file) with per-joint extras from YAML."""
     for key in ("platform", "legs"):
@@ -606,5 +524,5 @@ def _yaml_over_urdf(top: Fields, file: str, gravity: np.ndarray) -> Robot:
             f.fail(f.path("name"), f"no moving joint {name!r} in {urdf_path.name}; joints are {list(robot.joint_names)}")
     joints = tuple(_with_extras(j, extras[j.name]) if j.name in extras else j for j in robot.joints)
     index = {j.name: k for k, j in enumerate(joints)}
-    tool = _tool(top, index, {})
-    return Robot(top.string("name", default=robot.name), joints, gravity, file, tool, robot.notes, _loops(top, index, {}))
+    tool = read_tool(top, index, {})
+    return Robot(top.string("name", default=robot.name), joints, gravity, file, tool, robot.notes, read_loops(top, index, {}))
