@@ -21,9 +21,8 @@ derivatives of a per-point value::
 
 (positions move on the constraint manifold: ``dq = G dq_a``). Only the two gradients ``∇⟨M, J⟩``
 and ``∇(μᵀγ)`` are compiled; the rest is batched linear algebra. A symbolic solve of ``J_p`` in
-SX gives the same derivatives at a much higher cost (measured: the Delta's torques and their
-Jacobian through a symbolic 9x9 solve, 21 800 instructions and 8.7 s to compile, against 2 500
-instructions and 0.5 s for the two gradients; the hexapod's 18x18, 332 000 against 12 500).
+SX gives the same derivatives, but as an expression per entry of the solve: code many times
+larger, which takes many times longer to compile, the more so the more passive joints.
 
 Singularity measure: ``c(q) = σ_min / σ_max`` of ``Ĵ_p = D_r J_p D_c``, the passive-joint Jacobian
 with its rows and columns scaled to unit norm at the reference configuration (so the measure

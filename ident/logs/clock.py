@@ -29,7 +29,7 @@ signal is a missed packet and is dropped; a moving row whose ratio
 same tick) is dropped; any other row (at rest, or its ratio between whole numbers: a velocity
 near zero, a lagging velocity under strong acceleration) advances by its logged interval in
 whole ticks, at least one. (Rounding every moving row's ratio instead miscounted the Panda's
-ambiguous rows: its rebuilt clock then drifted 22.7 ms from the PC's, against 7.7 ms.) The rebuilt time of a row is the first row's
+ambiguous rows: its rebuilt clock then drifted about three times as far from the PC's.) The rebuilt time of a row is the first row's
 logged time plus its ticks times the tick's length on the logged clock: the logged span of the
 detection window over the ticks counted in it, so that the rebuilt clock runs at the logged
 clock's rate and only the rows' jitter is removed.

@@ -25,7 +25,8 @@ def _exact_floats() -> dict[str, Any]:
     """pandas < 3 parses floats exactly only when asked to; pandas 3 always does (and deprecates asking).
 
     pandas is imported by the functions that read or write CSV only: a fit of MCAP logs (and
-    every local Dask worker forked from it) does without it (0.15 s of start-up).
+    every local Dask worker forked from it) does without it, and without its start-up time
+    (``bench/startup.py``).
     """
     import pandas as pd
 

@@ -5,18 +5,18 @@ padlen=pad)`` gives (same odd extension, same initial states, same recursion, bi
 for ``x`` laid out as ``(samples, signals)`` in C order, the layout of regressor rows. scipy
 runs the recursion one signal at a time along a strided axis and copies the data several
 times; here a small C loop (compiled once with the system compiler and cached, like the
-regressor, see :mod:`ident.runtime.codegen`) runs every biquad section of a sample over all signals
-before the next sample, so the inner loop is contiguous and vectorised and a row stays in
-cache through every section. Measured on 20 000 x 288 UR5 base-regressor values: scipy along
-axis 0 28.6 ns/value, scipy along the contiguous axis 19.5, this loop 3.0 (both passes).
-Without a compiler, scipy runs on a transposed (contiguous) copy, with a warning.
+regressor, see :mod:`ident.runtime.codegen`) runs every biquad section of a sample over all
+signals before the next sample, so the inner loop is contiguous and vectorised and a row stays
+in cache through every section (``bench/fit.py`` compares ``ident fit`` with a script built on
+``scipy.signal.sosfiltfilt``). Without a compiler, scipy runs on a transposed (contiguous) copy,
+with a warning.
 
 The filter's sections (:func:`butterworth`) and initial states (:func:`step_states`) are
 computed here as ``scipy.signal.butter(..., output="sos")`` and ``scipy.signal.sosfilt_zi``
 compute them, to the bit (tests compare them over orders 1-10 and cut-offs across the band),
-because importing ``scipy.signal`` takes about 0.5 s (it imports ``scipy.stats``,
-``scipy.optimize`` and ``scipy.interpolate`` and parses docstrings): a fifth of a one-log
-``ident fit`` and of every Dask worker started for one.
+because importing ``scipy.signal`` is slow (it imports ``scipy.stats``, ``scipy.optimize`` and
+``scipy.interpolate`` and parses docstrings), a large share of a one-log ``ident fit`` and of
+every Dask worker started for one.
 """
 
 from __future__ import annotations

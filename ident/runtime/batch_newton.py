@@ -11,8 +11,8 @@ reports the final residual and the Hadamard ratio ``|det J| / prod ||columns of 
 solution (1: well conditioned, 0: singular).
 
 This is the hot path of closed-chain mechanisms (:mod:`ident.dynamics.closure`): in Python the
-per-iteration overhead of many small solves dominates; in C it does not (``bench/regressor.py``
-times both). The drivers are generated and compiled by :mod:`ident.runtime.codegen`. Without a C
+per-iteration overhead of many small solves dominates; in C it does not (``bench/parallel.py``
+times the compiled closed-chain regressor, these solves included). The drivers are generated and compiled by :mod:`ident.runtime.codegen`. Without a C
 compiler :meth:`NewtonBatch.solve` returns ``None`` and the caller uses its NumPy path.
 """
 

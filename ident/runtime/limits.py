@@ -36,7 +36,7 @@ MEMORY_SHARE = 0.5
 MAX_UPSAMPLING = 10.0
 #: Most bootstrap draws: the Monte-Carlo relative error of a σ from ``B`` draws is about
 #: ``1/sqrt(2B)`` (0.22 % here), far below the σ's own uncertainty; more draws only take time
-#: (the draws are made on one core, about 50 µs each for a 2-DOF fit, longer for more parameters).
+#: (the draws are made on one core, each costing more the more parameters a fit has).
 MAX_DRAWS = 100_000
 #: Memory counted per local Dask worker process (:func:`local_workers`): a forked worker of the
 #: 2-DOF model held 89 MB resident in the middle of a fit (interpreter, numpy, scipy, casadi, dask,
