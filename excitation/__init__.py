@@ -1,5 +1,9 @@
-"""Excitation-trajectory design (``ident design``): :mod:`excitation.design` (settings, designer,
-results), :mod:`excitation.problem` (the grid problem and its derivatives),
-:mod:`excitation.solver` (IPOPT), :mod:`excitation.collision` (collision pairs screened before
-solving), :mod:`ident.dynamics.kinematics`, :mod:`excitation.environment`, :mod:`excitation.files`,
-:mod:`excitation.plots`."""
+"""Excitation-trajectory design (``ident design``): :mod:`excitation.design` (the designer),
+:mod:`excitation.settings` (what is asked), :mod:`excitation.results` (what is returned),
+:mod:`excitation.problem` (the grid problem and its derivatives), :mod:`excitation.objective`
+(the criterion of the stacked base regressor), :mod:`excitation.loops` (closed chains on the
+grid), :mod:`excitation.solver` (IPOPT), :mod:`excitation.tightening` (limits tightened after
+the fine-grid check), :mod:`excitation.collision` (collision pairs screened before solving),
+:mod:`excitation.environment` (obstacle and limit files), :mod:`excitation.files`
+(``design.json`` and the trajectory CSV), :mod:`excitation.plots`; the kinematics come from
+:mod:`ident.dynamics.kinematics`."""
