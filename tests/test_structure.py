@@ -201,8 +201,10 @@ def top_level(root: Path) -> list[str]:
     return sorted(p.name for p in (root / "ident").glob("*.py"))
 
 
-def lines(path: Path) -> int:
-    return len(path.read_text(encoding="utf-8").splitlines())
+def cli_too_long(root: Path, limit: int = MAX_CLI_LINES) -> str | None:
+    """``cli.py: N lines`` when ``cli.py`` under ``root`` is over ``limit`` lines, else ``None``."""
+    count = len((root / "cli.py").read_text(encoding="utf-8").splitlines())
+    return f"cli.py: {count} lines (at most {limit})" if count > limit else None
 
 
 # -- the repository --------------------------------------------------------------------------
@@ -221,17 +223,20 @@ def test_the_checker_reads_the_repository(repository) -> None:
 
 def test_no_import_circles(repository) -> None:
     _, graph = repository
-    assert circles(graph) == []
+    found = circles(graph)
+    assert not found, "import circles: " + "; ".join(" <-> ".join(c) for c in found)
 
 
 def test_every_module_has_a_layer(repository) -> None:
     known, _ = repository
-    assert unplaced(known) == [], "place the new package in LAYERS (tests/test_structure.py)"
+    found = unplaced(known)
+    assert not found, "modules of no layer (place their package in LAYERS): " + "; ".join(found)
 
 
 def test_no_upward_imports(repository) -> None:
     known, graph = repository
-    assert upward(graph, known) == []
+    found = upward(graph, known)
+    assert not found, "imports from a lower layer to a higher one: " + "; ".join(found)
 
 
 def test_few_modules_directly_in_ident() -> None:
@@ -240,11 +245,13 @@ def test_few_modules_directly_in_ident() -> None:
 
 def test_no_long_module_without_a_reason(repository) -> None:
     known, _ = repository
-    assert too_long(known) == []
+    found = too_long(known)
+    assert not found, f"over {MAX_LINES} lines without '{REASON}' in the docstring: " + "; ".join(found)
 
 
 def test_cli_is_thin() -> None:
-    assert lines(ROOT / "cli.py") <= MAX_CLI_LINES
+    found = cli_too_long(ROOT)
+    assert found is None, found
 
 
 # -- the checker on synthetic trees ----------------------------------------------------------
@@ -315,3 +322,10 @@ def test_checker_finds_a_long_module_without_a_reason(tmp_path: Path) -> None:
 def test_checker_counts_the_top_level(tmp_path: Path) -> None:
     _tree(tmp_path, {**_BASE, **{f"ident/m{i}.py": "" for i in range(TOP_LEVEL_MODULES)}})
     assert len(top_level(tmp_path)) == TOP_LEVEL_MODULES + 2  # __init__ and errors as well
+
+
+def test_checker_finds_a_long_cli(tmp_path: Path) -> None:
+    _tree(tmp_path, {**_BASE, "cli.py": "x = 1\n" * MAX_CLI_LINES})
+    assert cli_too_long(tmp_path) is None
+    (tmp_path / "cli.py").write_text("x = 1\n" * (MAX_CLI_LINES + 1), encoding="utf-8")
+    assert cli_too_long(tmp_path) == f"cli.py: {MAX_CLI_LINES + 1} lines (at most {MAX_CLI_LINES})"
