@@ -228,9 +228,9 @@ def test_five_bar_design_keeps_passive_limits(tmp_path) -> None:
     assert doc["margins"]["passive position"] < 0.05  # the limits bind
     t = np.arange(int(doc["duration"] * 1000)) / 1000.0
     theta = _rebuilt(doc, t)
-    points = [points(th) for th in theta]  # closed form: the tip from circle intersection
+    poses = [points(th) for th in theta]  # closed form: the tip from circle intersection
     for k, (joint, (lower, upper)) in enumerate(DISTAL_LIMITS.items()):
-        distal = np.array([np.arctan2(*(p["tip"] - p[f"e{k}"])[::-1]) for p in points]) - theta[:, k]
+        distal = np.array([np.arctan2(*(p["tip"] - p[f"e{k}"])[::-1]) for p in poses]) - theta[:, k]
         distal = np.angle(np.exp(1j * distal))  # the elbow angles stay within (-pi, pi) here
         assert np.all(distal >= lower - 1e-9) and np.all(distal <= upper + 1e-9), (joint, distal.min(), distal.max())
     setup = setup_model(model, None, None)
