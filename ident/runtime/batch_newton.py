@@ -72,10 +72,7 @@ _DRIVER = """
 #define NP {m}
 int ident_newton(const casadi_real* x0, const casadi_real* p, casadi_real* x_out, casadi_real* info,
                  long long n, int chain, int max_iter, double tol, double max_step) {{
-  const casadi_real* arg[{sz_arg}];
-  casadi_real* res[{sz_res}];
-  casadi_int iw[{sz_iw} + 1];
-  casadi_real w[{sz_w} + 1];
+{work}
   double fj[NX + NX * NX], a[NX * NX], dx[NX], x[NX];
   int piv[NX];
   for (long long k = 0; k < n; ++k) {{
@@ -145,7 +142,7 @@ class NewtonBatch(_Driver):
     def _compile(self) -> ctypes.CDLL | None:
         f = self.function
         source = codegen.generate("ident_newton_model", [f]) + _LU + _DRIVER.format(
-            n=self.n, m=self.m, sz_arg=f.sz_arg(), sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w(), name=f.name())
+            n=self.n, m=self.m, work=codegen.work_arrays([f]), name=f.name())
         return codegen.load(source, "ident_newton", [ctypes.c_void_p] * 4 + [ctypes.c_longlong, ctypes.c_int, ctypes.c_int,
                                                                              ctypes.c_double, ctypes.c_double],
                             "solving the loops with NumPy (slower)")
@@ -182,10 +179,7 @@ static const int act[NA] = {{{act}}};
 static const int pas[NPP] = {{{pas}}};
 int ident_motion(const casadi_real* q, const casadi_real* dqa, const casadi_real* ddqa, casadi_real* g_out,
                  casadi_real* dq_out, casadi_real* ddq_out, long long n) {{
-  const casadi_real* arg[{sz_arg}];
-  casadi_real* res[{sz_res}];
-  casadi_int iw[{sz_iw} + 1];
-  casadi_real w[{sz_w} + 1];
+{work}
   double jac[NPP * NF], a[NPP * NPP], b[NPP], gamma[NPP];
   int piv[NPP];
   for (long long k = 0; k < n; ++k) {{
@@ -245,7 +239,7 @@ class MotionBatch(_Driver):
         j, g = self.jacobian, self.gamma
         source = codegen.generate("ident_motion_model", [j, g]) + _LU + _MOTION.format(
             nf=self.n_free, na=len(self.actuated), npp=len(self.passive), act=", ".join(map(str, self.actuated)),
-            pas=", ".join(map(str, self.passive)), **codegen.work_sizes([j, g]), jacobian=j.name(), gamma=g.name())
+            pas=", ".join(map(str, self.passive)), work=codegen.work_arrays([j, g]), jacobian=j.name(), gamma=g.name())
         return codegen.load(source, "ident_motion", [ctypes.c_void_p] * 6 + [ctypes.c_longlong],
                             "computing closed-chain motions with NumPy (slower)")
 

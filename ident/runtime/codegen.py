@@ -7,7 +7,8 @@ Every compiled path of ident goes through here: the batched model evaluation
 (:mod:`ident.runtime.batch_newton`) and the low-pass filter kernel (:mod:`ident.logs.lowpass`).
 
 * :func:`generate` turns CasADi functions into C with one set of options (:data:`OPTIONS`:
-  no header, ``double`` reals, ``long long`` integers, so that drivers index with 64 bits);
+  no header, ``double`` reals, ``long long`` integers, so that drivers index with 64 bits), and
+  :func:`work_arrays` declares the arrays a driver passes them;
 * :func:`compile_library` compiles a C source with the system compiler (``$CC``, else ``cc``,
   ``gcc`` or ``clang``) into ``$IDENT_CACHE_DIR`` (default ``$XDG_CACHE_HOME/ident`` or
   ``~/.cache/ident``), keyed by a hash of the source, the compiler and its flags, so each
@@ -62,10 +63,12 @@ def generate(name: str, functions: Sequence[cs.Function]) -> str:
     return gen.dump()
 
 
-def work_sizes(functions: Sequence[cs.Function]) -> dict[str, int]:
-    """The largest argument, result and work-vector sizes over ``functions`` (``sz_arg``,
-    ``sz_res``, ``sz_iw``, ``sz_w``): what a driver calling them one after the other allocates."""
-    return {size: max(getattr(f, size)() for f in functions) for size in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+def work_arrays(functions: Sequence[cs.Function]) -> str:
+    """C declarations of the argument, result and work arrays (``arg``, ``res``, ``iw``, ``w``) a
+    driver passes to ``functions``, sized for the largest of them (it calls them one after the other)."""
+    size = {name: max(getattr(f, name)() for f in functions) for name in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+    return (f"  const casadi_real* arg[{size['sz_arg']}];\n  casadi_real* res[{size['sz_res']}];\n"
+            f"  casadi_int iw[{size['sz_iw']} + 1];\n  casadi_real w[{size['sz_w']} + 1];")
 
 
 def compile_library(source: str, optimisation: Sequence[str], fallback: str, stacklevel: int = 4) -> ctypes.CDLL | None:

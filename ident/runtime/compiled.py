@@ -24,10 +24,7 @@ from ident.runtime import threads as pools
 _DRIVER = """
 #include <stddef.h>
 int ident_batch(const casadi_real* const* inputs, casadi_real* out, long long n) {{
-  const casadi_real* arg[{sz_arg}];
-  casadi_real* res[{sz_res}];
-  casadi_int iw[{sz_iw} + 1];
-  casadi_real w[{sz_w} + 1];
+{work}
   static const long long in_dim[{n_in}] = {{{in_dims}}};
   for (long long k = 0; k < n; ++k) {{
     for (int i = 0; i < {n_in}; ++i) arg[i] = inputs[i] + k * in_dim[i];
@@ -70,8 +67,8 @@ class BatchFunction(codegen.Compiled):
     def _source(self) -> str:
         f = self.function
         return codegen.generate("ident_model", [f]) + _DRIVER.format(
-            sz_arg=f.sz_arg(), sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w(), n_in=f.n_in(),
-            in_dims=", ".join(map(str, self.in_dims)), out_dim=self.out_dim, name=f.name(),
+            work=codegen.work_arrays([f]), n_in=f.n_in(), in_dims=", ".join(map(str, self.in_dims)),
+            out_dim=self.out_dim, name=f.name(),
         )
 
     def _compile(self) -> ctypes.CDLL | None:
