@@ -1,19 +1,13 @@
 """Command-line interface of ident (Typer). Thin: parse options, call the library, render.
 
-Each command calls one function of the Python API (:mod:`ident.api`, :mod:`excitation.command`,
-:mod:`ident.frame.command`, :mod:`ident.fleet.command`), prints the tables of its result
-(:mod:`ident.reports.tables`) and says which files it wrote; errors of bad input are one line
-``error: ...`` on stderr with exit code 2, the library's warnings ``warning: ...`` lines.
+Each command calls one function of the Python API (``ident.validate``, ...; :mod:`ident.api`),
+whose keywords its parameters are named after, prints the result's tables
+(:mod:`ident.reports.tables`) and names the files written (the library checks and writes them:
+:mod:`ident.files.outputs`). Bad input ends a command with one line ``error: ...`` and exit code 2.
 
 Start-up is kept short (``ident --help`` must not wait for numpy, scipy or casadi): only typer,
 rich and the light modules ``ident.defaults``, ``ident.errors``, ``ident.files.outputs`` and
-``ident.models.terms`` are imported here at the top; each command imports the parts of the
-library it uses.
-
-Every command follows one rule for its outputs (:mod:`ident.files.outputs`): an output that is one of
-the command's inputs is refused whatever ``--force`` says, an existing output is replaced only
-with ``--force``, missing parent directories are created, and files are written atomically (an
-interrupted run, Ctrl-C or SIGTERM, leaves no partial or temporary file behind).
+``ident.models.terms`` are imported here at the top; each command imports what it uses.
 """
 
 from __future__ import annotations
@@ -154,11 +148,10 @@ def _collect_from_here() -> None:
     """Turn garbage collection back on if :func:`main` turned it off, leaving out everything
     allocated so far: the imported library and its dependencies (``gc.freeze``).
 
-    The collector then never traverses those objects again: while a command imported them it
-    ran full collections over an ever larger heap (0.2-0.3 s of an ``ident fit``'s start-up), and
-    in local Dask workers forked later a collection would write into, and so copy, the memory
-    pages they share with this process. Called when a command's work starts (:func:`_reported`).
-    A command run otherwise (e.g. by a test's ``CliRunner``) leaves the collector as it is.
+    The collector then never traverses those objects again (full collections over a growing
+    heap slow the start-up, and in local Dask workers forked later they would copy the memory
+    pages shared with this process). Called when a command's work starts (:func:`_reported`);
+    a command run otherwise (e.g. by a test's ``CliRunner``) leaves the collector as it is.
     """
     if not gc.isenabled():
         gc.freeze()
@@ -462,28 +455,21 @@ def fleet(
 
     _check_cluster(workers, scheduler, scheduler_timeout)
     with _reported():
-        fleet_run = plan_fleet(manifest, out_dir, options, k=k, redo=redo, rehash=rehash, status=err.status)
-    todo = fleet_run.todo
-    if todo and workers is not None:  # the count the line below names (connect() then keeps it)
-        from ident.runtime.limits import local_workers
-
-        with _reported():
-            workers = local_workers("--workers", workers, len(todo), "rows to fit")
-    where = "" if not todo or (workers is None and scheduler is None) else (
-        f" on {workers} local Dask workers" if scheduler is None else f" on the Dask cluster at {scheduler}")
-    err.print(Text(f"{len(fleet_run.entries)} fits: {len(fleet_run.kept)} up to date, {len(todo)} to fit{where}"), highlight=False)
+        run = plan_fleet(manifest, out_dir, options, k=k, redo=redo, rehash=rehash, workers=workers, scheduler=scheduler,
+                         status=err.status)
+    err.print(Text(run.summary()), highlight=False)
     with _reported(), ExitStack() as stack:
         client = None
-        if todo and (workers is not None or scheduler is not None):
+        if run.distributed:
             with err.status("building the models"):  # before local workers fork: they start with them
-                fleet_run.prepare_models()
-            client = _connect(stack, workers, scheduler, scheduler_timeout, len(todo))
-        for step in fleet_run.fit(client):
+                run.prepare_models()
+            client = _connect(stack, run.workers, scheduler, scheduler_timeout, len(run.todo))
+        for step in run.fit(client):
             err.print(Text(step.line()), highlight=False, soft_wrap=True)
             for message in step.warnings():
                 err.print(Text.assemble(("warning:", "yellow"), f" {message}"), highlight=False, soft_wrap=True)
     with _reported():
-        report = fleet_run.report()
+        report = run.report()
     _show(report.tables())
     err.print(Text(report.written()), highlight=False)
     if (failed := report.failures()) is not None:

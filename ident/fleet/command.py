@@ -24,6 +24,7 @@ from ident.fleet.report import Row, fleet_document, write_report
 from ident.fleet.runs import Entry, Outcome, Task, plan, prepare_models, prepare_output, read_manifest, run
 from ident.models.model_file import model_inputs
 from ident.reports.tables import Shown, outliers_table
+from ident.runtime.limits import local_workers
 from ident.runtime.progress import Status, quiet
 from ident.use.fit_file import read_fit
 
@@ -99,7 +100,20 @@ class FleetRun:
     entries: tuple[Entry, ...]
     todo: list[Task]
     kept: list[Entry]
+    workers: int | None = None
+    scheduler: str | None = None
     outcomes: dict[str, Outcome] = field(default_factory=dict)
+
+    @property
+    def distributed(self) -> bool:
+        """Whether the rows to fit go to Dask workers (local ones or a cluster's)."""
+        return bool(self.todo) and (self.workers is not None or self.scheduler is not None)
+
+    def summary(self) -> str:
+        """``N fits: K up to date, M to fit`` and where they are fitted."""
+        where = "" if not self.distributed else (
+            f" on {self.workers} local Dask workers" if self.scheduler is None else f" on the Dask cluster at {self.scheduler}")
+        return f"{len(self.entries)} fits: {len(self.kept)} up to date, {len(self.todo)} to fit{where}"
 
     def prepare_models(self) -> None:
         """Build the models of the rows to fit here, before local Dask workers fork (they start with them)."""
@@ -134,7 +148,8 @@ class FleetRun:
 
 
 def plan_fleet(manifest: str | Path, out: str | Path, options: FitOptions | None = None, *, k: float = FLEET_K,
-               redo: bool = False, rehash: bool = False, status: Status = quiet) -> FleetRun:
+               redo: bool = False, rehash: bool = False, workers: int | None = None, scheduler: str | None = None,
+               status: Status = quiet) -> FleetRun:
     """Read a manifest, check the outputs and find the rows whose fit is up to date.
 
     Parameters
@@ -149,6 +164,10 @@ def plan_fleet(manifest: str | Path, out: str | Path, options: FitOptions | None
         Outlier threshold of the report.
     redo, rehash
         Fit every row again; read every input again to compare its sha256.
+    workers, scheduler
+        Where the rows will be fitted: on a local Dask cluster of ``workers`` processes (lowered
+        to one per core, per row to fit and per share of the memory, with a warning), or on the
+        cluster at ``scheduler``.
     status
         Shown while the inputs are compared with the fits already made.
 
@@ -168,7 +187,9 @@ def plan_fleet(manifest: str | Path, out: str | Path, options: FitOptions | None
     prepare_output(out, manifest)
     with status("comparing the inputs with the fits already made"):
         todo, kept = plan(entries, out, options, redo, rehash)
-    return FleetRun(manifest, out, options, k, entries, todo, kept)
+    if todo and workers is not None:  # the count FleetRun.summary names (connect() then keeps it)
+        workers = local_workers("--workers", workers, len(todo), "rows to fit")
+    return FleetRun(manifest, out, options, k, entries, todo, kept, workers, scheduler)
 
 
 def fit_fleet(manifest: str | Path, out: str | Path, options: FitOptions | None = None, *, k: float = FLEET_K,
@@ -193,14 +214,14 @@ def fit_fleet(manifest: str | Path, out: str | Path, options: FitOptions | None 
     """
     if workers is not None and scheduler is not None:
         raise ValueError("--workers and --scheduler: give one (a local cluster of N processes, or an existing cluster's address)")
-    fleet = plan_fleet(manifest, out, options, k=k, redo=redo, rehash=rehash)
+    fleet = plan_fleet(manifest, out, options, k=k, redo=redo, rehash=rehash, workers=workers, scheduler=scheduler)
     with ExitStack() as stack:
         client = None
-        if fleet.todo and (workers is not None or scheduler is not None):
+        if fleet.distributed:
             from ident.estimation.dask_fit import connect
 
             fleet.prepare_models()
-            client = stack.enter_context(connect(workers, tasks=len(fleet.todo)) if scheduler is None
+            client = stack.enter_context(connect(fleet.workers, tasks=len(fleet.todo)) if scheduler is None
                                          else connect(scheduler=scheduler, timeout=scheduler_timeout))
         for step in fleet.fit(client):
             if progress is not None:
