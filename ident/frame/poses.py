@@ -2,7 +2,7 @@
 
 The precision of the linear solution of :mod:`ident.frame.solve` depends on where the marker is shown
 to the camera: its covariance is ``S ⊗ (AᵀA)⁻¹`` with ``A = [xc yc zc 1]`` the camera-frame
-positions. Seed 002 (§III-B) found random poses a poor choice and proposed pre-defined points
+positions. Teodorescu et al. (2016, §III-B) found random poses a poor choice and proposed pre-defined points
 whose condition number is as small as possible. Here ``N`` poses are chosen from candidate
 configurations sampled uniformly within the joint position limits, keeping those whose marker
 the camera sees (outside every blind box, inside the field of view), by Fedorov-style exchange

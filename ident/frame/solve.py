@@ -1,4 +1,5 @@
-"""The camera-to-robot frame ``H_c0`` from pairs of a marker's positions (seed 002 §III-B, eq. 3).
+"""The camera-to-robot frame ``H_c0`` from pairs of a marker's positions
+(Teodorescu et al. 2016, "A fast pick-and-place prototype robot", §III-B, eq. 3).
 
 A camera reports a point as ``Pc = (xc, yc, zc, 1)`` in its own frame; the robot needs it as
 ``P0 = (x0, y0, z0, 1)`` in its base frame: ``P0 = H_c0 Pc``. Moving a marker (an LED on the
@@ -125,7 +126,7 @@ class RigidFrame:
 
 @dataclass(frozen=True)
 class Spread:
-    """Solutions of four-point subsets: how far single exact solutions scatter (seed 002 Fig. 9).
+    """Solutions of four-point subsets: how far single exact solutions scatter (ibid. Fig. 9).
 
     ``mean``, ``std`` (ddof 1) per element over the ``solved`` subsets; ``total`` subsets
     exist, ``count`` were drawn (all of them, or a seeded random sample when ``sampled``), and

@@ -4,7 +4,7 @@ Every joint moves from ``q_start`` to ``q_end`` in ``duration`` seconds along th
 (minimum-jerk, Flash & Hogan 1985) profile ``s(u) = 10 u^3 - 15 u^4 + 6 u^5`` of the normalised
 time ``u = t / duration``: zero velocity and acceleration at both ends, so the motion starts
 and stops at rest. Before ``t = 0`` and after ``duration`` the joints rest at the ends. All
-joints start and stop together (a synchronised move, as the pick-and-place motion of seed 002
+joints start and stop together (a synchronised move, as the pick-and-place motion of Teodorescu et al. 2016
 §II-C: 1.5 s between two extremes of the workspace).
 
 The text form is ``ptp:q_start;q_end;duration`` with comma-separated joint positions in the

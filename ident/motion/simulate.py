@@ -243,8 +243,8 @@ def default_controller(regressor: Regressor, params: NDArray[np.float64], q: NDA
     friction_feedforward
         ``True`` (default): the feedforward is the full model, rigid body, drive (rotor inertia)
         and friction terms, the model-based feedforward of industrial robot control built from
-        the identified rigid-body and friction model (the project's seed chapter on model-based
-        control of serial and parallel industrial robots, ``../shared/seeds`` 000, section 5);
+        the identified rigid-body and friction model (Abdellatif, Heimann and Grotjahn's chapter
+        on model-based control of serial and parallel industrial robots, section 5);
         a reversing joint's Coulomb torque then flips with the reference's velocity instead of
         waiting for the PD error to build up: the joint rests for one sample and passes below
         0.02 rad/s as long as its reference does (``bench/defaults.py`` prints these times

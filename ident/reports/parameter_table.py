@@ -1,4 +1,5 @@
-"""Parameter tables of fit results, after Table I of seed 001 (Isoglide-4 identification).
+"""Parameter tables of fit results, after Table I of "Enhancing tracking
+performances of parallel kinematic machines" (Isoglide-4 identification).
 
 Columns: parameter, nominal (CAD) value, identified value, unit, relative standard deviation
 σ %; then the condition number, the number of samples, the residual RMS per joint and the
@@ -19,7 +20,7 @@ from typing import Any
 from ident.defaults import FORMATS
 from ident.estimation.fit import FitResult
 
-#: Above this condition number the observation matrix is flagged (seed 001 reports 24.9).
+#: Above this condition number the observation matrix is flagged (that paper reports 24.9).
 COND_WARN = 200.0
 #: Above this relative standard deviation a parameter is flagged as poorly identified.
 RSD_WARN = 10.0

@@ -27,7 +27,8 @@ def _save(fig: Figure, path: str | Path, force: bool, dpi: int) -> Path:
 
 
 def plot_validation(val: Validation, path: str | Path, force: bool = False) -> Path:
-    """Measured and predicted torque per joint, with the error (seeds' Figure 3/4 style)."""
+    """Measured and predicted torque per joint, with the error (as the validation figures of the
+    papers cited in :mod:`ident.use.feedforward`)."""
     dof = len(val.joints)
     fig, axes = plt.subplots(dof, 1, figsize=(10, 1.9 * dof + 0.8), sharex=True, squeeze=False)
     metrics = val.per_joint()
@@ -49,7 +50,7 @@ def plot_validation(val: Validation, path: str | Path, force: bool = False) -> P
 def plot_sizing(t: NDArray[np.float64], axes: Sequence[AxisSizing], motors: dict[str, Motor] | None, path: str | Path,
                 force: bool = False) -> Path:
     """Per axis, motor speed, torque and power over normalised time, and torque against speed,
-    with the datasheet limits (seed 002 Fig. 3, plus the torque-speed plane)."""
+    with the datasheet limits (Teodorescu et al. 2016, "A fast pick-and-place prototype robot", Fig. 3, plus the torque-speed plane)."""
     n = len(axes)
     fig, grid = plt.subplots(n, 4, figsize=(15, 2.6 * n + 0.6), squeeze=False)
     u = (t - t[0]) / max(t[-1] - t[0], 1e-300)

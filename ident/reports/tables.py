@@ -188,7 +188,7 @@ def frame_tables(doc: dict[str, Any]) -> list[Shown]:
              if spread["sampled"] else f"all C({doc['points']}, 4) = {spread['total']} four-point subsets")
     return [*shown, Text(f"exact solutions of {drawn} ({spread['degenerate']} coplanar, skipped) scatter "
                          f"{ratio[0]:.3g} to {ratio[-1]:.3g} times the σ of the fit over all points (median "
-                         f"{ratio[len(ratio) // 2]:.3g}): fit all the points at once (seed 002, Fig. 9)")]
+                         f"{ratio[len(ratio) // 2]:.3g}): fit all the points at once (Teodorescu et al. 2016, Fig. 9)")]
 
 
 def frame_design_table(result: PoseDesign, count: int) -> Table:

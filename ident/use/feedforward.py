@@ -2,8 +2,10 @@
 
 The identified inverse dynamic model evaluated along a desired motion, ``tau = Y_b(q, dq, ddq)
 beta`` with the fit's base parameters, friction included: the computed force/torque
-feedforward of seed 000 (§5.1.1, "Computed Force/Torque Feedforward Control") and the inverse
-dynamic model of seed 001's computed torque control (§III). It works for every model the
+feedforward of Abdellatif, Heimann and Grotjahn's chapter on model-based control of
+serial and parallel robots (§5.1.1, "Computed Force/Torque Feedforward Control") and the inverse
+dynamic model of the computed torque control of "Enhancing tracking performances of parallel
+kinematic machines" (§III). It works for every model the
 regressor does: serial, coupled, and closed chains, whose motion is given on the actuated
 joints (the regressor solves the loops, continued along the motion).
 

@@ -1,7 +1,10 @@
-"""Motor sizing along a motion (seed 002 §II-C, Fig. 3): ``ident size``.
+"""Motor sizing along a motion: ``ident size``.
+
+After Teodorescu et al. 2016, "A fast pick-and-place prototype robot: design and control"
+(§II-C, Fig. 3).
 
 From the joint motion and the joint torques of the model (nominal or identified), per axis with
-gear ratio ``R`` (the model's ``drive.gear_ratio``, seed 002 eq. 2: ``Y theta = R tau_m``):
+gear ratio ``R`` (the model's ``drive.gear_ratio``, ibid. eq. 2: ``Y theta = R tau_m``):
 
 * motor speed ``w_m = R dq``, motor torque ``tau_m = tau / R`` (``tau`` includes friction,
   rotor inertia and springs when the model has them), mechanical power ``P = tau_m w_m =

@@ -1,6 +1,6 @@
-"""Large values (issue 20, section 1): every option is bounded by the machine and the data.
+"""Large values: every option is bounded by the machine and the data.
 
-* Each case of the issue ends with one line (exit code 2) before anything large is allocated,
+* Each case ends with one line (exit code 2) before anything large is allocated,
   naming the option, what it would take, the limit and the value to use: ``model --samples``,
   ``simulate --harmonics`` (Nyquist, memory), ``design --starts``, ``design --grid``, ``frame
   --candidates``, ``fit
@@ -65,7 +65,7 @@ def memory(monkeypatch) -> int:
     return available
 
 
-# -- the cases of the issue ------------------------------------------------------------------------
+# -- the large values, option by option ----------------------------------------------------------
 def test_model_samples(memory) -> None:
     error_line(run("model", MODEL, "--samples", 1_000_000_000), "--samples 1000000000 needs about", "use at most --samples")
 

@@ -1,4 +1,4 @@
-"""Small errors of a new user's first runs (issue 20, section 1, "Smaller"): each is one line
+"""Small errors of a new user's first runs: each is one line
 ``error: ...`` on stderr with exit code 2, never a box, a traceback or a silently wrong result.
 
 * Argument-parser errors (unknown option or command, missing argument or option value, bad

@@ -1,4 +1,4 @@
-"""A new user's first runs, and the rules that keep their files safe (issue 8, sections 1-3).
+"""A new user's first runs, and the rules that keep their files safe.
 
 * ``ident --help`` and every command's ``--help`` start without numpy, scipy, casadi (the part of
   start-up time that the code controls); ``ident --version``.

@@ -1,4 +1,4 @@
-"""Answers that looked trustworthy and were wrong (issue #20 §1) end in a one-line error or say so.
+"""Answers that looked trustworthy and were wrong end in a one-line error or say so.
 
 Each case as the command line gives it, with its exit code and message:
 

@@ -1,4 +1,4 @@
-"""``ident fleet`` (issue 11): manifests, resume, failures, the outlier report, a killed worker.
+"""``ident fleet``: manifests, resume, failures, the outlier report, a killed worker.
 
 * Manifests (CSV and YAML): globs sorted, paths relative to the manifest, dates; every bad row is
   a one-line error naming file, row and column (exit code 2 from the command line).

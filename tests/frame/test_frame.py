@@ -1,4 +1,4 @@
-"""The camera-to-robot frame H_c0 (issue 12, seed 002 §III-B): estimation, inputs, pose design, CLI.
+"""The camera-to-robot frame H_c0 (Teodorescu et al. 2016, §III-B): estimation, inputs, pose design, CLI.
 
 * A simulated camera with a known ``H_c0`` and noise on both sides: over 20 seeds the truth lies
   within ±3σ of the linear estimate as often as the t distribution says (bounds from exact

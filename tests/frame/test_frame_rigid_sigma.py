@@ -1,4 +1,4 @@
-"""The rigid camera frame's σ against Student's t with ``3N − 6`` degrees of freedom (issue #20 §2).
+"""The rigid camera frame's σ against Student's t with ``3N − 6`` degrees of freedom.
 
 :func:`ident.frame.solve.rigid_motion`'s first-order σ uses the residual variance ``RSS / (3N − 6)``
 (``3N`` coordinates, 6 parameters of a rigid motion). With isotropic Gaussian noise on both

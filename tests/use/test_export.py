@@ -12,7 +12,7 @@ inertia) with the base parameters they imply, as ``ident fit --estimator physica
     locks them at two positions: their links carry no mass any more), the KR15 (MDH model
     exported onto the URDF generated from it), a hand-written URDF and a URDF with a mimic joint
     (pinocchio's ``mimic=True`` projects it onto the actuated joints).
-(b) The issue's check: pinocchio's inverse dynamics of the exported URDF, with the joint
+(b) The independent check: pinocchio's inverse dynamics of the exported URDF, with the joint
     ``damping``/``friction`` it parsed (``damping·dq + friction·sign(dq)``) and the armature
     noted in the file, equal ``ident torque`` of the same fit (1e-9).
 (c) Everything else in the URDF is unchanged: the original and exported files are equal as XML
@@ -154,7 +154,7 @@ def test_ur5_export_reproduces_rigid_body_torques(ur5) -> None:
 
 
 def test_ur5_inverse_dynamics_match_ident_torque(ur5, tmp_path) -> None:
-    """The issue's check: pinocchio with the exported URDF (its parsed damping and friction, and
+    """The independent check: pinocchio with the exported URDF (its parsed damping and friction, and
     the noted armature) gives ``ident torque``'s feedforward torques."""
     setup, p, fit, data, d = ur5
     robot, reg = setup.robot, setup.regressor

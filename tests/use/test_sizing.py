@@ -1,4 +1,4 @@
-"""Motor sizing (seed 002 §II-C) and point-to-point motions.
+"""Motor sizing (Teodorescu et al. 2016, "A fast pick-and-place prototype robot", §II-C) and point-to-point motions.
 
 * The quintic profile: ends reached at rest, derivatives consistent with central differences.
 * Motor-side curves: speed = R dq, torque = tau / R, power = torque x speed = tau dq, and the

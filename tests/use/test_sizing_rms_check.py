@@ -1,4 +1,4 @@
-"""``ident size``'s thermal check uses the RMS torque (issue #20 §2), against a closed form.
+"""``ident size``'s thermal check uses the RMS torque, against a closed form.
 
 A motor-side torque that is ``A`` during a share ``d`` of the motion and 0 otherwise has RMS
 ``A √d`` and mean magnitude ``A d``; with ``d = 0.1`` they differ by a factor 3.2, so a motor
