@@ -469,10 +469,10 @@ def fleet(
             for message in step.warnings():
                 err.print(Text.assemble(("warning:", "yellow"), f" {message}"), highlight=False, soft_wrap=True)
     with _reported():
-        report = run.report()
-    _show(report.tables())
-    err.print(Text(report.written()), highlight=False)
-    if (failed := report.failures()) is not None:
+        fleet_report = run.report()
+    _show(fleet_report.tables())
+    err.print(Text(fleet_report.written()), highlight=False)
+    if (failed := fleet_report.failures()) is not None:
         err.print(Text.assemble(("error:", "bold red"), f" {failed}"), highlight=False, soft_wrap=True)
         raise typer.Exit(1)
 
