@@ -44,7 +44,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("ident.frame",),
     ("ident.reports",),
     ("ident.fleet",),
-    ("ident",),
+    ("ident.api", "ident"),
     ("cli",),
 )
 TOP_LEVEL_MODULES = 8

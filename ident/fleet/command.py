@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +21,7 @@ from ident.defaults import FLEET_K
 from ident.estimation.options import FitOptions
 from ident.files.outputs import check_outputs
 from ident.fleet.report import Row, fleet_document, write_report
-from ident.fleet.runs import Entry, Outcome, Task, plan, prepare_models, prepare_output, read_manifest, run
+from ident.fleet.runs import Entry, Outcome, Task, plan, prepare_models, prepare_output, read_manifest, run_task, save
 from ident.models.model_file import model_inputs
 from ident.reports.tables import Shown, outliers_table
 from ident.runtime.limits import local_workers
@@ -30,6 +30,20 @@ from ident.use.fit_file import read_fit
 
 if TYPE_CHECKING:
     from dask.distributed import Client
+
+
+def run(tasks: Sequence[Task], options: FitOptions, client: Client | None = None) -> Iterator[Outcome]:
+    """Fit the tasks, here one after the other or on ``client``'s Dask workers (one task per row),
+    and yield each outcome once its fit is written (:func:`ident.fleet.runs.save`), in the order they finish."""
+    if client is None:
+        results: Iterator[Outcome] = (run_task(task, options) for task in tasks)
+    else:
+        from ident.fleet.dask import outcomes
+
+        results = outcomes(client, tasks, options)
+    for outcome in results:
+        save(outcome)
+        yield outcome
 
 
 @dataclass(frozen=True)

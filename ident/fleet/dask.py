@@ -2,7 +2,7 @@
 
 Each task is :func:`ident.fleet.runs.run_task` (it reads the files, fits, and returns the document;
 workers write nothing, so they may run elsewhere, seeing the same paths). The outcomes come
-back in the order they finish and are written by the client at once (:func:`ident.fleet.runs.run`).
+back in the order they finish and are written by the client at once (:func:`ident.fleet.command.run`).
 A worker that dies is replaced by its nanny and the scheduler runs its task again elsewhere;
 a task that Dask itself gives up on (e.g. its worker died several times) becomes that row's
 one-line failure while the others go on.

@@ -26,10 +26,10 @@ import json
 import re
 import time
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ident.dynamics.describe import file_sha256
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
@@ -39,8 +39,6 @@ from ident.models.model_file import is_file, model_inputs
 from ident.files.outputs import json_text, write_atomic
 from ident.estimation.inputs import built_model, model_record
 
-if TYPE_CHECKING:
-    from dask.distributed import Client
 
 #: Directory of the fits of a row without a date.
 UNDATED = "undated"
@@ -418,20 +416,6 @@ def save(outcome: Outcome) -> Path | None:
     if outcome.doc is None:
         return None
     return write_atomic(outcome.path, json_text(outcome.doc), force=True)
-
-
-def run(tasks: Sequence[Task], options: FitOptions, client: Client | None = None) -> Iterator[Outcome]:
-    """Fit the tasks, here one after the other or on ``client``'s Dask workers (one task per row),
-    and yield each outcome once its fit is written (:func:`save`), in the order they finish."""
-    if client is None:
-        results: Iterator[Outcome] = (run_task(task, options) for task in tasks)
-    else:
-        from ident.fleet.dask import outcomes
-
-        results = outcomes(client, tasks, options)
-    for outcome in results:
-        save(outcome)
-        yield outcome
 
 
 def prepare_output(out: str | Path, manifest: str | Path) -> None:
