@@ -11,7 +11,7 @@ put first on ``PATH`` whose ``ident`` runs the ``[project.scripts]`` entry point
 ``pyproject.toml`` and whose ``python`` is the given interpreter, both with ``PYTHONPATH`` set to
 the copy. ``.venv`` in the copy links to that interpreter's environment (the README reads URDFs
 from ``.venv/lib/...``) and ``../shared`` beside it to the checkout's ``../shared`` (the real robot
-logs). BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=OMP_NUM_THREADS=MKL_NUM_THREADS=1``) so
+logs; ``--shared DIR`` for a checkout elsewhere, e.g. a clone in ``/tmp``). BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=OMP_NUM_THREADS=MKL_NUM_THREADS=1``) so
 that round-off is reproducible, compiled models go to a fresh cache (``IDENT_CACHE_DIR``), and
 rich renders to a fixed width without colour. ``make ...`` lines (the test suite and the long demos;
 running them would also build another venv) and ``. .venv/bin/activate`` are not run: they are
@@ -426,9 +426,10 @@ def _source_files(checkout: Path) -> list[str] | None:
     return [name for name in out.decode().split("\0") if name and (checkout / name).is_file()]
 
 
-def scratch_copy(checkout: Path, python: Path) -> tuple[Path, Path, dict[str, str]]:
-    """A fresh copy of the checkout in a new scratch directory, the shim folder and the
-    environment to run commands with. Returns ``(scratch, copy, env)``."""
+def scratch_copy(checkout: Path, python: Path, shared: Path) -> tuple[Path, Path, dict[str, str]]:
+    """A fresh copy of the checkout in a new scratch directory (``shared`` linked as its
+    ``../shared``), the shim folder and the environment to run commands with. Returns
+    ``(scratch, copy, env)``."""
     scratch = Path(tempfile.mkdtemp(prefix="ident-behaviour-"))
     copy = scratch / "checkout"
     names = _source_files(checkout)
@@ -440,9 +441,8 @@ def scratch_copy(checkout: Path, python: Path) -> tuple[Path, Path, dict[str, st
             shutil.copy2(checkout / name, copy / name, follow_symlinks=False)
     venv = python.parent.parent
     (copy / ".venv").symlink_to(venv, target_is_directory=True)
-    shared = (checkout.parent / "shared").resolve()
     if shared.is_dir():
-        (scratch / "shared").symlink_to(shared, target_is_directory=True)
+        (scratch / "shared").symlink_to(shared.resolve(), target_is_directory=True)
     module, _, func = _entry_point(copy).partition(":")
     shims = scratch / "bin"
     shims.mkdir()
@@ -489,7 +489,7 @@ def _git_head(checkout: Path) -> str | None:
         return None
 
 
-def record(checkout: Path, outdir: Path, python: Path, keep: bool, skip_make: bool) -> int:
+def record(checkout: Path, outdir: Path, python: Path, shared: Path, keep: bool, skip_make: bool) -> int:
     """Run every docs command in a scratch copy of ``checkout`` and write the records to ``outdir``.
 
     Returns the number of commands that failed (non-zero exit code).
@@ -497,8 +497,8 @@ def record(checkout: Path, outdir: Path, python: Path, keep: bool, skip_make: bo
     Raises
     ------
     BehaviourError
-        ``checkout`` has no ``README.md``, ``python`` does not exist, ``outdir`` already holds a
-        record, or the docs have ``make`` lines and ``skip_make`` is false.
+        ``checkout`` has no ``README.md``, ``python`` or ``shared`` does not exist, ``outdir``
+        already holds a record, or the docs have ``make`` lines and ``skip_make`` is false.
     """
     if not (checkout / "README.md").is_file():
         raise BehaviourError(f"{checkout}: not a checkout of ident (no README.md); give the repository's root folder")
@@ -507,14 +507,18 @@ def record(checkout: Path, outdir: Path, python: Path, keep: bool, skip_make: bo
     if (outdir / "index.json").exists():
         raise BehaviourError(f"{outdir}: already holds a record (index.json); remove it or give another folder")
     todo = commands(checkout)
+    reads_shared = next((c for c in todo if "../shared" in c.line), None)
+    if reads_shared is not None and not shared.is_dir():
+        raise BehaviourError(f"--shared {shared}: no such folder, and {reads_shared.source} reads ../shared "
+                             f"('{reads_shared.key}'); give the folder that holds the real robot logs")
     make = [c for c in todo if c.key.split()[:1] == ["make"]]
     if make and not skip_make:
         raise BehaviourError(f"{make[0].source} runs '{make[0].key}', which is not run here (make targets run the suite "
                              "or long demos and build a venv): pass --skip-make to record the other commands without it")
     outdir.mkdir(parents=True, exist_ok=True)
-    scratch, copy, env = scratch_copy(checkout, python)
+    scratch, copy, env = scratch_copy(checkout, python, shared)
     norm = Normaliser(((str(copy), "<checkout>"), (str(scratch), "<scratch>"), (str(python.parent.parent), "<venv>"),
-                       (str(checkout.resolve()), "<original-checkout>")))
+                       (str(checkout.resolve()), "<original-checkout>"), (str(shared.resolve()), "<shared>")))
     index: list[dict[str, Any]] = []
     seen: dict[str, int] = {}
     failed = 0
@@ -556,7 +560,7 @@ def record(checkout: Path, outdir: Path, python: Path, keep: bool, skip_make: bo
         if not keep:
             shutil.rmtree(scratch, ignore_errors=True)
     total = time.monotonic() - start
-    meta = {"checkout": str(checkout.resolve()), "commit": _git_head(checkout), "python": str(python),
+    meta = {"checkout": str(checkout.resolve()), "commit": _git_head(checkout), "python": str(python), "shared": str(shared),
             "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(time.time() - total)),
             "seconds": round(total, 1), "environment": FIXED_ENV, "commands": index}
     (outdir / "index.json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
@@ -732,6 +736,8 @@ def parser() -> argparse.ArgumentParser:
                         "never run here, they build a venv); without it such lines are an error")
     r.add_argument("--python", type=Path, default=Path(DEFAULT_PYTHON), help=f"interpreter of ident and python "
                    f"(default {DEFAULT_PYTHON})")
+    r.add_argument("--shared", type=Path, default=None, help="folder linked as the copy's ../shared "
+                   "(default: CHECKOUT/../shared)")
     r.add_argument("--keep", action="store_true", help="keep the scratch copy (for a look at the outputs)")
     c = sub.add_parser("compare", help="compare two records command by command")
     c.add_argument("old", type=Path, help="record folder before")
@@ -748,7 +754,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.action == "record":
             if not args.checkout.is_dir():
                 raise BehaviourError(f"{args.checkout}: no such checkout folder")
-            record(args.checkout.resolve(), args.outdir.resolve(), args.python, args.keep, args.skip_make)
+            shared = args.shared or args.checkout.resolve().parent / "shared"
+            record(args.checkout.resolve(), args.outdir.resolve(), args.python, shared, args.keep, args.skip_make)
             return 0
         if not (math.isfinite(args.rtol) and args.rtol >= 0 and math.isfinite(args.atol) and args.atol >= 0):
             raise BehaviourError(f"--rtol {args.rtol} --atol {args.atol}: tolerances must be finite numbers >= 0")
