@@ -85,6 +85,7 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -489,6 +490,20 @@ def _git_head(checkout: Path) -> str | None:
         return None
 
 
+def run_line(line: str, cwd: Path, env: dict[str, str]) -> tuple[int | str, bytes, bytes]:
+    """Exit code (``"timeout"`` after :data:`COMMAND_TIMEOUT`), stdout and stderr of ``bash -c
+    line``; on a timeout its whole process group is killed (``ident`` and its workers too)."""
+    with subprocess.Popen(["bash", "-c", line], cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          start_new_session=True) as proc:
+        try:
+            stdout, stderr = proc.communicate(timeout=COMMAND_TIMEOUT)
+            return proc.returncode, stdout, stderr
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            stdout, stderr = proc.communicate()
+            return "timeout", stdout, stderr
+
+
 def record(checkout: Path, outdir: Path, python: Path, shared: Path, keep: bool, skip_make: bool) -> int:
     """Run every docs command in a scratch copy of ``checkout`` and write the records to ``outdir``.
 
@@ -536,12 +551,7 @@ def record(checkout: Path, outdir: Path, python: Path, shared: Path, keep: bool,
                 continue
             before = snapshot(copy)
             t0 = time.monotonic()
-            try:
-                run = subprocess.run(["bash", "-c", cmd.line], cwd=copy, env=env, capture_output=True,
-                                     timeout=COMMAND_TIMEOUT)
-                code, stdout, stderr = run.returncode, run.stdout, run.stderr
-            except subprocess.TimeoutExpired as exc:
-                code, stdout, stderr = "timeout", exc.stdout or b"", exc.stderr or b""
+            code, stdout, stderr = run_line(cmd.line, copy, env)
             seconds = time.monotonic() - t0
             after = snapshot(copy)
             changed = sorted(p for p, st in after.items() if before.get(p) != st)
