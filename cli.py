@@ -34,6 +34,7 @@ from typer.core import TyperGroup
 
 from ident import __version__, defaults
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
+from ident.estimation import covariances, estimators
 from ident.files.outputs import (
     OutputError,
     OutputExistsError,
@@ -363,9 +364,9 @@ SIMULATION_EPOCH = 1_704_067_200.0
 
 
 def _fit_options(
-    estimator: Annotated[str, typer.Option(help="ols, wls (per-joint weights from residual variances), physical (physically consistent standard parameters: an SDP with WLS weights; bounds from the model file) or irls (outlier-robust, Huber weights).")] = "ols",
+    estimator: Annotated[str, typer.Option(help=estimators.help_text())] = "ols",
     prior_weight: Annotated[float, typer.Option(help="--estimator physical: weight W ≥ 0 of the pull towards the nominal (CAD) parameters, like W extra observations of each parameter (0: none).")] = 0.0,
-    uncertainty: Annotated[str, typer.Option(help="How σ are computed: classical (rows uncorrelated), hac (Newey–West, correlated residuals) or bootstrap (moving blocks, Politis–White block length; the default, calibrated on the Panda log's halves: bench/calibration.py).")] = defaults.UNCERTAINTY,
+    uncertainty: Annotated[str, typer.Option(help=covariances.help_text())] = defaults.UNCERTAINTY,
     lags: Annotated[Optional[int], typer.Option(help="HAC: lags of the Bartlett window, in used samples; default: Andrews' AR(1) rule, at most 64.", show_default=False)] = None,
     draws: Annotated[int, typer.Option(help="Bootstrap: number of draws.")] = defaults.BOOTSTRAP_DRAWS,
     block_length: Annotated[Optional[float], typer.Option(help="Bootstrap: block length in seconds; default: Politis–White's data-driven length per log.", show_default=False)] = None,
@@ -386,25 +387,17 @@ def _fit_options(
     parallel_filter: Annotated[bool, typer.Option("--parallel-filter/--no-parallel-filter", help="Filter the regressor columns like the torques.")] = True,
     clock: Annotated[str, typer.Option(help="Time stamps: auto (rebuilt from the controller's ticks when the log shows receive times: its position increments over its velocities span whole ticks that its stamps miss), logged (as logged) or ticks (always rebuilt from the ticks).")] = defaults.CLOCK,
 ) -> FitOptions:
-    """The options of a fit (``ident fit``, ``ident fleet``), checked: bad values end the command
-    with a one-line error (exit code 2)."""
-    from ident.estimation.options import FitOptions
-    from ident.estimation.inputs import parse_fraction
-    from ident.logs.processing import Processing
-    from ident.estimation.uncertainty import UncertaintySettings
-
-    if uncertainty not in defaults.UNCERTAINTY_METHODS:
-        _fail(f"--uncertainty {uncertainty!r}: choose one of {', '.join(defaults.UNCERTAINTY_METHODS)}")
-    given = (("--lags", lags is not None, "hac"), ("--draws", draws != defaults.BOOTSTRAP_DRAWS, "bootstrap"),
-             ("--block-length", block_length is not None, "bootstrap"))
-    for option, value, method in given:
-        if value and uncertainty != method:
-            _fail(f"{option} applies to --uncertainty {method}, not {uncertainty}")
+    """The options of a fit (``ident fit``, ``ident fleet``), checked
+    (:func:`ident.estimation.options.fit_options`): bad values end the command with a one-line
+    error (exit code 2)."""
+    if uncertainty not in covariances.METHODS:  # before the library is imported
+        _fail(f"--uncertainty {uncertainty!r}: choose one of {', '.join(covariances.METHODS)}")
     with _reported(collect=False):  # the command then imports what it needs
-        settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
-                              parallel_filter, min_speed_guard)
-        return FitOptions(estimator, prior_weight, UncertaintySettings(uncertainty, lags, draws, block_length, seed), topic,
-                          parse_friction(friction), rotor_inertia, effort_gain, parse_fraction(fraction), settings, clock)
+        from ident.estimation.options import fit_options
+
+        return fit_options(estimator, prior_weight, uncertainty, lags, draws, block_length, seed, topic,
+                           parse_friction(friction), rotor_inertia, effort_gain, fraction, cutoff, order, rate, decimate,
+                           min_speed, min_speed_guard, trim_rest, logged_velocity, parallel_filter, clock)
 
 
 def _with_fit_options(command: Callable[..., None]) -> Callable[..., None]:
@@ -426,12 +419,12 @@ def _with_fit_options(command: Callable[..., None]) -> Callable[..., None]:
 
 def _check_cluster(workers: int | None, scheduler: str | None, scheduler_timeout: float) -> None:
     """One-line errors for ``--workers``, ``--scheduler`` and ``--scheduler-timeout`` that do not go together."""
-    if workers is not None and scheduler is not None:
-        _fail("--workers and --scheduler: give one (a local cluster of N processes, or an existing cluster's address)")
-    if workers is not None and workers < 1:
-        _fail(f"--workers {workers}: need at least 1 worker process")
-    if scheduler is not None and not scheduler_timeout > 0:
-        _fail(f"--scheduler-timeout {scheduler_timeout:g}: must be > 0 seconds")
+    from ident.estimation.run import check_cluster
+
+    try:
+        check_cluster(workers, scheduler, scheduler_timeout)
+    except ValueError as exc:
+        _fail(str(exc))
 
 
 def _connect(stack: ExitStack, workers: int | None, scheduler: str | None, scheduler_timeout: float,
@@ -475,41 +468,32 @@ def fit(
     """Identify the base parameters from recorded logs and print the parameter table."""
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 
-    from ident.estimation.options import fit_logs, open_logs
-    from ident.estimation.inputs import model_record, setup_model
+    from ident.estimation.inputs import model_record
+    from ident.estimation.run import fit_files
     from ident.reports.parameter_table import summarize
 
     _check_outputs([output], [*logs, *_model_inputs(model_file)], force)
     if fmt not in defaults.FORMATS:
         _fail(f"--format {fmt!r}: choose one of {', '.join(defaults.FORMATS)}")
     _check_cluster(workers, scheduler, scheduler_timeout)
-    distributed = workers is not None or scheduler is not None
-    if distributed:  # imports Dask, with the rest of the library (before _reported: see _collect_from_here)
-        from ident.estimation import dask_fit
+    if workers is not None or scheduler is not None:  # imports Dask, with the rest of the library (before _reported: see _collect_from_here)
+        from ident.estimation import dask_fit  # noqa: F401
     with _reported(), ExitStack() as stack:
-        with err.status("building the model"):
-            if distributed:  # built as the workers build it, before local workers fork: they start with it
-                setup = dask_fit.prepare(str(model_file.resolve()), options.friction, options.rotor_inertia)
-            else:
-                setup = setup_model(model_file, options.friction, options.rotor_inertia)
-        client = None
-        if distributed:
-            client = _connect(stack, workers, scheduler, scheduler_timeout, len(logs))
-            warming = dask_fit.warm(client, str(model_file.resolve()), options.friction, options.rotor_inertia)  # workers that did not fork
-        data = open_logs(setup, logs, options)
+        if workers is not None:
+            stack.push(_say_terminated)  # runs after the local cluster's shutdown (within fit_files)
         columns = (TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeRemainingColumn())
-        with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
-            task = bar.add_task("fitting", total=1.0)
+        bars: list[tuple[Progress, Any]] = []
 
-            def progress(done: float, what: str) -> None:
-                bar.update(task, completed=done, description=what)
+        def progress(done: float, what: str) -> None:
+            if not bars:  # started with the fit: its thread must not run while local workers fork
+                bar = stack.enter_context(Progress(*columns, console=err, transient=True, disable=not err.is_terminal))
+                bars.append((bar, bar.add_task("fitting", total=1.0)))
+            bar, task = bars[0]
+            bar.update(task, completed=done, description=what)
 
-            if client is None:
-                result = fit_logs(setup, data, options, progress)
-            else:
-                result = dask_fit.fit_on_cluster(client, dask_fit.Job(str(model_file.resolve()), options),
-                                                [log.path for log in data], setup, progress, scheduler)
-                del warming
+        result = fit_files(model_file, logs, options, workers=workers, scheduler=scheduler,
+                           scheduler_timeout=scheduler_timeout, progress=progress, stage=err.status)
+        stack.close()  # the bar ends before the notes are printed
     for log in result.logs:
         for note in log["notes"]:
             err.print(Text(f"note: {log['path']}: {note}"), highlight=False, soft_wrap=True)

@@ -80,6 +80,7 @@ sys.path.insert(0, str(ROOT))
 
 from excitation.files import read_design  # noqa: E402
 from ident import defaults  # noqa: E402
+from ident.estimation import covariances  # noqa: E402
 from ident.estimation.fit import FitResult, LogData, base_rows, fit  # noqa: E402
 from ident.estimation.options import FitOptions, fit_logs, open_logs  # noqa: E402
 from ident.estimation.inputs import ModelSetup, setup_model  # noqa: E402
@@ -412,7 +413,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 seeds instead of 12")
     parser.add_argument("--seeds", type=int, default=None, help="noise seeds of the coverage (default 12, --quick 3)")
-    parser.add_argument("--uncertainty", default=defaults.UNCERTAINTY, choices=defaults.UNCERTAINTY_METHODS,
+    parser.add_argument("--uncertainty", default=defaults.UNCERTAINTY, choices=covariances.names(),
                         help="σ method of the coverage and fits (default: the library's, %(default)s)")
     parser.add_argument("--feedforward", default="full", choices=("full", "rigid"),
                         help="closed-loop feedforward: the full model with friction (ident simulate's default) or rigid body only")

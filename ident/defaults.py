@@ -14,12 +14,11 @@ FRICTION_TERMS: tuple[str, ...] = ("viscous", "coulomb", "coulomb_positive", "co
 RTOL = 1e-6
 #: Parameter-table formats of ``ident fit`` and ``ident report``.
 FORMATS: tuple[str, ...] = ("text", "md", "csv", "tex", "html")
-#: Estimators of ``ident fit``.
-ESTIMATORS: tuple[str, ...] = ("ols", "wls", "physical", "irls")
-#: Covariance methods of ``ident fit --uncertainty`` (:mod:`ident.estimation.uncertainty`) and the default,
-#: the one whose σ cover the truth on real data (the Panda log's halves, ``tests/estimation/test_sigma_panda.py``) and in
-#: simulations (``tests/estimation/test_uncertainty.py``, ``tests/estimation/test_calibration.py``): ``bench/calibration.py``.
-UNCERTAINTY_METHODS: tuple[str, ...] = ("classical", "hac", "bootstrap")
+#: The default σ method of ``ident fit --uncertainty`` (the methods: the table of
+#: :mod:`ident.estimation.covariances`; the estimators: the registry of
+#: :mod:`ident.estimation.estimators`), the one whose σ cover the truth on real data (the Panda
+#: log's halves, ``tests/estimation/test_sigma_panda.py``) and in simulations
+#: (``tests/estimation/test_uncertainty.py``, ``tests/estimation/test_calibration.py``): ``bench/calibration.py``.
 UNCERTAINTY = "bootstrap"
 #: Draws of the moving-block bootstrap.
 BOOTSTRAP_DRAWS = 200

@@ -34,7 +34,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 
 import dask.config
 import numpy as np
@@ -42,49 +42,28 @@ import psutil
 from dask.distributed import Client, Future, LocalCluster, as_completed, get_worker
 from threadpoolctl import threadpool_limits
 
-from ident.runtime import threads, worker_guard
-from ident.runtime.environ import environ
-from ident.estimation.least_squares import Estimate
-from ident.estimation.fit import (
+from numpy.typing import NDArray
+
+from ident.estimation.engine import Problem, rows_again, second_stage
+from ident.estimation.first_pass import (
     BaseRows,
-    FitResult,
     LogPartial,
     Progress,
     base_rows,
-    estimate,
     merge,
     partial_fit,
     partial_fit_keeping,
     replay_log,
-    result,
 )
-from ident.estimation.options import FitOptions, gains, physical_options, with_clock
-from ident.runtime.limits import local_workers
-from ident.logs import LogBlocks
 from ident.estimation.inputs import LogFile, ModelSetup, built_model
+from ident.estimation.options import FitOptions, estimator_settings, gains, with_clock
 from ident.estimation.passes import Budget, Replay, row_budget
-from ident.estimation.robust import Reweighting, irls
+from ident.estimation.result import FitResult
+from ident.logs import LogBlocks
 from ident.logs.processing import BLOCK, Rows
-from ident.estimation.uncertainty import (
-    JointWeights,
-    RowWeights,
-    Uncertainty,
-    UncertaintySettings,
-    bootstrap_blocks,
-    bootstrap_covariance,
-    calibrated,
-    check_lags,
-    choose_lags,
-    hac_covariance,
-    log_autocovariances,
-    log_pilot,
-    log_segments,
-    pilot_shares,
-    segment_length,
-)
-
-if TYPE_CHECKING:
-    from ident.estimation.physical import PhysicalOptions
+from ident.runtime import threads, worker_guard
+from ident.runtime.environ import environ
+from ident.runtime.limits import local_workers
 
 T = TypeVar("T")
 
@@ -220,26 +199,47 @@ def _again(job: Job, path: str, partial: LogPartial, token: str, work: Callable[
         return work(_replay(job, path, partial, token)), kept
 
 
+def _whole(work: Callable[[Replay, NDArray[np.float64] | None], NDArray[np.float64]], replay: Replay) -> NDArray[np.float64]:
+    """One log's part of a sum, made on its own (:meth:`_WorkerPasses.summed`)."""
+    return work(replay, total=None)
+
+
 @dataclass
-class _SecondPasses:
-    """Per-log pieces of the passes after the first, run on the workers next to each log's first pass."""
+class _WorkerPasses:
+    """The per-log passes of a fit on Dask (:class:`ident.estimation.passes.LogPasses`): each log's
+    work runs on the worker that ran its first pass (which may have kept its rows)."""
 
     client: Client
     job: Job
-    paths: Sequence[str]
     firsts: list[Future]
     tokens: list[str]
+    samples: tuple[int, ...]
+    rates: tuple[float, ...]
+    paths: tuple[str, ...]
     in_memory: bool = True
 
-    def map(self, works: Sequence[Callable[[Replay], T]]) -> list[T]:
+    @property
+    def count(self) -> int:
+        """Number of logs."""
+        return len(self.paths)
+
+    def per_log(self, works: Sequence[Callable[[Replay], T] | None]) -> list[T | None]:
         """``works[i]`` on log ``i``'s rows, for every log given a work (``None``: skipped); results in order."""
         holders = self.client.who_has(self.firsts)  # the rows a first pass kept are on its worker: run there
-        futures = [self.client.submit(_again, self.job, str(path), first, token, work, pure=False,
+        futures = [None if work is None else
+                   self.client.submit(_again, self.job, path, first, token, work, pure=False,
                                       workers=list(holders.get(first.key, ())) or None, allow_other_workers=True)
-                   for path, first, token, work in zip(self.paths, self.firsts, self.tokens, works) if work is not None]
-        done = self.client.gather(futures)
+                   for path, first, token, work in zip(self.paths, self.firsts, self.tokens, works)]
+        done = self.client.gather([f for f in futures if f is not None])
         self.in_memory = self.in_memory and all(kept for _, kept in done)
-        return [value for value, _ in done]
+        values = iter(value for value, _ in done)
+        return [None if f is None else next(values) for f in futures]
+
+    def summed(self, works: Sequence[Callable[[Replay, NDArray[np.float64] | None], NDArray[np.float64]]]
+               ) -> NDArray[np.float64]:
+        """Each log's part made on its worker, added here in the logs' order."""
+        parts = self.per_log([functools.partial(_whole, work) for work in works])
+        return sum(parts[1:], parts[0].copy())
 
 
 #: Environment variable choosing how local workers start first: ``fork`` (default on Linux),
@@ -403,7 +403,9 @@ def _kill(pids: Sequence[int]) -> None:
 def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, progress: Progress | None = None,
                    scheduler: str | None = None) -> FitResult:
     """:func:`ident.estimation.options.fit_logs` of the logs at ``paths`` with every pass over the rows on
-    ``client``'s workers (any estimator and uncertainty method of ``job.options``).
+    ``client``'s workers (any estimator and uncertainty method of ``job.options``): the first
+    passes as one task per log, then the fit engine (:func:`ident.estimation.engine.second_stage`)
+    with per-log passes on the workers.
 
     Parameters
     ----------
@@ -420,75 +422,28 @@ def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelS
     scheduler
         Recorded in ``fit.json``'s ``compute`` (``"local"`` when ``None``).
     """
-    estimator, uncertainty = job.options.estimator, job.options.uncertainty
-    again = estimator == "irls" or uncertainty.method != "classical"
+    options = job.options
+    again = rows_again(options.estimator, options.uncertainty)
     tokens = [uuid.uuid4().hex for _ in paths] if again else [None] * len(paths)
     try:
-        return _fit(client, job, paths, setup, estimator, uncertainty, progress, physical_options(setup, job.options),
-                    scheduler, tokens)
+        firsts = [client.submit(_first, job, str(path), token, pure=False) for path, token in zip(paths, tokens)]
+        done = 0
+        for future in as_completed(firsts):
+            done += 1
+            if progress is not None:
+                progress(done / len(paths), f"fitted {paths[firsts.index(future)]} ({done} of {len(paths)} logs)")
+        partials = [f.result() for f in firsts]
+        names = tuple(setup.base.names)
+        if partials[0].acc.names != names:
+            raise ValueError(f"the workers built base parameters {partials[0].acc.names[:3]}... unlike the client's "
+                             f"{names[:3]}...; give the workers the same model file and package version")
+        passes = _WorkerPasses(client, job, firsts, tokens, tuple(p.samples for p in partials),
+                               tuple(p.rate for p in partials), tuple(str(path) for path in paths))
+        problem = Problem(setup.regressor, setup.base, options.processing, merge(partials), partials, setup.info)
+        compute = {"engine": "dask", "workers": len(client.scheduler_info().get("workers", {})),
+                   "scheduler": scheduler or "local"}
+        return with_clock(second_stage(problem, passes, options.estimator, options.uncertainty,
+                                       estimator_settings(setup, options), progress, compute), options)
     finally:
         if again:
             client.run(_forget, tokens)
-
-
-def _fit(client: Client, job: Job, paths: Sequence[str], setup: ModelSetup, estimator: str,
-         uncertainty: UncertaintySettings, progress: Progress | None, physical: PhysicalOptions | None,
-         scheduler: str | None, tokens: list[Any]) -> FitResult:
-    firsts = [client.submit(_first, job, str(path), token, pure=False) for path, token in zip(paths, tokens)]
-    done = 0
-    for future in as_completed(firsts):
-        done += 1
-        if progress is not None:
-            progress(done / len(paths), f"fitted {paths[firsts.index(future)]} ({done} of {len(paths)} logs)")
-    partials = [f.result() for f in firsts]
-    names = tuple(setup.base.names)
-    if partials[0].acc.names != names:
-        raise ValueError(f"the workers built base parameters {partials[0].acc.names[:3]}... unlike the client's {names[:3]}...; "
-                         "give the workers the same model file and package version")
-    acc = merge(partials)
-    if progress is not None:
-        progress(1.0, "estimating")
-    est = estimate(acc, job.options.processing, estimator)
-    passes = _SecondPasses(client, job, paths, firsts, tokens)
-    weights: RowWeights = JointWeights(np.array([est.weights[j] for j in acc.joints]))
-    robust: dict[str, Any] = {}
-    if estimator == "irls":
-        if progress is not None:
-            progress(1.0, "reweighting (IRLS)")
-        fitted = irls(acc, Reweighting(passes.map, len(paths), acc.names, acc.joints, lambda: passes.in_memory), est)
-        est, weights, robust = fitted.estimate, fitted.weights, fitted.details
-    samples, rates = [p.samples for p in partials], [p.rate for p in partials]
-    if uncertainty.method == "classical":
-        unc = Uncertainty(est.covariance, {"method": "classical"})
-    elif uncertainty.method == "hac":
-        unc = _hac(passes, samples, rates, est, weights, sum(f.rows for f in acc.factors), uncertainty)
-    else:
-        g = segment_length(samples, len(names))
-        segments = passes.map([functools.partial(log_segments, weights=weights.of_log(i), g=g, beta=est.values, r_inv=est.r_inv)
-                               for i in range(len(paths))])
-        blocks = bootstrap_blocks(uncertainty, segments, g, samples, rates, [p.info["path"] for p in partials])
-        unc = bootstrap_covariance(uncertainty, segments, blocks, g, rates, est.r_inv)
-    unc = calibrated(unc)
-    if estimator == "irls" or uncertainty.method != "classical":
-        unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
-    workers = len(client.scheduler_info().get("workers", {}))
-    compute = {"engine": "dask", "workers": workers, "scheduler": scheduler or "local"}
-    return with_clock(result(setup.regressor, setup.base, job.options.processing, estimator, acc, est, unc, partials,
-                             setup.info, progress, physical, robust, compute), job.options)
-
-
-def _hac(passes: _SecondPasses, samples: Sequence[int], rates: Sequence[float], est: Estimate, weights: RowWeights,
-         n_rows: int, settings: UncertaintySettings) -> Uncertainty:
-    """The HAC covariance from per-log sums computed on the workers."""
-    beta = est.values
-    lags = settings.lags
-    if lags is not None:
-        check_lags(lags, samples)
-    else:
-        shares = pilot_shares(samples)
-        products = passes.map([functools.partial(log_pilot, weights=weights.of_log(i), beta=beta, share=share) if share > 0 else None
-                               for i, share in enumerate(shares)])
-        lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), samples)
-    gammas = passes.map([functools.partial(log_autocovariances, weights=weights.of_log(i), beta=beta, lags=lags)
-                         for i in range(len(samples))])
-    return hac_covariance(sum(gammas[1:], gammas[0].copy()), est.r_inv, n_rows, settings, rates)

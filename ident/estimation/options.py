@@ -10,7 +10,7 @@ canonical JSON so that a fleet can tell whether a fit was made with the same one
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,13 +19,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident import defaults
+from ident.estimation import covariances, estimators
 from ident.estimation.fit import FitResult, LogSource, Progress, fit
-from ident.runtime.limits import check_draws
-from ident.logs.clock import check_clock
-from ident.estimation.inputs import LogFile, ModelSetup, effort_gains, load_logs
-from ident.estimation.physical import PhysicalOptions
-from ident.logs.processing import Processing
+from ident.estimation.inputs import LogFile, ModelSetup, effort_gains, load_logs, parse_fraction
 from ident.estimation.uncertainty import UncertaintySettings
+from ident.logs.clock import check_clock
+from ident.logs.processing import Processing
+from ident.runtime.limits import check_draws
 
 
 @dataclass(frozen=True)
@@ -35,9 +35,10 @@ class FitOptions:
     Parameters
     ----------
     estimator
-        ``"ols"``, ``"wls"``, ``"physical"`` or ``"irls"`` (:func:`ident.estimation.fit.fit`).
+        A registered estimator (:mod:`ident.estimation.estimators`: ``"ols"``, ``"wls"``,
+        ``"physical"``, ``"irls"``, ...).
     prior_weight
-        ``"physical"``: weight of the pull towards the nominal parameters.
+        An estimator with a prior (``"physical"``): weight of the pull towards the nominal parameters.
     uncertainty
         How σ are computed.
     topic
@@ -56,7 +57,7 @@ class FitOptions:
     Raises
     ------
     ValueError
-        An unknown estimator or clock rule, or a prior weight without ``"physical"``.
+        An unknown estimator or clock rule, or a prior weight for an estimator without a prior.
     ident.runtime.limits.LimitError
         More bootstrap draws than :data:`ident.runtime.limits.MAX_DRAWS`.
     """
@@ -74,10 +75,9 @@ class FitOptions:
 
     def __post_init__(self) -> None:
         check_clock(self.clock)
-        if self.estimator not in defaults.ESTIMATORS:
-            raise ValueError(f"--estimator {self.estimator!r}: choose one of {', '.join(defaults.ESTIMATORS)}")
-        if self.prior_weight != 0 and self.estimator != "physical":
-            raise ValueError(f"--prior-weight {self.prior_weight:g}: only --estimator physical has a prior")
+        if self.prior_weight != 0 and not estimators.get(self.estimator).prior:
+            with_prior = " or ".join(e.name for e in estimators.ESTIMATORS.values() if e.prior)
+            raise ValueError(f"--prior-weight {self.prior_weight:g}: only --estimator {with_prior} has a prior")
         if self.uncertainty.method == "bootstrap":
             check_draws(self.uncertainty.draws)
 
@@ -87,6 +87,38 @@ class FitOptions:
         doc["friction"] = None if self.friction is None else sorted(self.friction)
         doc["fraction"] = list(self.fraction)
         return doc
+
+
+def fit_options(estimator: str = "ols", prior_weight: float = 0.0, uncertainty: str = defaults.UNCERTAINTY,
+                lags: int | None = None, draws: int = defaults.BOOTSTRAP_DRAWS, block_length: float | None = None,
+                seed: int = 0, topic: str = "/joint_states", friction: Iterable[str] | None = None,
+                rotor_inertia: bool | None = None, effort_gain: str | None = None,
+                fraction: str | tuple[float, float] = (0.0, 1.0), cutoff: float = defaults.CUTOFF_HZ,
+                order: int = defaults.FILTER_ORDER, rate: float | None = None, decimate: int | None = None,
+                min_speed: float = defaults.MIN_SPEED, min_speed_guard: float = defaults.MIN_SPEED_GUARD,
+                trim_rest: bool = True, logged_velocity: bool = False, parallel_filter: bool = True,
+                clock: str = defaults.CLOCK) -> FitOptions:
+    """:class:`FitOptions` from the options of ``ident fit`` by their command-line names (``--block-length``
+    is ``block_length``; ``fraction`` a ``"START:STOP"`` text or a pair; ``friction`` the terms,
+    :data:`ident.defaults.FRICTION_TERMS`, ``None`` for the model file's choice), checked.
+
+    Raises
+    ------
+    ValueError
+        A bad value, or an option of a σ method other than ``uncertainty`` (e.g. ``lags`` without
+        ``"hac"``); the message names the option as the command line does.
+    """
+    method = covariances.get(uncertainty)
+    given = (("--lags", lags is not None, "hac"), ("--draws", draws != defaults.BOOTSTRAP_DRAWS, "bootstrap"),
+             ("--block-length", block_length is not None, "bootstrap"))
+    for option, value, owner in given:
+        if value and method.name != owner:
+            raise ValueError(f"{option} applies to --uncertainty {owner}, not {method.name}")
+    settings = Processing(cutoff, order, rate, decimate, trim_rest, Processing.rest_speed, min_speed, logged_velocity,
+                          parallel_filter, min_speed_guard)
+    window = parse_fraction(fraction) if isinstance(fraction, str) else (float(fraction[0]), float(fraction[1]))
+    return FitOptions(estimator, prior_weight, UncertaintySettings(uncertainty, lags, draws, block_length, seed), topic,
+                      None if friction is None else frozenset(friction), rotor_inertia, effort_gain, window, settings, clock)
 
 
 def open_logs(setup: ModelSetup, paths: Sequence[str | Path], options: FitOptions) -> list[LogFile]:
@@ -99,9 +131,11 @@ def gains(setup: ModelSetup, options: FitOptions) -> NDArray[np.float64]:
     return effort_gains(options.effort_gain, setup.robot)
 
 
-def physical_options(setup: ModelSetup, options: FitOptions) -> PhysicalOptions | None:
-    """The bounds and prior of ``--estimator physical`` (``None`` for the other estimators)."""
-    return PhysicalOptions.from_robot(setup.robot, options.prior_weight) if options.estimator == "physical" else None
+def estimator_settings(setup: ModelSetup, options: FitOptions) -> Any:
+    """The options of the estimator's finish step from the model (:mod:`ident.estimation.estimators`;
+    e.g. the bounds and prior of ``--estimator physical``; ``None`` for an estimator without)."""
+    step = estimators.get(options.estimator).step("settings")
+    return None if step is None else step(setup.robot, options.prior_weight)
 
 
 def fit_logs(setup: ModelSetup, logs: Sequence[LogSource], options: FitOptions, progress: Progress | None = None) -> FitResult:
@@ -115,7 +149,7 @@ def fit_logs(setup: ModelSetup, logs: Sequence[LogSource], options: FitOptions, 
         The logs do not excite every base parameter.
     """
     return with_clock(fit(setup.regressor, setup.base, logs, options.processing, options.estimator, setup.info,
-                          progress=progress, physical=physical_options(setup, options), uncertainty=options.uncertainty),
+                          progress=progress, physical=estimator_settings(setup, options), uncertainty=options.uncertainty),
                       options)
 
 

@@ -26,7 +26,9 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, TypeVar
 
+import numpy as np
 import psutil
+from numpy.typing import NDArray
 
 from ident.logs.processing import Rows
 
@@ -39,10 +41,6 @@ T = TypeVar("T")
 #: ``replay(push)`` calls ``push`` with one log's used rows in time order (e.g. :meth:`Passes.replay`,
 #: :func:`ident.estimation.fit.replay_log`).
 Replay = Callable[[Callable[[Rows], None]], None]
-
-#: ``visit(log_index, offset, rows)``: ``offset`` is the position of ``rows``' first sample among
-#: the log's used samples.
-Visit = Callable[[int, int, Rows], None]
 
 
 class Sink(Protocol):
@@ -158,9 +156,44 @@ class Forward:
             self.push(rows)
 
 
+class LogPasses(Protocol):
+    """The per-log passes of one fit after the first, as the fit engine
+    (:func:`ident.estimation.engine.second_stage`) uses them: implemented in this process
+    (:class:`Passes`) and on Dask workers (:mod:`ident.estimation.dask_fit`), so that the
+    estimators and σ methods are written once for both.
+
+    A *work* is a function of one log's :data:`Replay` (e.g.
+    :func:`ident.estimation.uncertainty.log_autocovariances`); it must be picklable to run on
+    Dask (a module-level function, or a :func:`functools.partial` of one).
+    """
+
+    #: Number of logs.
+    count: int
+    #: Per log, the number of used samples.
+    samples: tuple[int, ...]
+    #: Per log, the rate of the used samples (Hz, after decimation).
+    rates: tuple[float, ...]
+    #: Per log, its path (for messages).
+    paths: tuple[str, ...]
+
+    @property
+    def in_memory(self) -> bool:
+        """Whether every pass so far read kept rows (otherwise logs were processed again)."""
+
+    def per_log(self, works: Sequence[Callable[[Replay], T] | None]) -> list[T | None]:
+        """``works[i]`` on log ``i``'s rows, for every log given a work (``None``: skipped, its result ``None``)."""
+
+    def summed(self, works: Sequence[Callable[[Replay, NDArray[np.float64] | None], NDArray[np.float64]]]
+               ) -> NDArray[np.float64]:
+        """``Σ_i works[i]``, each work ``work(replay, total=total)`` adding log ``i``'s part to ``total``
+        (``None``: a new array) and returning it. In one process the logs add to one running
+        total in order; on Dask each log's part is made apart and the parts are added in the
+        logs' order (the two differ by round-off only)."""
+
+
 @dataclass(frozen=True)
 class Passes:
-    """The used rows of every log, visited again in time order.
+    """The used rows of every log, visited again in time order, in this process (:class:`LogPasses`).
 
     Parameters
     ----------
@@ -175,8 +208,8 @@ class Passes:
         Per log, the number of used samples (rows of ``(joints, parameters)``).
     rates
         Per log, the rate of the used samples (Hz, after decimation).
-    dof
-        Joints per sample.
+    paths
+        Per log, its path.
     """
 
     stored: Sequence[Sequence[Rows]] | None
@@ -184,7 +217,7 @@ class Passes:
     count: int
     samples: tuple[int, ...]
     rates: tuple[float, ...]
-    dof: int
+    paths: tuple[str, ...]
 
     @property
     def in_memory(self) -> bool:
@@ -202,18 +235,16 @@ class Passes:
 
         return run
 
-    def per_log(self, works: Sequence[Callable[[Replay], T]]) -> list[T]:
-        """``works[i]`` called with log ``i``'s :meth:`replay`, for every log; the results in order."""
-        return [work(self.replay(i)) for i, work in enumerate(works)]
+    def per_log(self, works: Sequence[Callable[[Replay], T] | None]) -> list[T | None]:
+        """``works[i]`` called with log ``i``'s :meth:`replay`, for every log given a work; the results in order."""
+        return [None if work is None else work(self.replay(i)) for i, work in enumerate(works)]
 
-    def run(self, visit: Visit) -> None:
-        """Call ``visit(log_index, offset, rows)`` for every log's used rows, in order."""
-        for i in range(self.count):
-            offset = 0
-
-            def push(rows: Rows, i: int = i) -> None:
-                nonlocal offset
-                visit(i, offset, rows)
-                offset += len(rows.index)
-
-            self.replay(i)(push)
+    def summed(self, works: Sequence[Callable[[Replay, NDArray[np.float64] | None], NDArray[np.float64]]]
+               ) -> NDArray[np.float64]:
+        """Every log's part added to one running total, log by log (:meth:`LogPasses.summed`)."""
+        total = None
+        for i, work in enumerate(works):
+            total = work(self.replay(i), total=total)
+        if total is None:
+            raise ValueError("no logs to sum over")
+        return total

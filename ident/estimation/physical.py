@@ -74,6 +74,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.dynamics.base import BaseParameters
+from ident.estimation.estimators import Finished
 from ident.estimation.least_squares import (
     Accumulator,
     Estimate,
@@ -81,6 +82,7 @@ from ident.estimation.least_squares import (
     residual_statistics,
     stacked_factor,
 )
+from ident.estimation.result import StandardParameter
 from ident.models.robot import InertialBounds, Robot
 from ident.dynamics.regressor import Column
 from ident.models.spatial import INERTIAL_NAMES, physical_margin, pseudo_inertia
@@ -598,6 +600,28 @@ def solve_physical(acc: Accumulator, est: Estimate, columns: Sequence[Column], b
         "achieved_margin": accepted.achieved_margin,
     }
     return PhysicalSolution(estimate, standard, record, objective)
+
+
+def settings(robot: Robot, prior_weight: float = 0.0) -> PhysicalOptions:
+    """The settings step of ``--estimator physical`` (:mod:`ident.estimation.estimators`): the
+    prior weight and the model file's bounds."""
+    return PhysicalOptions.from_robot(robot, prior_weight)
+
+
+def finish(problem: Any, est: Estimate, options: PhysicalOptions | None) -> Finished:
+    """The finish step of ``--estimator physical`` (:mod:`ident.estimation.estimators`):
+    :func:`solve_physical` from the WLS ``est`` of ``problem``'s merged factors
+    (:class:`ident.estimation.engine.Problem`); σ stay the reference fit's.
+
+    Raises
+    ------
+    PhysicalFitError
+        Bad bounds or prior, or the solver failed.
+    """
+    solution = solve_physical(problem.acc, est, problem.regressor.columns, problem.base, options)
+    standard = tuple(StandardParameter(c.name, float(v), c.nominal, c.unit)
+                     for c, v in zip(problem.regressor.columns, solution.standard))
+    return Finished(solution.estimate, standard, solution.record)
 
 
 def _check_bounds(bounds: dict[str, InertialBounds], body_list: Sequence[Body], nominal: NDArray[np.float64]) -> None:

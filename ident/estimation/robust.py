@@ -45,8 +45,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ident.estimation.estimators import Refined
 from ident.estimation.least_squares import Accumulator, Estimate, residual_statistics, solve
-from ident.estimation.passes import Replay
+from ident.estimation.passes import LogPasses, Replay
 from ident.logs.processing import Rows
 
 #: Huber's tuning constant (95 % efficiency on Gaussian residuals).
@@ -110,7 +111,7 @@ def log_weighted(replay: Replay, weights: NDArray[np.float64], names: tuple[str,
 
 
 #: ``per_log(works)``: ``works[i]`` called with log ``i``'s replay, for every log, results in order
-#: (in this process: :meth:`ident.estimation.passes.Passes.per_log`; on Dask workers: :mod:`ident.estimation.dask_fit`).
+#: (:meth:`ident.estimation.passes.LogPasses.per_log`: in this process or on Dask workers).
 PerLog = Callable[[Sequence[Callable[[Replay], Any]]], list[Any]]
 
 
@@ -203,3 +204,18 @@ def irls(acc: Accumulator, rows: Reweighting, start: Estimate) -> Robust:
                "downweighted_percent": float(100.0 * np.mean(all_w[used] < 1.0)) if used.any() else 0.0,
                "rows_in_memory": rows.in_memory()}
     return Robust(estimate, weights, details)
+
+
+def refine(acc: Accumulator, start: Estimate, passes: LogPasses) -> Refined:
+    """The refine step of ``--estimator irls`` (:mod:`ident.estimation.estimators`): :func:`irls`
+    from the OLS ``start``, visiting the rows through ``passes``.
+
+    Raises
+    ------
+    ident.errors.IdentifiabilityError
+        The (weighted) data do not excite every base parameter.
+    ConvergenceError
+        The weights did not settle within :data:`MAX_ITERATIONS`.
+    """
+    fitted = irls(acc, Reweighting(passes.per_log, passes.count, acc.names, acc.joints, lambda: passes.in_memory), start)
+    return Refined(fitted.estimate, fitted.weights, fitted.details)

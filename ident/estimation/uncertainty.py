@@ -47,44 +47,47 @@ IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "b
   are much smaller than the errors: its refits let the bootstrap see that), the bootstrap with
   ``T^{1/3}`` blocks 14 %, with Politis–White blocks 4.7 % (honest: 4.6 %).
 
-Streaming. Both need the rows again once the estimate and its weights are known (HAC: the
-residuals at the estimate; the bootstrap: the rows with the final weights); :class:`ident.estimation.passes.Passes`
-visits them once more, from memory or by processing the logs again (one pass, whatever
-the method). HAC keeps the scores of the pilot samples until it has chosen ``L``, then ``L + 1``
-matrices ``p × p`` and the last ``L`` scores of each log (cost ``O(T L p²)``). The bootstrap
-keeps, per segment of ``g`` consecutive samples, its rows' Gram matrix in the coordinates whitened
-by the full fit's factor and its score sum (:class:`Segments`, ``p (p + 2)`` doubles); ``g`` is 1
-unless the segments would take more than :data:`SEGMENT_BUDGET` bytes, in which case it is the
-smallest power of 2 that fits, and blocks start at segment boundaries and span ``round(b / g)``
-segments (at least one). A draw is an exact refit of its rows by a ``p × p`` solve
-(:func:`bootstrap_covariance`); draws are summed in batches of at most :data:`DRAW_BATCH` bytes.
+Dispatch and streaming. ``--uncertainty NAME`` names one entry of the table
+:data:`ident.estimation.covariances.METHODS` (:func:`covariance`): :func:`classical`, :func:`hac`
+here, :func:`ident.estimation.bootstrap.bootstrap`. HAC and the bootstrap need the rows again
+once the estimate and its weights are known (HAC: the residuals at the estimate; the bootstrap:
+the rows with the final weights); they visit them per log through
+:class:`ident.estimation.passes.LogPasses` (from memory or by processing the log again; in this
+process or on the Dask worker that holds the log) and combine small per-log results. HAC's lag
+rule reads the scores of the pilot samples only (a pass that stops once it has them), then one
+pass per log adds ``L + 1`` matrices ``p × p``, keeping the last ``L`` scores (cost
+``O(T L p²)``). The bootstrap keeps, per segment of ``g`` consecutive samples, its rows' Gram
+matrix in the coordinates whitened by the full fit's factor and its score sum
+(:class:`ident.estimation.bootstrap.Segments`, ``p (p + 2)`` doubles); ``g`` is 1 unless the
+segments would take more than :data:`ident.estimation.bootstrap.SEGMENT_BUDGET` bytes, in which
+case it is the smallest power of 2 that fits, and blocks start at segment boundaries and span
+``round(b / g)`` segments (at least one). A draw is an exact refit of its rows by a ``p × p``
+solve (:func:`ident.estimation.bootstrap.bootstrap_covariance`); draws are summed in batches of
+at most :data:`ident.estimation.bootstrap.DRAW_BATCH` bytes.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib
 import math
-from dataclasses import dataclass, field
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ident import defaults
-from ident.estimation.block_length import MIN_OBSERVATIONS, circular_block_length
-from ident.errors import IdentifiabilityError
-from ident.estimation.least_squares import MAX_CONDITION
-from ident.estimation.passes import Passes, Replay
+from ident.estimation import covariances
+from ident.estimation.least_squares import Estimate
+from ident.estimation.passes import LogPasses, Replay
 from ident.logs.processing import Rows
 
 #: HAC: at most this many lags are chosen by the automatic rule.
 MAX_LAGS = 64
 #: HAC: the automatic rule looks at the scores of the first this many used samples.
 PILOT_SAMPLES = 4096
-#: The bootstrap's segments take at most this many bytes.
-SEGMENT_BUDGET = 32 * 2**20
-#: The bootstrap sums as many draws at once as fit in this many bytes.
-DRAW_BATCH = 32 * 2**20
 #: What the calibration study (``bench/calibration.py``, default processing) found for each method,
 #: recorded in ``fit.json``'s ``uncertainty.calibration`` and named in the report's notes.
 CALIBRATION: dict[str, str] = {
@@ -100,10 +103,6 @@ CALIBRATION: dict[str, str] = {
     "bootstrap/cube-root": ("short blocks (bench/calibration.py: Panda log halves 85.9 % of 64 parameters within ±2, "
                             "honest 95.4 %)"),
 }
-#: How :func:`politis_white_block` combines the score components' block lengths.
-BLOCK_STATISTIC = np.median
-#: The bootstrap fails when more than this share of its draws do not identify every parameter.
-MAX_FAILED_DRAWS = 0.1
 
 
 @dataclass(frozen=True)
@@ -140,8 +139,8 @@ class UncertaintySettings:
     block_rule: str = defaults.BOOTSTRAP_BLOCK_RULE
 
     def __post_init__(self) -> None:
-        if self.method not in defaults.UNCERTAINTY_METHODS:
-            raise ValueError(f"uncertainty method {self.method!r}: choose one of {', '.join(defaults.UNCERTAINTY_METHODS)}")
+        if self.method not in covariances.METHODS:
+            raise ValueError(f"uncertainty method {self.method!r}: choose one of {', '.join(covariances.METHODS)}")
         if self.lags is not None and self.lags < 0:
             raise ValueError(f"HAC lags {self.lags}: must be ≥ 0 (0 gives the heteroskedasticity-consistent covariance)")
         if self.draws < 2:
@@ -185,28 +184,30 @@ class Uncertainty:
     details: dict[str, Any]
 
 
-def covariance(settings: UncertaintySettings, classical: NDArray[np.float64], passes: Passes, beta: NDArray[np.float64],
-               r_inv: NDArray[np.float64], weights: RowWeights, n_rows: int, paths: tuple[str, ...]) -> Uncertainty:
-    """The covariance of ``beta`` by ``settings.method``.
+@dataclass(frozen=True)
+class Fitted:
+    """What a σ method is given besides its settings and the passes over the rows.
 
-    Parameters
+    Attributes
     ----------
-    settings
-        Method and its options.
-    classical
-        The classical covariance ``s² R^{-1} R^{-T}`` (returned for ``"classical"``).
-    passes
-        The fit's used rows.
-    beta
-        The estimate.
-    r_inv
-        ``R^{-1}`` of the weighted stacked rows.
+    estimate
+        The estimate: its values, its classical covariance ``s² R^{-1} R^{-T}`` and ``R^{-1}``
+        of the weighted stacked rows.
     weights
-        The estimator's row weights.
-    n_rows
+        The estimator's row weights (fixed).
+    rows
         Joint rows used (for the degrees-of-freedom factor).
-    paths
-        Log paths, for messages.
+    """
+
+    estimate: Estimate
+    weights: RowWeights
+    rows: int
+
+
+def covariance(settings: UncertaintySettings, fitted: Fitted, passes: LogPasses) -> Uncertainty:
+    """The covariance of ``fitted.estimate`` by ``settings.method``, dispatched through the one
+    table of σ methods (:data:`ident.estimation.covariances.METHODS`), with its calibration
+    recorded (:func:`calibrated`).
 
     Raises
     ------
@@ -215,13 +216,37 @@ def covariance(settings: UncertaintySettings, classical: NDArray[np.float64], pa
     ident.errors.IdentifiabilityError
         Too many bootstrap draws do not identify every parameter.
     """
-    if settings.method == "classical":
-        unc = Uncertainty(classical, {"method": "classical"})
-    elif settings.method == "hac":
-        unc = _hac(settings, passes, beta, r_inv, weights, n_rows, paths)
+    return calibrated(covariances.get(settings.method).implementation()(settings, fitted, passes))
+
+
+def classical(settings: UncertaintySettings, fitted: Fitted, passes: LogPasses) -> Uncertainty:
+    """The classical covariance ``s² R^{-1} R^{-T}`` of the estimate (no pass over the rows)."""
+    return Uncertainty(fitted.estimate.covariance, {"method": "classical"})
+
+
+def hac(settings: UncertaintySettings, fitted: Fitted, passes: LogPasses) -> Uncertainty:
+    """The HAC covariance (module docstring) from per-log sums: the pilot's lag products
+    (:func:`log_pilot`) when the lags are not given, then the score autocovariances
+    (:func:`log_autocovariances`, added over the logs: lags do not cross logs).
+
+    Raises
+    ------
+    ValueError
+        Lags above :func:`lag_bound`.
+    """
+    beta, weights = fitted.estimate.values, fitted.weights
+    lags = settings.lags
+    if lags is not None:
+        check_lags(lags, passes.samples, passes.paths)
     else:
-        unc = _bootstrap(settings, passes, beta, r_inv, weights, paths)
-    return calibrated(unc)
+        shares = pilot_shares(passes.samples)
+        products = [d for d in passes.per_log([
+            functools.partial(log_pilot, weights=weights.of_log(i), beta=beta, share=share) if share > 0 else None
+            for i, share in enumerate(shares)]) if d is not None]
+        lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), passes.samples)
+    gamma = passes.summed([functools.partial(log_autocovariances, weights=weights.of_log(i), beta=beta, lags=lags)
+                           for i in range(passes.count)])
+    return hac_covariance(gamma, fitted.estimate.r_inv, fitted.rows, settings, passes.rates)
 
 
 def calibrated(unc: Uncertainty) -> Uncertainty:
@@ -235,7 +260,7 @@ def calibrated(unc: Uncertainty) -> Uncertainty:
                                         "calibration": CALIBRATION.get(key, CALIBRATION[method])})
 
 
-def _scores(rows: Rows, w: NDArray[np.float64], beta: NDArray[np.float64]) -> NDArray[np.float64]:
+def scores(rows: Rows, w: NDArray[np.float64], beta: NDArray[np.float64]) -> NDArray[np.float64]:
     """``g_t = Σ_j w_tj² e_tj y_tj``, ``(m, p)``."""
     e = rows.tau - rows.yb @ beta
     return np.einsum("mj,mjp->mp", w * w * e, rows.yb)
@@ -278,46 +303,6 @@ class _Autocovariances:
             if first < len(ext):
                 self.gamma[lag] += ext[first:].T @ ext[first - lag : len(ext) - lag]
         self.previous[log] = (segment, ext[len(ext) - lags :] if lags else ext[:0])
-
-
-def _hac(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64], r_inv: NDArray[np.float64],
-         weights: RowWeights, n_rows: int, paths: Sequence[str]) -> Uncertainty:
-    p = len(beta)
-    pilot: list[tuple[int, NDArray[np.float64], int]] = []
-    acov: list[_Autocovariances] = []  # made once the lags are known
-
-    def start(lags: int) -> None:
-        acov.append(_Autocovariances(np.zeros((lags + 1, p, p))))
-        for log, g, segment in pilot:
-            acov[0].add(log, g, segment)
-        pilot.clear()
-
-    def choose() -> None:
-        logs, left, series = sorted({log for log, _, _ in pilot}), PILOT_SAMPLES, []
-        for k in logs:  # the first PILOT_SAMPLES used samples, log by log
-            g = np.vstack([g for log, g, _ in pilot if log == k])[:left]
-            series.append(g)
-            left -= len(g)
-        products = [lag_products(g) for g in series]
-        start(choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(len(g) for g in series),
-                          passes.samples))
-
-    def visit(log: int, offset: int, rows: Rows) -> None:
-        g = _scores(rows, weights(log, offset, rows), beta)
-        if acov:
-            acov[0].add(log, g, rows.segment)
-            return
-        pilot.append((log, g, rows.segment))
-        if sum(len(x) for _, x, _ in pilot) >= PILOT_SAMPLES:
-            choose()
-
-    if settings.lags is not None:
-        check_lags(settings.lags, passes.samples, paths)
-        start(settings.lags)
-    passes.run(visit)
-    if not acov:
-        choose()
-    return hac_covariance(acov[0].gamma, r_inv, n_rows, settings, passes.rates)
 
 
 def hac_covariance(gamma: NDArray[np.float64], r_inv: NDArray[np.float64], n_rows: int, settings: UncertaintySettings,
@@ -393,12 +378,12 @@ def log_pilot(replay: Replay, weights: RowWeights, beta: NDArray[np.float64], sh
               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """One log's contribution to the lag rule: :func:`lag_products` of the scores of its first
     ``share`` used samples (:func:`pilot_shares`) at the estimate ``beta``; stops reading early."""
-    scores: list[NDArray[np.float64]] = []
+    parts: list[NDArray[np.float64]] = []
     offset = 0
 
     def push(rows: Rows) -> None:
         nonlocal offset
-        scores.append(_scores(rows, weights(0, offset, rows), beta))
+        parts.append(scores(rows, weights(0, offset, rows), beta))
         offset += len(rows.index)
         if offset >= share:
             raise _Enough
@@ -407,246 +392,35 @@ def log_pilot(replay: Replay, weights: RowWeights, beta: NDArray[np.float64], sh
         replay(push)
     except _Enough:
         pass
-    g = np.vstack(scores)[:share] if scores else np.zeros((0, len(beta)))
+    g = np.vstack(parts)[:share] if parts else np.zeros((0, len(beta)))
     return lag_products(g)
 
 
-def log_autocovariances(replay: Replay, weights: RowWeights, beta: NDArray[np.float64], lags: int) -> NDArray[np.float64]:
+def log_autocovariances(replay: Replay, weights: RowWeights, beta: NDArray[np.float64], lags: int,
+                        total: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """One log's ``Γ_l = Σ_t g_t g_{t-l}ᵀ``, ``l = 0..lags`` ``(lags + 1, p, p)``, at the estimate
-    ``beta``: sum them over the logs for :func:`hac_covariance` (lags do not cross logs)."""
-    acov = _Autocovariances(np.zeros((lags + 1, len(beta), len(beta))))
+    ``beta``, added to ``total`` (the other logs' sum so far, changed in place; ``None``: a new
+    array): the sum over the logs is :func:`hac_covariance`'s input (lags do not cross logs)."""
+    acov = _Autocovariances(np.zeros((lags + 1, len(beta), len(beta))) if total is None else total)
     offset = 0
 
     def push(rows: Rows) -> None:
         nonlocal offset
-        acov.add(0, _scores(rows, weights(0, offset, rows), beta), rows.segment)
+        acov.add(0, scores(rows, weights(0, offset, rows), beta), rows.segment)
         offset += len(rows.index)
 
     replay(push)
     return acov.gamma
 
 
-def segment_length(samples: Sequence[int], p: int) -> int:
-    """The bootstrap's segment length: the smallest power of 2 whose segments (:class:`Segments`)
-    for logs of ``samples`` used samples fit :data:`SEGMENT_BUDGET`."""
-    g = 1
-    while sum(math.ceil(n / g) for n in samples) * p * (p + 2) * 8 > SEGMENT_BUDGET:
-        g *= 2
-    return g
 
 
-def bootstrap_blocks(settings: UncertaintySettings, segments: Sequence[Segments], g: int, samples: Sequence[int],
-                     rates: Sequence[float], paths: Sequence[str]) -> list[int]:
-    """Per log, the bootstrap's block length in used samples: ``settings.block_s``, else by
-    ``settings.block_rule`` (Politis–White on the log's segment scores, :func:`log_segments`;
-    or ``ceil(T^{1/3})``), at most a quarter of the log (:func:`lag_bound`, the bound of the HAC
-    lags, for the same reason: the draws of blocks that long vary less than the estimate, as
-    their few blocks overlap and the log's ends are rarely drawn; on a 60 s, 1481-sample log the
-    median σ with blocks of 3, 15 and 29 s was 1.08, 0.63 and 0.46 of the Politis–White σ).
-    The rules' blocks are cut to the bound (they reach it only on logs of fewer than 144 used
-    samples: Politis–White's own cap is ``3 √T``).
-
-    Raises
-    ------
-    ValueError
-        A given block longer than a quarter of its log.
-    """
-    blocks = []
-    for seg, n, rate, path in zip(segments, samples, rates, paths):
-        bound = max(1, lag_bound(n))
-        if settings.block_s is not None:
-            b = max(1, round(settings.block_s * rate))
-            if b > bound:
-                raise ValueError(f"bootstrap block length {b / rate:.3g} s ({b} samples) is longer than a quarter of "
-                                 f"{path} ({n / rate:.3g} s of used samples, at most {bound / rate:.3g} s): blocks that "
-                                 "long bias σ towards 0; choose a shorter --block-length or leave it out")
-        elif settings.block_rule == "cube-root":
-            b = min(math.ceil(n ** (1.0 / 3.0)), bound)
-        else:
-            b = min(politis_white_block(seg.scores) * g, bound)
-        blocks.append(b)
-    return blocks
+#: Names of the bootstrap (:mod:`ident.estimation.bootstrap`) read from this module before it had one of its own.
+_BOOTSTRAP = ("SEGMENT_BUDGET", "DRAW_BATCH", "BLOCK_STATISTIC", "MAX_FAILED_DRAWS", "segment_length", "bootstrap_blocks",
+              "politis_white_block", "Segments", "log_segments", "draw_counts", "_within_stretches", "bootstrap_covariance")
 
 
-def politis_white_block(scores: NDArray[np.float64]) -> int:
-    """The block length (in rows of ``scores``) of Politis & White's rule
-    (:func:`ident.estimation.block_length.circular_block_length`) per score component; the median over the
-    components that vary, at least 1. (The largest over the components gave σ too wide on the
-    Panda halves, 100 % within ±2 for the 64 parameters; the median 93.8 %, measured with
-    ``arch``'s implementation and the processing defaults then: ``bench/calibration.py``.)
-
-    Raises
-    ------
-    ValueError
-        Fewer than :data:`ident.estimation.block_length.MIN_OBSERVATIONS` rows.
-    """
-    if len(scores) < MIN_OBSERVATIONS:
-        raise ValueError(f"{len(scores)} bootstrap segments: the Politis–White block rule needs at least "
-                         f"{MIN_OBSERVATIONS}; give --block-length S")
-    varying = scores[:, np.std(scores, axis=0) > 0]
-    if not varying.shape[1]:
-        return 1
-    return max(1, math.ceil(float(BLOCK_STATISTIC(circular_block_length(varying)))))
-
-
-@dataclass(frozen=True)
-class Segments:
-    """One log's bootstrap segments of ``g`` consecutive used samples, whitened by the full fit's
-    factor ``R`` (``W_s = Y_s R^{-1}``, ``Y_s`` the segment's weighted rows).
-
-    Attributes
-    ----------
-    grams
-        ``W_sᵀ W_s`` per segment, ``(segments, p, p)`` (the whole fit's sum is the identity).
-    scores
-        ``Σ_t g_t`` over the segment's samples at the estimate, ``(segments, p)`` (module docstring).
-    whitened
-        ``R^{-T}`` times the scores, ``(segments, p)``.
-    pieces
-        The first segment of each stretch of consecutive samples: ``[0]``, and one more per gap
-        that splits the log (:mod:`ident.logs.processing`); a bootstrap block stays within a stretch.
-    """
-
-    grams: NDArray[np.float64]
-    scores: NDArray[np.float64]
-    whitened: NDArray[np.float64]
-    pieces: NDArray[np.intp] = field(default_factory=lambda: np.zeros(1, np.intp))
-
-
-@dataclass
-class _SegmentSums:
-    """Accumulates one log's :class:`Segments` chunk by chunk."""
-
-    g: int
-    weights: RowWeights
-    beta: NDArray[np.float64]
-    r_inv: NDArray[np.float64]
-    grams: list[NDArray[np.float64]] = field(default_factory=list)
-    scores: list[NDArray[np.float64]] = field(default_factory=list)
-    offset: int = 0
-    pieces: list[int] = field(default_factory=lambda: [0])
-    piece: int | None = None
-
-    def push(self, rows: Rows) -> None:
-        if self.piece is not None and rows.segment != self.piece:
-            self.pieces.append(-(-self.offset // self.g))  # a segment of g samples across the gap stays in the first
-        self.piece = rows.segment
-        w = self.weights(0, self.offset, rows)
-        p = len(self.beta)
-        whitened = (rows.yb * w[..., None]) @ self.r_inv  # (m, joints, p)
-        g_t = _scores(rows, w, self.beta)
-        first = self.offset
-        self.offset += len(rows.index)
-        start = 0
-        while start < len(g_t):
-            segment = (first + start) // self.g
-            stop = min(len(g_t), (segment + 1) * self.g - first)
-            part = whitened[start:stop].reshape(-1, p)
-            if segment == len(self.grams):
-                self.grams.append(np.zeros((p, p)))
-                self.scores.append(np.zeros(p))
-            self.grams[segment] += part.T @ part
-            self.scores[segment] += g_t[start:stop].sum(axis=0)
-            start = stop
-
-
-def log_segments(replay: Replay, weights: RowWeights, g: int, beta: NDArray[np.float64],
-                 r_inv: NDArray[np.float64]) -> Segments:
-    """One log's bootstrap :class:`Segments` (``g``: :func:`segment_length` of all logs) at the
-    estimate ``beta`` with ``R^{-1}`` of the whole fit's weighted rows."""
-    sums = _SegmentSums(g, weights, beta, r_inv)
-    replay(sums.push)
-    scores = np.array(sums.scores)
-    pieces = np.unique([p for p in sums.pieces if p < len(scores)] or [0])
-    return Segments(np.array(sums.grams), scores, scores @ r_inv, pieces.astype(np.intp))
-
-
-def draw_counts(rng: np.random.Generator, segments: Sequence[int], spans: Sequence[int],
-                pieces: Sequence[NDArray[np.intp]] | None = None) -> NDArray[np.float64]:
-    """How often one draw takes each segment: per log (``segments[i]`` segments, blocks of
-    ``spans[i]``), blocks starting anywhere, uniformly with replacement, until the log is as long
-    as it was (the last block cut); the logs' counts concatenated. With ``pieces``
-    (:attr:`Segments.pieces` per log) a block lies within one stretch of consecutive samples:
-    it starts anywhere it fits, and a stretch shorter than a block is one block of its own."""
-    counts = []
-    for i, (n, k) in enumerate(zip(segments, spans)):
-        first = np.zeros(1, np.intp) if pieces is None else np.asarray(pieces[i], np.intp)
-        if len(first) == 1:
-            starts = rng.integers(0, n - k + 1, size=math.ceil(n / k))
-            cells = (starts[:, None] + np.arange(k)).ravel()
-        else:
-            cells = _within_stretches(rng, first, n, k)
-        counts.append(np.bincount(cells[:n], minlength=n).astype(float))
-    return np.concatenate(counts)
-
-
-def _within_stretches(rng: np.random.Generator, first: NDArray[np.intp], n: int, k: int) -> NDArray[np.intp]:
-    """The segments one draw takes (at least ``n``, in order) from blocks of ``k`` segments that
-    lie within the stretches starting at segments ``first`` (:func:`draw_counts`)."""
-    sizes = np.diff(np.append(first, n))
-    starts = np.concatenate([np.arange(a, a + max(size - k, 0) + 1) for a, size in zip(first, sizes)])
-    room = np.concatenate([np.full(max(size - k, 0) + 1, min(size, k)) for size in sizes])
-    taken: list[NDArray[np.intp]] = []
-    total = 0
-    while total < n:  # one round when every stretch holds a block
-        pick = rng.integers(0, len(starts), size=math.ceil((n - total) / k))
-        cells = starts[pick, None] + np.arange(k)
-        taken.append(cells[np.arange(k) < room[pick, None]])
-        total += len(taken[-1])
-    return np.concatenate(taken)
-
-
-def bootstrap_covariance(settings: UncertaintySettings, segments: Sequence[Segments], blocks: Sequence[int],
-                         g: int, rates: Sequence[float], r_inv: NDArray[np.float64]) -> Uncertainty:
-    """The moving-block bootstrap covariance from every log's segments (:func:`log_segments`, in
-    the logs' order) and block lengths (:func:`bootstrap_blocks`).
-
-    A draw that takes segment ``s`` ``c_s`` times is refitted exactly: its least-squares estimate
-    solves ``(Σ c_s W_sᵀ W_s) R (β_d − β) = Σ c_s R^{-T} S_s`` (``S_s`` the segment's score sum at
-    the full fit's ``β``; the normal equations of the draw's rows, written in the coordinates
-    whitened by the full fit's ``R``, where the draw's matrix is near the identity: its condition
-    number is that of the draw relative to the whole fit, not the square of the rows'), so a draw
-    costs a ``p × p`` solve instead of a QR of all its rows.
-
-    Raises
-    ------
-    ident.errors.IdentifiabilityError
-        Too many draws do not identify every parameter.
-    """
-    p = len(r_inv)
-    spans = [max(1, round(b / g)) for b in blocks]
-    rng = np.random.default_rng(settings.seed)
-    grams = np.concatenate([s.grams for s in segments]).reshape(-1, p * p)
-    whitened = np.concatenate([s.whitened for s in segments])
-    sizes = [len(s.grams) for s in segments]
-    pieces = [s.pieces for s in segments]
-    limit = (MAX_CONDITION / np.linalg.cond(r_inv)) ** 2  # the draw's rows: cond(W_d) · cond(R) ≤ MAX_CONDITION
-    batch = max(1, DRAW_BATCH // (8 * (p * p + len(grams))))
-    steps = []
-    for first in range(0, settings.draws, batch):
-        counts = np.array([draw_counts(rng, sizes, spans, pieces) for _ in range(min(batch, settings.draws - first))])
-        gram = (counts @ grams).reshape(-1, p, p)
-        eig = np.linalg.eigvalsh(gram)
-        good = (eig[:, 0] > 0) & (eig[:, -1] <= limit * eig[:, 0])
-        if good.any():
-            steps.append(np.linalg.solve(gram[good], (counts[good] @ whitened)[..., None])[..., 0])
-    estimates = np.concatenate(steps) if steps else np.zeros((0, p))
-    failed = settings.draws - len(estimates)
-    if failed > MAX_FAILED_DRAWS * settings.draws or len(estimates) < 2:
-        raise IdentifiabilityError(
-            f"{failed} of {settings.draws} bootstrap draws do not identify every base parameter (at most "
-            f"{MAX_FAILED_DRAWS:.0%} may fail); use longer logs, longer blocks (--block-length) or --uncertainty hac")
-    cov = r_inv @ np.cov(estimates, rowvar=False, ddof=1).reshape(p, p) @ r_inv.T
-    cov = 0.5 * (cov + cov.T)
-    return Uncertainty(cov, {"method": "bootstrap", "draws": settings.draws, "failed_draws": failed,
-                             "seed": settings.seed, "block_rule": "given" if settings.block_s is not None else settings.block_rule,
-                             "block_samples": [k * g for k in spans],
-                             "block_s": [k * g / r for k, r in zip(spans, rates)], "segment_samples": g})
-
-
-def _bootstrap(settings: UncertaintySettings, passes: Passes, beta: NDArray[np.float64], r_inv: NDArray[np.float64],
-               weights: RowWeights, paths: tuple[str, ...]) -> Uncertainty:
-    g = segment_length(passes.samples, len(beta))
-    segments = [log_segments(passes.replay(i), weights.of_log(i), g, beta, r_inv) for i in range(passes.count)]
-    blocks = bootstrap_blocks(settings, segments, g, passes.samples, passes.rates, paths)
-    return bootstrap_covariance(settings, segments, blocks, g, passes.rates, r_inv)
+def __getattr__(name: str) -> Any:
+    if name in _BOOTSTRAP:
+        return getattr(importlib.import_module("ident.estimation.bootstrap"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
