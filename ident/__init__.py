@@ -26,6 +26,8 @@ _EXPORTS = {
     "load_model": ".models.model_file",
     "Regressor": ".dynamics.regressor",
     "build_regressor": ".dynamics.regressor",
+    "fit": ".estimation.api",
+    "FitResult": ".estimation.result",
 }
 
 __all__ = sorted(_EXPORTS)
