@@ -2,7 +2,7 @@
 
 For each candidate covariance (classical; HAC with Andrews' lags and with 1 s of lags; the
 moving-block bootstrap with ``T^(1/3)`` blocks, 1 s blocks and Politis–White data-driven
-blocks, :func:`ident.estimation.uncertainty.politis_white_block`) it prints Markdown tables of:
+blocks, :func:`ident.estimation.bootstrap.politis_white_block`) it prints Markdown tables of:
 
 * **Panda halves** (real data, Gaz et al. 2019, ``../shared/realdata/panda_gaz2019``, converted
   by ``datasets/panda_gaz2019/to_csv.py``): each half of the log fitted alone (OLS, the

@@ -43,7 +43,7 @@ stamp noise (std 0.2 ms on the 1 ms grid; the samples stay on the grid): how man
 clocks the rule rebuilt, and the RMS over parameters and seeds of the error against the truth
 in units of the σ of the fit with the stamps as simulated (1.0: as good as the true times).
 
-Targets (issue 19): Panda held-out ≤ 1.50 %, KR15 closed-loop coverage ≥ 97 % with the default σ,
+Targets: Panda held-out ≤ 1.50 %, KR15 closed-loop coverage ≥ 97 % with the default σ,
 and no setting that drops more than 15 % of the rows of the real log or of the slow arm without
 the fit's note saying why (it does whenever ``--min-speed`` excludes more than 15 %: listed as
 "noted"); the last column lists the targets a candidate misses, and the last lines which
@@ -102,7 +102,7 @@ NOISE = Noise(encoder_counts=2**20, position_std=1e-5, torque_relative=0.01)
 #: The validation torque of every candidate is filtered like this for the held-out errors.
 YARDSTICK = Processing(cutoff_hz=10.0, order=4, min_speed=0.0)
 FIT_PART, HELD_OUT = (0.0, 0.6), (0.6, 1.0)
-#: Targets of issue 19.
+#: Targets of the defaults (module docstring).
 PANDA_TARGET, COVERAGE_TARGET, DROP_TARGET = 1.50, 0.97, 0.15
 SLOW_RMS_SPEED = 0.16  # rad/s
 #: ``ident simulate --jitter`` of the clock study (s, std of the stamps' noise).

@@ -14,8 +14,8 @@ Econometric Reviews 28(4), 2009. For a stationary series ``x_1..x_n`` with autoc
   ``b = (2 G² / D)^{1/3} n^{1/3}``, at most ``⌈min(3 √n, n / 3)⌉`` and at least 1.
 
 Written here from the papers (a few lines of numpy) rather than imported from ``arch``, whose
-import pulls in pandas, statsmodels and matplotlib: 1.8–2.4 s of a default fit's start-up, more
-than the whole σ step. ``arch.bootstrap.optimal_block_length`` implements the same rule with its
+import pulls in pandas, statsmodels and matplotlib (longer than the whole σ step:
+``bench/startup.py`` measures start-up). ``arch.bootstrap.optimal_block_length`` implements the same rule with its
 own sample autocorrelations (over the overlapping parts) and counts the ``K_n`` lags from ``m̂``
 rather than ``m̂ + 1``; ``tests/estimation/test_block_length.py`` checks this one against the closed form
 of an AR(1) series and against ``arch``.

@@ -1,17 +1,17 @@
 """``ident fit --workers N`` / ``--scheduler ADDRESS``: the logs of one fit processed on a Dask cluster.
 
-Each log's first pass (reading, processing, QR accumulation: :func:`ident.estimation.fit.partial_fit`)
+Each log's first pass (reading, processing, QR accumulation: :func:`ident.estimation.first_pass.partial_fit`)
 runs as one task on a worker; the small per-joint factors come back to the client, which merges
-them in the logs' order (:func:`ident.estimation.fit.merge`, the same factors as the serial fit) and
-solves. Whatever needs the rows again at the estimate runs per log on the workers too, next to
-the log's first pass (from the rows it kept, while they fit the worker's row budget, a quarter
-of its memory limit: :func:`worker_budget`; else by processing the log again), and only small
-per-log results come back: for HAC the lag products of the pilot samples
-(:func:`ident.estimation.uncertainty.log_pilot`) and the score autocovariances
-(:func:`ident.estimation.uncertainty.log_autocovariances`; lags do not cross logs, so they add up); for
-the bootstrap each log's whitened segment sums (:func:`ident.estimation.uncertainty.log_segments`), the draws
-being made here; for IRLS, per iteration, each log's residuals (the robust scales are medians
-over all logs) and then its reweighted QR factors (:mod:`ident.estimation.robust`). The result equals the
+them in the logs' order (:func:`ident.estimation.first_pass.merge`, the same factors as the serial
+fit). The client then runs the fit engine (:func:`ident.estimation.engine.second_stage`, the
+same as the serial fit's) with :class:`_WorkerPasses`, this module's implementation of the
+per-log pass interface (:class:`ident.estimation.passes.LogPasses`): whatever needs the rows
+again runs per log on the worker of the log's first pass (from the rows it kept, while they fit
+the worker's row budget, a quarter of its memory limit: :func:`worker_budget`; else by
+processing the log again), and only small per-log results come back (for HAC the lag products
+of the pilot samples and the score autocovariances, which add up over the logs; for the
+bootstrap each log's whitened segment sums, the draws being made on the client; for IRLS, per
+iteration, each log's residuals and then its reweighted QR factors). The result equals the
 serial fit up to round-off (summation order).
 
 Workers rebuild the model from its file (path, friction, rotor-inertia settings: a
@@ -248,8 +248,8 @@ START_ENV = "IDENT_DASK_START"
 
 
 def first_start() -> str:
-    """How local worker processes start: forked from this process on Linux (about 0.1 s, against
-    1.3-1.6 s for a fresh interpreter importing ident and Dask), a fresh interpreter elsewhere
+    """How local worker processes start: forked from this process on Linux (a fork is over long
+    before a fresh interpreter has imported ident and Dask), a fresh interpreter elsewhere
     (forking is unsafe on macOS), or as :data:`START_ENV` says. Only the first start forks, from
     a process with no threads of ident's running; a worker restarted later (e.g. after it died)
     starts fresh.
@@ -271,7 +271,7 @@ def first_start() -> str:
 def _worker_environ(workers: int) -> dict[str, Any]:
     """Environment of local worker processes: Dask's, without its fixed ``MALLOC_TRIM_THRESHOLD_``
     (it turns off glibc's adaptive mmap threshold, so every block's arrays were mapped and
-    unmapped again: 20 s of system time per 16 ten-minute logs), with the cores per worker as
+    unmapped again, in system time), with the cores per worker as
     ident's thread count (``N`` workers' pools would oversubscribe the cores otherwise), and this
     process's id, which the workers watch (:mod:`ident.runtime.worker_guard`)."""
     env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
@@ -336,7 +336,7 @@ def _local(workers: int, start: str | None = None) -> Iterator[Client]:
         # No work stealing: it moved second-pass tasks away from the worker holding their log's
         # rows (which then processed the log again); the scheduler's queue balances the first passes.
         # No statistical profiler: it samples every thread's stack every 10 ms, for a dashboard
-        # that is not started (about 5 % of the workers' CPU on the 16 logs of bench/fleet.py).
+        # that is not started (bench/fleet.py measures the workers' CPU time).
         # The preload makes each worker watch this process (ident.runtime.worker_guard).
         with dask.config.set({"distributed.worker.multiprocessing-method": start,
                               "distributed.scheduler.work-stealing": False,

@@ -124,8 +124,7 @@ def prefetched(items: Iterator[Block], depth: int = 2) -> Iterator[Block]:
 
     A process allowed one thread (:func:`ident.runtime.threads.count`, e.g. each worker of
     ``ident fit --workers`` with one core) reads in the consuming thread instead: a reader thread
-    could only take turns with it on that core, and the hand-overs cost CPU (about 0.2 s per
-    ten-minute 1 kHz log measured, 10 %).
+    could only take turns with it on that core, and the hand-overs cost CPU.
     """
     if threads.count() == 1:
         yield from items

@@ -85,7 +85,7 @@ def model_content(path: str | Path) -> tuple[str, ...]:
     """The sha256 of a model file and of the files it makes the loader read (e.g. its URDF):
     what a model built from it depends on (keys of per-process model caches, looked up by every
     task of ``ident fit --workers``: which files a model file names is found once per content
-    of it, not by parsing it again each time, 8 ms for the KR15's YAML)."""
+    of it, not by parsing it again each time)."""
     own = file_sha256(path)
     return (own, *(file_sha256(f) for f in _named_files(str(path), own)))
 

@@ -39,7 +39,7 @@ ROW_BUDGET = 2 * 2**30
 T = TypeVar("T")
 
 #: ``replay(push)`` calls ``push`` with one log's used rows in time order (e.g. :meth:`Passes.replay`,
-#: :func:`ident.estimation.fit.replay_log`).
+#: :func:`ident.estimation.first_pass.replay_log`).
 Replay = Callable[[Callable[[Rows], None]], None]
 
 

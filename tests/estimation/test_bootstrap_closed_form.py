@@ -1,4 +1,4 @@
-"""The moving-block bootstrap's covariance against its closed form (issue #20 §2).
+"""The moving-block bootstrap's covariance against its closed form.
 
 For a model with one constant column (``tau_t = beta + e_t``, the estimate the sample mean) and
 a log of ``n = k b`` samples, one draw of the moving-block bootstrap (Künsch 1989) takes ``k``
@@ -24,12 +24,8 @@ import numpy as np
 import pytest
 
 from ident.logs.processing import Rows
-from ident.estimation.uncertainty import (
-    JointWeights,
-    UncertaintySettings,
-    bootstrap_covariance,
-    log_segments,
-)
+from ident.estimation.bootstrap import bootstrap_covariance, log_segments
+from ident.estimation.uncertainty import JointWeights, UncertaintySettings
 
 N, BLOCK, DRAWS = 240, 12, 4000
 
@@ -66,7 +62,7 @@ def closed_form(x: np.ndarray, b: int, draws: int) -> tuple[float, float, float]
 
 
 def library_variance(x: np.ndarray, b: int, draws: int, seed: int) -> tuple[float, dict]:
-    """The bootstrap variance of the mean as :func:`ident.estimation.uncertainty.bootstrap_covariance` computes
+    """The bootstrap variance of the mean as :func:`ident.estimation.bootstrap.bootstrap_covariance` computes
     it, and what it records."""
     n = len(x)
     yb, keep = np.ones((n, 1, 1)), np.ones((n, 1), dtype=bool)

@@ -1,8 +1,8 @@
-"""Fits over several logs on Dask (issue 11): ``ident fit --workers N`` equals the serial fit.
+"""Fits over several logs on Dask: ``ident fit --workers N`` equals the serial fit.
 
 The merged per-log QR factors and the per-log HAC sums computed on a local cluster of two worker
 processes give the serial fit's parameters and σ to 1e-10 relative; the library pieces
-(:func:`ident.estimation.fit.partial_fit`, :func:`ident.estimation.fit.merge`, :func:`ident.estimation.uncertainty.log_autocovariances`)
+(:func:`ident.estimation.first_pass.partial_fit`, :func:`ident.estimation.first_pass.merge`, :func:`ident.estimation.uncertainty.log_autocovariances`)
 reproduce the serial fit without Dask; the serial path imports no Dask; bad options end with a
 one-line error.
 """

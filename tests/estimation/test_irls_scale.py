@@ -1,4 +1,4 @@
-"""IRLS's robust scale against its closed forms on Gaussian residuals (issue #20 §2).
+"""IRLS's robust scale against its closed forms on Gaussian residuals.
 
 On a log whose residuals are white Gaussian noise of known standard deviation ``σ_j`` per joint
 (the bundled 2-DOF pick-and-place model with viscous friction, so the model class matches;

@@ -1,11 +1,11 @@
-"""A fit of several logs against an independent whole-data computation (issue #20 §2).
+"""A fit of several logs against an independent whole-data computation.
 
-The serial fit and the Dask fleet both merge the logs' QR factors with :func:`ident.estimation.fit.merge`,
+The serial fit and the Dask fleet both merge the logs' QR factors with :func:`ident.estimation.first_pass.merge`,
 so comparing the two cannot see a fault in that shared piece (a log's partial dropped, or
-counted twice). Here each log's first pass (:func:`ident.estimation.fit.partial_fit`: its per-joint
+counted twice). Here each log's first pass (:func:`ident.estimation.first_pass.partial_fit`: its per-joint
 triangular factors ``R_lj`` and ``z_lj = Q_ljᵀ τ_lj``, which reproduce its rows' least-squares
 problem exactly) is stacked over logs and joints and solved by ``numpy.linalg.lstsq``, without
-:func:`ident.estimation.fit.merge` or :class:`ident.estimation.least_squares.Accumulator`: the fit of the three logs (OLS,
+:func:`ident.estimation.first_pass.merge` or :class:`ident.estimation.least_squares.Accumulator`: the fit of the three logs (OLS,
 classical σ) must give the same estimate, sample count and covariance
 ``s² (Σ R_ljᵀ R_lj)⁻¹``, ``s² = (Σ ||z_lj − R_lj β||² + residual outside the factors) / (n − p)``
 (``n`` joint rows), to round-off (1e-9 relative: the condition number of the stacked rows is

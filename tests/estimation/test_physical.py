@@ -16,7 +16,7 @@ Checks are independent of the SDP's own formulation:
 * poor excitation (4 s logs, 2 % torque noise, KR15): the physical fit predicts the torques of a
   held-out noise-free trajectory better than OLS, seed by seed;
 * model-file bounds (mass ± %, COM box) are obeyed, and bad ones give one-line errors;
-* acceptance (issue 19): a solution a round-off short of the margin on a large scaled
+* acceptance: a solution a round-off short of the margin on a large scaled
   pseudo-inertia (constructed: −5.9e-10 of its largest eigenvalue, as on the Panda) is polished
   and accepted, one −1e-2 short is refused in one line naming the body; both solvers under 1
   and 2 BLAS threads in-process (threadpoolctl) and as subprocesses (``cli.py`` and the library,
@@ -339,7 +339,7 @@ def test_damaged_physical_record_is_a_one_line_error(small_log: Path, tmp_path: 
         assert res.exit_code == 2 and message in res.output and "Traceback" not in res.output, res.output
 
 
-# -- acceptance and polish (issue 19: the fit never fails on round-off) -------------------------
+# -- acceptance and polish (the fit never fails on round-off) ----------------------------------
 def _kr15_first_solve(problem) -> np.ndarray:
     """``delta`` of the best-chi-square solve of ``problem`` (Clarabel), as the solver returns it."""
     import cvxpy as cp

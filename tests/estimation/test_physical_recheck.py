@@ -1,4 +1,4 @@
-"""The physical fit re-checks every constraint after polishing (issue #20 §2).
+"""The physical fit re-checks every constraint after polishing.
 
 :func:`ident.estimation.physical.accept_solution` accepts a solver's near-feasible point (no constraint
 short of its margin by more than ``NEAR_FEASIBLE × tolerance × scale``, the allowance), polishes

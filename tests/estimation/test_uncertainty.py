@@ -1,6 +1,6 @@
 """Uncertainty methods (:mod:`ident.estimation.uncertainty`) and the robust estimator (:mod:`ident.estimation.robust`).
 
-* Coverage on coloured noise (the issue's check): the bundled 2-DOF pick-and-place model with
+* Coverage on coloured noise: the bundled 2-DOF pick-and-place model with
   viscous friction (the model class matches the simulation exactly), a 24 s multisine at 500 Hz,
   torque noise that is white noise low-passed at 2 Hz (a disturbance correlated over a few
   decimated samples, as model errors are), 72 seeds, default processing and OLS. Two-sided:
@@ -176,17 +176,13 @@ def test_irls_resists_torque_spikes(model) -> None:
 
 
 def test_bootstrap_draws_are_exact_refits() -> None:
-    """The whitened per-segment Gram sums (:func:`ident.estimation.uncertainty.bootstrap_covariance`) give
+    """The whitened per-segment Gram sums (:func:`ident.estimation.bootstrap.bootstrap_covariance`) give
     each draw's least-squares refit: against ``numpy.linalg.lstsq`` on the draw's rows, taken
     again (each segment as often as the draw takes it), per-joint weights, masked rows,
     segments of 4 samples across chunk boundaries, two logs, columns of scale 1e-3..1e3."""
     from ident.logs.processing import Rows
-    from ident.estimation.uncertainty import (
-        JointWeights,
-        bootstrap_covariance,
-        draw_counts,
-        log_segments,
-    )
+    from ident.estimation.bootstrap import bootstrap_covariance, draw_counts, log_segments
+    from ident.estimation.uncertainty import JointWeights
 
     rng = np.random.default_rng(3)
     p, dof, g, scales = 5, 3, 4, np.array([0.5, 2.0, 1.0])
