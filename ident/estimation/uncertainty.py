@@ -105,6 +105,10 @@ CALIBRATION: dict[str, str] = {
 }
 
 
+#: Recorded for a method the calibration study has not run (e.g. one added to the table).
+UNCALIBRATED = "not studied by bench/calibration.py"
+
+
 @dataclass(frozen=True)
 class UncertaintySettings:
     """How to compute the covariance (module docstring).
@@ -257,7 +261,7 @@ def calibrated(unc: Uncertainty) -> Uncertainty:
     key = f"{method}/{unc.details['block_rule']}" if method == "bootstrap" else method
     default = defaults.UNCERTAINTY + (f"/{defaults.BOOTSTRAP_BLOCK_RULE}" if defaults.UNCERTAINTY == "bootstrap" else "")
     return Uncertainty(unc.covariance, {**unc.details, "default": key == default,
-                                        "calibration": CALIBRATION.get(key, CALIBRATION[method])})
+                                        "calibration": CALIBRATION.get(key, CALIBRATION.get(method, UNCALIBRATED))})
 
 
 def scores(rows: Rows, w: NDArray[np.float64], beta: NDArray[np.float64]) -> NDArray[np.float64]:
