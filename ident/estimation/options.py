@@ -75,7 +75,8 @@ class FitOptions:
 
     def __post_init__(self) -> None:
         check_clock(self.clock)
-        if self.prior_weight != 0 and not estimators.get(self.estimator).prior:
+        entry = estimators.get(self.estimator)
+        if self.prior_weight != 0 and not entry.prior:
             with_prior = " or ".join(e.name for e in estimators.ESTIMATORS.values() if e.prior)
             raise ValueError(f"--prior-weight {self.prior_weight:g}: only --estimator {with_prior} has a prior")
         if self.uncertainty.method == "bootstrap":

@@ -23,6 +23,7 @@ from cli_checks import one_line_error, run
 from ident.estimation import estimators
 from ident.estimation.estimators import Estimator, Refined
 from ident.estimation.least_squares import Accumulator, stacked_factor
+from ident.estimation.options import FitOptions
 from ident.estimation.uncertainty import JointWeights
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -127,4 +128,6 @@ def test_an_unknown_estimator_is_a_one_line_error(logs) -> None:
         ident.fit(MODEL, logs, estimator="ridge")
     with pytest.raises(ValueError, match="choose one of"):
         estimators.get("gls")
+    with pytest.raises(ValueError, match=r"^--estimator 'gls': choose one of"):  # refused with the options, before any work
+        FitOptions(estimator="gls")
     one_line_error(run("fit", logs[0], "--model", MODEL, "--estimator", "ridge"), "--estimator 'ridge'", "choose one of")
