@@ -15,6 +15,7 @@ later stage, made when called), :meth:`FitResult.to_frame` (a pandas DataFrame),
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -136,6 +137,22 @@ class FitResult:
     def to_json(self) -> str:
         """``ident.fit/1`` JSON text (non-finite numbers as ``null``)."""
         return json_text(self.to_dict())
+
+    @classmethod
+    def from_json(cls, text: str) -> FitResult:
+        """Rebuild a result from ``ident.fit/1`` JSON text (:meth:`to_json`, a ``fit.json``; see :meth:`from_dict`).
+
+        Raises
+        ------
+        ValueError
+            Not JSON, or not a valid ``ident.fit/1`` document (the message names the field).
+        """
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"not JSON ({exc.msg} at line {exc.lineno}, column {exc.colno}); "
+                             "give a file written by 'ident fit --out'") from None
+        return cls.from_dict(doc)
 
     def with_model(self, model: dict[str, Any]) -> FitResult:
         """The same result recording ``model`` (e.g. with paths relative to where it is written)."""

@@ -94,6 +94,15 @@ def test_summary_and_html_are_the_report(fitted) -> None:
         result.summary("pdf")
 
 
+def test_json_round_trip(fitted) -> None:
+    result, out, doc = fitted
+    again = ident.FitResult.from_json(result.to_json())
+    assert json.loads(again.to_json()) == json.loads(result.to_json()) == _without_model(doc) | {"model": result.model}
+    assert again.setup is None and result.setup is not None  # the model is not part of the document
+    with pytest.raises(ValueError, match="not JSON"):
+        ident.FitResult.from_json("{parameters")
+
+
 def test_to_frame_holds_the_file(fitted) -> None:
     result, _, doc = fitted
     frame = result.to_frame()
@@ -124,7 +133,7 @@ def test_predict_is_the_torque_command_and_y_beta(fitted, tmp_path) -> None:
     direct = np.einsum("njk,k->nj", y[:, :, list(setup.base.independent)], result.values)
     np.testing.assert_allclose(tau, direct, rtol=0, atol=1e-12 * scale)
     np.testing.assert_allclose(result.predict(q[3], dq[3], ddq[3]), tau[3], rtol=0, atol=1e-12 * scale)  # one sample
-    rebuilt = ident.FitResult.from_dict(json.loads(out.read_text()))  # no model at hand: rebuilt from the record
+    rebuilt = ident.FitResult.from_json(out.read_text())  # no model at hand: rebuilt from the record
     np.testing.assert_allclose(rebuilt.predict(q, dq, ddq), tau, rtol=0, atol=1e-12 * scale)
     with pytest.raises(ValueError, match="equal shape"):
         result.predict(q[:, :1], dq, ddq)
