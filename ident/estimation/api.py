@@ -22,12 +22,13 @@ from typing import Any
 from ident import defaults
 from ident.estimation import options as fitting
 from ident.estimation.first_pass import LogData, Progress
-from ident.estimation.inputs import ModelSetup, setup_model
+from ident.estimation.inputs import ModelSetup, setup_model, setup_robot
 from ident.estimation.result import FitResult
 from ident.estimation.run import fit_files
+from ident.models.robot import Robot
 
 
-def fit(model: str | Path | ModelSetup, logs: str | Path | LogData | Sequence[str | Path | LogData],
+def fit(model: str | Path | Robot | ModelSetup, logs: str | Path | LogData | Sequence[str | Path | LogData],
         estimator: str = "ols", uncertainty: str = defaults.UNCERTAINTY, *, workers: int | None = None,
         scheduler: str | None = None, progress: Progress | None = None, **options: Any) -> FitResult:
     """Identify the base parameters of ``model`` from ``logs``, as ``ident fit`` does.
@@ -35,9 +36,10 @@ def fit(model: str | Path | ModelSetup, logs: str | Path | LogData | Sequence[st
     Parameters
     ----------
     model
-        A model file (YAML or URDF), or a model already built
-        (:func:`ident.estimation.inputs.setup_model`; its ``friction`` and ``rotor_inertia`` are
-        then its own).
+        A model file (YAML or URDF), a loaded model (:func:`ident.load_model`) or one with its
+        regressor and base parameters built (:func:`ident.estimation.inputs.setup_model`); a
+        loaded model keeps its own drive terms (``friction`` and ``rotor_inertia`` are options of
+        loading it).
     logs
         Log files (MCAP or CSV), or logs in memory (:class:`ident.estimation.first_pass.LogData`:
         model joint order, torques in SI), fitted together.
@@ -67,7 +69,8 @@ def fit(model: str | Path | ModelSetup, logs: str | Path | LogData | Sequence[st
     TypeError
         An option ``ident fit`` does not have.
     ValueError, OSError
-        Bad logs or options (one-line messages), logs in memory with ``workers``/``scheduler``.
+        Bad logs or options (one-line messages), logs in memory or a loaded model with
+        ``workers``/``scheduler``, drive-term options with a loaded model.
     ident.errors.IdentifiabilityError
         The logs do not excite every base parameter.
     """
@@ -76,10 +79,17 @@ def fit(model: str | Path | ModelSetup, logs: str | Path | LogData | Sequence[st
     if not items:
         raise ValueError("no logs: give at least one log file or LogData")
     in_memory = [isinstance(log, LogData) for log in items]
-    if any(in_memory) or isinstance(model, ModelSetup):
+    loaded = isinstance(model, (Robot, ModelSetup))
+    if loaded and (chosen.friction is not None or chosen.rotor_inertia is not None):
+        raise ValueError("friction, rotor_inertia: a loaded model has its drive terms; give them when loading it "
+                         "(ident.load_model(path, friction, rotor_inertia)) or give the model file")
+    if any(in_memory) or loaded:
         if workers is not None or scheduler is not None:
             raise ValueError("workers/scheduler: Dask workers read log files with a model file; give paths for both")
-        setup = model if isinstance(model, ModelSetup) else setup_model(model, chosen.friction, chosen.rotor_inertia)
+        if isinstance(model, Robot):
+            setup = setup_robot(model)
+        else:
+            setup = model if isinstance(model, ModelSetup) else setup_model(model, chosen.friction, chosen.rotor_inertia)
         files = iter(fitting.open_logs(setup, [log for log in items if not isinstance(log, LogData)], chosen))
         sources = [log if memory else next(files) for log, memory in zip(items, in_memory)]
         return dataclasses.replace(fitting.fit_logs(setup, sources, chosen, progress), setup=setup)

@@ -49,13 +49,23 @@ def setup_model(path: str | Path, friction: frozenset[str] | None, rotor_inertia
                 samples: int | None = None, seed: int = 0, rtol: float = RTOL) -> ModelSetup:
     """Load a model, build its regressor and base parameters, and record the settings."""
     robot = load_model(path, friction, rotor_inertia)
+    return setup_robot(robot, samples, seed, rtol, {"path": str(path), "sha256": file_sha256(path),
+                                                    "friction": None if friction is None else sorted(friction),
+                                                    "rotor_inertia": rotor_inertia})
+
+
+def setup_robot(robot: Robot, samples: int | None = None, seed: int = 0, rtol: float = RTOL,
+                source: dict[str, Any] | None = None) -> ModelSetup:
+    """Build a loaded robot's regressor and base parameters (:func:`setup_model` of a model in
+    memory, e.g. :func:`ident.load_model`'s); ``source`` records where it came from (model file
+    ``path`` and ``sha256``, drive-term choices; ``None`` for a robot without a file)."""
     regressor = build_regressor(robot)
     base = base_parameters(regressor, robot.sampling_bounds(), samples, np.random.default_rng(seed), rtol)
     terms = sorted({t for j in robot.actuated_joints for t in j.friction.terms})
+    given = source or {}
     info = {
-        "path": str(path), "sha256": file_sha256(path), "name": robot.name,
-        "friction": None if friction is None else sorted(friction),
-        "rotor_inertia": rotor_inertia, "friction_modelled": terms,
+        "path": given.get("path"), "sha256": given.get("sha256"), "name": robot.name,
+        "friction": given.get("friction"), "rotor_inertia": given.get("rotor_inertia"), "friction_modelled": terms,
         "base": {"samples": samples, "seed": seed, "rtol": rtol, "count": base.count},
     }
     return ModelSetup(robot, regressor, base, info)

@@ -77,6 +77,17 @@ def test_logs_in_memory_fit_as_their_file(log) -> None:
         ident.fit(MODEL, [memory], workers=2)
 
 
+def test_a_loaded_model_fits_as_its_file(log) -> None:
+    from_file = ident.fit(MODEL, log, estimator="wls", uncertainty="hac")
+    for model in (ident.load_model(MODEL), setup_model(MODEL, None, None)):
+        loaded = ident.fit(model, log, estimator="wls", uncertainty="hac")
+        assert json.loads(loaded.to_json())["parameters"] == json.loads(from_file.to_json())["parameters"]
+        np.testing.assert_array_equal(loaded.covariance, from_file.covariance)
+    assert loaded.model["path"] == str(MODEL) and ident.fit(ident.load_model(MODEL), log).model["path"] is None
+    with pytest.raises(ValueError, match="a loaded model has its drive terms"):
+        ident.fit(ident.load_model(MODEL), log, friction={"viscous"})
+
+
 @pytest.fixture(scope="module")
 def fitted(log, tmp_path_factory) -> tuple[ident.FitResult, Path, dict]:
     out = tmp_path_factory.mktemp("api_fit") / "fit.json"
