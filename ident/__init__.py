@@ -33,6 +33,8 @@ _EXPORTS = {
     "Regressor": ".dynamics.regressor",
     "build_regressor": ".dynamics.regressor",
     # the commands (cli.py is these functions plus printing)
+    "fit": ".estimation.api",
+    "FitResult": ".estimation.result",
     "model": ".api.model",
     "ModelSummary": ".api.model",
     "report": ".api.model",
