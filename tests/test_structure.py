@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("ident.errors", "ident.defaults"),
     ("ident.runtime", "ident.files"),
+    ("ident.reports",),  # renderers of results given as data (their types imported for type checking only)
     ("ident.models",),
     ("ident.dynamics",),
     ("ident.motion",),
@@ -42,7 +43,6 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("ident.use",),
     ("excitation",),
     ("ident.frame",),
-    ("ident.reports",),
     ("ident.fleet",),
     ("ident.api", "ident"),
     ("cli",),

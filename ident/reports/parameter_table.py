@@ -15,10 +15,12 @@ import html
 import io
 import re
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ident.defaults import FORMATS
-from ident.estimation.fit import FitResult
+
+if TYPE_CHECKING:  # the table takes a fit as data: no import of the estimation stage
+    from ident.estimation.fit import FitResult
 
 #: Above this condition number the observation matrix is flagged (that paper reports 24.9).
 COND_WARN = 200.0

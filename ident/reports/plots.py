@@ -5,7 +5,7 @@ from __future__ import annotations
 import datetime
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 import numpy as np
@@ -16,8 +16,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from ident.files.figures import save_figure  # noqa: E402
-from ident.use.sizing import AxisSizing, Motor  # noqa: E402
-from ident.use.validate import Validation  # noqa: E402
+
+if TYPE_CHECKING:  # the renderers take the results as data: no import of the stages that make them
+    from ident.use.sizing import AxisSizing, Motor
+    from ident.use.validate import Validation
 
 
 def _save(fig: Figure, path: str | Path, force: bool, dpi: int) -> Path:
