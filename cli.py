@@ -1,83 +1,49 @@
-"""Command-line interface of ident (Typer). Thin: parse options, call the library, render.
-
-Each command calls one function of the Python API (``ident.validate``, ...; :mod:`ident.api`),
-whose keywords its parameters are named after, prints the result's tables
-(:mod:`ident.reports.tables`) and names the files written (the library checks and writes them:
-:mod:`ident.files.outputs`). Bad input ends a command with one line ``error: ...`` and exit code 2.
-
-Start-up is kept short (``ident --help`` must not wait for numpy, scipy or casadi): only typer,
-rich and the light modules ``ident.defaults``, ``ident.errors``, ``ident.files.outputs`` and
-``ident.models.terms`` are imported here at the top; each command imports what it uses.
+"""Command-line interface of ident (Typer): each command parses its options, calls one function
+of the Python API (:mod:`ident.api`; its parameters are named after the function's keywords),
+prints the result's tables (:mod:`ident.reports.tables`) and names the files the library wrote.
+Bad input ends a command with one line ``error: ...`` and exit code 2. ``ident --help`` must not
+wait for numpy, scipy or casadi: only light modules are imported at the top.
 """
 
 from __future__ import annotations
 
-import functools
 import gc
 import importlib
-import inspect
 import shutil
 import signal
-import sys
 import warnings
-from collections.abc import Callable, Iterable, Iterator
-from contextlib import ExitStack, contextmanager
+from collections.abc import Iterable, Iterator
+from contextlib import ExitStack, closing, contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, NoReturn, Optional
 
 import typer
 from rich.console import Console
 from rich.text import Text
-from typer.core import TyperGroup
 
 from ident import __version__, defaults
+from ident.api.command_line import (
+    SIGNALLED,
+    CommandGroup,
+    Terminated,
+    collect_from_here,
+    end_on_signals,
+    user_message,
+    with_options,
+)
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
 from ident.estimation import covariances, estimators
-from ident.files.outputs import OutputExistsError, check_outputs
-from ident.models.terms import parse_friction
+from ident.files.outputs import OutputExistsError
+from ident.models.terms import FRICTION_HELP, parse_friction
 
 if TYPE_CHECKING:
     from ident.estimation.options import FitOptions
 
-#: The exceptions module of the click that typer uses (its own vendored copy since typer 0.22).
-_click_errors = importlib.import_module(typer.BadParameter.__module__)
+class _Group(CommandGroup):
+    """The ``ident`` group: its parse errors are one ``error:`` line on stderr, like every other."""
 
-
-class _Group(TyperGroup):
-    """The ``ident`` group: errors of the argument parser (unknown option or command, missing
-    argument, bad value or choice) follow the rule of every other error of the CLI, one line
-    ``error: ...`` on stderr and exit code 2, instead of typer's boxed panel."""
-
-    def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
-             standalone_mode: bool = True, **extra: Any) -> Any:
-        if not standalone_mode:
-            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
-        try:
-            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
-        except _click_errors.UsageError as exc:
-            if type(exc).__name__ != "NoArgsIsHelpError":  # its help is printed already
-                path = self._command_path(exc, args, prog_name)
-                message = " ".join(exc.format_message().split()).rstrip(".")
-                _error_line(f"{path}: {message}; see '{path} --help'")
-            sys.exit(exc.exit_code)
-        except _click_errors.ClickException as exc:
-            _error_line(" ".join(exc.format_message().split()))
-            sys.exit(exc.exit_code)
-        except typer.Abort:
-            _error_line("aborted")
-            sys.exit(1)
-        # without standalone mode, typer returns the code of a typer.Exit, or the command's None
-        sys.exit(code if isinstance(code, int) else 0)
-
-    def _command_path(self, exc: Exception, args: Any, prog_name: str | None) -> str:
-        """``ident <command>`` the usage error ``exc`` is about (some errors of click's option
-        parser carry no context: then the command is the first word that is not an option)."""
-        if exc.ctx is not None:  # type: ignore[attr-defined]
-            return exc.ctx.command_path  # type: ignore[attr-defined]
-        prog = prog_name or Path(sys.argv[0]).name
-        words = sys.argv[1:] if args is None else [str(a) for a in args]
-        name = next((w for w in words if not w.startswith("-")), None)
-        return f"{prog} {name}" if name in self.commands else prog
+    def report_error(self, message: str) -> None:
+        _error_line(message)
 
 
 app = typer.Typer(
@@ -91,15 +57,8 @@ app = typer.Typer(
 stdout = Console(width=max(shutil.get_terminal_size((160, 24)).columns, 100))
 err = Console(stderr=True)
 
-_FRICTION_HELP = (
-    "Friction terms at every actuated joint: 'none' or a comma list of "
-    f"{', '.join(defaults.FRICTION_TERMS)}. Default: the model file's choice (bare URDF: viscous,coulomb)."
-)
-Friction = Annotated[Optional[str], typer.Option("--friction", help=_FRICTION_HELP, show_default=False)]
-RotorInertia = Annotated[
-    Optional[bool],
-    typer.Option("--rotor-inertia/--no-rotor-inertia", help="Model a rotor inertia Ia per actuated joint. Default: the model file's choice.", show_default=False),
-]
+Friction = Annotated[Optional[str], typer.Option("--friction", help=FRICTION_HELP, show_default=False)]
+RotorInertia = Annotated[Optional[bool], typer.Option("--rotor-inertia/--no-rotor-inertia", help="Model a rotor inertia Ia per actuated joint. Default: the model file's choice.", show_default=False)]
 
 
 FitFile = Annotated[Path, typer.Argument(metavar="FIT.json", help="Result written by 'ident fit --out'.", show_default=False)]
@@ -145,57 +104,22 @@ def _wrote(*paths: Path | None) -> None:
 _USER_ERRORS = (ModelError, IdentifiabilityError, ValueError, OSError)
 
 
-def _collect_from_here() -> None:
-    """Turn garbage collection back on if :func:`main` turned it off, leaving out everything
-    allocated so far: the imported library and its dependencies (``gc.freeze``).
-
-    The collector then never traverses those objects again (full collections over a growing
-    heap slow the start-up, and in local Dask workers forked later they would copy the memory
-    pages shared with this process). Called when a command's work starts (:func:`_reported`);
-    a command run otherwise (e.g. by a test's ``CliRunner``) leaves the collector as it is.
-    """
-    if not gc.isenabled():
-        gc.freeze()
-        gc.enable()
-
-
 @contextmanager
 def _reported(*errors: type[Exception], collect: bool = True) -> Iterator[None]:
-    """Run a command's work: the library's warnings are shown once, and ``errors`` (default
-    :data:`_USER_ERRORS`) end the command with a one-line message and exit code 2. The command's
-    work starts here (:func:`_collect_from_here`) unless ``collect`` is false (checking options
-    while the command still imports)."""
+    """Run a command's work (garbage collection resumes unless ``collect`` is false): the library's
+    warnings are shown once; ``errors`` (default :data:`_USER_ERRORS`) end it with one line, exit code 2."""
     if collect:
-        _collect_from_here()
+        collect_from_here()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             yield
         except (errors or _USER_ERRORS) as exc:
-            if _SIGNALLED:  # e.g. Dask's error for a worker the same SIGTERM (to the process group) ended first
-                raise Terminated(128 + _SIGNALLED[0]) from None
+            if SIGNALLED:  # e.g. Dask's error for a worker the same SIGTERM (to the process group) ended first
+                raise Terminated(128 + SIGNALLED[0]) from None
             _show_warnings(caught)
-            _fail(_message(exc))
+            _fail(user_message(exc))
     _show_warnings(caught)
-
-
-#: How to fix the operating system's errors about a file the user named.
-_OS_FIXES: dict[type[OSError], str] = {
-    IsADirectoryError: "is a directory; give a file",
-    NotADirectoryError: "a part of the path is not a directory; check the path",
-    FileNotFoundError: "no such file; check the path",
-    PermissionError: "permission denied; check the file's permissions",
-}
-
-
-def _message(exc: Exception) -> str:
-    """The one-line message of a user error; an operating-system error about a named file says
-    which file, what is wrong and how to fix it instead of Python's ``[Errno N] ...``."""
-    if isinstance(exc, OSError) and exc.filename is not None:
-        fix = next((text for kind, text in _OS_FIXES.items() if isinstance(exc, kind)),
-                   f"{(exc.strerror or 'cannot be used').lower()}; check the path")
-        return f"{exc.filename}: {fix}"
-    return str(exc)
 
 
 def _call(module: str, name: str, params: dict[str, Any], **more: Any) -> Any:
@@ -204,25 +128,6 @@ def _call(module: str, name: str, params: dict[str, Any], **more: Any) -> Any:
     function = getattr(importlib.import_module(module), name)
     with _reported():
         return function(**params, **more)
-
-
-def _check_outputs(outputs: Iterable[Path | None], inputs: Iterable[Path | None], force: bool) -> None:
-    """Refuse up front, before any long work, outputs that are inputs or exist without ``--force``."""
-    with _reported(collect=False):
-        check_outputs(outputs, inputs, force)
-
-
-def _write(path: Path, data: str | bytes, force: bool) -> None:
-    from ident.files.command_outputs import write_output
-
-    with _reported(collect=False):
-        write_output(path, data, force)
-
-
-def _model_inputs(path: Path) -> tuple[Path, ...]:
-    from ident.models.model_file import model_inputs
-
-    return model_inputs(path)
 
 
 def _version(value: bool) -> None:
@@ -265,11 +170,7 @@ def model(
 
 # -- shared options of the log commands ------------------------------------------------------
 Topic = Annotated[str, typer.Option(help="JointState topic in MCAP logs.")]
-EffortGain = Annotated[
-    Optional[str],
-    typer.Option(help="Logged effort to joint torque: one factor, one per actuated joint (comma list), or 'model' "
-                      "(the model's gear_ratio × torque_constant). Default 1: the log holds joint torques.", show_default=False),
-]
+EffortGain = Annotated[Optional[str], typer.Option(help="Logged effort to joint torque: one factor, one per actuated joint (comma list), or 'model' (the model's gear_ratio × torque_constant). Default 1: the log holds joint torques.", show_default=False)]
 Fraction = Annotated[str, typer.Option(help="Part of each log to use, START:STOP as fractions of its duration (e.g. 0:0.6).")]
 Force = Annotated[bool, typer.Option("--force", help="Overwrite output files that exist (never an input).")]
 
@@ -301,61 +202,19 @@ def _fit_options(
     """The options of a fit (``ident fit``, ``ident fleet``), checked
     (:func:`ident.estimation.options.fit_options`): bad values end the command with a one-line
     error (exit code 2)."""
+    given = dict(locals())  # the options, by their names in the library
     if uncertainty not in covariances.METHODS:  # before the library is imported
         _fail(f"--uncertainty {uncertainty!r}: choose one of {', '.join(covariances.METHODS)}")
     with _reported(collect=False):  # the command then imports what it needs
         from ident.estimation.options import fit_options
 
-        return fit_options(estimator, prior_weight, uncertainty, lags, draws, block_length, seed, topic,
-                           parse_friction(friction), rotor_inertia, effort_gain, fraction, cutoff, order, rate, decimate,
-                           min_speed, min_speed_guard, trim_rest, logged_velocity, parallel_filter, clock)
-
-
-def _with_fit_options(command: Callable[..., None]) -> Callable[..., None]:
-    """``command`` with the fit options (the parameters of :func:`_fit_options`) after its own;
-    it is called with them checked and gathered in its keyword ``options``, so that every command
-    that fits takes the same options with the same help and defaults."""
-    lazy = {"FitOptions": Any}  # imported for type checking only
-    own = [p for p in inspect.signature(command, eval_str=True, locals=lazy).parameters.values() if p.name != "options"]
-    shared = list(inspect.signature(_fit_options, eval_str=True, locals=lazy).parameters.values())
-
-    @functools.wraps(command)
-    def run(**kwargs: Any) -> None:
-        command(**{p.name: kwargs[p.name] for p in own}, options=_fit_options(**{p.name: kwargs[p.name] for p in shared}))
-
-    run.__signature__ = inspect.Signature(own + shared)  # type: ignore[attr-defined]  # what Typer reads
-    run.__annotations__ = {p.name: p.annotation for p in own + shared}
-    return run
-
-
-def _check_cluster(workers: int | None, scheduler: str | None, scheduler_timeout: float) -> None:
-    """One-line errors for ``--workers``, ``--scheduler`` and ``--scheduler-timeout`` that do not go together."""
-    from ident.estimation.run import check_cluster
-
-    try:
-        check_cluster(workers, scheduler, scheduler_timeout)
-    except ValueError as exc:
-        _fail(str(exc))
-
-
-def _connect(stack: ExitStack, workers: int | None, scheduler: str | None, scheduler_timeout: float,
-             tasks: int) -> Any:  # a dask Client, imported lazily
-    """A Dask client of a local cluster of ``workers`` processes (at most one per core and per
-    one of the ``tasks``) or of ``scheduler``, closed with ``stack``. A command ended by SIGTERM or
-    SIGHUP while it has a local cluster says so in one line once the cluster is shut down."""
-    from ident.estimation.dask_fit import connect
-
-    if scheduler is None:  # no spinner: its thread must not be running while the local workers fork
-        stack.push(_say_terminated)  # runs after the cluster's shutdown (an exit stack unwinds in reverse)
-        return stack.enter_context(connect(workers, tasks=tasks))
-    with err.status(f"connecting to {scheduler}"):
-        return stack.enter_context(connect(scheduler=scheduler, timeout=scheduler_timeout))
+        return fit_options(**{**given, "friction": parse_friction(friction)})
 
 
 def _say_terminated(_kind: type[BaseException] | None, _exc: BaseException | None, _tb: object) -> bool:
-    """Exit-stack callback: one line on stderr when the command is ending on a signal (:func:`_terminate`)."""
-    if _SIGNALLED:
-        _error_line(f"ended by {signal.Signals(_SIGNALLED[0]).name}; the local Dask cluster is shut down")
+    """Exit-stack callback: one line on stderr when the command is ending on a signal (:func:`ident.api.command_line.end_on_signals`)."""
+    if SIGNALLED:
+        _error_line(f"ended by {signal.Signals(SIGNALLED[0]).name}; the local Dask cluster is shut down")
     return False
 
 
@@ -363,7 +222,7 @@ SchedulerTimeout = Annotated[float, typer.Option(help="--scheduler: give up conn
 
 
 @app.command()
-@_with_fit_options
+@with_options(_fit_options)
 def fit(
     logs: Annotated[list[Path], typer.Argument(metavar="LOG...", help="Logs (MCAP or CSV) to fit together.", show_default=False)],
     model_file: Annotated[Path, typer.Option("--model", help="YAML model file or URDF.", show_default=False)],
@@ -379,15 +238,12 @@ def fit(
     """Identify the base parameters from recorded logs and print the parameter table."""
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 
-    from ident.estimation.inputs import model_record
     from ident.estimation.run import fit_files
     from ident.reports.parameter_table import summarize
 
-    _check_outputs([output], [*logs, *_model_inputs(model_file)], force)
     if fmt not in defaults.FORMATS:
         _fail(f"--format {fmt!r}: choose one of {', '.join(defaults.FORMATS)}")
-    _check_cluster(workers, scheduler, scheduler_timeout)
-    if workers is not None or scheduler is not None:  # imports Dask, with the rest of the library (before _reported: see _collect_from_here)
+    if workers is not None or scheduler is not None:  # imports Dask, with the rest of the library (before _reported: see collect_from_here)
         from ident.estimation import dask_fit  # noqa: F401
     with _reported(), ExitStack() as stack:
         if workers is not None:
@@ -402,20 +258,18 @@ def fit(
             bar, task = bars[0]
             bar.update(task, completed=done, description=what)
 
-        result = fit_files(model_file, logs, options, workers=workers, scheduler=scheduler,
-                           scheduler_timeout=scheduler_timeout, progress=progress, stage=err.status)
+        result = fit_files(model_file, logs, options, workers=workers, scheduler=scheduler, scheduler_timeout=scheduler_timeout,
+                           progress=progress, stage=err.status, out=output, force=force)
         stack.close()  # the bar ends before the notes are printed
     for log in result.logs:
         for note in log["notes"]:
             err.print(Text(f"note: {log['path']}: {note}"), highlight=False, soft_wrap=True)
     typer.echo(summarize(result).render(fmt), nl=False)
-    if output is not None:
-        _write(output, result.with_model(model_record(result.model, output)).to_json(), force)
-        err.print(Text(f"wrote {output}"))
+    _wrote(output)
 
 
 @app.command()
-@_with_fit_options
+@with_options(_fit_options)
 def fleet(
     manifest: Annotated[Path, typer.Argument(metavar="MANIFEST", help="CSV or YAML file: per row a robot id, its model file, its logs (globs allowed), optionally a date (YYYY-MM-DD) and a label.", show_default=False)],
     out_dir: Annotated[Path, _opt("Directory of the fits (<robot>/<date>/fit.json) and the fleet report (fleet.json, fleet.md, fleet.html, plots/); a rerun keeps the fits whose inputs are unchanged.", "--out")],
@@ -434,18 +288,14 @@ def fleet(
     """
     from ident.fleet.command import plan_fleet
 
-    _check_cluster(workers, scheduler, scheduler_timeout)
     with _reported():
         run = plan_fleet(manifest, out_dir, options, k=k, redo=redo, rehash=rehash, workers=workers, scheduler=scheduler,
-                         status=err.status)
+                         scheduler_timeout=scheduler_timeout, status=err.status)
     err.print(Text(run.summary()), highlight=False)
     with _reported(), ExitStack() as stack:
-        client = None
-        if run.distributed:
-            with err.status("building the models"):  # before local workers fork: they start with them
-                run.prepare_models()
-            client = _connect(stack, run.workers, scheduler, scheduler_timeout, len(run.todo))
-        for step in run.fit(client):
+        if run.distributed and scheduler is None:
+            stack.push(_say_terminated)  # runs after the local cluster's shutdown
+        for step in stack.enter_context(closing(run.fit_all(scheduler_timeout, status=err.status))):
             err.print(Text(step.line()), highlight=False, soft_wrap=True)
             for message in step.warnings():
                 err.print(Text.assemble(("warning:", "yellow"), f" {message}"), highlight=False, soft_wrap=True)
@@ -632,28 +482,12 @@ def frame(
     _wrote(out)
 
 
-class Terminated(SystemExit):
-    """Raised in the main thread when the process receives SIGTERM or SIGHUP."""
-
-
-#: Signals received (:func:`_terminate`): the command is ending, whatever error the work raises meanwhile.
-_SIGNALLED: list[int] = []
-
-
-def _terminate(signum: int, _frame: object) -> None:
-    _SIGNALLED.append(signum)
-    raise Terminated(128 + signum)
-
-
 def main() -> None:
-    """Entry point of the ``ident`` command.
-
-    SIGTERM and SIGHUP become an exception (exit code 128 + signal number) instead of ending the
-    process at once, so that partly written outputs are removed on the way out, as on Ctrl-C.
-    """
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, _terminate)
-    gc.disable()  # while the command imports what it needs; on again when its work starts (_collect_from_here)
+    """Entry point of the ``ident`` command: SIGTERM and SIGHUP end it like Ctrl-C (outputs
+    removed on the way out); garbage collection is off while it imports (on again, imports frozen,
+    when its work starts)."""
+    end_on_signals()
+    gc.disable()
     app()
 
 

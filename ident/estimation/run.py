@@ -20,24 +20,19 @@ workers start: a thread of the caller's (a spinner's) must not be running while 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
-from contextlib import AbstractContextManager, ExitStack, nullcontext
+from collections.abc import Sequence
+from contextlib import ExitStack
 from pathlib import Path
-from typing import Any
 
 from ident.estimation import options as fitting
 from ident.estimation.first_pass import Progress
-from ident.estimation.inputs import setup_model
+from ident.estimation.inputs import model_record, setup_model
 from ident.estimation.options import FitOptions
 from ident.estimation.result import FitResult
-
-#: ``stage(message)``: a context manager entered around a step of unknown length.
-Stage = Callable[[str], AbstractContextManager[Any]]
-
-
-def _no_stage(_message: str) -> AbstractContextManager[Any]:
-    return nullcontext()
-
+from ident.files.command_outputs import write_output
+from ident.files.outputs import check_outputs
+from ident.models.model_file import model_inputs
+from ident.runtime.progress import Status, quiet
 
 def check_cluster(workers: int | None, scheduler: str | None, scheduler_timeout: float = 10.0) -> None:
     """Refuse ``workers``, ``scheduler`` and ``scheduler_timeout`` that do not go together.
@@ -57,7 +52,7 @@ def check_cluster(workers: int | None, scheduler: str | None, scheduler_timeout:
 
 def fit_files(model: str | Path, logs: Sequence[str | Path], options: FitOptions, *, workers: int | None = None,
               scheduler: str | None = None, scheduler_timeout: float = 10.0, progress: Progress | None = None,
-              stage: Stage | None = None) -> FitResult:
+              stage: Status = quiet, out: str | Path | None = None, force: bool = False) -> FitResult:
     """Fit the logs at ``logs`` with the model file ``model`` as ``options`` say (module docstring).
 
     Parameters
@@ -79,6 +74,9 @@ def fit_files(model: str | Path, logs: Sequence[str | Path], options: FitOptions
         ``progress(fraction, message)`` as the logs are fitted.
     stage
         ``stage(message)``, a context manager around the steps before the fit.
+    out, force
+        Write the result here as ``fit.json`` (its model recorded relative to it), replacing an
+        existing file only with ``force``; checked before any work (:mod:`ident.files.outputs`).
 
     Returns
     -------
@@ -94,8 +92,17 @@ def fit_files(model: str | Path, logs: Sequence[str | Path], options: FitOptions
     ident.estimation.dask_fit.ClusterError
         ``scheduler`` does not answer.
     """
+    check_outputs([out], [*logs, *model_inputs(Path(model))], force)
     check_cluster(workers, scheduler, scheduler_timeout)
-    stage = stage or _no_stage
+    result = _fit(model, logs, options, workers, scheduler, scheduler_timeout, progress, stage)
+    if out is not None:
+        write_output(out, result.with_model(model_record(result.model, out)).to_json(), force)
+    return result
+
+
+def _fit(model: str | Path, logs: Sequence[str | Path], options: FitOptions, workers: int | None, scheduler: str | None,
+         scheduler_timeout: float, progress: Progress | None, stage: Status) -> FitResult:
+    """:func:`fit_files` once its inputs are checked."""
     if workers is None and scheduler is None:
         with stage("building the model"):
             setup = setup_model(model, options.friction, options.rotor_inertia)

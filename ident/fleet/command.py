@@ -12,13 +12,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import ExitStack
+from contextlib import ExitStack, closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ident.defaults import FLEET_K
 from ident.estimation.options import FitOptions
+from ident.estimation.run import check_cluster
 from ident.files.outputs import check_outputs
 from ident.fleet.report import Row, fleet_document, write_report
 from ident.fleet.runs import Entry, Outcome, Task, plan, prepare_models, prepare_output, read_manifest, run_task, save
@@ -141,6 +142,31 @@ class FleetRun:
             failures += outcome.error is not None
             yield FitProgress(done, len(self.todo), outcome, failures, time.monotonic() - start)
 
+    def fit_all(self, scheduler_timeout: float = 10.0, status: Status = quiet) -> Iterator[FitProgress]:
+        """:meth:`fit` here, or on Dask: the models built before local workers fork (they start
+        with them), then a client of the local cluster or of :attr:`scheduler`, closed when the
+        iteration ends however it ends (close the iterator: ``contextlib.closing``).
+
+        Raises
+        ------
+        ident.estimation.dask_fit.ClusterError
+            The scheduler does not answer within ``scheduler_timeout`` seconds.
+        """
+        if not self.distributed:
+            yield from self.fit()
+            return
+        from ident.estimation.dask_fit import connect
+
+        with status("building the models"):
+            self.prepare_models()
+        with ExitStack() as stack:
+            if self.scheduler is None:  # no status: its thread must not run while the local workers fork
+                client = stack.enter_context(connect(self.workers, tasks=len(self.todo)))
+            else:
+                with status(f"connecting to {self.scheduler}"):
+                    client = stack.enter_context(connect(scheduler=self.scheduler, timeout=scheduler_timeout))
+            yield from self.fit(client)
+
     def report(self) -> FleetReport:
         """One row per manifest row (fitted, up to date or failed) and the fleet report, written.
 
@@ -163,7 +189,7 @@ class FleetRun:
 
 def plan_fleet(manifest: str | Path, out: str | Path, options: FitOptions | None = None, *, k: float = FLEET_K,
                redo: bool = False, rehash: bool = False, workers: int | None = None, scheduler: str | None = None,
-               status: Status = quiet) -> FleetRun:
+               scheduler_timeout: float = 10.0, status: Status = quiet) -> FleetRun:
     """Read a manifest, check the outputs and find the rows whose fit is up to date.
 
     Parameters
@@ -178,18 +204,21 @@ def plan_fleet(manifest: str | Path, out: str | Path, options: FitOptions | None
         Outlier threshold of the report.
     redo, rehash
         Fit every row again; read every input again to compare its sha256.
-    workers, scheduler
+    workers, scheduler, scheduler_timeout
         Where the rows will be fitted: on a local Dask cluster of ``workers`` processes (lowered
         to one per core, per row to fit and per share of the memory, with a warning), or on the
-        cluster at ``scheduler``.
+        cluster at ``scheduler``, waiting this many seconds for it to answer
+        (:func:`ident.estimation.run.check_cluster`).
     status
         Shown while the inputs are compared with the fits already made.
 
     Raises
     ------
     ValueError, OSError
-        A bad threshold, manifest or output directory, in one line.
+        A bad threshold, cluster options that do not go together, a bad manifest or output
+        directory, in one line.
     """
+    check_cluster(workers, scheduler, scheduler_timeout)
     if not (math.isfinite(k) and k > 0):
         raise ValueError(f"--k {k:g}: the outlier threshold must be a finite number > 0 (e.g. {FLEET_K:g})")
     manifest, out, options = Path(manifest), Path(out), options or FitOptions()
@@ -226,18 +255,10 @@ def fit_fleet(manifest: str | Path, out: str | Path, options: FitOptions | None 
     FleetReport
         Rows that failed are in its document's ``failed`` (:meth:`FleetReport.failures`).
     """
-    if workers is not None and scheduler is not None:
-        raise ValueError("--workers and --scheduler: give one (a local cluster of N processes, or an existing cluster's address)")
-    fleet = plan_fleet(manifest, out, options, k=k, redo=redo, rehash=rehash, workers=workers, scheduler=scheduler)
-    with ExitStack() as stack:
-        client = None
-        if fleet.distributed:
-            from ident.estimation.dask_fit import connect
-
-            fleet.prepare_models()
-            client = stack.enter_context(connect(fleet.workers, tasks=len(fleet.todo)) if scheduler is None
-                                         else connect(scheduler=scheduler, timeout=scheduler_timeout))
-        for step in fleet.fit(client):
+    fleet = plan_fleet(manifest, out, options, k=k, redo=redo, rehash=rehash, workers=workers, scheduler=scheduler,
+                       scheduler_timeout=scheduler_timeout)
+    with closing(fleet.fit_all(scheduler_timeout)) as steps:
+        for step in steps:
             if progress is not None:
                 progress(step)
     return fleet.report()

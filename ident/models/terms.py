@@ -9,6 +9,10 @@ from collections.abc import Iterable
 
 from ident.defaults import FRICTION_TERMS
 
+#: Help of the ``--friction`` option of every command that builds a model.
+FRICTION_HELP = (f"Friction terms at every actuated joint: 'none' or a comma list of {', '.join(FRICTION_TERMS)}. "
+                 "Default: the model file's choice (bare URDF: viscous,coulomb).")
+
 
 def parse_friction(value: str | Iterable[str] | None) -> frozenset[str] | None:
     """Friction terms from ``'none'``, a comma list (``'viscous,coulomb'``) or an iterable of names.

@@ -214,7 +214,7 @@ def test_bad_input_raises_the_commands_error(tmp_path, call, args) -> None:
     with pytest.raises((ValueError, OSError)) as caught:
         call(tmp_path)
     line = one_line_error(run(*(str(a).replace("{d}", str(tmp_path)) for a in args)))
-    assert line == f"error: {cli._message(caught.value)}"
+    assert line == f"error: {cli.user_message(caught.value)}"
     assert "\n" not in str(caught.value)
 
 

@@ -82,10 +82,10 @@ def test_collector_off_while_importing_then_on_without_the_imports() -> None:
     enabled, frozen = gc.isenabled(), gc.get_freeze_count()
     try:
         gc.enable()
-        cli._collect_from_here()
+        cli.collect_from_here()
         assert gc.isenabled() and gc.get_freeze_count() == frozen  # a test process's collector untouched
         gc.disable()
-        cli._collect_from_here()
+        cli.collect_from_here()
         assert gc.isenabled() and gc.get_freeze_count() > frozen
     finally:
         if not frozen:  # as it was (nothing frozen under pytest)

@@ -167,9 +167,9 @@ def test_serial_fit_imports_no_dask(logs, tmp_path) -> None:
 def test_dask_imported_while_the_collector_is_off(logs, tmp_path) -> None:
     """``ident fit --workers`` imports Dask before its work starts (the collector resumes, the
     imports frozen, then the workers fork), not after: the option checks do not start it early."""
-    code = ("import sys, cli\nfirst = []\nresume = cli._collect_from_here\n"
+    code = ("import sys, cli\nfirst = []\nresume = cli.collect_from_here\n"
             "def spy():\n    first.append(first or 'dask.distributed' in sys.modules)\n    resume()\n"
-            "cli._collect_from_here = spy\nsys.argv = ['ident'] + sys.argv[1:]\n"
+            "cli.collect_from_here = spy\nsys.argv = ['ident'] + sys.argv[1:]\n"
             "try:\n    cli.main()\nexcept SystemExit:\n    pass\nprint(first[0])\n")
     proc = subprocess.run([sys.executable, "-c", code, "fit", str(logs[0]), "--model", str(MODEL), "--workers", "1",
                            "--out", str(tmp_path / "fit.json")], cwd=ROOT, capture_output=True, text=True, check=True)
