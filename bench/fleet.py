@@ -1,4 +1,4 @@
-"""Benchmark: ``ident fit`` of many logs serially against ``--workers 2`` (a local Dask cluster), issue 11.
+"""Benchmark: ``ident fit`` of many logs serially against ``--workers 2`` (a local Dask cluster).
 
 Logs: the bundled KUKA KR15 (6 DOF), ``ident simulate`` multisines at 1 kHz with 1 % torque noise
 and 20-bit encoders, one seed per log (distinct logs: a fit refuses the same log twice), written

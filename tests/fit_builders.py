@@ -1,8 +1,8 @@
 """Fit documents with known, physically consistent standard parameters, for the export and
 feedforward tests.
 
-Until ``ident fit --estimator physical`` exists, a physical fit's ``ident.fit/1`` document is
-built here as that estimator writes it (see the issue 10 contract): a :class:`ident.estimation.fit.FitResult`
+A physical fit's ``ident.fit/1`` document is built here as ``ident fit --estimator physical``
+writes it (``docs/files/fit-json.md``), from exact standard parameters: a :class:`ident.estimation.fit.FitResult`
 whose base parameters are those the standard parameters imply (``BaseParameters.beta``),
 serialised by ``FitResult.to_dict``, plus ``standard_parameters`` (regressor column order,
 ``name``/``value``/``nominal``/``unit``) and ``physical``.

@@ -1,6 +1,6 @@
 """End to end from the command line: simulate → fit → report → validate, as a user runs it.
 
-Checks the interface contracts of issue #3: ``ident.fit/1`` fields (per parameter ``name``,
+Checks the interface contracts of ``ident.fit/1`` (docs/files/fit-json.md): its fields (per parameter ``name``,
 ``value``, ``std``, ``rsd_percent``, ``nominal``, ``unit``, ``expression``; ``cond``,
 ``samples``, ``estimator``, ``residual_rms`` by joint, ``relative_error_percent``, processing
 settings, model path and hash), ``ident report`` rebuilding the same table from the file alone
