@@ -62,7 +62,7 @@ from ident.estimation.result import FitResult
 from ident.logs import LogBlocks
 from ident.logs.processing import BLOCK, Rows
 from ident.runtime import threads, worker_guard
-from ident.runtime.environ import environ
+from ident.runtime.environ import environ, worker_environ
 from ident.runtime.limits import local_workers
 
 T = TypeVar("T")
@@ -271,11 +271,12 @@ def first_start() -> str:
 def _worker_environ(workers: int) -> dict[str, Any]:
     """Environment of local worker processes: Dask's, without its fixed ``MALLOC_TRIM_THRESHOLD_``
     (it turns off glibc's adaptive mmap threshold, so every block's arrays were mapped and
-    unmapped again, in system time), with the cores per worker as
-    ident's thread count (``N`` workers' pools would oversubscribe the cores otherwise), and this
+    unmapped again, in system time), with what every worker process of ident inherits
+    (:func:`ident.runtime.environ.worker_environ`: single-threaded BLAS, the cores per worker as
+    ident's thread count) (``N`` workers' pools would oversubscribe the cores otherwise), and this
     process's id, which the workers watch (:mod:`ident.runtime.worker_guard`)."""
     env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
-    env[threads.ENV] = str(max(1, threads.count() // workers))
+    env.update(worker_environ(threads.count() // workers))  # single-threaded BLAS, the pools' share of the cores
     env[worker_guard.PARENT_ENV] = str(os.getpid())
     return env
 
