@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from pathlib import Path
+
 from typer.testing import CliRunner, Result
 
 from cli import app
@@ -33,3 +36,15 @@ def error_line(res: Result, *fragments: str) -> str:
     for fragment in fragments:
         assert fragment in lines[-1], (fragment, lines[-1])
     return lines[-1]
+
+
+def simulated_logs(directory: Path, model: Path, seeds: Iterable[int], duration: float) -> list[Path]:
+    """One ``ident simulate`` multisine log per seed (1 % torque noise) in ``directory``, as a user makes them."""
+    paths = []
+    for seed in seeds:
+        path = directory / f"log{seed}.mcap"
+        res = run("simulate", model, "--trajectory", "multisine", "--out", path, "--duration", duration, "--seed", seed,
+                  "--torque-noise", "0.01")
+        assert res.exit_code == 0, res.output
+        paths.append(path)
+    return paths

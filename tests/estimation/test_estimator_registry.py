@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import ident
-from cli_checks import one_line_error, run
+from cli_checks import one_line_error, run, simulated_logs
 from ident.estimation import estimators
 from ident.estimation.estimators import Estimator, Refined
 from ident.estimation.least_squares import Accumulator, stacked_factor
@@ -59,15 +59,7 @@ def with_ridge(monkeypatch):
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory) -> list[Path]:
-    d = tmp_path_factory.mktemp("registry")
-    paths = []
-    for seed in (4, 5):
-        path = d / f"log{seed}.mcap"
-        res = run("simulate", MODEL, "--trajectory", "multisine", "--out", path, "--duration", "15", "--seed", seed,
-                  "--torque-noise", "0.01")
-        assert res.exit_code == 0, res.output
-        paths.append(path)
-    return paths
+    return simulated_logs(tmp_path_factory.mktemp("registry"), MODEL, (4, 5), 15)
 
 
 def closed_form(paths: list[Path]) -> tuple[np.ndarray, float]:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import ident
-from cli_checks import run
+from cli_checks import simulated_logs
 from ident.estimation import covariances
 from ident.estimation.covariances import Method
 from ident.estimation.uncertainty import Uncertainty, UncertaintySettings
@@ -27,15 +27,7 @@ def doubled(settings, fitted, passes) -> Uncertainty:
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory) -> list[Path]:
-    d = tmp_path_factory.mktemp("dispatch")
-    paths = []
-    for seed in (8, 9):
-        path = d / f"log{seed}.mcap"
-        res = run("simulate", MODEL, "--trajectory", "multisine", "--out", path, "--duration", "12", "--seed", seed,
-                  "--torque-noise", "0.01")
-        assert res.exit_code == 0, res.output
-        paths.append(path)
-    return paths
+    return simulated_logs(tmp_path_factory.mktemp("dispatch"), MODEL, (8, 9), 12)
 
 
 def test_a_method_is_one_table_entry_for_both_paths(logs, monkeypatch) -> None:
