@@ -136,6 +136,8 @@ CANDIDATES = (
     Candidate("0.05 rad/s, guard 1", {"min_speed": 0.05, "min_speed_guard": 1.0}),
     Candidate("0.02 rad/s, guard 2", {"min_speed": 0.02, "min_speed_guard": 2.0}),
     Candidate("0.02 rad/s, guard 1", {"min_speed": 0.02, "min_speed_guard": 1.0}),
+    Candidate("0.02 rad/s, guard 0.5", {"min_speed": 0.02, "min_speed_guard": 0.5}),
+    Candidate("0.02 rad/s, guard 0.25", {"min_speed": 0.02, "min_speed_guard": 0.25}),
     Candidate("0.02 rad/s, guard 0", {"min_speed": 0.02, "min_speed_guard": 0.0}),
     Candidate("0.01 rad/s, guard 1", {"min_speed": 0.01, "min_speed_guard": 1.0}),
     Candidate("every row", {"min_speed": 0.0}),
