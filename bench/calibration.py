@@ -58,7 +58,9 @@ sys.path.insert(0, str(ROOT))
 
 from ident import base_parameters, build_regressor, defaults, load_model  # noqa: E402
 from ident.dynamics.base import BaseParameters  # noqa: E402
-from ident.estimation.fit import FitResult, LogData, fit  # noqa: E402
+from ident.estimation.first_pass import LogData  # noqa: E402
+from ident.estimation.fit import fit  # noqa: E402
+from ident.estimation.result import FitResult  # noqa: E402
 from ident.estimation.inputs import effort_gains, load_logs, setup_model  # noqa: E402
 from ident.dynamics.regressor import Regressor  # noqa: E402
 from ident.logs.processing import Processing  # noqa: E402

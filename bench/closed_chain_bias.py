@@ -32,7 +32,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ident.estimation.fit import LogData, fit  # noqa: E402
+from ident.estimation.first_pass import LogData  # noqa: E402
+from ident.estimation.fit import fit  # noqa: E402
 from ident.estimation.inputs import effort_gains, load_logs, setup_model  # noqa: E402
 from ident.estimation.uncertainty import UncertaintySettings  # noqa: E402
 from ident.logs.processing import Processing  # noqa: E402

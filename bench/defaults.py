@@ -81,7 +81,9 @@ sys.path.insert(0, str(ROOT))
 from excitation.files import read_design  # noqa: E402
 from ident import defaults  # noqa: E402
 from ident.estimation import covariances  # noqa: E402
-from ident.estimation.fit import FitResult, LogData, base_rows, fit  # noqa: E402
+from ident.estimation.first_pass import LogData, base_rows  # noqa: E402
+from ident.estimation.fit import fit  # noqa: E402
+from ident.estimation.result import FitResult  # noqa: E402
 from ident.estimation.options import FitOptions, fit_logs, open_logs  # noqa: E402
 from ident.estimation.inputs import ModelSetup, setup_model  # noqa: E402
 from ident.logs import Samples  # noqa: E402

@@ -45,7 +45,8 @@ sys.path.insert(0, str(ROOT))
 
 from excitation.design import Designer, DesignSettings, relative_weights  # noqa: E402
 from excitation.environment import load_environment  # noqa: E402
-from ident.estimation.fit import LogData, fit  # noqa: E402
+from ident.estimation.first_pass import LogData  # noqa: E402
+from ident.estimation.fit import fit  # noqa: E402
 from ident.estimation.inputs import ModelSetup, setup_model  # noqa: E402
 from ident.logs.processing import Processing  # noqa: E402
 from ident.motion.simulate import Noise, default_controller, simulate  # noqa: E402

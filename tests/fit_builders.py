@@ -2,7 +2,7 @@
 feedforward tests.
 
 A physical fit's ``ident.fit/1`` document is built here as ``ident fit --estimator physical``
-writes it (``docs/files/fit-json.md``), from exact standard parameters: a :class:`ident.estimation.fit.FitResult`
+writes it (``docs/files/fit-json.md``), from exact standard parameters: a :class:`ident.estimation.result.FitResult`
 whose base parameters are those the standard parameters imply (``BaseParameters.beta``),
 serialised by ``FitResult.to_dict``, plus ``standard_parameters`` (regressor column order,
 ``name``/``value``/``nominal``/``unit``) and ``physical``.
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ident.estimation.fit import FitResult, Parameter
+from ident.estimation.result import FitResult, Parameter
 from ident.files.outputs import json_text, write_atomic
 from ident.estimation.inputs import ModelSetup, model_record
 from ident.logs.processing import Processing

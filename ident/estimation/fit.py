@@ -8,9 +8,6 @@ merges the factors in the logs' order and hands them to the fit engine
 (:func:`ident.estimation.engine.second_stage`) with the in-process passes
 (:class:`ident.estimation.passes.Passes`). The Dask fit (:mod:`ident.estimation.dask_fit`) runs
 the same engine with per-log passes on its workers.
-
-The names of the first pass, the engine and the result are importable from here too (the
-module they lived in before the fit was split by job).
 """
 
 from __future__ import annotations
@@ -25,29 +22,13 @@ from ident.dynamics.regressor import Regressor
 from ident.estimation import estimators
 from ident.estimation.engine import Problem, rows_again, second_stage
 from ident.estimation.engine import start as _start
-from ident.estimation.first_pass import (
-    BaseRows,
-    LogData,
-    LogPartial,
-    LogSource,
-    Progress,
-    base_rows,
-    first_pass,
-    merge,
-    partial_fit,
-    partial_fit_keeping,
-    prefetched,
-    replay_log,
-)
+from ident.estimation.first_pass import LogSource, Progress, base_rows, first_pass, merge, replay_log
 from ident.estimation.least_squares import Estimate
 from ident.estimation.passes import Budget, Passes
-from ident.estimation.result import SCHEMA, FitResult, Parameter, StandardParameter
+from ident.estimation.result import FitResult
 from ident.estimation.uncertainty import UncertaintySettings
 from ident.logs.processing import BLOCK, Processing, Rows
 
-__all__ = ["SCHEMA", "BaseRows", "FitResult", "LogData", "LogPartial", "LogSource", "Parameter", "Progress",
-           "StandardParameter", "base_rows", "estimate", "fit", "merge", "partial_fit", "partial_fit_keeping",
-           "prefetched", "replay_log"]
 
 
 def fit(

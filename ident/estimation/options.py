@@ -20,7 +20,9 @@ from numpy.typing import NDArray
 
 from ident import defaults
 from ident.estimation import covariances, estimators
-from ident.estimation.fit import FitResult, LogSource, Progress, fit
+from ident.estimation.first_pass import LogSource, Progress
+from ident.estimation.fit import fit
+from ident.estimation.result import FitResult
 from ident.estimation.inputs import LogFile, ModelSetup, effort_gains, load_logs, parse_fraction
 from ident.estimation.uncertainty import UncertaintySettings
 from ident.logs.clock import check_clock

@@ -69,7 +69,6 @@ at most :data:`ident.estimation.bootstrap.DRAW_BATCH` bytes.
 from __future__ import annotations
 
 import functools
-import importlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -415,16 +414,3 @@ def log_autocovariances(replay: Replay, weights: RowWeights, beta: NDArray[np.fl
 
     replay(push)
     return acov.gamma
-
-
-
-
-#: Names of the bootstrap (:mod:`ident.estimation.bootstrap`) read from this module before it had one of its own.
-_BOOTSTRAP = ("SEGMENT_BUDGET", "DRAW_BATCH", "BLOCK_STATISTIC", "MAX_FAILED_DRAWS", "segment_length", "bootstrap_blocks",
-              "politis_white_block", "Segments", "log_segments", "draw_counts", "_within_stretches", "bootstrap_covariance")
-
-
-def __getattr__(name: str) -> Any:
-    if name in _BOOTSTRAP:
-        return getattr(importlib.import_module("ident.estimation.bootstrap"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident import defaults
-from ident.estimation.fit import FitResult
+from ident.estimation.result import FitResult
 from ident.files.outputs import json_text, write_atomic
 
 SCHEMA = "ident.fleet/1"

@@ -188,7 +188,7 @@ class _Splits:
 
 class Evaluate(Protocol):
     """Base-regressor rows at filtered positions, velocities and accelerations (e.g.
-    :class:`ident.estimation.fit.BaseRows`)."""
+    :class:`ident.estimation.first_pass.BaseRows`)."""
 
     def __call__(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> NDArray[np.float64]:
         """Rows ``(N, dof, r)``."""

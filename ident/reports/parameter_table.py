@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 from ident.defaults import FORMATS
 
 if TYPE_CHECKING:  # the table takes a fit as data: no import of the estimation stage
-    from ident.estimation.fit import FitResult
+    from ident.estimation.result import FitResult
 
 #: Above this condition number the observation matrix is flagged (that paper reports 24.9).
 COND_WARN = 200.0

@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from ident.dynamics.base import BaseParameters
 from ident.defaults import PHYSICAL_TOLERANCE
 from ident.errors import ModelError
-from ident.estimation.fit import FitResult
+from ident.estimation.result import FitResult
 from ident.models.robot import Robot
 from ident.dynamics.regressor import Regressor
 from ident.models.spatial import INERTIAL_NAMES, inertia_matrix, pseudo_inertia, skew
@@ -78,7 +78,7 @@ class StandardParameters:
 
 
 def read_standard_parameters(result: FitResult) -> StandardParameters:
-    """The standard parameters a fit records (read by :meth:`ident.estimation.fit.FitResult.from_dict`).
+    """The standard parameters a fit records (read by :meth:`ident.estimation.result.FitResult.from_dict`).
 
     Raises
     ------

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ident.estimation.fit import FitResult
+from ident.estimation.result import FitResult
 
 
 class FitFileError(ValueError):

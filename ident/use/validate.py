@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.dynamics.base import BaseParameters
-from ident.estimation.fit import FitResult, LogSource, base_rows
+from ident.estimation.first_pass import LogSource, base_rows
+from ident.estimation.result import FitResult
 from ident.logs import NotStreamable
 from ident.dynamics.regressor import Regressor
 from ident.estimation.inputs import recorded_processing

@@ -27,7 +27,7 @@ from hypothesis import strategies as st
 
 from cli_checks import one_line_error, run
 from ident.errors import LogFormatError
-from ident.estimation.fit import FitResult
+from ident.estimation.result import FitResult
 from ident.logs import LogBlocks, read_log, write_joint_csv
 
 ROOT = Path(__file__).resolve().parents[2]

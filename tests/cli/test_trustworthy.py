@@ -33,14 +33,10 @@ import pytest
 
 from cli_checks import one_line_error, run
 from ident.dynamics.base import BaseParameters
-from ident.estimation.fit import FitResult
+from ident.estimation.result import FitResult
 from ident.reports.parameter_table import summarize
-from ident.estimation.uncertainty import (
-    UncertaintySettings,
-    bootstrap_blocks,
-    choose_lags,
-    lag_bound,
-)
+from ident.estimation.bootstrap import bootstrap_blocks
+from ident.estimation.uncertainty import UncertaintySettings, choose_lags, lag_bound
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"

@@ -47,7 +47,8 @@ from numpy.typing import NDArray
 
 from ident import base_parameters, build_regressor, load_model
 from ident.estimation.least_squares import Accumulator, solve
-from ident.estimation.fit import LogData, fit
+from ident.estimation.first_pass import LogData
+from ident.estimation.fit import fit
 from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, measure, simulate
 from ident.motion.trajectory import Multisine

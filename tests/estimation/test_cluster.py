@@ -115,7 +115,8 @@ def test_an_existing_cluster_gives_the_serial_fit(logs, serial, remote, tmp_path
 
 
 def test_library_pieces_give_the_serial_fit(logs) -> None:
-    from ident.estimation.fit import base_rows, estimate, fit, merge, partial_fit, replay_log
+    from ident.estimation.first_pass import base_rows, merge, partial_fit, replay_log
+    from ident.estimation.fit import estimate, fit
     from ident.estimation.inputs import effort_gains, load_logs, setup_model
     from ident.logs.processing import Processing
     from ident.estimation.uncertainty import (

@@ -24,7 +24,8 @@ import numpy as np
 import pytest
 
 from ident import base_parameters, build_regressor, load_model
-from ident.estimation.fit import LogData, fit
+from ident.estimation.first_pass import LogData
+from ident.estimation.fit import fit
 from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, default_controller, measure, simulate
 from ident.motion.trajectory import Multisine

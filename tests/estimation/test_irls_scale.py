@@ -26,7 +26,8 @@ import pytest
 import scipy.stats
 
 from ident import base_parameters, build_regressor, load_model
-from ident.estimation.fit import LogData, fit
+from ident.estimation.first_pass import LogData
+from ident.estimation.fit import fit
 from ident.estimation.robust import HUBER_C
 from ident.logs.processing import Processing
 from ident.motion.simulate import simulate

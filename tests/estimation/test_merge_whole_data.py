@@ -21,7 +21,8 @@ import pytest
 import scipy.linalg
 
 from ident import base_parameters, build_regressor, load_model
-from ident.estimation.fit import LogData, base_rows, fit, partial_fit
+from ident.estimation.first_pass import LogData, base_rows, partial_fit
+from ident.estimation.fit import fit
 from ident.logs.processing import Processing
 from ident.motion.simulate import simulate
 from ident.motion.trajectory import Multisine

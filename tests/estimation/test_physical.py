@@ -39,7 +39,9 @@ from threadpoolctl import threadpool_limits
 from cli_checks import run
 from ident import base_parameters, build_regressor, load_model
 from ident.errors import ModelError
-from ident.estimation.fit import FitResult, LogData, fit
+from ident.estimation.first_pass import LogData
+from ident.estimation.fit import fit
+from ident.estimation.result import FitResult
 import ident.estimation.physical as physical
 from ident.estimation.physical import PhysicalFitError, PhysicalOptions
 from ident.models.robot import InertialBounds

@@ -69,7 +69,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
-from ident.estimation.fit import FitResult, fit
+from ident.estimation.fit import fit
+from ident.estimation.result import FitResult
 from ident.estimation.inputs import ModelSetup, effort_gains, load_logs, setup_model
 from ident.logs.processing import Processing
 from ident.estimation.uncertainty import UncertaintySettings

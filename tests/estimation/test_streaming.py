@@ -26,7 +26,8 @@ import scipy.signal
 
 import ident.estimation.uncertainty
 from ident import base_parameters, build_regressor, load_model
-from ident.estimation.fit import LogData, fit
+from ident.estimation.first_pass import LogData
+from ident.estimation.fit import fit
 from ident.logs import (
     LogBlocks,
     NotStreamable,
@@ -253,7 +254,7 @@ def test_prefetched_blocks_in_order_and_errors_raised(threads, monkeypatch) -> N
     by a background thread or, in a process allowed one thread, in the consuming thread."""
     import threading
 
-    from ident.estimation.fit import prefetched
+    from ident.estimation.first_pass import prefetched
     from ident.runtime.threads import ENV
 
     monkeypatch.setenv(ENV, threads)

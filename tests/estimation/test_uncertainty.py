@@ -36,7 +36,9 @@ import scipy.signal
 import ident.estimation.passes
 from ident import defaults
 from ident import base_parameters, build_regressor, load_model
-from ident.estimation.fit import FitResult, LogData, fit
+from ident.estimation.first_pass import LogData
+from ident.estimation.fit import fit
+from ident.estimation.result import FitResult
 from ident.reports.parameter_table import summarize
 from ident.logs.processing import Processing
 from ident.motion.simulate import simulate

@@ -29,7 +29,8 @@ from excitation.environment import Box, Environment, apply_limits, load_environm
 from excitation.files import read_design
 from ident import base_parameters, build_regressor, load_model
 from ident.errors import ModelError
-from ident.estimation.fit import LogData, fit
+from ident.estimation.first_pass import LogData
+from ident.estimation.fit import fit
 from ident.logs.processing import Processing
 from ident.motion.simulate import Noise, default_controller, simulate
 from ident.motion.trajectory import Multisine

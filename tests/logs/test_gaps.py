@@ -30,11 +30,13 @@ from mcap.reader import make_reader
 from cli_checks import one_line_error, run
 from ident import base_parameters, build_regressor, load_model
 from ident.errors import LogWarning
-from ident.estimation.fit import LogData, base_rows, fit
+from ident.estimation.first_pass import LogData, base_rows
+from ident.estimation.fit import fit
 from ident.logs import read_log, write_joint_csv
 from ident.logs.processing import Block, LogProcessor, Processing, gap_samples
 from ident.motion.trajectory import Multisine
-from ident.estimation.uncertainty import UncertaintySettings, _within_stretches, draw_counts
+from ident.estimation.bootstrap import _within_stretches, draw_counts
+from ident.estimation.uncertainty import UncertaintySettings
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "datasets" / "pick_and_place_2dof" / "model.yaml"
@@ -124,7 +126,8 @@ def test_bootstrap_blocks_stay_within_a_stretch() -> None:
 
 
 def test_split_log_bootstrap_segments_mark_the_gap(robot) -> None:
-    from ident.estimation.uncertainty import JointWeights, log_segments
+    from ident.estimation.bootstrap import log_segments
+    from ident.estimation.uncertainty import JointWeights
 
     _, reg, base = robot
     t, q, tau = _moving_log(*robot[:2], duration=20.0)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ident import base_parameters, build_regressor, load_model
-from ident.estimation.fit import LogData, base_rows
+from ident.estimation.first_pass import LogData, base_rows
 from ident.logs.processing import NOTE_EXCLUDED, LogProcessor, Processing
 
 KR15 = Path(__file__).resolve().parents[2] / "datasets" / "kuka_kr15" / "model.yaml"

@@ -39,7 +39,8 @@ from cli import app
 from ident import base_parameters, build_regressor, load_model
 from ident.dynamics.base import REACH_CONDITIONING, reduce_stacked, sample_reachable
 from ident.dynamics.closure import FAIL_TOL
-from ident.estimation.fit import FitResult, base_rows
+from ident.estimation.first_pass import base_rows
+from ident.estimation.result import FitResult
 from ident.estimation.inputs import load_logs, recorded_processing, setup_from_fit
 from ident.logs.processing import LogProcessor
 from physical_checks import check_document

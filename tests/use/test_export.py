@@ -39,7 +39,7 @@ from cli_checks import one_line_error, run
 
 from ident.errors import ModelError
 from ident.use.export import ExportError, export_urdf, read_standard_parameters
-from ident.estimation.fit import FitResult
+from ident.estimation.result import FitResult
 from ident.logs.csv_reader import write_columns_csv
 from ident.models.model_file import load_model
 from ident.estimation.inputs import setup_model
