@@ -132,7 +132,7 @@ def second_stage(problem: Problem, passes: LogPasses, estimator: str, uncertaint
     ident.errors.IdentifiabilityError
         The data do not excite every base parameter.
     """
-    entry, method = estimators.get(estimator), covariances.get(uncertainty.method)
+    entry = estimators.get(estimator)
     acc = problem.acc
     if progress is not None:
         progress(1.0, "estimating")
@@ -141,14 +141,19 @@ def second_stage(problem: Problem, passes: LogPasses, estimator: str, uncertaint
     robust: dict[str, Any] = {}
     refine = entry.step("refine")
     if refine is not None:
-        if progress is not None and entry.stage:
-            progress(1.0, entry.stage)
+        _announce(entry, progress)
         refined = refine(acc, est, passes)
         est, weights, robust = refined.estimate, refined.weights, refined.details
     unc = covariance(uncertainty, Fitted(est, weights, sum(f.rows for f in acc.factors)), passes)
-    if entry.rows_again or method.rows_again:
+    if rows_again(estimator, uncertainty):
         unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
     return _result(problem, entry, est, unc, estimator_settings, progress, robust, compute or {"engine": "serial"})
+
+
+def _announce(entry: estimators.Estimator, progress: Progress | None) -> None:
+    """Name the estimator's own step (its ``stage``) on the progress display, if it has one."""
+    if progress is not None and entry.stage:
+        progress(1.0, entry.stage)
 
 
 def _result(problem: Problem, entry: estimators.Estimator, est: Estimate, unc: Uncertainty, estimator_settings: Any,
@@ -158,8 +163,7 @@ def _result(problem: Problem, entry: estimators.Estimator, est: Estimate, unc: U
     record = None
     finish = entry.step("finish")
     if finish is not None:
-        if progress is not None and entry.stage:
-            progress(1.0, entry.stage)
+        _announce(entry, progress)
         done = finish(problem, est, estimator_settings)
         est, standard, record = done.estimate, done.standard, done.physical
     base, regressor = problem.base, problem.regressor
