@@ -193,7 +193,7 @@ def _fit_options(
     rate: Annotated[Optional[float], typer.Option(help="Resampling rate (Hz); default: the log's median rate.", show_default=False)] = None,
     decimate: Annotated[Optional[int], typer.Option(help="Decimation factor after filtering; default: 2.5 samples per cut-off period.", show_default=False)] = None,
     min_speed: Annotated[float, typer.Option(help="Exclude joint rows slower than this (rad/s or m/s): a joint that slow sticks and its friction is not Fc·sign(dq); 0 keeps every row (bench/defaults.py: the default costs nothing on the real Panda log).")] = defaults.MIN_SPEED,
-    min_speed_guard: Annotated[float, typer.Option(help="Also exclude this many cut-off periods on each side of a slow row, where the filters spread the stick (0: none; bench/defaults.py: a guard costs the real Panda log accuracy).")] = defaults.MIN_SPEED_GUARD,
+    min_speed_guard: Annotated[Optional[float], typer.Option(help=f"Also exclude this many cut-off periods on each side of a slow row, where the filters spread the stick. Default: {defaults.MIN_SPEED_GUARD:g} for a serial model (a guard costs the real Panda log accuracy), {defaults.MIN_SPEED_GUARD_CLOSED:g} for a closed chain (it removes the bias reversals leave, bench/calibration.py).", show_default=False)] = None,
     trim_rest: Annotated[bool, typer.Option("--trim-rest/--no-trim-rest", help="Drop rest at the start and end of each log.")] = True,
     logged_velocity: Annotated[bool, typer.Option("--logged-velocity/--differentiate", help="Use the logged velocities instead of differentiating positions.")] = False,
     parallel_filter: Annotated[bool, typer.Option("--parallel-filter/--no-parallel-filter", help="Filter the regressor columns like the torques.")] = True,

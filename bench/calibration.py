@@ -20,9 +20,12 @@ blocks, :func:`ident.estimation.bootstrap.politis_white_block`) it prints Markdo
   default processing (``tests/estimation/test_fit_roundtrip.py``'s round trip).
 * **Closed chain** (simulation): the Delta (``datasets/delta``), open loop, 80 s platform
   multisine (``ident simulate --trajectory multisine --base-frequency 0.25 --torque-noise 0.01
-  --encoder-counts 1048576``), WLS on the first half, every row kept (``min_speed`` 0, as in
-  ``tests/dynamics/test_closed_chains.py``), default decimation: RMS of ``(β − truth)/σ`` (1 if honest)
-  and coverage, over simulation seeds.
+  --encoder-counts 1048576``), WLS on the first half, default decimation, twice: with the
+  library's default processing (for a closed chain, the ``--min-speed`` rows and a guard of
+  ``defaults.MIN_SPEED_GUARD_CLOSED`` cut-off periods around them excluded) and with every row
+  kept (``min_speed`` 0, as in ``tests/dynamics/test_closed_chains.py``): RMS of
+  ``(β − truth)/σ`` (1 if honest) and coverage, over simulation seeds, and the error of fits of the
+  same paths without torque noise (the bias the reversals leave).
 * **Cost**: wall time of one fit of the whole Panda log per method over classical (in process).
   The cost on the 1 h UR5 fit is measured by ``bench/fit.py`` (``ratio`` lines).
 
@@ -204,12 +207,21 @@ def _wishart_inflation(draws: int, p: int) -> float:
     return draws / (draws - p - 1)
 
 
-def closed_chain(seeds: int) -> None:
-    """RMS of error/σ and coverage on the Delta's open-loop round trip, and the noise-free bias."""
+def closed_chain(seeds: int, settings: Processing, rows: str) -> None:
+    """RMS of error/σ and coverage on the Delta's open-loop round trip, and the noise-free bias.
+
+    Parameters
+    ----------
+    seeds
+        Simulation seeds (one path and noise draw each).
+    settings
+        The processing of every fit.
+    rows
+        What ``settings`` keeps, for the table's title.
+    """
     model = DATASETS / "delta" / "model.yaml"
     setup = setup_model(model, None, None)
     gains = effort_gains(None, setup.robot)
-    settings = dataclasses.replace(Processing(), min_speed=0.0)
     zs: dict[str, list[np.ndarray]] = {label: [] for label, _ in CANDIDATES}
     whitened: dict[str, list[np.ndarray]] = {label: [] for label, _ in CANDIDATES}
     bias: dict[str, list[np.ndarray]] = {"clean": [], "quantised": []}
@@ -239,7 +251,7 @@ def closed_chain(seeds: int) -> None:
                     for kind, errors in bias.items():
                         errors.append((first_half(logs[kind], UncertaintySettings("classical")).values - truth) / res.std)
     n = sum(len(z) for z in zs["classical"])
-    header(f"Closed chain (Delta, open loop, 80 s, first half, WLS, every row kept, {seeds} seeds)", n,
+    header(f"Closed chain (Delta, open loop, 80 s, first half, WLS, {rows}, {seeds} seeds)", n,
            "RMS of z (1 if honest) | mean whitened z² (99 % band if honest) |")
     dof = sum(len(w) for w in whitened["classical"])
     low, high = (scipy.stats.chi2.ppf(q, dof) / dof for q in (0.005, 0.995))
@@ -269,7 +281,8 @@ def main() -> None:
     args = parser.parse_args()
     processing = Processing()
     print(f"Processing (library defaults): cut-off {processing.cutoff_hz} Hz, order {processing.order}, "
-          f"min speed {processing.min_speed}, guard {processing.min_speed_guard} periods; "
+          f"min speed {processing.min_speed}, guard {defaults.MIN_SPEED_GUARD} periods "
+          f"(closed chains {defaults.MIN_SPEED_GUARD_CLOSED}); "
           f"default σ: {defaults.UNCERTAINTY} (block rule {defaults.BOOTSTRAP_BLOCK_RULE}), {defaults.BOOTSTRAP_DRAWS} draws")
     if not args.csv.exists() and REALDATA.is_dir():
         args.csv.parent.mkdir(parents=True, exist_ok=True)
@@ -281,7 +294,9 @@ def main() -> None:
         print(f"\n(Panda halves skipped: {REALDATA} not present)")
     coloured_noise(8 if args.quick else 24)
     closed_loop(3 if args.quick else 8)
-    closed_chain(1 if args.quick else 10)
+    for settings, rows in ((processing, f"default processing (guard {defaults.MIN_SPEED_GUARD_CLOSED:g} periods)"),
+                           (dataclasses.replace(processing, min_speed=0.0), "every row kept")):
+        closed_chain(1 if args.quick else 10, settings, rows)
 
 
 if __name__ == "__main__":

@@ -266,7 +266,8 @@ def held_out(setup: ModelSetup, result: FitResult, log: Any) -> tuple[float, flo
 
 def used_share(setup: ModelSetup, log: Any, settings: Processing) -> float:
     """Share of the joint rows ``settings`` keep (:attr:`ident.logs.processing.LogProcessor.excluded_share`)."""
-    processor = LogProcessor(settings, base_rows(setup.regressor, setup.base), log.path)
+    processor = LogProcessor(settings.for_model(setup.regressor.loops is not None), base_rows(setup.regressor, setup.base),
+                             log.path)
     for _ in processor.rows(log.blocks()):
         pass
     return 1.0 - processor.excluded_share
@@ -436,7 +437,8 @@ def main() -> None:
         print_reversals(sims, csv)
         panda = setup_model(PANDA / "model.yaml", PANDA_FRICTION, None)
         default = Processing()
-        print(f"library defaults: --min-speed {default.min_speed:g} --min-speed-guard {default.min_speed_guard:g} "
+        print(f"library defaults: --min-speed {default.min_speed:g} --min-speed-guard {defaults.MIN_SPEED_GUARD:g} "
+              f"(closed chains {defaults.MIN_SPEED_GUARD_CLOSED:g}) "
               f"--cutoff {default.cutoff_hz:g} --order {default.order} (decimation: 2.5 samples per cut-off period)")
         print(HEADER)
         print("-" * len(HEADER))

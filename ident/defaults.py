@@ -32,8 +32,14 @@ FILTER_ORDER = 4
 #: Joint rows slower than this (rad/s or m/s) are excluded from ``ident fit``'s estimation (see
 #: :mod:`ident.logs.processing`: a stopping joint sticks; chosen by ``bench/defaults.py``).
 MIN_SPEED = 0.02
-#: Cut-off periods excluded on each side of a joint row slower than ``--min-speed``.
+#: Cut-off periods excluded on each side of a joint row slower than ``--min-speed``, for a tree
+#: (serial arm) and for a closed chain; ``--min-speed-guard`` overrides both. Chosen by
+#: ``bench/defaults.py`` and ``bench/calibration.py``: any guard costs the real Panda log held-out
+#: accuracy, so trees have none; on the simulated Delta with 20-bit encoders the reversals of the
+#: arms, filtered into neighbouring rows, bias the fit by 1.3σ RMS without a guard and 0.3σ with 0.25
+#: periods (the σ then cover the truth), and no real closed-chain log is at hand to say otherwise.
 MIN_SPEED_GUARD = 0.0
+MIN_SPEED_GUARD_CLOSED = 0.25
 #: Weight of the predicted mean relative σ in ``ident design``'s objective.
 SIGMA_WEIGHT = 0.25
 #: ``ident design --singularity``: closed chains keep the singularity measure above this share of

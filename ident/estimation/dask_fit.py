@@ -32,7 +32,7 @@ import threading
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 from typing import Any, TypeVar
 
@@ -423,7 +423,8 @@ def fit_on_cluster(client: Client, job: Job, paths: Sequence[str], setup: ModelS
     scheduler
         Recorded in ``fit.json``'s ``compute`` (``"local"`` when ``None``).
     """
-    options = job.options
+    options = replace(job.options, processing=job.options.processing.for_model(setup.regressor.loops is not None))
+    job = replace(job, options=options)
     again = rows_again(options.estimator, options.uncertainty)
     tokens = [uuid.uuid4().hex for _ in paths] if again else [None] * len(paths)
     try:

@@ -84,6 +84,7 @@ def fit(
         ``"physical"``: bad bounds or prior, or the solver failed.
     """
     estimators.get(estimator)
+    settings = settings.for_model(regressor.loops is not None)
     with threadpool_limits(1, user_api="blas"):  # its threads only spin on these small QR factors
         return _fit(regressor, base, logs, settings, estimator, model_info, progress, block, physical,
                     uncertainty or UncertaintySettings())

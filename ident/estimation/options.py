@@ -98,7 +98,7 @@ def fit_options(estimator: str = "ols", prior_weight: float = 0.0, uncertainty: 
                 rotor_inertia: bool | None = None, effort_gain: str | None = None,
                 fraction: str | tuple[float, float] = (0.0, 1.0), cutoff: float = defaults.CUTOFF_HZ,
                 order: int = defaults.FILTER_ORDER, rate: float | None = None, decimate: int | None = None,
-                min_speed: float = defaults.MIN_SPEED, min_speed_guard: float = defaults.MIN_SPEED_GUARD,
+                min_speed: float = defaults.MIN_SPEED, min_speed_guard: float | None = None,
                 trim_rest: bool = True, logged_velocity: bool = False, parallel_filter: bool = True,
                 clock: str = defaults.CLOCK) -> FitOptions:
     """:class:`FitOptions` from the options of ``ident fit`` by their command-line names (``--block-length``

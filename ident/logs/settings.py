@@ -39,7 +39,9 @@ class Processing:
     min_speed: float = defaults.MIN_SPEED
     use_logged_velocity: bool = False
     parallel_filter: bool = True
-    min_speed_guard: float = defaults.MIN_SPEED_GUARD
+    #: Cut-off periods excluded on each side of a slow row; ``None``: the model's default
+    #: (:meth:`for_model`, which the fit calls before processing a log).
+    min_speed_guard: float | None = None
 
     def __post_init__(self) -> None:
         if self.cutoff_hz is not None and not (np.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
@@ -56,8 +58,22 @@ class Processing:
             raise SignalError(f"rest speed {self.rest_speed}: must be a finite number ≥ 0")
         if not (np.isfinite(self.min_speed) and self.min_speed >= 0):
             raise SignalError(f"min speed {self.min_speed}: must be a finite number ≥ 0 (rad/s or m/s)")
-        if not (np.isfinite(self.min_speed_guard) and self.min_speed_guard >= 0):
+        if self.min_speed_guard is not None and not (np.isfinite(self.min_speed_guard) and self.min_speed_guard >= 0):
             raise SignalError(f"min-speed guard {self.min_speed_guard}: must be a finite number ≥ 0 cut-off periods")
+
+    def for_model(self, closed: bool) -> Processing:
+        """These settings with the model's default guard where none is given.
+
+        Parameters
+        ----------
+        closed
+            Whether the model has kinematic loops (:data:`ident.defaults.MIN_SPEED_GUARD_CLOSED`),
+            or is a tree (:data:`ident.defaults.MIN_SPEED_GUARD`).
+        """
+        if self.min_speed_guard is not None:
+            return self
+        guard = defaults.MIN_SPEED_GUARD_CLOSED if closed else defaults.MIN_SPEED_GUARD
+        return dataclasses.replace(self, min_speed_guard=guard)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dictionary (for JSON)."""
@@ -109,9 +125,19 @@ def edge_samples(settings: Processing, rate_hz: float) -> int:
 
 
 def guard_samples(settings: Processing, rate_hz: float) -> int:
-    """Half-width of the exclusion around a slow row, in samples."""
+    """Half-width of the exclusion around a slow row, in samples.
+
+    Raises
+    ------
+    ValueError
+        The guard is the model's default, not yet chosen (:meth:`Processing.for_model`).
+    """
+    if settings.min_speed <= 0:
+        return 0
+    if settings.min_speed_guard is None:
+        raise ValueError("the min-speed guard depends on the model: process with Processing.for_model(closed)")
     reach = 2 if settings.cutoff_hz is None else rate_hz / settings.cutoff_hz  # stencil, or one cut-off period
-    return int(np.ceil(settings.min_speed_guard * reach)) if settings.min_speed > 0 else 0
+    return int(np.ceil(settings.min_speed_guard * reach))
 
 
 def gap_samples(settings: Processing, rate_hz: float) -> int:

@@ -133,7 +133,7 @@ def _whole_log_fit(reg, base, log: LogData, s: Processing, pilot: int | None = N
 def test_streamed_fit_equals_whole_log(robot, monkeypatch) -> None:
     robot_, reg, base = robot
     log = _log(robot_, reg)
-    settings = Processing()
+    settings = Processing().for_model(reg.loops is not None)  # the guard the fit chooses for this model
     hac = UncertaintySettings("hac")
     streamed = fit(reg, base, [log], settings, block=2048, uncertainty=hac)  # ~40 blocks of the resampled log
     one_block = fit(reg, base, [log], settings, block=10**6, uncertainty=hac)

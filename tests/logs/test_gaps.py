@@ -67,7 +67,7 @@ def _moving_log(robot, reg, duration: float = 40.0, seed: int = 0) -> tuple[np.n
 
 
 def _rows(reg, base, log: LogData, block: int) -> tuple[list, LogProcessor]:
-    processor = LogProcessor(Processing(), base_rows(reg, base), log.path, block=block)
+    processor = LogProcessor(Processing().for_model(closed=False), base_rows(reg, base), log.path, block=block)
     blocks = [Block(log.t[i : i + 3000], log.q[i : i + 3000], None, log.tau[i : i + 3000])
               for i in range(0, len(log.t), 3000)]
     return list(processor.rows(blocks)), processor
