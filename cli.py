@@ -406,15 +406,16 @@ def design(
 @app.command()
 def export(
     fit: FitFile,
-    urdf: Annotated[Path, _opt("The robot's URDF: the fit's model's own, or one with the same moving joints and link frames.", "--urdf")],
-    out: Annotated[Path, _opt("Write the identified URDF here.", "--out")],
+    urdf: Annotated[Optional[Path], _opt("The robot's URDF: the fit's model's own, or one with the same moving joints and link frames.", "--urdf")] = None,
+    out: Annotated[Optional[Path], _opt("Write the identified URDF here (with --urdf).", "--out")] = None,
+    mjcf: Annotated[Optional[Path], _opt("Write the fit as a MuJoCo MJCF model here (closed chains included); with or without --urdf.", "--mjcf")] = None,
     model: ModelOverride = None,
     tolerance: Annotated[float, typer.Option(help="Accept pseudo-inertia eigenvalues down to minus this times the body's largest (solver round-off).")] = defaults.PHYSICAL_TOLERANCE,
     force: Force = False,
 ) -> None:
-    """Write the robot's URDF with a physically consistent fit's link inertials and joint friction."""
-    _show(_call("ident.api.use", "export", locals()).tables())
-    _wrote(out)
+    """Write the robot's URDF and/or an MJCF model with a physically consistent fit's bodies and joint friction."""
+    _show(_call("ident.api.use", "export_files", locals()).tables())
+    _wrote(out, mjcf)
 
 
 @app.command()

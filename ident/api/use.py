@@ -1,8 +1,8 @@
-"""``ident validate`` and ``ident export`` as functions: using a fit on a new log, and in a URDF."""
+"""``ident validate`` and ``ident export`` as functions: using a fit on a new log, and in a URDF or MJCF."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +14,7 @@ from ident.models.model_file import model_inputs
 from ident.reports.tables import Shown, export_table, validation_tables
 from ident.use.export import ExportError, body_parameters, check_physical, export_urdf, read_standard_parameters
 from ident.use.fit_file import read_fit
+from ident.use.mjcf import export_mjcf, urdf_links
 from ident.use.validate import Validation
 from ident.use.validate import validate as validate_fit
 
@@ -84,12 +85,15 @@ def validate(fit: str | Path, log: str | Path, *, out: str | Path | None = None,
 
 @dataclass(frozen=True)
 class ExportRun:
-    """What ``ident export`` wrote: the identified URDF and each body's physical-consistency margin."""
+    """What ``ident export`` wrote: the identified URDF and/or MJCF and each body's physical-consistency margin."""
 
-    urdf: bytes
+    urdf: bytes | None
     margins: dict[str, float]
     masses: dict[str, float]
     output: str | None
+    mjcf: bytes | None = None
+    mjcf_output: str | None = None
+    inertia_changes: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """Each moving joint's body: its mass (kg) and smallest pseudo-inertia eigenvalue over the largest."""
@@ -97,21 +101,26 @@ class ExportRun:
 
     def tables(self) -> list[Shown]:
         """What ``ident export`` prints (:func:`ident.reports.tables.export_table`)."""
-        return [export_table(str(self.output), self.margins, self.masses)]
+        written = " and ".join(str(o) for o in (self.output, self.mjcf_output) if o is not None)
+        return [export_table(written or "nothing (no output given)", self.margins, self.masses)]
 
 
-def export(fit: str | Path, urdf: str | Path, out: str | Path | None = None, *, model: str | Path | None = None,
-           tolerance: float = PHYSICAL_TOLERANCE, force: bool = False) -> ExportRun:
-    """The robot's URDF with a physically consistent fit's link inertials and joint friction (``ident export``).
+def export(fit: str | Path, urdf: str | Path | None = None, out: str | Path | None = None, *,
+           mjcf: str | Path | None = None, model: str | Path | None = None, tolerance: float = PHYSICAL_TOLERANCE,
+           force: bool = False) -> ExportRun:
+    """A physically consistent fit as the robot's URDF and/or a MuJoCo MJCF model (``ident export``).
 
     Parameters
     ----------
     fit
         An ``ident.fit/1`` file of ``ident fit --estimator physical``.
     urdf
-        The robot's URDF: the fit's model's own, or one with the same moving joints and link frames.
+        The robot's URDF: the fit's model's own, or one with the same moving joints and link frames
+        (``None``: no URDF export).
     out, force
         Write the identified URDF here (``None``: only return it); replace it only with ``force``.
+    mjcf
+        Write the fit as MJCF here (:mod:`ident.use.mjcf`; loop closures included), replaced only with ``force``.
     model
         Model file instead of the one the fit records.
     tolerance
@@ -120,10 +129,15 @@ def export(fit: str | Path, urdf: str | Path, out: str | Path | None = None, *, 
     Raises
     ------
     ExportError, ValueError, ModelError, OSError
-        Not a physical fit, bodies not physically consistent, frames that differ, bad files.
+        Not a physical fit, bodies not physically consistent, frames that differ, a mechanism
+        MJCF cannot describe, bad files, neither output asked for.
     """
     fit = Path(fit)
-    check_command_outputs([out], [fit, urdf, *model_files(model)], force)
+    if urdf is None and mjcf is None:
+        raise ValueError("nothing to export: give --urdf URDF --out OUT.urdf, --mjcf OUT.xml, or both")
+    if out is not None and urdf is None:
+        raise ValueError(f"--out {out}: the identified URDF needs the robot's URDF, give --urdf too")
+    check_command_outputs([out, mjcf], [fit, urdf, *model_files(model)], force)
     if not 0 <= tolerance < 1:
         raise ValueError(f"--tolerance {tolerance:g}: give a relative tolerance in [0, 1)")
     result = read_fit(fit)
@@ -132,11 +146,24 @@ def export(fit: str | Path, urdf: str | Path, out: str | Path | None = None, *, 
     except ValueError as exc:
         raise ExportError(f"{fit}: {exc}") from None
     setup = setup_from_fit(result.model, fit, model)
-    check_outputs([out], model_inputs(Path(setup.info["path"])), force)
+    files = model_inputs(Path(setup.info["path"]))
+    check_outputs([out, mjcf], files, force)
     margins = check_physical(setup.regressor, setup.base, result, standard, tolerance)
-    data = export_urdf(setup.robot, setup.regressor, standard, urdf, f"{fit.name} (estimator {result.estimator})")
-    if out is not None:
-        write_output(out, data, force)
+    provenance = f"{fit.name} (estimator {result.estimator})"
+    data = None if urdf is None else export_urdf(setup.robot, setup.regressor, standard, urdf, provenance)
+    scene, changes = (None, {}) if mjcf is None else export_mjcf(
+        setup.robot, setup.regressor, standard, provenance, urdf_links(files, setup.robot))
+    for path, content in ((out, data), (mjcf, scene)):
+        if path is not None and content is not None:
+            write_output(path, content, force)
     bodies = body_parameters(setup.regressor, standard)
     return ExportRun(data, margins, {joint: float(bodies[joint][9]) for joint in margins},
-                     None if out is None else str(out))
+                     None if out is None else str(out), scene, None if mjcf is None else str(mjcf), changes)
+
+
+def export_files(fit: str | Path, urdf: str | Path | None = None, out: str | Path | None = None, **options: Any,
+                 ) -> ExportRun:
+    """:func:`export` as ``ident export`` runs it: every export is written, so ``--urdf`` needs ``--out``."""
+    if urdf is not None and out is None:
+        raise ValueError(f"--urdf {urdf}: say where the identified URDF goes with --out")
+    return export(fit, urdf, out, **options)

@@ -50,7 +50,7 @@ PARSER_ERRORS = [
     (["validate", "fit.json"], "Missing argument 'LOG'"),
     (["report"], "Missing argument 'FIT.json'"),
     (["fleet", "rows.csv", "--out", "o", "--k", "x"], "'--k'"),
-    (["export", "fit.json", "--out", "x.urdf"], "Missing option '--urdf'"),
+    (["export", "fit.json", "--mjcf"], "'--mjcf' requires an argument"),
     (["torque", "fit.json", "--no-such-option"], "No such option: --no-such-option"),
     (["size", "m.yaml"], "Missing option '--trajectory'"),
     (["frame", "--bogus"], "No such option: --bogus"),

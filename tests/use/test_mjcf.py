@@ -1,0 +1,290 @@
+"""``ident export --mjcf``: the fit as MuJoCo MJCF, checked with MuJoCo's own dynamics.
+
+What is checked against what
+----------------------------
+Fit documents come from :mod:`fit_builders` (known, physically consistent standard parameters
+with positive friction and rotor inertia, as ``ident fit --estimator physical`` writes them).
+Every exported file is loaded by ``mujoco.MjModel.from_xml_path``; the reference torques are
+``ident torque`` (the command) on a CSV trajectory.
+
+(a) Serial arms (KR15 from its MDH YAML, UR5 from its bare URDF): ``mj_inverse`` with MuJoCo's
+    frictionloss disabled, plus the exported ``frictionloss·sign(q̇)``, equals ``ident torque``
+    to 1e-8 of the largest torque (round-off of two Newton–Euler implementations in double
+    precision, ~1e-13, leaves a wide margin; a wrong armature, damping, inertia or frame is
+    off by far more). MuJoCo's parsed ``dof_armature``/``dof_damping``/``dof_frictionloss``
+    are the fit's ``Ia``/``Fv``/``Fc``.
+(b) ``frictionloss`` by its definition: the force MuJoCo's inverse dynamics adds with
+    frictionloss on is ``−frictionloss·sign(q̇)`` exactly (1e-12 relative) at every sample
+    whose friction constraint MuJoCo reports saturated (``efc_state``), and every sample with
+    ``|q̇| ≥ 1e-3`` is saturated (MuJoCo's regularisation band lies far below that).
+(c) Closed chains (five-bar: a planar closure written as ``<connect>``; Delta: three ball
+    closures and massless links merged into their child bodies): on a trajectory of the
+    actuated joints, the passive positions of ident's closure solver close MuJoCo's
+    equality constraints (``efc_pos`` ≤ 1e-10 m); velocities and accelerations of the passive
+    joints follow from MuJoCo's constraint Jacobian (``efc_J``) and ``mj_jacDot`` at the
+    closure sites; MuJoCo's tree inverse dynamics (equality off) are split into actuator
+    torques and constraint forces, ``τ_tree = Sᵀτ_a + Jᵀλ``, by least squares. ``τ_a`` equals
+    ``ident torque`` to 1e-8 relative. The tolerance: ident closes its loops to
+    ``CLOSURE_TOL`` = 1e-12 (m, rad), which moves the solved state by at most
+    cond([Sᵀ Jᵀ])·1e-12; the test asserts that this bound is below 1e-9 on the trajectory,
+    so 1e-8 is a margin of ten above the constraint solver's tolerance.
+(d) Names: every joint, body (URDF link or joint name), actuator and closure is in the model
+    under its name; passive joints have no actuator.
+(e) Refusals, one line and exit code 2, no file written: a non-physical fit, a fit without
+    standard parameters, nothing to export, ``--out`` without ``--urdf``. ``--urdf``/``--out``
+    work as before beside ``--mjcf``; outputs follow the rules (``--force``, atomic write).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from cli_checks import one_line_error, run
+from fit_builders import consistent_parameters, ols_fit, physical_fit
+
+from ident.dynamics.closure import CLOSURE_TOL
+from ident.estimation.inputs import setup_model
+from ident.logs.csv_reader import write_columns_csv
+from ident.models.spatial import INERTIAL_NAMES, from_com
+
+mujoco = pytest.importorskip("mujoco")
+
+ROOT = Path(__file__).resolve().parents[2]
+DATASETS = ROOT / "datasets"
+TOL = 1e-8
+RIGID_OFF = mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS | mujoco.mjtDisableBit.mjDSBL_LIMIT
+
+
+def relative(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def export(fit: Path, out: Path, *extra: object) -> "mujoco.MjModel":
+    res = run("export", fit, "--mjcf", out, *extra)
+    assert res.exit_code == 0, res.output
+    assert f"wrote {out}" in res.stderr
+    return mujoco.MjModel.from_xml_path(str(out))
+
+
+def ident_torque(fit: Path, names, q, dq, ddq, directory: Path) -> np.ndarray:
+    """``ident torque`` of the fit on a CSV trajectory of the actuated joints (its exact derivatives)."""
+    columns = {"t": np.arange(len(q)) * 1e-3}
+    for prefix, values in (("q", q), ("dq", dq), ("ddq", ddq)):
+        columns |= {f"{prefix}_{n}": values[:, j] for j, n in enumerate(names)}
+    write_columns_csv(directory / "traj.csv", columns)
+    res = run("torque", fit, "--trajectory", directory / "traj.csv", "--out", directory / "tau.csv", "--force")
+    assert res.exit_code == 0 and "from the file" in res.output, res.output
+    return pd.read_csv(directory / "tau.csv")[[f"tau_{n}" for n in names]].to_numpy()
+
+
+def dofs(model, names) -> np.ndarray:
+    """MuJoCo dof address of each named joint (all hinge or slide: one coordinate each)."""
+    return np.array([model.jnt_dofadr[model.joint(n).id] for n in names])
+
+
+def inverse(model, data, idx, q, dq, ddq, disable: int) -> np.ndarray:
+    """``qfrc_inverse`` (every dof) per sample, joints ``idx`` set to ``q, dq, ddq``, with ``disable`` flags."""
+    saved = model.opt.disableflags
+    model.opt.disableflags = saved | disable
+    out = np.empty((len(q), model.nv))
+    for k in range(len(q)):
+        data.qpos[:], data.qvel[:], data.qacc[:] = 0.0, 0.0, 0.0
+        data.qpos[idx], data.qvel[idx], data.qacc[idx] = q[k], dq[k], ddq[k]
+        mujoco.mj_inverse(model, data)
+        out[k] = data.qfrc_inverse
+    model.opt.disableflags = saved
+    return out
+
+
+def states(robot, n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    lo, hi = np.array(robot.sampling_bounds()[0]).T
+    return rng.uniform(lo, hi, (n, robot.dof)), rng.uniform(-2, 2, (n, robot.dof)), rng.uniform(-8, 8, (n, robot.dof))
+
+
+def serial_case(model_file, tmp_path, seed, rotor_inertia=True):
+    setup = setup_model(model_file, None, rotor_inertia)
+    p = consistent_parameters(setup, np.random.default_rng(seed))
+    fit = physical_fit(setup, p, tmp_path / "fit.json")
+    return setup, p, fit, export(fit, tmp_path / "model.xml")
+
+
+@pytest.mark.parametrize("which", ["kr15_mdh_yaml", "ur5_urdf"])
+def test_serial_mj_inverse_reproduces_ident_torque(which, ur5_urdf, tmp_path) -> None:
+    model_file = DATASETS / "kuka_kr15" / "model.yaml" if which == "kr15_mdh_yaml" else ur5_urdf
+    setup, p, fit, model = serial_case(model_file, tmp_path, 3)
+    robot, reg = setup.robot, setup.regressor
+    names = robot.actuated_names
+    value = dict(zip(reg.names, p))
+    for attribute, kind in (("dof_armature", "Ia"), ("dof_damping", "Fv"), ("dof_frictionloss", "Fc")):
+        parsed = getattr(model, attribute)[dofs(model, names)]
+        assert np.array_equal(parsed, [value[f"{kind}{k}"] for k in range(1, len(names) + 1)]), attribute
+    q, dq, ddq = states(robot, 300, 1)
+    ours = ident_torque(fit, names, q, dq, ddq, tmp_path)
+    data = mujoco.MjData(model)
+    idx = dofs(model, names)
+    theirs = inverse(model, data, idx, q, dq, ddq, RIGID_OFF)[:, idx] + model.dof_frictionloss[idx] * np.sign(dq)
+    error = relative(theirs, ours)
+    print(f"{which}: mj_inverse (no frictionloss) + frictionloss*sign(dq) vs ident torque: {error:.2e}")
+    assert error <= TOL
+    # without the armature the check fails: it tests the armature mapping, not only the bodies
+    model.dof_armature[:] = 0.0
+    assert relative(inverse(model, data, idx, q, dq, ddq, RIGID_OFF)[:, idx]
+                    + model.dof_frictionloss[idx] * np.sign(dq), ours) > 1e3 * TOL
+
+
+def test_frictionloss_by_its_definition(tmp_path) -> None:
+    """MuJoCo's frictionloss is a dry-friction constraint: with ``b`` its reference damping and
+    ``R`` its regulariser (``efc_KBIP[:, 1]``, ``efc_R``), inverse dynamics add
+    ``clip((q̈ + b·q̇)/R, ±frictionloss)`` at the joint; that is ``Fc·sign(q̇)`` wherever
+    ``b·|q̇| ≥ |q̈| + R·Fc`` (the sign of ``q̈ + b·q̇`` is then that of ``q̇`` and the clip saturates)."""
+    setup, _, _, model = serial_case(DATASETS / "kuka_kr15" / "model.yaml", tmp_path, 4)
+    robot = setup.robot
+    idx = dofs(model, robot.actuated_names)
+    q, dq, ddq = states(robot, 200, 2)
+    dq[:40] *= 1e-3  # slow samples: within the band where the acceleration sets the friction's sign
+    data = mujoco.MjData(model)
+    without = inverse(model, data, idx, q, dq, ddq, RIGID_OFF)[:, idx]
+    fc = model.dof_frictionloss[idx]
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT
+    added, law, coulomb_region = (np.empty(dq.shape) for _ in range(3))
+    for k in range(len(q)):
+        data.qpos[idx], data.qvel[idx], data.qacc[idx] = q[k], dq[k], ddq[k]
+        mujoco.mj_inverse(model, data)
+        added[k] = data.qfrc_inverse[idx] - without[k]
+        rows = np.flatnonzero(data.efc_type[:data.nefc] == mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF)
+        jac = data.efc_J[:data.nefc * model.nv].reshape(data.nefc, model.nv)[rows][:, idx]
+        assert np.array_equal(np.abs(jac), np.eye(len(idx)))  # one row per joint, in joint order
+        b, r = data.efc_KBIP[rows, 1], data.efc_R[rows]
+        law[k] = np.clip((ddq[k] + b * dq[k]) / r, -fc, fc)
+        coulomb_region[k] = b * np.abs(dq[k]) >= np.abs(ddq[k]) + r * fc
+    region = coulomb_region.astype(bool)
+    law_error = float(np.abs(added - law).max() / fc.max())
+    coulomb_error = float(np.abs(added - fc * np.sign(dq))[region].max() / fc.max())
+    print(f"frictionloss: vs its law {law_error:.1e}; vs Fc*sign(dq) in the Coulomb region {coulomb_error:.1e} "
+          f"({region.sum()} of {region.size} joint samples; b = {b.min():.4g} 1/s)")
+    assert law_error <= 1e-12 and coulomb_error <= 1e-12
+    assert region[40:].mean() > 0.8 and not region[:40].all()  # both regimes were visited
+
+
+def closure_check(model_file: Path, tmp_path: Path, amplitude: float, seed: int) -> float:
+    """(c) for one closed chain: the largest relative error of the actuated torques."""
+    setup = setup_model(model_file, None, True)
+    robot, reg = setup.robot, setup.regressor
+    p = consistent_parameters(setup, np.random.default_rng(seed))
+    fit = physical_fit(setup, p, tmp_path / "fit.json")
+    model = export(fit, tmp_path / "model.xml")
+    t = np.linspace(0.0, 2.0, 201)[:, None]
+    act = list(reg.loops.actuated)
+    home = reg.loops.home[act]
+    w = 2 * np.pi * (0.5 + np.arange(len(act)) * 0.25)
+    q, dq, ddq = home + amplitude * np.sin(w * t), amplitude * w * np.cos(w * t), -amplitude * w**2 * np.sin(w * t)
+    ours = ident_torque(fit, robot.actuated_names, q, dq, ddq, tmp_path)
+    coordinates = reg.coordinates(q)  # ident's passive positions (free coordinates = all joints here)
+    idx = dofs(model, robot.joint_names)
+    ia = dofs(model, robot.actuated_names)
+    data = mujoco.MjData(model)
+    sites = [(model.site(f"{loop.name}_a").id, model.site(f"{loop.name}_b").id) for loop in robot.loops]
+    worst, worst_bound = 0.0, 0.0
+    for k in range(len(q)):
+        data.qpos[idx] = coordinates[k]
+        data.qvel[:] = 0.0
+        mujoco.mj_forward(model, data)
+        rows = np.flatnonzero(data.efc_type[:data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+        assert len(rows) == 3 * len(robot.loops) and np.abs(data.efc_pos[rows]).max() <= 1e-10
+        jac = data.efc_J[:data.nefc * model.nv].reshape(data.nefc, model.nv)[rows]
+        passive = np.setdiff1d(np.arange(model.nv), ia)
+        v = np.zeros(model.nv)
+        v[ia] = dq[k]
+        v[passive] = np.linalg.lstsq(jac[:, passive], -jac[:, ia] @ dq[k], rcond=None)[0]
+        data.qvel[:] = v
+        mujoco.mj_forward(model, data)
+        bias = np.zeros(len(rows))
+        for n, (s1, s2) in enumerate(sites):
+            dot = []
+            for s in (s1, s2):
+                jacp = np.zeros((3, model.nv))
+                mujoco.mj_jacDot(model, data, jacp, None, data.site_xpos[s], model.site_bodyid[s])
+                dot.append(jacp @ v)
+            bias[3 * n:3 * n + 3] = dot[0] - dot[1]
+        a = np.zeros(model.nv)
+        a[ia] = ddq[k]
+        a[passive] = np.linalg.lstsq(jac[:, passive], -jac[:, ia] @ ddq[k] - bias, rcond=None)[0]
+        tree = inverse(model, data, np.arange(model.nv), data.qpos[None, :].copy(), v[None], a[None],
+                       mujoco.mjtDisableBit.mjDSBL_EQUALITY | RIGID_OFF)[0] + model.dof_frictionloss * np.sign(v)
+        select = np.zeros((model.nv, len(ia)))
+        select[ia, np.arange(len(ia))] = 1.0
+        system = np.hstack([select, jac.T])
+        tau = np.linalg.lstsq(system, tree, rcond=1e-10)[0][:len(ia)]
+        worst = max(worst, float(np.abs(tau - ours[k]).max() / np.abs(ours).max()))
+        singular = np.linalg.svd(system, compute_uv=False)
+        kept = singular[singular > 1e-10 * singular[0]]
+        worst_bound = max(worst_bound, float(kept[0] / kept[-1]) * CLOSURE_TOL)
+    print(f"{model_file.parent.name}: actuated torques from MuJoCo (tree inverse + efc_J projection) vs ident torque: "
+          f"{worst:.2e}; cond·CLOSURE_TOL ≤ {worst_bound:.1e}")
+    assert worst_bound <= 1e-9
+    return worst
+
+
+@pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2)])
+def test_closed_chain_torques_match_ident_torque(name, amplitude, tmp_path) -> None:
+    assert closure_check(DATASETS / name / "model.yaml", tmp_path, amplitude, 5) <= TOL
+
+
+def test_names_and_structure(ur5_urdf, tmp_path) -> None:
+    setup, _, fit, model = serial_case(ur5_urdf, tmp_path, 6, rotor_inertia=False)
+    text = (tmp_path / "model.xml").read_text()
+    assert "armature" not in text  # no rotor inertia in this model
+    for name in setup.robot.joint_names:
+        assert model.joint(name).id >= 0 and model.actuator(name).trnid[0] == model.joint(name).id
+    for link in ("shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link"):
+        assert model.body(link).id > 0  # URDF link names kept (the fixed ee_link merged into wrist_3_link)
+    delta = setup_model(DATASETS / "delta" / "model.yaml", None, None)
+    fit = physical_fit(delta, consistent_parameters(delta, np.random.default_rng(8)), tmp_path / "delta.json")
+    model = export(fit, tmp_path / "delta.xml")
+    assert model.nu == 3 and [model.actuator(k).name for k in range(3)] == ["arm1", "arm2", "arm3"]
+    assert model.neq == 3 and [model.eq(k).name for k in range(3)] == ["leg1", "leg2", "leg3"]
+    for name in delta.robot.joint_names:
+        assert model.joint(name).id >= 0
+    # the massless links (platform x, y and each elbow's first axis) are joints of their child's body
+    assert model.joint("elbow1a").bodyid[0] == model.body("elbow1b").id
+    assert model.joint("platform_x").bodyid[0] == model.body("platform_z").id
+
+
+def test_refuses_non_physical_fits(tmp_path) -> None:
+    setup = setup_model(DATASETS / "kuka_kr15" / "model.yaml", None, None)
+    p = consistent_parameters(setup, np.random.default_rng(9))
+    bad = p.copy()
+    bad[[setup.regressor.names.index(f"{n}2") for n in INERTIAL_NAMES]] = from_com(
+        1.0, [0.1, 0, 0], np.diag([0.01, 0.01, 0.05]))  # triangle inequality broken
+    one_line_error(run("export", physical_fit(setup, bad, tmp_path / "bad.json"), "--mjcf", tmp_path / "x.xml"),
+                   "not physically consistent: A2", "no mass distribution has them")
+    one_line_error(run("export", ols_fit(setup, p, tmp_path / "ols.json"), "--mjcf", tmp_path / "x.xml"),
+                   "(ols) has no standard parameters")
+    fit = physical_fit(setup, p, tmp_path / "fit.json")
+    one_line_error(run("export", fit), "nothing to export")
+    one_line_error(run("export", fit, "--out", tmp_path / "x.urdf", "--mjcf", tmp_path / "x.xml"), "give --urdf too")
+    one_line_error(run("export", fit, "--urdf", DATASETS / "kuka_kr15" / "model.urdf"), "--out")
+    assert not list(tmp_path.glob("x.*"))
+
+
+def test_urdf_and_mjcf_together_and_output_rules(tmp_path) -> None:
+    setup = setup_model(DATASETS / "kuka_kr15" / "model.yaml", None, None)
+    fit = physical_fit(setup, consistent_parameters(setup, np.random.default_rng(10)), tmp_path / "fit.json")
+    res = run("export", fit, "--urdf", DATASETS / "kuka_kr15" / "model.urdf", "--out", tmp_path / "a.urdf",
+              "--mjcf", tmp_path / "a.xml")
+    assert res.exit_code == 0, res.output
+    alone = run("export", fit, "--urdf", DATASETS / "kuka_kr15" / "model.urdf", "--out", tmp_path / "b.urdf")
+    assert alone.exit_code == 0 and (tmp_path / "a.urdf").read_bytes() == (tmp_path / "b.urdf").read_bytes()
+    assert b"ident export: link inertials" in (tmp_path / "a.urdf").read_bytes()
+    assert mujoco.MjModel.from_xml_path(str(tmp_path / "a.xml")).nu == 6
+    before = (tmp_path / "a.xml").read_bytes()
+    one_line_error(run("export", fit, "--mjcf", tmp_path / "a.xml"), "already exists", "--force")
+    one_line_error(run("export", fit, "--mjcf", fit, "--force"), "is an input")
+    assert (tmp_path / "a.xml").read_bytes() == before and json.loads(fit.read_text())["standard_parameters"]
+    export(fit, tmp_path / "a.xml", "--force")
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary file left
