@@ -26,7 +26,10 @@ has accepted it) as:
 * loop closures as equalities between two sites at the closure frames: ``point`` as
   ``<connect>``, ``frame`` as ``<weld>``; a ``planar`` closure as ``<connect>`` when its third
   (out-of-plane) equation is zero and stays zero to first order at the reference configuration
-  (a planar mechanism), else refused; ``revolute`` closures and linear joint couplings are refused;
+  (a planar mechanism), else refused; ``revolute`` closures are refused;
+* a linear coupling to one joint (URDF ``<mimic>``, ``coupled:`` with one reference) as
+  ``<equality><joint polycoef="offset c 0 0 0">`` (``q = c·q_ref + offset``; MuJoCo measures both
+  from ``qpos0``, here 0); couplings to several joints are refused;
 * one ``<motor>`` (gear 1, control = joint torque in N·m or N, range = the torque limit) per
   actuated joint; passive joints have none.
 """
@@ -214,14 +217,14 @@ def export_mjcf(robot: Robot, regressor: Regressor, standard: StandardParameters
     Raises
     ------
     ExportError
-        Linear couplings, revolute closures, a planar closure of a non-planar mechanism, a
+        Couplings to several joints, revolute closures, a planar closure of a non-planar mechanism, a
         massless link with other than one child, a body without mass or inertia.
     """
     where = robot.source or robot.name
-    coupled = [j.name for j in robot.joints if j.coupling is not None]
+    coupled = [j.name for j in robot.joints if j.coupling is not None and len(j.coupling.coefficients) != 1]
     if coupled:
-        raise ExportError(f"{where}: joints {coupled} are coupled to others; the MJCF export supports trees and loop "
-                          "closures, not linear joint couplings (export them as a URDF with --urdf)")
+        raise ExportError(f"{where}: joints {coupled} follow several joints; MuJoCo's joint equality couples a joint to "
+                          "one other, so the MJCF export supports couplings q = c·q_ref + offset only")
     carrier = _carriers(robot)
     bodies = body_parameters(regressor, standard)
     links = dict(links or {})
@@ -265,6 +268,12 @@ def export_mjcf(robot: Robot, regressor: Regressor, standard: StandardParameters
                        f"{loop.name}_{side}") for side, frame in (("a", loop.a), ("b", loop.b))]
         ET.SubElement(equality, "weld" if loop.kind == "frame" else "connect",
                       {"name": loop.name, "site1": sites[0], "site2": sites[1]})
+    for joint in robot.joints:
+        if joint.coupling is not None:
+            ((ref, coefficient),) = joint.coupling.coefficients.items()
+            label = joint.name if joint.name not in {loop.name for loop in robot.loops} else f"{joint.name}_coupling"
+            ET.SubElement(equality, "joint", {"name": label, "joint1": joint.name, "joint2": ref,
+                                              "polycoef": _vec(np.array([joint.coupling.offset, coefficient, 0, 0, 0]))})
     if len(equality):
         root.append(equality)
     actuator = ET.SubElement(root, "actuator")

@@ -28,10 +28,12 @@ Every exported file is loaded by ``mujoco.MjModel.from_xml_path``; the reference
     ``CLOSURE_TOL`` = 1e-12 (m, rad), which moves the solved state by at most
     cond([Sᵀ Jᵀ])·1e-12; the test asserts that this bound is below 1e-9 on the trajectory,
     so 1e-8 is a margin of ten above the constraint solver's tolerance.
+    Linear couplings (``<equality><joint>``: the pick-and-place arm's parallelogram, a URDF
+    ``<mimic>`` with an offset) are checked the same way.
 (d) Names: every joint, body (URDF link or joint name), actuator and closure is in the model
     under its name; passive joints have no actuator.
 (e) Refusals, one line and exit code 2, no file written: a non-physical fit, a fit without
-    standard parameters, nothing to export, ``--out`` without ``--urdf``. ``--urdf``/``--out``
+    standard parameters, a coupling to two joints, nothing to export, ``--out`` without ``--urdf``. ``--urdf``/``--out``
     work as before beside ``--mjcf``; outputs follow the rules (``--force``, atomic write).
 """
 
@@ -113,16 +115,41 @@ def serial_case(model_file, tmp_path, seed, rotor_inertia=True):
     return setup, p, fit, export(fit, tmp_path / "model.xml")
 
 
-@pytest.mark.parametrize("which", ["kr15_mdh_yaml", "ur5_urdf"])
+#: An MDH arm whose middle link is massless (a wrist's intermediate frame): its joint is merged into
+#: the next body, at an offset and a rotation that the check would catch if they were wrong.
+MASSLESS = """name: massless-link arm
+gravity: [0.0, 0.0, -9.81]
+joints:
+  - {name: j1, antecedent: base, type: revolute, alpha: 0.0, d: 0.0, theta: 0.0, r: 0.3,
+     inertia: {mass: 2.0, com: [0.05, 0.0, -0.1], inertia_com: [0.02, 0.0, 0.0, 0.02, 0.0, 0.01]},
+     friction: {viscous: 0.5, coulomb: 1.0}}
+  - {name: j2, antecedent: j1, type: revolute, alpha: 1.5707963267948966, d: 0.1, theta: 0.4, r: 0.05, massless: true,
+     friction: {viscous: 0.2}}
+  - {name: j3, antecedent: j2, type: revolute, alpha: -1.2, d: 0.25, theta: 0.3, r: 0.07,
+     inertia: {mass: 1.5, com: [0.1, 0.02, 0.0], inertia_com: [0.004, 0.0, 0.0, 0.01, 0.0, 0.01]},
+     friction: {viscous: 0.3, coulomb: 0.5}}
+"""
+
+
+@pytest.mark.parametrize("which", ["kr15_mdh_yaml", "ur5_urdf", "pick_and_place_2dof", "massless_link"])
 def test_serial_mj_inverse_reproduces_ident_torque(which, ur5_urdf, tmp_path) -> None:
-    model_file = DATASETS / "kuka_kr15" / "model.yaml" if which == "kr15_mdh_yaml" else ur5_urdf
+    """(a); the pick-and-place axis adds a prismatic joint (``slide``) and a spring (``stiffness``,
+    ``springref``); the last arm a massless link merged into its child body."""
+    (tmp_path / "massless.yaml").write_text(MASSLESS)
+    model_file = {"kr15_mdh_yaml": DATASETS / "kuka_kr15" / "model.yaml", "ur5_urdf": ur5_urdf,
+                  "pick_and_place_2dof": DATASETS / "pick_and_place_2dof" / "model.yaml",
+                  "massless_link": tmp_path / "massless.yaml"}[which]
     setup, p, fit, model = serial_case(model_file, tmp_path, 3)
     robot, reg = setup.robot, setup.regressor
     names = robot.actuated_names
     value = dict(zip(reg.names, p))
     for attribute, kind in (("dof_armature", "Ia"), ("dof_damping", "Fv"), ("dof_frictionloss", "Fc")):
-        parsed = getattr(model, attribute)[dofs(model, names)]
-        assert np.array_equal(parsed, [value[f"{kind}{k}"] for k in range(1, len(names) + 1)]), attribute
+        parsed = getattr(model, attribute)[dofs(model, robot.joint_names)]
+        assert np.array_equal(parsed, [value.get(f"{kind}{k}", 0.0) for k in range(1, len(robot.joints) + 1)]), attribute
+    springs = [(k, j.spring.rest) for k, j in enumerate(robot.joints, start=1) if j.spring is not None]
+    for k, rest in springs:
+        joint = model.joint(robot.joints[k - 1].name)
+        assert model.jnt_stiffness[joint.id] == value[f"K{k}"] and model.qpos_spring[joint.qposadr[0]] == rest
     q, dq, ddq = states(robot, 300, 1)
     ours = ident_torque(fit, names, q, dq, ddq, tmp_path)
     data = mujoco.MjData(model)
@@ -171,46 +198,64 @@ def test_frictionloss_by_its_definition(tmp_path) -> None:
     assert region[40:].mean() > 0.8 and not region[:40].all()  # both regimes were visited
 
 
-def closure_check(model_file: Path, tmp_path: Path, amplitude: float, seed: int) -> float:
-    """(c) for one closed chain: the largest relative error of the actuated torques."""
+MIMIC = """<robot name="coupled">
+  <link name="base"/>
+  <joint name="a" type="revolute"><parent link="base"/><child link="la"/><axis xyz="0 1 0"/><origin xyz="0 0 0.2"/>
+    <limit lower="-2" upper="2" effort="10" velocity="2"/></joint>
+  <link name="la"><inertial><origin xyz="0.1 0 0"/><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="b" type="revolute"><parent link="la"/><child link="lb"/><axis xyz="0 1 0"/><origin xyz="0.3 0 0"/>
+    <mimic joint="a" multiplier="-1.5" offset="0.2"/><limit lower="-3" upper="3" effort="10" velocity="2"/></joint>
+  <link name="lb"><inertial><origin xyz="0.15 0 0"/><mass value="0.5"/><inertia ixx="0.005" iyy="0.005" izz="0.005" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="c" type="revolute"><parent link="lb"/><child link="lc"/><axis xyz="0 0 1"/><origin xyz="0.3 0 0"/>
+    <limit lower="-3" upper="3" effort="10" velocity="2"/></joint>
+  <link name="lc"><inertial><origin xyz="0.05 0.02 0"/><mass value="0.3"/><inertia ixx="0.002" iyy="0.002" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial></link>
+</robot>
+"""
+
+
+def constrained_check(model_file: Path, tmp_path: Path, amplitude: float, seed: int) -> float:
+    """(c) for a mechanism with equality constraints: the largest relative error of the actuated torques."""
     setup = setup_model(model_file, None, True)
     robot, reg = setup.robot, setup.regressor
     p = consistent_parameters(setup, np.random.default_rng(seed))
     fit = physical_fit(setup, p, tmp_path / "fit.json")
     model = export(fit, tmp_path / "model.xml")
     t = np.linspace(0.0, 2.0, 201)[:, None]
-    act = list(reg.loops.actuated)
-    home = reg.loops.home[act]
-    w = 2 * np.pi * (0.5 + np.arange(len(act)) * 0.25)
+    home = reg.loops.home[list(reg.loops.actuated)] if reg.loops is not None else np.zeros(robot.dof)
+    w = 2 * np.pi * (0.5 + np.arange(robot.dof) * 0.25)
     q, dq, ddq = home + amplitude * np.sin(w * t), amplitude * w * np.cos(w * t), -amplitude * w**2 * np.sin(w * t)
     ours = ident_torque(fit, robot.actuated_names, q, dq, ddq, tmp_path)
-    coordinates = reg.coordinates(q)  # ident's passive positions (free coordinates = all joints here)
+    gc, c = robot.coupling_matrix
+    positions = reg.coordinates(q) @ gc.T + c  # ident's positions of every joint (passive ones solved)
     idx = dofs(model, robot.joint_names)
     ia = dofs(model, robot.actuated_names)
+    passive = np.setdiff1d(np.arange(model.nv), ia)
     data = mujoco.MjData(model)
-    sites = [(model.site(f"{loop.name}_a").id, model.site(f"{loop.name}_b").id) for loop in robot.loops]
+    sites = {model.eq(loop.name).id: (model.site(f"{loop.name}_a").id, model.site(f"{loop.name}_b").id)
+             for loop in robot.loops}
     worst, worst_bound = 0.0, 0.0
     for k in range(len(q)):
-        data.qpos[idx] = coordinates[k]
+        data.qpos[idx] = positions[k]
         data.qvel[:] = 0.0
         mujoco.mj_forward(model, data)
         rows = np.flatnonzero(data.efc_type[:data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-        assert len(rows) == 3 * len(robot.loops) and np.abs(data.efc_pos[rows]).max() <= 1e-10
+        assert len(rows) == 3 * len(robot.loops) + sum(j.coupling is not None for j in robot.joints)
+        assert np.abs(data.efc_pos[rows]).max() <= 1e-10
         jac = data.efc_J[:data.nefc * model.nv].reshape(data.nefc, model.nv)[rows]
-        passive = np.setdiff1d(np.arange(model.nv), ia)
         v = np.zeros(model.nv)
         v[ia] = dq[k]
         v[passive] = np.linalg.lstsq(jac[:, passive], -jac[:, ia] @ dq[k], rcond=None)[0]
         data.qvel[:] = v
         mujoco.mj_forward(model, data)
-        bias = np.zeros(len(rows))
-        for n, (s1, s2) in enumerate(sites):
-            dot = []
-            for s in (s1, s2):
-                jacp = np.zeros((3, model.nv))
-                mujoco.mj_jacDot(model, data, jacp, None, data.site_xpos[s], model.site_bodyid[s])
-                dot.append(jacp @ v)
-            bias[3 * n:3 * n + 3] = dot[0] - dot[1]
+        bias = np.zeros(len(rows))  # (d/dt J)·v: zero for a linear joint coupling, from mj_jacDot for a connect
+        for row, eq in enumerate(data.efc_id[rows]):
+            if model.eq_type[eq] == mujoco.mjtEq.mjEQ_CONNECT and row % 3 == 0:
+                dot = []
+                for s in sites[eq]:
+                    jacp = np.zeros((3, model.nv))
+                    mujoco.mj_jacDot(model, data, jacp, None, data.site_xpos[s], model.site_bodyid[s])
+                    dot.append(jacp @ v)
+                bias[row:row + 3] = dot[0] - dot[1]
         a = np.zeros(model.nv)
         a[ia] = ddq[k]
         a[passive] = np.linalg.lstsq(jac[:, passive], -jac[:, ia] @ ddq[k] - bias, rcond=None)[0]
@@ -224,15 +269,21 @@ def closure_check(model_file: Path, tmp_path: Path, amplitude: float, seed: int)
         singular = np.linalg.svd(system, compute_uv=False)
         kept = singular[singular > 1e-10 * singular[0]]
         worst_bound = max(worst_bound, float(kept[0] / kept[-1]) * CLOSURE_TOL)
-    print(f"{model_file.parent.name}: actuated torques from MuJoCo (tree inverse + efc_J projection) vs ident torque: "
+    print(f"{model_file.parent.name}/{model_file.name}: actuated torques from MuJoCo (tree inverse + efc_J projection) vs ident torque: "
           f"{worst:.2e}; cond·CLOSURE_TOL ≤ {worst_bound:.1e}")
     assert worst_bound <= 1e-9
     return worst
 
 
-@pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2)])
-def test_closed_chain_torques_match_ident_torque(name, amplitude, tmp_path) -> None:
-    assert closure_check(DATASETS / name / "model.yaml", tmp_path, amplitude, 5) <= TOL
+@pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2), ("pick_and_place_4dof", 0.2),
+                                                  ("mimic", 0.5)])
+def test_constrained_torques_match_ident_torque(name, amplitude, tmp_path) -> None:
+    if name == "mimic":
+        (tmp_path / "coupled.urdf").write_text(MIMIC)
+        model_file = tmp_path / "coupled.urdf"
+    else:
+        model_file = DATASETS / name / "model.yaml"
+    assert constrained_check(model_file, tmp_path, amplitude, 5) <= TOL
 
 
 def test_names_and_structure(ur5_urdf, tmp_path) -> None:
@@ -269,6 +320,11 @@ def test_refuses_non_physical_fits(tmp_path) -> None:
     one_line_error(run("export", fit), "nothing to export")
     one_line_error(run("export", fit, "--out", tmp_path / "x.urdf", "--mjcf", tmp_path / "x.xml"), "give --urdf too")
     one_line_error(run("export", fit, "--urdf", DATASETS / "kuka_kr15" / "model.urdf"), "--out")
+    text = (DATASETS / "pick_and_place_4dof" / "model.yaml").read_text()
+    (tmp_path / "two.yaml").write_text(text.replace("coupled: {to: {alpha: -1.0}", "coupled: {to: {alpha: -1.0, z0b: 0.5}"))
+    coupled = setup_model(tmp_path / "two.yaml", None, None)
+    fit = physical_fit(coupled, consistent_parameters(coupled, np.random.default_rng(9)), tmp_path / "coupled.json")
+    one_line_error(run("export", fit, "--mjcf", tmp_path / "x.xml"), "joints ['coupler'] follow several joints")
     assert not list(tmp_path.glob("x.*"))
 
 
