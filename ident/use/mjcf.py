@@ -20,7 +20,7 @@ has accepted it) as:
   ``damping`` (passive force ``−damping·q̇``), Coulomb ``Fc`` as ``frictionloss`` and a spring
   ``K·(q − rest)`` as ``stiffness``/``springref``. ``frictionloss`` is MuJoCo's constraint-based
   dry friction: it equals ``Fc·sign(q̇)`` wherever the friction constraint saturates, i.e.
-  except within the solver's regularisation band around ``q̇ = 0`` (``docs/files/mjcf.md``);
+  except within the solver's regularisation band around ``q̇ = 0`` (``docs/commands/export.md``);
 * terms MuJoCo has no joint field for (asymmetric Coulomb, torque offset, gravity compensator)
   are comments inside the joint; the docs say how to add them as applied forces;
 * loop closures as equalities between two sites at the closure frames: ``point`` as

@@ -37,7 +37,7 @@ HOME = "index.md"
 GROUP = typer.main.get_command(app)
 #: Options whose value is a file the command writes, per command (every other path is read).
 OUTPUT_OPTIONS = {"--out", "--plot"}
-OUTPUT_OPTIONS_OF = {"design": {"--trajectory"}}
+OUTPUT_OPTIONS_OF = {"design": {"--trajectory"}, "export": {"--mjcf"}}
 FILE_SUFFIXES = (".urdf", ".xml", ".yaml", ".yml", ".mcap", ".csv", ".json", ".png")
 
 

@@ -344,3 +344,24 @@ def test_urdf_and_mjcf_together_and_output_rules(tmp_path) -> None:
     assert (tmp_path / "a.xml").read_bytes() == before and json.loads(fit.read_text())["standard_parameters"]
     export(fit, tmp_path / "a.xml", "--force")
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary file left
+
+
+def test_bodies_on_the_boundary_are_moved_inside_for_mujoco(tmp_path) -> None:
+    """A physical fit may end on the boundary of the consistent set (a rod: no second moment across
+    it), which check_physical accepts and MuJoCo refuses (principal moments must be positive and
+    satisfy the triangle inequality strictly): the export raises the body's second moments to
+    SIGMA_FLOOR of its largest, says so in the file and in ExportRun.inertia_changes, and MuJoCo
+    loads the result."""
+    import ident
+    from ident.use.mjcf import SIGMA_FLOOR
+
+    setup = setup_model(DATASETS / "kuka_kr15" / "model.yaml", None, None)
+    p = consistent_parameters(setup, np.random.default_rng(12))
+    p[[setup.regressor.names.index(f"{n}6") for n in INERTIAL_NAMES]] = from_com(
+        1.0, [0.0, 0.0, 0.05], np.diag([0.0, 0.01, 0.01]))  # a rod along x: Σ = diag(0.01, 0, 0)
+    fit = physical_fit(setup, p, tmp_path / "rod.json")
+    run_ = ident.export(fit, mjcf=tmp_path / "rod.xml")
+    assert list(run_.inertia_changes) == ["A6"] and 0 < run_.inertia_changes["A6"] <= 3 * SIGMA_FLOOR
+    assert "second moments about the COM raised" in (tmp_path / "rod.xml").read_text()
+    model = mujoco.MjModel.from_xml_path(str(tmp_path / "rod.xml"))
+    assert model.body_inertia[model.body("A6").id].min() > 0
