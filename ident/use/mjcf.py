@@ -178,8 +178,8 @@ def _joint(joint: Joint, pose: _Pose, terms: dict[str, tuple[str, float, str]]) 
             element.set(_FIELDS[kind], _num(value))
     if "K" in terms and joint.spring is not None:
         element.set("springref", _num(joint.spring.rest))
-    notes = [ET.Comment(f" ident: {name} = {_num(value)} {unit}: {_UNEXPRESSED[kind]} ")
-             for kind, (name, value, unit) in terms.items() if kind in _UNEXPRESSED]
+    notes = [ET.Comment(f" ident: {name} = {_num(value)} {unit}: {_UNEXPRESSED.get(kind, 'no MuJoCo joint field')} ")
+             for kind, (name, value, unit) in terms.items() if kind not in _FIELDS]
     return [element, *notes]
 
 
@@ -187,8 +187,9 @@ def _planar_is_point(robot: Robot, regressor: Regressor, index: int) -> bool:
     """Whether a planar closure's out-of-plane gap is zero, with its derivatives, at the reference configuration."""
     assert regressor.loops is not None
     loop = dataclasses.replace(robot.loops[index], kind="point")
-    q = cs.SX.sym("q", len(robot.joints))
-    gap = loop_residual(loop, tree_frames(robot, q))[2]
+    gc, c = robot.coupling_matrix
+    q = cs.SX.sym("q", gc.shape[1])  # the free coordinates
+    gap = loop_residual(loop, tree_frames(robot, cs.mtimes(cs.DM(gc), q) + cs.DM(c)))[2]
     value, slope = cs.Function("gap", [q], [gap, cs.jacobian(gap, q)])(regressor.loops.home)
     return abs(float(value)) <= PLANAR_TOLERANCE and float(np.abs(np.asarray(slope)).max()) <= PLANAR_TOLERANCE
 

@@ -17,8 +17,8 @@ Every exported file is loaded by ``mujoco.MjModel.from_xml_path``; the reference
     frictionloss on is ``−frictionloss·sign(q̇)`` exactly (1e-12 relative) at every sample
     whose friction constraint MuJoCo reports saturated (``efc_state``), and every sample with
     ``|q̇| ≥ 1e-3`` is saturated (MuJoCo's regularisation band lies far below that).
-(c) Closed chains (five-bar: a planar closure written as ``<connect>``; Delta: three ball
-    closures and massless links merged into their child bodies): on a trajectory of the
+(c) Closed chains (five-bar: a planar closure written as ``<connect>``; Delta and hexapod:
+    three and six ball closures, massless links merged into their child bodies): on a trajectory of the
     actuated joints, the passive positions of ident's closure solver close MuJoCo's
     equality constraints (``efc_pos`` ≤ 1e-10 m); velocities and accelerations of the passive
     joints follow from MuJoCo's constraint Jacobian (``efc_J``) and ``mj_jacDot`` at the
@@ -33,7 +33,8 @@ Every exported file is loaded by ``mujoco.MjModel.from_xml_path``; the reference
 (d) Names: every joint, body (URDF link or joint name), actuator and closure is in the model
     under its name; passive joints have no actuator.
 (e) Refusals, one line and exit code 2, no file written: a non-physical fit, a fit without
-    standard parameters, a coupling to two joints, nothing to export, ``--out`` without ``--urdf``. ``--urdf``/``--out``
+    standard parameters, a coupling to two joints, a planar closure whose points
+    lie apart across the plane, nothing to export, ``--out`` without ``--urdf``. ``--urdf``/``--out``
     work as before beside ``--mjcf``; outputs follow the rules (``--force``, atomic write).
 """
 
@@ -275,8 +276,8 @@ def constrained_check(model_file: Path, tmp_path: Path, amplitude: float, seed: 
     return worst
 
 
-@pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2), ("pick_and_place_4dof", 0.2),
-                                                  ("mimic", 0.5)])
+@pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2), ("hexapod", 0.01),
+                                                  ("pick_and_place_4dof", 0.2), ("mimic", 0.5)])
 def test_constrained_torques_match_ident_torque(name, amplitude, tmp_path) -> None:
     if name == "mimic":
         (tmp_path / "coupled.urdf").write_text(MIMIC)
@@ -325,6 +326,12 @@ def test_refuses_non_physical_fits(tmp_path) -> None:
     coupled = setup_model(tmp_path / "two.yaml", None, None)
     fit = physical_fit(coupled, consistent_parameters(coupled, np.random.default_rng(9)), tmp_path / "coupled.json")
     one_line_error(run("export", fit, "--mjcf", tmp_path / "x.xml"), "joints ['coupler'] follow several joints")
+    text = (DATASETS / "five_bar" / "model.yaml").read_text()  # the tips 5 cm apart across the plane
+    (tmp_path / "offset.yaml").write_text(text.replace("b: {joint: distal2, xyz: [0.3, 0.0, 0.0]}",
+                                                       "b: {joint: distal2, xyz: [0.3, 0.0, 0.05]}"))
+    offset = setup_model(tmp_path / "offset.yaml", None, None)
+    fit = physical_fit(offset, consistent_parameters(offset, np.random.default_rng(9)), tmp_path / "offset.json")
+    one_line_error(run("export", fit, "--mjcf", tmp_path / "x.xml"), "loop 'tip' (planar) has no MuJoCo equality")
     assert not list(tmp_path.glob("x.*"))
 
 
