@@ -30,6 +30,9 @@ Every exported file is loaded by ``mujoco.MjModel.from_xml_path``; the reference
     so 1e-8 is a margin of ten above the constraint solver's tolerance.
     Linear couplings (``<equality><joint>``: the pick-and-place arm's parallelogram, a URDF
     ``<mimic>`` with an offset) are checked the same way.
+    Forward, MuJoCo's constraint solver with the motors driven by ``ident torque`` reproduces
+    the trajectory's actuated accelerations up to the softness of its constraints: the error
+    shrinks in proportion to ``(1 − d)/d`` as the impedance ``d`` (``solimp``) goes to 1.
 (d) Names: every joint, body (URDF link or joint name), actuator and closure is in the model
     under its name; passive joints have no actuator.
 (e) Refusals, one line and exit code 2, no file written: a non-physical fit, a fit without
@@ -285,6 +288,49 @@ def test_constrained_torques_match_ident_torque(name, amplitude, tmp_path) -> No
     else:
         model_file = DATASETS / name / "model.yaml"
     assert constrained_check(model_file, tmp_path, amplitude, 5) <= TOL
+
+
+def forward_errors(model, reg, positions, velocities, ddq, ours, impedance: float) -> float:
+    """Largest ``|q̈_a − q̈|`` over the largest ``|q̈|`` of MuJoCo's forward dynamics with the motors
+    driven by ``ours`` (Coulomb friction applied as ``qfrc_applied = −Fc·sign(q̇)``, frictionloss
+    off) and the equality constraints' impedance ``solimp[:2]`` set to ``impedance``."""
+    robot = reg.loops.robot
+    idx, ia = dofs(model, robot.joint_names), dofs(model, robot.actuated_names)
+    model.eq_solimp[:, :2] = impedance
+    model.opt.disableflags |= RIGID_OFF
+    data = mujoco.MjData(model)
+    worst = 0.0
+    for k in range(len(ddq)):
+        data.qpos[idx], data.qvel[idx], data.ctrl[:] = positions[k], velocities[k], ours[k]
+        data.qfrc_applied[:] = -model.dof_frictionloss * np.sign(data.qvel)
+        mujoco.mj_forward(model, data)
+        worst = max(worst, float(np.abs(data.qacc[ia] - ddq[k]).max() / np.abs(ddq).max()))
+    return worst
+
+
+@pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2)])
+def test_forward_dynamics_under_ident_torques(name, amplitude, tmp_path) -> None:
+    """MuJoCo's constraint solver, forward: at states of a trajectory (passive joints from ident's
+    closure solver), motors driven with ``ident torque`` accelerate the actuated joints as the
+    trajectory does, up to the softness of MuJoCo's equality constraints. A soft constraint of
+    impedance ``d`` (``solimp``; 0.9 at zero violation by default) has the regulariser
+    ``R = (1 − d)/d · diag(A)``, so the error is proportional to ``(1 − d)/d`` for ``d`` near 1:
+    from d = 0.99 to 0.9999 it must shrink by their ratio, 0.0099 (the test allows 0.02). A wrong
+    mass, frame or closure would leave an error that does not vanish with the softness."""
+    setup = setup_model(DATASETS / name / "model.yaml", None, True)
+    robot, reg = setup.robot, setup.regressor
+    fit = physical_fit(setup, consistent_parameters(setup, np.random.default_rng(5)), tmp_path / "fit.json")
+    model = export(fit, tmp_path / "model.xml")
+    t = np.linspace(0.0, 2.0, 101)[:, None]
+    home = reg.loops.home[list(reg.loops.actuated)]
+    w = 2 * np.pi * (0.5 + np.arange(robot.dof) * 0.25)
+    q, dq, ddq = home + amplitude * np.sin(w * t), amplitude * w * np.cos(w * t), -amplitude * w**2 * np.sin(w * t)
+    ours = ident_torque(fit, robot.actuated_names, q, dq, ddq, tmp_path)
+    positions = reg.coordinates(q)
+    _, velocities, _ = reg.loops.motion(positions, dq, ddq)
+    errors = {d: forward_errors(model, reg, positions, velocities, ddq, ours, d) for d in (0.9, 0.99, 0.9999)}
+    print(f"{name}: forward |q̈_a − q̈| / max|q̈| at impedance " + ", ".join(f"{d:g}: {e:.2e}" for d, e in errors.items()))
+    assert errors[0.9999] <= 0.02 * errors[0.99]
 
 
 def test_names_and_structure(ur5_urdf, tmp_path) -> None:
