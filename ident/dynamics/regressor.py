@@ -13,7 +13,8 @@ inertia, ``Ia*ddq``), ``Fvj`` (viscous, ``Fv*dq``), ``Fcj`` (Coulomb, ``Fc*sign(
 joints are projected with the principle of virtual power, ``Y = G^T Y_all(q_all, G dq, ...)``;
 ``G`` is constant for linearly coupled joints (``q_all = G q + c``) and follows from the loop
 constraints of a closed chain (:mod:`ident.dynamics.closure`), whose friction, springs and bodies in
-passive joints thus act on the actuated joints too.
+passive joints thus act on the actuated joints too. Identical legs declared in ``share:`` have
+one column per shared parameter, the sum of theirs (:mod:`ident.dynamics.sharing`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from ident.dynamics.closure import LoopSystem, loop_system, tree_frames
 from ident.runtime.compiled import BatchFunction
 from ident.models.robot import Joint, Robot, standard_names
 from ident.dynamics.newton_euler import rigid_body_regressor
+from ident.dynamics.sharing import share_matrix
 from ident.models.spatial import INERTIAL_UNITS
 
 #: Default number of samples evaluated at once by chunked operations.
@@ -37,12 +39,15 @@ CHUNK = 20_000
 
 @dataclass(frozen=True)
 class Column:
-    """One regressor column: parameter name, unit, nominal value, joint it belongs to."""
+    """One regressor column: parameter name, unit, nominal value, joint it belongs to, and the
+    joints of identical sub-chains that share the parameter with it (``share:``,
+    :mod:`ident.dynamics.sharing`; empty if none)."""
 
     name: str
     unit: str
     nominal: float
     joint: str
+    also: tuple[str, ...] = ()
 
 
 def _drive_columns(index: int, joint: Joint) -> list[tuple[Column, str]]:
@@ -279,7 +284,11 @@ def tree_regressor(robot: Robot, q_all: cs.SX, dq_all: cs.SX, ddq_all: cs.SX) ->
                 col[k - 1] = _drive_value(kind, joint, q_all[k - 1], dq_all[k - 1], ddq_all[k - 1])
             blocks.append(col)
             columns.append(column)
-    return cs.horzcat(*blocks), tuple(columns)
+    if not robot.share:
+        return cs.horzcat(*blocks), tuple(columns)
+    s, shared = share_matrix(robot, columns)  # identical legs: p = S p_s, so Y p = (Y S) p_s
+    rows, cols = np.nonzero(s)
+    return cs.mtimes(cs.horzcat(*blocks), cs.DM(cs.Sparsity.triplet(*s.shape, rows.tolist(), cols.tolist()), 1.0)), shared
 
 
 def symbolic_regressor(robot: Robot, compile: bool = True) -> tuple[cs.Function, tuple[Column, ...], LoopSystem | None]:

@@ -49,6 +49,7 @@ from ident.models.spatial import (
     transform,
 )
 from ident.models.model_frames import frame_on, read_cone, read_loops, read_tool
+from ident.models.sharing import read_share
 from ident.models.urdf import read_urdf
 
 #: Terms a bare URDF models at every actuated joint unless the caller chooses otherwise.
@@ -61,7 +62,7 @@ _JOINT_KEYS = {"name", "antecedent", "type", "alpha", "d", "theta", "r", "gamma"
 _MDH_REQUIRED = ("alpha", "d", "theta", "r")
 _EXTRA_KEYS = {"name", "limits", "drive", "friction", "spring", "coupled", "locked", "collision", "passive", "home",
                "compensator", "massless", "bounds"}
-_TOP_KEYS = {"name", "description", "source", "gravity", "joints", "urdf", "notes", "tool", "loops", "platform", "legs"}
+_TOP_KEYS = {"name", "description", "source", "gravity", "joints", "urdf", "notes", "tool", "loops", "platform", "legs", "share"}
 
 
 def load_model(path: str | Path, friction: frozenset[str] | None = None, rotor_inertia: bool | None = None) -> Robot:
@@ -179,8 +180,9 @@ def _read_yaml(file: str) -> Robot:
     if not joints:
         top.fail("joints", "no moving joints; at least one joint must be revolute or prismatic")
     tool = read_tool(top, tree.index, tree.fixed)
+    leg_joints = {leg: [n for n in names if n in tree.index] for leg, names in tree.legs.items()}
     return Robot(top.string("name", default=Path(file).stem), tuple(joints), gravity, file, tool, loops=tuple(loops),
-                 platform=platform)
+                 platform=platform, share=read_share(top, leg_joints, joints))
 
 
 class _Tree:
@@ -194,6 +196,7 @@ class _Tree:
         self.inertia_of_fixed: list[tuple[int, np.ndarray]] = []
         self.shapes_of_fixed: list[tuple[int, tuple[Capsule, ...]]] = []
         self.previous: str | None = None
+        self.legs: dict[str, list[str]] = {}  # each leg's joints (fixed ones too), for share:
 
     def add(self, joint: Joint) -> None:
         """Append a moving joint built elsewhere (e.g. a platform's coordinate)."""
@@ -314,6 +317,7 @@ def _platform_and_legs(top: Fields, tree: _Tree) -> tuple[tuple[str, ...], list[
         last = ""
         for i, item_j in enumerate(joints):
             last = tree.parse(item_j, f"{leg.path('joints')}[{i}]")
+            tree.legs.setdefault(leg_name, []).append(last)
         attach = np.array(leg.vector("attach", 3, "m", default=[0.0, 0.0, 0.0]))
         anchor = np.array(leg.vector("platform", 3, "m"))
         kind = leg.string("type", default="point", choices=tuple(LOOP_EQUATIONS))
@@ -525,4 +529,5 @@ def _yaml_over_urdf(top: Fields, file: str, gravity: np.ndarray) -> Robot:
     joints = tuple(_with_extras(j, extras[j.name]) if j.name in extras else j for j in robot.joints)
     index = {j.name: k for k, j in enumerate(joints)}
     tool = read_tool(top, index, {})
-    return Robot(top.string("name", default=robot.name), joints, gravity, file, tool, robot.notes, read_loops(top, index, {}))
+    return Robot(top.string("name", default=robot.name), joints, gravity, file, tool, robot.notes, read_loops(top, index, {}),
+                 share=read_share(top, {}, joints))

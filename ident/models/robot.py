@@ -253,12 +253,33 @@ class Loop:
         return LOOP_EQUATIONS[self.kind]
 
 
+#: What a :class:`ShareGroup` can make its chains share: the bodies' ten inertial parameters,
+#: the rotor inertia ``Ia``, the friction terms, the spring ``K`` and the compensator ``Mcomp``.
+SHARE_TERMS = ("inertia", "drive", "friction", "spring", "compensator")
+
+
+@dataclass(frozen=True)
+class ShareGroup:
+    """Identical sub-chains (a parallel robot's legs) whose corresponding joints share parameters
+    (``share:`` in a model file, :mod:`ident.models.sharing`).
+
+    ``chains`` lists each chain's joint names, base to tip, all of one length; the ``k``-th joints
+    of all chains share the parameters of ``terms`` (names of :data:`SHARE_TERMS`), each
+    expressed in its own link frame, and the first chain's parameters stand for all of them.
+    """
+
+    name: str
+    chains: tuple[tuple[str, ...], ...]
+    terms: frozenset[str]
+
+
 @dataclass(frozen=True)
 class Robot:
     """A robot model: a tree of joints, loop closures (closed chains), gravity and where it came from.
 
     ``platform`` names the passive joints that are a parallel robot's platform pose coordinates
-    (task space), when the model was written as a platform and legs.
+    (task space), when the model was written as a platform and legs. ``share`` declares
+    identical sub-chains whose parameters are one set (:class:`ShareGroup`).
     """
 
     name: str
@@ -269,6 +290,7 @@ class Robot:
     notes: tuple[str, ...] = ()
     loops: tuple[Loop, ...] = ()
     platform: tuple[str, ...] = ()
+    share: tuple[ShareGroup, ...] = ()
 
     def __post_init__(self) -> None:
         names = [j.name for j in self.joints]

@@ -343,10 +343,11 @@ class Coulomb:
         up, down = np.zeros(regressor.dof), np.zeros(regressor.dof)
         for i, column in enumerate(regressor.columns):
             kind = column.name.rstrip("0123456789")
-            if kind in ("Fc", "Fcp", "Fcn") and column.joint in regressor.joint_names:
-                j = regressor.joint_names.index(column.joint)
-                up[j] += rest[i] if kind != "Fcn" else 0.0
-                down[j] += rest[i] if kind != "Fcp" else 0.0
+            actuated = [regressor.joint_names.index(n) for n in (column.joint, *column.also) if n in regressor.joint_names]
+            if kind in ("Fc", "Fcp", "Fcn") and actuated:  # a shared level (share:) acts at every joint sharing it
+                for j in actuated:
+                    up[j] += rest[i] if kind != "Fcn" else 0.0
+                    down[j] += rest[i] if kind != "Fcp" else 0.0
                 rest[i] = 0.0
         return cls(rest, np.maximum(up, 0.0), np.maximum(down, 0.0))
 

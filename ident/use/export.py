@@ -149,8 +149,8 @@ def body_parameters(regressor: Regressor, standard: StandardParameters) -> dict[
     value = dict(zip(standard.names, standard.values))
     bodies: dict[str, dict[str, float]] = {}
     for column in regressor.columns:
-        if _kind(column.name) in INERTIAL_NAMES:
-            bodies.setdefault(column.joint, {})[_kind(column.name)] = value[column.name]
+        for joint in (column.joint, *column.also) if _kind(column.name) in INERTIAL_NAMES else ():  # also: share:
+            bodies.setdefault(joint, {})[_kind(column.name)] = value[column.name]
     return {joint: np.array([p[n] for n in INERTIAL_NAMES]) for joint, p in bodies.items()}
 
 
@@ -273,7 +273,7 @@ def _dynamics(doc: Document, element: Element, regressor: Regressor, standard: S
               joint: str) -> list[tuple[int, int, bytes]]:
     """Edits writing a joint's identified friction as ``<dynamics>`` and its other drive terms as a comment."""
     terms = {_kind(c.name): (c.name, standard.value(c.name), c.unit) for c in regressor.columns
-             if c.joint == joint and _kind(c.name) not in INERTIAL_NAMES}
+             if joint in (c.joint, *c.also) and _kind(c.name) not in INERTIAL_NAMES}
     old = element.child("dynamics")
     friction = [(kind, attr) for kind, attr in (("Fv", "damping"), ("Fc", "friction")) if kind in terms]
     lines = []
