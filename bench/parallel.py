@@ -15,8 +15,16 @@
 2. ``ident fit`` of a log of the Delta against the same fit of a serial 6-DOF robot (UR5,
    example-robot-data) of the same length, both simulated at 1 kHz (cached in ``build/bench``),
    in child processes with single-threaded BLAS; the target is the Delta within 2x of the UR5.
+3. Shared legs (``share:``, seed 001 Table I): per parallel robot, the model with each leg's own
+   parameters against the same model with its legs sharing their inertial parameters
+   (``datasets/isoglide4_t3r1/model_shared.yaml``; the Delta's and the hexapod's model files
+   with ``share: [{legs: [...], terms: [inertia]}]`` appended, their legs being written alike
+   already): base parameters (default drive terms, and rigid only), the condition number and
+   wall time of ``ident design`` with the same modest settings (``--starts 1 --max-iter 100
+   --seed 0``, a first run to compile left out), and the wall time of ``ident fit`` of one
+   simulated log (the unshared model's multisine) with each model.
 
-Run: ``.venv/bin/python bench/parallel.py [--samples N] [--minutes M] [--repeat K]``. Prints min and
+Run: ``.venv/bin/python bench/parallel.py [--samples N] [--minutes M] [--repeat K] [--part 1 2 3]``. Prints min and
 median wall times and ``ratio`` lines (> 1: ident faster, or the Delta fit faster than twice the
 serial one's time).
 """
@@ -24,6 +32,7 @@ serial one's time).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -33,16 +42,20 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from ident.dynamics.base import base_parameters  # noqa: E402
 from ident.models.model_file import load_model  # noqa: E402
 from ident.dynamics.regressor import build_regressor  # noqa: E402
 from ident.motion.simulate import platform_multisine, platform_reference  # noqa: E402
 from ident.models.spatial import inertia_matrix, skew  # noqa: E402
 
 DELTA = ROOT / "datasets" / "delta" / "model.yaml"
+HEXAPOD = ROOT / "datasets" / "hexapod" / "model.yaml"
+ISOGLIDE = ROOT / "datasets" / "isoglide4_t3r1"
 URDF = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix/share/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"
 CACHE = ROOT / "build" / "bench"
 BIN = Path(sys.executable).parent
@@ -179,16 +192,59 @@ def fit_comparison(minutes: float, repeat: int) -> None:
           f"ratio {2 * np.median(times['ur5']) / np.median(times['delta']):.2f} (target >= 1)")
 
 
+def shared_model(model: Path, name: str) -> Path:
+    """``model`` with every leg in one ``share:`` group of inertial parameters (part 3)."""
+    path = CACHE / f"{name}_shared.yaml"
+    legs = [leg["name"] for leg in yaml.safe_load(model.read_text())["legs"]]
+    CACHE.mkdir(parents=True, exist_ok=True)
+    path.write_text(model.read_text() + f"\nshare: [{{legs: [{', '.join(legs)}], terms: [inertia]}}]\n")
+    return path
+
+
+def ident(*args: object) -> float:
+    """Wall time of one ``ident`` command in a child process (single-threaded BLAS)."""
+    t0 = time.perf_counter()
+    subprocess.run([str(BIN / "ident"), *map(str, args)], check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL, env=ENV)
+    return time.perf_counter() - t0
+
+
+def shared_legs(minutes: float, repeat: int) -> None:
+    """Part 3 of the module docstring."""
+    robots = (("isoglide4", ISOGLIDE / "model.yaml", ISOGLIDE / "model_shared.yaml"),
+              ("delta", DELTA, shared_model(DELTA, "delta")), ("hexapod", HEXAPOD, shared_model(HEXAPOD, "hexapod")))
+    for name, unshared, shared in robots:
+        path = log(unshared, minutes, name)
+        for label, model in (("own legs", unshared), ("shared legs", shared)):
+            counts = [base_parameters(build_regressor(load_model(model, *terms)), load_model(model).sampling_bounds()).count
+                      for terms in ((), (frozenset(), False))]
+            design = CACHE / f"design_{name}_{label.replace(' ', '_')}.json"
+            ident("design", model, "--starts", 1, "--max-iter", 100, "--seed", 0, "--out", design, "--force")  # compiles
+            design_t = [ident("design", model, "--starts", 1, "--max-iter", 100, "--seed", 0, "--out", design, "--force")
+                        for _ in range(repeat)]
+            cond = json.loads(design.read_text())["cond"]
+            fit_t = [ident("fit", path, "--model", model) for _ in range(repeat)]
+            print(f"{name}, {label}: {counts[0]} base parameters ({counts[1]} rigid only); design cond {cond:.1f}, "
+                  f"{min(design_t):.1f} s min, {np.median(design_t):.1f} s median; fit of {minutes:g} min: "
+                  f"{min(fit_t):.2f} s min, {np.median(fit_t):.2f} s median")
+
+
 def main() -> None:
-    """Run both parts."""
+    """Run the parts asked for (all by default)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=100_000, help="samples of our regressor run (default 1e5)")
     parser.add_argument("--peer-samples", type=int, default=5_000, help="samples of the pinocchio loop (per-sample cost)")
     parser.add_argument("--minutes", type=float, default=60.0, help="length of the logs fitted (default 60)")
     parser.add_argument("--repeat", type=int, default=3, help="timings of each (min and median printed)")
+    parser.add_argument("--shared-minutes", type=float, default=2.0, help="length of part 3's logs (default 2)")
+    parser.add_argument("--part", type=int, nargs="+", choices=(1, 2, 3), default=[1, 2, 3], help="parts to run")
     args = parser.parse_args()
-    regressor_comparison(args.samples, args.peer_samples, args.repeat)
-    fit_comparison(args.minutes, args.repeat)
+    if 1 in args.part:
+        regressor_comparison(args.samples, args.peer_samples, args.repeat)
+    if 2 in args.part:
+        fit_comparison(args.minutes, args.repeat)
+    if 3 in args.part:
+        shared_legs(args.shared_minutes, args.repeat)
 
 
 if __name__ == "__main__":

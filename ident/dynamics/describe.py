@@ -90,7 +90,8 @@ def describe_model(robot: Robot, regressor: Regressor, base: BaseParameters, set
         "joints": joints,
         "loops": loops,
         "degrees_of_freedom": robot.dof,
-        "standard": [{"name": c.name, "nominal": c.nominal, "unit": c.unit} for c in regressor.columns],
+        "standard": [{"name": c.name, "nominal": c.nominal, "unit": c.unit, **({"shared_with": list(c.also)} if c.also else {})}
+                     for c in regressor.columns],
         "base": [
             {"name": name, "expression": base.expression(i), "nominal": float(nominal_beta[i]), "unit": base.units[i]}
             for i, name in enumerate(base.names)

@@ -82,7 +82,8 @@ def model_tables(doc: dict[str, Any]) -> list[Shown]:
         std.add_column(col, justify="right" if col == "nominal" else "left")
     unid = set(doc["unidentifiable"])
     for p in doc["standard"]:
-        std.add_row(Text(p["name"] + (" (no effect)" if p["name"] in unid else "")), _fmt(p["nominal"]), p["unit"])
+        shared = f" (also {', '.join(p['shared_with'])})" if p.get("shared_with") else ""  # share: identical legs
+        std.add_row(Text(p["name"] + shared + (" (no effect)" if p["name"] in unid else "")), _fmt(p["nominal"]), p["unit"])
     shown.append(std)
     base = Table(title=f"Base parameters ({len(doc['base'])})", title_justify="left")
     for col in ("base parameter", "nominal", "unit", "regrouping"):
