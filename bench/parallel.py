@@ -21,8 +21,9 @@
    with ``share: [{legs: [...], terms: [inertia]}]`` appended, their legs being written alike
    already): base parameters (default drive terms, and rigid only), the condition number and
    wall time of ``ident design`` with the same modest settings (``--starts 1 --max-iter 100
-   --seed 0``, a first run to compile left out), and the wall time of ``ident fit`` of one
-   simulated log (the unshared model's multisine) with each model.
+   --seed 0``, a first run to compile left out), the condition number of the unshared model's
+   design under each model (the same trajectory: what sharing alone changes), and the wall
+   time of ``ident fit`` of one simulated log (the unshared model's multisine) with each model.
 
 Run: ``.venv/bin/python bench/parallel.py [--samples N] [--minutes M] [--repeat K] [--part 1 2 3]``. Prints min and
 median wall times and ``ratio`` lines (> 1: ident faster, or the Delta fit faster than twice the
@@ -47,6 +48,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from excitation.files import read_design  # noqa: E402
 from ident.dynamics.base import base_parameters  # noqa: E402
 from ident.models.model_file import load_model  # noqa: E402
 from ident.dynamics.regressor import build_regressor  # noqa: E402
@@ -209,6 +211,18 @@ def ident(*args: object) -> float:
     return time.perf_counter() - t0
 
 
+def condition(model: Path, design: Path, rate_hz: float = 100.0) -> float:
+    """2-norm condition number of ``model``'s base regressor stacked over ``design``'s trajectory
+    (``rate_hz`` grid), as ``ident design`` computes it."""
+    robot = load_model(model)
+    reg = build_regressor(robot)
+    base = base_parameters(reg, robot.sampling_bounds())
+    traj, duration = read_design(design)
+    y = reg(*traj.evaluate(np.arange(int(duration * rate_hz)) / rate_hz))[..., list(base.independent)]
+    sv = np.linalg.svd(y.reshape(-1, base.count), compute_uv=False)
+    return float(sv[0] / sv[-1])
+
+
 def shared_legs(minutes: float, repeat: int) -> None:
     """Part 3 of the module docstring."""
     robots = (("isoglide4", ISOGLIDE / "model.yaml", ISOGLIDE / "model_shared.yaml"),
@@ -224,9 +238,11 @@ def shared_legs(minutes: float, repeat: int) -> None:
                         for _ in range(repeat)]
             cond = json.loads(design.read_text())["cond"]
             fit_t = [ident("fit", path, "--model", model) for _ in range(repeat)]
+            own = CACHE / f"design_{name}_own_legs.json"
             print(f"{name}, {label}: {counts[0]} base parameters ({counts[1]} rigid only); design cond {cond:.1f}, "
-                  f"{min(design_t):.1f} s min, {np.median(design_t):.1f} s median; fit of {minutes:g} min: "
-                  f"{min(fit_t):.2f} s min, {np.median(fit_t):.2f} s median")
+                  f"{min(design_t):.1f} s min, {np.median(design_t):.1f} s median; cond of the own-legs design "
+                  f"{condition(model, own):.1f}; fit of {minutes:g} min: {min(fit_t):.2f} s min, "
+                  f"{np.median(fit_t):.2f} s median")
 
 
 def main() -> None:

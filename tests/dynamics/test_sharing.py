@@ -9,7 +9,8 @@
   parameters each (ZZ1R, MX1R, MY1R, ZZ2R, MX2R, MY2: planar arm, gravity in the plane); shared,
   the pair has 6, not 12 (their regressors act on different rows with one parameter set).
 * A simulated log of the shared Isoglide is identified within ±3σ of the truth.
-* Bad declarations: one-line errors naming the file and the key, exit code 2 from the CLI.
+* Bad declarations: one-line errors naming the file and the key, exit code 2 from the CLI; any
+  value of ``share:`` (hypothesis) loads or is such an error.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from cli_checks import one_line_error, run
 from ident.dynamics.base import base_parameters, sample_reachable
@@ -138,3 +141,27 @@ def test_legs_written_in_other_frames_are_refused_with_leg_joint_and_parameter(t
     path = tmp_path / "iso.yaml"
     path.write_text((ISO / "model.yaml").read_text() + "share: [{legs: [leg1, leg2, leg3, leg4]}]\n")
     one_line_error(run("model", path), "share[0]", "leg 'leg2'", "joint 'q22'", "XX = 0.05", "'q21'")
+
+
+_WORDS = st.sampled_from(["leg1", "leg2", "leg3", "leg4", "legX", "q11", "q21", "q12", "q22", "platform_x", "inertia",
+                          "drive", "friction", "spring", "compensator", "mass", "legs", "chains", "terms", "name", ""])
+_JUNK = st.recursive(st.one_of(st.none(), st.booleans(), st.integers(), st.floats(allow_nan=True), _WORDS),
+                     lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                             st.dictionaries(st.sampled_from(["legs", "chains", "terms", "name", "x"]),
+                                                             inner, max_size=3)), max_leaves=12)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(share=_JUNK)
+def test_any_share_value_loads_or_is_a_one_line_error(tmp_path: Path, share: object) -> None:
+    data = yaml.safe_load(SHARED.read_text())
+    data["share"] = share
+    path = tmp_path / "fuzz.yaml"
+    path.write_text(yaml.safe_dump(data))
+    try:
+        robot = load_model(path)
+    except ModelError as exc:
+        assert str(exc).startswith(f"{path}: share") and "\n" not in str(exc), str(exc)
+        return
+    assert share is None or robot.share  # a value that loads declares groups
