@@ -8,6 +8,8 @@
 * Closed form: two identical planar 2R arms (the five-bar's, as a tree) have 6 rigid base
   parameters each (ZZ1R, MX1R, MY1R, ZZ2R, MX2R, MY2: planar arm, gravity in the plane); shared,
   the pair has 6, not 12 (their regressors act on different rows with one parameter set).
+  Friction acts in each joint's own row: 6 friction columns stay 6 when only inertia is shared,
+  3 when friction is too; a shared Coulomb level sticks both joints in ``ident simulate``.
 * A simulated log of the shared Isoglide is identified within ±3σ of the truth.
 * Bad declarations: one-line errors naming the file and the key, exit code 2 from the CLI; any
   value of ``share:`` (hypothesis) loads or is such an error.
@@ -31,6 +33,7 @@ from ident.dynamics.base import base_parameters, sample_reachable
 from ident.dynamics.regressor import build_regressor
 from ident.errors import ModelError
 from ident.models.model_file import load_model
+from ident.motion.simulate import Coulomb
 
 ROOT = Path(__file__).resolve().parents[2]
 ISO = ROOT / "datasets" / "isoglide4_t3r1"
@@ -78,25 +81,45 @@ def test_shared_file_is_the_machine_of_model_yaml() -> None:
     np.testing.assert_allclose(torques[1], torques[0], rtol=0, atol=1e-9 * np.abs(torques[0]).max())
 
 
-def _five_bar_tree(tmp_path: Path, share: bool) -> Path:
+def _five_bar_tree(tmp_path: Path, terms: str | None) -> Path:
+    """The five-bar's two arms as a tree, each joint with viscous friction, the cranks also with
+    Coulomb (equal values in both arms), sharing ``terms`` (``None``: nothing)."""
     shutil.copy(FIVE_BAR_URDF, tmp_path / "tree.urdf")
-    text = "urdf: tree.urdf\ngravity: [0, -9.81, 0]\n"
-    if share:
-        text += "share:\n  - chains: [[crank1, distal1], [crank2, distal2]]\n    terms: [inertia]\n"
-    path = tmp_path / ("shared.yaml" if share else "tree.yaml")
+    text = "urdf: tree.urdf\ngravity: [0, -9.81, 0]\njoints:\n" + "".join(
+        f"  - {{name: {j}, friction: {{viscous: 0.01{', coulomb: 0.05' if j.startswith('crank') else ''}}}}}\n"
+        for j in ("crank1", "distal1", "crank2", "distal2"))
+    if terms is not None:
+        text += f"share:\n  - chains: [[crank1, distal1], [crank2, distal2]]\n    terms: [{terms}]\n"
+    path = tmp_path / f"arms_{terms}.yaml"
     path.write_text(text)
     return path
 
 
 def test_two_identical_planar_arms_have_the_base_parameters_of_one(tmp_path: Path) -> None:
     counts = {}
-    for share in (False, True):
-        robot = load_model(_five_bar_tree(tmp_path, share), friction=frozenset(), rotor_inertia=False)
-        base = base_parameters(build_regressor(robot, compile=False), robot.sampling_bounds())
-        counts[share] = base
-    assert counts[False].count == 12
-    assert counts[True].count == 6
-    assert {n.rstrip("R").rstrip("0123456789") for n in counts[True].names} == {"ZZ", "MX", "MY"}
+    for terms in (None, "inertia"):
+        robot = load_model(_five_bar_tree(tmp_path, terms), friction=frozenset(), rotor_inertia=False)
+        counts[terms] = base_parameters(build_regressor(robot, compile=False), robot.sampling_bounds())
+    assert counts[None].count == 12
+    assert counts["inertia"].count == 6
+    assert {n.rstrip("R").rstrip("0123456789") for n in counts["inertia"].names} == {"ZZ", "MX", "MY"}
+
+
+@pytest.mark.parametrize(("terms", "count"), [(None, 12 + 6), ("inertia", 6 + 6), ("inertia, friction", 6 + 3)])
+def test_shared_friction_counts_once(tmp_path: Path, terms: str | None, count: int) -> None:
+    """Each joint's friction acts in its own row only: 6 friction columns (Fv at all four
+    joints, Fc at the cranks) stay independent, shared they are 3."""
+    robot = load_model(_five_bar_tree(tmp_path, terms))
+    assert base_parameters(build_regressor(robot, compile=False), robot.sampling_bounds()).count == count
+
+
+def test_a_shared_coulomb_level_sticks_every_joint_sharing_it(tmp_path: Path) -> None:
+    reg = build_regressor(load_model(_five_bar_tree(tmp_path, "inertia, friction")), compile=False)
+    coulomb = Coulomb.of(reg, reg.nominal)
+    cranks = [reg.joint_names.index(j) for j in ("crank1", "crank2")]
+    np.testing.assert_array_equal(coulomb.up[cranks], [0.05, 0.05])
+    np.testing.assert_array_equal(coulomb.down[cranks], [0.05, 0.05])
+    assert not coulomb.rest[[reg.names.index(n) for n in reg.names if n.startswith("Fc")]].any()
 
 
 def test_round_trip_on_a_simulated_shared_log(tmp_path: Path) -> None:
