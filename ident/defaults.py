@@ -9,7 +9,17 @@ parsing start without loading numpy, scipy or casadi. The modules that use a val
 from __future__ import annotations
 
 #: Friction / drive terms that can be modelled per joint, in column order.
-FRICTION_TERMS: tuple[str, ...] = ("viscous", "coulomb", "coulomb_positive", "coulomb_negative", "offset")
+FRICTION_TERMS: tuple[str, ...] = ("viscous", "coulomb", "coulomb_positive", "coulomb_negative", "offset", "stribeck")
+#: Stribeck term (``Fst·exp(−|dq/vs|^δ)·sign(dq)``, :mod:`ident.models.terms`): the exponent δ when
+#: the model file gives none (Armstrong-Hélouvry, Dupont, Canudas de Wit 1994 use δ = 2).
+STRIBECK_EXPONENT = 2.0
+#: The Stribeck speed vs (rad/s or m/s) a model with ``speed: auto`` is evaluated at wherever no
+#: fit chooses it (``ident model``, ``ident design``, ``ident simulate``).
+STRIBECK_SPEED = 0.05
+#: ``ident fit``'s search for an ``auto`` Stribeck speed: bounds of vs (rad/s or m/s, searched on
+#: log vs) and the tolerance on log vs (a relative tolerance on vs of about 1 %).
+STRIBECK_SPEED_RANGE: tuple[float, float] = (1e-3, 1.0)
+STRIBECK_LOG_TOLERANCE = 0.01
 #: Relative rank tolerance on unit-norm regressor columns (see :mod:`ident.dynamics.base`).
 RTOL = 1e-6
 #: Parameter-table formats of ``ident fit`` and ``ident report``.

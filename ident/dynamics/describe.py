@@ -58,6 +58,8 @@ def describe_model(robot: Robot, regressor: Regressor, base: BaseParameters, set
             "spring": None if joint.spring is None else {"stiffness": joint.spring.stiffness, "rest": joint.spring.rest},
             "passive": not joint.actuated,
         }
+        if "stribeck" in joint.friction.terms:  # speed None: 'auto', chosen by ident fit
+            entry["stribeck"] = {"speed": joint.friction.stribeck_speed, "exponent": joint.friction.stribeck_exponent}
         if joint.compensator is not None:
             entry["compensator"] = {"mass": joint.compensator}
         if joint.coupling is not None:

@@ -7,7 +7,9 @@ names, units and nominal values, and a compiled batch evaluator for numeric work
 Columns, in order: per link ``j`` (1-based) the ten standard parameters
 ``XXj XYj XZj YYj YZj ZZj MXj MYj MZj Mj``; then per joint, as modelled, ``Iaj`` (rotor
 inertia, ``Ia*ddq``), ``Fvj`` (viscous, ``Fv*dq``), ``Fcj`` (Coulomb, ``Fc*sign(dq)``),
-``Fcpj``/``Fcnj`` (asymmetric Coulomb, ``Fcp*[dq>0] - Fcn*[dq<0]``), ``Foj`` (offset) and
+``Fcpj``/``Fcnj`` (asymmetric Coulomb, ``Fcp*[dq>0] - Fcn*[dq<0]``), ``Foj`` (offset),
+``Fstj`` (Stribeck excess ``Fs - Fc`` of the static friction over the Coulomb level,
+``Fst*exp(-|dq/vs|^δ)*sign(dq)``, :func:`stribeck_shape`) and
 ``Kj`` (spring, ``K*(q - q_rest)``), ``Mcompj`` (gravity compensator of a prismatic axis, seed
 001 eq. 4: a constant force ``Mcomp * (g . axis)``, in kg). Rows are the actuated joints: passive
 joints are projected with the principle of virtual power, ``Y = G^T Y_all(q_all, G dq, ...)``;
@@ -20,12 +22,14 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as cs
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ident.dynamics.closure import LoopSystem, loop_system, tree_frames
+from ident.defaults import FRICTION_TERMS
 from ident.runtime.compiled import BatchFunction
 from ident.models.robot import Joint, Robot, standard_names
 from ident.dynamics.newton_euler import rigid_body_regressor
@@ -35,14 +39,45 @@ from ident.models.spatial import INERTIAL_UNITS
 CHUNK = 20_000
 
 
+#: Column-name prefix of each friction term (:data:`ident.defaults.FRICTION_TERMS`).
+FRICTION_SHORT = {"viscous": "Fv", "coulomb": "Fc", "coulomb_positive": "Fcp", "coulomb_negative": "Fcn", "offset": "Fo",
+                  "stribeck": "Fst"}
+
+
+def stribeck_shape(dq: Any, speed: float, exponent: float) -> Any:
+    """The Stribeck column ``exp(-|dq/vs|^δ)·sign(dq)`` (Armstrong-Hélouvry, Dupont, Canudas de
+    Wit, "A survey of models, analysis tools and compensation methods for the control of machines
+    with friction", Automatica 30, 1994; Olsson et al., "Friction models and friction
+    compensation", Eur. J. Control 4, 1998): with parameter ``Fst = Fs - Fc`` the friction
+    ``(Fc + (Fs - Fc)·exp(-|dq/vs|^δ))·sign(dq)`` falls from the static level ``Fs`` at rest to
+    the Coulomb level ``Fc`` at speeds beyond ``vs``.
+
+    Parameters
+    ----------
+    dq
+        Joint velocity: CasADi ``SX``/``MX`` or numbers (numpy arrays are evaluated through
+        the same CasADi expression).
+    speed, exponent
+        The Stribeck speed ``vs`` > 0 (rad/s or m/s) and exponent ``δ`` > 0.
+    """
+    if isinstance(dq, (cs.SX, cs.MX)):
+        return cs.exp(-cs.fabs(dq / speed) ** exponent) * cs.sign(dq)
+    v = cs.SX.sym("v")
+    shape = cs.Function("stribeck", [v], [stribeck_shape(v, speed, exponent)])
+    values = np.asarray(dq, dtype=float)
+    return np.asarray(shape(values.reshape(1, -1))).reshape(values.shape)
+
+
 @dataclass(frozen=True)
 class Column:
-    """One regressor column: parameter name, unit, nominal value, joint it belongs to."""
+    """One regressor column: parameter name, unit, nominal value, joint it belongs to; a Stribeck
+    column also its speed and exponent ``(vs, δ)``."""
 
     name: str
     unit: str
     nominal: float
     joint: str
+    stribeck: tuple[float, float] | None = None
 
 
 def _drive_columns(index: int, joint: Joint) -> list[tuple[Column, str]]:
@@ -53,11 +88,12 @@ def _drive_columns(index: int, joint: Joint) -> list[tuple[Column, str]]:
     cols: list[tuple[Column, str]] = []
     if joint.drive.model_rotor_inertia:
         cols.append((Column(f"Ia{index}", "kg·m²" if rev else "kg", joint.drive.rotor_inertia, joint.name), "Ia"))
-    short = {"viscous": "Fv", "coulomb": "Fc", "coulomb_positive": "Fcp", "coulomb_negative": "Fcn", "offset": "Fo"}
-    for term in ("viscous", "coulomb", "coulomb_positive", "coulomb_negative", "offset"):
+    for term in FRICTION_TERMS:
         if term in joint.friction.terms:
             unit = per_speed if term == "viscous" else torque
-            cols.append((Column(f"{short[term]}{index}", unit, joint.friction.terms[term], joint.name), short[term]))
+            shape = (joint.friction.speed, joint.friction.stribeck_exponent) if term == "stribeck" else None
+            cols.append((Column(f"{FRICTION_SHORT[term]}{index}", unit, joint.friction.terms[term], joint.name, shape),
+                         FRICTION_SHORT[term]))
     if joint.spring is not None:
         unit = "N·m/rad" if rev else "N/m"
         cols.append((Column(f"K{index}", unit, joint.spring.stiffness, joint.name), "K"))
@@ -80,6 +116,8 @@ def _drive_value(kind: str, joint: Joint, q: cs.SX, dq: cs.SX, ddq: cs.SX) -> cs
         return -(dq < 0)
     if kind == "Fo":
         return cs.SX(1.0)
+    if kind == "Fst":
+        return stribeck_shape(dq, joint.friction.speed, joint.friction.stribeck_exponent)
     assert joint.spring is not None
     return q - joint.spring.rest
 

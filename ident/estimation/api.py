@@ -14,7 +14,6 @@ logs and options give the same ``fit.json`` values as the command.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -92,5 +91,5 @@ def fit(model: str | Path | Robot | ModelSetup, logs: str | Path | LogData | Seq
             setup = model if isinstance(model, ModelSetup) else setup_model(model, chosen.friction, chosen.rotor_inertia)
         files = iter(fitting.open_logs(setup, [log for log in items if not isinstance(log, LogData)], chosen))
         sources = [log if memory else next(files) for log, memory in zip(items, in_memory)]
-        return dataclasses.replace(fitting.fit_logs(setup, sources, chosen, progress), setup=setup)
+        return fitting.fit_logs(setup, sources, chosen, progress)  # with the model fitted (Stribeck speeds chosen)
     return fit_files(model, items, chosen, workers=workers, scheduler=scheduler, progress=progress)

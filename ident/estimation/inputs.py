@@ -46,9 +46,13 @@ class ModelSetup:
 
 
 def setup_model(path: str | Path, friction: frozenset[str] | None, rotor_inertia: bool | None,
-                samples: int | None = None, seed: int = 0, rtol: float = RTOL) -> ModelSetup:
-    """Load a model, build its regressor and base parameters, and record the settings."""
+                samples: int | None = None, seed: int = 0, rtol: float = RTOL,
+                stribeck: dict[str, float] | None = None) -> ModelSetup:
+    """Load a model, build its regressor and base parameters, and record the settings
+    (``stribeck``: speeds for joints whose Stribeck speed is ``auto``, e.g. those a fit chose)."""
     robot = load_model(path, friction, rotor_inertia)
+    if stribeck:
+        robot = robot.with_stribeck_speeds({k: v for k, v in stribeck.items() if k in robot.stribeck_joints})
     return setup_robot(robot, samples, seed, rtol, {"path": str(path), "sha256": file_sha256(path),
                                                     "friction": None if friction is None else sorted(friction),
                                                     "rotor_inertia": rotor_inertia})
@@ -68,6 +72,10 @@ def setup_robot(robot: Robot, samples: int | None = None, seed: int = 0, rtol: f
         "friction": given.get("friction"), "rotor_inertia": given.get("rotor_inertia"), "friction_modelled": terms,
         "base": {"samples": samples, "seed": seed, "rtol": rtol, "count": base.count},
     }
+    stribeck = {j.name: {"speed": j.friction.stribeck_speed, "exponent": j.friction.stribeck_exponent}
+                for j in robot.joints if "stribeck" in j.friction.terms}
+    if stribeck:  # speed None: 'auto' not chosen (ident fit records the speeds it chose)
+        info["stribeck"] = stribeck
     return ModelSetup(robot, regressor, base, info)
 
 
@@ -153,7 +161,9 @@ def setup_from_fit(model: dict[str, Any], document: str | Path, override: str | 
     path = Path(override) if override is not None else find_model(model, document)
     friction = None if model.get("friction") is None else frozenset(model["friction"])
     b = model.get("base", {})
-    setup = setup_model(path, friction, model.get("rotor_inertia"), b.get("samples"), b.get("seed", 0), b.get("rtol", RTOL))
+    chosen = (model.get("stribeck_search") or {}).get("speeds")  # speeds ident fit chose for 'auto'
+    setup = setup_model(path, friction, model.get("rotor_inertia"), b.get("samples"), b.get("seed", 0), b.get("rtol", RTOL),
+                        chosen)
     if model.get("sha256") and setup.info["sha256"] != model["sha256"]:
         warnings.warn(f"{path} differs from the model file the fit was made with (sha256 differs); "
                       "the model is rebuilt from it", ModelChangedWarning, stacklevel=2)

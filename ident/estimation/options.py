@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident import defaults
-from ident.estimation import covariances, estimators
+from ident.estimation import covariances, estimators, stribeck
 from ident.estimation.first_pass import LogSource, Progress
 from ident.estimation.fit import fit
 from ident.estimation.result import FitResult
@@ -142,7 +142,9 @@ def estimator_settings(setup: ModelSetup, options: FitOptions) -> Any:
 
 
 def fit_logs(setup: ModelSetup, logs: Sequence[LogSource], options: FitOptions, progress: Progress | None = None) -> FitResult:
-    """The serial fit of ``logs`` (e.g. :func:`open_logs`) with ``setup``'s model, as ``ident fit`` runs it.
+    """The serial fit of ``logs`` (e.g. :func:`open_logs`) with ``setup``'s model, as ``ident fit`` runs it;
+    Stribeck speeds the model leaves ``auto`` are chosen first (:mod:`ident.estimation.stribeck`), and
+    the result's :attr:`~ident.estimation.result.FitResult.setup` is the model fitted.
 
     Raises
     ------
@@ -151,9 +153,13 @@ def fit_logs(setup: ModelSetup, logs: Sequence[LogSource], options: FitOptions, 
     ident.errors.IdentifiabilityError
         The logs do not excite every base parameter.
     """
-    return with_clock(fit(setup.regressor, setup.base, logs, options.processing, options.estimator, setup.info,
-                          progress=progress, physical=estimator_settings(setup, options), uncertainty=options.uncertainty),
-                      options)
+    if setup.robot.stribeck_joints:  # 'stribeck: {speed: auto}': the speeds chosen by a search on the residual
+        if progress is not None:
+            progress(0.0, "choosing the Stribeck speeds")
+        setup = stribeck.searched_setup(setup, logs, options.processing, options.estimator)
+    result = fit(setup.regressor, setup.base, logs, options.processing, options.estimator, setup.info,
+                 progress=progress, physical=estimator_settings(setup, options), uncertainty=options.uncertainty)
+    return dataclasses.replace(with_clock(result, options), setup=setup)
 
 
 def with_clock(result: FitResult, options: FitOptions) -> FitResult:

@@ -15,7 +15,8 @@ the base model,
 * every body's 4x4 pseudo-inertia ``J(p) = [[½tr(I)·1 − I, m c], [(m c)ᵀ, m]]`` positive
   semidefinite (Wensing, Kim, Slotine, IEEE RA-L 2017: the body is a non-negative mass
   distribution; this implies ``m ≥ 0`` and the triangle inequalities);
-* rotor inertias ``Ia``, viscous ``Fv`` and Coulomb ``Fc``/``Fcp``/``Fcn`` coefficients ≥ 0
+* rotor inertias ``Ia``, viscous ``Fv``, Coulomb ``Fc``/``Fcp``/``Fcn`` and Stribeck ``Fst``
+  coefficients ≥ 0 (``Fst = Fs - Fc``: the static friction is at least the Coulomb level)
   (offsets ``Fo``, springs ``K`` and compensators ``Mcomp`` are free);
 * the model file's optional bounds per body (:class:`ident.models.robot.InertialBounds`): mass within
   ± x % of the nominal, centre of mass in a box (``m c_min ≤ m c ≤ m c_max``, linear);
@@ -103,7 +104,7 @@ from ident.dynamics.regressor import Column
 from ident.models.spatial import INERTIAL_NAMES, physical_margin, pseudo_inertia
 
 #: Drive and friction columns constrained to be ≥ 0, by name prefix.
-NON_NEGATIVE = ("Ia", "Fv", "Fc", "Fcp", "Fcn")
+NON_NEGATIVE = ("Ia", "Fv", "Fc", "Fcp", "Fcn", "Fst")
 #: Solvers, in the order tried.
 SOLVERS = ("CLARABEL", "SCS")
 #: Name of the distance to the nominal parameters (``physical.prior`` in fit.json).

@@ -109,12 +109,15 @@ def _fit(model: str | Path, logs: Sequence[str | Path], options: FitOptions, wor
         data = fitting.open_logs(setup, logs, options)
         if progress is not None:
             progress(0.0, "fitting")
-        return dataclasses.replace(fitting.fit_logs(setup, data, options, progress), setup=setup)
+        return fitting.fit_logs(setup, data, options, progress)  # with the model fitted (Stribeck speeds chosen)
     from ident.estimation import dask_fit
 
     path = str(Path(model).resolve())
     with stage("building the model"):  # built as the workers build it, before local workers fork: they start with it
         setup = dask_fit.prepare(path, options.friction, options.rotor_inertia)
+    if setup.robot.stribeck_joints:
+        raise ValueError(f"{model}: Stribeck speed 'auto' ({', '.join(setup.robot.stribeck_joints)}) is chosen by the "
+                         "serial fit only; drop --workers/--scheduler, or give the speeds in the model file")
     with ExitStack() as stack:
         if scheduler is None:
             client = stack.enter_context(dask_fit.connect(workers, tasks=len(logs)))

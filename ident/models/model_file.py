@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from ident.defaults import STRIBECK_EXPONENT
 from ident.errors import ImplausibleModelWarning, ModelError
 from ident.files.typed_yaml import Fields, read_yaml
 from ident.models.robot import (
@@ -364,6 +365,23 @@ def _inertia(f: Fields) -> np.ndarray:
     return values
 
 
+def _stribeck(fr: Fields, terms: dict[str, float], rev: bool) -> Friction:
+    """The friction of ``terms`` plus a ``stribeck: {speed, exponent, excess}`` field if given
+    (``speed`` absent or ``auto``: chosen by ``ident fit``)."""
+    if "stribeck" in fr.data and not isinstance(fr.data["stribeck"], dict):
+        fr.fail(fr.path("stribeck"), "expected a mapping {speed: vs, exponent: δ, excess: Fs − Fc} (speed 'auto' or "
+                "absent: chosen by 'ident fit'), e.g. {speed: 0.05, exponent: 2}")
+    st = fr.sub("stribeck") if "stribeck" in fr.data else None
+    if st is None:
+        return Friction(terms)
+    st.unknown({"speed", "exponent", "excess"})
+    unit = "rad/s" if rev else "m/s"
+    auto = st.has("speed") and isinstance(st.data["speed"], str) and st.data["speed"].strip() == "auto"
+    speed = None if auto else st.optional_number("speed", unit, positive=True)
+    exponent = st.number("exponent", "-", STRIBECK_EXPONENT, positive=True)
+    return Friction({**terms, "stribeck": st.number("excess", "N·m" if rev else "N", 0.0)}, speed, exponent)
+
+
 def _with_extras(joint: Joint, f: Fields) -> Joint:
     """Apply limits, drive, friction, spring and coupling fields to a joint."""
     changes: dict[str, Any] = {}
@@ -401,10 +419,10 @@ def _with_extras(joint: Joint, f: Fields) -> Joint:
     fr = f.sub("friction")
     if fr is not None:
         fr.unknown(set(FRICTION_TERMS))
-        terms = {t: fr.number(t, "SI units", minimum=None) for t in FRICTION_TERMS if fr.has(t)}
+        terms = {t: fr.number(t, "SI units", minimum=None) for t in FRICTION_TERMS if fr.has(t) and t != "stribeck"}
         if "coulomb" in terms and {"coulomb_positive", "coulomb_negative"} & set(terms):
             fr.fail(fr.path("coulomb"), "symmetric 'coulomb' excludes 'coulomb_positive'/'coulomb_negative'; keep one")
-        changes["friction"] = Friction(terms)
+        changes["friction"] = _stribeck(fr, terms, rev)
     sp = f.sub("spring")
     if sp is not None:
         sp.unknown({"stiffness", "rest"})

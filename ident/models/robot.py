@@ -21,7 +21,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.defaults import FRICTION_TERMS
+from ident.defaults import FRICTION_TERMS, STRIBECK_EXPONENT, STRIBECK_SPEED
 from ident.errors import ModelError
 from ident.models.spatial import INERTIAL_NAMES
 
@@ -77,10 +77,20 @@ class Friction:
 
     ``terms`` maps names of :data:`FRICTION_TERMS` to nominal values; a term absent from the
     mapping is not modelled. ``coulomb`` (symmetric) and ``coulomb_positive``/``coulomb_negative``
-    (asymmetric) exclude each other.
+    (asymmetric) exclude each other. ``stribeck`` (nominal value: the excess ``Fst = Fs − Fc`` of
+    the static friction ``Fs`` over the Coulomb level) has a shape: its speed ``stribeck_speed``
+    (vs; ``None``: chosen by ``ident fit``'s search, :mod:`ident.estimation.stribeck`) and
+    exponent ``stribeck_exponent`` (δ), see :func:`ident.dynamics.regressor.stribeck_shape`.
     """
 
     terms: dict[str, float] = field(default_factory=dict)
+    stribeck_speed: float | None = None
+    stribeck_exponent: float = STRIBECK_EXPONENT
+
+    @property
+    def speed(self) -> float:
+        """The Stribeck speed the regressor uses: the given one, else :data:`ident.defaults.STRIBECK_SPEED`."""
+        return STRIBECK_SPEED if self.stribeck_speed is None else self.stribeck_speed
 
 
 @dataclass(frozen=True)
@@ -445,13 +455,36 @@ class Robot:
             if joint.actuated:
                 if friction is not None:
                     terms = {t: joint.friction.terms.get(t, 0.0) for t in FRICTION_TERMS if t in friction}
-                    joint = dataclasses.replace(joint, friction=Friction(terms))
+                    joint = dataclasses.replace(joint, friction=dataclasses.replace(joint.friction, terms=terms))
                 if rotor_inertia is not None:
                     joint = dataclasses.replace(
                         joint, drive=dataclasses.replace(joint.drive, model_rotor_inertia=rotor_inertia)
                     )
             joints.append(joint)
         return dataclasses.replace(self, joints=tuple(joints))
+
+
+    @property
+    def stribeck_joints(self) -> tuple[str, ...]:
+        """Joints whose Stribeck speed is ``auto`` (chosen by ``ident fit``, :mod:`ident.estimation.stribeck`)."""
+        return tuple(j.name for j in self.joints if "stribeck" in j.friction.terms and j.friction.stribeck_speed is None)
+
+    def with_stribeck_speeds(self, speeds: dict[str, float]) -> Robot:
+        """A copy whose joints named in ``speeds`` have those Stribeck speeds (rad/s or m/s).
+
+        Raises
+        ------
+        ModelError
+            A joint without a Stribeck term, or a speed that is not > 0.
+        """
+        modelled = {j.name for j in self.joints if "stribeck" in j.friction.terms}
+        bad = [f"{n} ({v:g})" for n, v in speeds.items() if n not in modelled or not v > 0]
+        if bad:
+            raise ModelError(f"Stribeck speeds for {', '.join(bad)}: need a joint with a stribeck term and a speed > 0; "
+                             f"joints with the term: {sorted(modelled)}")
+        return dataclasses.replace(self, joints=tuple(
+            dataclasses.replace(j, friction=dataclasses.replace(j.friction, stribeck_speed=float(speeds[j.name])))
+            if j.name in speeds else j for j in self.joints))
 
 
 def standard_names(index: int) -> list[str]:

@@ -10,8 +10,9 @@ from collections.abc import Iterable
 from ident.defaults import FRICTION_TERMS
 
 #: Help of the ``--friction`` option of every command that builds a model.
-FRICTION_HELP = (f"Friction terms at every actuated joint: 'none' or a comma list of {', '.join(FRICTION_TERMS)}. "
-                 "Default: the model file's choice (bare URDF: viscous,coulomb).")
+FRICTION_HELP = (f"Friction terms at every actuated joint: 'none' or a comma list of {', '.join(FRICTION_TERMS)} "
+                 "(stribeck: Fst·exp(−|dq/vs|^δ)·sign(dq), vs and δ from the model file, else δ 2 and vs chosen by "
+                 "'ident fit'). Default: the model file's choice (bare URDF: viscous,coulomb).")
 
 
 def parse_friction(value: str | Iterable[str] | None) -> frozenset[str] | None:

@@ -323,41 +323,59 @@ _EVENTS_PER_STEP = 16
 
 @dataclass(frozen=True)
 class Coulomb:
-    """Coulomb friction of the actuated joints, taken out of the regressor for stick–slip.
+    """Coulomb and Stribeck friction of the actuated joints, taken out of the regressor for stick–slip.
 
-    ``rest`` is the parameter vector without the actuated joints' ``Fc``/``Fcp``/``Fcn``
+    ``rest`` is the parameter vector without the actuated joints' ``Fc``/``Fcp``/``Fcn``/``Fst``
     columns (everything else, passive joints' Coulomb terms included, stays in the regressor);
-    a joint sliding forwards needs the torque ``up`` (``Fc + Fcp``) to overcome friction,
-    backwards ``down`` (``Fc + Fcn``), and at rest it sticks while the friction that holds it
-    lies in ``[-down, up]`` (Karnopp 1985: static level = Coulomb level, no Stribeck peak).
+    a joint sliding forwards at speed ``v`` meets the friction ``up`` (``Fc + Fcp``) plus the
+    Stribeck term ``excess·exp(-|v/vs|^δ)`` (``Fst``, :func:`ident.dynamics.regressor.stribeck_shape`),
+    backwards ``down`` (``Fc + Fcn``) plus the same term, and at rest it sticks while the friction
+    that holds it lies within the static levels ``[-(down + excess), up + excess]`` (Karnopp 1985;
+    the static level is ``Fs = Fc + Fst``, the Stribeck peak; ``Fst`` 0: static = Coulomb level).
     """
 
     rest: NDArray[np.float64]
     up: NDArray[np.float64]
     down: NDArray[np.float64]
+    excess: NDArray[np.float64]
+    speed: NDArray[np.float64]
+    exponent: NDArray[np.float64]
 
     @classmethod
     def of(cls, regressor: Regressor, params: NDArray[np.float64]) -> Coulomb:
-        """The actuated joints' Coulomb levels in ``params`` (negative levels count as zero)."""
+        """The actuated joints' Coulomb levels and Stribeck excesses in ``params`` (negative ones count as zero)."""
         rest = np.array(params, dtype=float)
-        up, down = np.zeros(regressor.dof), np.zeros(regressor.dof)
+        up, down, excess = np.zeros(regressor.dof), np.zeros(regressor.dof), np.zeros(regressor.dof)
+        speed, exponent = np.ones(regressor.dof), np.ones(regressor.dof)
         for i, column in enumerate(regressor.columns):
             kind = column.name.rstrip("0123456789")
-            if kind in ("Fc", "Fcp", "Fcn") and column.joint in regressor.joint_names:
+            if kind in ("Fc", "Fcp", "Fcn", "Fst") and column.joint in regressor.joint_names:
                 j = regressor.joint_names.index(column.joint)
-                up[j] += rest[i] if kind != "Fcn" else 0.0
-                down[j] += rest[i] if kind != "Fcp" else 0.0
+                if kind == "Fst":
+                    assert column.stribeck is not None
+                    excess[j] = rest[i]
+                    speed[j], exponent[j] = column.stribeck
+                else:
+                    up[j] += rest[i] if kind != "Fcn" else 0.0
+                    down[j] += rest[i] if kind != "Fcp" else 0.0
                 rest[i] = 0.0
-        return cls(rest, np.maximum(up, 0.0), np.maximum(down, 0.0))
+        return cls(rest, np.maximum(up, 0.0), np.maximum(down, 0.0), np.maximum(excess, 0.0), speed, exponent)
+
+    @property
+    def static(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The static levels forwards and backwards (``Fs = Fc + Fst``): the most friction can hold."""
+        return self.up + self.excess, self.down + self.excess
 
     @property
     def sticky(self) -> NDArray[np.bool_]:
-        """Joints that can stick (a Coulomb level above zero)."""
-        return (self.up > 0) | (self.down > 0)
+        """Joints that can stick (a static level above zero)."""
+        up, down = self.static
+        return (up > 0) | (down > 0)
 
-    def torque(self, direction: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Friction torque of joints sliding in ``direction`` (+1, -1; 0 for none)."""
-        return np.where(direction > 0, self.up, 0.0) - np.where(direction < 0, self.down, 0.0)
+    def torque(self, direction: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Friction torque of joints sliding in ``direction`` (+1, -1; 0 for none) at velocities ``v``."""
+        stribeck = self.excess * np.exp(-np.abs(v / self.speed) ** self.exponent)
+        return np.where(direction > 0, self.up + stribeck, 0.0) - np.where(direction < 0, self.down + stribeck, 0.0)
 
 
 def _closed_loop(regressor: Regressor, params: NDArray[np.float64], t: NDArray[np.float64], reference: Reference,
@@ -386,11 +404,11 @@ def _closed_loop(regressor: Regressor, params: NDArray[np.float64], t: NDArray[n
 @dataclass(frozen=True)
 class _Mode:
     """Friction state over an integration (sub)step: which joints stick, and the direction in
-    which every other Coulomb joint slides (its velocity's sign, or where it breaks away to)."""
+    which every other Coulomb joint slides (its velocity's sign, or where it breaks away to; its
+    friction torque follows from the velocity at each stage, :meth:`Coulomb.torque`)."""
 
     stuck: NDArray[np.bool_]
     direction: NDArray[np.float64]
-    friction: NDArray[np.float64]  # the sliding joints' friction torque (Coulomb.torque of direction)
 
 
 #: One RK4 stage's reference: positions, velocities and feedforward torque.
@@ -456,7 +474,7 @@ class _ClosedLoop:
     def accel(self, stage: _Stage, x: NDArray[np.float64], v: NDArray[np.float64], mode: _Mode) -> NDArray[np.float64]:
         """Accelerations with the stuck joints held."""
         mass, bias = self._dynamics(x, v)
-        rhs = self.command(stage, x, v) - bias - mode.friction
+        rhs = self.command(stage, x, v) - bias - self.friction.torque(mode.direction, v)
         if not mode.stuck.any():
             return np.linalg.solve(mass, rhs)
         free = ~mode.stuck
@@ -470,21 +488,22 @@ class _ClosedLoop:
         direction = np.sign(v)
         stuck = at_rest.copy()
         if not stuck.any():
-            return _Mode(stuck, direction, f.torque(direction))
+            return _Mode(stuck, direction)
         mass, bias = self._dynamics(x, v)
         rhs = self.command(stage, x, v) - bias
-        scale = np.maximum(np.maximum(f.up, f.down), np.finfo(float).tiny)
+        up, down = f.static
+        scale = np.maximum(np.maximum(up, down), np.finfo(float).tiny)
         while stuck.any():
             free = ~stuck
             a = np.zeros_like(v)
-            a[free] = np.linalg.solve(mass[np.ix_(free, free)], (rhs - f.torque(direction))[free])
+            a[free] = np.linalg.solve(mass[np.ix_(free, free)], (rhs - f.torque(direction, v))[free])
             hold = rhs - mass @ a  # friction that keeps each stuck joint at rest
-            excess = np.where(stuck, np.maximum(hold - f.up, -f.down - hold) / scale, -np.inf)
+            excess = np.where(stuck, np.maximum(hold - up, -down - hold) / scale, -np.inf)
             j = int(np.argmax(excess))
             if excess[j] <= 0:
                 break
             stuck[j], direction[j] = False, np.sign(hold[j])
-        return _Mode(stuck, direction, f.torque(direction))
+        return _Mode(stuck, direction)
 
     def _rk4(self, stages: list[_Stage], x: NDArray[np.float64], v: NDArray[np.float64], h: float,
              mode: _Mode) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

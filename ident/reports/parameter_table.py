@@ -29,7 +29,7 @@ RSD_WARN = 10.0
 #: Base parameters that cannot be negative for a physical robot: diagonal inertias, masses,
 #: rotor inertias, viscous and Coulomb friction standing alone, and regrouped masses (sums of
 #: masses). Regrouped inertias such as ``XX2R = XX2 - YY2 + ...`` may be negative.
-_NON_NEGATIVE = re.compile(r"^((XX|YY|ZZ|Ia|Fv|Fc|Fcp|Fcn)\d+|M\d+R?)$")
+_NON_NEGATIVE = re.compile(r"^((XX|YY|ZZ|Ia|Fv|Fc|Fcp|Fcn|Fst)\d+|M\d+R?)$")
 
 
 @dataclass(frozen=True)
@@ -156,6 +156,24 @@ def _judged_condition(result: FitResult) -> tuple[float, str]:
     return result.cond, f"{_weights_label(result)} rows; 'ident design' reports the unweighted one"
 
 
+def _stribeck_lines(model: dict) -> tuple[str, ...]:
+    """The Stribeck speed and exponent of each joint with the term, and which a search chose."""
+    joints = model.get("stribeck") or {}
+    search = model.get("stribeck_search") or {}
+    searched, edge = search.get("speeds", {}), set(search.get("at_bound", ()))
+    if not joints:
+        return ()
+    def shown(name: str, st: dict) -> str:
+        how = ("searched" + (", at a bound of the range" if name in edge else "")) if name in searched else "given"
+        speed = "auto" if st["speed"] is None else f"{st['speed']:.4g}"
+        return f"{name} {speed} ({how}, δ {st['exponent']:g})"
+    line = "Stribeck speed vs per joint (rad/s or m/s): " + ", ".join(shown(n, st) for n, st in joints.items())
+    if searched:
+        lo, hi = search["bounds"]
+        line += f"; searched on the fit's residual within [{lo:g}, {hi:g}] in {search['fits']} fits"
+    return (line,)
+
+
 def summarize(result: FitResult) -> Summary:
     """Parameter table, footer and notes of a fit result."""
     notes: list[str] = []
@@ -194,6 +212,7 @@ def summarize(result: FitResult) -> Summary:
         f"{result.relative_error_unfiltered_percent:.3g} % against the unfiltered torque (‖τ − Yβ‖/‖τ‖)",
         f"residual RMS per joint (N·m or N): {res}",
         *(_physical_lines(result.physical) if result.physical is not None else ()),
+        *_stribeck_lines(result.model),
     )
     header = ("parameter", "nominal", "identified", "unit", "σ %")
     return Summary(header, tuple(rows), footer, tuple(notes))

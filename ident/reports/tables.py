@@ -22,7 +22,17 @@ if TYPE_CHECKING:
 #: What a command prints: a table, a text, or a string (rich markup).
 Shown = Union[Table, Text, str]
 
-_TERM_SYMBOL = {"viscous": "Fv", "coulomb": "Fc", "coulomb_positive": "Fcp", "coulomb_negative": "Fcn", "offset": "Fo"}
+_TERM_SYMBOL = {"viscous": "Fv", "coulomb": "Fc", "coulomb_positive": "Fcp", "coulomb_negative": "Fcn", "offset": "Fo",
+                "stribeck": "Fst"}
+
+
+def _term(name: str, joint: dict) -> str:
+    """A friction term's symbol; the Stribeck term with its speed (``auto``: chosen by ``ident fit``) and exponent."""
+    st = joint.get("stribeck")
+    if name != "stribeck" or st is None:
+        return _TERM_SYMBOL[name]
+    speed = "auto" if st["speed"] is None else f"{st['speed']:g} {'rad/s' if joint['type'] == 'revolute' else 'm/s'}"
+    return f"Fst (vs {speed}, δ {st['exponent']:g})"
 
 
 def _fmt(value: float | None, unit: str = "") -> str:
@@ -53,7 +63,7 @@ def model_tables(doc: dict[str, Any]) -> list[Shown]:
         lim = j["limits"]
         rev = j["type"] == "revolute"
         pos = "–" if lim["position"] is None else f"[{lim['position'][0]:.4g}, {lim['position'][1]:.4g}] {'rad' if rev else 'm'}"
-        terms = ((["Ia"] if j["rotor_inertia"] else []) + [_TERM_SYMBOL[t] for t in j["friction"]] + (["K"] if j["spring"] else [])
+        terms = ((["Ia"] if j["rotor_inertia"] else []) + [_term(t, j) for t in j["friction"]] + (["K"] if j["spring"] else [])
                  + ([f"Mcomp ({j['compensator']['mass']:g} kg)"] if j.get("compensator") else []))
         if "coupled" in j:
             coupled = " + ".join(f"{v:g}·{k}" for k, v in j["coupled"]["to"].items())

@@ -14,8 +14,11 @@ them into the robot's URDF:
   base have no effect on the torques and keep theirs);
 * each joint whose friction was identified gets ``<dynamics damping="Fv" friction="Fc"/>``
   (an attribute the fit did not identify keeps its value); terms URDF has no field for (rotor
-  inertia as ``armature``, asymmetric Coulomb, offset, spring, compensator) are written as a
-  comment inside the joint, ``<!-- ident: armature 0.0123 kg·m² (...) -->``.
+  inertia as ``armature``, asymmetric Coulomb, offset, spring, compensator, the Stribeck term)
+  are written as a comment inside the joint, ``<!-- ident: armature 0.0123 kg·m² (...) -->``.
+  URDF has no Stribeck friction: its ``friction`` is the Coulomb level ``Fc``, the excess ``Fst``
+  with its speed and exponent goes into the comment and :class:`StribeckNotExportedWarning`
+  says that a simulator reading the file leaves it out.
 
 Everything else is copied byte for byte (:mod:`ident.models.urdf_edit`). The URDF must describe the
 fit's model: the same moving joints (names, types, parents, pre-motion frames and axes within
@@ -27,6 +30,7 @@ frames are refused; so are mechanisms with loops, which URDF (a tree) cannot des
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +40,7 @@ from numpy.typing import NDArray
 
 from ident.dynamics.base import BaseParameters
 from ident.defaults import PHYSICAL_TOLERANCE
-from ident.errors import ModelError
+from ident.errors import IdentWarning, ModelError
 from ident.estimation.result import FitResult
 from ident.models.robot import Robot
 from ident.dynamics.regressor import Regressor
@@ -48,14 +52,20 @@ from ident.use.validate import check_base_names
 #: Joint frames of the URDF and of the fit's model must agree within this (m, and rotation entries).
 FRAME_TOLERANCE = 1e-9
 #: Terms that must not be negative in a physical model.
-_NON_NEGATIVE = ("Ia", "Fv", "Fc", "Fcp", "Fcn")
+_NON_NEGATIVE = ("Ia", "Fv", "Fc", "Fcp", "Fcn", "Fst")
 _MOVING = ("revolute", "continuous", "prismatic")
 #: What each drive term is, for the comment of terms URDF has no field for.
 _NOTE = {"Ia": "armature", "Fcp": "coulomb_positive", "Fcn": "coulomb_negative", "Fo": "offset", "K": "spring",
-         "Mcomp": "compensator"}
+         "Mcomp": "compensator", "Fst": "stribeck"}
 _WHY = {"Ia": "identified rotor inertia reflected to the joint; URDF has no field for it",
         "Fcp": "Coulomb friction for dq > 0; URDF friction is symmetric", "Fcn": "Coulomb friction for dq < 0",
-        "Fo": "constant torque offset", "K": "spring K·(q − rest)", "Mcomp": "gravity compensator mass"}
+        "Fo": "constant torque offset", "K": "spring K·(q − rest)", "Mcomp": "gravity compensator mass",
+        "Fst": "Stribeck excess Fs − Fc, friction (Fc + Fst·exp(−|dq/vs|^δ))·sign(dq) with vs {0:g}, δ {1:g}; "
+               "URDF has no Stribeck friction, its friction is Fc"}
+
+
+class StribeckNotExportedWarning(IdentWarning):
+    """The exported URDF leaves out a Stribeck term (written as a comment only)."""
 
 
 class ExportError(ValueError):
@@ -281,8 +291,13 @@ def _dynamics(doc: Document, element: Element, regressor: Regressor, standard: S
         attributes = dict(old.attributes) if old is not None else {}
         attributes.update({attr: _number(terms[kind][1]) for kind, attr in friction})
         lines.append("<dynamics " + " ".join(f'{k}="{v}"' for k, v in attributes.items()) + "/>")
-    lines += [comment(f"ident: {_NOTE[kind]} {_number(value)} {unit} ({name}: {_WHY[kind]})")
+    shapes = {c.name: c.stribeck for c in regressor.columns if c.stribeck is not None}
+    lines += [comment(f"ident: {_NOTE[kind]} {_number(value)} {unit} ({name}: {_WHY[kind].format(*shapes.get(name, ()))})")
               for kind, (name, value, unit) in terms.items() if kind in _NOTE]
+    if "Fst" in terms:
+        warnings.warn(f"joint {joint}: URDF has no Stribeck friction; {terms['Fst'][0]} = {_number(terms['Fst'][1])} "
+                      f"{terms['Fst'][2]} is written as a comment only, <dynamics friction> holds the Coulomb level",
+                      StribeckNotExportedWarning, stacklevel=3)
     if not lines:
         return []
     return [doc.replace(old, lines) if old is not None and friction else doc.append(element, lines)]
