@@ -57,7 +57,7 @@ def test_coulomb_levels_are_the_regressors() -> None:
         expected[j] = -friction.down[j]
         np.testing.assert_array_equal(backward, expected)
     direction = np.array([1.0, -1.0, 0.0, 1.0, -1.0, 0.0])
-    np.testing.assert_array_equal(friction.torque(direction),
+    np.testing.assert_array_equal(friction.torque(direction, direction),
                                   np.where(direction > 0, friction.up, 0) - np.where(direction < 0, friction.down, 0))
 
 
