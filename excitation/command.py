@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +15,7 @@ from excitation.environment import Environment, apply_limits, load_environment
 from excitation.files import check_trajectory_rate, design_document, write_trajectory_csv
 from ident.defaults import SIGMA_WEIGHT, SINGULARITY
 from ident.estimation.inputs import ModelSetup, joint_values, setup_model
+from ident.estimation.stribeck import StribeckDefaultSpeedWarning, default_speed_note
 from ident.files.command_outputs import check_command_outputs, write_output
 from ident.files.outputs import json_text
 from ident.models.model_file import model_inputs
@@ -107,6 +109,9 @@ def design(model: str | Path, out: str | Path | None = None, *, duration: float 
                               tool_speed, None, max_iter, sigma_weight=sigma_weight, workers=workers,
                               singularity=singularity)
     setup = setup_model(model, parse_friction(friction), rotor_inertia)
+    note = default_speed_note(setup.robot, "ident design")
+    if note is not None:
+        warnings.warn(note, StribeckDefaultSpeedWarning, stacklevel=2)
     robot = apply_limits(setup.robot, limits) if limits is not None else setup.robot
     env = load_environment(obstacles) if obstacles is not None else Environment()
     if rest_at is not None:

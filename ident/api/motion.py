@@ -7,6 +7,7 @@ Each takes a trajectory specification (:mod:`excitation.reference`): ``'multisin
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ from excitation.reference import file_reference, reference, spec_file
 from ident.api.use import model_files
 from ident.dynamics.regressor import build_regressor
 from ident.estimation.inputs import setup_from_fit, setup_model
+from ident.estimation.stribeck import StribeckDefaultSpeedWarning, default_speed_note
 from ident.files.command_outputs import check_command_outputs, write_output
 from ident.files.outputs import check_outputs, json_text
 from ident.frame.inputs import parse_marker
@@ -111,6 +113,9 @@ def simulate(model: str | Path, trajectory: str, out: str | Path | None = None, 
     rng = np.random.default_rng(seed)
     noise = Noise(encoder_counts, position_noise, 0.0, torque_noise_abs, torque_noise, jitter, drop)
     robot = load_model(model, parse_friction(friction), rotor_inertia)
+    note = default_speed_note(robot, "ident simulate")
+    if note is not None:
+        warnings.warn(note, StribeckDefaultSpeedWarning, stacklevel=2)
     if duration is not None:  # refuse nonsense before any work; a trajectory's own length is checked later
         check_length(duration, rate, robot.dof)
     if trajectory == "multisine" and harmonics >= 1 and math.isfinite(base_frequency) and base_frequency > 0:

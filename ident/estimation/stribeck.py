@@ -34,12 +34,27 @@ from ident.estimation.first_pass import LogSource
 from ident.estimation.fit import fit
 from ident.estimation.inputs import ModelSetup, setup_robot
 from ident.estimation.result import FitResult
+from ident.errors import IdentWarning
 from ident.estimation.uncertainty import UncertaintySettings
 from ident.logs.processing import Processing
 from ident.models.robot import Robot
 
 #: Rounds of the coordinate search over the searched joints at most.
 SWEEPS = 3
+
+
+class StribeckDefaultSpeedWarning(IdentWarning):
+    """A command without logs (``ident design``, ``ident simulate``) evaluates an ``auto``
+    Stribeck speed at :data:`ident.defaults.STRIBECK_SPEED`."""
+
+
+def default_speed_note(robot: Robot, command: str) -> str | None:
+    """The warning text for ``command`` on a model with ``auto`` Stribeck speeds, ``None`` without."""
+    if not robot.stribeck_joints:
+        return None
+    return (f"{command}: Stribeck speed 'auto' at {', '.join(robot.stribeck_joints)} is chosen by 'ident fit' from a log; "
+            f"here the Stribeck column is evaluated at vs = {defaults.STRIBECK_SPEED:g} (rad/s or m/s); give "
+            "friction.stribeck.speed in the model file to use yours")
 
 
 @dataclass(frozen=True)

@@ -132,3 +132,23 @@ def test_bad_fields_are_one_line_errors(tmp_path: Path, stribeck: object, fragme
     with pytest.raises(ModelError, match="stribeck"):
         load_model(path)
     one_line_error(run("model", path), "friction.stribeck", fragment)
+
+
+def test_urdf_overlay_carries_the_term(tmp_path: Path) -> None:
+    overlay = yaml.safe_load((FIVE_BAR.parent / "urdf_overlay.yaml").read_text())
+    overlay["urdf"] = str(FIVE_BAR.parent / "tree.urdf")
+    crank = next(j for j in overlay["joints"] if j["name"] == "crank1")
+    crank["friction"] = {**crank["friction"], "stribeck": {"speed": 0.2, "exponent": 1.5, "excess": 0.03}}
+    path = tmp_path / "overlay.yaml"
+    path.write_text(yaml.safe_dump(overlay))
+    robot = load_model(path)
+    friction = next(j for j in robot.joints if j.name == "crank1").friction
+    assert (friction.terms["stribeck"], friction.stribeck_speed, friction.stribeck_exponent) == (0.03, 0.2, 1.5)
+    assert "Fst1" in build_regressor(robot).names
+
+
+def test_commands_without_logs_warn_of_the_default_speed(tmp_path: Path) -> None:
+    path = with_friction(tmp_path, PICK_AND_PLACE, {"alpha": {"coulomb": 1.0, "stribeck": {"exponent": 2}}})
+    res = run("simulate", path, "--trajectory", "multisine", "--duration", 1, "--out", tmp_path / "log.csv")
+    assert res.exit_code == 0, res.output
+    assert f"vs = {defaults.STRIBECK_SPEED:g}" in res.stderr and "alpha" in res.stderr
