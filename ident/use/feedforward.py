@@ -23,10 +23,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.dynamics.base import BaseParameters
-from ident.dynamics.regressor import CHUNK, Regressor
+from ident.dynamics.regressor import CHUNK, FRICTION_SHORT, Regressor
 
-#: Friction terms (column name prefixes) of the regressor.
-FRICTION = ("Fv", "Fc", "Fcp", "Fcn", "Fo")
+#: Friction terms (column name prefixes) of the regressor (:data:`ident.dynamics.regressor.FRICTION_SHORT`).
+FRICTION = tuple(FRICTION_SHORT.values())
 
 
 @dataclass(frozen=True)

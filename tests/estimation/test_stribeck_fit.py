@@ -1,9 +1,10 @@
 """Stribeck round trip: a log simulated with Stribeck friction of known ``vs``, ``δ`` fitted back.
 
 * ``speed: auto`` on both joints of the 2-DOF pick-and-place (``ident simulate``, 1 % torque
-  noise): the search's speeds lie within the 99.73 % profile-likelihood region of the truth
+  noise): the truth lies within the 99.73 % profile-likelihood region of the search's speeds
   (Wilks: ``2 n (Σ_j log rms_j(vs_true) - Σ_j log rms_j(vs_hat)) ≤ χ²₂(0.9973) = 11.83`` with ``n``
-  rows per joint, the criterion the search minimises), the friction parameters ``Fv``, ``Fc``,
+  rows per joint, the criterion the search minimises; checked in absolute value, so speeds that
+  fit worse than the truth by more than that fail too), the friction parameters ``Fv``, ``Fc``,
   ``Fst`` (and the static level ``Fs = Fc + Fst``, its σ from the covariance) lie within ±3σ of
   the truth (bootstrap σ), the fit file records the speeds and rebuilds the same model.
 * ``--estimator physical`` keeps ``Fst ≥ 0`` where the truth is negative (OLS finds it negative).
@@ -59,8 +60,10 @@ def test_searched_speeds_and_friction_round_trip(logged: tuple[Path, Path], tmp_
     search = result.model["stribeck_search"]
     assert set(search["speeds"]) == {"z0b", "alpha"} and not search["at_bound"]
     at_truth = ident.fit(truth, log, estimator="ols", uncertainty="classical")
+    # both ways: the truth within the region around the search's optimum, and the search's speeds no
+    # worse than the truth by more than that (a search that missed the optimum fails here)
     excess = result.samples * (residual_objective(at_truth) - residual_objective(result))
-    assert excess <= CHI2_2_3SIGMA / 2, (search["speeds"], excess)
+    assert abs(excess) <= CHI2_2_3SIGMA / 2, (search["speeds"], excess)
     value = dict(zip(result.names, result.values))
     std = dict(zip(result.names, result.std))
     for j, joint in enumerate(("z0b", "alpha"), start=1):
@@ -95,3 +98,10 @@ def test_physical_fit_keeps_the_excess_non_negative(logged: tuple[Path, Path]) -
     scale = max(abs(v) for n, v in standard.items() if n.startswith("Fst"))
     assert standard["Fst2"] >= -PHYSICAL_TOLERANCE * scale, standard["Fst2"]
     assert physical.values[physical.names.index("Fst2")] >= -PHYSICAL_TOLERANCE * scale
+
+
+def test_auto_speeds_need_the_serial_fit(logged: tuple[Path, Path]) -> None:
+    truth, log = logged
+    auto = {j: {**f, "stribeck": {"exponent": 2.0}} for j, f in TRUTH.items()}
+    with pytest.raises(ValueError, match="serial fit only"):
+        ident.fit(_model(truth.parent, auto, "auto_dask.yaml"), log, workers=1)

@@ -152,3 +152,13 @@ def test_commands_without_logs_warn_of_the_default_speed(tmp_path: Path) -> None
     res = run("simulate", path, "--trajectory", "multisine", "--duration", 1, "--out", tmp_path / "log.csv")
     assert res.exit_code == 0, res.output
     assert f"vs = {defaults.STRIBECK_SPEED:g}" in res.stderr and "alpha" in res.stderr
+
+
+def test_torque_split_counts_the_term_as_friction(tmp_path: Path) -> None:
+    from ident.estimation.inputs import setup_model
+    from ident.use.feedforward import friction_parameters
+
+    path = with_friction(tmp_path, PICK_AND_PLACE, {"alpha": {"coulomb": 1.0, "stribeck": {"speed": 0.1}}})
+    base = setup_model(path, None, None).base
+    marked = dict(zip(base.names, friction_parameters(base)))
+    assert marked["Fst2"] and marked["Fc2"] and not marked["ZZ2R"]
