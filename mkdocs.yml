@@ -50,6 +50,7 @@ nav:
       - Signal processing: concepts/signal-processing.md
       - σ and its calibration: concepts/uncertainty.md
       - Physically consistent fits: concepts/physical.md
+      - Friction models: concepts/friction.md
       - Closed chains: concepts/closed-chains.md
       - Limits: concepts/limits.md
   - Files:
