@@ -97,7 +97,7 @@ def _drive_columns(index: int, joint: Joint) -> list[tuple[Column, str]]:
         if term in joint.friction.terms:
             unit = per_speed if term == "viscous" else torque
             shape = (joint.friction.speed, joint.friction.stribeck_exponent) if term == "stribeck" else None
-            cols.append((Column(f"{FRICTION_SHORT[term]}{index}", unit, joint.friction.terms[term], joint.name, shape),
+            cols.append((Column(f"{FRICTION_SHORT[term]}{index}", unit, joint.friction.terms[term], joint.name, stribeck=shape),
                          FRICTION_SHORT[term]))
     if joint.spring is not None:
         unit = "N·m/rad" if rev else "N/m"
