@@ -59,6 +59,14 @@ PLANAR_TOLERANCE = 1e-9
 #: the triangle inequality; second moments of the mass about the COM (``Σ``) are raised to at
 #: least this share of the body's largest (a relative change of the inertia of this order).
 SIGMA_FLOOR = 1e-9
+#: Softness of the equality constraints (loops, couplings) written as the file's default, and the
+#: time step it was chosen for (``bench/mjcf_softness.py``, docs/commands/export.md "Stiff loops"):
+#: ``solimp`` impedance d (the same at every violation, so ``width`` does not matter) and
+#: ``solref`` time constant and damping ratio. MuJoCo's default (d = 0.9, 0.02 s) lets a motor's
+#: acceleration of a closed chain be off by 5-28 %; the error scales with (1 − d)/d.
+EQUALITY_SOLIMP = (0.9999, 0.9999, 0.001)
+EQUALITY_SOLREF = (0.004, 1.0)
+TIMESTEP = 0.002
 #: Joint fields for identified drive terms.
 _FIELDS = {"Ia": "armature", "Fv": "damping", "Fc": "frictionloss", "K": "stiffness"}
 _UNEXPRESSED = {"Fcp": "Coulomb friction for dq > 0 (MuJoCo's frictionloss is symmetric)",
@@ -233,7 +241,16 @@ def export_mjcf(robot: Robot, regressor: Regressor, standard: StandardParameters
     root = ET.Element("mujoco", {"model": robot.name})
     root.append(ET.Comment(f" ident export: bodies, joint dynamics and loop closures identified by {provenance} "))
     ET.SubElement(root, "compiler", {"angle": "radian", "autolimits": "true"})
-    ET.SubElement(root, "option", {"gravity": _vec(np.asarray(robot.gravity, dtype=float))})
+    ET.SubElement(root, "option", {"gravity": _vec(np.asarray(robot.gravity, dtype=float)), "timestep": _num(TIMESTEP)})
+    if robot.loops or any(j.coupling is not None for j in robot.joints):
+        default = ET.SubElement(root, "default")
+        default.append(ET.Comment(
+            f" ident: stiff equality constraints (MuJoCo's default solimp 0.9 would let the loops give way by "
+            f"(1 - d)/d = 11 %: motor accelerations off by 5-28 % on ident's closed chains); time constant "
+            f"{_num(EQUALITY_SOLREF[0])} s = {EQUALITY_SOLREF[0] / TIMESTEP:g} time steps, stable with Euler and "
+            "implicitfast on every closed-chain dataset (docs/commands/export.md); edit to soften "))
+        ET.SubElement(default, "equality", {"solimp": _vec(np.array(EQUALITY_SOLIMP)),
+                                            "solref": _vec(np.array(EQUALITY_SOLREF))})
     world = ET.SubElement(root, "worldbody")
     elements: dict[int, ET.Element] = {}
     changes: dict[str, float] = {}
@@ -282,8 +299,24 @@ def export_mjcf(robot: Robot, regressor: Regressor, standard: StandardParameters
         motor = ET.SubElement(actuator, "motor", {"name": joint.name, "joint": joint.name, "gear": "1"})
         if joint.limits.torque is not None:
             motor.set("ctrlrange", _vec(np.array([-joint.limits.torque, joint.limits.torque])))
+    _keyframe(root, world, robot, regressor)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode").encode() + b"\n", changes
+
+
+def _keyframe(root: ET.Element, world: ET.Element, robot: Robot, regressor: Regressor) -> None:
+    """``<keyframe><key name="home">``: every joint at the model's reference configuration (a
+    closed chain's loops closed by ident's solver, :attr:`ident.dynamics.closure.LoopSystem.home`;
+    couplings applied), at rest, in MuJoCo's ``qpos`` order. MuJoCo numbers bodies depth-first in
+    document order and a body's joints in their order; every joint here is a hinge or a slide (one
+    coordinate), so the document order of the joint elements is the ``qpos`` order."""
+    gc, c = robot.coupling_matrix
+    free = regressor.loops.home if regressor.loops is not None else np.array([j.home for j in robot.joints if j.free])
+    home = dict(zip(robot.joint_names, gc @ free + c))
+    order = [element.get("name") for element in world.iter("joint")]
+    keyframe = ET.SubElement(root, "keyframe")
+    ET.SubElement(keyframe, "key", {"name": "home", "qpos": _vec(np.array([home[n] for n in order])),
+                                    "qvel": _vec(np.zeros(len(order)))})
 
 
 def _site(body: ET.Element, robot: Robot, carrier: list[int], frame: LoopFrame, name: str) -> str:

@@ -51,11 +51,13 @@ import pandas as pd
 import pytest
 from cli_checks import one_line_error, run
 from fit_builders import consistent_parameters, ols_fit, physical_fit
+from mjcf_simulation import CASES, Case
 
 from ident.dynamics.closure import CLOSURE_TOL
 from ident.estimation.inputs import setup_model
 from ident.logs.csv_reader import write_columns_csv
 from ident.models.spatial import INERTIAL_NAMES, from_com
+from ident.use.mjcf import EQUALITY_SOLIMP, EQUALITY_SOLREF, TIMESTEP
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -308,19 +310,22 @@ def forward_errors(model, reg, positions, velocities, ddq, ours, impedance: floa
     return worst
 
 
-@pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2)])
+@pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2), ("hexapod", 0.01)])
 def test_forward_dynamics_under_ident_torques(name, amplitude, tmp_path) -> None:
     """MuJoCo's constraint solver, forward: at states of a trajectory (passive joints from ident's
     closure solver), motors driven with ``ident torque`` accelerate the actuated joints as the
     trajectory does, up to the softness of MuJoCo's equality constraints. A soft constraint of
-    impedance ``d`` (``solimp``; 0.9 at zero violation by default) has the regulariser
-    ``R = (1 − d)/d · diag(A)``, so the error is proportional to ``(1 − d)/d`` for ``d`` near 1:
-    from d = 0.99 to 0.9999 it must shrink by their ratio, 0.0099 (the test allows 0.02). A wrong
-    mass, frame or closure would leave an error that does not vanish with the softness."""
+    impedance ``d`` (``solimp``) has the regulariser ``R = (1 − d)/d · diag(A)``, so the error is
+    proportional to ``(1 − d)/d`` for ``d`` near 1: from d = 0.99 to the exported default
+    (EQUALITY_SOLIMP, 0.9999) it must shrink by the ratio of the two, 0.0099 (the test allows
+    twice that). A wrong mass, frame or closure would leave an error that does not vanish with
+    the softness. MuJoCo's default (0.9) is shown beside it (the docs' before/after)."""
     setup = setup_model(DATASETS / name / "model.yaml", None, True)
     robot, reg = setup.robot, setup.regressor
     fit = physical_fit(setup, consistent_parameters(setup, np.random.default_rng(5)), tmp_path / "fit.json")
     model = export(fit, tmp_path / "model.xml")
+    chosen = EQUALITY_SOLIMP[0]
+    assert np.array_equal(model.eq_solimp[:, :2], np.full((model.neq, 2), chosen))
     t = np.linspace(0.0, 2.0, 101)[:, None]
     home = reg.loops.home[list(reg.loops.actuated)]
     w = 2 * np.pi * (0.5 + np.arange(robot.dof) * 0.25)
@@ -328,9 +333,10 @@ def test_forward_dynamics_under_ident_torques(name, amplitude, tmp_path) -> None
     ours = ident_torque(fit, robot.actuated_names, q, dq, ddq, tmp_path)
     positions = reg.coordinates(q)
     _, velocities, _ = reg.loops.motion(positions, dq, ddq)
-    errors = {d: forward_errors(model, reg, positions, velocities, ddq, ours, d) for d in (0.9, 0.99, 0.9999)}
+    errors = {d: forward_errors(model, reg, positions, velocities, ddq, ours, d) for d in (0.9, 0.99, chosen)}
     print(f"{name}: forward |q̈_a − q̈| / max|q̈| at impedance " + ", ".join(f"{d:g}: {e:.2e}" for d, e in errors.items()))
-    assert errors[0.9999] <= 0.02 * errors[0.99]
+    ratio = ((1 - chosen) / chosen) / ((1 - 0.99) / 0.99)
+    assert errors[chosen] <= 2 * ratio * errors[0.99]
 
 
 def test_names_and_structure(ur5_urdf, tmp_path) -> None:
@@ -418,3 +424,93 @@ def test_bodies_on_the_boundary_are_moved_inside_for_mujoco(tmp_path) -> None:
     assert "second moments about the COM raised" in (tmp_path / "rod.xml").read_text()
     model = mujoco.MjModel.from_xml_path(str(tmp_path / "rod.xml"))
     assert model.body_inertia[model.body("A6").id].min() > 0
+
+
+def reordered_five_bar(directory: Path) -> Path:
+    """The five-bar with its joints listed crank1, crank2, distal1, distal2: MuJoCo's depth-first
+    qpos order (crank1, distal1, crank2, distal2) is then not the model's."""
+    text = (DATASETS / "five_bar" / "model.yaml").read_text()
+    head, rest = text.split("\n  - name: crank1\n", 1)
+    joints, loops = rest.split("\nloops:\n", 1)
+    blocks = ("  - name: crank1\n" + joints).split("\n  - name: ")
+    blocks = [blocks[0]] + ["  - name: " + b for b in blocks[1:]]
+    assert [b.split("\n")[0].split()[-1] for b in blocks] == ["crank1", "distal1", "crank2", "distal2"]
+    (directory / "reordered.yaml").write_text(head + "\n" + "\n".join(blocks[i] for i in (0, 2, 1, 3))
+                                              + "\nloops:\n" + loops)
+    return directory / "reordered.yaml"
+
+
+def equality_violations(model, data) -> dict[int, float]:
+    """Norm of ``efc_pos`` (m or rad) per equality constraint."""
+    rows = np.flatnonzero(data.efc_type[:data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+    ids = data.efc_id[rows]
+    return {int(e): float(np.linalg.norm(data.efc_pos[rows][ids == e])) for e in np.unique(ids)}
+
+
+@pytest.mark.parametrize("name", ["five_bar", "delta", "hexapod", "isoglide4_t3r1", "pick_and_place_4dof",
+                                  "reordered_five_bar", "kuka_kr15"])
+def test_home_key_starts_closed(name, tmp_path) -> None:
+    """The ``home`` key holds every joint's reference position (passive joints from ident's closure
+    solver, couplings applied; a tree's ``home`` from its model file) at rest, at each joint's
+    ``jnt_qposadr``; from ``mj_resetDataKeyframe`` every equality is closed to ident's closure
+    tolerance: ident stops at every residual (m, rad) below CLOSURE_TOL = 1e-12, in frame a's axes,
+    so the norm of a 3-D gap is below √3·CLOSURE_TOL in any axes; 2·CLOSURE_TOL leaves 2.7e-13 for
+    MuJoCo's kinematics in double precision (~1e-15 m on metre-sized links). MuJoCo's own start
+    (``qpos0`` = 0) is open by far more on the loops."""
+    model_file = reordered_five_bar(tmp_path) if name == "reordered_five_bar" else DATASETS / name / "model.yaml"
+    setup = setup_model(model_file, None, True)
+    robot, reg = setup.robot, setup.regressor
+    fit = physical_fit(setup, consistent_parameters(setup, np.random.default_rng(5)), tmp_path / "fit.json")
+    model = export(fit, tmp_path / "model.xml")
+    gc, c = robot.coupling_matrix
+    free = reg.loops.home if reg.loops is not None else np.array([j.home for j in robot.joints if j.free])
+    home = gc @ free + c
+    key = model.key("home")
+    addresses = [model.jnt_qposadr[model.joint(n).id] for n in robot.joint_names]
+    assert np.array_equal(key.qpos[addresses], home) and not key.qvel.any()
+    if name == "reordered_five_bar":
+        assert addresses != sorted(addresses)  # the layout differs from the model's order
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, key.id)
+    mujoco.mj_forward(model, data)
+    violations = equality_violations(model, data)
+    assert len(violations) == model.neq
+    worst = max(violations.values(), default=0.0)
+    mujoco.mj_resetData(model, data)
+    mujoco.mj_forward(model, data)
+    at_zero = max(equality_violations(model, data).values(), default=0.0)
+    print(f"{name}: equality violation at the home key {worst:.1e} (at qpos0: {at_zero:.2g})")
+    assert worst <= 2 * CLOSURE_TOL
+    if robot.loops:
+        assert at_zero > 1e3 * CLOSURE_TOL
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_forward_simulation_tracks_with_the_exported_softness(name, tmp_path) -> None:
+    """``mj_step`` from the home key for 3 s with the file's own settings (``solimp``/``solref``
+    defaults, time step), motors driven by ``ident torque`` plus a PD loop along a smooth
+    trajectory (:mod:`mjcf_simulation`), Euler and implicitfast. Both integrators are first order
+    in the step, so if the loops are stiff enough for the simulated mechanism to be the rigid
+    identified one, halving the step halves the tracking error of the actuated joints and the
+    equality violation: the test asks for at most 0.6 of them (0.5 up to the next order). A
+    softness error does not vanish with the step: with MuJoCo's default softness (solimp 0.9,
+    solref 0.02 s) the violation stays where the soft loops settle (checked with Euler). The
+    kinetic energy stays within 10 % of the trajectory's (a diverging simulation grows without
+    bound; tracking errors of 1 % change it by about 2 %)."""
+    case = Case(name, CASES[name], tmp_path, 3.0, TIMESTEP / 2)
+    model = case.model
+    assert model.opt.timestep == TIMESTEP
+    assert np.array_equal(model.eq_solimp[:, :3], np.tile(EQUALITY_SOLIMP, (model.neq, 1)))
+    assert np.array_equal(model.eq_solref, np.tile(EQUALITY_SOLREF, (model.neq, 1)))
+    for label in ("EULER", "IMPLICITFAST"):
+        integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{label}")
+        coarse = case.simulate(None, None, TIMESTEP, integrator)
+        fine = case.simulate(None, None, TIMESTEP / 2, integrator)
+        print(f"{name} {label}: tracking/amplitude {coarse[0]:.3e} at h, {fine[0]:.3e} at h/2; "
+              f"violation {coarse[1]:.2e}, {fine[1]:.2e}; KE/KE_ref {coarse[2]:.3f}, {fine[2]:.3f}")
+        assert coarse[3] and fine[3]
+        assert fine[0] <= 0.6 * coarse[0] and fine[1] <= 0.6 * coarse[1]
+        assert max(coarse[2], fine[2]) <= 1.1
+    soft = [case.simulate(0.9, 0.02, h, mujoco.mjtIntegrator.mjINT_EULER)[1] for h in (TIMESTEP, TIMESTEP / 2)]
+    print(f"{name} MuJoCo's default softness: violation {soft[0]:.2e}, {soft[1]:.2e}")
+    assert soft[1] > 0.6 * soft[0]
