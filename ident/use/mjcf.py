@@ -31,7 +31,12 @@ has accepted it) as:
   ``<equality><joint polycoef="offset c 0 0 0">`` (``q = c·q_ref + offset``; MuJoCo measures both
   from ``qpos0``, here 0); couplings to several joints are refused;
 * one ``<motor>`` (gear 1, control = joint torque in N·m or N, range = the torque limit) per
-  actuated joint; passive joints have none.
+  actuated joint; passive joints have none;
+* a ``home`` key: every joint at the reference configuration (passive joints closed by ident's
+  solver), at rest, so that ``mj_resetDataKeyframe`` starts a closed chain closed (MuJoCo's
+  ``qpos0``, all zeros, leaves its loops open);
+* stiff equality constraints as the file's default (:data:`EQUALITY_SOLIMP`,
+  :data:`EQUALITY_SOLREF`) and the time step they were chosen for (:data:`TIMESTEP`).
 """
 
 from __future__ import annotations

@@ -32,7 +32,10 @@ Every exported file is loaded by ``mujoco.MjModel.from_xml_path``; the reference
     ``<mimic>`` with an offset) are checked the same way.
     Forward, MuJoCo's constraint solver with the motors driven by ``ident torque`` reproduces
     the trajectory's actuated accelerations up to the softness of its constraints: the error
-    shrinks in proportion to ``(1 − d)/d`` as the impedance ``d`` (``solimp``) goes to 1.
+    shrinks in proportion to ``(1 − d)/d`` as the impedance ``d`` (``solimp``) goes to 1, to the
+    exported default. The ``home`` key closes every loop to ident's closure tolerance, and a
+    simulation from it with the file's own softness and step tracks the trajectory with an
+    error that is the integrator's (first order in the step).
 (d) Names: every joint, body (URDF link or joint name), actuator and closure is in the model
     under its name; passive joints have no actuator.
 (e) Refusals, one line and exit code 2, no file written: a non-physical fit, a fit without
