@@ -6,10 +6,11 @@ MuJoCo starts from the file's ``home`` key and ``mj_step`` runs with the motors 
 ``ident torque`` along a smooth trajectory of the actuated joints from home, at rest at t = 0:
 ``q_j(t) = home_j + A·(2 − cos(ω_j t) − cos(1.7·ω_j t))/2``, ``ω_j = 2π(0.5 + 0.25 j)`` rad/s, plus
 a PD loop of bandwidth :data:`BANDWIDTH` (open loop the vertical five-bar falls over: an error
-of any source grows by e in about 0.27 s). The terms MJCF has no field for (:data:`UNEXPORTED`: asymmetric Coulomb, offsets, gravity
-compensators) are zero in the fits. Coulomb friction is applied as ``qfrc_applied =
-−Fc·sign(q̇)`` with frictionloss and joint limits off, so that only the equality constraints'
-softness and the integrator separate the simulation from the identified rigid mechanism.
+of any source grows by e in about 0.27 s). The terms MJCF has no field for (:data:`UNEXPORTED`:
+asymmetric Coulomb, offsets, gravity compensators) are zero in the fits. Coulomb friction is
+applied as ``qfrc_applied = −Fc·sign(q̇)`` with frictionloss and joint limits off, so that only
+the equality constraints' softness and the integrator separate the simulation from the
+identified rigid mechanism.
 """
 
 from __future__ import annotations

@@ -68,7 +68,7 @@ SIGMA_FLOOR = 1e-9
 #: time step it was chosen for (``bench/mjcf_softness.py``, docs/commands/export.md "Stiff loops"):
 #: ``solimp`` impedance d (the same at every violation, so ``width`` does not matter) and
 #: ``solref`` time constant and damping ratio. MuJoCo's default (d = 0.9, 0.02 s) lets a motor's
-#: acceleration of a closed chain be off by 5-28 %; the error scales with (1 − d)/d.
+#: acceleration of a closed chain be off by 5-110 %; the error scales with (1 − d)/d.
 EQUALITY_SOLIMP = (0.9999, 0.9999, 0.001)
 EQUALITY_SOLREF = (0.004, 1.0)
 TIMESTEP = 0.002
@@ -251,7 +251,7 @@ def export_mjcf(robot: Robot, regressor: Regressor, standard: StandardParameters
         default = ET.SubElement(root, "default")
         default.append(ET.Comment(
             f" ident: stiff equality constraints (MuJoCo's default solimp 0.9 would let the loops give way by "
-            f"(1 - d)/d = 11 %: motor accelerations off by 5-28 % on ident's closed chains); time constant "
+            f"(1 - d)/d = 11 %: motor accelerations off by 5 % (five-bar) to 110 % (hexapod)); time constant "
             f"{_num(EQUALITY_SOLREF[0])} s = {EQUALITY_SOLREF[0] / TIMESTEP:g} time steps, stable with Euler and "
             "implicitfast on every closed-chain dataset (docs/commands/export.md); edit to soften "))
         ET.SubElement(default, "equality", {"solimp": _vec(np.array(EQUALITY_SOLIMP)),

@@ -222,6 +222,40 @@ MIMIC = """<robot name="coupled">
 """
 
 
+def site_jacobians(model, data, site: int, function) -> tuple[np.ndarray, np.ndarray]:
+    """Translational and rotational ``mj_jac`` or ``mj_jacDot`` of a site."""
+    jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    function(model, data, jacp, jacr, data.site_xpos[site], model.site_bodyid[site])
+    return jacp, jacr
+
+
+#: A planar four-bar (crank, rocker) whose coupler is cut in the middle: its two halves, on the
+#: crank and on the rocker, are welded by a frame closure (a rigid cut, 6 equations, 3 of them
+#: implied in the plane). Passive homes are approximate (Newton closes the loop when loading).
+FOUR_BAR = """name: four-bar with a frame closure
+gravity: [0.0, -9.81, 0.0]
+joints:
+  - {name: crank, antecedent: base, type: revolute, alpha: 0.0, d: 0.0, theta: 0.0, r: 0.0, home: 1.2,
+     limits: {position: [0.5, 2.0], velocity: 4.0, torque: 20.0},
+     inertia: {mass: 0.6, com: [0.1, 0.0, 0.0], inertia_com: [0.0001, 0.0, 0.0, 0.0021, 0.0, 0.0021]},
+     friction: {viscous: 0.02, coulomb: 0.05}, drive: {rotor_inertia: 0.002}}
+  - {name: coupler, antecedent: crank, type: revolute, alpha: 0.0, d: 0.2, theta: 0.0, r: 0.0, passive: true,
+     home: -1.0, inertia: {mass: 0.3, com: [0.08, 0.0, 0.0], inertia_com: [0.00003, 0.0, 0.0, 0.0007, 0.0, 0.0007]},
+     friction: {viscous: 0.005}}
+  - {name: rocker, antecedent: base, type: revolute, alpha: 0.0, d: 0.4, theta: 0.0, r: 0.0, passive: true,
+     home: 1.6, inertia: {mass: 0.5, com: [0.12, 0.0, 0.0], inertia_com: [0.00005, 0.0, 0.0, 0.0026, 0.0, 0.0026]},
+     friction: {viscous: 0.005}}
+  - {name: half, antecedent: rocker, type: revolute, alpha: 0.0, d: 0.25, theta: 0.0, r: 0.0, passive: true,
+     home: 1.74, inertia: {mass: 0.3, com: [0.08, 0.0, 0.0], inertia_com: [0.00003, 0.0, 0.0, 0.0007, 0.0, 0.0007]},
+     friction: {viscous: 0.005}}
+loops:
+  - name: cut
+    type: frame
+    a: {joint: coupler, xyz: [0.1632, 0.0, 0.0]}
+    b: {joint: half, xyz: [0.1632, 0.0, 0.0], rpy: [0.0, 0.0, 3.141592653589793]}
+"""
+
+
 def constrained_check(model_file: Path, tmp_path: Path, amplitude: float, seed: int) -> float:
     """(c) for a mechanism with equality constraints: the largest relative error of the actuated torques."""
     setup = setup_model(model_file, None, True)
@@ -248,7 +282,8 @@ def constrained_check(model_file: Path, tmp_path: Path, amplitude: float, seed: 
         data.qvel[:] = 0.0
         mujoco.mj_forward(model, data)
         rows = np.flatnonzero(data.efc_type[:data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-        assert len(rows) == 3 * len(robot.loops) + sum(j.coupling is not None for j in robot.joints)
+        assert len(rows) == sum(6 if loop.kind == "frame" else 3 for loop in robot.loops) + sum(
+            j.coupling is not None for j in robot.joints)
         assert np.abs(data.efc_pos[rows]).max() <= 1e-10
         jac = data.efc_J[:data.nefc * model.nv].reshape(data.nefc, model.nv)[rows]
         v = np.zeros(model.nv)
@@ -256,15 +291,18 @@ def constrained_check(model_file: Path, tmp_path: Path, amplitude: float, seed: 
         v[passive] = np.linalg.lstsq(jac[:, passive], -jac[:, ia] @ dq[k], rcond=None)[0]
         data.qvel[:] = v
         mujoco.mj_forward(model, data)
-        bias = np.zeros(len(rows))  # (d/dt J)·v: zero for a linear joint coupling, from mj_jacDot for a connect
-        for row, eq in enumerate(data.efc_id[rows]):
-            if model.eq_type[eq] == mujoco.mjtEq.mjEQ_CONNECT and row % 3 == 0:
-                dot = []
-                for s in sites[eq]:
-                    jacp = np.zeros((3, model.nv))
-                    mujoco.mj_jacDot(model, data, jacp, None, data.site_xpos[s], model.site_bodyid[s])
-                    dot.append(jacp @ v)
-                bias[row:row + 3] = dot[0] - dot[1]
+        bias = np.zeros(len(rows))  # (d/dt J)·v: zero for a linear joint coupling, from mj_jacDot at the sites
+        for eq, (s1, s2) in sites.items():
+            first = int(np.flatnonzero(data.efc_id[rows] == eq)[0])
+            (dp1, dr1), (dp2, dr2) = (site_jacobians(model, data, s, mujoco.mj_jacDot) for s in (s1, s2))
+            bias[first:first + 3] = (dp1 - dp2) @ v
+            if model.eq_type[eq] == mujoco.mjtEq.mjEQ_WELD:
+                # rotation rows: J_rot = F·(J_r1 − J_r2), F a function of the sites' relative rotation,
+                # whose rate (J_r1 − J_r2)·v is zero on the constrained motion: the bias is F·(d/dt(J_r1 − J_r2))·v
+                (_, r1), (_, r2) = (site_jacobians(model, data, s, mujoco.mj_jac) for s in (s1, s2))
+                factor = np.linalg.lstsq((r1 - r2).T, jac[first + 3:first + 6].T, rcond=None)[0].T
+                assert np.allclose(factor @ (r1 - r2), jac[first + 3:first + 6], rtol=0, atol=1e-12)
+                bias[first + 3:first + 6] = factor @ (dr1 - dr2) @ v
         a = np.zeros(model.nv)
         a[ia] = ddq[k]
         a[passive] = np.linalg.lstsq(jac[:, passive], -jac[:, ia] @ ddq[k] - bias, rcond=None)[0]
@@ -285,11 +323,16 @@ def constrained_check(model_file: Path, tmp_path: Path, amplitude: float, seed: 
 
 
 @pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2), ("hexapod", 0.01),
-                                                  ("pick_and_place_4dof", 0.2), ("mimic", 0.5)])
+                                                  ("pick_and_place_4dof", 0.2), ("mimic", 0.5),
+                                                  ("four_bar_weld", 0.2)])
 def test_constrained_torques_match_ident_torque(name, amplitude, tmp_path) -> None:
+    """(c); the four-bar's frame closure is MuJoCo's ``<weld>`` of two sites."""
     if name == "mimic":
         (tmp_path / "coupled.urdf").write_text(MIMIC)
         model_file = tmp_path / "coupled.urdf"
+    elif name == "four_bar_weld":
+        (tmp_path / "four_bar.yaml").write_text(FOUR_BAR)
+        model_file = tmp_path / "four_bar.yaml"
     else:
         model_file = DATASETS / name / "model.yaml"
     assert constrained_check(model_file, tmp_path, amplitude, 5) <= TOL
@@ -451,16 +494,19 @@ def equality_violations(model, data) -> dict[int, float]:
 
 
 @pytest.mark.parametrize("name", ["five_bar", "delta", "hexapod", "isoglide4_t3r1", "pick_and_place_4dof",
-                                  "reordered_five_bar", "kuka_kr15"])
+                                  "reordered_five_bar", "four_bar_weld", "kuka_kr15"])
 def test_home_key_starts_closed(name, tmp_path) -> None:
     """The ``home`` key holds every joint's reference position (passive joints from ident's closure
     solver, couplings applied; a tree's ``home`` from its model file) at rest, at each joint's
     ``jnt_qposadr``; from ``mj_resetDataKeyframe`` every equality is closed to ident's closure
     tolerance: ident stops at every residual (m, rad) below CLOSURE_TOL = 1e-12, in frame a's axes,
-    so the norm of a 3-D gap is below √3·CLOSURE_TOL in any axes; 2·CLOSURE_TOL leaves 2.7e-13 for
-    MuJoCo's kinematics in double precision (~1e-15 m on metre-sized links). MuJoCo's own start
+    so the norm of a 3-D gap is below √3·CLOSURE_TOL in any axes (a weld's rotation rows, MuJoCo's
+    quaternion error, agree with ident's to first order); 2·CLOSURE_TOL leaves 2.7e-13 for MuJoCo's
+    kinematics in double precision (~1e-15 m on metre-sized links). MuJoCo's own start
     (``qpos0`` = 0) is open by far more on the loops."""
-    model_file = reordered_five_bar(tmp_path) if name == "reordered_five_bar" else DATASETS / name / "model.yaml"
+    (tmp_path / "four_bar_weld.yaml").write_text(FOUR_BAR)
+    model_file = {"reordered_five_bar": reordered_five_bar(tmp_path),
+                  "four_bar_weld": tmp_path / "four_bar_weld.yaml"}.get(name, DATASETS / name / "model.yaml")
     setup = setup_model(model_file, None, True)
     robot, reg = setup.robot, setup.regressor
     fit = physical_fit(setup, consistent_parameters(setup, np.random.default_rng(5)), tmp_path / "fit.json")
