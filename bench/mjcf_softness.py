@@ -41,7 +41,8 @@ def main() -> None:
     integrators = {"Euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
     fine = min(args.step) / 2
     with tempfile.TemporaryDirectory() as tmp:
-        cases = {n: Case(n, CASES[n], Path(tmp), args.duration, fine) for n in args.cases}
+        cases = {n: Case(ROOT / "datasets" / n / "model.yaml", CASES[n], Path(tmp), args.duration, fine)
+                 for n in args.cases}
     print("case | integrator | h | solimp d | solref tc | tracking/amplitude | violation | KE/KE_ref | finite")
     for (name, case), (label, integ), h, d, tc in itertools.product(cases.items(), integrators.items(), args.step,
                                                                      args.impedance, args.timeconst):

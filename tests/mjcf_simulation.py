@@ -27,7 +27,7 @@ from ident.logs.csv_reader import write_columns_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: Dataset and trajectory amplitude (rad or m) of each actuated joint.
+#: Dataset (``datasets/<name>/model.yaml``) and trajectory amplitude (rad or m) of each actuated joint.
 CASES = {"five_bar": 0.25, "delta": 0.2, "hexapod": 0.01, "isoglide4_t3r1": 0.02, "pick_and_place_4dof": 0.2}
 #: Terms the MJCF file has no field for (comments in it): zero in the simulated fits.
 UNEXPORTED = ("Fcp", "Fcn", "Fo", "Mcomp")
@@ -47,10 +47,11 @@ def trajectory(home: np.ndarray, amplitude: float, t: np.ndarray) -> tuple[np.nd
 
 
 class Case:
-    """A dataset's exported model, its trajectory at step ``h`` and the ``ident torque`` along it."""
+    """A model's exported MJCF, its trajectory at step ``h`` and the ``ident torque`` along it."""
 
-    def __init__(self, name: str, amplitude: float, directory: Path, duration: float, h: float) -> None:
-        setup = setup_model(ROOT / "datasets" / name / "model.yaml", None, True)
+    def __init__(self, model_file: Path, amplitude: float, directory: Path, duration: float, h: float) -> None:
+        setup = setup_model(model_file, None, True)
+        name = model_file.stem
         self.robot, reg = setup.robot, setup.regressor
         params = consistent_parameters(setup, np.random.default_rng(5))
         params[[k for k, c in enumerate(reg.columns) if c.name.rstrip("0123456789") in UNEXPORTED]] = 0.0

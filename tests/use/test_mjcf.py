@@ -534,11 +534,15 @@ def test_home_key_starts_closed(name, tmp_path) -> None:
         assert at_zero > 1e3 * CLOSURE_TOL
 
 
-@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("name", [*CASES, "four_bar_weld"])
 def test_forward_simulation_tracks_with_the_exported_softness(name, tmp_path) -> None:
     """``mj_step`` from the home key for 3 s with the file's own settings (``solimp``/``solref``
     defaults, time step), motors driven by ``ident torque`` plus a PD loop along a smooth
-    trajectory (:mod:`mjcf_simulation`), Euler and implicitfast. Both integrators are first order
+    trajectory (:mod:`mjcf_simulation`), Euler and implicitfast; the five closed-chain datasets
+    and the welded four-bar (amplitude 0.1 rad; its weld's rotation row settles at a violation
+    of 2.9e-7 rad that neither the step nor the impedance changes and that grows with the square
+    of the ``solref`` time constant, so only its tracking is held to first order). Both
+    integrators are first order
     in the step, so if the loops are stiff enough for the simulated mechanism to be the rigid
     identified one, halving the step halves the tracking error of the actuated joints and the
     equality violation: the test asks for at most 0.6 of them (0.5 up to the next order). A
@@ -546,7 +550,9 @@ def test_forward_simulation_tracks_with_the_exported_softness(name, tmp_path) ->
     solref 0.02 s) the violation stays where the soft loops settle (checked with Euler). The
     kinetic energy stays within 10 % of the trajectory's (a diverging simulation grows without
     bound; tracking errors of 1 % change it by about 2 %)."""
-    case = Case(name, CASES[name], tmp_path, 3.0, TIMESTEP / 2)
+    (tmp_path / "four_bar_weld.yaml").write_text(FOUR_BAR)
+    model_file = tmp_path / "four_bar_weld.yaml" if name == "four_bar_weld" else DATASETS / name / "model.yaml"
+    case = Case(model_file, CASES.get(name, 0.1), tmp_path, 3.0, TIMESTEP / 2)
     model = case.model
     assert model.opt.timestep == TIMESTEP
     assert np.array_equal(model.eq_solimp[:, :3], np.tile(EQUALITY_SOLIMP, (model.neq, 1)))
@@ -558,7 +564,9 @@ def test_forward_simulation_tracks_with_the_exported_softness(name, tmp_path) ->
         print(f"{name} {label}: tracking/amplitude {coarse[0]:.3e} at h, {fine[0]:.3e} at h/2; "
               f"violation {coarse[1]:.2e}, {fine[1]:.2e}; KE/KE_ref {coarse[2]:.3f}, {fine[2]:.3f}")
         assert coarse[3] and fine[3]
-        assert fine[0] <= 0.6 * coarse[0] and fine[1] <= 0.6 * coarse[1]
+        assert fine[0] <= 0.6 * coarse[0]
+        if name != "four_bar_weld":  # a weld's rotation residual settles at 2.9e-7 rad at any step (docs)
+            assert fine[1] <= 0.6 * coarse[1]
         assert max(coarse[2], fine[2]) <= 1.1
     soft = [case.simulate(0.9, 0.02, h, mujoco.mjtIntegrator.mjINT_EULER)[1] for h in (TIMESTEP, TIMESTEP / 2)]
     print(f"{name} MuJoCo's default softness: violation {soft[0]:.2e}, {soft[1]:.2e}")
