@@ -32,7 +32,10 @@ Every exported file is loaded by ``mujoco.MjModel.from_xml_path``; the reference
     ``<mimic>`` with an offset) are checked the same way.
     Forward, MuJoCo's constraint solver with the motors driven by ``ident torque`` reproduces
     the trajectory's actuated accelerations up to the softness of its constraints: the error
-    shrinks in proportion to ``(1 − d)/d`` as the impedance ``d`` (``solimp``) goes to 1.
+    shrinks in proportion to ``(1 − d)/d`` as the impedance ``d`` (``solimp``) goes to 1, to the
+    exported default. The ``home`` key closes every loop to ident's closure tolerance, and a
+    simulation from it with the file's own softness and step tracks the trajectory with an
+    error that is the integrator's (first order in the step).
 (d) Names: every joint, body (URDF link or joint name), actuator and closure is in the model
     under its name; passive joints have no actuator.
 (e) Refusals, one line and exit code 2, no file written: a non-physical fit, a fit without
@@ -51,11 +54,13 @@ import pandas as pd
 import pytest
 from cli_checks import one_line_error, run
 from fit_builders import consistent_parameters, ols_fit, physical_fit
+from mjcf_simulation import CASES, Case
 
 from ident.dynamics.closure import CLOSURE_TOL
 from ident.estimation.inputs import setup_model
 from ident.logs.csv_reader import write_columns_csv
 from ident.models.spatial import INERTIAL_NAMES, from_com
+from ident.use.mjcf import EQUALITY_SOLIMP, EQUALITY_SOLREF, TIMESTEP
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -217,6 +222,40 @@ MIMIC = """<robot name="coupled">
 """
 
 
+def site_jacobians(model, data, site: int, function) -> tuple[np.ndarray, np.ndarray]:
+    """Translational and rotational ``mj_jac`` or ``mj_jacDot`` of a site."""
+    jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    function(model, data, jacp, jacr, data.site_xpos[site], model.site_bodyid[site])
+    return jacp, jacr
+
+
+#: A planar four-bar (crank, rocker) whose coupler is cut in the middle: its two halves, on the
+#: crank and on the rocker, are welded by a frame closure (a rigid cut, 6 equations, 3 of them
+#: implied in the plane). Passive homes are approximate (Newton closes the loop when loading).
+FOUR_BAR = """name: four-bar with a frame closure
+gravity: [0.0, -9.81, 0.0]
+joints:
+  - {name: crank, antecedent: base, type: revolute, alpha: 0.0, d: 0.0, theta: 0.0, r: 0.0, home: 1.2,
+     limits: {position: [0.5, 2.0], velocity: 4.0, torque: 20.0},
+     inertia: {mass: 0.6, com: [0.1, 0.0, 0.0], inertia_com: [0.0001, 0.0, 0.0, 0.0021, 0.0, 0.0021]},
+     friction: {viscous: 0.02, coulomb: 0.05}, drive: {rotor_inertia: 0.002}}
+  - {name: coupler, antecedent: crank, type: revolute, alpha: 0.0, d: 0.2, theta: 0.0, r: 0.0, passive: true,
+     home: -1.0, inertia: {mass: 0.3, com: [0.08, 0.0, 0.0], inertia_com: [0.00003, 0.0, 0.0, 0.0007, 0.0, 0.0007]},
+     friction: {viscous: 0.005}}
+  - {name: rocker, antecedent: base, type: revolute, alpha: 0.0, d: 0.4, theta: 0.0, r: 0.0, passive: true,
+     home: 1.6, inertia: {mass: 0.5, com: [0.12, 0.0, 0.0], inertia_com: [0.00005, 0.0, 0.0, 0.0026, 0.0, 0.0026]},
+     friction: {viscous: 0.005}}
+  - {name: half, antecedent: rocker, type: revolute, alpha: 0.0, d: 0.25, theta: 0.0, r: 0.0, passive: true,
+     home: 1.74, inertia: {mass: 0.3, com: [0.08, 0.0, 0.0], inertia_com: [0.00003, 0.0, 0.0, 0.0007, 0.0, 0.0007]},
+     friction: {viscous: 0.005}}
+loops:
+  - name: cut
+    type: frame
+    a: {joint: coupler, xyz: [0.1632, 0.0, 0.0]}
+    b: {joint: half, xyz: [0.1632, 0.0, 0.0], rpy: [0.0, 0.0, 3.141592653589793]}
+"""
+
+
 def constrained_check(model_file: Path, tmp_path: Path, amplitude: float, seed: int) -> float:
     """(c) for a mechanism with equality constraints: the largest relative error of the actuated torques."""
     setup = setup_model(model_file, None, True)
@@ -243,7 +282,8 @@ def constrained_check(model_file: Path, tmp_path: Path, amplitude: float, seed: 
         data.qvel[:] = 0.0
         mujoco.mj_forward(model, data)
         rows = np.flatnonzero(data.efc_type[:data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-        assert len(rows) == 3 * len(robot.loops) + sum(j.coupling is not None for j in robot.joints)
+        assert len(rows) == sum(6 if loop.kind == "frame" else 3 for loop in robot.loops) + sum(
+            j.coupling is not None for j in robot.joints)
         assert np.abs(data.efc_pos[rows]).max() <= 1e-10
         jac = data.efc_J[:data.nefc * model.nv].reshape(data.nefc, model.nv)[rows]
         v = np.zeros(model.nv)
@@ -251,15 +291,18 @@ def constrained_check(model_file: Path, tmp_path: Path, amplitude: float, seed: 
         v[passive] = np.linalg.lstsq(jac[:, passive], -jac[:, ia] @ dq[k], rcond=None)[0]
         data.qvel[:] = v
         mujoco.mj_forward(model, data)
-        bias = np.zeros(len(rows))  # (d/dt J)·v: zero for a linear joint coupling, from mj_jacDot for a connect
-        for row, eq in enumerate(data.efc_id[rows]):
-            if model.eq_type[eq] == mujoco.mjtEq.mjEQ_CONNECT and row % 3 == 0:
-                dot = []
-                for s in sites[eq]:
-                    jacp = np.zeros((3, model.nv))
-                    mujoco.mj_jacDot(model, data, jacp, None, data.site_xpos[s], model.site_bodyid[s])
-                    dot.append(jacp @ v)
-                bias[row:row + 3] = dot[0] - dot[1]
+        bias = np.zeros(len(rows))  # (d/dt J)·v: zero for a linear joint coupling, from mj_jacDot at the sites
+        for eq, (s1, s2) in sites.items():
+            first = int(np.flatnonzero(data.efc_id[rows] == eq)[0])
+            (dp1, dr1), (dp2, dr2) = (site_jacobians(model, data, s, mujoco.mj_jacDot) for s in (s1, s2))
+            bias[first:first + 3] = (dp1 - dp2) @ v
+            if model.eq_type[eq] == mujoco.mjtEq.mjEQ_WELD:
+                # rotation rows: J_rot = F·(J_r1 − J_r2), F a function of the sites' relative rotation,
+                # whose rate (J_r1 − J_r2)·v is zero on the constrained motion: the bias is F·(d/dt(J_r1 − J_r2))·v
+                (_, r1), (_, r2) = (site_jacobians(model, data, s, mujoco.mj_jac) for s in (s1, s2))
+                factor = np.linalg.lstsq((r1 - r2).T, jac[first + 3:first + 6].T, rcond=None)[0].T
+                assert np.allclose(factor @ (r1 - r2), jac[first + 3:first + 6], rtol=0, atol=1e-12)
+                bias[first + 3:first + 6] = factor @ (dr1 - dr2) @ v
         a = np.zeros(model.nv)
         a[ia] = ddq[k]
         a[passive] = np.linalg.lstsq(jac[:, passive], -jac[:, ia] @ ddq[k] - bias, rcond=None)[0]
@@ -280,11 +323,16 @@ def constrained_check(model_file: Path, tmp_path: Path, amplitude: float, seed: 
 
 
 @pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2), ("hexapod", 0.01),
-                                                  ("pick_and_place_4dof", 0.2), ("mimic", 0.5)])
+                                                  ("pick_and_place_4dof", 0.2), ("mimic", 0.5),
+                                                  ("four_bar_weld", 0.2)])
 def test_constrained_torques_match_ident_torque(name, amplitude, tmp_path) -> None:
+    """(c); the four-bar's frame closure is MuJoCo's ``<weld>`` of two sites."""
     if name == "mimic":
         (tmp_path / "coupled.urdf").write_text(MIMIC)
         model_file = tmp_path / "coupled.urdf"
+    elif name == "four_bar_weld":
+        (tmp_path / "four_bar.yaml").write_text(FOUR_BAR)
+        model_file = tmp_path / "four_bar.yaml"
     else:
         model_file = DATASETS / name / "model.yaml"
     assert constrained_check(model_file, tmp_path, amplitude, 5) <= TOL
@@ -308,19 +356,22 @@ def forward_errors(model, reg, positions, velocities, ddq, ours, impedance: floa
     return worst
 
 
-@pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2)])
+@pytest.mark.parametrize(("name", "amplitude"), [("five_bar", 0.25), ("delta", 0.2), ("hexapod", 0.01)])
 def test_forward_dynamics_under_ident_torques(name, amplitude, tmp_path) -> None:
     """MuJoCo's constraint solver, forward: at states of a trajectory (passive joints from ident's
     closure solver), motors driven with ``ident torque`` accelerate the actuated joints as the
     trajectory does, up to the softness of MuJoCo's equality constraints. A soft constraint of
-    impedance ``d`` (``solimp``; 0.9 at zero violation by default) has the regulariser
-    ``R = (1 − d)/d · diag(A)``, so the error is proportional to ``(1 − d)/d`` for ``d`` near 1:
-    from d = 0.99 to 0.9999 it must shrink by their ratio, 0.0099 (the test allows 0.02). A wrong
-    mass, frame or closure would leave an error that does not vanish with the softness."""
+    impedance ``d`` (``solimp``) has the regulariser ``R = (1 − d)/d · diag(A)``, so the error is
+    proportional to ``(1 − d)/d`` for ``d`` near 1: from d = 0.99 to the exported default
+    (EQUALITY_SOLIMP, 0.9999) it must shrink by the ratio of the two, 0.0099 (the test allows
+    twice that). A wrong mass, frame or closure would leave an error that does not vanish with
+    the softness. MuJoCo's default (0.9) is shown beside it (the docs' before/after)."""
     setup = setup_model(DATASETS / name / "model.yaml", None, True)
     robot, reg = setup.robot, setup.regressor
     fit = physical_fit(setup, consistent_parameters(setup, np.random.default_rng(5)), tmp_path / "fit.json")
     model = export(fit, tmp_path / "model.xml")
+    chosen = EQUALITY_SOLIMP[0]
+    assert np.array_equal(model.eq_solimp[:, :2], np.full((model.neq, 2), chosen))
     t = np.linspace(0.0, 2.0, 101)[:, None]
     home = reg.loops.home[list(reg.loops.actuated)]
     w = 2 * np.pi * (0.5 + np.arange(robot.dof) * 0.25)
@@ -328,9 +379,10 @@ def test_forward_dynamics_under_ident_torques(name, amplitude, tmp_path) -> None
     ours = ident_torque(fit, robot.actuated_names, q, dq, ddq, tmp_path)
     positions = reg.coordinates(q)
     _, velocities, _ = reg.loops.motion(positions, dq, ddq)
-    errors = {d: forward_errors(model, reg, positions, velocities, ddq, ours, d) for d in (0.9, 0.99, 0.9999)}
+    errors = {d: forward_errors(model, reg, positions, velocities, ddq, ours, d) for d in (0.9, 0.99, chosen)}
     print(f"{name}: forward |q̈_a − q̈| / max|q̈| at impedance " + ", ".join(f"{d:g}: {e:.2e}" for d, e in errors.items()))
-    assert errors[0.9999] <= 0.02 * errors[0.99]
+    ratio = ((1 - chosen) / chosen) / ((1 - 0.99) / 0.99)
+    assert errors[chosen] <= 2 * ratio * errors[0.99]
 
 
 def test_names_and_structure(ur5_urdf, tmp_path) -> None:
@@ -418,3 +470,104 @@ def test_bodies_on_the_boundary_are_moved_inside_for_mujoco(tmp_path) -> None:
     assert "second moments about the COM raised" in (tmp_path / "rod.xml").read_text()
     model = mujoco.MjModel.from_xml_path(str(tmp_path / "rod.xml"))
     assert model.body_inertia[model.body("A6").id].min() > 0
+
+
+def reordered_five_bar(directory: Path) -> Path:
+    """The five-bar with its joints listed crank1, crank2, distal1, distal2: MuJoCo's depth-first
+    qpos order (crank1, distal1, crank2, distal2) is then not the model's."""
+    text = (DATASETS / "five_bar" / "model.yaml").read_text()
+    head, rest = text.split("\n  - name: crank1\n", 1)
+    joints, loops = rest.split("\nloops:\n", 1)
+    blocks = ("  - name: crank1\n" + joints).split("\n  - name: ")
+    blocks = [blocks[0]] + ["  - name: " + b for b in blocks[1:]]
+    assert [b.split("\n")[0].split()[-1] for b in blocks] == ["crank1", "distal1", "crank2", "distal2"]
+    (directory / "reordered.yaml").write_text(head + "\n" + "\n".join(blocks[i] for i in (0, 2, 1, 3))
+                                              + "\nloops:\n" + loops)
+    return directory / "reordered.yaml"
+
+
+def equality_violations(model, data) -> dict[int, float]:
+    """Norm of ``efc_pos`` (m or rad) per equality constraint."""
+    rows = np.flatnonzero(data.efc_type[:data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+    ids = data.efc_id[rows]
+    return {int(e): float(np.linalg.norm(data.efc_pos[rows][ids == e])) for e in np.unique(ids)}
+
+
+@pytest.mark.parametrize("name", ["five_bar", "delta", "hexapod", "isoglide4_t3r1", "pick_and_place_4dof",
+                                  "reordered_five_bar", "four_bar_weld", "kuka_kr15"])
+def test_home_key_starts_closed(name, tmp_path) -> None:
+    """The ``home`` key holds every joint's reference position (passive joints from ident's closure
+    solver, couplings applied; a tree's ``home`` from its model file) at rest, at each joint's
+    ``jnt_qposadr``; from ``mj_resetDataKeyframe`` every equality is closed to ident's closure
+    tolerance: ident stops at every residual (m, rad) below CLOSURE_TOL = 1e-12, in frame a's axes,
+    so the norm of a 3-D gap is below √3·CLOSURE_TOL in any axes (a weld's rotation rows, MuJoCo's
+    quaternion error, agree with ident's to first order); 2·CLOSURE_TOL leaves 2.7e-13 for MuJoCo's
+    kinematics in double precision (~1e-15 m on metre-sized links). MuJoCo's own start
+    (``qpos0`` = 0) is open by far more on the loops."""
+    (tmp_path / "four_bar_weld.yaml").write_text(FOUR_BAR)
+    model_file = {"reordered_five_bar": reordered_five_bar(tmp_path),
+                  "four_bar_weld": tmp_path / "four_bar_weld.yaml"}.get(name, DATASETS / name / "model.yaml")
+    setup = setup_model(model_file, None, True)
+    robot, reg = setup.robot, setup.regressor
+    fit = physical_fit(setup, consistent_parameters(setup, np.random.default_rng(5)), tmp_path / "fit.json")
+    model = export(fit, tmp_path / "model.xml")
+    gc, c = robot.coupling_matrix
+    free = reg.loops.home if reg.loops is not None else np.array([j.home for j in robot.joints if j.free])
+    home = gc @ free + c
+    key = model.key("home")
+    addresses = [model.jnt_qposadr[model.joint(n).id] for n in robot.joint_names]
+    assert np.array_equal(key.qpos[addresses], home) and not key.qvel.any()
+    if name == "reordered_five_bar":
+        assert addresses != sorted(addresses)  # the layout differs from the model's order
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, key.id)
+    mujoco.mj_forward(model, data)
+    violations = equality_violations(model, data)
+    assert len(violations) == model.neq
+    worst = max(violations.values(), default=0.0)
+    mujoco.mj_resetData(model, data)
+    mujoco.mj_forward(model, data)
+    at_zero = max(equality_violations(model, data).values(), default=0.0)
+    print(f"{name}: equality violation at the home key {worst:.1e} (at qpos0: {at_zero:.2g})")
+    assert worst <= 2 * CLOSURE_TOL
+    if robot.loops:
+        assert at_zero > 1e3 * CLOSURE_TOL
+
+
+@pytest.mark.parametrize("name", [*CASES, "four_bar_weld"])
+def test_forward_simulation_tracks_with_the_exported_softness(name, tmp_path) -> None:
+    """``mj_step`` from the home key for 3 s with the file's own settings (``solimp``/``solref``
+    defaults, time step), motors driven by ``ident torque`` plus a PD loop along a smooth
+    trajectory (:mod:`mjcf_simulation`), Euler and implicitfast; the five closed-chain datasets
+    and the welded four-bar (amplitude 0.1 rad; its weld's rotation row settles at a violation
+    of 2.9e-7 rad that neither the step nor the impedance changes and that grows with the square
+    of the ``solref`` time constant, so only its tracking is held to first order). Both
+    integrators are first order
+    in the step, so if the loops are stiff enough for the simulated mechanism to be the rigid
+    identified one, halving the step halves the tracking error of the actuated joints and the
+    equality violation: the test asks for at most 0.6 of them (0.5 up to the next order). A
+    softness error does not vanish with the step: with MuJoCo's default softness (solimp 0.9,
+    solref 0.02 s) the violation stays where the soft loops settle (checked with Euler). The
+    kinetic energy stays within 10 % of the trajectory's (a diverging simulation grows without
+    bound; tracking errors of 1 % change it by about 2 %)."""
+    (tmp_path / "four_bar_weld.yaml").write_text(FOUR_BAR)
+    model_file = tmp_path / "four_bar_weld.yaml" if name == "four_bar_weld" else DATASETS / name / "model.yaml"
+    case = Case(model_file, CASES.get(name, 0.1), tmp_path, 3.0, TIMESTEP / 2)
+    model = case.model
+    assert model.opt.timestep == TIMESTEP
+    assert np.array_equal(model.eq_solimp[:, :3], np.tile(EQUALITY_SOLIMP, (model.neq, 1)))
+    assert np.array_equal(model.eq_solref, np.tile(EQUALITY_SOLREF, (model.neq, 1)))
+    for label in ("EULER", "IMPLICITFAST"):
+        integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{label}")
+        coarse = case.simulate(None, None, TIMESTEP, integrator)
+        fine = case.simulate(None, None, TIMESTEP / 2, integrator)
+        print(f"{name} {label}: tracking/amplitude {coarse[0]:.3e} at h, {fine[0]:.3e} at h/2; "
+              f"violation {coarse[1]:.2e}, {fine[1]:.2e}; KE/KE_ref {coarse[2]:.3f}, {fine[2]:.3f}")
+        assert coarse[3] and fine[3]
+        assert fine[0] <= 0.6 * coarse[0]
+        if name != "four_bar_weld":  # a weld's rotation residual settles at 2.9e-7 rad at any step (docs)
+            assert fine[1] <= 0.6 * coarse[1]
+        assert max(coarse[2], fine[2]) <= 1.1
+    soft = [case.simulate(0.9, 0.02, h, mujoco.mjtIntegrator.mjINT_EULER)[1] for h in (TIMESTEP, TIMESTEP / 2)]
+    print(f"{name} MuJoCo's default softness: violation {soft[0]:.2e}, {soft[1]:.2e}")
+    assert soft[1] > 0.6 * soft[0]
