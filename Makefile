@@ -91,6 +91,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/fleet.py
 	$(BIN)/python bench/defaults.py
 	$(BIN)/python bench/calibration.py
+	$(BIN)/python bench/stribeck.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
