@@ -91,6 +91,7 @@ class BaseRows:
 
     def __init__(self, regressor: Regressor, base: BaseParameters) -> None:
         self.regressor = regressor
+        self.closed = regressor.loops is not None
         self.columns = np.asarray(base.independent)
         function = regressor.batch_function
         inputs = function.sx_in()

@@ -25,7 +25,6 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from scipy.optimize import minimize_scalar
 
 from ident import defaults
 from ident.dynamics.base import RTOL
@@ -119,6 +118,8 @@ def choose_speeds(robot: Robot, fit_at: Callable[[Robot], FitResult],
     ValueError
         ``robot`` has no joint to search, or bad bounds or tolerance.
     """
+    from scipy.optimize import minimize_scalar  # here: importing scipy.optimize slows every fit's start-up
+
     joints = robot.stribeck_joints
     lo, hi = bounds
     if not joints:

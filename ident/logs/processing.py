@@ -190,6 +190,10 @@ class Evaluate(Protocol):
     """Base-regressor rows at filtered positions, velocities and accelerations (e.g.
     :class:`ident.estimation.first_pass.BaseRows`)."""
 
+    #: Whether the rows are those of a model with kinematic loops (the default guard around slow
+    #: rows depends on it, :meth:`ident.logs.settings.Processing.for_model`).
+    closed: bool
+
     def __call__(self, q: NDArray[np.float64], dq: NDArray[np.float64], ddq: NDArray[np.float64]) -> NDArray[np.float64]:
         """Rows ``(N, dof, r)``."""
 
@@ -221,7 +225,7 @@ class LogProcessor:
 
     def __init__(self, settings: Processing, evaluate: Evaluate, source: str = "log",
                  decimate: int | None = None, block: int = BLOCK) -> None:
-        self.settings, self.evaluate, self.source = settings, evaluate, source
+        self.settings, self.evaluate, self.source = settings.for_model(evaluate.closed), evaluate, source
         self._decimate_override, self.block = decimate, max(int(block), 1)
         self.rate_hz = self.duration_s = 0.0
         self.decimate = 1
