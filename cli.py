@@ -198,6 +198,7 @@ def _fit_options(
     logged_velocity: Annotated[bool, typer.Option("--logged-velocity/--differentiate", help="Use the logged velocities instead of differentiating positions.")] = False,
     parallel_filter: Annotated[bool, typer.Option("--parallel-filter/--no-parallel-filter", help="Filter the regressor columns like the torques.")] = True,
     clock: Annotated[str, typer.Option(help="Time stamps: auto (rebuilt from the controller's ticks when the log shows receive times: its position increments over its velocities span whole ticks that its stamps miss), logged (as logged) or ticks (always rebuilt from the ticks).")] = defaults.CLOCK,
+    controller: Annotated[Optional[Path], typer.Option(help="--estimator iv/didim: the logs' controller file (gains, control law, reference; docs/files/controller.md), e.g. the <log>.controller.yaml of 'ident simulate --closed-loop'.", show_default=False)] = None,
 ) -> FitOptions:
     """The options of a fit (``ident fit``, ``ident fleet``), checked
     (:func:`ident.estimation.options.fit_options`): bad values end the command with a one-line
@@ -206,9 +207,10 @@ def _fit_options(
     if uncertainty not in covariances.METHODS:  # before the library is imported
         _fail(f"--uncertainty {uncertainty!r}: choose one of {', '.join(covariances.METHODS)}")
     with _reported(collect=False):  # the command then imports what it needs
+        from ident.api.closed_loop import load_controller
         from ident.estimation.options import fit_options
 
-        return fit_options(**{**given, "friction": parse_friction(friction)})
+        return fit_options(**{**given, "friction": parse_friction(friction), "controller": load_controller(controller)})
 
 
 def _say_terminated(_kind: type[BaseException] | None, _exc: BaseException | None, _tb: object) -> bool:

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from rich.text import Text
 
 from excitation.reference import file_reference, reference, spec_file
+from ident.api.closed_loop import controller_paths, write_controller
 from ident.api.use import model_files
 from ident.dynamics.regressor import build_regressor
 from ident.estimation.inputs import setup_from_fit, setup_model
@@ -89,7 +90,9 @@ def simulate(model: str | Path, trajectory: str, out: str | Path | None = None, 
         A multisine's harmonics and base frequency (Hz).
     closed_loop, feedforward
         PD + feedforward tracking with integrated forward dynamics; the controller's
-        feedforward, ``'full'`` or ``'rigid'``.
+        feedforward, ``'full'`` or ``'rigid'``. With ``out``, the controller file of the run is
+        written beside the log (``<log>.controller.yaml`` and its reference ``<log>.reference.csv``:
+        ``ident fit --controller``, :mod:`ident.api.closed_loop`).
     torque_noise, torque_noise_abs, position_noise, encoder_counts, jitter, drop
         The defects (see ``ident simulate --help``).
     topic, friction, rotor_inertia
@@ -102,7 +105,8 @@ def simulate(model: str | Path, trajectory: str, out: str | Path | None = None, 
     ValueError, ModelError, OSError
         Bad input, in one line.
     """
-    check_command_outputs([out], [*model_inputs(model), spec_file(trajectory)], force)
+    beside = controller_paths(out) if closed_loop and out is not None else ()  # the controller file and its reference
+    check_command_outputs([out, *beside], [*model_inputs(model), spec_file(trajectory)], force)
     suffix = None if out is None else Path(out).suffix.lower()
     if out is not None and suffix not in (".mcap", ".csv"):
         raise ValueError(f"--out {out}: use a .mcap or .csv file name")
@@ -129,6 +133,9 @@ def simulate(model: str | Path, trajectory: str, out: str | Path | None = None, 
         write_joint_states_mcap(out, t + SIMULATION_EPOCH, robot.actuated_names, q, dq, tau, topic=topic)
     elif suffix == ".csv":
         write_joint_csv(out, t, robot.actuated_names, q, dq, tau)
+    if beside and ctl is not None:
+        write_controller(out, ctl, tuple(robot.actuated_names), feedforward, ref,
+                         np.arange(check_length(length, rate, robot.dof)) / rate, force)
     return SimulationRun(t, q, dq, tau, tuple(robot.actuated_names), None if out is None else str(out))
 
 

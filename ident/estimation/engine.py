@@ -142,7 +142,8 @@ def second_stage(problem: Problem, passes: LogPasses, estimator: str, uncertaint
     refine = entry.step("refine")
     if refine is not None:
         _announce(entry, progress)
-        refined = refine(acc, est, passes)
+        refined = (refine(acc, est, passes, problem, estimator_settings) if entry.closed_loop
+                   else refine(acc, est, passes))
         est, weights, robust = refined.estimate, refined.weights, refined.details
     unc = covariance(uncertainty, Fitted(est, weights, sum(f.rows for f in acc.factors)), passes)
     if rows_again(estimator, uncertainty):

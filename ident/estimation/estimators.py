@@ -16,6 +16,12 @@ three steps after the first pass has merged the logs' per-joint QR factors:
 ``settings(robot, prior_weight)`` gives a finish step its options from the model (e.g. the
 bounds of the model file); ``prior`` says whether the entry takes ``--prior-weight``.
 
+A ``closed_loop`` entry (IDIM-IV, DIDIM: :mod:`ident.estimation.closed_loop`) needs the
+controller of the logs (``--controller``, :mod:`ident.estimation.controller`): its settings hook
+is ``settings(setup, controller)`` and its refine step is given the fit's problem and those
+settings too, ``refine(acc, start, passes, problem, settings)``, to simulate the closed loop.
+``uncertainties`` names the σ methods an entry's covariance supports (empty: all of them).
+
 Adding an estimator is one :class:`Estimator` given to :func:`register` (or one more entry of
 :data:`ESTIMATORS`): the command line lists it, :class:`ident.estimation.options.FitOptions`
 accepts it, the serial and the Dask fit run it.
@@ -56,6 +62,10 @@ class Estimator:
         Whether it takes ``--prior-weight``.
     stage
         Progress message while it refines or finishes.
+    closed_loop
+        Whether it needs ``--controller`` (module docstring).
+    uncertainties
+        The ``--uncertainty`` methods it supports (empty: all).
     """
 
     name: str
@@ -67,6 +77,8 @@ class Estimator:
     settings: Hook | None = None
     prior: bool = False
     stage: str = ""
+    closed_loop: bool = False
+    uncertainties: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.start not in ("ols", "wls"):
@@ -131,6 +143,14 @@ ESTIMATORS: dict[str, Estimator] = {e.name: e for e in (
               prior=True, stage="solving the physically consistent fit"),
     Estimator("irls", "outlier-robust, Huber weights", start="ols", rows_again=True,
               refine="ident.estimation.robust:refine", stage="reweighting (IRLS)"),
+    Estimator("iv", "closed-loop logs: IDIM-IV, instruments from the closed loop simulated with the previous estimate; needs --controller",
+              start="wls", refine="ident.estimation.closed_loop:refine_iv", settings="ident.estimation.closed_loop:settings",
+              stage="simulating the closed loop (IDIM-IV)", closed_loop=True, uncertainties=("classical",)),
+    Estimator("didim", "closed-loop logs: DIDIM, output error of the simulated closed loop by Gauss-Newton; needs --controller",
+              start="wls", refine="ident.estimation.closed_loop:refine_didim", settings="ident.estimation.closed_loop:settings",
+              stage="simulating the closed loop (DIDIM)", closed_loop=True, uncertainties=("classical",)),
+    Estimator("tls", "total least squares, errors in the regressor too; rows scaled per joint, columns to unit norm",
+              start="wls", refine="ident.estimation.tls:refine", stage="total least squares", uncertainties=("classical",)),
 )}
 
 

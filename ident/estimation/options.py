@@ -13,7 +13,7 @@ import dataclasses
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +28,9 @@ from ident.estimation.uncertainty import UncertaintySettings
 from ident.logs.clock import check_clock
 from ident.logs.processing import Processing
 from ident.runtime.limits import check_draws
+
+if TYPE_CHECKING:
+    from ident.estimation.controller import ControllerSpec
 
 
 @dataclass(frozen=True)
@@ -55,11 +58,16 @@ class FitOptions:
         Signal processing.
     clock
         How each log is dated: ``"auto"``, ``"logged"`` or ``"ticks"`` (:class:`ident.logs.clock.ClockRule`).
+    controller
+        The logs' controller (``--controller``; :func:`ident.api.closed_loop.load_controller`),
+        which the closed-loop estimators (``"iv"``, ``"didim"``) need and no other takes.
 
     Raises
     ------
     ValueError
-        An unknown estimator or clock rule, or a prior weight for an estimator without a prior.
+        An unknown estimator or clock rule, a prior weight for an estimator without a prior, a
+        σ method or a controller the estimator does not take, a missing controller, or a part of
+        each log (``fraction``) with a closed-loop estimator (the reference starts with the log).
     ident.runtime.limits.LimitError
         More bootstrap draws than :data:`ident.runtime.limits.MAX_DRAWS`.
     """
@@ -74,6 +82,7 @@ class FitOptions:
     fraction: tuple[float, float] = (0.0, 1.0)
     processing: Processing = field(default_factory=Processing)
     clock: str = defaults.CLOCK
+    controller: ControllerSpec | None = None
 
     def __post_init__(self) -> None:
         check_clock(self.clock)
@@ -81,6 +90,19 @@ class FitOptions:
         if self.prior_weight != 0 and not entry.prior:
             with_prior = " or ".join(e.name for e in estimators.ESTIMATORS.values() if e.prior)
             raise ValueError(f"--prior-weight {self.prior_weight:g}: only --estimator {with_prior} has a prior")
+        if entry.uncertainties and self.uncertainty.method not in entry.uncertainties:
+            raise ValueError(f"--estimator {entry.name}: σ by --uncertainty {' or '.join(entry.uncertainties)} only "
+                             f"(its own covariance; {self.uncertainty.method} resamples least-squares fits); add "
+                             f"--uncertainty {entry.uncertainties[0]}")
+        closed = " or ".join(e.name for e in estimators.ESTIMATORS.values() if e.closed_loop)
+        if entry.closed_loop and self.controller is None:
+            raise ValueError(f"--estimator {entry.name}: needs --controller FILE, the controller and reference the robot "
+                             "ran (docs/files/controller.md; 'ident simulate --closed-loop' writes one beside its log)")
+        if self.controller is not None and not entry.closed_loop:
+            raise ValueError(f"--controller: only --estimator {closed} simulates the closed loop; leave it out")
+        if entry.closed_loop and tuple(self.fraction) != (0.0, 1.0):
+            raise ValueError(f"--fraction: --estimator {entry.name} simulates each log from its start along the "
+                             "reference; fit whole logs")
         if self.uncertainty.method == "bootstrap":
             check_draws(self.uncertainty.draws)
 
@@ -89,6 +111,7 @@ class FitOptions:
         doc = dataclasses.asdict(self)
         doc["friction"] = None if self.friction is None else sorted(self.friction)
         doc["fraction"] = list(self.fraction)
+        doc["controller"] = None if self.controller is None else self.controller.to_dict()
         return doc
 
 
@@ -100,7 +123,7 @@ def fit_options(estimator: str = "ols", prior_weight: float = 0.0, uncertainty: 
                 order: int = defaults.FILTER_ORDER, rate: float | None = None, decimate: int | None = None,
                 min_speed: float = defaults.MIN_SPEED, min_speed_guard: float = defaults.MIN_SPEED_GUARD,
                 trim_rest: bool = True, logged_velocity: bool = False, parallel_filter: bool = True,
-                clock: str = defaults.CLOCK) -> FitOptions:
+                clock: str = defaults.CLOCK, controller: ControllerSpec | None = None) -> FitOptions:
     """:class:`FitOptions` from the options of ``ident fit`` by their command-line names (``--block-length``
     is ``block_length``; ``fraction`` a ``"START:STOP"`` text or a pair; ``friction`` the terms,
     :data:`ident.defaults.FRICTION_TERMS`, ``None`` for the model file's choice), checked.
@@ -121,7 +144,8 @@ def fit_options(estimator: str = "ols", prior_weight: float = 0.0, uncertainty: 
                           parallel_filter, min_speed_guard)
     window = parse_fraction(fraction) if isinstance(fraction, str) else (float(fraction[0]), float(fraction[1]))
     return FitOptions(estimator, prior_weight, UncertaintySettings(uncertainty, lags, draws, block_length, seed), topic,
-                      None if friction is None else frozenset(friction), rotor_inertia, effort_gain, window, settings, clock)
+                      None if friction is None else frozenset(friction), rotor_inertia, effort_gain, window, settings, clock,
+                      controller)
 
 
 def open_logs(setup: ModelSetup, paths: Sequence[str | Path], options: FitOptions) -> list[LogFile]:
@@ -136,9 +160,13 @@ def gains(setup: ModelSetup, options: FitOptions) -> NDArray[np.float64]:
 
 def estimator_settings(setup: ModelSetup, options: FitOptions) -> Any:
     """The options of the estimator's finish step from the model (:mod:`ident.estimation.estimators`;
-    e.g. the bounds and prior of ``--estimator physical``; ``None`` for an estimator without)."""
-    step = estimators.get(options.estimator).step("settings")
-    return None if step is None else step(setup.robot, options.prior_weight)
+    e.g. the bounds and prior of ``--estimator physical``, the closed loop of ``iv`` and ``didim``;
+    ``None`` for an estimator without)."""
+    entry = estimators.get(options.estimator)
+    step = entry.step("settings")
+    if step is None:
+        return None
+    return step(setup, options.controller) if entry.closed_loop else step(setup.robot, options.prior_weight)
 
 
 def fit_logs(setup: ModelSetup, logs: Sequence[LogSource], options: FitOptions, progress: Progress | None = None) -> FitResult:

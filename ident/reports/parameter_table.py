@@ -180,7 +180,8 @@ def summarize(result: FitResult) -> Summary:
     notes.append(uncertainty_note(result.uncertainty))
     if result.robust:
         r = result.robust
-        notes.append(f"IRLS with {r['weight'].capitalize()} weights (tuning constant {r['tuning_constant']:g}, scale "
+        notes.append(r["note"] if "note" in r else  # another refine step's own note (e.g. iv, didim, tls)
+                     f"IRLS with {r['weight'].capitalize()} weights (tuning constant {r['tuning_constant']:g}, scale "
                      f"{r['scale']}): {r['iterations']} iterations, {r['downweighted_percent']:.3g} % of the joint rows "
                      "down-weighted")
     res = ", ".join(f"{j} {v:.4g}" for j, v in result.residual_rms.items())

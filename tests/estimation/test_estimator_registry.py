@@ -116,7 +116,7 @@ def test_the_command_line_takes_a_registered_estimator(with_ridge, logs, tmp_pat
 
 
 def test_an_unknown_estimator_is_a_one_line_error(logs) -> None:
-    with pytest.raises(ValueError, match=r"^--estimator 'ridge': choose one of ols, wls, physical, irls$"):
+    with pytest.raises(ValueError, match=r"^--estimator 'ridge': choose one of ols, wls, physical, irls, iv, didim, tls$"):
         ident.fit(MODEL, logs, estimator="ridge")
     with pytest.raises(ValueError, match="choose one of"):
         estimators.get("gls")

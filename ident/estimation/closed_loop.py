@@ -1,0 +1,211 @@
+"""The closed-loop estimators ``ident fit --estimator iv`` (IDIM-IV) and ``--estimator didim`` (DIDIM).
+
+A robot identified while its own controller runs gives a regressor built from measured, noisy
+positions whose noise reaches the torque through the controller: least squares is then biased
+(errors in variables, more so at high gains). Both estimators simulate the closed loop again
+with the current estimate as the plant, driven by the controller and reference of the
+controller file (:mod:`ident.estimation.controller`), and process the simulated log exactly as
+the measured one (same filter, differentiation and parallel filter), giving noise-free
+base-regressor rows ``Y_s`` at the measured rows' samples:
+
+* **IDIM-IV** (Janot, Vandanjon, Gautier, "A generic instrumental variable approach for
+  industrial robot identification", IEEE TCST 22(1), 2014): ``Y_s`` are the instruments ``Z``;
+  ``β = (Zᵀ Y)^{-1} Zᵀ τ`` with the measured ``Y`` and ``τ``, solved as its two-stage least-squares
+  form: one QR of the stacked rows ``[Z | Y | τ]`` (joint ``j``'s rows divided by its residual
+  scale ``s_j``, as WLS) gives ``Z = Q_z R_z``, ``G = Q_zᵀ Y`` and ``g = Q_zᵀ τ``, and ``G β = g`` is
+  solved by a QR of ``G``. Its covariance ``s² (Zᵀ Y)^{-1} Zᵀ Z (Yᵀ Z)^{-1}`` is ``s² G^{-1} G^{-T}``,
+  with ``s²`` the weighted residual variance of the measured rows.
+* **DIDIM** (Gautier, Janot, Vandanjon, "A new closed-loop output error method for parameter
+  identification of robot dynamics", IEEE TCST 21(2), 2013): the simulated torque is
+  ``Y_s β`` (the simulated motion obeys the model), so a Gauss–Newton step on the torque output
+  error ``τ − τ_s(β)`` with the sensitivity taken as ``Y_s`` is the weighted least squares of
+  ``τ`` on ``Y_s``; its covariance is the classical ``s² (Y_sᵀ Y_s)^{-1}`` of that problem.
+
+Both start from the WLS estimate (``start="wls"``), re-estimate the per-joint scales from the
+current residuals at every iteration, and iterate until the predicted torques change by less
+than :data:`TOLERANCE`: ``‖R (β_k+1 − β_k)‖ / ‖R β_k+1‖``, ``R`` the weighted factor of the measured
+rows (a change of ``TOLERANCE`` times the torques' size, far below their σ), at most
+:data:`MAX_ITERATIONS` times (else :class:`ident.estimation.robust.ConvergenceError`).
+
+σ: the estimate carries the covariance above, which ``--uncertainty classical`` reports; HAC
+and the bootstrap resample least-squares scores and fits and do not apply (refused by
+:class:`ident.estimation.options.FitOptions`).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from ident.estimation.controller import ClosedLoopModel, ControllerSpec, check_segments, closed_loop_model, measured_rows, simulated_rows
+from ident.estimation.estimators import Refined
+from ident.estimation.first_pass import BaseRows, base_rows
+from ident.estimation.least_squares import MAX_CONDITION, Accumulator, Estimate, relative_std, residual_statistics, stacked_factor
+from ident.estimation.passes import LogPasses, Replay
+from ident.estimation.robust import ConvergenceError
+from ident.estimation.uncertainty import JointWeights
+from ident.errors import IdentifiabilityError
+from ident.logs.processing import Processing
+
+#: Converged when the predicted torques change by less than this share (module docstring).
+TOLERANCE = 1e-5
+#: At most this many closed-loop simulations per log.
+MAX_ITERATIONS = 20
+
+
+@dataclass(frozen=True)
+class ClosedLoopSettings:
+    """What the closed-loop estimators need besides the rows: the controller bound to the model,
+    the base rows of simulated samples, and the stopping rule."""
+
+    model: ClosedLoopModel
+    evaluate: BaseRows
+    tolerance: float = TOLERANCE
+    max_iterations: int = MAX_ITERATIONS
+
+
+def settings(setup: Any, controller: ControllerSpec) -> ClosedLoopSettings:
+    """The settings hook of ``iv`` and ``didim`` (:mod:`ident.estimation.estimators`)."""
+    return ClosedLoopSettings(closed_loop_model(setup.robot, setup.regressor, controller),
+                              base_rows(setup.regressor, setup.base))
+
+
+def _fold(r: NDArray[np.float64], rows: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Triangular factor of ``r``'s rows and ``rows`` together."""
+    return np.linalg.qr(np.vstack([r, rows]), mode="r")
+
+
+def log_factors(replay: Replay, kind: str, closed: ClosedLoopSettings, processing: Processing, params: NDArray[np.float64],
+                duration: float, rate_hz: float, path: str) -> list[NDArray[np.float64]]:
+    """One log's per-joint triangular factors of ``[Z | Y | τ]`` (``kind="iv"``) or ``[Y_s | τ]``
+    (``"didim"``) over its used rows, the simulated rows from the closed loop with ``params``."""
+    rows = measured_rows(replay)
+    check_segments(rows, path)
+    index = np.concatenate([r.index for r in rows])
+    order = np.argsort(index)
+    sim = np.empty((len(index),) + rows[0].yb.shape[1:])
+    sim[order] = simulated_rows(closed.model, closed.evaluate, processing, params, duration, rate_hz, index[order])
+    dof, p = rows[0].yb.shape[1:]
+    width = (2 * p + 1) if kind == "iv" else (p + 1)
+    factors = [np.zeros((0, width)) for _ in range(dof)]
+    start = 0
+    for chunk in rows:
+        zs = sim[start:start + len(chunk.index)]
+        start += len(chunk.index)
+        for j in range(dof):
+            keep = chunk.keep[:, j]
+            parts = [zs[keep, j], chunk.yb[keep, j]] if kind == "iv" else [zs[keep, j]]
+            factors[j] = _fold(factors[j], np.column_stack([*parts, chunk.tau[keep, j]]))
+    return factors
+
+
+def _square(r: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    """``R^{-1}`` of a square triangular factor and its condition number.
+
+    Raises
+    ------
+    ident.errors.IdentifiabilityError
+        Condition number above :data:`ident.estimation.least_squares.MAX_CONDITION`.
+    """
+    sv = scipy.linalg.svdvals(r)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+    if not cond <= MAX_CONDITION:
+        raise IdentifiabilityError(f"the simulated closed-loop rows do not excite every base parameter (condition "
+                                   f"number {cond:.3g}); use a more exciting reference")
+    return scipy.linalg.solve_triangular(r, np.eye(len(r))), cond
+
+
+def solve(kind: str, joint_factors: Sequence[NDArray[np.float64]], scales: Sequence[float], p: int
+          ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """``β``, ``R^{-1}`` (the covariance's ``s² R^{-1} R^{-T}``) and the condition number of one
+    IV or DIDIM solve from the per-joint factors, joint ``j``'s rows divided by ``scales[j]``."""
+    stacked = np.linalg.qr(np.vstack([f / s for f, s in zip(joint_factors, scales)]), mode="r")
+    if kind == "iv":
+        q_g, r_g = np.linalg.qr(stacked[:p, p:2 * p])  # G = Q_zᵀ Y
+        rhs = q_g.T @ stacked[:p, 2 * p]                 # Q_gᵀ Q_zᵀ τ
+    else:
+        r_g, rhs = stacked[:p, :p], stacked[:p, p]
+    r_inv, cond = _square(r_g)
+    return scipy.linalg.solve_triangular(r_g, rhs), r_inv, cond
+
+
+def _residual_sq(kind: str, acc: Accumulator, joint_factors: Sequence[NDArray[np.float64]], beta: NDArray[np.float64]
+                 ) -> NDArray[np.float64]:
+    """Per joint, ``‖τ_j − Y_j β‖²`` of the measured rows (IV) or the output error ``‖τ_j − Y_s,j β‖²`` (DIDIM)."""
+    if kind == "iv":
+        return np.array([f.residual_sq(beta) for f in acc.factors])
+    p = len(beta)
+    return np.array([float(np.sum((f[:, :p] @ beta - f[:, p]) ** 2)) for f in joint_factors])
+
+
+def _merged(parts: Sequence[list[NDArray[np.float64]] | None]) -> list[NDArray[np.float64]]:
+    """Per joint, the factor of every log's rows."""
+    logs = [part for part in parts if part is not None]
+    return [np.linalg.qr(np.vstack([log[j] for log in logs]), mode="r") for j in range(len(logs[0]))]
+
+
+def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, problem: Any, closed: ClosedLoopSettings
+            ) -> Refined:
+    """IDIM-IV (``kind="iv"``) or DIDIM (``"didim"``) from ``start`` (module docstring).
+
+    Raises
+    ------
+    ident.estimation.robust.ConvergenceError
+        Still changing after ``closed.max_iterations`` simulations.
+    ValueError
+        A closed loop that diverges with an estimate, logs with gaps or longer than the reference.
+    """
+    base, regressor = problem.base, problem.regressor
+    p, dof = len(acc.names), len(acc.joints)
+    scales = np.array([start.weights[j] for j in acc.joints])
+    rows = np.array([f.rows for f in acc.factors], dtype=float)
+    beta, changes = start.values, []
+    for _ in range(closed.max_iterations):
+        params = np.zeros(len(regressor.columns))
+        params[list(base.independent)] = beta  # a standard vector of these base parameters: Y p = Y_b β
+        works = [functools.partial(log_factors, kind=kind, closed=closed, processing=problem.settings, params=params,
+                                   duration=float(part.info["duration_s"]), rate_hz=float(part.info["rate_hz"]),
+                                   path=str(part.info["path"])) for part in problem.partials]
+        factors = _merged(passes.per_log(works))
+        new, r_inv, cond = solve(kind, factors, scales, p)
+        r_ref = stacked_factor(acc, list(scales))[0]
+        changes.append(float(np.linalg.norm(r_ref @ (new - beta)) / max(np.linalg.norm(r_ref @ new), np.finfo(float).tiny)))
+        beta = new
+        res = _residual_sq(kind, acc, factors, beta)
+        if changes[-1] < closed.tolerance:
+            break
+        scales = np.maximum(np.sqrt(res / np.maximum(rows - p / dof, 1.0)), np.finfo(float).tiny)
+    else:
+        raise ConvergenceError(
+            f"--estimator {kind}: the parameters still changed by {changes[-1]:.3g} of the torques (tolerance "
+            f"{closed.tolerance:g}) after {closed.max_iterations} closed-loop simulations (changes: "
+            f"{', '.join(f'{c:.2g}' for c in changes[-4:])}); check that the controller file describes the controller and "
+            "reference the robot ran")
+    sigma_sq = float(np.sum(res / scales**2)) / max(rows.sum() - p, 1.0)
+    cov = sigma_sq * (r_inv @ r_inv.T)
+    std = np.sqrt(np.diag(cov))
+    res_rms, rel, rel_raw = residual_statistics(acc, beta)
+    est = Estimate(acc.names, beta, std, relative_std(std, beta), cov, cond, start.samples, res_rms, rel, rel_raw,
+                   start.estimator, {name: float(s) for name, s in zip(acc.joints, scales)}, r_inv)
+    name = "IDIM-IV (instruments from the simulated closed loop)" if kind == "iv" else "DIDIM (closed-loop output error)"
+    details = {"method": kind, "iterations": len(changes), "changes": changes, "tolerance": closed.tolerance,
+               "controller": closed.model.spec.to_dict(),
+               "note": f"{name}: converged after {len(changes)} closed-loop simulations (last change {changes[-1]:.2g} "
+                       f"of the torques, tolerance {closed.tolerance:g}); controller {closed.model.spec.path}"}
+    return Refined(est, JointWeights(scales), details)
+
+
+def refine_iv(acc: Accumulator, start: Estimate, passes: LogPasses, problem: Any, closed: ClosedLoopSettings) -> Refined:
+    """The refine step of ``--estimator iv``."""
+    return iterate("iv", acc, start, passes, problem, closed)
+
+
+def refine_didim(acc: Accumulator, start: Estimate, passes: LogPasses, problem: Any, closed: ClosedLoopSettings) -> Refined:
+    """The refine step of ``--estimator didim``."""
+    return iterate("didim", acc, start, passes, problem, closed)

@@ -1,0 +1,203 @@
+"""The controller of a closed-loop log, as the closed-loop estimators need it (``ident fit --controller``).
+
+IDIM-IV and DIDIM (:mod:`ident.estimation.closed_loop`) simulate the closed loop again with an
+estimate of the parameters, driven by the same reference and controller as the robot was
+(Janot, Vandanjon, Gautier, "A generic instrumental variable approach for industrial robot
+identification", IEEE TCST 22(1), 2014; Gautier, Janot, Vandanjon, "A new closed-loop output
+error method for parameter identification of robot dynamics", IEEE TCST 21(2), 2013). The
+controller file (``docs/files/controller.md``) gives that controller: the control law that
+``ident simulate --closed-loop`` runs (:class:`ident.motion.simulate.Controller`, PD +
+model-based feedforward), its per-joint gains, the feedforward's parameters and the reference.
+
+:class:`ControllerSpec` is the file as read (picklable; a ``design.json`` reference already read
+into its multisine by :func:`ident.api.closed_loop.load_controller`, which lives above the
+design package); :func:`closed_loop_model` binds it to a model, and :func:`simulated_rows`
+simulates the loop with a parameter vector and processes the simulated log exactly as the
+measured one (:class:`ident.logs.processing.LogProcessor`), giving base-regressor rows of the
+simulated motion at the measured rows' sample indices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import CubicHermiteSpline
+
+from ident.dynamics.regressor import Regressor
+from ident.estimation.first_pass import BaseRows, LogData
+from ident.logs.processing import LogProcessor, Processing, Rows
+from ident.models.robot import Robot
+from ident.motion.simulate import Controller, Noise, Reference, SimulationError, check_length, default_controller, simulate
+from ident.motion.trajectory import Multisine, csv_reference
+
+#: Control laws a controller file may name (the one ``ident simulate --closed-loop`` runs).
+LAWS = ("pd_feedforward",)
+#: What the feedforward is made of: the model's nominal parameters (all, rigid-body only) or nothing.
+FEEDFORWARDS = ("full", "rigid", "none")
+#: ``schema`` of a controller file.
+SCHEMA = "ident.controller/1"
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A controller file, read (``docs/files/controller.md``).
+
+    Attributes
+    ----------
+    path
+        The file (for messages and ``fit.json``).
+    law
+        One of :data:`LAWS`.
+    gains
+        Per joint name, ``(kp, kd)`` (N·m/rad, N·m·s/rad; N/m, N·s/m for prismatic joints).
+    feedforward
+        One of :data:`FEEDFORWARDS`.
+    reference
+        The reference trajectory's file (design.json or CSV of positions), as a path.
+    design
+        A design.json reference's multisine (``None`` for a CSV: read with the model's joints).
+    rate
+        Rate (Hz) at which the auxiliary closed loop is integrated (``None``: the log's rate);
+        positions in between come from cubic Hermite interpolation.
+    """
+
+    path: str
+    law: str
+    gains: dict[str, tuple[float, float]]
+    feedforward: str
+    reference: str
+    design: Multisine | None = None
+    rate: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.law not in LAWS:
+            raise ValueError(f"{self.path}: law {self.law!r}: choose {' or '.join(LAWS)}")
+        if self.feedforward not in FEEDFORWARDS:
+            raise ValueError(f"{self.path}: feedforward {self.feedforward!r}: choose one of {', '.join(FEEDFORWARDS)}")
+        for name, (kp, kd) in self.gains.items():
+            if not (np.isfinite(kp) and np.isfinite(kd) and kp > 0 and kd >= 0):
+                raise ValueError(f"{self.path}: joint {name}: kp {kp:g}, kd {kd:g}: need kp > 0 and kd ≥ 0")
+        if self.rate is not None and not (np.isfinite(self.rate) and self.rate > 0):
+            raise ValueError(f"{self.path}: simulation_rate {self.rate!r}: must be a number of Hz > 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        """What ``fit.json`` records about the controller (the file's content, not the multisine)."""
+        return {"path": self.path, "law": self.law, "feedforward": self.feedforward, "reference": self.reference,
+                "simulation_rate": self.rate, "gains": {n: {"kp": kp, "kd": kd} for n, (kp, kd) in self.gains.items()}}
+
+
+@dataclass(frozen=True)
+class ClosedLoopModel:
+    """A controller file bound to a model: the controller and reference ``ident simulate`` would use."""
+
+    spec: ControllerSpec
+    controller: Controller
+    reference: Reference
+
+
+def closed_loop_model(robot: Robot, regressor: Regressor, spec: ControllerSpec) -> ClosedLoopModel:
+    """The controller and reference of ``spec`` for the model's actuated joints.
+
+    Raises
+    ------
+    ValueError
+        Gains missing for (or given for unknown) actuated joints, a reference for other joints.
+    """
+    names = tuple(robot.actuated_names)
+    if set(spec.gains) != set(names):
+        missing, extra = sorted(set(names) - set(spec.gains)), sorted(set(spec.gains) - set(names))
+        raise ValueError(f"{spec.path}: gains must be given for the actuated joints {', '.join(names)}"
+                         + (f"; missing {', '.join(missing)}" if missing else "") + (f"; unknown {', '.join(extra)}" if extra else ""))
+    if spec.design is not None:
+        if spec.design.joint_names != names:
+            raise ValueError(f"{spec.path}: reference {spec.reference} is designed for joints {list(spec.design.joint_names)}, "
+                             f"the model has {list(names)}")
+        reference: Reference = spec.design.evaluate
+    else:
+        reference = csv_reference(spec.reference, names)[0]
+    kp = np.array([spec.gains[n][0] for n in names])
+    kd = np.array([spec.gains[n][1] for n in names])
+    if spec.feedforward == "none":
+        feedforward = np.zeros(len(regressor.columns))
+    else:
+        feedforward = default_controller(regressor, regressor.nominal, reference(np.zeros(1))[0][0],
+                                         friction_feedforward=spec.feedforward == "full").feedforward
+    return ClosedLoopModel(spec, Controller(kp, kd, feedforward), reference)
+
+
+def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[np.float64], duration: float,
+                  rate_hz: float) -> LogData:
+    """The noise-free closed loop with the plant ``params`` over ``duration`` s, sampled at ``rate_hz``.
+
+    Raises
+    ------
+    ValueError
+        The simulation diverges (e.g. an estimate whose mass matrix is not positive definite).
+    """
+    sim_rate = model.spec.rate or rate_hz
+    try:
+        t, q, dq, tau = simulate(regressor, params, model.reference, duration, sim_rate, np.random.default_rng(0),
+                                 Noise(), model.controller)
+    except (SimulationError, np.linalg.LinAlgError) as exc:
+        raise ValueError(f"the closed loop simulated with the current estimate failed ({exc}); start from a "
+                         "better estimate (e.g. check the controller file's gains and reference)") from None
+    grid = np.arange(check_length(duration, rate_hz, regressor.dof)) / rate_hz
+    if sim_rate != rate_hz:
+        times = np.clip(grid, t[0], t[-1])
+        spline = CubicHermiteSpline(t, q, dq, axis=0)
+        q, dq = spline(times), spline(times, 1)
+        tau = np.stack([np.interp(times, t, tau[:, j]) for j in range(tau.shape[1])], axis=1)
+    return LogData("simulated closed loop", grid, q, dq, tau)
+
+
+def simulated_rows(model: ClosedLoopModel, evaluate: BaseRows, settings: Processing, params: NDArray[np.float64],
+                   duration: float, rate_hz: float, index: NDArray[np.intp]) -> NDArray[np.float64]:
+    """Base-regressor rows ``(len(index), dof, r)`` of the closed loop simulated with ``params``,
+    processed as the measured log (same rate, filter and parallel filter; no rest trimming, no
+    decimation) and taken at the measured rows' grid indices ``index`` (sorted).
+
+    Raises
+    ------
+    ValueError
+        The simulation diverges, or the simulated log lacks a measured row (a log longer than its reference).
+    """
+    log = simulated_log(model, evaluate.regressor, params, duration, rate_hz)
+    plain = dataclasses.replace(settings, rate_hz=rate_hz, trim_rest=False, min_speed=0.0, min_speed_guard=0.0)
+    out = np.full((len(index), evaluate.regressor.dof, len(evaluate.columns)), np.nan)
+    for rows in _rows(LogProcessor(plain, evaluate, log.path, decimate=1), log):
+        at = np.searchsorted(index, rows.index)
+        hit = (at < len(index)) & (index[np.minimum(at, len(index) - 1)] == rows.index)
+        out[at[hit]] = rows.yb[hit]
+    if np.isnan(out).any():
+        raise ValueError("the simulated closed loop does not cover every measured row; give a log no longer than "
+                         "its reference (or the reference the robot followed)")
+    return out
+
+
+def _rows(processor: LogProcessor, log: LogData) -> Iterator[Rows]:
+    """The processed rows of ``log``."""
+    yield from processor.rows(log.blocks())
+
+
+def measured_rows(replay: Any) -> list[Rows]:
+    """One log's used rows (a :data:`ident.estimation.passes.Replay`), kept for a closed-loop iteration."""
+    kept: list[Rows] = []
+    replay(kept.append)
+    return kept
+
+
+def check_segments(rows: Sequence[Rows], path: str) -> None:
+    """Refuse a log split by a gap (its grid indices then no longer count from the reference's ``t = 0``).
+
+    Raises
+    ------
+    ValueError
+        Rows of a segment after a gap.
+    """
+    if any(r.segment != 0 for r in rows):
+        raise ValueError(f"{path}: the log is split by a gap; the closed-loop estimators need logs without gaps")
