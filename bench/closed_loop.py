@@ -2,7 +2,9 @@
 
 A robot identified under its own controller: the controller acts on the *measured* positions,
 so their noise reaches the torque (``kp·n``) while it also enters the regressor built from
-them, an errors-in-variables bias that grows with the gains. ``ident simulate --closed-loop``
+them, an errors-in-variables bias that grows with the gains. The noise is white noise through a
+2nd-order low-pass at 5 Hz, inside the fit's 10 Hz cut-off (white noise is filtered out: at
+2e-5 to 3e-4 rad it biased nothing measurable here). ``ident simulate --closed-loop``
 adds its measurement defects after the loop (the controller sees the true state); this study
 therefore drives the same closed loop (:class:`ident.motion.simulate._ClosedLoop`: PD +
 full-model feedforward, RK4, stick–slip Coulomb friction) with a controller that sees the
@@ -20,20 +22,21 @@ truth is not 0), the held-out relative torque error ‖τ − Yβ̂‖/‖τ‖ 
 base parameters within ±3σ, and the wall time of the fit (min of the runs made). σ: the classical
 covariance of each estimator (the closed-loop estimators support only it).
 
-Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/closed_loop.py --quick`` (20 s logs, the
-auxiliary closed loop integrated at 200 Hz; about 4 minutes on the 2-core machine) or without
-``--quick`` (40 s logs, the auxiliary loop at the log's 1 kHz; about 15 minutes).
+Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/closed_loop.py --quick`` (10 s logs, the
+auxiliary closed loop integrated at 500 Hz) or without ``--quick`` (30 s logs, the auxiliary loop
+at the log's 1 kHz: the closed-loop simulations cost most of the time). The times measured are in
+``docs/concepts/closed-loop.md``.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import scipy.signal
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -49,21 +52,31 @@ from ident.motion.simulate import (  # noqa: E402
 )
 from ident.motion.trajectory import Multisine  # noqa: E402
 
-ROBOTS = {"KR15 (6R)": ROOT / "datasets" / "kuka_kr15" / "model.yaml",
-          "five-bar (closed chain)": ROOT / "datasets" / "five_bar" / "model.yaml"}
+#: Per robot: its model, and per mode the log length (s) and the auxiliary loop's rate (Hz; ``None``:
+#: the log's). Integrated at 200 Hz, the auxiliary loop diverged (RK4's step too long for the 20 Hz
+#: loop with a WLS estimate of the inertias: the KR15 at 3e-3 rad, the five-bar already at 3e-3),
+#: at the log's 1 kHz it ran; the quick mode integrates at 500 Hz.
+ROBOTS = {"KR15 (6R)": (ROOT / "datasets" / "kuka_kr15" / "model.yaml", {"quick": (10.0, 500.0), "full": (30.0, None)}),
+          "five-bar (closed chain)": (ROOT / "datasets" / "five_bar" / "model.yaml",
+                                      {"quick": (10.0, 500.0), "full": (30.0, None)})}
 ESTIMATORS = ("ols", "wls", "iv", "didim", "tls")
-#: Position noise the controller sees and logs (rad), beside the 2^20-count quantisation.
-LEVELS = (2e-5, 1e-4, 3e-4)
+#: Position noise the controller sees and logs (rad std), beside the 2^20-count quantisation.
+LEVELS = (1e-3, 3e-3, 6e-3)
+#: Band of that noise (Hz): white noise through a 2nd-order Butterworth low-pass, inside the fit's
+#: 10 Hz cut-off (encoder eccentricity, elastic deflection): white noise is mostly filtered out.
+NOISE_BAND_HZ = 5.0
 RATE = 1000.0
 BANDWIDTH_HZ = 20.0
 
 
 def sensed_loop(reg, params, traj: Multisine, duration: float, ctl, noise_std: float, rng: np.random.Generator):
-    """The closed loop whose controller sees positions with white noise (held over each sample);
+    """The closed loop whose controller sees positions with band-limited noise (held over each sample);
     returns the exact time stamps, the positions the controller saw, velocities and torques."""
     t = np.arange(check_length(duration, RATE, reg.dof)) / RATE
     loop = _ClosedLoop(reg, params, t, traj.evaluate, ctl)
-    n = noise_std * rng.standard_normal((len(t), reg.dof))
+    white = rng.standard_normal((len(t) + int(RATE), reg.dof))  # a second more, for the filter to settle
+    n = scipy.signal.sosfilt(scipy.signal.butter(2, NOISE_BAND_HZ, fs=RATE, output="sos"), white, axis=0)[int(RATE):]
+    n *= noise_std / n.std(axis=0)
     loop.r_q[: len(t)] -= n
     loop.r_q[len(t):] -= n[:-1]  # the step midpoints hold the sample's measurement
     q, dq, tau = np.empty((len(t), reg.dof)), np.empty((len(t), reg.dof)), np.empty((len(t), reg.dof))
@@ -113,13 +126,16 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="20 s logs, auxiliary loop at 200 Hz (a few minutes)")
     parser.add_argument("--runs", type=int, default=1, help="fits per estimator for the wall time (min is shown)")
     args = parser.parse_args()
-    duration, aux_rate = (20.0, 200.0) if args.quick else (40.0, None)
-    print(f"closed loop, {BANDWIDTH_HZ:g} Hz PD bandwidth + full feedforward; 2^20 encoders, 50 µs jitter, 1 % torque "
-          f"noise; {duration:g} s logs at {RATE:g} Hz; auxiliary loop at {aux_rate or RATE:g} Hz; σ classical")
+    mode = "quick" if args.quick else "full"
+    print(f"closed loop, {BANDWIDTH_HZ:g} Hz PD bandwidth + full feedforward; sensed position noise band-limited to "
+          f"{NOISE_BAND_HZ:g} Hz; 2^20 encoders, 50 µs jitter, 1 % torque noise; logs at {RATE:g} Hz; σ classical; "
+          f"{mode} mode: " + "; ".join(f"{robot} {modes[mode][0]:g} s logs, auxiliary loop at {modes[mode][1] or RATE:g} Hz"
+                                       for robot, (_, modes) in ROBOTS.items()))
     print("| robot | pos. noise (rad) | estimator | median |err|/σ | worst |err|/σ | median err % | worst err % "
           "| held-out err % | ±3σ coverage | iterations | wall s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for robot, path in ROBOTS.items():
+    for robot, (path, modes) in ROBOTS.items():
+        duration, aux_rate = modes[mode]
         setup = setup_model(path, None, None)
         truth = setup.base.nominal_beta(setup.regressor.nominal)
         fit_traj, test_traj = trajectory(setup, 11), trajectory(setup, 12)
@@ -136,7 +152,7 @@ def main() -> None:
                     try:
                         result = fit_logs(setup, [data], options)
                     except ValueError as exc:
-                        print(f"| {robot} | {level:g} | {name} | failed: {exc} |")
+                        print(f"| {robot} | {level:g} | {name} | failed: {str(exc).split(';')[0]} | | | | | | | |")
                         break
                     times.append(time.perf_counter() - start)
                 else:

@@ -20,7 +20,7 @@ simulated motion at the measured rows' sample indices.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +30,7 @@ from scipy.interpolate import CubicHermiteSpline
 
 from ident.dynamics.regressor import Regressor
 from ident.estimation.first_pass import BaseRows, LogData
+from ident.estimation.passes import Replay
 from ident.logs.processing import LogProcessor, Processing, Rows
 from ident.models.robot import Robot
 from ident.motion.simulate import Controller, Noise, Reference, SimulationError, check_length, default_controller, simulate
@@ -141,8 +142,9 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
     """
     sim_rate = model.spec.rate or rate_hz
     try:
-        t, q, dq, tau = simulate(regressor, params, model.reference, duration, sim_rate, np.random.default_rng(0),
-                                 Noise(), model.controller)
+        with np.errstate(all="ignore"):  # a diverging loop is reported below, not by numpy's warnings
+            t, q, dq, tau = simulate(regressor, params, model.reference, duration, sim_rate, np.random.default_rng(0),
+                                     Noise(), model.controller)
     except (SimulationError, np.linalg.LinAlgError) as exc:
         raise ValueError(f"the closed loop simulated with the current estimate failed ({exc}); start from a "
                          "better estimate (e.g. check the controller file's gains and reference)") from None
@@ -169,7 +171,7 @@ def simulated_rows(model: ClosedLoopModel, evaluate: BaseRows, settings: Process
     log = simulated_log(model, evaluate.regressor, params, duration, rate_hz)
     plain = dataclasses.replace(settings, rate_hz=rate_hz, trim_rest=False, min_speed=0.0, min_speed_guard=0.0)
     out = np.full((len(index), evaluate.regressor.dof, len(evaluate.columns)), np.nan)
-    for rows in _rows(LogProcessor(plain, evaluate, log.path, decimate=1), log):
+    for rows in LogProcessor(plain, evaluate, log.path, decimate=1).rows(log.blocks()):
         at = np.searchsorted(index, rows.index)
         hit = (at < len(index)) & (index[np.minimum(at, len(index) - 1)] == rows.index)
         out[at[hit]] = rows.yb[hit]
@@ -179,12 +181,7 @@ def simulated_rows(model: ClosedLoopModel, evaluate: BaseRows, settings: Process
     return out
 
 
-def _rows(processor: LogProcessor, log: LogData) -> Iterator[Rows]:
-    """The processed rows of ``log``."""
-    yield from processor.rows(log.blocks())
-
-
-def measured_rows(replay: Any) -> list[Rows]:
+def measured_rows(replay: Replay) -> list[Rows]:
     """One log's used rows (a :data:`ident.estimation.passes.Replay`), kept for a closed-loop iteration."""
     kept: list[Rows] = []
     replay(kept.append)
