@@ -23,9 +23,11 @@ base-regressor rows ``Y_s`` at the measured rows' samples:
 
 Both start from the WLS estimate (``start="wls"``), re-estimate the per-joint scales from the
 current residuals at every iteration, and iterate until the predicted torques change by less
-than :data:`TOLERANCE`: ``‖R (β_k+1 − β_k)‖ / ‖R β_k+1‖``, ``R`` the weighted factor of the measured
-rows (a change of ``TOLERANCE`` times the torques' size, far below their σ), at most
-:data:`MAX_ITERATIONS` times (else :class:`ident.estimation.robust.ConvergenceError`).
+than :data:`TOLERANCE`, ``‖R (β_k+1 − β_k)‖ / ‖R β_k+1‖`` (``R`` the weighted factor of the measured
+rows), or no parameter changes by more than :data:`SIGMA_TOLERANCE` of its σ (a change far
+below σ is immaterial; on a noisy log the torque rule alone may not be met: IV on the KR15 at
+3 mrad of sensed noise still changed by 3e-5 of the torques after 20 simulations), at
+most :data:`MAX_ITERATIONS` times (else :class:`ident.estimation.robust.ConvergenceError`).
 
 σ: the estimate carries the covariance above, which ``--uncertainty classical`` reports; HAC
 and the bootstrap resample least-squares scores and fits and do not apply (refused by
@@ -55,6 +57,8 @@ from ident.logs.processing import Processing
 
 #: Converged when the predicted torques change by less than this share (module docstring).
 TOLERANCE = 1e-5
+#: ... or when no parameter changes by more than this many of its σ (module docstring).
+SIGMA_TOLERANCE = 0.01
 #: At most this many closed-loop simulations per log.
 MAX_ITERATIONS = 20
 
@@ -67,6 +71,7 @@ class ClosedLoopSettings:
     model: ClosedLoopModel
     evaluate: BaseRows
     tolerance: float = TOLERANCE
+    sigma_tolerance: float = SIGMA_TOLERANCE
     max_iterations: int = MAX_ITERATIONS
 
 
@@ -165,7 +170,7 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
     p, dof = len(acc.names), len(acc.joints)
     scales = np.array([start.weights[j] for j in acc.joints])
     rows = np.array([f.rows for f in acc.factors], dtype=float)
-    beta, changes = start.values, []
+    beta, changes, in_sigma = start.values, [], []
     for _ in range(closed.max_iterations):
         params = np.zeros(len(regressor.columns))
         params[list(base.independent)] = beta  # a standard vector of these base parameters: Y p = Y_b β
@@ -176,28 +181,29 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
         new, r_inv, cond = solve(kind, factors, scales, p)
         r_ref = stacked_factor(acc, list(scales))[0]
         changes.append(float(np.linalg.norm(r_ref @ (new - beta)) / max(np.linalg.norm(r_ref @ new), np.finfo(float).tiny)))
+        res = _residual_sq(kind, acc, factors, new)
+        cov = float(np.sum(res / scales**2)) / max(rows.sum() - p, 1.0) * (r_inv @ r_inv.T)
+        std = np.sqrt(np.diag(cov))
+        in_sigma.append(float(np.max(np.abs(new - beta) / np.maximum(std, np.finfo(float).tiny))))
         beta = new
-        res = _residual_sq(kind, acc, factors, beta)
-        if changes[-1] < closed.tolerance:
+        if changes[-1] < closed.tolerance or in_sigma[-1] < closed.sigma_tolerance:
             break
         scales = np.maximum(np.sqrt(res / np.maximum(rows - p / dof, 1.0)), np.finfo(float).tiny)
     else:
         raise ConvergenceError(
-            f"--estimator {kind}: the parameters still changed by {changes[-1]:.3g} of the torques (tolerance "
-            f"{closed.tolerance:g}) after {closed.max_iterations} closed-loop simulations (changes: "
-            f"{', '.join(f'{c:.2g}' for c in changes[-4:])}); check that the controller file describes the controller and "
-            "reference the robot ran")
-    sigma_sq = float(np.sum(res / scales**2)) / max(rows.sum() - p, 1.0)
-    cov = sigma_sq * (r_inv @ r_inv.T)
-    std = np.sqrt(np.diag(cov))
+            f"--estimator {kind}: after {closed.max_iterations} closed-loop simulations the parameters still changed by "
+            f"{changes[-1]:.3g} of the torques (tolerance {closed.tolerance:g}) and up to {in_sigma[-1]:.3g} σ (tolerance "
+            f"{closed.sigma_tolerance:g}; last changes {', '.join(f'{c:.2g}' for c in in_sigma[-4:])} σ); check that the "
+            "controller file describes the controller and reference the robot ran")
     res_rms, rel, rel_raw = residual_statistics(acc, beta)
     est = Estimate(acc.names, beta, std, relative_std(std, beta), cov, cond, start.samples, res_rms, rel, rel_raw,
                    start.estimator, {name: float(s) for name, s in zip(acc.joints, scales)}, r_inv)
     name = "IDIM-IV (instruments from the simulated closed loop)" if kind == "iv" else "DIDIM (closed-loop output error)"
-    details = {"method": kind, "iterations": len(changes), "changes": changes, "tolerance": closed.tolerance,
+    details = {"method": kind, "iterations": len(changes), "changes": changes, "changes_sigma": in_sigma,
+               "tolerance": closed.tolerance, "sigma_tolerance": closed.sigma_tolerance,
                "controller": closed.model.spec.to_dict(),
                "note": f"{name}: converged after {len(changes)} closed-loop simulations (last change {changes[-1]:.2g} "
-                       f"of the torques, tolerance {closed.tolerance:g}); controller {closed.model.spec.path}"}
+                       f"of the torques, {in_sigma[-1]:.2g} σ); controller {closed.model.spec.path}"}
     return Refined(est, JointWeights(scales), details)
 
 

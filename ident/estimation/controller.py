@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicHermiteSpline
 
+from ident.dynamics.closure import LoopError
 from ident.dynamics.regressor import Regressor
 from ident.estimation.first_pass import BaseRows, LogData
 from ident.estimation.passes import Replay
@@ -145,9 +146,11 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
         with np.errstate(all="ignore"):  # a diverging loop is reported below, not by numpy's warnings
             t, q, dq, tau = simulate(regressor, params, model.reference, duration, sim_rate, np.random.default_rng(0),
                                      Noise(), model.controller)
-    except (SimulationError, np.linalg.LinAlgError) as exc:
-        raise ValueError(f"the closed loop simulated with the current estimate failed ({exc}); start from a "
-                         "better estimate (e.g. check the controller file's gains and reference)") from None
+    except (SimulationError, LoopError, np.linalg.LinAlgError, MemoryError) as exc:
+        # a diverging closed chain can ask the closure solver for a path of any length (MemoryError)
+        raise ValueError(f"the closed loop simulated with the current estimate diverged ({str(exc) or type(exc).__name__}); "
+                         "check the controller file's gains and reference, or integrate it at a higher "
+                         "simulation_rate") from None
     grid = np.arange(check_length(duration, rate_hz, regressor.dof)) / rate_hz
     if sim_rate != rate_hz:
         times = np.clip(grid, t[0], t[-1])

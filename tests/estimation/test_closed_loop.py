@@ -93,12 +93,17 @@ def fitted(log: Path, controller: Path | None, estimator: str) -> ident.FitResul
     return ident.fit(MODEL, [log], estimator=estimator, uncertainty="classical", controller=spec)
 
 
+def converged(record: dict) -> bool:
+    """The iteration stopped by its rule (the torques' change or the change in σ below tolerance)."""
+    return record["changes"][-1] < record["tolerance"] or record["changes_sigma"][-1] < record["sigma_tolerance"]
+
+
 def test_didim_converges_to_the_truth_on_a_noise_free_log(clean) -> None:
     log, controller = clean
     truth = setup_model(MODEL, None, None)
     truth = truth.base.nominal_beta(truth.regressor.nominal)
     wls, didim = fitted(log, None, "wls"), fitted(log, controller, "didim")
-    assert didim.robust["method"] == "didim" and didim.robust["changes"][-1] < didim.robust["tolerance"]
+    assert didim.robust["method"] == "didim" and converged(didim.robust)
     assert didim.robust["iterations"] <= 5
     # the fixed point: the least squares of the noise-free rows, whose error is the processing's
     processing = np.abs(np.asarray(wls.values) - truth) + 1e-9 * np.abs(truth).max()
@@ -108,7 +113,7 @@ def test_didim_converges_to_the_truth_on_a_noise_free_log(clean) -> None:
 def test_iv_equals_least_squares_when_the_positions_are_noise_free(tmp_path) -> None:
     log, controller = closed_loop_log(tmp_path, ("--torque-noise", "0.02"))
     wls, iv = fitted(log, None, "wls"), fitted(log, controller, "iv")
-    assert iv.robust["method"] == "iv" and iv.robust["changes"][-1] < iv.robust["tolerance"]
+    assert iv.robust["method"] == "iv" and converged(iv.robust)
     # the instruments are the regressors up to the loop's response to a 1σ parameter error: far below σ
     assert np.all(np.abs(np.asarray(iv.values) - np.asarray(wls.values)) <= 0.05 * np.asarray(wls.std)), (iv.values, wls.values)
     np.testing.assert_allclose(iv.std, wls.std, rtol=0.05)
