@@ -111,7 +111,10 @@ class FitOptions:
         doc = dataclasses.asdict(self)
         doc["friction"] = None if self.friction is None else sorted(self.friction)
         doc["fraction"] = list(self.fraction)
-        doc["controller"] = None if self.controller is None else self.controller.to_dict()
+        if self.controller is None:  # absent, as before closed-loop fits: a fleet's recorded options still match
+            del doc["controller"]
+        else:
+            doc["controller"] = self.controller.to_dict()
         return doc
 
 
