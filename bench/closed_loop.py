@@ -22,8 +22,8 @@ truth is not 0), the held-out relative torque error ‖τ − Yβ̂‖/‖τ‖ 
 base parameters within ±3σ, and the wall time of the fit (min of the runs made). σ: the classical
 covariance of each estimator (the closed-loop estimators support only it).
 
-Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/closed_loop.py --quick`` (10 s logs, the
-auxiliary closed loop integrated at 500 Hz) or without ``--quick`` (30 s logs, the auxiliary loop
+Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/closed_loop.py --quick [--robot NAME]`` (10 s
+logs, the KR15's auxiliary closed loop integrated at 500 Hz, the five-bar's at 1 kHz) or without ``--quick`` (30 s logs, the auxiliary loop
 at the log's 1 kHz: the closed-loop simulations cost most of the time). The times measured are in
 ``docs/concepts/closed-loop.md``.
 """
@@ -54,11 +54,11 @@ from ident.motion.trajectory import Multisine  # noqa: E402
 
 #: Per robot: its model, and per mode the log length (s) and the auxiliary loop's rate (Hz; ``None``:
 #: the log's). Integrated at 200 Hz, the auxiliary loop diverged (RK4's step too long for the 20 Hz
-#: loop with a WLS estimate of the inertias: the KR15 at 3e-3 rad, the five-bar already at 3e-3),
-#: at the log's 1 kHz it ran; the quick mode integrates at 500 Hz.
+#: loop with a WLS estimate of the inertias) on the KR15 at 3e-3 rad, and at 500 Hz on the
+#: five-bar at 3e-3 rad; at the log's 1 kHz both ran. The quick mode integrates the KR15 at 500 Hz.
 ROBOTS = {"KR15 (6R)": (ROOT / "datasets" / "kuka_kr15" / "model.yaml", {"quick": (10.0, 500.0), "full": (30.0, None)}),
           "five-bar (closed chain)": (ROOT / "datasets" / "five_bar" / "model.yaml",
-                                      {"quick": (10.0, 500.0), "full": (30.0, None)})}
+                                      {"quick": (10.0, None), "full": (30.0, None)})}
 ESTIMATORS = ("ols", "wls", "iv", "didim", "tls")
 #: Position noise the controller sees and logs (rad std), beside the 2^20-count quantisation.
 LEVELS = (1e-3, 3e-3, 6e-3)
@@ -125,6 +125,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="20 s logs, auxiliary loop at 200 Hz (a few minutes)")
     parser.add_argument("--runs", type=int, default=1, help="fits per estimator for the wall time (min is shown)")
+    parser.add_argument("--robot", choices=("all", *ROBOTS), default="all", help="one robot only")
     args = parser.parse_args()
     mode = "quick" if args.quick else "full"
     print(f"closed loop, {BANDWIDTH_HZ:g} Hz PD bandwidth + full feedforward; sensed position noise band-limited to "
@@ -135,6 +136,8 @@ def main() -> None:
           "| held-out err % | ±3σ coverage | iterations | wall s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for robot, (path, modes) in ROBOTS.items():
+        if args.robot not in ("all", robot):
+            continue
         duration, aux_rate = modes[mode]
         setup = setup_model(path, None, None)
         truth = setup.base.nominal_beta(setup.regressor.nominal)
