@@ -51,6 +51,7 @@ nav:
       - σ and its calibration: concepts/uncertainty.md
       - Physically consistent fits: concepts/physical.md
       - Friction models: concepts/friction.md
+      - Closed-loop logs: concepts/closed-loop.md
       - Closed chains: concepts/closed-chains.md
       - Limits: concepts/limits.md
   - Files:
@@ -58,6 +59,7 @@ nav:
       - Logs (MCAP, CSV): files/logs.md
       - fit.json: files/fit-json.md
       - design.json: files/design-json.md
+      - Controller files: files/controller.md
       - Limit, obstacle and view files: files/obstacles-and-views.md
       - Fleet manifests: files/fleet-manifest.md
   - Benchmarks: benchmarks.md
