@@ -380,6 +380,7 @@ def design(
     criterion: Annotated[str, typer.Option(help="cond (condition number) or logdet (D-optimality).")] = "cond",
     sigma_weight: Annotated[float, typer.Option(help="Weight of the predicted mean relative σ next to the condition number (--criterion cond): 0 minimises cond alone, larger values trade cond for lower σ %.")] = defaults.SIGMA_WEIGHT,
     singularity: Annotated[float, typer.Option(help="Closed chains: keep the singularity measure (σ_min/σ_max of the scaled passive-joint Jacobian) above this share of its value at the reference configuration, in (0, 1).")] = defaults.SINGULARITY,
+    space: Annotated[str, typer.Option(help="joints (the multisine on the actuated joints) or platform (on the platform's coordinates of a model with a 'platform:' key; inverse kinematics to the joints).")] = "joints",
     seed: Annotated[int, typer.Option(min=0, help="Seed of the first start (≥ 0).")] = 0,
     starts: Annotated[int, typer.Option(help="Seeded starts; the best feasible is kept (≥ 1).")] = 3,
     workers: Annotated[int, typer.Option(help="Processes running the starts in parallel (0: one per start, at most one per CPU core).")] = 0,

@@ -62,7 +62,7 @@ def check_request(periods: int, duration: float, trajectory: str | Path | None, 
 def design(model: str | Path, out: str | Path | None = None, *, duration: float = 10.0, harmonics: int = 5,
            base_frequency: float | None = None, periods: int = 1, obstacles: str | Path | None = None,
            limits: str | Path | None = None, tool_speed: float | None = None, rest_at: str | None = None,
-           criterion: str = "cond", sigma_weight: float = SIGMA_WEIGHT, singularity: float = SINGULARITY,
+           criterion: str = "cond", sigma_weight: float = SIGMA_WEIGHT, singularity: float = SINGULARITY, space: str = "joints",
            seed: int = 0, starts: int = 3, workers: int = 0, grid: int = 100, max_iter: int = 500,
            trajectory: str | Path | None = None, rate: float = 1000.0, plot: str | Path | None = None,
            friction: str | list[str] | None = None, rotor_inertia: bool | None = None, force: bool = False,
@@ -84,6 +84,9 @@ def design(model: str | Path, out: str | Path | None = None, *, duration: float 
     criterion, sigma_weight, singularity
         ``'cond'`` or ``'logdet'``; weight of the predicted σ next to cond; closed chains' share
         of the singularity measure to keep.
+    space
+        ``'joints'``: the multisine on the actuated joints; ``'platform'``: on the platform's
+        coordinates of a model written as a platform and legs (:mod:`excitation.task_space`).
     seed, starts, workers, grid, max_iter
         Seed of the first start, seeded starts, processes, grid points per period, IPOPT iterations.
     trajectory, rate
@@ -105,7 +108,7 @@ def design(model: str | Path, out: str | Path | None = None, *, duration: float 
     frequency = base_frequency if base_frequency is not None else periods / duration
     settings = DesignSettings(duration / periods, harmonics, frequency, criterion, starts, seed, grid, 1000.0,
                               tool_speed, None, max_iter, sigma_weight=sigma_weight, workers=workers,
-                              singularity=singularity)
+                              singularity=singularity, space=space)
     setup = setup_model(model, parse_friction(friction), rotor_inertia)
     robot = apply_limits(setup.robot, limits) if limits is not None else setup.robot
     env = load_environment(obstacles) if obstacles is not None else Environment()
@@ -119,12 +122,14 @@ def design(model: str | Path, out: str | Path | None = None, *, duration: float 
                                    "total_duration": duration,
                                    "obstacles": None if obstacles is None else str(obstacles),
                                    "limits": None if limits is None else str(limits), "tool_speed": tool_speed})
+    if space == "platform":  # the multisine's coordinates are the platform's: the joints it drives
+        doc["actuated_joints"] = list(robot.actuated_names)
     doc["duration"] = duration
     run = DesignRun(result, designer, setup, doc)
     if out is not None:
         write_output(out, json_text(doc), force)
     if trajectory is not None:
-        write_trajectory_csv(trajectory, result.trajectory, duration, rate, force)
+        write_trajectory_csv(trajectory, result.trajectory, duration, rate, force, designer)
     if plot is not None:
         run.plot(plot, force)
     return run

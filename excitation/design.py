@@ -60,7 +60,7 @@ from ident.runtime.compiled import BatchFunction
 from ident.runtime.limits import cores, local_workers, require_memory
 from ident.models.robot import Robot
 from ident.dynamics.regressor import Regressor
-from ident.motion.simulate import SimulationError, reachable_multisine
+from ident.motion.limit_check import ClosureLimits
 from ident.motion.trajectory import Multisine
 
 from ident.dynamics.kinematics import Spheres, collision_spheres, kinematics_function
@@ -74,17 +74,13 @@ from excitation.problem import Basis, Bounds, GridProblem, PointFunctions
 from excitation.results import Design, Margins, StartResult, solve_status
 from excitation.settings import DesignError, DesignSettings
 from excitation.solver import IpoptSolver
+from excitation.starts import random_start
+from excitation.task_space import Samples, TaskBasis
 from excitation.tightening import tighten
 
 #: Beyond this condition number a design is refused: the weakest base parameter's σ would be
 #: 1e5 times the strongest's, so the limits leave too little motion for the chosen harmonics.
 MAX_DESIGN_COND = 1e5
-#: Configurations a start's centre is chosen from, and the shares of the velocity and
-#: acceleration limits its random multisine tries in turn (:meth:`Designer.random_start`).
-START_CANDIDATES = 200
-START_SHARES = (0.5, 0.3, 0.2, 0.12, 0.08, 0.05)
-#: Margins a closed chain's start keeps (besides the clearances): :meth:`Designer._reachable_start`.
-_START_MARGINS = ("singularity", "passive position", "cone", "self-collision")
 
 
 class Designer:
@@ -123,22 +119,24 @@ class Designer:
         centers, _, speed = self.kin.call(self.kin.sx_in())
         self._kin_batch = BatchFunction(cs.Function("kinflat", self.kin.sx_in(), [cs.densify(cs.vertcat(cs.vec(centers), speed))]))
         s = settings
-        free = [j for j in robot.joints if j.free]
-        limited = tuple(i for i in (self.loops.passive if self.loops is not None else ()) if free[i].limits.position)
-        self.passive_names = tuple(free[i].name for i in limited)
-        self.passive_lo, self.passive_hi = np.array([free[i].limits.position for i in limited], dtype=float).reshape(-1, 2).T
-        coned = self.loops.cone_loops if self.loops is not None else ()
-        self.cone_names = tuple(loop.name for loop in coned)
-        #: The ball joints' largest angles (rad).
-        self.cone_max = np.array([loop.cone.angle for loop in coned if loop.cone is not None])
-        self.grid_loops = LoopGrid(self.loops, limited, s.grid) if self.loops is not None else None
-        #: Closed chains: the lowest singularity measure allowed (``settings.singularity`` times its
-        #: value at the reference configuration).
-        self.singularity_bound = s.singularity * self.grid_loops.reference if self.grid_loops is not None else 0.0
+        #: Closed chains: passive-joint limits, cones and the lowest singularity measure allowed
+        #: (``settings.singularity`` times its value at the reference configuration), as ``ident simulate`` checks them.
+        self.closure = ClosureLimits.of(self.loops, s.singularity)
+        c = self.closure
+        self.passive_names, self.passive_lo, self.passive_hi = c.passive_names, c.lo, c.hi
+        self.cone_names, self.cone_max = c.cone_names, c.cone_max  # the ball joints' largest angles (rad)
+        self.grid_loops = LoopGrid(self.loops, c.passive, s.grid) if self.loops is not None else None
+        self.singularity_bound = c.bound
         self.pairs: CollisionPairs = screen_pairs(robot, self.spheres, env, self._centers, np.random.default_rng(settings.seed))
         self._check_static()
         mid, half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
-        self.basis = Basis(np.arange(s.grid) / (s.grid * s.frequency), s.frequency, s.harmonics, mid, half, self.vel)
+        self.basis: Basis | TaskBasis = Basis(np.arange(s.grid) / (s.grid * s.frequency), s.frequency, s.harmonics, mid,
+                                              half, self.vel)
+        #: ``--space platform``: the multisine on the platform's coordinates (:mod:`excitation.task_space`).
+        self.platform = s.space == "platform"
+        if self.platform:
+            self.basis = TaskBasis(robot, self.loops, s, (half, self.vel, self.acc), self.grid_loops)
+        self.names = tuple(robot.platform) if self.platform else robot.actuated_names
         n_obs = len(self.pairs.obstacles)
         self.scales = Bounds(self.lo, self.hi, self.vel, self.acc, self.torque, s.tool_speed,
                              np.full(n_obs, env.margin), env.self_margin, self.singularity_bound,
@@ -157,9 +155,9 @@ class Designer:
     def _problem(self, pairs: CollisionPairs) -> GridProblem:
         probe = None
         if self.loops is not None:  # a motion the loops can follow: at rest at the reference configuration
-            home = self.loops.home[list(self.loops.actuated)]
+            home = self.basis.mid if self.platform else self.loops.home[list(self.loops.actuated)]
             zero = np.zeros((self.dof, self.s.harmonics))
-            probe = self.pack(Multisine(self.robot.actuated_names, self.s.frequency, home, zero, zero))
+            probe = self.pack(Multisine(self.names, self.s.frequency, home, zero, zero))
         return GridProblem(self.points, self.basis, self.initial_bounds.copy(), self.scales, self.spheres, pairs,
                            self.s.criterion, self.s.sigma_weight, self.relative_weights, self.s.rest, probe)
 
@@ -177,7 +175,7 @@ class Designer:
         """The multisine of a scaled decision vector."""
         u = self.basis.coefficients(x)
         L = self.s.harmonics
-        return Multisine(self.robot.actuated_names, self.s.frequency, self.basis.mid + u[:, 0], u[:, 1 : 1 + L], u[:, 1 + L :])
+        return Multisine(self.names, self.s.frequency, self.basis.mid + u[:, 0], u[:, 1 : 1 + L], u[:, 1 + L :])
 
     def pack(self, traj: Multisine) -> NDArray[np.float64]:
         """The scaled decision vector of a multisine (inverse of :meth:`unpack`)."""
@@ -278,13 +276,7 @@ class Designer:
             none = Margins(vals)
             n_s = len(self.spheres.link)
             return none, none, ([np.zeros((0, n_s)) for _ in pairs.obstacles], np.zeros((0, len(pairs.self_pairs))))
-        if self.grid_loops is not None:
-            vals["singularity"] = float(self.grid_loops.ratio(q_free).min() - self.singularity_bound)
-            if len(self.passive_lo):
-                passive = q_free[:, list(self.passive_index)]
-                vals["passive position"] = float(np.min(np.minimum(passive - self.passive_lo, self.passive_hi - passive)))
-            if len(self.cone_max):
-                vals["cone"] = float(np.min(self.cone_max - self.loops.cone_angles(q_free)))  # type: ignore[union-attr]
+        vals.update({kind: float(margin.min()) for kind, (_, margin) in self.closure.margins(q_free).items()})
         limited = np.isfinite(self.torque)
         if limited.any():
             tau = self.regressor.torques(q, dq, ddq, self.regressor.nominal)
@@ -300,9 +292,14 @@ class Designer:
         """Times of the fine verification grid (``fine_rate`` over ``duration``)."""
         return np.arange(int(round(self.s.duration * self.s.fine_rate))) / self.s.fine_rate
 
-    def _fine_samples(self, traj: Multisine) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    def samples(self, traj: Multisine, t: NDArray[np.float64]) -> Samples:
+        """Actuated ``q, dq, ddq`` of a designed multisine at times ``t`` (``--space platform``: by
+        inverse kinematics, which raises :class:`~ident.dynamics.closure.LoopError` outside the workspace)."""
+        return self.basis.evaluate(traj, t) if isinstance(self.basis, TaskBasis) else traj.evaluate(t)
+
+    def _fine_samples(self, traj: Multisine) -> Samples:
         """``q, dq, ddq`` of ``traj`` on the fine grid."""
-        return traj.evaluate(self.fine_times())
+        return self.samples(traj, self.fine_times())
 
     def fine_check(self, traj: Multisine) -> tuple[Margins, float]:
         """Margins and condition number of ``traj`` on the fine grid."""
@@ -338,64 +335,16 @@ class Designer:
         return IpoptSolver(problem, options, self.s.ftol, self.s.patience)
 
     def random_start(self, seed: int) -> Multisine:
-        """The seeded random multisine a start begins from: centred on the sampled configuration
-        farthest from any collision, using half the velocity and acceleration limits, or less
-        until it is collision-free on a 100 Hz grid (a start deep in collision leaves IPOPT far
-        from any feasible point). For a closed chain, see :meth:`_reachable_start`."""
-        rng = np.random.default_rng(seed)
-        if self.loops is not None:
-            return self._reachable_start(rng)
-        q = self.lo + (self.hi - self.lo) * rng.random((START_CANDIDATES, self.dof))
-        centre = q[np.argmax(self._collision_clearance(q, np.zeros_like(q)))]
-        reach = np.minimum(centre - self.lo, self.hi - centre)
-        box = list(zip(centre - reach, centre + reach))
-        t = self.fine_times()[:: max(1, int(round(self.s.fine_rate / 100.0)))]
-        traj = None
-        for share in START_SHARES:
-            traj = Multisine.random_within(self.robot.actuated_names, box, self.vel * share, self.acc * share,
-                                           self.s.frequency, self.s.harmonics, rng)
-            q, dq, _ = traj.evaluate(t)
-            if self._collision_clearance(q, dq).min() >= 0:
-                break
-        assert traj is not None
-        return traj
+        """The seeded random multisine a start begins from (:func:`excitation.starts.random_start`)."""
+        return random_start(self, seed)
 
-    def _reachable_start(self, rng: np.random.Generator) -> Multisine:
-        """A closed chain's start: a random multisine about the reference configuration, shrunk
-        until the loops can follow it (:func:`ident.motion.simulate.reachable_multisine`), with half the
-        velocity and acceleration limits or less until, on a 100 Hz grid, it also keeps its
-        singularity, passive-joint and collision margins.
-
-        Raises
-        ------
-        DesignError
-            No random multisine about the reference configuration is reachable.
-        """
-        assert self.loops is not None
-        centre = self.loops.home[list(self.loops.actuated)]
-        reach = np.minimum(centre - self.lo, self.hi - centre)
-        box = list(zip(centre - reach, centre + reach))
-        t = self.fine_times()[:: max(1, int(round(self.s.fine_rate / 100.0)))]
-        kept = None
-        for share in START_SHARES:
-            traj = Multisine.random_within(self.robot.actuated_names, box, self.vel * share, self.acc * share,
-                                           self.s.frequency, self.s.harmonics, rng)
-            try:
-                kept = reachable_multisine(traj, self.loops)
-            except SimulationError:
-                continue
-            margins = self.margins_at(*kept.evaluate(t)).values
-            if all(v >= 0 for name, v in margins.items() if name in _START_MARGINS or name.startswith("clearance ")):
-                break
-        if kept is None:
-            raise DesignError("no random multisine about the reference configuration is reachable for the loops; check "
-                              "the loops' home positions and the actuated joints' limits")
-        return kept
 
     def _warm_loops(self, problem: GridProblem, x: NDArray[np.float64]) -> None:
         """Closed chains: the passive joints at the grid points of ``x``'s motion, continued from the
         reference configuration along it (8 samples per grid interval), where the solve's
         continuation starts (if the loops cannot follow it, from the last evaluation's solutions)."""
+        if isinstance(self.basis, TaskBasis):
+            return self.basis.warm(self.unpack(x))
         if problem.points.loops is None:
             return
         sub = 8
@@ -427,7 +376,12 @@ class Designer:
             self._warm_loops(problem, x)
             x, status, n_it = self._solver(problem).solve(x, box)
             iterations += n_it
-            q, dq, ddq = self._fine_samples(self.unpack(x))
+            try:
+                q, dq, ddq = self._fine_samples(self.unpack(x))
+            except LoopError as exc:  # --space platform: the fine grid leaves the workspace between grid points
+                margins, cond = Margins({"inverse kinematics": -1.0}), float("inf")
+                messages.append(f"{label}: {exc}")
+                break
             margins, active_margins, clearances = self._margins(q, dq, ddq, pairs)
             cond = self.condition(q, dq, ddq)
             if margins.feasible or round_ == self.s.retightenings:
@@ -524,7 +478,7 @@ class Designer:
                       tuple(r.seed for r in results), status, time.perf_counter() - t0, starts,
                       self._notes(activated) + self.robot.notes, self.predicted_rsd(traj),
                       self.pairs.summary(self.robot, self.spheres),
-                      self.singularity_bound if self.loops is not None else None)
+                      self.singularity_bound if self.loops is not None else None, self.s.space)
 
     def _notes(self, activated: list[str]) -> tuple[str, ...]:
         notes = []
@@ -547,7 +501,9 @@ class Designer:
             limited = (f"; passive joints kept within their position limits: {', '.join(self.passive_names)}"
                        if self.passive_names else "")
             limited += (f"; ball joints kept within their cones: {', '.join(self.cone_names)}" if self.cone_names else "")
-            notes.append(f"closed chain: designed on the actuated joints, the passive ones solved at every grid point; "
+            space = (f"the platform's coordinates ({', '.join(self.names)}), every joint by inverse kinematics"
+                     if self.platform else "the actuated joints, the passive ones solved")
+            notes.append(f"closed chain: designed on {space} at every grid point; "
                          f"singularity measure (sigma_min/sigma_max of the passive-joint Jacobian scaled at the reference "
                          f"configuration) kept >= {self.singularity_bound:.3g} ({self.s.singularity:g} of its reference "
                          f"value {self.grid_loops.reference:.3g}){limited}")

@@ -12,7 +12,8 @@ import numpy as np
 from ident.files.outputs import write_atomic
 from ident.motion.trajectory import Multisine
 
-from excitation.design import Design
+from excitation.design import Design, Designer
+from excitation.settings import SPACES
 
 SCHEMA = "ident.design/1"
 #: Most rows a trajectory CSV may have.
@@ -25,6 +26,7 @@ def design_document(design: Design, extra: dict[str, Any]) -> dict[str, Any]:
     return {
         "schema": SCHEMA,
         "joints": list(traj.joint_names),
+        "space": design.space,
         "base_frequency": traj.base_frequency,
         "harmonics": traj.harmonics,
         "duration": design.duration,
@@ -48,12 +50,26 @@ def design_document(design: Design, extra: dict[str, Any]) -> dict[str, Any]:
 
 
 def read_design(path: str | Path) -> tuple[Multisine, float]:
-    """The multisine and duration of a ``design.json``.
+    """The multisine and duration of a ``design.json`` (:func:`read_design_space`).
 
     Raises
     ------
     ValueError
         Not an ``ident.design/1`` file, or a field is missing.
+    """
+    traj, duration, _ = read_design_space(path)
+    return traj, duration
+
+
+def read_design_space(path: str | Path) -> tuple[Multisine, float, str]:
+    """The multisine, duration and space of a ``design.json``: ``"joints"`` (the multisine's
+    coordinates are the actuated joints; also files without the field) or ``"platform"`` (a
+    platform's coordinates, ``--space platform``).
+
+    Raises
+    ------
+    ValueError
+        Not an ``ident.design/1`` file, or a field is missing or unknown.
     """
     try:
         doc = json.loads(Path(path).read_text(encoding="utf-8"))
@@ -67,7 +83,10 @@ def read_design(path: str | Path) -> tuple[Multisine, float]:
         traj = Multisine(names, float(doc["base_frequency"]), np.array([coef[n]["q0"] for n in names], dtype=float),
                          np.array([coef[n]["a"] for n in names], dtype=float),
                          np.array([coef[n]["b"] for n in names], dtype=float))
-        return traj, float(doc["duration"])
+        space = str(doc.get("space", "joints"))
+        if space not in SPACES:
+            raise ValueError(f"space {space!r}")
+        return traj, float(doc["duration"]), space
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{path}: incomplete {SCHEMA} document ({exc!r})") from None
 
@@ -79,12 +98,15 @@ def check_trajectory_rate(duration: float, rate_hz: float) -> None:
                          f"{TRAJECTORY_ROWS:.0e} rows over {duration:g} s")
 
 
-def write_trajectory_csv(path: str | Path, traj: Multisine, duration: float, rate_hz: float, force: bool = False) -> Path:
-    """``t`` and per joint ``q_``, ``dq_``, ``ddq_`` at the controller rate, atomically."""
+def write_trajectory_csv(path: str | Path, traj: Multisine, duration: float, rate_hz: float, force: bool = False,
+                         designer: Designer | None = None) -> Path:
+    """``t`` and per joint ``q_``, ``dq_``, ``ddq_`` at the controller rate, atomically: the
+    multisine's own coordinates, or the actuated joints of ``designer``'s robot
+    (:meth:`excitation.design.Designer.samples`: for ``--space platform`` by inverse kinematics)."""
     check_trajectory_rate(duration, rate_hz)
     t = np.arange(int(round(duration * rate_hz)) + 1) / rate_hz
-    q, dq, ddq = traj.evaluate(t)
-    names = traj.joint_names
+    q, dq, ddq = traj.evaluate(t) if designer is None else designer.samples(traj, t)
+    names = traj.joint_names if designer is None else designer.robot.actuated_names
     header = ["t"] + [f"{p}_{n}" for p in ("q", "dq", "ddq") for n in names]
     buf = io.StringIO()
     buf.write(",".join(header) + "\n")

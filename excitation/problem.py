@@ -161,6 +161,10 @@ class Basis:
     with ``X_j`` read from ``x`` (``x[:dof]`` the ``q0``, then ``a`` and ``b`` harmonic-major).
     """
 
+    #: The samples are linear in ``x``: the joint limits are also linear rows
+    #: (:class:`excitation.task_space.TaskBasis` is the other kind).
+    linear = True
+
     def __init__(self, times: NDArray[np.float64], frequency: float, harmonics: int, mid: NDArray[np.float64],
                  half: NDArray[np.float64], velocity: NDArray[np.float64]) -> None:
         dof, L = len(mid), harmonics
@@ -260,7 +264,8 @@ class GridProblem:
     Parameters
     ----------
     points, basis
-        Per-point functions and the grid's linear map.
+        Per-point functions and the grid's map from the decision vector to the samples
+        (:class:`Basis`, or :class:`excitation.task_space.TaskBasis`: no linear joint-limit rows).
     bounds
         The enforced limits (mutable: :attr:`bounds` may be replaced between solves).
     scales
@@ -305,12 +310,12 @@ class GridProblem:
             self._equality_target = np.concatenate([np.asarray(rest, dtype=float) - basis.mid, np.zeros(2 * dof)])
         self.equalities = len(self._equality_target)
         self._step = max(1, len(basis.phi[0]) // (LINEAR_POINTS_PER_HARMONIC * ((basis.scale.shape[1] - 1) // 2)))
-        self._linear_rows = self._joint_limit_rows()
+        self._linear_rows = self._joint_limit_rows() if basis.linear else np.zeros((0, basis.size))
         state = self._at(np.zeros(basis.size) if probe is None else probe)
         if state["failed"]:
             raise ValueError("the probe of the design problem's structure is not reachable")
         groups = self._groups(state)
-        k = len(basis.phi[0][:: self._step])
+        k = len(basis.phi[0][:: self._step]) if basis.linear else 0
         self.kinds = [kind for kind in ("position", "velocity", "acceleration") for _ in range(2 * k * dof)]
         self.kinds += [g.kind for g in groups for _ in g.starts]
         self.kinds += [f"start {name}" for name in ("position", "velocity", "acceleration") for _ in range(dof if rest is not None else 0)]
@@ -346,6 +351,8 @@ class GridProblem:
     def _linear_offset(self) -> NDArray[np.float64]:
         """The constant part of the joint-limit rows under the current bounds."""
         b, k = self.bounds, len(self.basis.phi[0][:: self._step])
+        if not self.basis.linear:
+            return np.zeros(0)
         mids = (self.basis.mid, 0.0, 0.0)
         limits = ((b.qlo, b.qhi), (-b.velocity, b.velocity), (-b.acceleration, b.acceleration))
         out = []
@@ -363,7 +370,7 @@ class GridProblem:
         key = np.asarray(x, dtype=float).tobytes()
         if self._cache.get("key") != key:
             z = self.basis.samples(x)
-            values = self.points.values(z)
+            values = None if z is None else self.points.values(z)
             self._cache = {"key": key, "z": z, "failed": values is None, **(values or {})}
         return self._cache
 

@@ -19,6 +19,7 @@ from ident.dynamics.closure import LoopSystem
 from ident.models.robot import Robot
 from ident.motion.ptp import PREFIX, parse_ptp
 from ident.motion.simulate import platform_multisine, platform_reference, reachable_multisine
+from ident.motion.task_space import PlatformKinematics
 from ident.motion.trajectory import Multisine, check_nyquist, csv_reference, csv_spline
 
 #: ``t -> (q, dq, ddq)`` of the actuated joints.
@@ -67,9 +68,16 @@ def file_reference(spec: str, robot: Robot, loops: LoopSystem | None, duration: 
         unreadable file (see :func:`excitation.files.read_design`, :func:`ident.motion.trajectory.csv_reference`).
     """
     if spec.lower().endswith(".json"):
-        from excitation.files import read_design  # the design's modules (CasADi) only for a design.json
+        from excitation.files import read_design_space  # the design's modules (CasADi) only for a design.json
 
-        traj, length = read_design(spec)
+        traj, length, space = read_design_space(spec)
+        if space == "platform":  # a platform multisine: inverse kinematics, exact derivatives
+            if loops is None or traj.joint_names != robot.platform:
+                raise ValueError(f"{spec}: designed for the platform coordinates {list(traj.joint_names)}, the model "
+                                 f"has {list(robot.platform) or 'no platform'}")
+            check_nyquist(traj.base_frequency, traj.harmonics, rate, spec, designed=True)
+            length = length if duration is None else duration
+            return PlatformKinematics(robot, loops).reference(traj, length, rate), length
         if traj.joint_names != robot.actuated_names:
             raise ValueError(f"{spec}: designed for joints {list(traj.joint_names)}, the model has {list(robot.actuated_names)}")
         check_nyquist(traj.base_frequency, traj.harmonics, rate, spec, designed=True)

@@ -55,6 +55,9 @@ class Design:
     #: Closed chains: the lowest singularity measure allowed (the ``singularity`` margin is the
     #: lowest measure on the fine grid minus this); ``None`` for a tree.
     singularity_bound: float | None = None
+    #: Where the multisine was designed: ``"joints"`` (its coordinates are the actuated joints) or
+    #: ``"platform"`` (a platform's coordinates; the joints follow by inverse kinematics).
+    space: str = "joints"
 
 
 @dataclass(frozen=True)

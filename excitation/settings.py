@@ -14,6 +14,9 @@ from ident.runtime.limits import check_starts
 #: Largest fine grid (samples over the duration) a design is checked on.
 MAX_FINE_SAMPLES = 10_000_000
 CRITERIA = ("cond", "logdet")
+#: Where the multisine is designed: on the actuated joints, or on a platform's coordinates
+#: (inverse kinematics to the joints, :mod:`excitation.task_space`).
+SPACES = ("joints", "platform")
 
 
 class DesignError(ValueError):
@@ -57,6 +60,8 @@ class DesignSettings:
     #: a share of its value at the reference configuration (a share, because that value differs
     #: much between mechanisms; ``ident design`` notes it for each).
     singularity: float = defaults.SINGULARITY
+    #: ``"joints"`` or ``"platform"`` (:data:`SPACES`).
+    space: str = "joints"
 
     def __post_init__(self) -> None:
         def need(ok: bool, what: str) -> None:
@@ -72,6 +77,7 @@ class DesignSettings:
              f"--harmonics {self.harmonics!r}: need at least 1 harmonic")
         if self.base_frequency is not None:
             positive("the base frequency (Hz)", self.base_frequency, "--base-frequency")
+        need(self.space in SPACES, f"--space {self.space!r}: choose {' or '.join(SPACES)}")
         need(self.criterion in CRITERIA, f"--criterion {self.criterion!r}: choose {' or '.join(CRITERIA)}")
         need(self.starts >= 1, f"--starts {self.starts!r}: need at least 1 start")
         check_starts(self.starts)

@@ -7,17 +7,25 @@ but say so: one :class:`JointLimitWarning` per kind of limit that is exceeded (p
 velocity, acceleration, torque), naming every joint that exceeds it, by how much, when it is
 worst and for how long it is beyond. Limits the model does not give are not checked; a value
 on a limit is within it.
+
+A closed chain has limits beyond its actuated joints' (:class:`ClosureLimits`): the position
+limits of its passive joints, the cones of its ball joints and a margin from singularities.
+``ident design`` keeps a trajectory within them; ``ident simulate`` checks its log against the
+same quantities and thresholds and warns (:class:`ClosureLimitWarning`) once per kind it leaves,
+naming the first sample.
 """
 
 from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ident import defaults
+from ident.dynamics.closure import LoopSystem
 from ident.errors import IdentWarning
 from ident.models.robot import Robot
 
@@ -135,3 +143,94 @@ def warn_reference_limits(robot: Robot, reference: Callable[[NDArray[np.float64]
     if tau is not None and tau_t is not None:
         scan.add(tau_t, tau=tau)
     scan.warn()
+
+
+class ClosureLimitWarning(IdentWarning):
+    """A closed chain's motion leaves a passive joint's limits, a ball joint's cone or the
+    singularity margin (see the message)."""
+
+
+@dataclass(frozen=True)
+class ClosureLimits:
+    """A closed chain's limits besides its actuated joints' (module docstring).
+
+    Attributes
+    ----------
+    loops
+        The loop system (``None`` for a tree: no limits).
+    passive, passive_names, lo, hi
+        Indices among the free coordinates, names and position ranges of the passive joints
+        with position limits.
+    cone_names, cone_max
+        The loops whose ball joint has a cone, and the cones' largest angles (rad).
+    share, reference, bound
+        The lowest singularity measure allowed (:meth:`ident.dynamics.closure.LoopSystem.conditioning`),
+        ``bound = share * reference``, ``reference`` the measure at the reference configuration.
+    """
+
+    loops: LoopSystem | None
+    passive: tuple[int, ...] = ()
+    passive_names: tuple[str, ...] = ()
+    lo: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    hi: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    cone_names: tuple[str, ...] = ()
+    cone_max: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    share: float = defaults.SINGULARITY
+    reference: float = 0.0
+
+    @classmethod
+    def of(cls, loops: LoopSystem | None, share: float = defaults.SINGULARITY) -> ClosureLimits:
+        """The limits of a loop system's model; ``share`` of the reference singularity measure is kept."""
+        if loops is None:
+            return cls(None, share=share)
+        free = [j for j in loops.robot.joints if j.free]
+        limited = tuple(i for i in loops.passive if free[i].limits.position)
+        lo, hi = np.array([free[i].limits.position for i in limited], dtype=float).reshape(-1, 2).T
+        coned = loops.cone_loops
+        return cls(loops, limited, tuple(free[i].name for i in limited), lo, hi, tuple(loop.name for loop in coned),
+                   np.array([loop.cone.angle for loop in coned if loop.cone is not None]), share,
+                   float(loops.conditioning(loops.home[None])[0]))
+
+    @property
+    def bound(self) -> float:
+        """The lowest singularity measure allowed (0 for a tree)."""
+        return self.share * self.reference
+
+    def margins(self, q_free: NDArray[np.float64]) -> dict[str, tuple[tuple[str, ...], NDArray[np.float64]]]:
+        """Per kind (``singularity``, ``passive position``, ``cone``, those the model has) the names
+        of what is limited and the margins ``(N, n)`` at free coordinates ``q_free`` ``(N, n_free)``
+        (negative: beyond; SI units)."""
+        if self.loops is None:
+            return {}
+        measure = np.concatenate([self.loops.conditioning(q_free[k : k + CHUNK]) for k in range(0, len(q_free), CHUNK)])
+        out = {"singularity": (("singularity measure",), (measure - self.bound)[:, None])}
+        if self.passive:
+            q = q_free[:, list(self.passive)]
+            out["passive position"] = (self.passive_names, np.minimum(q - self.lo, self.hi - q))
+        if self.cone_names:
+            out["cone"] = (self.cone_names, self.cone_max - self.loops.cone_angles(q_free))
+        return out
+
+    def messages(self, t: NDArray[np.float64], q_free: NDArray[np.float64]) -> list[str]:
+        """One line per kind of limit the samples at times ``t`` leave, naming the first sample."""
+        out = []
+        for kind, (names, margin) in self.margins(q_free).items():
+            beyond = np.flatnonzero((margin < 0).any(axis=1))
+            if not len(beyond):
+                continue
+            k = int(beyond[0])
+            j = int(np.argmin(margin[k]))
+            where = f"at sample {k} (t = {t[k]:.6g} s; {len(beyond)} of {len(t)} samples beyond)"
+            if kind == "singularity":
+                what = (f"comes closer to a singularity than ident design allows {where}: measure "
+                        f"{margin[k, 0] + self.bound:.3g} < {self.bound:.3g} ({self.share:g} of its value "
+                        f"{self.reference:.3g} at the reference configuration)")
+            elif kind == "passive position":
+                value = float(q_free[k, self.passive[j]])
+                what = (f"leaves passive joint {names[j]}'s position limits [{self.lo[j]:.4g}, {self.hi[j]:.4g}] {where}: "
+                        f"{value:.4g}")
+            else:
+                what = (f"leaves the cone of loop {names[j]}'s ball joint ({self.cone_max[j]:.4g} rad) {where}: "
+                        f"{self.cone_max[j] - margin[k, j]:.4g} rad")
+            out.append(f"the motion {what}")
+        return out
