@@ -12,6 +12,7 @@ from typing import Any
 from excitation.design import Design, Designer, DesignError, DesignSettings
 from excitation.environment import Environment, apply_limits, load_environment
 from excitation.files import check_trajectory_rate, design_document, write_trajectory_csv
+from excitation.task_space import check_platform
 from ident.defaults import SIGMA_WEIGHT, SINGULARITY
 from ident.estimation.inputs import ModelSetup, joint_values, setup_model
 from ident.files.command_outputs import check_command_outputs, write_output
@@ -112,6 +113,8 @@ def design(model: str | Path, out: str | Path | None = None, *, duration: float 
     setup = setup_model(model, parse_friction(friction), rotor_inertia)
     robot = apply_limits(setup.robot, limits) if limits is not None else setup.robot
     env = load_environment(obstacles) if obstacles is not None else Environment()
+    if space == "platform":
+        check_platform(robot, rest_at is not None)
     if rest_at is not None:
         settings = dataclasses.replace(settings, rest=joint_values(rest_at, robot, "--rest-at"))
     with status("building the design problem"):

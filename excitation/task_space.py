@@ -40,6 +40,21 @@ REACH = 2.0
 Samples = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
 
 
+def check_platform(robot: Robot, rest: bool) -> None:
+    """Refuse ``--space platform`` for a model without a platform, or with a start at rest.
+
+    Raises
+    ------
+    DesignError
+        The model is not written as a platform and legs, or ``rest`` (``--rest-at`` gives joint positions).
+    """
+    if not robot.platform or not robot.loops:
+        raise DesignError(f"--space platform: {robot.source or robot.name} is not written as a platform and legs "
+                          "(no 'platform:' key); use --space joints")
+    if rest:
+        raise DesignError("--rest-at gives joint positions: use it with --space joints")
+
+
 class TaskBasis:
     """The map from the scaled decision vector (a platform multisine) to the actuated samples on
     the grid, with the derivatives pulled back through inverse kinematics (module docstring).
@@ -69,12 +84,8 @@ class TaskBasis:
     def __init__(self, robot: Robot, loops: LoopSystem | None, settings: DesignSettings,
                  limits: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
                  grid_loops: LoopGrid | None) -> None:
-        where = robot.source or robot.name
-        if loops is None or not robot.platform:
-            raise DesignError(f"--space platform: {where} is not written as a platform and legs (no 'platform:' "
-                              "key); use --space joints")
-        if settings.rest is not None:
-            raise DesignError("--rest-at gives joint positions: use it with --space joints")
+        check_platform(robot, settings.rest is not None)
+        assert loops is not None
         try:
             self.kin = PlatformKinematics(robot, loops)
         except ValueError as exc:

@@ -26,7 +26,7 @@ from ident.logs import write_joint_csv, write_joint_states_mcap
 from ident.logs.csv_reader import write_columns_csv
 from ident.models.model_file import load_model, model_inputs
 from ident.models.terms import parse_friction
-from ident.motion.limit_check import warn_limits, warn_reference_limits
+from ident.motion.limit_check import ClosureLimits, warn_limits, warn_reference_limits
 from ident.motion.ptp import PREFIX
 from ident.motion.simulate import Noise, check_length, default_controller
 from ident.motion.simulate import simulate as run_simulation
@@ -52,6 +52,10 @@ class SimulationRun:
     tau: NDArray[np.float64]
     joints: tuple[str, ...]
     output: str | None
+    #: The limits the motion leaves, one line each (also issued as warnings, which the CLI prints):
+    #: the actuated joints' (:class:`ident.motion.limit_check.JointLimitWarning`) and a closed
+    #: chain's passive joints, cones and singularity margin (:class:`ident.motion.limit_check.ClosureLimitWarning`).
+    warnings: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """The log's columns by name: ``t``, ``q_<joint>``, ``dq_<joint>``, ``tau_<joint>``."""
@@ -123,13 +127,16 @@ def simulate(model: str | Path, trajectory: str, out: str | Path | None = None, 
                              friction_feedforward=feedforward == "full") if closed_loop else None
     with status(f"simulating {length:g} s at {rate:g} Hz" + (" (closed loop)" if closed_loop else "")):
         t, q, dq, tau = run_simulation(reg, reg.nominal, ref, length, rate, rng, noise, ctl)
-    # the motion asked for, and the torques logged
-    warn_reference_limits(robot, ref, np.arange(check_length(length, rate, robot.dof)) / rate, t, tau)
+    # the motion asked for (for a closed chain also its passive joints, cones and singularity margin, as
+    # ident design keeps them), and the torques logged
+    closure = ClosureLimits.of(reg.loops) if reg.loops is not None else None
+    warned = warn_reference_limits(robot, ref, np.arange(check_length(length, rate, robot.dof)) / rate, t, tau,
+                                   closure=closure)
     if suffix == ".mcap":  # ROS time stamps are epoch seconds
         write_joint_states_mcap(out, t + SIMULATION_EPOCH, robot.actuated_names, q, dq, tau, topic=topic)
     elif suffix == ".csv":
         write_joint_csv(out, t, robot.actuated_names, q, dq, tau)
-    return SimulationRun(t, q, dq, tau, tuple(robot.actuated_names), None if out is None else str(out))
+    return SimulationRun(t, q, dq, tau, tuple(robot.actuated_names), None if out is None else str(out), tuple(warned))
 
 
 @dataclass(frozen=True)

@@ -133,16 +133,39 @@ def warn_limits(robot: Robot, t: NDArray[np.float64], q: NDArray[np.float64] | N
 
 def warn_reference_limits(robot: Robot, reference: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], ...]],
                           t: NDArray[np.float64], tau_t: NDArray[np.float64] | None = None,
-                          tau: NDArray[np.float64] | None = None, chunk: int = CHUNK) -> None:
+                          tau: NDArray[np.float64] | None = None, chunk: int = CHUNK,
+                          closure: ClosureLimits | None = None) -> list[str]:
     """Warn once per kind of limit that a reference ``t -> (q, dq, ddq)`` exceeds at times ``t``
-    (evaluated ``chunk`` samples at a time) or that torques ``tau`` at times ``tau_t`` exceed."""
+    (evaluated ``chunk`` samples at a time) or that torques ``tau`` at times ``tau_t`` exceed; with
+    ``closure``, also once per closed-chain limit it leaves (:class:`ClosureLimitWarning`, the
+    passive joints solved along the reference from the reference configuration). Returns the
+    messages.
+
+    Raises
+    ------
+    ident.dynamics.closure.LoopError
+        ``closure``: the loops cannot close along the reference.
+    """
     scan = LimitScan(robot)
-    for first in range(0, len(t), chunk):
-        part = t[first:first + chunk]
-        scan.add(part, *reference(part))
+    loops = closure.loops if closure is not None else None
+    solved, first, count = None, {}, dict.fromkeys(("singularity", "passive position", "cone"), 0)
+    for start in range(0, len(t), chunk):
+        part = t[start:start + chunk]
+        motion = reference(part)
+        scan.add(part, *motion)
+        if loops is not None and closure is not None and len(part):
+            q_free = loops.positions(motion[0], solved)
+            solved = q_free[-1]
+            for kind, (k, j, value, n) in closure.beyond(q_free).items():
+                first.setdefault(kind, (start + k, float(part[k]), j, value))
+                count[kind] += n
     if tau is not None and tau_t is not None:
         scan.add(tau_t, tau=tau)
     scan.warn()
+    closed = [closure.message(kind, *first[kind], count[kind], len(t)) for kind in first] if closure is not None else []
+    for message in closed:
+        warnings.warn(ClosureLimitWarning(message), stacklevel=2)
+    return scan.messages() + closed
 
 
 class ClosureLimitWarning(IdentWarning):
@@ -211,26 +234,32 @@ class ClosureLimits:
             out["cone"] = (self.cone_names, self.cone_max - self.loops.cone_angles(q_free))
         return out
 
-    def messages(self, t: NDArray[np.float64], q_free: NDArray[np.float64]) -> list[str]:
-        """One line per kind of limit the samples at times ``t`` leave, naming the first sample."""
-        out = []
-        for kind, (names, margin) in self.margins(q_free).items():
-            beyond = np.flatnonzero((margin < 0).any(axis=1))
-            if not len(beyond):
+    def beyond(self, q_free: NDArray[np.float64]) -> dict[str, tuple[int, int, float, int]]:
+        """Per kind of limit the samples ``q_free`` leave: the first sample beyond, the limited
+        item most beyond there, its value there (measure, position or angle) and how many samples
+        are beyond."""
+        out = {}
+        for kind, (_, margin) in self.margins(q_free).items():
+            rows = np.flatnonzero((margin < 0).any(axis=1))
+            if not len(rows):
                 continue
-            k = int(beyond[0])
+            k = int(rows[0])
             j = int(np.argmin(margin[k]))
-            where = f"at sample {k} (t = {t[k]:.6g} s; {len(beyond)} of {len(t)} samples beyond)"
             if kind == "singularity":
-                what = (f"comes closer to a singularity than ident design allows {where}: measure "
-                        f"{margin[k, 0] + self.bound:.3g} < {self.bound:.3g} ({self.share:g} of its value "
-                        f"{self.reference:.3g} at the reference configuration)")
-            elif kind == "passive position":
-                value = float(q_free[k, self.passive[j]])
-                what = (f"leaves passive joint {names[j]}'s position limits [{self.lo[j]:.4g}, {self.hi[j]:.4g}] {where}: "
-                        f"{value:.4g}")
+                value = margin[k, 0] + self.bound
             else:
-                what = (f"leaves the cone of loop {names[j]}'s ball joint ({self.cone_max[j]:.4g} rad) {where}: "
-                        f"{self.cone_max[j] - margin[k, j]:.4g} rad")
-            out.append(f"the motion {what}")
+                value = q_free[k, self.passive[j]] if kind == "passive position" else self.cone_max[j] - margin[k, j]
+            out[kind] = (k, j, float(value), len(rows))
         return out
+
+    def message(self, kind: str, sample: int, time: float, item: int, value: float, count: int, total: int) -> str:
+        """The line saying that a motion leaves a limit (:meth:`beyond`), first at ``sample`` (``time`` s)."""
+        where = f"at sample {sample} (t = {time:.6g} s; {count} of {total} samples beyond)"
+        if kind == "singularity":
+            return (f"the motion comes closer to a singularity than ident design allows {where}: measure {value:.3g} < "
+                    f"{self.bound:.3g} ({self.share:g} of its value {self.reference:.3g} at the reference configuration)")
+        if kind == "passive position":
+            return (f"the motion leaves passive joint {self.passive_names[item]}'s position limits "
+                    f"[{self.lo[item]:.4g}, {self.hi[item]:.4g}] {where}: {value:.4g}")
+        return (f"the motion leaves the cone of loop {self.cone_names[item]}'s ball joint ({self.cone_max[item]:.4g} rad) "
+                f"{where}: {value:.4g} rad")
