@@ -1,9 +1,10 @@
 """Excitation design: a multisine that minimises the condition number of the base regressor.
 
 Decision variables: the multisine's ``q0``, ``a`` and ``b`` (:class:`ident.motion.trajectory.Multisine`),
-scaled to order one. The objective comes from the model's own regressor (the one derivation of
-the dynamics), evaluated on a time grid over one period and stacked into ``W`` (``K*dof x r``,
-the base columns ``ident fit`` will estimate). IPOPT minimises a smooth surrogate of
+scaled to order one (``--space platform``: those of a platform's coordinates, every joint by
+inverse kinematics, :mod:`excitation.task_space`). The objective comes from the model's own
+regressor (the one derivation of the dynamics), evaluated on a time grid over one period and
+stacked into ``W`` (``K*dof x r``, the base columns ``ident fit`` will estimate). IPOPT minimises a smooth surrogate of
 ``log cond(W)``: with the singular values ``s_i`` of ``W``,
 
     f = (1/p) log sum s^2p + (1/p) log sum s^-2p   >=   2 log(s_max / s_min) = 2 log cond(W),

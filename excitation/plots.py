@@ -23,13 +23,13 @@ def plot_design(designer: Designer, design: Design, path: str | Path, force: boo
     """Write the design figure in the format of ``path``'s extension (PNG, PDF, SVG, ...)."""
     traj = design.trajectory
     t = np.linspace(0, design.duration, 2000)
-    q, dq, _ = traj.evaluate(t)
+    q, dq, _ = designer.samples(traj, t)  # the actuated joints (--space platform: by inverse kinematics)
     kin = designer.kin.map(len(t), "serial")
     _, tool, speed = kin(*(a.T for a in designer.free_motion(q, dq)))
     tool, speed = np.asarray(tool).T, np.asarray(speed).ravel()
     fig = plt.figure(figsize=(13, 6))
     ax = fig.add_subplot(1, 2, 1)
-    for j, name in enumerate(traj.joint_names):
+    for j, name in enumerate(designer.robot.actuated_names):
         ax.plot(t, q[:, j], label=name, lw=1.2)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("joint position (rad or m)")
