@@ -448,14 +448,14 @@ class LoopSystem:
         and which of them could be reached without a failed solve or a singularity."""
         return self.follow(q_a, np.tile(self.home, (len(q_a), 1)))
 
-    def follow(self, q_a: NDArray[np.float64], start: NDArray[np.float64], known: tuple[int, ...] | None = None,
+    def follow(self, q_a: NDArray[np.float64], start: NDArray[np.float64],
                ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-        """Free coordinates at actuated positions ``q_a`` ``(N, n_a)`` (or at the free coordinates
-        of indices ``known``, see :meth:`solve`), each continued from its own solved configuration
-        ``start`` ``(N, n_free)`` along a straight line in those coordinates, in steps of at most
-        :data:`CONTINUATION_STEP` (all samples at once), and which of them were reached without a
-        failed solve or a singularity (the others keep the last configuration reached)."""
-        act, pas, _ = self._split(known)
+        """Free coordinates at actuated positions ``q_a`` ``(N, n_a)``, each continued from its own
+        solved configuration ``start`` ``(N, n_free)`` along a straight line in actuated
+        coordinates, in steps of at most :data:`CONTINUATION_STEP` (all samples at once), and
+        which of them were reached without a failed solve or a singularity (the others keep the
+        last configuration reached)."""
+        act, pas = list(self.actuated), list(self.passive)
         origin = np.asarray(start, dtype=float)[:, act]
         gap = np.asarray(q_a, dtype=float) - origin
         steps = max(1, int(np.ceil(np.max(np.abs(gap), initial=0.0) / CONTINUATION_STEP)))
@@ -463,7 +463,7 @@ class LoopSystem:
         ok = np.ones(len(gap), bool)
         for s in range(1, steps + 1):
             idx = np.flatnonzero(ok)
-            q, residual, hadamard = self.solve(origin[idx] + gap[idx] * s / steps, out[np.ix_(idx, pas)], known)
+            q, residual, hadamard = self.solve(origin[idx] + gap[idx] * s / steps, out[np.ix_(idx, pas)])
             good = (residual <= FAIL_TOL) & (hadamard >= SINGULAR)
             ok[idx[~good]] = False
             out[idx[good]] = q[good]

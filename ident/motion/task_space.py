@@ -3,12 +3,12 @@
 A model written as a platform and legs (:attr:`ident.models.robot.Robot.platform`) has the
 platform's pose coordinates ``p`` among its free coordinates (passive joints of the tree). Given
 ``p(t)`` and its derivatives, with ``K`` the pose coordinates and ``U`` the others (actuated and
-passive leg joints), the kept loop equations ``Φ(q) = 0`` (:class:`ident.dynamics.closure.LoopSystem`,
-``J = ∂Φ/∂q``, as many as ``U`` when the platform has as many coordinates as the mechanism has
+passive leg joints), the loop equations ``Φ(q) = 0`` (the ``n_U`` of them that determine ``U``
+from ``p``, ``J = ∂Φ/∂q``, when the platform has as many coordinates as the mechanism has
 degrees of freedom) give
 
-* positions: Newton on ``Φ(p, q_U) = 0`` (``LoopSystem.solve(known=K)``), continued along the
-  motion to keep the assembly mode;
+* positions: Newton on ``Φ(p, q_U) = 0``, continued along the motion to keep the assembly mode
+  (:class:`PlatformKinematics`: the same model's loops with ``p`` driven);
 * velocities: ``J v = 0`` with ``v_K = ṗ``: ``v = G ṗ``, ``G = [1; -J_U⁻¹ J_K]``;
 * accelerations: ``J a + γ(q, v) = 0`` with ``a_K = p̈``: ``a_U = -J_U⁻¹ (J_K p̈ + γ)``;
 
@@ -23,11 +23,13 @@ the solves with ``J_U`` are batched linear algebra.
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as cs
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.dynamics.closure import LoopError, LoopSystem
+from ident.dynamics.closure import LoopError, LoopSystem, loop_system
 from ident.models.robot import Robot
 from ident.motion.simulate import Reference, platform_indices
 from ident.motion.trajectory import Multisine
@@ -36,6 +38,12 @@ from ident.runtime.compiled import BatchFunction
 
 class PlatformKinematics:
     """Inverse kinematics of a platform robot and its exact derivatives (module docstring).
+
+    The inverse kinematics is the forward kinematics of the same tree and loops with the roles
+    exchanged: the platform's coordinates driven, every other free coordinate (the actuated
+    joints included) passive (:func:`ident.dynamics.closure.loop_system` of that model, whose
+    Newton continuation and motion maps are compiled). Its kept loop equations are those that
+    determine the legs' joints from the platform's pose.
 
     Parameters
     ----------
@@ -46,26 +54,35 @@ class PlatformKinematics:
     ------
     ValueError
         The platform has not as many coordinates as the mechanism has degrees of freedom.
+    ident.errors.ModelError
+        The platform's pose does not determine the legs at the reference configuration.
     """
 
     def __init__(self, robot: Robot, loops: LoopSystem) -> None:
         self.loops = loops
         self.known = platform_indices(robot)
-        n_f = loops.n_free
-        self.unknown = [i for i in range(n_f) if i not in set(self.known)]
-        self.act = [self.unknown.index(i) for i in loops.actuated]  # actuated among the unknowns
         if len(self.known) != len(loops.actuated):
             raise ValueError(f"{robot.source or robot.name}: the platform has {len(self.known)} coordinates "
                              f"({', '.join(robot.platform)}) for {len(loops.actuated)} actuated joints; task-space "
                              "motion needs as many")
-        q, v, jac = loops.q, loops.v, loops.jacobian
-        a = cs.SX.sym("a", n_f)
+        pose = set(robot.platform)
+        swapped = dataclasses.replace(robot, platform=(), joints=tuple(
+            dataclasses.replace(j, passive=j.name not in pose) if j.coupling is None else j for j in robot.joints))
+        #: The loops with the platform's coordinates driven: forward kinematics = inverse kinematics.
+        self.ik = loop_system(swapped)
+        if tuple(self.ik.actuated) != self.known:
+            raise ValueError(f"{robot.source or robot.name}: the platform's coordinates {list(robot.platform)} are not "
+                             "in the order of the model's joints")
+        self.unknown = list(self.ik.passive)
+        self.act = [self.unknown.index(i) for i in loops.actuated]  # actuated among the unknowns
+        ik = self.ik
+        q, v, jac = ik.q, ik.v, ik.jacobian
+        a = cs.SX.sym("a", ik.n_free)
         dense = cs.densify
         self._jac = BatchFunction(cs.Function("task_jacobian", [q], [dense(cs.vec(jac))]))
-        self._gamma = BatchFunction(cs.Function("task_gamma", [q, v], [dense(loops.gamma)]))
         second = cs.vertcat(cs.vec(cs.jacobian(cs.mtimes(jac, v), q)),
-                            cs.vec(cs.jacobian(cs.mtimes(jac, a), q) + cs.jacobian(loops.gamma, q)),
-                            cs.vec(cs.jacobian(loops.gamma, v)))
+                            cs.vec(cs.jacobian(cs.mtimes(jac, a), q) + cs.jacobian(ik.gamma, q)),
+                            cs.vec(cs.jacobian(ik.gamma, v)))
         self._second = BatchFunction(cs.Function("task_second", [q, v, a], [dense(second)]))
 
     @property
@@ -86,25 +103,18 @@ class PlatformKinematics:
         ident.dynamics.closure.LoopError
             The platform leaves the workspace, or a leg is singular (the message names the sample).
         """
-        return self.loops.positions(p, start, known=self.known)
+        return self.ik.positions(p, self.loops.home if start is None else start)
 
     def follow(self, p: NDArray[np.float64], start: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """Free coordinates at ``p`` ``(N, n)``, each continued from its own ``start`` ``(N, n_free)``,
         and which were reached (:meth:`ident.dynamics.closure.LoopSystem.follow`)."""
-        return self.loops.follow(p, start, known=self.known)
+        return self.ik.follow(p, start)
 
     def motion(self, q: NDArray[np.float64], dp: NDArray[np.float64], ddp: NDArray[np.float64],
                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Free velocities and accelerations ``(N, n_free)`` of solved configurations ``q`` whose
         platform moves with ``dp``, ``ddp``."""
-        jac = self._matrices(self._jac(np.ascontiguousarray(q)))
-        j_u, j_k = jac[:, :, self.unknown], jac[:, :, list(self.known)]
-        v, a = np.empty_like(q), np.empty_like(q)
-        v[:, list(self.known)], a[:, list(self.known)] = dp, ddp
-        v[:, self.unknown] = -np.linalg.solve(j_u, np.einsum("npk,nk->np", j_k, dp)[..., None])[..., 0]
-        rhs = np.einsum("npk,nk->np", j_k, ddp) + self._gamma(np.ascontiguousarray(q), v)
-        a[:, self.unknown] = -np.linalg.solve(j_u, rhs[..., None])[..., 0]
-        return v, a
+        return self.ik.motion(q, dp, ddp)[1:]
 
     def tangent(self, q: NDArray[np.float64], v: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
         """``∂(q_a, q̇_a, q̈_a)/∂(p, ṗ, p̈)`` ``(N, 3 n_a, 3 n)`` at solved motions ``(q, v, a)``."""
