@@ -10,8 +10,11 @@ every design is checked on the 1 kHz grid (``Designer.design``). The only differ
 solved at the grid points) or ``"platform"`` (on the platform's coordinates, every joint by
 inverse kinematics with exact derivatives, :mod:`excitation.task_space`).
 
-Timed end to end (problem set-up, compilation included), ``--repeats`` times; min and median
-printed. The condition number is deterministic for given seeds (printed once).
+Timed end to end (problem set-up, compilation included), ``--repeats`` times with the first
+seed, alternating between the spaces; min and median printed. The condition number is deterministic for given seeds but depends
+much on where the starts begin (the two spaces draw different random starts), so it is compared
+over the designs of every seed of ``--seeds`` (``--starts`` starts from each): the median and
+the best.
 
 Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/task_space.py [--quick]``. Prints one
 ``ratio X`` line per comparison, X = cond joints / cond platform and X = time joints / time
@@ -39,12 +42,12 @@ MODELS = {"isoglide4_t3r1": ROOT / "datasets/isoglide4_t3r1/model.yaml", "delta"
 SPACES = ("joints", "platform")
 
 
-def run(model: Path, space: str, args: argparse.Namespace) -> tuple[Design, float]:
+def run(model: Path, space: str, seed: int, args: argparse.Namespace) -> tuple[Design, float]:
     """One design, timed from the model file to the checked result."""
     t0 = time.perf_counter()
     setup = setup_model(model, None, None)
     settings = DesignSettings(duration=args.duration, harmonics=args.harmonics, grid=args.grid, starts=args.starts,
-                              seed=0, workers=1, space=space)
+                              seed=seed, workers=1, space=space)
     design = Designer(setup.robot, setup.regressor, setup.base, Environment(), settings).design()
     return design, time.perf_counter() - t0
 
@@ -57,24 +60,33 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--starts", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seeds", default="0,10,20", help="first seed of each design compared (comma list)")
     args = parser.parse_args()
     if args.quick:
-        args.harmonics, args.grid, args.starts, args.repeats = 2, 40, 1, 2
-    print(f"settings: {args.harmonics} harmonics, {args.duration:g} s period, grid {args.grid}, {args.starts} starts, "
-          f"{args.repeats} repeats")
+        args.harmonics, args.grid, args.starts, args.repeats, args.seeds = 2, 40, 1, 2, "0"
+    seeds = [int(s) for s in args.seeds.split(",")]
+    print(f"settings: {args.harmonics} harmonics, {args.duration:g} s period, grid {args.grid}, {args.starts} starts "
+          f"per design, seeds {seeds}, {args.repeats} timed repeats")
     with threadpool_limits(1):
         for name, model in MODELS.items():
-            cond, times, notes = {}, {}, {}
+            cond, times = {}, {}
+            # the timed repeats alternate between the spaces, so that a change of the machine's load
+            # (it is shared) weighs on both alike
+            runs = {space: [] for space in SPACES}
+            for _ in range(args.repeats):
+                for space in SPACES:
+                    runs[space].append(run(model, space, seeds[0], args))
             for space in SPACES:
-                runs = [run(model, space, args) for _ in range(args.repeats)]
-                design = runs[0][0]
-                cond[space], times[space] = design.cond, [seconds for _, seconds in runs]
-                iterations = sum(s["iterations"] for s in design.starts)
-                notes[space] = f"{design.predicted_rsd:.3g} % predicted mean σ, {iterations} IPOPT iterations"
-                print(f"{name} {space}: cond {design.cond:.4g} ({notes[space]}), time min {min(times[space]):.2f} s, "
-                      f"median {statistics.median(times[space]):.2f} s")
-            print(f"{name}: cond joints {cond['joints']:.4g} / cond platform {cond['platform']:.4g}: "
-                  f"ratio {cond['joints'] / cond['platform']:.3g}")
+                designs = [runs[space][0][0]] + [run(model, space, seed, args)[0] for seed in seeds[1:]]
+                cond[space], times[space] = [d.cond for d in designs], [seconds for _, seconds in runs[space]]
+                for seed, design in zip(seeds, designs):
+                    iterations = sum(s["iterations"] for s in design.starts)
+                    print(f"{name} {space} seed {seed}: cond {design.cond:.4g} ({design.predicted_rsd:.3g} % predicted "
+                          f"mean σ, {iterations} IPOPT iterations)")
+                print(f"{name} {space}: time min {min(times[space]):.2f} s, median {statistics.median(times[space]):.2f} s")
+            for stat, f in (("median", statistics.median), ("best", min)):
+                cj, cp = f(cond["joints"]), f(cond["platform"])
+                print(f"{name}: cond {stat} over seeds joints {cj:.4g} / platform {cp:.4g}: ratio {cj / cp:.3g}")
             for stat, f in (("min", min), ("median", statistics.median)):
                 tj, tp = f(times["joints"]), f(times["platform"])
                 print(f"{name}: time {stat} joints {tj:.2f} s / platform {tp:.2f} s: ratio {tj / tp:.3g}")
