@@ -350,9 +350,9 @@ class GridProblem:
 
     def _linear_offset(self) -> NDArray[np.float64]:
         """The constant part of the joint-limit rows under the current bounds."""
-        b, k = self.bounds, len(self.basis.phi[0][:: self._step])
         if not self.basis.linear:
             return np.zeros(0)
+        b, k = self.bounds, len(self.basis.phi[0][:: self._step])
         mids = (self.basis.mid, 0.0, 0.0)
         limits = ((b.qlo, b.qhi), (-b.velocity, b.velocity), (-b.acceleration, b.acceleration))
         out = []
