@@ -92,6 +92,8 @@ bench: $(STAMP)
 	$(BIN)/python bench/defaults.py
 	$(BIN)/python bench/calibration.py
 	$(BIN)/python bench/stribeck.py
+	$(BIN)/python bench/task_space.py
+	$(BIN)/python bench/closed_loop.py --quick
 
 clean:
 	rm -rf $(VENV) build *.egg-info
