@@ -135,6 +135,7 @@ def main() -> None:
     print("| robot | pos. noise (rad) | estimator | median |err|/σ | worst |err|/σ | median err % | worst err % "
           "| held-out err % | ±3σ coverage | iterations | wall s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
+    ratios: list[str] = []  # after the table: X > 1 where the estimator beats WLS
     for robot, (path, modes) in ROBOTS.items():
         if args.robot not in ("all", robot):
             continue
@@ -145,6 +146,7 @@ def main() -> None:
         for k, level in enumerate(LEVELS):
             data, ctl = log(setup, fit_traj, duration, level, 100 + k, "fit")
             test, _ = log(setup, test_traj, duration, level, 200 + k, "held-out")
+            worst: dict[str, tuple[float, float]] = {}  # estimator: (worst |err|/σ, wall s)
             for name in ESTIMATORS:
                 closed = name in ("iv", "didim")
                 options = FitOptions(name, uncertainty=UncertaintySettings("classical"),
@@ -168,6 +170,15 @@ def main() -> None:
                     print(f"| {robot} | {level:g} | {name} | {np.median(z):.3g} | {z.max():.3g} | {np.median(pct):.3g} | "
                           f"{pct.max():.3g} | {held_out_error(setup, test, np.asarray(result.values)):.3g} | "
                           f"{100 * np.mean(z <= 3):.0f} % | {iterations} | {min(times):.2f} |", flush=True)
+                    worst[name] = (float(z.max()), min(times))
+            for name in ("iv", "didim", "tls"):
+                if "wls" in worst and name in worst:
+                    ratios.append(f"{robot}, {level:g} rad, {name} against wls: worst |err|/σ wls / {name}: ratio "
+                                  f"{worst['wls'][0] / worst[name][0]:.2f}; wall time wls / {name}: ratio "
+                                  f"{worst['wls'][1] / worst[name][1]:.3f}")
+
+    print()
+    print("\n".join(ratios))
 
 
 if __name__ == "__main__":

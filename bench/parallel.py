@@ -229,6 +229,7 @@ def shared_legs(minutes: float, repeat: int) -> None:
               ("delta", DELTA, shared_model(DELTA, "delta")), ("hexapod", HEXAPOD, shared_model(HEXAPOD, "hexapod")))
     for name, unshared, shared in robots:
         path = log(unshared, minutes, name)
+        figures = {}
         for label, model in (("own legs", unshared), ("shared legs", shared)):
             counts = [base_parameters(build_regressor(load_model(model, *terms)), load_model(model).sampling_bounds()).count
                       for terms in ((), (frozenset(), False))]
@@ -243,6 +244,11 @@ def shared_legs(minutes: float, repeat: int) -> None:
                   f"{min(design_t):.1f} s min, {np.median(design_t):.1f} s median; cond of the own-legs design "
                   f"{condition(model, own):.1f}; fit of {minutes:g} min: {min(fit_t):.2f} s min, "
                   f"{np.median(fit_t):.2f} s median")
+            figures[label] = (counts[0], cond, float(np.median(fit_t)))
+        (n_own, cond_own, fit_own), (n_shared, cond_shared, fit_shared) = figures["own legs"], figures["shared legs"]
+        print(f"{name}, shared legs against own legs: base parameters own / shared: ratio {n_own / n_shared:.2f}; "
+              f"design cond own / shared: ratio {cond_own / cond_shared:.2f}; "
+              f"fit time own / shared (medians): ratio {fit_own / fit_shared:.2f}")
 
 
 def main() -> None:

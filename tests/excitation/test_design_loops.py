@@ -31,6 +31,7 @@ import yaml
 from typer.testing import CliRunner
 
 from cli import app
+from loop_checks import singularity_ratio
 from excitation.design import Designer, DesignError, DesignSettings
 from excitation.environment import Box, Environment
 from ident.models.model_file import load_model
@@ -198,22 +199,7 @@ def test_delta_design_is_feasible_and_better_than_random(delta_design) -> None:
     lo, hi = np.array(setup.robot.sampling_bounds()[0]).T
     assert np.all(q_a >= lo) and np.all(q_a <= hi)
     q = loops.positions(q_a)
-    rows, pas = list(loops.rows), list(loops.passive)
-
-    def j_p(q: np.ndarray) -> np.ndarray:
-        cols = []
-        for i in pas:
-            e = np.zeros(loops.n_free)
-            e[i] = 1e-6
-            cols.append((loops.residuals(q + e)[:, rows] - loops.residuals(q - e)[:, rows]) / 2e-6)
-        return np.stack(cols, axis=-1)
-
-    home = j_p(loops.home[None])[0]
-    scale_r, scale_c = 1 / np.linalg.norm(home, axis=1), 1 / np.linalg.norm(home, axis=0)
-
-    def ratio(q: np.ndarray) -> np.ndarray:
-        sv = np.linalg.svd(j_p(q) * scale_r[:, None] * scale_c[None, :], compute_uv=False)
-        return sv[:, -1] / sv[:, 0]
+    ratio = singularity_ratio(loops)
 
     assert doc["singularity_bound"] == pytest.approx(0.3 * ratio(loops.home[None])[0], rel=1e-6)
     assert ratio(q).min() - doc["singularity_bound"] == pytest.approx(margins["singularity"], rel=1e-4, abs=1e-7)

@@ -22,6 +22,7 @@ import yaml
 
 from cli_checks import run
 from five_bar import points
+from loop_checks import singularity_ratio
 from ident import defaults
 from ident.api.motion import simulate
 from ident.dynamics.regressor import build_regressor
@@ -76,22 +77,7 @@ def test_singularity_margin_warning_names_the_first_sample(tmp_path) -> None:
     robot = load_model(FIVE_BAR)
     loops = build_regressor(robot).loops
     q = loops.positions(_ptp_cranks(TOWARDS_SINGULAR))
-    rows, pas = list(loops.rows), list(loops.passive)
-
-    def j_p(q: np.ndarray) -> np.ndarray:
-        cols = []
-        for i in pas:
-            e = np.zeros(loops.n_free)
-            e[i] = 1e-6
-            cols.append((loops.residuals(q + e)[:, rows] - loops.residuals(q - e)[:, rows]) / 2e-6)
-        return np.stack(cols, axis=-1)
-
-    home = j_p(loops.home[None])[0]
-    scale_r, scale_c = 1 / np.linalg.norm(home, axis=1), 1 / np.linalg.norm(home, axis=0)
-
-    def ratio(q: np.ndarray) -> np.ndarray:
-        sv = np.linalg.svd(j_p(q) * scale_r[:, None] * scale_c[None, :], compute_uv=False)
-        return sv[:, -1] / sv[:, 0]
+    ratio = singularity_ratio(loops)
 
     below = np.flatnonzero(ratio(q) < defaults.SINGULARITY * ratio(loops.home[None])[0])
     assert len(below) and k == below[0] and t_k == pytest.approx(k / RATE)

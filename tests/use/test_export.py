@@ -35,6 +35,7 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from fit_builders import consistent_parameters, ols_fit, physical_fit
+from bundled_models import MIMIC
 from cli_checks import one_line_error, run
 
 from ident.errors import ModelError
@@ -292,19 +293,6 @@ def test_crlf_line_breaks_are_kept(handmade, tmp_path) -> None:
     assert without_identified(data) == without_identified((tmp_path / "crlf.urdf").read_bytes())
 
 
-MIMIC = """<robot name="coupled">
-  <link name="base"/>
-  <joint name="a" type="revolute"><parent link="base"/><child link="la"/><axis xyz="0 1 0"/><origin xyz="0 0 0.2"/>
-    <limit lower="-2" upper="2" effort="10" velocity="2"/></joint>
-  <link name="la"><inertial><origin xyz="0.1 0 0"/><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="b" type="revolute"><parent link="la"/><child link="lb"/><axis xyz="0 1 0"/><origin xyz="0.3 0 0"/>
-    <mimic joint="a" multiplier="-1.5" offset="0.2"/><limit lower="-3" upper="3" effort="10" velocity="2"/></joint>
-  <link name="lb"><inertial><origin xyz="0.15 0 0"/><mass value="0.5"/><inertia ixx="0.005" iyy="0.005" izz="0.005" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="c" type="revolute"><parent link="lb"/><child link="lc"/><axis xyz="0 0 1"/><origin xyz="0.3 0 0"/>
-    <limit lower="-3" upper="3" effort="10" velocity="2"/></joint>
-  <link name="lc"><inertial><origin xyz="0.05 0.02 0"/><mass value="0.3"/><inertia ixx="0.002" iyy="0.002" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial></link>
-</robot>
-"""
 
 
 def test_coupled_mimic_joint(tmp_path) -> None:

@@ -52,6 +52,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from bundled_models import MIMIC
 from cli_checks import one_line_error, run
 from fit_builders import consistent_parameters, ols_fit, physical_fit
 from mjcf_simulation import CASES, Case
@@ -207,19 +208,6 @@ def test_frictionloss_by_its_definition(tmp_path) -> None:
     assert region[40:].mean() > 0.8 and not region[:40].all()  # both regimes were visited
 
 
-MIMIC = """<robot name="coupled">
-  <link name="base"/>
-  <joint name="a" type="revolute"><parent link="base"/><child link="la"/><axis xyz="0 1 0"/><origin xyz="0 0 0.2"/>
-    <limit lower="-2" upper="2" effort="10" velocity="2"/></joint>
-  <link name="la"><inertial><origin xyz="0.1 0 0"/><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="b" type="revolute"><parent link="la"/><child link="lb"/><axis xyz="0 1 0"/><origin xyz="0.3 0 0"/>
-    <mimic joint="a" multiplier="-1.5" offset="0.2"/><limit lower="-3" upper="3" effort="10" velocity="2"/></joint>
-  <link name="lb"><inertial><origin xyz="0.15 0 0"/><mass value="0.5"/><inertia ixx="0.005" iyy="0.005" izz="0.005" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="c" type="revolute"><parent link="lb"/><child link="lc"/><axis xyz="0 0 1"/><origin xyz="0.3 0 0"/>
-    <limit lower="-3" upper="3" effort="10" velocity="2"/></joint>
-  <link name="lc"><inertial><origin xyz="0.05 0.02 0"/><mass value="0.3"/><inertia ixx="0.002" iyy="0.002" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial></link>
-</robot>
-"""
 
 
 def site_jacobians(model, data, site: int, function) -> tuple[np.ndarray, np.ndarray]:
