@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import datetime
+import functools
 import glob
 import hashlib
 import json
@@ -35,7 +36,7 @@ from ident.dynamics.describe import file_sha256
 from ident.errors import IdentifiabilityError, IdentWarning, ModelError
 from ident.files.typed_yaml import read_yaml
 from ident.estimation.options import FitOptions, fit_logs, open_logs
-from ident.models.model_file import is_file, model_inputs
+from ident.models.model_file import is_file, load_model, model_inputs
 from ident.files.outputs import json_text, write_atomic
 from ident.estimation.inputs import built_model, model_record
 
@@ -275,6 +276,14 @@ def _files(path: str) -> list[Path]:
     return sorted(c for c in p.iterdir() if c.is_file()) if p.is_dir() else [p]
 
 
+@functools.lru_cache(maxsize=256)
+def _closed(model: str) -> bool:
+    """Whether the model file at ``model`` has kinematic loops (its default ``--min-speed-guard``)."""
+    with warnings.catch_warnings():  # the fit itself warns about the model
+        warnings.simplefilter("ignore")
+        return bool(load_model(model).loops)
+
+
 def inputs_record(entry: Entry, options: FitOptions, known: dict[str, Any] | None = None,
                   rehash: bool = False) -> dict[str, Any]:
     """What a fit of ``entry`` depends on: per input file its path, size, modification time and
@@ -305,6 +314,8 @@ def inputs_record(entry: Entry, options: FitOptions, known: dict[str, Any] | Non
             record["sha256"] = old["sha256"] if same and not rehash else file_sha256(path)
             files.append(record)
     settings = options.to_dict()
+    if options.processing.min_speed_guard is None:  # the model's default guard, as the number the fit uses
+        settings["processing"]["min_speed_guard"] = options.processing.for_model(_closed(entry.model)).min_speed_guard
     digest = hashlib.sha256(json.dumps({"files": [(f["role"], f["sha256"]) for f in files], "options": settings},
                                        sort_keys=True).encode()).hexdigest()
     return {"files": files, "options": settings, "sha256": digest}
