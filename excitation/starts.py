@@ -8,6 +8,7 @@ on a 100 Hz grid.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -42,18 +43,30 @@ def random_start(designer: Designer, seed: int) -> Multisine:
         return reachable_start(d, rng)
     q = d.lo + (d.hi - d.lo) * rng.random((START_CANDIDATES, d.dof))
     centre = q[np.argmax(d._collision_clearance(q, np.zeros_like(q)))]
-    reach = np.minimum(centre - d.lo, d.hi - centre)
-    box = list(zip(centre - reach, centre + reach))
-    t = d.fine_times()[:: max(1, int(round(d.s.fine_rate / 100.0)))]
+    t = _check_times(d)
     traj = None
-    for share in START_SHARES:
-        traj = Multisine.random_within(d.robot.actuated_names, box, d.vel * share, d.acc * share,
-                                       d.s.frequency, d.s.harmonics, rng)
+    for traj in _shrinking(d, centre, rng):
         q, dq, _ = traj.evaluate(t)
         if d._collision_clearance(q, dq).min() >= 0:
             break
     assert traj is not None
     return traj
+
+
+def _check_times(designer: Designer) -> np.ndarray:
+    """The 100 Hz grid a start's margins are checked on (every k-th time of the fine grid)."""
+    return designer.fine_times()[:: max(1, int(round(designer.s.fine_rate / 100.0)))]
+
+
+def _shrinking(designer: Designer, centre: np.ndarray, rng: np.random.Generator) -> Iterator[Multisine]:
+    """Random multisines about ``centre`` within the actuated joints' limits, using the shares
+    :data:`START_SHARES` of the velocity and acceleration limits in turn (drawn as they are asked for)."""
+    d = designer
+    reach = np.minimum(centre - d.lo, d.hi - centre)
+    box = list(zip(centre - reach, centre + reach))
+    for share in START_SHARES:
+        yield Multisine.random_within(d.robot.actuated_names, box, d.vel * share, d.acc * share,
+                                      d.s.frequency, d.s.harmonics, rng)
 
 
 def reachable_start(designer: Designer, rng: np.random.Generator) -> Multisine:
@@ -69,14 +82,9 @@ def reachable_start(designer: Designer, rng: np.random.Generator) -> Multisine:
     """
     d = designer
     assert d.loops is not None
-    centre = d.loops.home[list(d.loops.actuated)]
-    reach = np.minimum(centre - d.lo, d.hi - centre)
-    box = list(zip(centre - reach, centre + reach))
-    t = d.fine_times()[:: max(1, int(round(d.s.fine_rate / 100.0)))]
+    t = _check_times(d)
     kept = None
-    for share in START_SHARES:
-        traj = Multisine.random_within(d.robot.actuated_names, box, d.vel * share, d.acc * share,
-                                       d.s.frequency, d.s.harmonics, rng)
+    for traj in _shrinking(d, d.loops.home[list(d.loops.actuated)], rng):
         try:
             kept = reachable_multisine(traj, d.loops)
         except SimulationError:

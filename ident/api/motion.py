@@ -45,6 +45,7 @@ from ident.use.validate import check_base_names
 #: Start of simulated MCAP logs, s since 1970 (2024-01-01T00:00:00Z), fixed for reproducibility.
 SIMULATION_EPOCH = 1_704_067_200.0
 
+
 @dataclass(frozen=True)
 class SimulationRun:
     """A simulated log: time stamps (s from 0), joint positions, velocities and torques."""
