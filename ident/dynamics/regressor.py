@@ -70,6 +70,11 @@ def stribeck_shape(dq: Any, speed: float, exponent: float) -> Any:
     return np.asarray(shape(values.reshape(1, -1))).reshape(values.shape)
 
 
+def column_kind(name: str) -> str:
+    """The kind of a standard parameter: its name without the joint index (``"ZZ3"`` → ``"ZZ"``, ``"Fst2"`` → ``"Fst"``)."""
+    return name.rstrip("0123456789")
+
+
 @dataclass(frozen=True)
 class Column:
     """One regressor column: parameter name, unit, nominal value, joint it belongs to, the

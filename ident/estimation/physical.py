@@ -100,7 +100,7 @@ from ident.estimation.physical_acceptance import (
 )
 from ident.estimation.result import StandardParameter
 from ident.models.robot import InertialBounds, Robot
-from ident.dynamics.regressor import Column
+from ident.dynamics.regressor import Column, column_kind
 from ident.models.spatial import INERTIAL_NAMES, physical_margin, pseudo_inertia
 
 #: Drive and friction columns constrained to be ≥ 0, by name prefix.
@@ -205,10 +205,6 @@ def bodies(columns: Sequence[Column]) -> tuple[Body, ...]:
     return tuple(out)
 
 
-def _kind(name: str) -> str:
-    return name.rstrip("0123456789")
-
-
 def weighted_sigma(acc: Accumulator, est: Estimate) -> float:
     """Weighted residual standard deviation of the reference fit (1 for converged WLS weights)."""
     scales = [est.weights[j] for j in acc.joints]
@@ -292,7 +288,7 @@ def scaled_problem(acc: Accumulator, est: Estimate, columns: Sequence[Column], b
     delta = cp.Variable(len(names))
     constraints, checks, pseudo = _constraints(cp, centre + cp.multiply(d, delta), body_list, names, nominal, d,
                                                options.bounds)
-    non_negative = tuple(k for k, name in enumerate(names) if _kind(name) in NON_NEGATIVE)
+    non_negative = tuple(k for k, name in enumerate(names) if column_kind(name) in NON_NEGATIVE)
     return ScaledProblem(centre, d, a0 * d / sigma, (centre - nominal) / d, sum(f.rows for f in acc.factors),
                          tuple(checks), tuple(pseudo), non_negative, delta, constraints)
 
@@ -464,7 +460,7 @@ def _constraints(cp: Any, p: Any, body_list: Sequence[Body], names: Sequence[str
                            Check(f"{label} ≤ {hi:g} m", lambda x, k=k, hi=hi, km=idx[9], s=s: (hi * x[km] - x[k]) / s,
                                  largest, 0.0)]
     for k, name in enumerate(names):
-        if _kind(name) in NON_NEGATIVE:
+        if column_kind(name) in NON_NEGATIVE:
             constraints.append(p[k] / d[k] >= PSD_MARGIN)
             checks.append(Check(f"{name} ≥ 0", lambda x, k=k: x[k] / d[k], lambda x, k=k: x[k] / d[k], PSD_MARGIN))
     return constraints, checks, pseudo

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from ident.dynamics.closure import LoopError, LoopSystem
 from ident.models.robot import Robot
-from ident.dynamics.regressor import Regressor
+from ident.dynamics.regressor import Regressor, column_kind
 from ident.models.spatial import INERTIAL_NAMES
 from ident.motion.trajectory import Multisine
 
@@ -256,7 +256,7 @@ def default_controller(regressor: Regressor, params: NDArray[np.float64], q: NDA
     mass = _mass_and_bias(regressor, params, regressor.coordinates(q)[0], np.zeros(dof))[0]
     w = 2 * np.pi * bandwidth_hz
     inertia = np.maximum(np.diag(mass), 1e-3)
-    rigid = np.array([c.name.rstrip("0123456789") in INERTIAL_NAMES for c in regressor.columns])
+    rigid = np.array([column_kind(c.name) in INERTIAL_NAMES for c in regressor.columns])
     feedforward = np.array(params, dtype=float) if friction_feedforward else np.where(rigid, params, 0.0)
     return Controller(inertia * w**2, 2 * 0.7 * inertia * w, feedforward)
 
@@ -348,7 +348,7 @@ class Coulomb:
         up, down, excess = np.zeros(regressor.dof), np.zeros(regressor.dof), np.zeros(regressor.dof)
         speed, exponent = np.ones(regressor.dof), np.ones(regressor.dof)
         for i, column in enumerate(regressor.columns):
-            kind = column.name.rstrip("0123456789")
+            kind = column_kind(column.name)
             actuated = [regressor.joint_names.index(n) for n in (column.joint, *column.also) if n in regressor.joint_names]
             if kind in ("Fc", "Fcp", "Fcn", "Fst") and actuated:  # a shared level (share:) acts at every joint sharing it
                 for j in actuated:

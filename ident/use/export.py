@@ -43,7 +43,7 @@ from ident.defaults import PHYSICAL_TOLERANCE
 from ident.errors import IdentWarning, ModelError
 from ident.estimation.result import FitResult
 from ident.models.robot import Robot
-from ident.dynamics.regressor import Regressor
+from ident.dynamics.regressor import Regressor, column_kind
 from ident.models.spatial import INERTIAL_NAMES, inertia_matrix, pseudo_inertia, skew
 from ident.models.urdf import read_urdf
 from ident.models.urdf_edit import Document, Element, comment, locate, splice
@@ -103,10 +103,6 @@ def read_standard_parameters(result: FitResult) -> StandardParameters:
                               np.array([r.nominal for r in rows]), tuple(r.unit for r in rows))
 
 
-def _kind(name: str) -> str:
-    return name.rstrip("0123456789")
-
-
 def check_physical(regressor: Regressor, base: BaseParameters, result: FitResult, standard: StandardParameters,
                    tolerance: float = PHYSICAL_TOLERANCE) -> dict[str, float]:
     """Check that a fit's standard parameters are a physical model of the fit's robot.
@@ -146,7 +142,7 @@ def check_physical(regressor: Regressor, base: BaseParameters, result: FitResult
         raise ExportError(f"standard parameters not physically consistent: {', '.join(bad)}: no mass distribution has "
                           "them; export needs a fit with --estimator physical")
     for kind in _NON_NEGATIVE:
-        values = {n: v for n, v in zip(standard.names, standard.values) if _kind(n) == kind}
+        values = {n: v for n, v in zip(standard.names, standard.values) if column_kind(n) == kind}
         scale = max((abs(v) for v in values.values()), default=0.0) or 1.0
         negative = [f"{n} = {v:.3g}" for n, v in values.items() if v < -tolerance * scale]
         if negative:
@@ -159,8 +155,8 @@ def body_parameters(regressor: Regressor, standard: StandardParameters) -> dict[
     value = dict(zip(standard.names, standard.values))
     bodies: dict[str, dict[str, float]] = {}
     for column in regressor.columns:
-        for joint in (column.joint, *column.also) if _kind(column.name) in INERTIAL_NAMES else ():  # also: share:
-            bodies.setdefault(joint, {})[_kind(column.name)] = value[column.name]
+        for joint in (column.joint, *column.also) if column_kind(column.name) in INERTIAL_NAMES else ():  # also: share:
+            bodies.setdefault(joint, {})[column_kind(column.name)] = value[column.name]
     return {joint: np.array([p[n] for n in INERTIAL_NAMES]) for joint, p in bodies.items()}
 
 
@@ -261,7 +257,7 @@ def _link_bodies(doc: Document, moving: set[str]) -> dict[str, str]:
     return owner
 
 
-def _number(value: float) -> str:
+def xml_number(value: float) -> str:
     """Shortest text that reads back as the same float."""
     return repr(float(value)) if value != 0 else "0"
 
@@ -272,30 +268,30 @@ def _inertial(params: Sequence[float]) -> list[str]:
     mass = p[9]
     com = p[6:9] / mass if mass > 0 else np.zeros(3)
     i_com = inertia_matrix(p) + mass * skew(com) @ skew(com)
-    xyz = " ".join(_number(c) for c in com)
-    tensor = " ".join(f'{k}="{_number(i_com[a, b])}"' for k, (a, b) in (
+    xyz = " ".join(xml_number(c) for c in com)
+    tensor = " ".join(f'{k}="{xml_number(i_com[a, b])}"' for k, (a, b) in (
         ("ixx", (0, 0)), ("ixy", (0, 1)), ("ixz", (0, 2)), ("iyy", (1, 1)), ("iyz", (1, 2)), ("izz", (2, 2))))
-    return ["<inertial>", f'  <origin xyz="{xyz}" rpy="0 0 0"/>', f'  <mass value="{_number(mass)}"/>',
+    return ["<inertial>", f'  <origin xyz="{xyz}" rpy="0 0 0"/>', f'  <mass value="{xml_number(mass)}"/>',
             f"  <inertia {tensor}/>", "</inertial>"]
 
 
 def _dynamics(doc: Document, element: Element, regressor: Regressor, standard: StandardParameters,
               joint: str) -> list[tuple[int, int, bytes]]:
     """Edits writing a joint's identified friction as ``<dynamics>`` and its other drive terms as a comment."""
-    terms = {_kind(c.name): (c.name, standard.value(c.name), c.unit) for c in regressor.columns
-             if joint in (c.joint, *c.also) and _kind(c.name) not in INERTIAL_NAMES}
+    terms = {column_kind(c.name): (c.name, standard.value(c.name), c.unit) for c in regressor.columns
+             if joint in (c.joint, *c.also) and column_kind(c.name) not in INERTIAL_NAMES}
     old = element.child("dynamics")
     friction = [(kind, attr) for kind, attr in (("Fv", "damping"), ("Fc", "friction")) if kind in terms]
     lines = []
     if friction:
         attributes = dict(old.attributes) if old is not None else {}
-        attributes.update({attr: _number(terms[kind][1]) for kind, attr in friction})
+        attributes.update({attr: xml_number(terms[kind][1]) for kind, attr in friction})
         lines.append("<dynamics " + " ".join(f'{k}="{v}"' for k, v in attributes.items()) + "/>")
     shapes = {c.name: c.stribeck for c in regressor.columns if c.stribeck is not None}
-    lines += [comment(f"ident: {_NOTE[kind]} {_number(value)} {unit} ({name}: {_WHY[kind].format(*shapes.get(name, ()))})")
+    lines += [comment(f"ident: {_NOTE[kind]} {xml_number(value)} {unit} ({name}: {_WHY[kind].format(*shapes.get(name, ()))})")
               for kind, (name, value, unit) in terms.items() if kind in _NOTE]
     if "Fst" in terms:
-        warnings.warn(f"joint {joint}: URDF has no Stribeck friction; {terms['Fst'][0]} = {_number(terms['Fst'][1])} "
+        warnings.warn(f"joint {joint}: URDF has no Stribeck friction; {terms['Fst'][0]} = {xml_number(terms['Fst'][1])} "
                       f"{terms['Fst'][2]} is written as a comment only, <dynamics friction> holds the Coulomb level",
                       StribeckNotExportedWarning, stacklevel=3)
     if not lines:

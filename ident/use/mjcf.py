@@ -51,11 +51,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.dynamics.closure import loop_residual, tree_frames
-from ident.dynamics.regressor import Regressor
+from ident.dynamics.regressor import Regressor, column_kind
 from ident.models.robot import Joint, LoopFrame, Robot
 from ident.models.spatial import INERTIAL_NAMES, inertia_matrix, skew
 from ident.models.urdf_edit import locate
-from ident.use.export import ExportError, StandardParameters, body_parameters
+from ident.use.export import ExportError, StandardParameters, body_parameters, xml_number
 
 #: A planar closure is written as a point closure when its out-of-plane gap (m) and that gap's
 #: derivatives (m/rad, m/m) at the reference configuration are below this.
@@ -81,17 +81,8 @@ _UNEXPRESSED = {"Fcp": "Coulomb friction for dq > 0 (MuJoCo's frictionloss is sy
 _Pose = tuple[NDArray[np.float64], NDArray[np.float64]]
 
 
-def _kind(name: str) -> str:
-    return name.rstrip("0123456789")
-
-
-def _num(value: float) -> str:
-    """Shortest text that reads back as the same float."""
-    return repr(float(value)) if value != 0 else "0"
-
-
 def _vec(values: NDArray[np.float64]) -> str:
-    return " ".join(_num(v) for v in values)
+    return " ".join(xml_number(v) for v in values)
 
 
 def _compose(a: _Pose, b: _Pose) -> _Pose:
@@ -173,7 +164,7 @@ def _inertial(params: NDArray[np.float64], joint: str) -> tuple[ET.Element, floa
         change = float(np.abs(new - i_com).max() / np.abs(i_com).max())
         i_com = new
     full = [i_com[0, 0], i_com[1, 1], i_com[2, 2], i_com[0, 1], i_com[0, 2], i_com[1, 2]]
-    element = ET.Element("inertial", {"pos": _vec(com), "mass": _num(mass), "fullinertia": _vec(np.array(full))})
+    element = ET.Element("inertial", {"pos": _vec(com), "mass": xml_number(mass), "fullinertia": _vec(np.array(full))})
     return element, change
 
 
@@ -188,10 +179,10 @@ def _joint(joint: Joint, pose: _Pose, terms: dict[str, tuple[str, float, str]]) 
         element.set("range", _vec(np.array(joint.limits.position)))
     for kind, (_, value, _) in terms.items():
         if kind in _FIELDS:
-            element.set(_FIELDS[kind], _num(value))
+            element.set(_FIELDS[kind], xml_number(value))
     if "K" in terms and joint.spring is not None:
-        element.set("springref", _num(joint.spring.rest))
-    notes = [ET.Comment(f" ident: {name} = {_num(value)} {unit}: {_UNEXPRESSED.get(kind, 'no MuJoCo joint field')} ")
+        element.set("springref", xml_number(joint.spring.rest))
+    notes = [ET.Comment(f" ident: {name} = {xml_number(value)} {unit}: {_UNEXPRESSED.get(kind, 'no MuJoCo joint field')} ")
              for kind, (name, value, unit) in terms.items() if kind not in _FIELDS]
     return [element, *notes]
 
@@ -246,13 +237,13 @@ def export_mjcf(robot: Robot, regressor: Regressor, standard: StandardParameters
     root = ET.Element("mujoco", {"model": robot.name})
     root.append(ET.Comment(f" ident export: bodies, joint dynamics and loop closures identified by {provenance} "))
     ET.SubElement(root, "compiler", {"angle": "radian", "autolimits": "true"})
-    ET.SubElement(root, "option", {"gravity": _vec(np.asarray(robot.gravity, dtype=float)), "timestep": _num(TIMESTEP)})
+    ET.SubElement(root, "option", {"gravity": _vec(np.asarray(robot.gravity, dtype=float)), "timestep": xml_number(TIMESTEP)})
     if robot.loops or any(j.coupling is not None for j in robot.joints):
         default = ET.SubElement(root, "default")
         default.append(ET.Comment(
             f" ident: stiff equality constraints (MuJoCo's default solimp 0.9 would let the loops give way by "
             f"(1 - d)/d = 11 %: motor accelerations off by 5 % (five-bar) to 110 % (hexapod)); time constant "
-            f"{_num(EQUALITY_SOLREF[0])} s = {EQUALITY_SOLREF[0] / TIMESTEP:g} time steps, stable with Euler and "
+            f"{xml_number(EQUALITY_SOLREF[0])} s = {EQUALITY_SOLREF[0] / TIMESTEP:g} time steps, stable with Euler and "
             "implicitfast on every closed-chain dataset (docs/commands/export.md); edit to soften "))
         ET.SubElement(default, "equality", {"solimp": _vec(np.array(EQUALITY_SOLIMP)),
                                             "solref": _vec(np.array(EQUALITY_SOLREF))})
@@ -276,8 +267,8 @@ def export_mjcf(robot: Robot, regressor: Regressor, standard: StandardParameters
             body.append(ET.Comment(f" ident: second moments about the COM raised to {SIGMA_FLOOR:g} of the largest "
                                    f"for MuJoCo (inertia changed by {change:.2g} relative) "))
     for k, joint in enumerate(robot.joints):  # a body's joints in chain order: massless ones first
-        terms = {_kind(c.name): (c.name, standard.value(c.name), c.unit) for c in regressor.columns
-                 if c.joint == joint.name and _kind(c.name) not in INERTIAL_NAMES}
+        terms = {column_kind(c.name): (c.name, standard.value(c.name), c.unit) for c in regressor.columns
+                 if c.joint == joint.name and column_kind(c.name) not in INERTIAL_NAMES}
         body = elements[carrier[k]]
         at = next((i for i, e in enumerate(body) if e.tag != "joint" and not callable(e.tag)), len(body))
         for offset, element in enumerate(_joint(joint, _in_body(robot, carrier, k), terms)):
