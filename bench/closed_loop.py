@@ -6,7 +6,7 @@ them, an errors-in-variables bias that grows with the gains. The noise is white 
 2nd-order low-pass at 5 Hz, inside the fit's 10 Hz cut-off (white noise is filtered out: at
 2e-5 to 3e-4 rad it biased nothing measurable here). ``ident simulate --closed-loop``
 adds its measurement defects after the loop (the controller sees the true state); this study
-therefore drives the same closed loop (:class:`ident.motion.simulate._ClosedLoop`: PD +
+therefore drives the same closed loop (:class:`ident.motion.stick_slip.ClosedLoop`, in C where it can: PD +
 full-model feedforward, RK4, stick–slip Coulomb friction) with a controller that sees the
 position noise ``n`` it logs: its reference positions are offset by ``-n`` held over each
 sample (``kp (q_ref − n − q)`` is ``kp (q_ref − (q + n))``), the feedforward unchanged. The logged
@@ -47,9 +47,9 @@ from ident.estimation.inputs import setup_model  # noqa: E402
 from ident.estimation.least_squares import residual_statistics  # noqa: E402
 from ident.estimation.options import FitOptions, fit_logs  # noqa: E402
 from ident.estimation.uncertainty import UncertaintySettings  # noqa: E402
-from ident.motion.simulate import (  # noqa: E402
-    STICK_SPEED, Noise, _ClosedLoop, check_length, default_controller, measure, reachable_multisine,
-)
+from ident.motion.compiled_loop import integrate  # noqa: E402
+from ident.motion.simulate import Noise, check_length, default_controller, measure, reachable_multisine  # noqa: E402
+from ident.motion.stick_slip import ClosedLoop  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
 
 #: Per robot: its model, and per mode the log length (s) and the auxiliary loop's rate (Hz; ``None``:
@@ -73,22 +73,14 @@ def sensed_loop(reg, params, traj: Multisine, duration: float, ctl, noise_std: f
     """The closed loop whose controller sees positions with band-limited noise (held over each sample);
     returns the exact time stamps, the positions the controller saw, velocities and torques."""
     t = np.arange(check_length(duration, RATE, reg.dof)) / RATE
-    loop = _ClosedLoop(reg, params, t, traj.evaluate, ctl)
+    loop = ClosedLoop(reg, params, t, traj.evaluate, ctl)
     white = rng.standard_normal((len(t) + int(RATE), reg.dof))  # a second more, for the filter to settle
     n = scipy.signal.sosfilt(scipy.signal.butter(2, NOISE_BAND_HZ, fs=RATE, output="sos"), white, axis=0)[int(RATE):]
     n *= noise_std / n.std(axis=0)
     loop.r_q[: len(t)] -= n
     loop.r_q[len(t):] -= n[:-1]  # the step midpoints hold the sample's measurement
-    q, dq, tau = np.empty((len(t), reg.dof)), np.empty((len(t), reg.dof)), np.empty((len(t), reg.dof))
-    x, v = loop.r_q[0] + n[0], loop.r_dq[0].copy()
-    sticky = loop.friction.sticky
-    for k in range(len(t)):
-        v = np.where(sticky & (np.abs(v) < STICK_SPEED), 0.0, v)
-        q[k], dq[k], tau[k] = x + n[k], v, loop.command(loop.stage(k), x, v)
-        if k == len(t) - 1:
-            break
-        x, v = loop.step(k, x, v)
-    return t, q, dq, tau
+    q, dq, tau = integrate(loop, start=loop.r_q[0] + n[0])  # the loop starts on the reference
+    return t, q + n, dq, tau
 
 
 def trajectory(setup, seed: int) -> Multisine:

@@ -6,7 +6,7 @@ estimate of the parameters, driven by the same reference and controller as the r
 identification", IEEE TCST 22(1), 2014; Gautier, Janot, Vandanjon, "A new closed-loop output
 error method for parameter identification of robot dynamics", IEEE TCST 21(2), 2013). The
 controller file (``docs/files/controller.md``) gives that controller: the control law that
-``ident simulate --closed-loop`` runs (:class:`ident.motion.simulate.Controller`, PD +
+``ident simulate --closed-loop`` runs (:class:`ident.motion.stick_slip.Controller`, PD +
 model-based feedforward), its per-joint gains, the feedforward's parameters and the reference.
 
 :class:`ControllerSpec` is the file as read (picklable; a ``design.json`` reference already read

@@ -27,8 +27,9 @@ from numpy.typing import NDArray
 from ident.runtime import codegen
 from ident.runtime import threads as pools
 
-#: Dense LU with partial pivoting for the drivers below (row-major ``n x n``).
-_LU = """
+#: Dense LU with partial pivoting for generated C drivers (row-major ``n x n``): this module's and
+#: :mod:`ident.motion.compiled_loop`'s.
+LU_SOURCE = """
 #include <math.h>
 #include <string.h>
 static double ident_lu(double* a, int* piv, int n) {
@@ -141,7 +142,7 @@ class NewtonBatch(_Driver):
 
     def _compile(self) -> ctypes.CDLL | None:
         f = self.function
-        source = codegen.generate("ident_newton_model", [f]) + _LU + _DRIVER.format(
+        source = codegen.generate("ident_newton_model", [f]) + LU_SOURCE + _DRIVER.format(
             n=self.n, m=self.m, work=codegen.work_arrays([f]), name=f.name())
         return codegen.load(source, "ident_newton", [ctypes.c_void_p] * 4 + [ctypes.c_longlong, ctypes.c_int, ctypes.c_int,
                                                                              ctypes.c_double, ctypes.c_double],
@@ -237,7 +238,7 @@ class MotionBatch(_Driver):
 
     def _compile(self) -> ctypes.CDLL | None:
         j, g = self.jacobian, self.gamma
-        source = codegen.generate("ident_motion_model", [j, g]) + _LU + _MOTION.format(
+        source = codegen.generate("ident_motion_model", [j, g]) + LU_SOURCE + _MOTION.format(
             nf=self.n_free, na=len(self.actuated), npp=len(self.passive), act=", ".join(map(str, self.actuated)),
             pas=", ".join(map(str, self.passive)), work=codegen.work_arrays([j, g]), jacobian=j.name(), gamma=g.name())
         return codegen.load(source, "ident_motion", [ctypes.c_void_p] * 6 + [ctypes.c_longlong],

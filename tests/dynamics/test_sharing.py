@@ -33,7 +33,7 @@ from ident.dynamics.base import base_parameters, sample_reachable
 from ident.dynamics.regressor import build_regressor
 from ident.errors import ModelError
 from ident.models.model_file import load_model
-from ident.motion.simulate import Coulomb
+from ident.motion.stick_slip import Coulomb
 
 ROOT = Path(__file__).resolve().parents[2]
 ISO = ROOT / "datasets" / "isoglide4_t3r1"

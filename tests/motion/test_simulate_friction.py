@@ -1,4 +1,4 @@
-"""Stick–slip (Karnopp) Coulomb friction of the closed-loop simulation (``ident.motion.simulate``).
+"""Stick–slip (Karnopp) Coulomb friction of the closed-loop simulation (``ident.motion.stick_slip``).
 
 * The Coulomb levels taken out of the regressor (``Coulomb.of``) are the regressor's own:
   symmetric and asymmetric (``Fcp``/``Fcn``) columns, checked against the regressor's torques at
@@ -24,7 +24,8 @@ import numpy as np
 import pytest
 
 from ident import build_regressor, load_model
-from ident.motion.simulate import STICK_SPEED, Coulomb, default_controller, simulate
+from ident.motion.simulate import default_controller, simulate
+from ident.motion.stick_slip import STICK_SPEED, Coulomb
 
 ROOT = Path(__file__).resolve().parents[2]
 KR15 = ROOT / "datasets" / "kuka_kr15" / "model.yaml"

@@ -1,4 +1,4 @@
-"""Stribeck friction in the closed-loop simulation (``ident.motion.simulate.Coulomb``).
+"""Stribeck friction in the closed-loop simulation (``ident.motion.stick_slip.Coulomb``).
 
 * Sliding, the friction the integrator applies is the regressor's (Coulomb + Stribeck columns)
   at the same velocity, at speeds below, at and beyond ``vs``, both directions.
@@ -17,7 +17,8 @@ import pytest
 import yaml
 
 from ident import build_regressor, load_model
-from ident.motion.simulate import Coulomb, default_controller, simulate
+from ident.motion.simulate import default_controller, simulate
+from ident.motion.stick_slip import Coulomb
 
 ROOT = Path(__file__).resolve().parents[2]
 KR15 = ROOT / "datasets" / "kuka_kr15" / "model.yaml"

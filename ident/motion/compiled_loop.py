@@ -1,0 +1,374 @@
+"""The closed loop of :class:`ident.motion.stick_slip.ClosedLoop` integrated in generated C.
+
+``ident simulate --closed-loop`` integrates one closed loop; the closed-loop estimators
+(``ident fit --estimator iv|didim``) integrate it again at every iteration, with each new
+estimate as the plant. In Python a 6-DOF RK4 step costs about half a millisecond (four regressor
+batches and four small solves, dominated by call overhead). Here the mass matrix and bias
+``M(q)``, ``h(q, dq)`` of a tree (:func:`dynamics_function`, from the regressor: ``M = ∂τ/∂ddq``,
+``h = τ(q, dq, 0)``, the plant's parameters an input so that one library serves every estimate)
+are generated with CasADi and compiled together with a C driver that runs the same steps as
+:meth:`~ident.motion.stick_slip.ClosedLoop.step`: the speeds below
+:data:`~ident.motion.stick_slip.STICK_SPEED` of joints that can stick set to zero at each
+sample, the Karnopp stick test at the step's start (the stuck joint with the largest excess
+breaks away first), one RK4 step in that friction mode, the command logged at each sample. A
+step in which a sliding joint's velocity crosses zero (a reversal, an *event*: the step is cut
+there, and the stages in between need the reference at arbitrary instants) is handed back to
+:meth:`~ident.motion.stick_slip.ClosedLoop.step`, and the driver continues from the next
+sample. Both paths compute the same quantities in the same order, up to the round-off of the
+dense solves (C's LU against LAPACK's).
+
+Closed chains (their passive positions solved at every stage) and machines without a C compiler
+use :meth:`~ident.motion.stick_slip.ClosedLoop.step` for every sample.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import weakref
+from collections.abc import Sequence
+
+import casadi as cs
+import numpy as np
+from numpy.typing import NDArray
+
+from ident.dynamics.regressor import Regressor
+from ident.motion.stick_slip import STICK_SPEED, ClosedLoop, Stage
+from ident.runtime import codegen
+from ident.runtime.batch_newton import LU_SOURCE
+
+_DRIVER = """
+#include <float.h>
+#define ND {dof}
+typedef struct {{
+  const double *kp, *kd, *up, *down, *excess, *speed, *expo, *p;
+}} ident_ctx;
+/* One stage's reference: positions, velocities, feedforward torque. */
+typedef struct {{
+  const double *q, *dq, *ff;
+}} ident_stage;
+
+static ident_ctx ident_context(const double* kp, const double* kd, const double* fr, const double* p) {{
+  ident_ctx c = {{kp, kd, fr, fr + ND, fr + 2 * ND, fr + 3 * ND, fr + 4 * ND, p}};
+  return c;
+}}
+
+static double ident_sign(double a) {{ return (double)((a > 0.0) - (a < 0.0)); }}
+
+/* M (row-major) and h at (x, v); 0 on success. */
+static int ident_dyn(const ident_ctx* c, const double* x, const double* v, double* m, double* b) {{
+{work}
+  double out[ND * ND + ND];
+  arg[0] = x; arg[1] = v; arg[2] = c->p; res[0] = out;
+  if ({name}(arg, res, iw, w, 0)) return 1;
+  for (int i = 0; i < ND; ++i) {{
+    for (int j = 0; j < ND; ++j) m[i * ND + j] = out[j * ND + i];
+    b[i] = out[ND * ND + i];
+  }}
+  return 0;
+}}
+
+/* The controller's torque. */
+static double ident_command(const ident_ctx* c, ident_stage s, int j, const double* x, const double* v) {{
+  return s.ff[j] + c->kp[j] * (s.q[j] - x[j]) + c->kd[j] * (s.dq[j] - v[j]);
+}}
+
+/* Friction of joints sliding in direction dir at velocities v (Coulomb and Stribeck). */
+static void ident_friction(const ident_ctx* c, const double* dir, const double* v, double* f) {{
+  for (int j = 0; j < ND; ++j) {{
+    double s = c->excess[j] * exp(-pow(fabs(v[j] / c->speed[j]), c->expo[j]));
+    f[j] = (dir[j] > 0.0 ? c->up[j] + s : 0.0) - (dir[j] < 0.0 ? c->down[j] + s : 0.0);
+  }}
+}}
+
+/* a = M^-1 r over the joints not stuck, 0 for the stuck ones; 1 when that block is singular. */
+static int ident_reduced(const double* m, const double* r, const int* stuck, double* a) {{
+  int idx[ND], piv[ND], nf = 0;
+  double mm[ND * ND], rr[ND];
+  for (int j = 0; j < ND; ++j) {{ a[j] = 0.0; if (!stuck[j]) idx[nf++] = j; }}
+  if (nf == 0) return 0;
+  for (int i = 0; i < nf; ++i) {{
+    rr[i] = r[idx[i]];
+    for (int k = 0; k < nf; ++k) mm[i * nf + k] = m[idx[i] * ND + idx[k]];
+  }}
+  if (ident_lu(mm, piv, nf) == 0.0) return 1;
+  ident_lu_solve(mm, piv, rr, nf);
+  for (int i = 0; i < nf; ++i) a[idx[i]] = rr[i];
+  return 0;
+}}
+
+/* Accelerations with the stuck joints held (ClosedLoop.accel); 0, 2 (evaluation) or 3 (singular). */
+static int ident_accel(const ident_ctx* c, ident_stage s, const double* x, const double* v, const int* stuck,
+                       const double* dir, double* a) {{
+  double m[ND * ND], b[ND], f[ND], r[ND];
+  if (ident_dyn(c, x, v, m, b)) return 2;
+  ident_friction(c, dir, v, f);
+  for (int j = 0; j < ND; ++j) r[j] = ident_command(c, s, j, x, v) - b[j] - f[j];
+  return ident_reduced(m, r, stuck, a) ? 3 : 0;
+}}
+
+/* Karnopp stick test of the joints at rest (ClosedLoop.settle). */
+static int ident_settle(const ident_ctx* c, ident_stage s, const double* x, const double* v, const int* at_rest,
+                        int* stuck, double* dir) {{
+  int any = 0;
+  for (int j = 0; j < ND; ++j) {{ dir[j] = ident_sign(v[j]); stuck[j] = at_rest[j] != 0; any |= stuck[j]; }}
+  if (!any) return 0;
+  double m[ND * ND], b[ND], rhs[ND], f[ND], r[ND], a[ND], ups[ND], dns[ND], scale[ND];
+  if (ident_dyn(c, x, v, m, b)) return 2;
+  for (int j = 0; j < ND; ++j) {{
+    rhs[j] = ident_command(c, s, j, x, v) - b[j];
+    ups[j] = c->up[j] + c->excess[j];
+    dns[j] = c->down[j] + c->excess[j];
+    scale[j] = fmax(fmax(ups[j], dns[j]), DBL_MIN);
+  }}
+  while (any) {{
+    ident_friction(c, dir, v, f);
+    for (int j = 0; j < ND; ++j) r[j] = rhs[j] - f[j];
+    if (ident_reduced(m, r, stuck, a)) return 3;
+    double best = -INFINITY, held = 0.0;
+    int jb = -1;
+    for (int j = 0; j < ND; ++j) {{
+      if (!stuck[j]) continue;
+      double hold = rhs[j];
+      for (int k = 0; k < ND; ++k) hold -= m[j * ND + k] * a[k];
+      double e = fmax(hold - ups[j], -dns[j] - hold) / scale[j];
+      if (e > best) {{ best = e; jb = j; held = hold; }}
+    }}
+    if (best <= 0.0) break;
+    stuck[jb] = 0;
+    dir[jb] = ident_sign(held);
+    any = 0;
+    for (int j = 0; j < ND; ++j) any |= stuck[j];
+  }}
+  return 0;
+}}
+
+/* One RK4 step of length h over the stages s0, s1 (midpoint), s2 (ClosedLoop._rk4). */
+static int ident_rk4(const ident_ctx* c, ident_stage s0, ident_stage s1, ident_stage s2, const double* x,
+                     const double* v, double h, const int* stuck, const double* dir, double* x1, double* v1) {{
+  double a1[ND], a2[ND], a3[ND], a4[ND], xs[ND], vs[ND];
+  int e;
+  if ((e = ident_accel(c, s0, x, v, stuck, dir, a1))) return e;
+  for (int j = 0; j < ND; ++j) {{ xs[j] = x[j] + h / 2 * v[j]; vs[j] = v[j] + h / 2 * a1[j]; }}
+  if ((e = ident_accel(c, s1, xs, vs, stuck, dir, a2))) return e;
+  for (int j = 0; j < ND; ++j) {{ xs[j] = x[j] + h / 2 * (v[j] + h / 2 * a1[j]); vs[j] = v[j] + h / 2 * a2[j]; }}
+  if ((e = ident_accel(c, s1, xs, vs, stuck, dir, a3))) return e;
+  for (int j = 0; j < ND; ++j) {{ xs[j] = x[j] + h * (v[j] + h / 2 * a2[j]); vs[j] = v[j] + h * a3[j]; }}
+  if ((e = ident_accel(c, s2, xs, vs, stuck, dir, a4))) return e;
+  for (int j = 0; j < ND; ++j) {{
+    x1[j] = x[j] + h * v[j] + h * h / 6 * (a1[j] + a2[j] + a3[j]);
+    v1[j] = v[j] + h / 6 * (a1[j] + 2 * a2[j] + 2 * a3[j] + a4[j]);
+  }}
+  return 0;
+}}
+
+/* The kernels of a cut step, for ClosedLoop.step: stages given as 3 x 3 x ND (q, dq, ff of each). */
+int ident_settle_at(const double* kp, const double* kd, const double* fr, const double* p, const double* stage,
+                    const double* x, const double* v, const int* at_rest, int* stuck, double* dir) {{
+  ident_ctx c = ident_context(kp, kd, fr, p);
+  ident_stage s = {{stage, stage + ND, stage + 2 * ND}};
+  return ident_settle(&c, s, x, v, at_rest, stuck, dir);
+}}
+
+int ident_rk4_at(const double* kp, const double* kd, const double* fr, const double* p, const double* stages,
+                 const double* x, const double* v, double h, const int* stuck, const double* dir, double* x1, double* v1) {{
+  ident_ctx c = ident_context(kp, kd, fr, p);
+  ident_stage s[3];
+  for (int i = 0; i < 3; ++i) {{ s[i].q = stages + 3 * i * ND; s[i].dq = s[i].q + ND; s[i].ff = s[i].q + 2 * ND; }}
+  return ident_rk4(&c, s[0], s[1], s[2], x, v, h, stuck, dir, x1, v1);
+}}
+
+/* From sample k0 with state (x, v): log each sample and step, until the last sample or a step with a
+   velocity reversal. *at is that sample (logged; x, v its state); a diverging state fills the rest with
+   NaN and ends at the last sample. The reference rq, rdq, ff holds the n samples, then the n - 1 step
+   midpoints. Returns 0, 2 or 3 (ident_accel). */
+int ident_loop(const double* rq, const double* rdq, const double* ff, const double* kp, const double* kd,
+               const double* fr, const double* p, long long n, long long k0, double h, double stick,
+               double* x, double* v, double* q, double* dq, double* tau, long long* at) {{
+  ident_ctx c = ident_context(kp, kd, fr, p);
+  int sticky[ND], at_rest[ND], stuck[ND];
+  double dir[ND], x1[ND], v1[ND];
+  for (int j = 0; j < ND; ++j) sticky[j] = (c.up[j] + c.excess[j] > 0.0) || (c.down[j] + c.excess[j] > 0.0);
+  for (long long k = k0; k < n; ++k) {{
+    ident_stage s0 = {{rq + k * ND, rdq + k * ND, ff + k * ND}};
+    *at = k;
+    for (int j = 0; j < ND; ++j) {{
+      if (sticky[j] && fabs(v[j]) < stick) v[j] = 0.0;
+      q[k * ND + j] = x[j];
+      dq[k * ND + j] = v[j];
+      tau[k * ND + j] = ident_command(&c, s0, j, x, v);
+    }}
+    if (k == n - 1) break;
+    ident_stage s1 = {{rq + (n + k) * ND, rdq + (n + k) * ND, ff + (n + k) * ND}};
+    ident_stage s2 = {{rq + (k + 1) * ND, rdq + (k + 1) * ND, ff + (k + 1) * ND}};
+    for (int j = 0; j < ND; ++j) at_rest[j] = sticky[j] && v[j] == 0.0;
+    int e = ident_settle(&c, s0, x, v, at_rest, stuck, dir);
+    if (!e) e = ident_rk4(&c, s0, s1, s2, x, v, h, stuck, dir, x1, v1);
+    if (e) return e;
+    int finite = 1, crossed = 0;
+    for (int j = 0; j < ND; ++j) {{
+      finite &= isfinite(x1[j]) && isfinite(v1[j]);
+      crossed |= sticky[j] && !stuck[j] && v[j] != 0.0 && ident_sign(v1[j]) != ident_sign(v[j]);
+    }}
+    if (!finite) {{  /* diverged: the rest of the log is not a number (the caller reports it) */
+      for (long long i = (k + 1) * ND; i < n * ND; ++i) q[i] = dq[i] = tau[i] = NAN;
+      *at = n - 1;
+      return 0;
+    }}
+    if (crossed) return 0;
+    memcpy(x, x1, sizeof x1);
+    memcpy(v, v1, sizeof v1);
+  }}
+  return 0;
+}}
+"""
+
+_FAILURES = {2: "the compiled dynamics could not be evaluated", 3: "Singular matrix"}
+
+
+def dynamics_function(regressor: Regressor) -> cs.Function:
+    """``F(q, dq, p) -> [vec(M); h]`` of a tree: ``M = ∂τ/∂ddq`` column by column and ``h = τ(q, dq, 0)``,
+    ``τ = Y(q, dq, ddq) p`` (the torque is linear in ``ddq``, so ``M`` is exact)."""
+    q, dq, ddq = regressor.function.sx_in()
+    p = cs.SX.sym("p", len(regressor.columns))
+    tau = cs.mtimes(regressor.function(q, dq, ddq), p)
+    bias = cs.substitute(tau, ddq, cs.SX.zeros(regressor.dof))
+    return cs.Function("ident_dynamics", [q, dq, p], [cs.densify(cs.vertcat(cs.vec(cs.jacobian(tau, ddq)), bias))])
+
+
+def _check(status: int, where: str) -> None:
+    """Raise what the Python path raises for a failed C kernel."""
+    if status:
+        raise np.linalg.LinAlgError(f"{_FAILURES[status]} {where}")
+
+
+def _pointer(a: NDArray[np.float64] | NDArray[np.int32]) -> int:
+    return int(a.ctypes.data)
+
+
+class CompiledLoop(codegen.Compiled):
+    """The C driver of one tree's closed loop (module docstring); ``_lib`` is ``None`` without a compiler."""
+
+    def __init__(self, regressor: Regressor) -> None:
+        self.dof = regressor.dof
+        self.function = dynamics_function(regressor)
+        self._lib = self._compile()
+
+    def _compile(self) -> ctypes.CDLL | None:
+        source = codegen.generate("ident_loop_model", [self.function]) + LU_SOURCE + _DRIVER.format(
+            dof=self.dof, work=codegen.work_arrays([self.function]), name=self.function.name())
+        p, n, d = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
+        lib = codegen.load(source, "ident_loop", [p] * 7 + [n, n, d, d] + [p] * 6,
+                           "the closed loop is integrated in Python (slower)")
+        if lib is not None:
+            lib.ident_settle_at.argtypes, lib.ident_settle_at.restype = [p] * 10, ctypes.c_int
+            lib.ident_rk4_at.argtypes, lib.ident_rk4_at.restype = [p] * 7 + [d] + [p] * 4, ctypes.c_int
+        return lib
+
+    def kernels(self, loop: ClosedLoop) -> LoopKernels:
+        """This driver's stick test and RK4 step bound to ``loop``'s controller, friction and plant."""
+        assert self._lib is not None
+        return LoopKernels(self._lib, loop)
+
+
+class LoopKernels:
+    """The C stick test and RK4 step of one loop (:class:`~ident.motion.stick_slip.StepKernels`), and its
+    run over the samples (:meth:`run`)."""
+
+    def __init__(self, lib: ctypes.CDLL, loop: ClosedLoop) -> None:
+        f = loop.friction
+        self.lib, self.loop, self.dof = lib, loop, len(f.up)
+        self.gains = [np.ascontiguousarray(a, dtype=float) for a in (loop.ctl.kp, loop.ctl.kd)]
+        self.levels = np.ascontiguousarray(np.concatenate([f.up, f.down, f.excess, f.speed, f.exponent]), dtype=float)
+        self.plant = np.ascontiguousarray(f.rest, dtype=float)
+        self._common = [*map(_pointer, self.gains), _pointer(self.levels), _pointer(self.plant)]
+
+    def settle(self, stage: Stage, x: NDArray[np.float64], v: NDArray[np.float64], at_rest: NDArray[np.bool_]
+               ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+        """The joints that stay stuck and the friction directions (:meth:`ClosedLoop.settle`)."""
+        packed = np.ascontiguousarray(np.concatenate(stage), dtype=float)
+        x, v = (np.ascontiguousarray(a, dtype=float) for a in (x, v))
+        rest = np.ascontiguousarray(at_rest, dtype=np.int32)
+        stuck, direction = np.zeros(self.dof, np.int32), np.zeros(self.dof)
+        _check(self.lib.ident_settle_at(*self._common, _pointer(packed), _pointer(x), _pointer(v), _pointer(rest),
+                                        _pointer(stuck), _pointer(direction)), "in a stick test of the closed loop")
+        return stuck.astype(bool), direction
+
+    def rk4(self, stages: Sequence[Stage], x: NDArray[np.float64], v: NDArray[np.float64], h: float,
+            stuck: NDArray[np.bool_], direction: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """One RK4 step of length ``h`` in a friction mode (:meth:`ClosedLoop._rk4`)."""
+        packed = np.ascontiguousarray(np.concatenate([np.concatenate(s) for s in stages]), dtype=float)
+        x, v, direction = (np.ascontiguousarray(a, dtype=float) for a in (x, v, direction))
+        held = np.ascontiguousarray(stuck, dtype=np.int32)
+        x1, v1 = np.empty(self.dof), np.empty(self.dof)
+        _check(self.lib.ident_rk4_at(*self._common, _pointer(packed), _pointer(x), _pointer(v), h, _pointer(held),
+                                     _pointer(direction), _pointer(x1), _pointer(v1)), "in a step of the closed loop")
+        return x1, v1
+
+    def run(self, k: int, x: NDArray[np.float64], v: NDArray[np.float64], q: NDArray[np.float64],
+            dq: NDArray[np.float64], tau: NDArray[np.float64]) -> int:
+        """Log samples from ``k`` (state ``x``, ``v``, updated in place) into ``q``, ``dq``, ``tau`` and
+        step, up to the last sample or a step with a velocity reversal; returns that sample.
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            A singular mass matrix (as :func:`numpy.linalg.solve` raises on the Python path).
+        """
+        loop = self.loop
+        reference = [np.ascontiguousarray(a, dtype=float) for a in (loop.r_q, loop.r_dq, loop.ff)]
+        at = ctypes.c_longlong(k)
+        status = self.lib.ident_loop(*map(_pointer, reference), *self._common, loop.n, k, loop.h, STICK_SPEED,
+                                     _pointer(x), _pointer(v), _pointer(q), _pointer(dq), _pointer(tau), ctypes.byref(at))
+        _check(status, f"at sample {at.value} of the closed loop")
+        return at.value
+
+
+#: Drivers built, by the identity of their regressor (a regressor need not be hashable).
+_DRIVERS: dict[int, tuple[weakref.ref[Regressor], CompiledLoop | None]] = {}
+
+
+def compiled_loop(regressor: Regressor) -> CompiledLoop | None:
+    """The compiled driver of a tree's closed loop, built once per regressor; ``None`` for a closed
+    chain or without a C compiler."""
+    if regressor.loops is not None:
+        return None
+    known = _DRIVERS.get(id(regressor))
+    if known is None or known[0]() is not regressor:
+        for key in [key for key, (ref, _) in _DRIVERS.items() if ref() is None]:
+            del _DRIVERS[key]
+        driver = CompiledLoop(regressor)
+        known = (weakref.ref(regressor), driver if driver.compiled else None)
+        _DRIVERS[id(regressor)] = known
+    return known[1]
+
+
+def integrate(loop: ClosedLoop, start: NDArray[np.float64] | None = None
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Positions, velocities and logged commands ``(n, dof)`` of ``loop`` at its samples, from the
+    positions ``start`` (default: the reference's first) at the reference's velocity: the C driver
+    where there is one, :meth:`~ident.motion.stick_slip.ClosedLoop.step` for the steps it hands back
+    and everywhere else.
+
+    The logged torque is the instantaneous command at each sample, so samples satisfy the
+    dynamics exactly where no joint sticks; a zero-order-held command would instead lag the
+    differentiated motion by half a sample and bias the fit.
+    """
+    n, dof = loop.n, loop.regressor.dof
+    q, dq, tau = np.empty((n, dof)), np.empty((n, dof)), np.empty((n, dof))
+    x = np.array(loop.r_q[0] if start is None else start, dtype=float)
+    v = loop.r_dq[0].copy()
+    driver = compiled_loop(loop.regressor)
+    kernels = None if driver is None else driver.kernels(loop)
+    loop.kernels = kernels
+    sticky = loop.friction.sticky
+    k = 0
+    while True:
+        if kernels is not None:
+            k = kernels.run(k, x, v, q, dq, tau)
+        else:
+            v = np.where(sticky & (np.abs(v) < STICK_SPEED), 0.0, v)
+            q[k], dq[k], tau[k] = x, v, loop.command(loop.stage(k), x, v)
+        if k == n - 1:
+            return q, dq, tau
+        x, v = (np.array(a, dtype=float) for a in loop.step(k, x, v))
+        k += 1
