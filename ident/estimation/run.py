@@ -94,8 +94,6 @@ def fit_files(model: str | Path, logs: Sequence[str | Path], options: FitOptions
     """
     check_outputs([out], [*logs, *model_inputs(Path(model))], force)
     check_cluster(workers, scheduler, scheduler_timeout)
-    if (workers is not None or scheduler is not None) and options.controller is not None:
-        raise ValueError(f"--estimator {options.estimator}: simulates the closed loop in this process; leave out --workers/--scheduler")
     result = _fit(model, logs, options, workers, scheduler, scheduler_timeout, progress, stage)
     if out is not None:
         write_output(out, result.with_model(model_record(result.model, out)).to_json(), force)
