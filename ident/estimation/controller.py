@@ -35,6 +35,7 @@ from ident.estimation.passes import Replay
 from ident.logs.processing import LogProcessor, Processing, Rows
 from ident.models.robot import Robot
 from ident.motion.simulate import Controller, Noise, Reference, SimulationError, check_length, default_controller, simulate
+from ident.motion.stick_slip import STEP_TIMES_MODE, fastest_mode
 from ident.motion.trajectory import Multisine, csv_reference
 
 #: Control laws a controller file may name (the one ``ident simulate --closed-loop`` runs).
@@ -43,6 +44,10 @@ LAWS = ("pd_feedforward",)
 FEEDFORWARDS = ("full", "rigid", "none")
 #: ``schema`` of a controller file.
 SCHEMA = "ident.controller/1"
+#: Instants of the reference at which the plant's fastest closed-loop mode is checked.
+MODE_SAMPLES = 33
+#: The auxiliary loop is integrated at most this many times faster than asked (:func:`integration_rate`).
+MAX_RATE_FACTOR = 16
 
 
 @dataclass(frozen=True)
@@ -132,6 +137,34 @@ def closed_loop_model(robot: Robot, regressor: Regressor, spec: ControllerSpec) 
     return ClosedLoopModel(spec, Controller(kp, kd, feedforward), reference)
 
 
+def integration_rate(model: ClosedLoopModel, regressor: Regressor, params: NDArray[np.float64], duration: float,
+                     rate_hz: float) -> float:
+    """The rate (Hz) at which the closed loop with the plant ``params`` is integrated: the controller
+    file's ``simulation_rate`` (default the log's ``rate_hz``), raised where the plant's fastest mode
+    needs a shorter RK4 step (:func:`ident.motion.stick_slip.fastest_mode` at :data:`MODE_SAMPLES`
+    instants of the reference; :data:`ident.motion.stick_slip.STEP_TIMES_MODE`). An estimate whose
+    inertia along some direction is far below the truth's speeds its PD loop up (``Kd/M`` grows) until
+    RK4 at the log's rate diverges, although the loop it describes is stable.
+
+    Raises
+    ------
+    ValueError
+        The estimate's mass matrix is not positive definite along the reference, or its fastest mode
+        would need more than :data:`MAX_RATE_FACTOR` times the rate.
+    """
+    base = model.spec.rate or rate_hz
+    fastest = fastest_mode(regressor, params, model.controller, model.reference(np.linspace(0.0, duration, MODE_SAMPLES))[0])
+    if not np.isfinite(fastest):
+        raise ValueError("the current estimate's mass matrix is not positive definite along the reference, so the "
+                         "closed loop it describes diverges; start from a physically consistent estimate")
+    if fastest / STEP_TIMES_MODE > MAX_RATE_FACTOR * base:
+        raise ValueError(f"the closed loop with the current estimate has a mode at {fastest:.3g} rad/s, which needs "
+                         f"integration at {fastest / STEP_TIMES_MODE:.3g} Hz, more than {MAX_RATE_FACTOR} times "
+                         f"{base:g} Hz; the estimate's inertia is far below the controller's (start from a physically "
+                         "consistent estimate)")
+    return max(base, fastest / STEP_TIMES_MODE)
+
+
 def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[np.float64], duration: float,
                   rate_hz: float) -> LogData:
     """The noise-free closed loop with the plant ``params`` over ``duration`` s, sampled at ``rate_hz``.
@@ -141,7 +174,7 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
     ValueError
         The simulation diverges (e.g. an estimate whose mass matrix is not positive definite).
     """
-    sim_rate = model.spec.rate or rate_hz
+    sim_rate = integration_rate(model, regressor, params, duration, rate_hz)
     try:
         with np.errstate(all="ignore"):  # a diverging loop is reported below, not by numpy's warnings
             t, q, dq, tau = simulate(regressor, params, model.reference, duration, sim_rate, np.random.default_rng(0),

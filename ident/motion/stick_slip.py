@@ -280,3 +280,27 @@ def mass_and_bias(regressor: Regressor, params: NDArray[np.float64], coordinates
     out = regressor.at(np.repeat(coordinates[None], dof + 2, axis=0), dqs, acc) @ params
     return (out[2:] - out[1]).T, out[0]
 
+
+#: RK4 steps are kept this short against the loop's fastest mode ``s``: ``h·|s|`` at most this.
+#: RK4 is stable up to ``h·|s|`` ≈ 2.8 on the real and imaginary axes; 1 keeps a margin for the
+#: stick–slip events and for the modes' change along the path (the KR15's true 20 Hz loop at 500 Hz: 0.6).
+STEP_TIMES_MODE = 1.0
+
+
+def fastest_mode(regressor: Regressor, params: NDArray[np.float64], ctl: Controller, q: NDArray[np.float64]) -> float:
+    """The largest ``|s|`` (rad/s) of the PD loop linearised about rest, ``M(q) s² + Kd s + Kp = 0``,
+    over the configurations ``q`` ``(N, dof)`` (a closed chain's solved along them from its home),
+    or ``inf`` where ``M`` is not positive definite (the loop then diverges whatever the step).
+    Viscous friction and the feedforward are left out: at industrial gains ``Kd`` dominates the damping."""
+    dof = regressor.dof
+    worst = 0.0
+    for coordinates in regressor.coordinates(q):
+        mass = mass_and_bias(regressor, params, coordinates, np.zeros(dof))[0]
+        mass = (mass + mass.T) / 2
+        if np.linalg.eigvalsh(mass)[0] <= 0:
+            return float("inf")
+        state = np.block([[np.zeros((dof, dof)), np.eye(dof)],
+                          [-np.linalg.solve(mass, np.diag(ctl.kp)), -np.linalg.solve(mass, np.diag(ctl.kd))]])
+        worst = max(worst, float(np.abs(np.linalg.eigvals(state)).max()))
+    return worst
+
