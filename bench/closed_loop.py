@@ -16,15 +16,23 @@ positions are ``q + n`` quantised by 2^20-count encoders, time stamps get 50 µs
 
 Robots: the KUKA KR15 (6R, ``datasets/kuka_kr15``, viscous and Coulomb friction, rotor inertia)
 and the five-bar closed chain (``datasets/five_bar``). Per robot and position-noise level (three
-levels), one fit log and one held-out log (different random multisines, same controller), and
-per estimator: the median and worst |β̂ − β| in reported σ and in % of |β| (parameters whose
-truth is not 0), the held-out relative torque error ‖τ − Yβ̂‖/‖τ‖ (processed rows), the share of
-base parameters within ±3σ, and the wall time of the fit (min of the runs made). σ: the classical
-covariance of each estimator (the closed-loop estimators support only it).
+levels): ``--seeds`` fit logs (the same reference and controller, independent noise) and one
+held-out log (another multisine). Per estimator, pooled over the seeds' base parameters: the
+median and worst ``|β̂ − β|/σ``, the median and worst error in % of ``|β|`` (parameters whose
+truth is not 0), the **bias**, the RMS over the parameters of the seed-mean of the signed
+``(β̂ − β)/σ`` (about ``1/√seeds`` without bias, when σ is honest), the held-out relative torque
+error ``‖τ − Yβ̂‖/‖τ‖`` (processed rows, median over seeds), the share within ±3σ, the
+iterations (median), and the wall time (min and median of every fit made) with its **cost**, the
+median wall time over WLS's. σ: the classical covariance of each estimator. After the table,
+per robot, one closed loop integrated by the compiled driver against its Python steps
+(:mod:`ident.motion.compiled_loop`), min and median of 3, and ``ratio`` lines for every
+comparison (X > 1: better or faster than the other).
 
 Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/closed_loop.py --quick [--robot NAME]`` (10 s
-logs, the KR15's auxiliary closed loop integrated at 500 Hz, the five-bar's at 1 kHz) or without ``--quick`` (30 s logs, the auxiliary loop
-at the log's 1 kHz: the closed-loop simulations cost most of the time). The times measured are in
+logs, the KR15's auxiliary closed loop integrated at 500 Hz, the five-bar's at 1 kHz, 3 seeds)
+or without ``--quick`` (30 s logs, the auxiliary loops at the log's 1 kHz, 5 seeds). An
+estimate whose fastest closed-loop mode needs it is integrated faster
+(:func:`ident.estimation.controller.integration_rate`). The figures measured are in
 ``docs/concepts/closed-loop.md``.
 """
 
@@ -49,7 +57,7 @@ from ident.estimation.options import FitOptions, fit_logs  # noqa: E402
 from ident.estimation.uncertainty import UncertaintySettings  # noqa: E402
 from ident.motion.compiled_loop import integrate  # noqa: E402
 from ident.motion.simulate import Noise, check_length, default_controller, measure, reachable_multisine  # noqa: E402
-from ident.motion.stick_slip import ClosedLoop  # noqa: E402
+from ident.motion.stick_slip import STICK_SPEED, ClosedLoop  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
 
 #: Per robot: its model, and per mode the log length (s) and the auxiliary loop's rate (Hz; ``None``:
@@ -112,63 +120,115 @@ def held_out_error(setup, data: LogData, beta) -> float:
     return residual_statistics(partial.acc, beta)[1]
 
 
+def loop_speed(setup, traj, duration: float, repeat: int = 3) -> tuple[list[float], list[float]]:
+    """Wall times of one closed loop of the truth at :data:`RATE` integrated by the compiled driver
+    and by the Python steps alone (``repeat`` times each)."""
+    reg = setup.regressor
+    ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0], bandwidth_hz=BANDWIDTH_HZ)
+    t = np.arange(check_length(duration, RATE, reg.dof)) / RATE
+    times: tuple[list[float], list[float]] = ([], [])
+    for compiled, out in ((True, times[0]), (False, times[1])):
+        for _ in range(repeat):
+            start = time.perf_counter()
+            loop = ClosedLoop(reg, reg.nominal, t, traj.evaluate, ctl)
+            if compiled:
+                integrate(loop)
+            else:
+                python_loop(loop)
+            out.append(time.perf_counter() - start)
+    return times
+
+
+def python_loop(loop: ClosedLoop) -> None:
+    """The loop stepped by :meth:`ClosedLoop.step` alone (no compiled kernels): the peer of the compiled driver."""
+    x, v = loop.r_q[0].copy(), loop.r_dq[0].copy()
+    sticky = loop.friction.sticky
+    for k in range(loop.n - 1):
+        v = np.where(sticky & (np.abs(v) < STICK_SPEED), 0.0, v)
+        x, v = loop.step(k, x, v)
+
+
 def main() -> None:
-    """Print the table."""
+    """Print the table and the ratio lines."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="20 s logs, auxiliary loop at 200 Hz (a few minutes)")
-    parser.add_argument("--runs", type=int, default=1, help="fits per estimator for the wall time (min is shown)")
+    parser.add_argument("--quick", action="store_true", help="10 s logs, 3 seeds (a few minutes)")
+    parser.add_argument("--seeds", type=int, default=None, help="fit logs per noise level (default 3 quick, 5 full)")
     parser.add_argument("--robot", choices=("all", *ROBOTS), default="all", help="one robot only")
     args = parser.parse_args()
     mode = "quick" if args.quick else "full"
+    seeds = args.seeds or (3 if args.quick else 5)
     print(f"closed loop, {BANDWIDTH_HZ:g} Hz PD bandwidth + full feedforward; sensed position noise band-limited to "
           f"{NOISE_BAND_HZ:g} Hz; 2^20 encoders, 50 µs jitter, 1 % torque noise; logs at {RATE:g} Hz; σ classical; "
-          f"{mode} mode: " + "; ".join(f"{robot} {modes[mode][0]:g} s logs, auxiliary loop at {modes[mode][1] or RATE:g} Hz"
-                                       for robot, (_, modes) in ROBOTS.items()))
-    print("| robot | pos. noise (rad) | estimator | median |err|/σ | worst |err|/σ | median err % | worst err % "
-          "| held-out err % | ±3σ coverage | iterations | wall s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    ratios: list[str] = []  # after the table: X > 1 where the estimator beats WLS
+          f"{seeds} fit logs per level; {mode} mode: "
+          + "; ".join(f"{robot} {modes[mode][0]:g} s logs, auxiliary loop at {modes[mode][1] or RATE:g} Hz"
+                      for robot, (_, modes) in ROBOTS.items()))
+    print(f"bias: RMS over the parameters of the seed-mean of (β̂ − β)/σ; without bias about 1/√{seeds} = "
+          f"{1 / np.sqrt(seeds):.2f}; cost: median wall time over WLS's")
+    print("| robot | pos. noise (rad) | estimator | median |err|/σ | worst |err|/σ | bias | median err % | worst err % "
+          "| held-out err % | ±3σ coverage | iterations | wall s (min, median) | cost |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    ratios: list[str] = []
     for robot, (path, modes) in ROBOTS.items():
         if args.robot not in ("all", robot):
             continue
         duration, aux_rate = modes[mode]
         setup = setup_model(path, None, None)
         truth = setup.base.nominal_beta(setup.regressor.nominal)
+        nonzero = np.abs(truth) > 1e-9 * np.abs(truth).max()
         fit_traj, test_traj = trajectory(setup, 11), trajectory(setup, 12)
         for k, level in enumerate(LEVELS):
-            data, ctl = log(setup, fit_traj, duration, level, 100 + k, "fit")
             test, _ = log(setup, test_traj, duration, level, 200 + k, "held-out")
-            worst: dict[str, tuple[float, float]] = {}  # estimator: (worst |err|/σ, wall s)
+            fits = [log(setup, fit_traj, duration, level, 1000 * (k + 1) + s, "fit") for s in range(seeds)]
+            summary: dict[str, dict[str, float]] = {}
+            lines: list[tuple[str, str]] = []  # (estimator, row without its cost), printed once WLS's time is known
             for name in ESTIMATORS:
                 closed = name in ("iv", "didim")
-                options = FitOptions(name, uncertainty=UncertaintySettings("classical"),
-                                     controller=spec(setup, ctl, fit_traj, aux_rate) if closed else None)
-                times = []
-                for _ in range(args.runs):
+                z, pct, held, iterations, walls, failures = [], [], [], [], [], []
+                for data, ctl in fits:
+                    options = FitOptions(name, uncertainty=UncertaintySettings("classical"),
+                                         controller=spec(setup, ctl, fit_traj, aux_rate) if closed else None)
                     start = time.perf_counter()
                     try:
                         result = fit_logs(setup, [data], options)
                     except ValueError as exc:
-                        print(f"| {robot} | {level:g} | {name} | failed: {str(exc).split(';')[0]} | | | | | | | |")
-                        break
-                    times.append(time.perf_counter() - start)
-                else:
+                        failures.append(str(exc).split(";")[0])
+                        continue
+                    walls.append(time.perf_counter() - start)
                     err = np.asarray(result.values) - truth
-                    std = np.array([p.std for p in result.parameters])
-                    z = np.abs(err) / std
-                    nonzero = np.abs(truth) > 1e-9 * np.abs(truth).max()
-                    pct = 100 * np.abs(err[nonzero]) / np.abs(truth[nonzero])
-                    iterations = result.robust.get("iterations", "") if result.robust else ""
-                    print(f"| {robot} | {level:g} | {name} | {np.median(z):.3g} | {z.max():.3g} | {np.median(pct):.3g} | "
-                          f"{pct.max():.3g} | {held_out_error(setup, test, np.asarray(result.values)):.3g} | "
-                          f"{100 * np.mean(z <= 3):.0f} % | {iterations} | {min(times):.2f} |", flush=True)
-                    worst[name] = (float(z.max()), min(times))
+                    z.append(err / np.array([p.std for p in result.parameters]))
+                    pct.append(100 * np.abs(err[nonzero]) / np.abs(truth[nonzero]))
+                    held.append(held_out_error(setup, test, np.asarray(result.values)))
+                    if result.robust:
+                        iterations.append(result.robust.get("iterations", 0))
+                if not z:
+                    lines.append((name, f"| {robot} | {level:g} | {name} | failed {len(failures)}/{seeds}: {failures[0]} "
+                                        "| | | | | | | | |"))
+                    continue
+                zs, pcts = np.array(z), np.concatenate(pct)
+                bias = float(np.sqrt(np.mean(zs.mean(axis=0) ** 2)))
+                summary[name] = {"worst": float(np.abs(zs).max()), "bias": bias, "wall": float(np.median(walls)),
+                                 "complete": float(not failures)}
+                failed = f" (failed {len(failures)}/{seeds}: {failures[0]})" if failures else ""
+                lines.append((name, f"| {robot} | {level:g} | {name} | {np.median(np.abs(zs)):.3g} | {np.abs(zs).max():.3g} | "
+                                    f"{bias:.3g}{failed} | {np.median(pcts):.3g} | {pcts.max():.3g} | {np.median(held):.3g} | "
+                                    f"{100 * np.mean(np.abs(zs) <= 3):.0f} % | {np.median(iterations) if iterations else ''} | "
+                                    f"{min(walls):.3f}, {np.median(walls):.3f} |"))
+            wls_wall = summary.get("wls", {}).get("wall", float("nan"))
+            for name, line in lines:
+                cost = summary[name]["wall"] / wls_wall if name in summary else float("nan")
+                print(line + (f" {cost:.3g} |" if name in summary else ""), flush=True)
             for name in ("iv", "didim", "tls"):
-                if "wls" in worst and name in worst:
-                    ratios.append(f"{robot}, {level:g} rad, {name} against wls: worst |err|/σ wls / {name}: ratio "
-                                  f"{worst['wls'][0] / worst[name][0]:.2f}; wall time wls / {name}: ratio "
-                                  f"{worst['wls'][1] / worst[name][1]:.3f}")
-
+                if "wls" in summary and name in summary:
+                    w, e = summary["wls"], summary[name]
+                    partial = "" if e["complete"] else " (not every seed's fit ran: see the table)"
+                    ratios.append(f"{robot}, {level:g} rad, {name} against wls{partial}: bias wls / {name}: ratio "
+                                  f"{w['bias'] / e['bias']:.2f}; worst |err|/σ wls / {name}: ratio {w['worst'] / e['worst']:.2f}; "
+                                  f"wall time wls / {name}: ratio {w['wall'] / e['wall']:.3f} ({name} costs "
+                                  f"{e['wall'] / w['wall']:.2g} WLS fits)")
+        compiled, python = loop_speed(setup, fit_traj, duration)
+        ratios.append(f"{robot}, one {duration:g} s closed loop at {RATE:g} Hz, compiled driver against Python steps: "
+                      f"{min(compiled):.3f} / {np.median(compiled):.3f} s against {min(python):.3f} / {np.median(python):.3f} s "
+                      f"(min / median of 3): ratio {min(python) / min(compiled):.1f}")
     print()
     print("\n".join(ratios))
 
