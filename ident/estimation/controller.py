@@ -34,8 +34,9 @@ from ident.estimation.first_pass import BaseRows, LogData
 from ident.estimation.passes import Replay
 from ident.logs.processing import LogProcessor, Processing, Rows
 from ident.models.robot import Robot
-from ident.motion.simulate import Controller, Noise, Reference, SimulationError, check_length, default_controller, simulate
-from ident.motion.stick_slip import STEP_TIMES_MODE, fastest_mode
+from ident.motion.compiled_loop import integrate
+from ident.motion.simulate import Controller, Reference, SimulationError, check_finite, check_length, default_controller
+from ident.motion.stick_slip import STEP_TIMES_MODE, ClosedLoop, fastest_mode
 from ident.motion.trajectory import Multisine, csv_reference
 
 #: Control laws a controller file may name (the one ``ident simulate --closed-loop`` runs).
@@ -105,6 +106,9 @@ class ClosedLoopModel:
     spec: ControllerSpec
     controller: Controller
     reference: Reference
+    #: The loops integrated so far, by sample count and rate (:func:`simulated_log` reuses their
+    #: reference and feedforward: only the plant changes from one iteration to the next).
+    loops: dict[tuple[int, float], ClosedLoop] = dataclasses.field(default_factory=dict, compare=False, repr=False)
 
 
 def closed_loop_model(robot: Robot, regressor: Regressor, spec: ControllerSpec) -> ClosedLoopModel:
@@ -176,9 +180,15 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
     """
     sim_rate = integration_rate(model, regressor, params, duration, rate_hz)
     try:
+        n = check_length(duration, sim_rate, regressor.dof)
+        if (n, sim_rate) not in model.loops:
+            model.loops[n, sim_rate] = ClosedLoop(regressor, regressor.nominal, np.arange(n) / sim_rate, model.reference,
+                                                  model.controller)
+        loop = model.loops[n, sim_rate].with_plant(params)
         with np.errstate(all="ignore"):  # a diverging loop is reported below, not by numpy's warnings
-            t, q, dq, tau = simulate(regressor, params, model.reference, duration, sim_rate, np.random.default_rng(0),
-                                     Noise(), model.controller)
+            q, dq, tau = integrate(loop)
+        check_finite(q, dq, tau)
+        t = loop.t
     except (SimulationError, LoopError, np.linalg.LinAlgError, MemoryError) as exc:
         # a diverging closed chain can ask the closure solver for a path of any length (MemoryError)
         raise ValueError(f"the closed loop simulated with the current estimate diverged ({str(exc) or type(exc).__name__}); "

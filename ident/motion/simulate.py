@@ -286,10 +286,21 @@ def simulate(
         tau = regressor.torques(q, dq, ddq, params)
     else:
         q, dq, tau = integrate(ClosedLoop(regressor, params, t, reference, controller))
+    check_finite(q, dq, tau)
+    return measure(t, q, dq, tau, noise, rng)
+
+
+def check_finite(q: NDArray[np.float64], dq: NDArray[np.float64], tau: NDArray[np.float64]) -> None:
+    """Refuse a simulation that is not finite.
+
+    Raises
+    ------
+    SimulationError
+        A position, velocity or torque is not finite.
+    """
     if not (np.isfinite(q).all() and np.isfinite(dq).all() and np.isfinite(tau).all()):
         raise SimulationError("the simulated positions, velocities or torques are not finite; check the trajectory "
                               "and, closed loop, that the model's mass matrix is positive definite")
-    return measure(t, q, dq, tau, noise, rng)
 
 
 def measure(t: NDArray[np.float64], q: NDArray[np.float64], dq: NDArray[np.float64], tau: NDArray[np.float64],

@@ -14,6 +14,7 @@ integration in generated C.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -168,6 +169,14 @@ class ClosedLoop:
         self._last: tuple[tuple[bytes, bytes], tuple[NDArray[np.float64], NDArray[np.float64]]] | None = None
         #: Kernels that replace :meth:`settle` and :meth:`_rk4` (``None``: these, in Python).
         self.kernels: StepKernels | None = None
+
+    def with_plant(self, params: NDArray[np.float64]) -> ClosedLoop:
+        """This loop (grid, reference, controller and feedforward, not evaluated again) with the plant ``params``."""
+        other = copy.copy(self)
+        other.friction = Coulomb.of(self.regressor, params)
+        other.solved = self.regressor.coordinates(self.r_q[0])[0]
+        other._last, other.kernels = None, None
+        return other
 
     def stage(self, i: int) -> Stage:
         """Reference at grid point ``i`` (sample instants, then step midpoints)."""
