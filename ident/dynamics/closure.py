@@ -150,6 +150,8 @@ class LoopSystem:
     _compiled_newton: NewtonBatch = field(repr=False, compare=False)
     _compiled_motion: MotionBatch = field(repr=False, compare=False)
     _cones: BatchFunction = field(repr=False, compare=False)
+    #: The compiled solvers' CasADi functions, for other C drivers: Newton's F(q_p, q_a), vec J(q), γ(q, v).
+    solver_functions = property(lambda s: (s._compiled_newton.function, s._compiled_motion.jacobian, s._compiled_motion.gamma))
 
     @property
     def n_free(self) -> int:
@@ -304,7 +306,7 @@ class LoopSystem:
             steps = max(1, int(np.ceil(np.max(np.abs(gap)) / CONTINUATION_STEP)))
             for s in range(1, steps + 1):
                 q, residual, hadamard = self.solve((origin + gap * s / steps)[None], current[u_idx][None], known)
-                self._check(q, residual, hadamard, np.array([k if samples is None else samples[k]]), known)
+                self.check(q, residual, hadamard, np.array([k if samples is None else samples[k]]), known)
                 current = q[0]
             out[k] = current
         return out
@@ -333,14 +335,14 @@ class LoopSystem:
         if n == 1 and start is not None and known is None and self._near(q_k[0], start):
             # one sample next to a solved configuration (a simulation step): one solve from it
             q, residual, hadamard = self.solve(q_k, np.asarray(start, dtype=float)[None, u_idx])
-            self._check(q, residual, hadamard, np.zeros(1, np.intp))
+            self.check(q, residual, hadamard, np.zeros(1, np.intp))
             return q
         anchors = _anchors(q_k)
         solved = self._chain(q_k, anchors, self.home if start is None else np.asarray(start, dtype=float), known)
         guess = (np.column_stack([np.interp(np.arange(n), anchors, solved[:, j]) for j in u_idx]) if u_idx
                  else np.zeros((n, 0)))
         q, residual, hadamard = self.solve(q_k, guess, known)
-        self._check(q, residual, hadamard, np.arange(n), known)
+        self.check(q, residual, hadamard, np.arange(n), known)
         return q
 
     def _near(self, q_a: NDArray[np.float64], start: NDArray[np.float64]) -> bool:
@@ -366,11 +368,12 @@ class LoopSystem:
                                                             tol=CLOSURE_TOL)
         q = np.empty((len(path), self.n_free))
         q[:, k_idx], q[:, u_idx] = path, x
-        self._check(q, residual, hadamard, np.repeat(anchors, steps), known)
+        self.check(q, residual, hadamard, np.repeat(anchors, steps), known)
         return q[ends]
 
-    def _check(self, q: NDArray[np.float64], residual: NDArray[np.float64], hadamard: NDArray[np.float64],
-               samples: NDArray[np.intp], known: tuple[int, ...] | None = None) -> None:
+    def check(self, q: NDArray[np.float64], residual: NDArray[np.float64], hadamard: NDArray[np.float64],
+              samples: NDArray[np.intp], known: tuple[int, ...] | None = None) -> None:
+        """Raise the LoopError of the first failed :meth:`solve` result (``samples`` numbers the rows)."""
         k_idx, _, what = self._split(known)
         bad = np.flatnonzero(residual > FAIL_TOL)
         if len(bad):

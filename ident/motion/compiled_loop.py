@@ -32,34 +32,40 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.dynamics.regressor import Regressor
+from ident.motion.compiled_chain import DIVERGED, FAILED, chain_kernel, raise_failure
 from ident.motion.stick_slip import STICK_SPEED, ClosedLoop, Stage
 from ident.runtime import codegen
 from ident.runtime.batch_newton import LU_SOURCE
 
-_DRIVER = """
+_HEADER = """
 #include <float.h>
 #define ND {dof}
 typedef struct {{
   const double *kp, *kd, *up, *down, *excess, *speed, *expo, *p;
+  double *solved, *fail;  /* closed chains: the configuration solved at the step's start; a failed solve */
 }} ident_ctx;
 /* One stage's reference: positions, velocities, feedforward torque. */
 typedef struct {{
   const double *q, *dq, *ff;
 }} ident_stage;
 
-static ident_ctx ident_context(const double* kp, const double* kd, const double* fr, const double* p) {{
-  ident_ctx c = {{kp, kd, fr, fr + ND, fr + 2 * ND, fr + 3 * ND, fr + 4 * ND, p}};
+static ident_ctx ident_context(const double* kp, const double* kd, const double* fr, const double* p, double* solved,
+                               double* fail) {{
+  ident_ctx c = {{kp, kd, fr, fr + ND, fr + 2 * ND, fr + 3 * ND, fr + 4 * ND, p, solved, fail}};
   return c;
 }}
 
 static double ident_sign(double a) {{ return (double)((a > 0.0) - (a < 0.0)); }}
+"""
 
-/* M (row-major) and h at (x, v); 0 on success. */
+#: ``ident_dyn`` and ``ident_start`` of a tree (a closed chain's: :mod:`ident.motion.compiled_chain`).
+_TREE = """
+/* M (row-major) and h at (x, v); 0 on success, 2 when the model cannot be evaluated. */
 static int ident_dyn(const ident_ctx* c, const double* x, const double* v, double* m, double* b) {{
 {work}
   double out[ND * ND + ND];
   arg[0] = x; arg[1] = v; arg[2] = c->p; res[0] = out;
-  if ({name}(arg, res, iw, w, 0)) return 1;
+  if ({name}(arg, res, iw, w, 0)) return 2;
   for (int i = 0; i < ND; ++i) {{
     for (int j = 0; j < ND; ++j) m[i * ND + j] = out[j * ND + i];
     b[i] = out[ND * ND + i];
@@ -67,6 +73,11 @@ static int ident_dyn(const ident_ctx* c, const double* x, const double* v, doubl
   return 0;
 }}
 
+/* The configuration a step starts from: a tree's positions are its coordinates. */
+static int ident_start(ident_ctx* c, const double* x) {{ (void)c; (void)x; return 0; }}
+"""
+
+_STEPS = """
 /* The controller's torque. */
 static double ident_command(const ident_ctx* c, ident_stage s, int j, const double* x, const double* v) {{
   return s.ff[j] + c->kp[j] * (s.q[j] - x[j]) + c->kd[j] * (s.dq[j] - v[j]);
@@ -96,11 +107,12 @@ static int ident_reduced(const double* m, const double* r, const int* stuck, dou
   return 0;
 }}
 
-/* Accelerations with the stuck joints held (ClosedLoop.accel); 0, 2 (evaluation) or 3 (singular). */
+/* Accelerations with the stuck joints held (ClosedLoop.accel); 0, 3 (singular) or ident_dyn's status. */
 static int ident_accel(const ident_ctx* c, ident_stage s, const double* x, const double* v, const int* stuck,
                        const double* dir, double* a) {{
   double m[ND * ND], b[ND], f[ND], r[ND];
-  if (ident_dyn(c, x, v, m, b)) return 2;
+  int e = ident_dyn(c, x, v, m, b);
+  if (e) return e;
   ident_friction(c, dir, v, f);
   for (int j = 0; j < ND; ++j) r[j] = ident_command(c, s, j, x, v) - b[j] - f[j];
   return ident_reduced(m, r, stuck, a) ? 3 : 0;
@@ -113,7 +125,8 @@ static int ident_settle(const ident_ctx* c, ident_stage s, const double* x, cons
   for (int j = 0; j < ND; ++j) {{ dir[j] = ident_sign(v[j]); stuck[j] = at_rest[j] != 0; any |= stuck[j]; }}
   if (!any) return 0;
   double m[ND * ND], b[ND], rhs[ND], f[ND], r[ND], a[ND], ups[ND], dns[ND], scale[ND];
-  if (ident_dyn(c, x, v, m, b)) return 2;
+  int e = ident_dyn(c, x, v, m, b);
+  if (e) return e;
   for (int j = 0; j < ND; ++j) {{
     rhs[j] = ident_command(c, s, j, x, v) - b[j];
     ups[j] = c->up[j] + c->excess[j];
@@ -162,29 +175,31 @@ static int ident_rk4(const ident_ctx* c, ident_stage s0, ident_stage s1, ident_s
 }}
 
 /* The kernels of a cut step, for ClosedLoop.step: stages given as 3 x 3 x ND (q, dq, ff of each). */
-int ident_settle_at(const double* kp, const double* kd, const double* fr, const double* p, const double* stage,
-                    const double* x, const double* v, const int* at_rest, int* stuck, double* dir) {{
-  ident_ctx c = ident_context(kp, kd, fr, p);
+int ident_settle_at(const double* kp, const double* kd, const double* fr, const double* p, double* solved,
+                    double* fail, const double* stage, const double* x, const double* v, const int* at_rest, int* stuck,
+                    double* dir) {{
+  ident_ctx c = ident_context(kp, kd, fr, p, solved, fail);
   ident_stage s = {{stage, stage + ND, stage + 2 * ND}};
   return ident_settle(&c, s, x, v, at_rest, stuck, dir);
 }}
 
-int ident_rk4_at(const double* kp, const double* kd, const double* fr, const double* p, const double* stages,
-                 const double* x, const double* v, double h, const int* stuck, const double* dir, double* x1, double* v1) {{
-  ident_ctx c = ident_context(kp, kd, fr, p);
+int ident_rk4_at(const double* kp, const double* kd, const double* fr, const double* p, double* solved, double* fail,
+                 const double* stages, const double* x, const double* v, double h, const int* stuck, const double* dir,
+                 double* x1, double* v1) {{
+  ident_ctx c = ident_context(kp, kd, fr, p, solved, fail);
   ident_stage s[3];
   for (int i = 0; i < 3; ++i) {{ s[i].q = stages + 3 * i * ND; s[i].dq = s[i].q + ND; s[i].ff = s[i].q + 2 * ND; }}
   return ident_rk4(&c, s[0], s[1], s[2], x, v, h, stuck, dir, x1, v1);
 }}
 
 /* From sample k0 with state (x, v): log each sample and step, until the last sample or a step with a
-   velocity reversal. *at is that sample (logged; x, v its state); a diverging state fills the rest with
-   NaN and ends at the last sample. The reference rq, rdq, ff holds the n samples, then the n - 1 step
-   midpoints. Returns 0, 2 or 3 (ident_accel). */
+   velocity reversal. *at is that sample (logged; x, v its state; a closed chain's solved, its configuration);
+   a diverging state fills the rest with NaN and ends at the last sample. The reference rq, rdq, ff holds the
+   n samples, then the n - 1 step midpoints. Returns 0, 2 or 3 (ident_accel), or a closed chain's 4 or 5. */
 int ident_loop(const double* rq, const double* rdq, const double* ff, const double* kp, const double* kd,
-               const double* fr, const double* p, long long n, long long k0, double h, double stick,
-               double* x, double* v, double* q, double* dq, double* tau, long long* at) {{
-  ident_ctx c = ident_context(kp, kd, fr, p);
+               const double* fr, const double* p, double* solved, double* fail, long long n, long long k0, double h,
+               double stick, double* x, double* v, double* q, double* dq, double* tau, long long* at) {{
+  ident_ctx c = ident_context(kp, kd, fr, p, solved, fail);
   int sticky[ND], at_rest[ND], stuck[ND];
   double dir[ND], x1[ND], v1[ND];
   for (int j = 0; j < ND; ++j) sticky[j] = (c.up[j] + c.excess[j] > 0.0) || (c.down[j] + c.excess[j] > 0.0);
@@ -201,7 +216,8 @@ int ident_loop(const double* rq, const double* rdq, const double* ff, const doub
     ident_stage s1 = {{rq + (n + k) * ND, rdq + (n + k) * ND, ff + (n + k) * ND}};
     ident_stage s2 = {{rq + (k + 1) * ND, rdq + (k + 1) * ND, ff + (k + 1) * ND}};
     for (int j = 0; j < ND; ++j) at_rest[j] = sticky[j] && v[j] == 0.0;
-    int e = ident_settle(&c, s0, x, v, at_rest, stuck, dir);
+    int e = ident_start(&c, x);
+    if (!e) e = ident_settle(&c, s0, x, v, at_rest, stuck, dir);
     if (!e) e = ident_rk4(&c, s0, s1, s2, x, v, h, stuck, dir, x1, v1);
     if (e) return e;
     int finite = 1, crossed = 0;
@@ -246,22 +262,26 @@ def _pointer(a: NDArray[np.float64] | NDArray[np.int32]) -> int:
 
 
 class CompiledLoop(codegen.Compiled):
-    """The C driver of one tree's closed loop (module docstring); ``_lib`` is ``None`` without a compiler."""
+    """The C driver of one robot's closed loop (module docstring); ``_lib`` is ``None`` without a compiler."""
 
     def __init__(self, regressor: Regressor) -> None:
         self.dof = regressor.dof
-        self.function = dynamics_function(regressor)
+        if regressor.loops is None:
+            self.functions = [dynamics_function(regressor)]
+            self.dynamics = _TREE.format(work=codegen.work_arrays(self.functions), name=self.functions[0].name())
+        else:
+            self.functions, self.dynamics = chain_kernel(regressor)
         self._lib = self._compile()
 
     def _compile(self) -> ctypes.CDLL | None:
-        source = codegen.generate("ident_loop_model", [self.function]) + LU_SOURCE + _DRIVER.format(
-            dof=self.dof, work=codegen.work_arrays([self.function]), name=self.function.name())
+        source = (codegen.generate("ident_loop_model", self.functions) + LU_SOURCE + _HEADER.format(dof=self.dof)
+                  + self.dynamics + _STEPS.format())
         p, n, d = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
-        lib = codegen.load(source, "ident_loop", [p] * 7 + [n, n, d, d] + [p] * 6,
+        lib = codegen.load(source, "ident_loop", [p] * 9 + [n, n, d, d] + [p] * 6,
                            "the closed loop is integrated in Python (slower)")
         if lib is not None:
-            lib.ident_settle_at.argtypes, lib.ident_settle_at.restype = [p] * 10, ctypes.c_int
-            lib.ident_rk4_at.argtypes, lib.ident_rk4_at.restype = [p] * 7 + [d] + [p] * 4, ctypes.c_int
+            lib.ident_settle_at.argtypes, lib.ident_settle_at.restype = [p] * 12, ctypes.c_int
+            lib.ident_rk4_at.argtypes, lib.ident_rk4_at.restype = [p] * 9 + [d] + [p] * 4, ctypes.c_int
         return lib
 
     def kernels(self, loop: ClosedLoop) -> LoopKernels:
@@ -276,11 +296,30 @@ class LoopKernels:
 
     def __init__(self, lib: ctypes.CDLL, loop: ClosedLoop) -> None:
         f = loop.friction
-        self.lib, self.loop, self.dof = lib, loop, len(f.up)
+        self.lib, self.loop, self.dof, self.loops = lib, loop, len(f.up), loop.regressor.loops
         self.gains = [np.ascontiguousarray(a, dtype=float) for a in (loop.ctl.kp, loop.ctl.kd)]
         self.levels = np.ascontiguousarray(np.concatenate([f.up, f.down, f.excess, f.speed, f.exponent]), dtype=float)
         self.plant = np.ascontiguousarray(f.rest, dtype=float)
+        #: A closed chain's failed solve, as the C kernel reports it (compiled_chain).
+        self.fail = np.zeros(0 if self.loops is None else self.loops.n_free + 2)
+        #: The sample of the step :meth:`run` handed back (the one :meth:`settle` and :meth:`rk4` then serve).
+        self.at = 0
         self._common = [*map(_pointer, self.gains), _pointer(self.levels), _pointer(self.plant)]
+
+    def _chain(self, solved: NDArray[np.float64] | None) -> list[int | None]:
+        """The arguments ``solved`` and ``fail`` of the C functions (``NULL`` for a tree)."""
+        return [None, None] if solved is None else [_pointer(solved), _pointer(self.fail)]
+
+    def _solved(self) -> NDArray[np.float64] | None:
+        """A closed chain's configuration solved at the step's start (``ClosedLoop.solved``), a copy."""
+        return None if self.loops is None else np.array(self.loop.solved, dtype=float)
+
+    def _check(self, status: int, where: str) -> None:
+        """Raise what the Python path raises for a failed C kernel at sample :attr:`at`."""
+        if status in (FAILED, DIVERGED):
+            assert self.loops is not None
+            raise_failure(self.loops, status, self.fail, self.at)
+        _check(status, where)
 
     def settle(self, stage: Stage, x: NDArray[np.float64], v: NDArray[np.float64], at_rest: NDArray[np.bool_]
                ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
@@ -289,8 +328,10 @@ class LoopKernels:
         x, v = (np.ascontiguousarray(a, dtype=float) for a in (x, v))
         rest = np.ascontiguousarray(at_rest, dtype=np.int32)
         stuck, direction = np.zeros(self.dof, np.int32), np.zeros(self.dof)
-        _check(self.lib.ident_settle_at(*self._common, _pointer(packed), _pointer(x), _pointer(v), _pointer(rest),
-                                        _pointer(stuck), _pointer(direction)), "in a stick test of the closed loop")
+        solved = self._solved()
+        self._check(self.lib.ident_settle_at(*self._common, *self._chain(solved), _pointer(packed), _pointer(x), _pointer(v),
+                                             _pointer(rest), _pointer(stuck), _pointer(direction)),
+                    "in a stick test of the closed loop")
         return stuck.astype(bool), direction
 
     def rk4(self, stages: Sequence[Stage], x: NDArray[np.float64], v: NDArray[np.float64], h: float,
@@ -300,26 +341,38 @@ class LoopKernels:
         x, v, direction = (np.ascontiguousarray(a, dtype=float) for a in (x, v, direction))
         held = np.ascontiguousarray(stuck, dtype=np.int32)
         x1, v1 = np.empty(self.dof), np.empty(self.dof)
-        _check(self.lib.ident_rk4_at(*self._common, _pointer(packed), _pointer(x), _pointer(v), h, _pointer(held),
-                                     _pointer(direction), _pointer(x1), _pointer(v1)), "in a step of the closed loop")
+        solved = self._solved()
+        self._check(self.lib.ident_rk4_at(*self._common, *self._chain(solved), _pointer(packed), _pointer(x), _pointer(v),
+                                          h, _pointer(held), _pointer(direction), _pointer(x1), _pointer(v1)),
+                    "in a step of the closed loop")
         return x1, v1
 
     def run(self, k: int, x: NDArray[np.float64], v: NDArray[np.float64], q: NDArray[np.float64],
             dq: NDArray[np.float64], tau: NDArray[np.float64]) -> int:
         """Log samples from ``k`` (state ``x``, ``v``, updated in place) into ``q``, ``dq``, ``tau`` and
-        step, up to the last sample or a step with a velocity reversal; returns that sample.
+        step, up to the last sample or a step with a velocity reversal; returns that sample (a closed
+        chain's ``ClosedLoop.solved`` is then its configuration, as the steps in between left it).
 
         Raises
         ------
         numpy.linalg.LinAlgError
             A singular mass matrix (as :func:`numpy.linalg.solve` raises on the Python path).
+        ident.dynamics.closure.LoopError
+            A closed chain's loops do not close, or only near a singularity, at a stage (as
+            :meth:`~ident.dynamics.closure.LoopSystem.positions` raises it), or the loop diverged
+            (:mod:`ident.motion.compiled_chain`).
         """
         loop = self.loop
         reference = [np.ascontiguousarray(a, dtype=float) for a in (loop.r_q, loop.r_dq, loop.ff)]
         at = ctypes.c_longlong(k)
-        status = self.lib.ident_loop(*map(_pointer, reference), *self._common, loop.n, k, loop.h, STICK_SPEED,
-                                     _pointer(x), _pointer(v), _pointer(q), _pointer(dq), _pointer(tau), ctypes.byref(at))
-        _check(status, f"at sample {at.value} of the closed loop")
+        solved = self._solved()
+        status = self.lib.ident_loop(*map(_pointer, reference), *self._common, *self._chain(solved), loop.n, k, loop.h,
+                                     STICK_SPEED, _pointer(x), _pointer(v), _pointer(q), _pointer(dq), _pointer(tau),
+                                     ctypes.byref(at))
+        self.at = at.value
+        if solved is not None:
+            loop.solved = solved
+        self._check(status, f"at sample {at.value} of the closed loop")
         return at.value
 
 
@@ -328,9 +381,9 @@ _DRIVERS: dict[int, tuple[weakref.ref[Regressor], CompiledLoop | None]] = {}
 
 
 def compiled_loop(regressor: Regressor) -> CompiledLoop | None:
-    """The compiled driver of a tree's closed loop, built once per regressor; ``None`` for a closed
-    chain or without a C compiler."""
-    if regressor.loops is not None:
+    """The compiled driver of a robot's closed loop, built once per regressor; ``None`` without a C
+    compiler (or for loops that leave no passive joint to solve)."""
+    if regressor.loops is not None and not regressor.loops.passive:
         return None
     known = _DRIVERS.get(id(regressor))
     if known is None or known[0]() is not regressor:

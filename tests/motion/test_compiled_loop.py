@@ -10,7 +10,6 @@
 * The mass matrix and bias of :func:`dynamics_function` are the regressor's
   (``M e_i = τ(q, 0, e_i) − τ(q, 0, 0)``, ``h = τ(q, dq, 0)``) at random states.
 * Without a compiler (``CC`` pointing nowhere) the loop runs in Python with a ``CompilerWarning``.
-* A closed chain has no compiled driver (its passive positions are solved at every stage).
 """
 
 from __future__ import annotations
@@ -96,8 +95,3 @@ def test_without_a_compiler_python_runs(kr15, monkeypatch, tmp_path) -> None:
     monkeypatch.setattr(compiled_loop, "_DRIVERS", {})
     with pytest.warns(CompilerWarning, match="integrated in Python"):
         assert compiled_loop.compiled_loop(reg) is None
-
-
-def test_closed_chain_has_no_driver() -> None:
-    reg = build_regressor(load_model(FIVE_BAR))
-    assert compiled_loop.compiled_loop(reg) is None
