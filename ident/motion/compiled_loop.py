@@ -17,8 +17,13 @@ there, and the stages in between need the reference at arbitrary instants) is ha
 sample. Both paths compute the same quantities in the same order, up to the round-off of the
 dense solves (C's LU against LAPACK's).
 
-Closed chains (their passive positions solved at every stage) and machines without a C compiler
-use :meth:`~ident.motion.stick_slip.ClosedLoop.step` for every sample.
+A closed chain's ``M`` and ``h`` come from the kernel of :mod:`ident.motion.compiled_chain`
+instead: its passive positions solved by Newton's method at every stage from the configuration
+solved at the step's start (``ClosedLoop.solved``, which the driver updates at each step as
+:meth:`~ident.motion.stick_slip.ClosedLoop.step` does and hands over with each event step), then
+the motion maps and the regressor; a loop that does not close, closes only near a singularity
+or diverges raises :class:`~ident.dynamics.closure.LoopError` naming the sample. Machines without
+a C compiler use :meth:`~ident.motion.stick_slip.ClosedLoop.step` for every sample.
 """
 
 from __future__ import annotations
