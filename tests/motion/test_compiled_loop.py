@@ -24,10 +24,11 @@
   (:func:`~ident.motion.stick_slip.mass_and_bias`) at solved states along a motion.
 * A five-bar started at its fold (both elbows at one point, where the tip is undetermined) fails
   with the Python path's ``LoopError`` message; the C driver names the sample it fails at.
-* An uncontrolled five-bar falls into its fold singularity, where the velocities blow up: the C
+* An uncontrolled five-bar swings down into its lower fold, where the velocities blow up: the C
   driver stops with a ``LoopError`` "diverged" within a few MB of memory (the Python path asks
   the continuation for a path of 1e10 points there).
-* Without a compiler (``CC`` pointing nowhere) the loop runs in Python with a ``CompilerWarning``.
+* Without a compiler (``CC`` pointing nowhere) the loop, a tree's or a closed chain's, runs in Python
+  with a ``CompilerWarning``.
 """
 
 from __future__ import annotations
@@ -128,6 +129,18 @@ def test_without_a_compiler_python_runs(kr15, monkeypatch, tmp_path) -> None:
         assert compiled_loop.compiled_loop(reg) is None
 
 
+def test_without_a_compiler_a_closed_chain_runs_in_python(five_bar, monkeypatch, tmp_path) -> None:
+    reg, _ = five_bar
+    home = reg.loops.home[list(reg.loops.actuated)]
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    monkeypatch.setenv("IDENT_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(compiled_loop, "_DRIVERS", {})
+    loop = ClosedLoop(reg, reg.nominal, np.arange(21) / 1000.0, _rest(reg, home), default_controller(reg, reg.nominal, home))
+    with pytest.warns(CompilerWarning, match="integrated in Python"):
+        q, _, _ = compiled_loop.integrate(loop)
+    assert loop.kernels is None and np.all(np.isfinite(q))
+
+
 def _friction(reg, offset: float) -> np.ndarray:
     """The nominal parameters with the actuated joints' Stribeck excess half their Coulomb level and
     an offset ``offset`` times it."""
@@ -220,7 +233,6 @@ def test_a_loop_that_does_not_close_raises_pythons_error(five_bar, monkeypatch) 
         with pytest.raises(LoopError) as err:
             compiled_loop.integrate(loop, start=fold)
         messages.append(str(err.value))
-        kernels = loop.kernels
     monkeypatch.undo()
     assert messages[0] == messages[1] and messages[0].startswith("sample 0: loop 'tip' does not close"), messages
     assert "\n" not in messages[0]
@@ -233,8 +245,9 @@ def test_a_loop_that_does_not_close_raises_pythons_error(five_bar, monkeypatch) 
 
 
 def test_a_diverging_chain_stops_in_bounded_memory(five_bar) -> None:
-    """No torque at all: the five-bar falls under gravity into its fold."""
-    reg, fold = five_bar
+    """No torque at all: the five-bar swings down under gravity into its lower fold (both elbows
+    at the cranks' circles' lower intersection, reached after about 0.74 s)."""
+    reg, _ = five_bar
     home = reg.loops.home[list(reg.loops.actuated)]
     idle = Controller(np.zeros(reg.dof), np.zeros(reg.dof), np.zeros(len(reg.columns)))
     loop = ClosedLoop(reg, reg.nominal, np.arange(3001) / 1000.0, _rest(reg, home), idle)
