@@ -62,7 +62,7 @@ def load_controller(path: str | Path | None) -> ControllerSpec | None:
         raise ValueError(f"{file}: reference {reference}: no such file (paths are relative to the controller file)")
     design = read_design(where)[0] if where.suffix.lower() == ".json" else None
     return ControllerSpec(file, str(doc.get("law", "pd_feedforward")), gains, str(doc.get("feedforward", "full")),
-                          str(where), design, rate)
+                          str(where), design, rate, str(doc.get("start", "wls")))
 
 
 def controller_document(controller: Controller, joints: tuple[str, ...], feedforward: str, reference: str) -> dict[str, Any]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,7 +22,7 @@ from ident.errors import IdentifiabilityError
 from ident.estimation.block_length import MIN_OBSERVATIONS, circular_block_length
 from ident.estimation.least_squares import MAX_CONDITION
 from ident.estimation.passes import LogPasses, Replay
-from ident.estimation.uncertainty import Fitted, RowWeights, Uncertainty, UncertaintySettings, lag_bound, scores
+from ident.estimation.uncertainty import Fitted, RowWeights, Uncertainty, UncertaintySettings, instruments, lag_bound, scores
 from ident.logs.processing import Rows
 
 #: The bootstrap's segments take at most this many bytes.
@@ -39,7 +39,7 @@ def segment_length(samples: Sequence[int], p: int) -> int:
     """The bootstrap's segment length: the smallest power of 2 whose segments (:class:`Segments`)
     for logs of ``samples`` used samples fit :data:`SEGMENT_BUDGET`."""
     g = 1
-    while sum(math.ceil(n / g) for n in samples) * p * (p + 2) * 8 > SEGMENT_BUDGET:
+    while sum(math.ceil(n / g) for n in samples) * (p * (p + 2) + 1) * 8 > SEGMENT_BUDGET:
         g *= 2
     return g
 
@@ -101,16 +101,21 @@ def politis_white_block(scores: NDArray[np.float64]) -> int:
 @dataclass(frozen=True)
 class Segments:
     """One log's bootstrap segments of ``g`` consecutive used samples, whitened by the full fit's
-    factor ``R`` (``W_s = Y_s R^{-1}``, ``Y_s`` the segment's weighted rows).
+    factor ``R`` (``W_s = Y_s R^{-1}``, ``Y_s`` the segment's weighted rows; with instruments
+    ``Z_s`` also ``V_s = Z_s L``, :attr:`ident.estimation.uncertainty.Fitted.instruments`, else ``V_s = W_s``).
 
     Attributes
     ----------
     grams
-        ``W_sᵀ W_s`` per segment, ``(segments, p, p)`` (the whole fit's sum is the identity).
+        ``V_sᵀ W_s`` per segment, ``(segments, p, p)`` (the whole fit's sum is the identity).
     scores
         ``Σ_t g_t`` over the segment's samples at the estimate, ``(segments, p)`` (module docstring).
     whitened
-        ``R^{-T}`` times the scores, ``(segments, p)``.
+        ``Lᵀ`` (``R^{-T}``) times the scores, ``(segments, p)``.
+    residual_sq
+        ``Σ_tj w_tj² e_tj²`` over the segment's rows at the estimate, ``(segments,)`` (with ``grams``
+        and ``whitened`` it gives the Gram matrix of the segment's weighted ``[Y τ]``: a total least
+        squares draw, :func:`ident.estimation.tls.refit_draws`).
     pieces
         The first segment of each stretch of consecutive samples: ``[0]``, and one more per gap
         that splits the log (:mod:`ident.logs.processing`); a bootstrap block stays within a stretch.
@@ -120,6 +125,7 @@ class Segments:
     scores: NDArray[np.float64]
     whitened: NDArray[np.float64]
     pieces: NDArray[np.intp] = field(default_factory=lambda: np.zeros(1, np.intp))
+    residual_sq: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -130,8 +136,10 @@ class _SegmentSums:
     weights: RowWeights
     beta: NDArray[np.float64]
     r_inv: NDArray[np.float64]
+    left: NDArray[np.float64] | None = None
     grams: list[NDArray[np.float64]] = field(default_factory=list)
     scores: list[NDArray[np.float64]] = field(default_factory=list)
+    residual_sq: list[float] = field(default_factory=list)
     offset: int = 0
     pieces: list[int] = field(default_factory=lambda: [0])
     piece: int | None = None
@@ -143,7 +151,10 @@ class _SegmentSums:
         w = self.weights(0, self.offset, rows)
         p = len(self.beta)
         whitened = (rows.yb * w[..., None]) @ self.r_inv  # (m, joints, p)
+        z = instruments(rows)
+        left = whitened if self.left is None else (z * w[..., None]) @ self.left
         g_t = scores(rows, w, self.beta)
+        e_sq = np.sum((w * (rows.tau - rows.yb @ self.beta)) ** 2, axis=1)
         first = self.offset
         self.offset += len(rows.index)
         start = 0
@@ -154,20 +165,24 @@ class _SegmentSums:
             if segment == len(self.grams):
                 self.grams.append(np.zeros((p, p)))
                 self.scores.append(np.zeros(p))
-            self.grams[segment] += part.T @ part
+                self.residual_sq.append(0.0)
+            self.grams[segment] += left[start:stop].reshape(-1, p).T @ part
             self.scores[segment] += g_t[start:stop].sum(axis=0)
+            self.residual_sq[segment] += float(e_sq[start:stop].sum())
             start = stop
 
 
 def log_segments(replay: Replay, weights: RowWeights, g: int, beta: NDArray[np.float64],
-                 r_inv: NDArray[np.float64]) -> Segments:
+                 r_inv: NDArray[np.float64], left: NDArray[np.float64] | None = None) -> Segments:
     """One log's bootstrap :class:`Segments` (``g``: :func:`segment_length` of all logs) at the
-    estimate ``beta`` with ``R^{-1}`` of the whole fit's weighted rows."""
-    sums = _SegmentSums(g, weights, beta, r_inv)
+    estimate ``beta`` with ``R^{-1}`` of the whole fit's weighted rows (and ``L`` of their
+    instruments, ``None``: the rows are their own)."""
+    sums = _SegmentSums(g, weights, beta, r_inv, left)
     replay(sums.push)
     scores = np.array(sums.scores)
     pieces = np.unique([p for p in sums.pieces if p < len(scores)] or [0])
-    return Segments(np.array(sums.grams), scores, scores @ r_inv, pieces.astype(np.intp))
+    return Segments(np.array(sums.grams), scores, scores @ (r_inv if left is None else left), pieces.astype(np.intp),
+                    np.array(sums.residual_sq))
 
 
 def draw_counts(rng: np.random.Generator, segments: Sequence[int], spans: Sequence[int],
@@ -205,8 +220,21 @@ def _within_stretches(rng: np.random.Generator, first: NDArray[np.intp], n: int,
     return np.concatenate(taken)
 
 
+def solve_draws(gram: NDArray[np.float64], whitened: NDArray[np.float64], residual_sq: NDArray[np.float64],
+                limit: float, instrumented: bool = False) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """The least-squares (or, ``instrumented``, instrumental-variable) refit of bootstrap draws from
+    their sums (:func:`bootstrap_covariance`): which draws identify every parameter (the
+    eigenvalues of ``gram``, or its singular values with instruments, within a ratio ``limit``)
+    and their steps ``R (β_d − β)``. (``residual_sq`` is not needed by this solve.)"""
+    eig = np.linalg.svd(gram, compute_uv=False)[:, ::-1] if instrumented else np.linalg.eigvalsh(gram)
+    good = (eig[:, 0] > 0) & (eig[:, -1] <= limit * eig[:, 0])
+    return good, np.linalg.solve(gram[good], whitened[good][..., None])[..., 0]
+
+
 def bootstrap_covariance(settings: UncertaintySettings, segments: Sequence[Segments], blocks: Sequence[int],
-                         g: int, rates: Sequence[float], r_inv: NDArray[np.float64]) -> Uncertainty:
+                         g: int, rates: Sequence[float], r_inv: NDArray[np.float64],
+                         refit: Callable[..., tuple[NDArray[np.bool_], NDArray[np.float64]]] = solve_draws
+                         ) -> Uncertainty:
     """The moving-block bootstrap covariance from every log's segments (:func:`log_segments`, in
     the logs' order) and block lengths (:func:`bootstrap_blocks`).
 
@@ -215,7 +243,12 @@ def bootstrap_covariance(settings: UncertaintySettings, segments: Sequence[Segme
     the full fit's ``β``; the normal equations of the draw's rows, written in the coordinates
     whitened by the full fit's ``R``, where the draw's matrix is near the identity: its condition
     number is that of the draw relative to the whole fit, not the square of the rows'), so a draw
-    costs a ``p × p`` solve instead of a QR of all its rows.
+    costs a ``p × p`` solve instead of a QR of all its rows (:func:`solve_draws`). With
+    instruments (the segments' ``V_sᵀ W_s``, :class:`Segments`) the same solve is the draw's
+    instrumental-variable estimate ``(Z_dᵀ W² Y_d)^{-1} Z_dᵀ W² τ_d`` (just identified: as many
+    instruments as parameters). Another estimator gives its own solve of a draw from the same
+    sums as ``refit`` (:class:`ident.estimation.uncertainty.Equation`), returning steps
+    ``R (β_d − β)`` in the same coordinates.
 
     Raises
     ------
@@ -227,6 +260,7 @@ def bootstrap_covariance(settings: UncertaintySettings, segments: Sequence[Segme
     rng = np.random.default_rng(settings.seed)
     grams = np.concatenate([s.grams for s in segments]).reshape(-1, p * p)
     whitened = np.concatenate([s.whitened for s in segments])
+    residual_sq = np.concatenate([s.residual_sq for s in segments])
     sizes = [len(s.grams) for s in segments]
     pieces = [s.pieces for s in segments]
     limit = (MAX_CONDITION / np.linalg.cond(r_inv)) ** 2  # the draw's rows: cond(W_d) · cond(R) ≤ MAX_CONDITION
@@ -234,11 +268,9 @@ def bootstrap_covariance(settings: UncertaintySettings, segments: Sequence[Segme
     steps = []
     for first in range(0, settings.draws, batch):
         counts = np.array([draw_counts(rng, sizes, spans, pieces) for _ in range(min(batch, settings.draws - first))])
-        gram = (counts @ grams).reshape(-1, p, p)
-        eig = np.linalg.eigvalsh(gram)
-        good = (eig[:, 0] > 0) & (eig[:, -1] <= limit * eig[:, 0])
+        good, step = refit((counts @ grams).reshape(-1, p, p), counts @ whitened, counts @ residual_sq, limit)
         if good.any():
-            steps.append(np.linalg.solve(gram[good], (counts[good] @ whitened)[..., None])[..., 0])
+            steps.append(step)
     estimates = np.concatenate(steps) if steps else np.zeros((0, p))
     failed = settings.draws - len(estimates)
     if failed > MAX_FAILED_DRAWS * settings.draws or len(estimates) < 2:
@@ -264,9 +296,10 @@ def bootstrap(settings: UncertaintySettings, fitted: Fitted, passes: LogPasses) 
     ident.errors.IdentifiabilityError
         Too many draws do not identify every parameter.
     """
-    est = fitted.estimate
+    est, equation = fitted.estimate, fitted.equation
     g = segment_length(passes.samples, len(est.values))
     segments = passes.per_log([functools.partial(log_segments, weights=fitted.weights.of_log(i), g=g, beta=est.values,
-                                                 r_inv=est.r_inv) for i in range(passes.count)])
+                                                 r_inv=est.r_inv, left=equation.instruments) for i in range(passes.count)])
     blocks = bootstrap_blocks(settings, segments, g, passes.samples, passes.rates, passes.paths)
-    return bootstrap_covariance(settings, segments, blocks, g, passes.rates, est.r_inv)
+    refit = equation.refit or functools.partial(solve_draws, instrumented=equation.instruments is not None)
+    return bootstrap_covariance(settings, segments, blocks, g, passes.rates, est.r_inv, refit)

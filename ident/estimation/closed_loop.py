@@ -36,24 +36,26 @@ and the bootstrap resample least-squares scores and fits and do not apply (refus
 
 from __future__ import annotations
 
+import dataclasses
 import functools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from ident.estimation.controller import ClosedLoopModel, ControllerSpec, check_segments, closed_loop_model, measured_rows, simulated_rows
+from ident.estimation.controller import (ClosedLoopModel, ControllerSpec, DivergenceError, check_segments, closed_loop_model,
+                                         measured_rows, simulated_rows)
 from ident.estimation.estimators import Refined
 from ident.estimation.first_pass import BaseRows, base_rows
 from ident.estimation.least_squares import MAX_CONDITION, Accumulator, Estimate, relative_std, residual_statistics, stacked_factor
 from ident.estimation.passes import LogPasses, Replay
 from ident.estimation.robust import ConvergenceError
-from ident.estimation.uncertainty import JointWeights
+from ident.estimation.uncertainty import Equation, InstrumentedRows, JointWeights
 from ident.errors import IdentifiabilityError
-from ident.logs.processing import Processing
+from ident.logs.processing import Processing, Rows
 
 #: Converged when the predicted torques change by less than this share (module docstring).
 TOLERANCE = 1e-5
@@ -61,6 +63,10 @@ TOLERANCE = 1e-5
 SIGMA_TOLERANCE = 0.01
 #: At most this many closed-loop simulations per log.
 MAX_ITERATIONS = 20
+#: A proposed estimate whose closed loop diverges is moved halfway back at most this many times (module docstring).
+MAX_HALVINGS = 6
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -86,28 +92,98 @@ def _fold(r: NDArray[np.float64], rows: NDArray[np.float64]) -> NDArray[np.float
     return np.linalg.qr(np.vstack([r, rows]), mode="r")
 
 
-def log_factors(replay: Replay, kind: str, closed: ClosedLoopSettings, processing: Processing, params: NDArray[np.float64],
-                duration: float, rate_hz: float, path: str) -> list[NDArray[np.float64]]:
-    """One log's per-joint triangular factors of ``[Z | Y | τ]`` (``kind="iv"``) or ``[Y_s | τ]``
-    (``"didim"``) over its used rows, the simulated rows from the closed loop with ``params``."""
+def _simulated(replay: Replay, closed: ClosedLoopSettings, processing: Processing, params: NDArray[np.float64],
+               duration: float, rate_hz: float, path: str) -> list[tuple[Rows, NDArray[np.float64]]]:
+    """One log's used rows, each chunk with the simulated rows of the closed loop with ``params`` at its samples."""
     rows = measured_rows(replay)
     check_segments(rows, path)
     index = np.concatenate([r.index for r in rows])
     order = np.argsort(index)
     sim = np.empty((len(index),) + rows[0].yb.shape[1:])
     sim[order] = simulated_rows(closed.model, closed.evaluate, processing, params, duration, rate_hz, index[order])
-    dof, p = rows[0].yb.shape[1:]
+    bounds = np.cumsum([0] + [len(r.index) for r in rows])
+    return [(chunk, sim[a:b]) for chunk, a, b in zip(rows, bounds[:-1], bounds[1:])]
+
+
+def log_factors(replay: Replay, kind: str, closed: ClosedLoopSettings, processing: Processing, params: NDArray[np.float64],
+                duration: float, rate_hz: float, path: str) -> list[NDArray[np.float64]]:
+    """One log's per-joint triangular factors of ``[Z | Y | τ]`` (``kind="iv"``) or ``[Y_s | τ]``
+    (``"didim"``) over its used rows, the simulated rows from the closed loop with ``params``."""
+    pairs = _simulated(replay, closed, processing, params, duration, rate_hz, path)
+    dof, p = pairs[0][0].yb.shape[1:]
     width = (2 * p + 1) if kind == "iv" else (p + 1)
     factors = [np.zeros((0, width)) for _ in range(dof)]
-    start = 0
-    for chunk in rows:
-        zs = sim[start:start + len(chunk.index)]
-        start += len(chunk.index)
+    for chunk, zs in pairs:
         for j in range(dof):
             keep = chunk.keep[:, j]
             parts = [zs[keep, j], chunk.yb[keep, j]] if kind == "iv" else [zs[keep, j]]
             factors[j] = _fold(factors[j], np.column_stack([*parts, chunk.tau[keep, j]]))
     return factors
+
+
+def equation_rows(replay: Replay, push: Callable[[Rows], None], kind: str, closed: ClosedLoopSettings,
+                  processing: Processing, params: NDArray[np.float64], duration: float, rate_hz: float, path: str) -> None:
+    """One log's rows of the final estimating equation, for the σ methods: IV's measured rows with the
+    simulated rows of the closed loop with ``params`` as instruments
+    (:class:`ident.estimation.uncertainty.InstrumentedRows`), DIDIM's rows with them as regressors."""
+    for chunk, zs in _simulated(replay, closed, processing, params, duration, rate_hz, path):
+        if kind == "iv":
+            push(InstrumentedRows(**{f.name: getattr(chunk, f.name) for f in dataclasses.fields(chunk)}, zb=zs))
+        else:
+            push(dataclasses.replace(chunk, yb=zs))
+
+
+def _through(replay: Replay, work: Callable[[Replay], T], rows: Callable[..., None]) -> T:
+    """``work`` on the rows ``rows(replay, push)`` makes of a log's measured rows."""
+    return work(functools.partial(rows, replay))
+
+
+def _summed_through(replay: Replay, total: NDArray[np.float64] | None = None, *, work: Callable[..., NDArray[np.float64]],
+                    rows: Callable[..., None]) -> NDArray[np.float64]:
+    """A summed work (:meth:`ident.estimation.passes.LogPasses.summed`) on the rows ``rows`` makes."""
+    return work(functools.partial(rows, replay), total=total)
+
+
+@dataclass(frozen=True)
+class EquationPasses:
+    """The fit's passes (:class:`ident.estimation.passes.LogPasses`) with every log's rows those of
+    the closed-loop estimate's equation (:func:`equation_rows`): the closed loop is simulated
+    again per pass and log (deterministic: the same rows as the last iteration's), where the
+    log's rows are (in this process or on its Dask worker), so memory stays that of one log."""
+
+    passes: LogPasses
+    logs: tuple[Callable[..., None], ...]
+
+    @property
+    def count(self) -> int:
+        return self.passes.count
+
+    @property
+    def samples(self) -> tuple[int, ...]:
+        return self.passes.samples
+
+    @property
+    def rates(self) -> tuple[float, ...]:
+        return self.passes.rates
+
+    @property
+    def paths(self) -> tuple[str, ...]:
+        return self.passes.paths
+
+    @property
+    def in_memory(self) -> bool:
+        """Whether the measured rows were read from memory."""
+        return self.passes.in_memory
+
+    def per_log(self, works: Sequence[Callable[[Replay], T] | None]) -> list[T | None]:
+        """``works[i]`` on log ``i``'s equation rows."""
+        return self.passes.per_log([None if work is None else functools.partial(_through, work=work, rows=rows)
+                                    for work, rows in zip(works, self.logs)])
+
+    def summed(self, works: Sequence[Callable[..., NDArray[np.float64]]]) -> NDArray[np.float64]:
+        """``Σ_i works[i]`` over the equation rows."""
+        return self.passes.summed([functools.partial(_summed_through, work=work, rows=rows)
+                                   for work, rows in zip(works, self.logs)])
 
 
 def _square(r: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
@@ -127,17 +203,22 @@ def _square(r: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
 
 
 def solve(kind: str, joint_factors: Sequence[NDArray[np.float64]], scales: Sequence[float], p: int
-          ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
-    """``β``, ``R^{-1}`` (the covariance's ``s² R^{-1} R^{-T}``) and the condition number of one
-    IV or DIDIM solve from the per-joint factors, joint ``j``'s rows divided by ``scales[j]``."""
+          ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None, float]:
+    """``β``, ``R^{-1}`` (the covariance's ``s² R^{-1} R^{-T}``), the instruments' whitening ``L``
+    (IV: ``R_z^{-1} Q_g``, so that ``(Zᵀ Y)^{-1} = R^{-1} Lᵀ``,
+    :attr:`ident.estimation.uncertainty.Equation.instruments`; DIDIM: ``None``) and the condition
+    number of one IV or DIDIM solve from the per-joint factors, joint ``j``'s rows divided by ``scales[j]``."""
     stacked = np.linalg.qr(np.vstack([f / s for f, s in zip(joint_factors, scales)]), mode="r")
+    left = None
     if kind == "iv":
         q_g, r_g = np.linalg.qr(stacked[:p, p:2 * p])  # G = Q_zᵀ Y
         rhs = q_g.T @ stacked[:p, 2 * p]                 # Q_gᵀ Q_zᵀ τ
+        _square(stacked[:p, :p])  # the instruments excite every parameter
+        left = scipy.linalg.solve_triangular(stacked[:p, :p], q_g)
     else:
         r_g, rhs = stacked[:p, :p], stacked[:p, p]
     r_inv, cond = _square(r_g)
-    return scipy.linalg.solve_triangular(r_g, rhs), r_inv, cond
+    return scipy.linalg.solve_triangular(r_g, rhs), r_inv, left, cond
 
 
 def _residual_sq(kind: str, acc: Accumulator, joint_factors: Sequence[NDArray[np.float64]], beta: NDArray[np.float64]
@@ -155,6 +236,56 @@ def _merged(parts: Sequence[list[NDArray[np.float64]] | None]) -> list[NDArray[n
     return [np.linalg.qr(np.vstack([log[j] for log in logs]), mode="r") for j in range(len(logs[0]))]
 
 
+@dataclass(frozen=True)
+class _Loop:
+    """One fit's closed-loop simulations: per log, the pass that simulates the loop with an estimate."""
+
+    kind: str
+    problem: Any
+    passes: LogPasses
+    closed: ClosedLoopSettings
+
+    def params(self, beta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A standard parameter vector of the base parameters ``beta`` (``Y p = Y_b β``)."""
+        params = np.zeros(len(self.problem.regressor.columns))
+        params[list(self.problem.base.independent)] = beta
+        return params
+
+    def logs(self, what: Callable[..., Any], beta: NDArray[np.float64]) -> list[Callable[..., Any]]:
+        """Per log, ``what`` (:func:`log_factors` or :func:`equation_rows`) bound to the loop with ``beta``."""
+        return [functools.partial(what, kind=self.kind, closed=self.closed, processing=self.problem.settings,
+                                  params=self.params(beta), duration=float(part.info["duration_s"]),
+                                  rate_hz=float(part.info["rate_hz"]), path=str(part.info["path"]))
+                for part in self.problem.partials]
+
+    def factors(self, target: NDArray[np.float64], anchor: NDArray[np.float64] | None, what: str
+                ) -> tuple[list[NDArray[np.float64]], NDArray[np.float64], float]:
+        """The merged factors of the loop simulated with ``target``, else (it diverges) with
+        ``anchor + λ (target − anchor)``, ``λ`` halved up to :data:`MAX_HALVINGS` times: the factors,
+        the estimate simulated and ``λ``.
+
+        Raises
+        ------
+        ident.estimation.controller.DivergenceError
+            Every loop diverged (``what``: the estimate's name, for the message).
+        """
+        step = 1.0
+        while True:
+            beta = target if anchor is None or step == 1.0 else anchor + step * (target - anchor)
+            try:
+                return _merged(self.passes.per_log(self.logs(log_factors, beta))), beta, step
+            except DivergenceError as exc:
+                if anchor is None or step < 0.5 ** (MAX_HALVINGS - 1):
+                    halved = f" and at {MAX_HALVINGS} points halfway back towards the last one that ran" if anchor is not None else ""
+                    raise DivergenceError(
+                        f"--estimator {self.kind}: the closed loop simulated with {what}{halved} diverged ({exc}); "
+                        + ("give the controller file 'start: cad' (the model's nominal parameters) or check them"
+                           if self.closed.model.spec.start == "wls" else
+                           "the model's nominal (CAD) parameters are not a stable plant for this controller: give the model "
+                           "file's inertial parameters, or 'start: wls'")) from None
+                step /= 2
+
+
 def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, problem: Any, closed: ClosedLoopSettings
             ) -> Refined:
     """IDIM-IV (``kind="iv"``) or DIDIM (``"didim"``) from ``start`` (module docstring).
@@ -163,48 +294,59 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
     ------
     ident.estimation.robust.ConvergenceError
         Still changing after ``closed.max_iterations`` simulations.
+    ident.estimation.controller.DivergenceError
+        The closed loop diverges at the start and on the way back (module docstring).
     ValueError
-        A closed loop that diverges with an estimate, logs with gaps or longer than the reference.
+        Logs with gaps or longer than the reference.
     """
-    base, regressor = problem.base, problem.regressor
+    loop = _Loop(kind, problem, passes, closed)
     p, dof = len(acc.names), len(acc.joints)
     scales = np.array([start.weights[j] for j in acc.joints])
     rows = np.array([f.rows for f in acc.factors], dtype=float)
-    beta, changes, in_sigma = start.values, [], []
-    for _ in range(closed.max_iterations):
-        params = np.zeros(len(regressor.columns))
-        params[list(base.independent)] = beta  # a standard vector of these base parameters: Y p = Y_b β
-        works = [functools.partial(log_factors, kind=kind, closed=closed, processing=problem.settings, params=params,
-                                   duration=float(part.info["duration_s"]), rate_hz=float(part.info["rate_hz"]),
-                                   path=str(part.info["path"])) for part in problem.partials]
-        factors = _merged(passes.per_log(works))
-        new, r_inv, cond = solve(kind, factors, scales, p)
-        r_ref = stacked_factor(acc, list(scales))[0]
+    nominal = problem.base.nominal_beta(problem.regressor.nominal)
+    begin = closed.model.spec.start
+    # the WLS start falls back towards the model's nominal parameters when its loop diverges
+    factors, beta, step = loop.factors(start.values if begin == "wls" else nominal, nominal if begin == "wls" else None,
+                                       "the WLS estimate" if begin == "wls" else "the model's nominal (CAD) parameters")
+    damped = [{"iteration": 0, "step": step}] if step < 1 else []
+    changes: list[float] = []
+    in_sigma: list[float] = []
+    r_ref = stacked_factor(acc, list(scales))[0]
+    for iteration in range(1, closed.max_iterations + 1):
+        new, r_inv, left, cond = solve(kind, factors, scales, p)
         changes.append(float(np.linalg.norm(r_ref @ (new - beta)) / max(np.linalg.norm(r_ref @ new), np.finfo(float).tiny)))
         res = _residual_sq(kind, acc, factors, new)
         cov = float(np.sum(res / scales**2)) / max(rows.sum() - p, 1.0) * (r_inv @ r_inv.T)
         std = np.sqrt(np.diag(cov))
         in_sigma.append(float(np.max(np.abs(new - beta) / np.maximum(std, np.finfo(float).tiny))))
-        beta = new
         if changes[-1] < closed.tolerance or in_sigma[-1] < closed.sigma_tolerance:
             break
+        if iteration == closed.max_iterations:
+            raise ConvergenceError(
+                f"--estimator {kind}: after {closed.max_iterations} closed-loop simulations the parameters still changed by "
+                f"{changes[-1]:.3g} of the torques (tolerance {closed.tolerance:g}) and up to {in_sigma[-1]:.3g} σ (tolerance "
+                f"{closed.sigma_tolerance:g}; last changes {', '.join(f'{c:.2g}' for c in in_sigma[-4:])} σ"
+                + (f"; {len(damped)} steps damped" if damped else "") + "); check that the controller file describes the "
+                "controller and reference the robot ran")
         scales = np.maximum(np.sqrt(res / np.maximum(rows - p / dof, 1.0)), np.finfo(float).tiny)
-    else:
-        raise ConvergenceError(
-            f"--estimator {kind}: after {closed.max_iterations} closed-loop simulations the parameters still changed by "
-            f"{changes[-1]:.3g} of the torques (tolerance {closed.tolerance:g}) and up to {in_sigma[-1]:.3g} σ (tolerance "
-            f"{closed.sigma_tolerance:g}; last changes {', '.join(f'{c:.2g}' for c in in_sigma[-4:])} σ); check that the "
-            "controller file describes the controller and reference the robot ran")
-    res_rms, rel, rel_raw = residual_statistics(acc, beta)
-    est = Estimate(acc.names, beta, std, relative_std(std, beta), cov, cond, start.samples, res_rms, rel, rel_raw,
+        r_ref = stacked_factor(acc, list(scales))[0]
+        factors, beta, step = loop.factors(new, beta, f"the estimate of iteration {iteration}")
+        if step < 1:
+            damped.append({"iteration": iteration, "step": step})
+    res_rms, rel, rel_raw = residual_statistics(acc, new)
+    est = Estimate(acc.names, new, std, relative_std(std, new), cov, cond, start.samples, res_rms, rel, rel_raw,
                    start.estimator, {name: float(s) for name, s in zip(acc.joints, scales)}, r_inv)
     name = "IDIM-IV (instruments from the simulated closed loop)" if kind == "iv" else "DIDIM (closed-loop output error)"
+    fell = (f"; {len(damped)} step(s) damped where the loop diverged (step "
+            + ", ".join(f"{d['step']:.3g} at iteration {d['iteration']}" for d in damped) + ")") if damped else ""
     details = {"method": kind, "iterations": len(changes), "changes": changes, "changes_sigma": in_sigma,
-               "tolerance": closed.tolerance, "sigma_tolerance": closed.sigma_tolerance,
+               "tolerance": closed.tolerance, "sigma_tolerance": closed.sigma_tolerance, "start": begin, "damped": damped,
                "controller": closed.model.spec.to_dict(),
-               "note": f"{name}: converged after {len(changes)} closed-loop simulations (last change {changes[-1]:.2g} "
-                       f"of the torques, {in_sigma[-1]:.2g} σ); controller {closed.model.spec.path}"}
-    return Refined(est, JointWeights(scales), details)
+               "note": f"{name}: from the {'WLS estimate' if begin == 'wls' else 'nominal (CAD) parameters'}, converged after "
+                       f"{len(changes)} closed-loop simulations (last change {changes[-1]:.2g} of the torques, "
+                       f"{in_sigma[-1]:.2g} σ){fell}; controller {closed.model.spec.path}"}
+    equation_passes = EquationPasses(passes, tuple(loop.logs(equation_rows, beta)))
+    return Refined(est, JointWeights(scales), details, equation_passes, Equation(left))
 
 
 def refine_iv(acc: Accumulator, start: Estimate, passes: LogPasses, problem: Any, closed: ClosedLoopSettings) -> Refined:

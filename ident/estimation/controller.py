@@ -43,6 +43,12 @@ LAWS = ("pd_feedforward",)
 FEEDFORWARDS = ("full", "rigid", "none")
 #: ``schema`` of a controller file.
 SCHEMA = "ident.controller/1"
+#: Where the closed-loop iteration starts: the WLS fit or the model's nominal (CAD) parameters.
+STARTS = ("wls", "cad")
+
+
+class DivergenceError(ValueError):
+    """The closed loop simulated with an estimate diverged (:func:`simulated_log`)."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,8 @@ class ControllerSpec:
     rate
         Rate (Hz) at which the auxiliary closed loop is integrated (``None``: the log's rate);
         positions in between come from cubic Hermite interpolation.
+    start
+        One of :data:`STARTS`: the estimate the closed-loop iteration simulates first.
     """
 
     path: str
@@ -75,8 +83,11 @@ class ControllerSpec:
     reference: str
     design: Multisine | None = None
     rate: float | None = None
+    start: str = "wls"
 
     def __post_init__(self) -> None:
+        if self.start not in STARTS:
+            raise ValueError(f"{self.path}: start {self.start!r}: choose {' or '.join(STARTS)}")
         if self.law not in LAWS:
             raise ValueError(f"{self.path}: law {self.law!r}: choose {' or '.join(LAWS)}")
         if self.feedforward not in FEEDFORWARDS:
@@ -88,9 +99,11 @@ class ControllerSpec:
             raise ValueError(f"{self.path}: simulation_rate {self.rate!r}: must be a number of Hz > 0")
 
     def to_dict(self) -> dict[str, Any]:
-        """What ``fit.json`` records about the controller (the file's content, not the multisine)."""
-        return {"path": self.path, "law": self.law, "feedforward": self.feedforward, "reference": self.reference,
-                "simulation_rate": self.rate, "gains": {n: {"kp": kp, "kd": kd} for n, (kp, kd) in self.gains.items()}}
+        """What ``fit.json`` records about the controller (the file's content, not the multisine; ``start``
+        only when not the default, so that settings recorded before it existed still compare equal)."""
+        doc = {"path": self.path, "law": self.law, "feedforward": self.feedforward, "reference": self.reference,
+               "simulation_rate": self.rate, "gains": {n: {"kp": kp, "kd": kd} for n, (kp, kd) in self.gains.items()}}
+        return doc if self.start == STARTS[0] else {**doc, "start": self.start}
 
 
 @dataclass(frozen=True)
@@ -138,7 +151,7 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
 
     Raises
     ------
-    ValueError
+    DivergenceError
         The simulation diverges (e.g. an estimate whose mass matrix is not positive definite).
     """
     sim_rate = model.spec.rate or rate_hz
@@ -148,7 +161,7 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
                                      Noise(), model.controller)
     except (SimulationError, LoopError, np.linalg.LinAlgError, MemoryError) as exc:
         # a diverging closed chain can ask the closure solver for a path of any length (MemoryError)
-        raise ValueError(f"the closed loop simulated with the current estimate diverged ({str(exc) or type(exc).__name__}); "
+        raise DivergenceError(f"the closed loop simulated with the current estimate diverged ({str(exc) or type(exc).__name__}); "
                          "check the controller file's gains and reference, or integrate it at a higher "
                          "simulation_rate") from None
     grid = np.arange(check_length(duration, rate_hz, regressor.dof)) / rate_hz

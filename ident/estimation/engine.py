@@ -40,7 +40,7 @@ from ident.estimation.first_pass import LogPartial, Progress
 from ident.estimation.least_squares import Accumulator, Estimate, relative_std, solve, unweighted_condition
 from ident.estimation.passes import LogPasses
 from ident.estimation.result import FitResult, Parameter
-from ident.estimation.uncertainty import Fitted, JointWeights, Uncertainty, UncertaintySettings, covariance
+from ident.estimation.uncertainty import Equation, Fitted, JointWeights, Uncertainty, UncertaintySettings, covariance
 from ident.logs.processing import Processing
 
 #: A joint that keeps fewer rows than this share of the samples is named when the fit fails.
@@ -139,13 +139,16 @@ def second_stage(problem: Problem, passes: LogPasses, estimator: str, uncertaint
     est = start(acc, problem.settings, entry.start)
     weights: Any = JointWeights(np.array([est.weights[j] for j in acc.joints]))
     robust: dict[str, Any] = {}
+    rows, equation = passes, Equation()
     refine = entry.step("refine")
     if refine is not None:
         _announce(entry, progress)
         refined = (refine(acc, est, passes, problem, estimator_settings) if entry.closed_loop
                    else refine(acc, est, passes))
         est, weights, robust = refined.estimate, refined.weights, refined.details
-    unc = covariance(uncertainty, Fitted(est, weights, sum(f.rows for f in acc.factors)), passes)
+        rows = passes if refined.passes is None else refined.passes
+        equation = equation if refined.equation is None else refined.equation
+    unc = covariance(uncertainty, Fitted(est, weights, sum(f.rows for f in acc.factors), equation), rows)
     if rows_again(estimator, uncertainty):
         unc = Uncertainty(unc.covariance, {**unc.details, "rows_in_memory": passes.in_memory})
     return _result(problem, entry, est, unc, estimator_settings, progress, robust, compute or {"engine": "serial"})

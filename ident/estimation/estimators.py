@@ -108,11 +108,20 @@ class Refined:
         Its row weights (:class:`ident.estimation.uncertainty.RowWeights`, fixed for the covariance).
     details
         Recorded as ``fit.json``'s ``robust`` (empty: not recorded).
+    passes
+        The rows of its estimating equation as the σ methods should visit them
+        (:class:`ident.estimation.passes.LogPasses`; ``None``: the fit's rows), e.g. the closed-loop
+        estimators' rows with the simulated rows as instruments or regressors.
+    equation
+        How the estimate solves those rows (:class:`ident.estimation.uncertainty.Equation`; ``None``:
+        least squares).
     """
 
     estimate: Any
     weights: Any
     details: dict[str, Any] = field(default_factory=dict)
+    passes: Any = None
+    equation: Any = None
 
 
 @dataclass(frozen=True)
@@ -145,12 +154,13 @@ ESTIMATORS: dict[str, Estimator] = {e.name: e for e in (
               refine="ident.estimation.robust:refine", stage="reweighting (IRLS)"),
     Estimator("iv", "closed-loop logs: IDIM-IV, instruments from the closed loop simulated with the previous estimate; needs --controller",
               start="wls", refine="ident.estimation.closed_loop:refine_iv", settings="ident.estimation.closed_loop:settings",
-              stage="simulating the closed loop (IDIM-IV)", closed_loop=True, uncertainties=("classical",)),
+              stage="simulating the closed loop (IDIM-IV)", closed_loop=True),
     Estimator("didim", "closed-loop logs: DIDIM, output error of the simulated closed loop by Gauss-Newton; needs --controller",
               start="wls", refine="ident.estimation.closed_loop:refine_didim", settings="ident.estimation.closed_loop:settings",
-              stage="simulating the closed loop (DIDIM)", closed_loop=True, uncertainties=("classical",)),
+              stage="simulating the closed loop (DIDIM)", closed_loop=True),
     Estimator("tls", "total least squares, errors in the regressor too; rows scaled per joint, columns to unit norm",
-              start="wls", refine="ident.estimation.tls:refine", stage="total least squares", uncertainties=("classical",)),
+              start="wls", refine="ident.estimation.tls:refine", stage="total least squares",
+              uncertainties=("bootstrap", "classical")),
 )}
 
 

@@ -91,9 +91,9 @@ class FitOptions:
             with_prior = " or ".join(e.name for e in estimators.ESTIMATORS.values() if e.prior)
             raise ValueError(f"--prior-weight {self.prior_weight:g}: only --estimator {with_prior} has a prior")
         if entry.uncertainties and self.uncertainty.method not in entry.uncertainties:
-            raise ValueError(f"--estimator {entry.name}: σ by --uncertainty {' or '.join(entry.uncertainties)} only "
-                             f"(its own covariance; {self.uncertainty.method} resamples least-squares fits); add "
-                             f"--uncertainty {entry.uncertainties[0]}")
+            raise ValueError(f"--estimator {entry.name}: σ by --uncertainty {' or '.join(entry.uncertainties)} only, not "
+                             f"{self.uncertainty.method} (its scores are not those of this estimator; "
+                             "docs/concepts/closed-loop.md); choose one of them")
         closed = " or ".join(e.name for e in estimators.ESTIMATORS.values() if e.closed_loop)
         if entry.closed_loop and self.controller is None:
             raise ValueError(f"--estimator {entry.name}: needs --controller FILE, the controller and reference the robot "

@@ -25,6 +25,7 @@ errors in variables regression model: large sample results", Ann. Statist. 9, 19
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -34,7 +35,7 @@ from ident.errors import IdentifiabilityError
 from ident.estimation.estimators import Refined
 from ident.estimation.least_squares import Accumulator, Estimate, JointFactor, relative_std, residual_statistics
 from ident.estimation.passes import LogPasses
-from ident.estimation.uncertainty import JointWeights
+from ident.estimation.uncertainty import Equation, JointWeights
 
 
 def augmented(factor: JointFactor) -> NDArray[np.float64]:
@@ -79,17 +80,60 @@ def solve(c: NDArray[np.float64], rows: int) -> tuple[NDArray[np.float64], NDArr
     return x, r_inv, smallest**2 / max(rows - p, 1), float(np.sqrt(gap.max() / gap.min()))
 
 
+def scaled(stacked: NDArray[np.float64], rows: int
+           ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float]:
+    """The TLS of a factor ``T`` of the row-weighted ``[Y τ]`` with its columns scaled to unit norm
+    (module docstring): ``β``, the square root ``L`` of its covariance over ``σ̂²``, ``σ̂²`` and the
+    condition number.
+
+    Raises
+    ------
+    ident.errors.IdentifiabilityError
+        No unique TLS solution.
+    """
+    norms = np.linalg.norm(stacked, axis=0)
+    norms = np.where(norms > 0, norms, 1.0)
+    x, r_inv, sigma_sq, cond = solve(stacked / norms, rows)
+    root = np.sqrt(1 + x @ x) * r_inv * (norms[-1] / norms[:-1])[:, None]
+    return norms[-1] * x / norms[:-1], root, sigma_sq, cond
+
+
 def tls(factors: Sequence[JointFactor], scales: Sequence[float]
         ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
     """Per-joint scaled TLS of the merged factors (module docstring): ``β``, its covariance, a square
     root ``L`` of it over ``σ̂²`` (``cov = σ̂² L Lᵀ``) and the condition number."""
     stacked = np.linalg.qr(np.vstack([augmented(f) / s for f, s in zip(factors, scales)]), mode="r")
-    norms = np.linalg.norm(stacked, axis=0)
-    norms = np.where(norms > 0, norms, 1.0)
-    x, r_inv, sigma_sq, cond = solve(stacked / norms, sum(f.rows for f in factors))
-    beta = norms[-1] * x / norms[:-1]
-    root = np.sqrt(1 + x @ x) * r_inv * (norms[-1] / norms[:-1])[:, None]
+    beta, root, sigma_sq, cond = scaled(stacked, sum(f.rows for f in factors))
     return beta, sigma_sq * (root @ root.T), root, cond
+
+
+def refit_draws(gram: NDArray[np.float64], whitened: NDArray[np.float64], residual_sq: NDArray[np.float64], limit: float,
+                *, beta: NDArray[np.float64], r_inv: NDArray[np.float64], rows: int
+                ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """The bootstrap's refit of draws by total least squares (``Equation.refit``,
+    :func:`ident.estimation.bootstrap.bootstrap_covariance`): each draw's scaled TLS, re-solved.
+
+    With ``A`` = ``r_inv`` (the whitening of the bootstrap's segments) and ``e`` the weighted
+    residuals at the fit's ``β``, a row ``[y τ] = [y A, e] N``, ``N = [[A^{-1}, A^{-1} β], [0, 1]]``,
+    so a draw's sums ``G = Σ Ãᵀ Ã``, ``s = Σ Ãᵀ e`` and ``r = Σ e²`` give its ``[Y τ]`` Gram
+    matrix ``Nᵀ [[G, s], [sᵀ, r]] N``, whose factor ``F N`` (``FᵀF`` the middle matrix: conditioned
+    as the draw relative to the whole fit) is :func:`scaled`'s input. A draw counts when ``G``'s
+    eigenvalues lie within ``limit`` of each other and its TLS solution is unique; its step is
+    ``A^{-1} (β_d − β)``."""
+    p = len(beta)
+    n = np.linalg.solve(r_inv, np.column_stack([np.eye(p), beta]))  # A^{-1} [1 β]
+    n = np.vstack([n, np.concatenate([np.zeros(p), [1.0]])])
+    eig = np.linalg.eigvalsh(gram)
+    good = (eig[:, 0] > 0) & (eig[:, -1] <= limit * eig[:, 0])
+    steps = []
+    for d in np.flatnonzero(good):
+        middle = np.block([[gram[d], whitened[d][:, None]], [whitened[d][None, :], residual_sq[d:d + 1][None, :]]])
+        try:
+            factor = np.linalg.cholesky(middle).T @ n
+            steps.append(np.linalg.solve(r_inv, scaled(factor, rows)[0] - beta))
+        except (np.linalg.LinAlgError, IdentifiabilityError):
+            good[d] = False
+    return good, np.array(steps).reshape(-1, p)
 
 
 def refine(acc: Accumulator, start: Estimate, passes: LogPasses) -> Refined:
@@ -100,5 +144,7 @@ def refine(acc: Accumulator, start: Estimate, passes: LogPasses) -> Refined:
     res, rel, rel_raw = residual_statistics(acc, beta)
     est = Estimate(acc.names, beta, std, relative_std(std, beta), cov, cond, start.samples, res, rel, rel_raw,
                    start.estimator, dict(start.weights), root)
+    refit = functools.partial(refit_draws, beta=beta, r_inv=root, rows=sum(f.rows for f in acc.factors))
     return Refined(est, JointWeights(scales), {"method": "tls", "note": "total least squares: rows scaled per joint by the WLS scales, columns of [Y τ] "
-                       "to unit norm; σ from the first-order TLS covariance (Van Huffel & Vandewalle 1991)"})
+                       "to unit norm; σ from the first-order TLS covariance (Van Huffel & Vandewalle 1991) or the "
+                       "bootstrap's TLS refits"}, equation=Equation(refit=refit))

@@ -188,6 +188,43 @@ class Uncertainty:
 
 
 @dataclass(frozen=True)
+class InstrumentedRows(Rows):
+    """Rows of an instrumental-variable estimating equation ``Σ z_tj w_tj² (τ_tj − y_tj β) = 0``:
+    the regressor rows ``yb`` and their instruments ``zb`` ``(m, dof, r)`` (IDIM-IV,
+    :mod:`ident.estimation.closed_loop`); plain :class:`ident.logs.processing.Rows` are their own instruments."""
+
+    zb: NDArray[np.float64] | None = None
+
+
+def instruments(rows: Rows) -> NDArray[np.float64]:
+    """The instruments of ``rows``: :attr:`InstrumentedRows.zb`, else the regressor rows (least squares)."""
+    if isinstance(rows, InstrumentedRows) and rows.zb is not None:
+        return rows.zb
+    return rows.yb
+
+
+@dataclass(frozen=True)
+class Equation:
+    """How an estimate solves its rows, as HAC and the bootstrap need it (the default: least squares).
+
+    Attributes
+    ----------
+    instruments
+        For rows with instruments (:class:`InstrumentedRows`, IDIM-IV): ``L`` whitening them,
+        ``Z̃ = W Z L`` with ``Z̃ᵀ W Y R^{-1} = 1`` over the whole fit, so that
+        ``(Zᵀ W² Y)^{-1} = R^{-1} Lᵀ`` (``None``: the rows are their own instruments, ``L = R^{-1}``).
+    refit
+        The estimator's own solve of a bootstrap draw from its rows' sums in the whitened
+        coordinates, ``refit(gram, scores, residual_sq, limit) -> (good, steps)``
+        (:func:`ident.estimation.bootstrap.solve_draws`, which ``None`` means; e.g. the total least
+        squares of :func:`ident.estimation.tls.refit_draws`).
+    """
+
+    instruments: NDArray[np.float64] | None = None
+    refit: Any = None
+
+
+@dataclass(frozen=True)
 class Fitted:
     """What a σ method is given besides its settings and the passes over the rows.
 
@@ -200,11 +237,14 @@ class Fitted:
         The estimator's row weights (fixed).
     rows
         Joint rows used (for the degrees-of-freedom factor).
+    equation
+        How the estimate solves the rows (default: least squares).
     """
 
     estimate: Estimate
     weights: RowWeights
     rows: int
+    equation: Equation = field(default_factory=Equation)
 
 
 def covariance(settings: UncertaintySettings, fitted: Fitted, passes: LogPasses) -> Uncertainty:
@@ -249,7 +289,7 @@ def hac(settings: UncertaintySettings, fitted: Fitted, passes: LogPasses) -> Unc
         lags = choose_lags(sum(d0 for d0, _ in products), sum(d1 for _, d1 in products), sum(shares), passes.samples)
     gamma = passes.summed([functools.partial(log_autocovariances, weights=weights.of_log(i), beta=beta, lags=lags)
                            for i in range(passes.count)])
-    return hac_covariance(gamma, fitted.estimate.r_inv, fitted.rows, settings, passes.rates)
+    return hac_covariance(gamma, fitted.estimate.r_inv, fitted.rows, settings, passes.rates, fitted.equation.instruments)
 
 
 def calibrated(unc: Uncertainty) -> Uncertainty:
@@ -264,9 +304,10 @@ def calibrated(unc: Uncertainty) -> Uncertainty:
 
 
 def scores(rows: Rows, w: NDArray[np.float64], beta: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``g_t = Σ_j w_tj² e_tj y_tj``, ``(m, p)``."""
+    """``g_t = Σ_j w_tj² e_tj z_tj``, ``(m, p)``, ``e = τ − Y β`` and ``z`` the rows' :func:`instruments`
+    (the regressor rows ``y`` for least squares)."""
     e = rows.tau - rows.yb @ beta
-    return np.einsum("mj,mjp->mp", w * w * e, rows.yb)
+    return np.einsum("mj,mjp->mp", w * w * e, instruments(rows))
 
 
 def andrews_lags(d0: NDArray[np.float64], d1: NDArray[np.float64], samples: int) -> int:
@@ -309,16 +350,18 @@ class _Autocovariances:
 
 
 def hac_covariance(gamma: NDArray[np.float64], r_inv: NDArray[np.float64], n_rows: int, settings: UncertaintySettings,
-                   rates: Sequence[float]) -> Uncertainty:
+                   rates: Sequence[float], left: NDArray[np.float64] | None = None) -> Uncertainty:
     """The HAC covariance from the autocovariances ``Γ_0..Γ_L`` of the scores summed over the logs
-    (per log: :func:`log_autocovariances`), ``R^{-1}`` of the weighted rows and the joint rows used."""
+    (per log: :func:`log_autocovariances`), ``R^{-1}`` of the weighted rows and the joint rows used;
+    with instruments (:attr:`Equation.instruments` ``L``) the bread is ``(Zᵀ W² Y)^{-1} = R^{-1} Lᵀ``
+    and the sandwich ``B Ω Bᵀ``."""
     p = len(r_inv)
     lags = len(gamma) - 1
     omega = gamma[0].copy()
     for lag in range(1, lags + 1):
         omega += (1.0 - lag / (lags + 1.0)) * (gamma[lag] + gamma[lag].T)
-    bread = r_inv @ r_inv.T
-    cov = n_rows / max(n_rows - p, 1) * (bread @ omega @ bread)
+    bread = r_inv @ r_inv.T if left is None else r_inv @ left.T
+    cov = n_rows / max(n_rows - p, 1) * (bread @ omega @ (bread if left is None else bread.T))
     cov = 0.5 * (cov + cov.T)
     return Uncertainty(cov, {"method": "hac", "kernel": "bartlett", "lags": lags,
                              "lag_rule": "andrews-ar1" if settings.lags is None else "given",

@@ -11,8 +11,8 @@
   the truth are the measured rows, so one DIDIM step from the truth is the least squares of the
   noise-free rows, i.e. the truth up to the processing's own error (the WLS error on the same
   rows); the iteration converges there.
-* A fit with ``--estimator iv``/``didim`` and no controller, a controller for another
-  estimator, or a σ method they do not support, are one-line errors.
+* A fit with ``--estimator iv``/``didim`` and no controller, or a controller for another
+  estimator, are one-line errors (their σ by every method: ``test_closed_loop_sigma.py``).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def test_iv_with_the_regressors_as_instruments_is_least_squares() -> None:
     ys = [rng.standard_normal((200, p)) for _ in scales]
     taus = [y @ rng.standard_normal(p) + 0.1 * rng.standard_normal(200) for y in ys]
     factors = [np.linalg.qr(np.column_stack([y, y, tau]), mode="r") for y, tau in zip(ys, taus)]
-    beta, r_inv, cond = solve("iv", factors, scales, p)
+    beta, r_inv, _, cond = solve("iv", factors, scales, p)
     w_y = np.vstack([y / s for y, s in zip(ys, scales)])
     w_tau = np.concatenate([tau / s for tau, s in zip(taus, scales)])
     r = np.linalg.qr(w_y, mode="r")
@@ -123,8 +123,6 @@ def test_closed_loop_estimators_refuse_what_they_cannot_use(clean) -> None:
     log, controller = clean
     one_line_error(run("fit", log, "--model", MODEL, "--estimator", "iv", "--uncertainty", "classical"),
                    "--estimator iv: needs --controller FILE")
-    one_line_error(run("fit", log, "--model", MODEL, "--estimator", "didim", "--controller", controller),
-                   "--estimator didim", "--uncertainty classical")
     one_line_error(run("fit", log, "--model", MODEL, "--estimator", "wls", "--controller", controller), "--controller")
     one_line_error(run("fit", log, "--model", MODEL, "--estimator", "iv", "--uncertainty", "classical",
                        "--controller", log), "not an ident.controller/1 file")

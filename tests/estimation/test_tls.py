@@ -80,16 +80,3 @@ def test_no_unique_solution_is_an_identifiability_error() -> None:
     c = np.column_stack([np.zeros(10), np.ones(10)])  # a regressor column of zeros: no TLS solution
     with pytest.raises(IdentifiabilityError, match="no unique solution"):
         solve(c, 10)
-
-
-def test_the_command_line_fits_tls_with_its_own_sigma_only(tmp_path) -> None:
-    from pathlib import Path
-
-    from cli_checks import one_line_error, run, simulated_logs
-
-    model = Path(__file__).resolve().parents[2] / "datasets" / "pick_and_place_2dof" / "model.yaml"
-    (log,) = simulated_logs(tmp_path, model, (6,), 15)
-    res = run("fit", log, "--model", model, "--estimator", "tls", "--uncertainty", "classical")
-    assert res.exit_code == 0, res.output
-    assert "total least squares" in res.stdout and "estimator TLS" in res.stdout
-    one_line_error(run("fit", log, "--model", model, "--estimator", "tls"), "--estimator tls", "--uncertainty classical")

@@ -1,0 +1,166 @@
+"""σ of the closed-loop estimators and of TLS by HAC and the moving-block bootstrap.
+
+* **IV with the regressors as instruments is least squares, σ too**: the IV estimating
+  equation ``Zᵀ W² (τ − Y β) = 0`` with ``Z = Y`` is the normal equations, so its HAC sandwich
+  ``(ZᵀW²Y)^{-1} Ω (YᵀW²Z)^{-1}`` and its bootstrap refits (same seed: the same blocks) are
+  WLS's, to round-off: a few hundred ulps times the condition number of the weighted rows
+  (the IV factors go through two QR factorisations where WLS has one).
+* **A bootstrap draw is the estimator's own solve of the draw's rows**: the draw's IV estimate
+  ``(Z_dᵀ W² Y_d)^{-1} Z_dᵀ W² τ_d`` and its total least squares, both of the rows the draw
+  takes (repeated as often as it takes them), equal what the bootstrap computes from its
+  segment sums, to round-off.
+* End to end, the default ``--uncertainty`` (bootstrap) and ``hac`` run for ``iv`` and
+  ``didim`` on a closed-loop log written by ``ident simulate --closed-loop``, the bootstrap
+  for ``tls``; ``tls`` with ``hac`` is a one-line error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from cli_checks import one_line_error, run, simulated_logs
+from ident.estimation import bootstrap as boot
+from ident.estimation import tls
+from ident.estimation.closed_loop import solve
+from ident.estimation.least_squares import Estimate
+from ident.estimation.passes import Passes
+from ident.estimation.uncertainty import Equation, Fitted, InstrumentedRows, JointWeights, UncertaintySettings, hac
+from ident.logs.processing import Rows
+from test_closed_loop import MODEL, closed_loop_log
+
+EPS = np.finfo(float).eps
+N, DOF, P = 600, 2, 4
+
+
+def rows_of(seed: int, noise: float = 0.1) -> tuple[list[Rows], np.ndarray]:
+    """A log's rows in chunks: random regressor rows, AR(1) torque noise (ρ = 0.8) per joint."""
+    rng = np.random.default_rng(seed)
+    yb = rng.standard_normal((N, DOF, P)) * np.array([1.0, 3.0, 0.5, 2.0])
+    e = np.zeros((N, DOF))
+    for t in range(1, N):
+        e[t] = 0.8 * e[t - 1] + rng.standard_normal(DOF)
+    tau = yb @ np.array([1.0, -2.0, 0.5, 3.0]) + noise * e * np.array([1.0, 5.0])
+    keep = np.ones((N, DOF), dtype=bool)
+    keep[::7, 1] = False
+    index = np.arange(N)
+    chunks = [Rows(index[s:s + 100], index[s:s + 100] / 50.0, yb[s:s + 100], tau[s:s + 100], tau[s:s + 100],
+                   keep[s:s + 100], False) for s in range(0, N, 100)]
+    return chunks, yb
+
+
+def estimate(beta: np.ndarray, r_inv: np.ndarray) -> Estimate:
+    """An :class:`Estimate` with the fields the σ methods read (values and ``R^{-1}``)."""
+    nan = np.full(len(beta), np.nan)
+    return Estimate(tuple(f"b{i}" for i in range(len(beta))), beta, nan, nan, np.eye(len(beta)), 1.0, N, {}, 0.0, 0.0,
+                    "wls", {}, r_inv)
+
+
+def passes(chunks: list[Rows]) -> Passes:
+    return Passes([chunks], lambda i, push: None, 1, (N,), (50.0,), ("log",))
+
+
+def factors(chunks: list[Rows], instruments: bool) -> list[np.ndarray]:
+    """Per joint, the triangular factor of ``[Z | Y | τ]`` (``Z = Y``) or ``[Y | τ]``."""
+    out = []
+    for j in range(DOF):
+        parts = [np.column_stack([*([c.yb[c.keep[:, j], j]] * (2 if instruments else 1)), c.tau[c.keep[:, j], j]])
+                 for c in chunks]
+        out.append(np.linalg.qr(np.vstack(parts), mode="r"))
+    return out
+
+
+@pytest.mark.parametrize("method", ["hac", "bootstrap"])
+def test_iv_with_the_regressors_as_instruments_has_the_wls_sigma(method: str) -> None:
+    chunks, _ = rows_of(1)
+    scales = np.array([0.2, 1.5])
+    beta_ls, r_ls, _, cond = solve("didim", factors(chunks, False), scales, P)  # DIDIM's solve: WLS of [Y | τ]
+    beta_iv, r_iv, left, _ = solve("iv", factors(chunks, True), scales, P)
+    instrumented = [InstrumentedRows(**{f.name: getattr(c, f.name) for f in dataclasses.fields(c)}, zb=c.yb) for c in chunks]
+    settings = UncertaintySettings(method, draws=300, seed=7)
+    rows = int(sum(c.keep.sum() for c in chunks))
+    compute = hac if method == "hac" else boot.bootstrap
+    wls = compute(settings, Fitted(estimate(beta_ls, r_ls), JointWeights(scales), rows), passes(chunks))
+    iv = compute(settings, Fitted(estimate(beta_iv, r_iv), JointWeights(scales), rows, Equation(left)), passes(instrumented))
+    tol = 500 * EPS * cond
+    assert not np.allclose(r_iv @ r_iv.T, r_ls @ r_ls.T, rtol=0, atol=0)  # two different computations
+    np.testing.assert_allclose(np.sqrt(np.diag(iv.covariance)), np.sqrt(np.diag(wls.covariance)), rtol=tol)
+    assert iv.details == wls.details
+
+
+def draw_rows(chunks: list[Rows], counts: np.ndarray, instruments: np.ndarray | None, w: np.ndarray):
+    """The draw's weighted rows (each sample repeated ``counts[t]`` times): ``Z``, ``Y``, ``τ`` stacked over joints."""
+    yb = np.concatenate([c.yb for c in chunks])
+    tau = np.concatenate([c.tau for c in chunks])
+    zb = yb if instruments is None else instruments
+    keep = np.concatenate([c.keep for c in chunks])
+    take = np.repeat(np.arange(N), counts.astype(int))
+    ww = (keep / w)[take]
+    flat = lambda a: (a[take] * ww[..., None]).reshape(-1, P)  # noqa: E731
+    return flat(zb), flat(yb), (tau[take] * ww).ravel()
+
+
+def test_a_bootstrap_draw_is_the_iv_and_the_tls_of_its_rows() -> None:
+    chunks, yb = rows_of(2, noise=0.3)
+    rng = np.random.default_rng(3)
+    zb = yb + 0.2 * rng.standard_normal(yb.shape)  # instruments: correlated with the regressors
+    scales = np.array([0.2, 1.5])
+    weights = JointWeights(scales)
+    instrumented = [InstrumentedRows(**{f.name: getattr(c, f.name) for f in dataclasses.fields(c)}, zb=zb[c.index])
+                    for c in chunks]
+    counts = boot.draw_counts(np.random.default_rng(4), [N], [25])
+    limit = 1e12
+
+    # IV: the draw's (Z_dᵀ Y_d)^{-1} Z_dᵀ τ_d
+    z_all, y_all, t_all = draw_rows(chunks, np.ones(N), zb, scales)
+    f_iv = [np.linalg.qr(np.column_stack([z_all[j::DOF], y_all[j::DOF], t_all[j::DOF]]), mode="r") for j in range(DOF)]
+    beta, r_inv, left, cond = solve("iv", f_iv, np.ones(DOF), P)  # the rows are weighted already
+    seg = boot.log_segments(passes(instrumented).replay(0), weights, 1, beta, r_inv, left)
+    good, step = boot.solve_draws((counts @ seg.grams.reshape(N, -1)).reshape(1, P, P), (counts @ seg.whitened)[None],
+                                  np.array([counts @ seg.residual_sq]), limit, instrumented=True)
+    z_d, y_d, t_d = draw_rows(chunks, counts, zb, scales)
+    direct = np.linalg.solve(z_d.T @ y_d, z_d.T @ t_d)  # a p × p check, conditioned as the draw
+    assert good.all()
+    np.testing.assert_allclose(beta + r_inv @ step[0], direct, rtol=1e4 * EPS * cond ** 2)
+
+    # TLS: the scaled total least squares of the draw's rows
+    _, y_all, t_all = draw_rows(chunks, np.ones(N), None, scales)
+    c_all = np.column_stack([y_all, t_all])
+    beta_t, root, _, cond_t = tls.scaled(np.linalg.qr(c_all, mode="r"), len(c_all))
+    seg = boot.log_segments(passes(chunks).replay(0), weights, 1, beta_t, root)
+    good, step = tls.refit_draws((counts @ seg.grams.reshape(N, -1)).reshape(1, P, P), (counts @ seg.whitened)[None],
+                                 np.array([counts @ seg.residual_sq]), limit, beta=beta_t, r_inv=root, rows=len(c_all))
+    _, y_d, t_d = draw_rows(chunks, counts, None, scales)
+    direct_t = tls.scaled(np.linalg.qr(np.column_stack([y_d, t_d]), mode="r"), len(c_all))[0]
+    assert good.all()
+    np.testing.assert_allclose(beta_t + root @ step[0], direct_t, rtol=1e4 * EPS * cond_t ** 2)
+    assert not np.allclose(direct_t, beta_t, rtol=1e-6)  # the draw moved the estimate
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory):
+    return closed_loop_log(tmp_path_factory.mktemp("noisy"), ("--torque-noise", "0.02", "--position-noise", "1e-4"))
+
+
+@pytest.mark.parametrize("estimator", ["iv", "didim"])
+def test_the_default_sigma_runs_for_the_closed_loop_estimators(noisy, tmp_path, estimator: str) -> None:
+    log, controller = noisy
+    out = tmp_path / "fit.json"
+    res = run("fit", log, "--model", MODEL, "--estimator", estimator, "--controller", controller, "--out", out)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(out.read_text())
+    assert doc["uncertainty"]["method"] == "bootstrap" and doc["uncertainty"]["failed_draws"] == 0
+    assert doc["robust"]["method"] == estimator and doc["robust"]["start"] == "wls"
+    assert all(np.isfinite(p["std"]) and p["std"] > 0 for p in doc["parameters"])
+
+
+def test_the_command_line_fits_tls_with_the_bootstrap_and_refuses_hac(tmp_path) -> None:
+    (log,) = simulated_logs(tmp_path, MODEL, (6,), 15)
+    res = run("fit", log, "--model", MODEL, "--estimator", "tls")
+    assert res.exit_code == 0, res.output
+    assert "estimator TLS" in res.stdout and "moving-block bootstrap" in res.stdout
+    one_line_error(run("fit", log, "--model", MODEL, "--estimator", "tls", "--uncertainty", "hac"),
+                   "--estimator tls", "not hac")
