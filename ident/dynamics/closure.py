@@ -358,7 +358,10 @@ class LoopSystem:
             return self.continued(q_k[anchors], start, anchors, known)
         # from the start to every anchor in turn, in steps of at most CONTINUATION_STEP
         targets = np.vstack([start[k_idx][None], q_k[anchors]])
-        steps = np.maximum(1, np.ceil(np.max(np.abs(np.diff(targets, axis=0)), axis=1) / CONTINUATION_STEP)).astype(int)
+        jump = np.max(np.abs(np.diff(targets, axis=0)), axis=1)
+        if not (np.isfinite(jump).all() and jump.sum() / CONTINUATION_STEP * self.n_free * 8 <= 2**30):  # ≤ 1 GiB of path
+            raise LoopError(f"the actuated positions move by {jump.sum():.3g} between anchor samples: a diverged motion")
+        steps = np.maximum(1, np.ceil(jump / CONTINUATION_STEP)).astype(int)
         path = np.vstack([targets[i] + (targets[i + 1] - targets[i]) * (np.arange(1, m + 1)[:, None] / m)
                           for i, m in enumerate(steps)])
         ends = np.cumsum(steps) - 1  # the rows of the path that are the anchors

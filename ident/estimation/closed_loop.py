@@ -21,17 +21,46 @@ base-regressor rows ``Y_s`` at the measured rows' samples:
   error ``τ − τ_s(β)`` with the sensitivity taken as ``Y_s`` is the weighted least squares of
   ``τ`` on ``Y_s``; its covariance is the classical ``s² (Y_sᵀ Y_s)^{-1}`` of that problem.
 
-Both start from the WLS estimate (``start="wls"``), re-estimate the per-joint scales from the
-current residuals at every iteration, and iterate until the predicted torques change by less
-than :data:`TOLERANCE`, ``‖R (β_k+1 − β_k)‖ / ‖R β_k+1‖`` (``R`` the weighted factor of the measured
-rows), or no parameter changes by more than :data:`SIGMA_TOLERANCE` of its σ (a change far
-below σ is immaterial; on a noisy log the torque rule alone may not be met: IV on the KR15 at
-3 mrad of sensed noise still changed by 3e-5 of the torques after 20 simulations), at
-most :data:`MAX_ITERATIONS` times (else :class:`ident.estimation.robust.ConvergenceError`).
+Both start from the WLS estimate (the controller file's ``start: wls``, the default) or from
+the model's nominal (CAD) parameters projected on the base parameters (``start: cad``), re-estimate
+the per-joint scales from the current residuals at every iteration, and iterate until the
+predicted torques change by less than :data:`TOLERANCE`, ``‖R (β_k+1 − β_k)‖ / ‖R β_k+1‖`` (``R``
+the weighted factor of the measured rows), or no parameter changes by more than
+:data:`SIGMA_TOLERANCE` of its σ (a change far below σ is immaterial; on a noisy log the torque
+rule alone may not be met: IV on the KR15 at 3 mrad of sensed noise still changed by 3e-5 of the
+torques after 20 simulations), at most :data:`MAX_ITERATIONS` times (else
+:class:`ident.estimation.robust.ConvergenceError`).
 
-σ: the estimate carries the covariance above, which ``--uncertainty classical`` reports; HAC
-and the bootstrap resample least-squares scores and fits and do not apply (refused by
-:class:`ident.estimation.options.FitOptions`).
+A diverging loop. An estimate that is not physically consistent (a mass matrix indefinite
+along the path: the WLS fit or the IV solution of a noisy log) can make the simulated loop
+diverge. A proposed estimate ``β_new`` whose loop diverges is then replaced by
+``β_k + λ (β_new − β_k)``, ``λ`` halved while the loop diverges (at most :data:`MAX_HALVINGS`
+times), with ``β_k`` the last estimate whose loop ran: the step-halving safeguard of
+Gauss–Newton methods (Dennis & Schnabel, "Numerical Methods for Unconstrained Optimization and
+Nonlinear Equations", 1983, ch. 6). For the WLS start, ``β_k`` is the CAD parameters (a
+consistent plant the controller was tuned for). A proposal whose mass matrix is not positive
+definite at :data:`MASS_CHECKS` reference positions counts as diverging without a simulation
+(:meth:`_Loop.check_plant`; a diverging simulation ran 50 s on the KR15 before it failed, a
+converging one 2.6 s). Convergence compares consecutive solves, ``β_new`` of this iteration
+and of the last (the same rule as above when no step was damped). With damping the iteration
+can settle on an estimate whose own loop diverges, solved with the simulated rows of the last
+damped plant that ran: for IV these are still instruments (noise-free, correlated with the
+regressor: IV stays consistent whatever plant made them, Janot et al. 2014; only its
+efficiency depends on them); for DIDIM the simulated motion of a plant that tracks the
+reference. Every damped step is recorded (``fit.json``'s ``robust.damped``, the note); a loop that
+diverges all the way back raises :class:`ident.estimation.controller.DivergenceError` saying
+what to try.
+
+σ. ``--uncertainty classical`` reports the covariance above. HAC and the moving-block bootstrap
+(the default) apply conditionally on the final instruments: the final estimate solves the
+estimating equation ``Zᵀ W² (τ − Y β) = 0`` (IV, ``Z`` the rows of the last loop simulated) or
+``Y_sᵀ W² (τ − Y_s β) = 0`` (DIDIM's last weighted least squares), so HAC sums the scores
+``z_t e_t`` with the sandwich ``(ZᵀW²Y)^{-1} Ω (YᵀW²Z)^{-1}`` and the bootstrap re-solves that
+equation on every draw of blocks (:mod:`ident.estimation.uncertainty`,
+:mod:`ident.estimation.bootstrap`). Their passes over the rows (:class:`EquationPasses`)
+simulate the last loop again per log (deterministic: the same rows), so each such pass costs
+one simulation per log (HAC with its automatic lags two, the bootstrap one). The instruments'
+own error, and the dependence of ``Z`` on the estimate, are not resampled.
 """
 
 from __future__ import annotations
@@ -65,6 +94,8 @@ SIGMA_TOLERANCE = 0.01
 MAX_ITERATIONS = 20
 #: A proposed estimate whose closed loop diverges is moved halfway back at most this many times (module docstring).
 MAX_HALVINGS = 6
+#: The mass matrix of a proposed estimate is checked at this many reference positions before its loop is simulated.
+MASS_CHECKS = 200
 
 T = TypeVar("T")
 
@@ -258,6 +289,45 @@ class _Loop:
                                   rate_hz=float(part.info["rate_hz"]), path=str(part.info["path"]))
                 for part in self.problem.partials]
 
+    def check_plant(self, beta: NDArray[np.float64]) -> None:
+        """Refuse a plant, before the simulation finds out, whose mass matrix
+        ``M(q) = Y_b(q, 0, ·) β − Y_b(q, 0, 0) β`` at :data:`MASS_CHECKS` positions of the reference
+        is not positive definite (its accelerations are not defined, or grow without bound), or
+        makes the loop linearised there, ``ẍ = −M^{-1} (k_p x + k_d ẋ)`` (velocity terms left
+        out), grow under RK4 at the simulation rate: a mode ``λ`` with ``|R(λh)| > 1``,
+        ``R(z) = 1 + z + z²/2 + z³/6 + z⁴/24`` RK4's amplification, ``h`` the step.
+
+        Raises
+        ------
+        ident.estimation.controller.DivergenceError
+            Either (the message gives the reference time).
+        """
+        duration = max(float(part.info["duration_s"]) for part in self.problem.partials)
+        t = np.linspace(0.0, duration, MASS_CHECKS)
+        q = self.closed.model.reference(t)[0]
+        dof = q.shape[1]
+        zero = np.zeros_like(q)
+        rest = self.closed.evaluate(q, zero, zero) @ beta
+        mass = np.stack([self.closed.evaluate(q, zero, np.broadcast_to(np.eye(dof)[k], q.shape)) @ beta - rest
+                         for k in range(dof)], axis=2)
+        smallest = np.linalg.eigvalsh(0.5 * (mass + mass.transpose(0, 2, 1)))[:, 0]
+        if not np.all(smallest > 0):
+            k = int(np.argmin(smallest))
+            raise DivergenceError(f"the estimate's mass matrix is not positive definite along the reference (smallest "
+                                  f"eigenvalue {smallest[k]:.3g} at t = {t[k]:.3g} s): not a plant to simulate")
+        # RK4 on the loop linearised about the reference, x'' = -M^-1 (kp x + kd x'): the amplification of every mode
+        ctl, rate = self.closed.model.controller, self.closed.model.spec.rate or min(
+            float(part.info["rate_hz"]) for part in self.problem.partials)
+        gains = np.concatenate([np.broadcast_to(np.diag(ctl.kp), mass.shape), np.broadcast_to(np.diag(ctl.kd), mass.shape)], 2)
+        lower = -np.linalg.solve(mass, gains)
+        upper = np.broadcast_to(np.concatenate([np.zeros((dof, dof)), np.eye(dof)], 1), lower.shape)
+        z = np.linalg.eigvals(np.concatenate([upper, lower], 1)) / rate
+        growth = np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24).max(axis=1)
+        if not np.all(growth <= 1 + 1e-9):
+            k = int(np.argmax(growth))
+            raise DivergenceError(f"with the estimate's mass matrix the loop's fastest mode ({np.abs(z[k]).max() * rate / (2 * np.pi):.3g} "
+                                  f"Hz at t = {t[k]:.3g} s) grows by {growth[k]:.3g} per RK4 step at {rate:g} Hz")
+
     def factors(self, target: NDArray[np.float64], anchor: NDArray[np.float64] | None, what: str
                 ) -> tuple[list[NDArray[np.float64]], NDArray[np.float64], float]:
         """The merged factors of the loop simulated with ``target``, else (it diverges) with
@@ -273,6 +343,7 @@ class _Loop:
         while True:
             beta = target if anchor is None or step == 1.0 else anchor + step * (target - anchor)
             try:
+                self.check_plant(beta)
                 return _merged(self.passes.per_log(self.logs(log_factors, beta))), beta, step
             except DivergenceError as exc:
                 if anchor is None or step < 0.5 ** (MAX_HALVINGS - 1):
@@ -312,13 +383,15 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
     changes: list[float] = []
     in_sigma: list[float] = []
     r_ref = stacked_factor(acc, list(scales))[0]
+    previous = beta  # the last solve's estimate (the simulated one unless a step was damped)
     for iteration in range(1, closed.max_iterations + 1):
         new, r_inv, left, cond = solve(kind, factors, scales, p)
-        changes.append(float(np.linalg.norm(r_ref @ (new - beta)) / max(np.linalg.norm(r_ref @ new), np.finfo(float).tiny)))
+        changes.append(float(np.linalg.norm(r_ref @ (new - previous)) / max(np.linalg.norm(r_ref @ new), np.finfo(float).tiny)))
         res = _residual_sq(kind, acc, factors, new)
         cov = float(np.sum(res / scales**2)) / max(rows.sum() - p, 1.0) * (r_inv @ r_inv.T)
         std = np.sqrt(np.diag(cov))
-        in_sigma.append(float(np.max(np.abs(new - beta) / np.maximum(std, np.finfo(float).tiny))))
+        in_sigma.append(float(np.max(np.abs(new - previous) / np.maximum(std, np.finfo(float).tiny))))
+        previous = new
         if changes[-1] < closed.tolerance or in_sigma[-1] < closed.sigma_tolerance:
             break
         if iteration == closed.max_iterations:
@@ -339,6 +412,8 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
     name = "IDIM-IV (instruments from the simulated closed loop)" if kind == "iv" else "DIDIM (closed-loop output error)"
     fell = (f"; {len(damped)} step(s) damped where the loop diverged (step "
             + ", ".join(f"{d['step']:.3g} at iteration {d['iteration']}" for d in damped) + ")") if damped else ""
+    if damped and damped[-1]["iteration"] == len(changes) - 1:
+        fell += "; the last simulated rows come from the damped estimate (the loop of the undamped one diverged)"
     details = {"method": kind, "iterations": len(changes), "changes": changes, "changes_sigma": in_sigma,
                "tolerance": closed.tolerance, "sigma_tolerance": closed.sigma_tolerance, "start": begin, "damped": damped,
                "controller": closed.model.spec.to_dict(),

@@ -20,7 +20,10 @@ variance (Van Huffel & Vandewalle 1991, section 8.4, after Gleser, "Estimation i
 errors in variables regression model: large sample results", Ann. Statist. 9, 1981):
 ``cov(x) ≈ σ̂² (1 + ‖x‖²) (CₐᵀCₐ − s²_{p+1} I)^{-1}``, ``Cₐ`` the scaled regressor columns,
 ``σ̂² = s²_{p+1} / (m − p)`` from the smallest singular value over ``m`` rows; it is reported by
-``--uncertainty classical`` (HAC and the bootstrap resample least-squares fits and do not apply).
+``--uncertainty classical``. The moving-block bootstrap (the default) re-solves this scaled TLS
+on every draw (:func:`refit_draws`). HAC does not apply: it sums least-squares scores ``y_t e_t``,
+and TLS's estimating equation has another score (``a_t e_t + e_t² x / (1 + ‖x‖²)`` in the scaled
+coordinates), so ``--uncertainty hac`` is refused.
 """
 
 from __future__ import annotations

@@ -17,7 +17,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -27,7 +29,8 @@ import ident
 from cli_checks import one_line_error, run
 from ident.api.closed_loop import load_controller
 from ident.estimation.closed_loop import settings as closed_settings
-from ident.estimation.closed_loop import solve
+from ident.estimation.closed_loop import _Loop, solve
+from ident.estimation.controller import DivergenceError
 from ident.estimation.controller import simulated_rows
 from ident.estimation.first_pass import base_rows, partial_fit, replay_log
 from ident.estimation.inputs import setup_model
@@ -110,6 +113,37 @@ def test_didim_converges_to_the_truth_on_a_noise_free_log(clean) -> None:
     assert np.all(np.abs(np.asarray(didim.values) - truth) <= 2 * processing), (didim.values, truth)
 
 
+def test_a_plant_whose_mass_matrix_is_not_positive_definite_is_not_simulated(clean) -> None:
+    log, controller = clean
+    setup = setup_model(MODEL, None, None)
+    partial = partial_fit(open_logs(setup, [log], FitOptions())[0], base_rows(setup.regressor, setup.base), setup.base,
+                          FitOptions().processing)
+    problem = SimpleNamespace(partials=[partial])
+    loop = _Loop("iv", problem, None, closed_settings(setup, load_controller(controller)))
+    truth = setup.base.nominal_beta(setup.regressor.nominal)
+    loop.check_plant(truth)  # the robot's own plant passes
+    inertia = np.array([n.startswith(("M", "ZZ")) for n in setup.base.names])
+    with pytest.raises(DivergenceError, match="mass matrix is not positive definite"):
+        loop.check_plant(np.where(inertia, -truth, truth))  # negative masses and inertias
+    # the 5 Hz loop (ω ≈ 31 rad/s) at 5 Hz: |λh| ≈ 6, outside RK4's stability region (|λh| < 2.8 at most)
+    slow = dataclasses.replace(load_controller(controller), rate=5.0)
+    with pytest.raises(DivergenceError, match="grows by .* per RK4 step at 5 Hz"):
+        _Loop("iv", problem, None, closed_settings(setup, slow)).check_plant(truth)
+
+
+def test_didim_from_the_cad_start_converges_to_the_truth_and_says_so(clean) -> None:
+    log, controller = clean
+    truth = setup_model(MODEL, None, None)
+    truth = truth.base.nominal_beta(truth.regressor.nominal)
+    spec = dataclasses.replace(load_controller(controller), start="cad")
+    wls = fitted(log, None, "wls")
+    didim = ident.fit(MODEL, [log], estimator="didim", uncertainty="classical", controller=spec)
+    assert didim.robust["start"] == "cad" and didim.robust["controller"]["start"] == "cad"
+    assert converged(didim.robust) and didim.robust["damped"] == [] and "nominal (CAD)" in didim.robust["note"]
+    processing = np.abs(np.asarray(wls.values) - truth) + 1e-9 * np.abs(truth).max()
+    assert np.all(np.abs(np.asarray(didim.values) - truth) <= 2 * processing), (didim.values, truth)
+
+
 def test_iv_equals_least_squares_when_the_positions_are_noise_free(tmp_path) -> None:
     log, controller = closed_loop_log(tmp_path, ("--torque-noise", "0.02"))
     wls, iv = fitted(log, None, "wls"), fitted(log, controller, "iv")
@@ -134,7 +168,8 @@ def test_a_bad_controller_file_is_a_one_line_error(clean, tmp_path) -> None:
     log, controller = clean
     text = controller.read_text().replace("reference: run.reference.csv", f"reference: {log.parent / 'run.reference.csv'}")
     for old, new, message in (("kp:", "kq:", "give exactly kp and kd"), ("law: pd_feedforward", "law: pid", "law 'pid'"),
-                              ("feedforward: full", "feedforward: half", "feedforward 'half'")):
+                              ("feedforward: full", "feedforward: half", "feedforward 'half'"),
+                              ("feedforward: full", "feedforward: full\nstart: dad", "start 'dad'")):
         bad = tmp_path / "bad.yaml"
         bad.write_text(text.replace(old, new, 1))
         one_line_error(run("fit", log, "--model", MODEL, "--estimator", "iv", "--uncertainty", "classical",

@@ -9,6 +9,11 @@
   ``(Z_dᵀ W² Y_d)^{-1} Z_dᵀ W² τ_d`` and its total least squares, both of the rows the draw
   takes (repeated as often as it takes them), equal what the bootstrap computes from its
   segment sums, to round-off.
+* **Calibrated**: on an errors-in-variables problem with known truth, the IV estimate's HAC and
+  bootstrap σ cover the truth at the normal rates (binomial bands, as ``test_calibration.py``).
+* **A diverging loop**: an estimate whose closed loop diverges is moved halfway back towards
+  the last one that ran until it runs (at most ``MAX_HALVINGS`` times), and otherwise the error
+  says what to try (the step rule checked with a stand-in for the simulation).
 * End to end, the default ``--uncertainty`` (bootstrap) and ``hac`` run for ``iv`` and
   ``didim`` on a closed-loop log written by ``ident simulate --closed-loop``, the bootstrap
   for ``tls``; ``tls`` with ``hac`` is a one-line error.
@@ -18,14 +23,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import scipy.stats
 
 from cli_checks import one_line_error, run, simulated_logs
 from ident.estimation import bootstrap as boot
 from ident.estimation import tls
-from ident.estimation.closed_loop import solve
+from ident.estimation.closed_loop import MAX_HALVINGS, _Loop, solve
+from ident.estimation.controller import ControllerSpec, DivergenceError
 from ident.estimation.least_squares import Estimate
 from ident.estimation.passes import Passes
 from ident.estimation.uncertainty import Equation, Fitted, InstrumentedRows, JointWeights, UncertaintySettings, hac
@@ -164,3 +172,101 @@ def test_the_command_line_fits_tls_with_the_bootstrap_and_refuses_hac(tmp_path) 
     assert "estimator TLS" in res.stdout and "moving-block bootstrap" in res.stdout
     one_line_error(run("fit", log, "--model", MODEL, "--estimator", "tls", "--uncertainty", "hac"),
                    "--estimator tls", "not hac")
+
+
+class _DivergingPasses:
+    """Passes whose closed loop 'diverges' (raises) for parameters farther than ``radius`` from 0:
+    stands in for the simulation to check the step rule alone; returns one joint's factor."""
+
+    def __init__(self, radius: float) -> None:
+        self.radius, self.tried = radius, []
+
+    def per_log(self, works):
+        params = works[0].keywords["params"]
+        self.tried.append(params.copy())
+        if np.linalg.norm(params) > self.radius:
+            raise DivergenceError("the closed loop simulated with the current estimate diverged (test)")
+        return [[np.eye(3)]]
+
+
+class _StandIn(_Loop):
+    """The loop with the simulation stood in for by :class:`_DivergingPasses` (no mass-matrix check)."""
+
+    def check_plant(self, beta: np.ndarray) -> None:
+        return None
+
+
+def loop_with(passes, start: str = "wls") -> _Loop:
+    spec = ControllerSpec("c.yaml", "pd_feedforward", {}, "full", "ref.csv", start=start)
+    problem = SimpleNamespace(regressor=SimpleNamespace(columns=("a", "b")), base=SimpleNamespace(independent=(0, 1)),
+                              settings=None, partials=[SimpleNamespace(info={"duration_s": 1, "rate_hz": 1, "path": "x"})])
+    closed = SimpleNamespace(model=SimpleNamespace(spec=spec))
+    return _StandIn("iv", problem, passes, closed)
+
+
+def test_a_diverging_estimate_is_moved_halfway_back_until_its_loop_runs() -> None:
+    passes = _DivergingPasses(0.3)
+    target = np.array([1.0, 0.0])
+    _, beta, step = loop_with(passes).factors(target, np.zeros(2), "x")
+    assert step == 0.25 and np.array_equal(beta, 0.25 * target)  # 1 and 0.5 diverge, 0.25 runs
+    assert [float(np.linalg.norm(p)) for p in passes.tried] == [1.0, 0.5, 0.25]
+
+
+def test_a_loop_that_diverges_on_the_whole_way_back_says_what_to_try() -> None:
+    passes = _DivergingPasses(1e-6)
+    with pytest.raises(DivergenceError, match="halfway back.*start: cad"):
+        loop_with(passes).factors(np.array([1.0, 0.0]), np.zeros(2), "the WLS estimate")
+    assert len(passes.tried) == MAX_HALVINGS + 1
+    with pytest.raises(DivergenceError, match="nominal .CAD. parameters.*start: wls"):
+        loop_with(_DivergingPasses(0.1), "cad").factors(np.array([1.0, 0.0]), None, "the model's nominal (CAD) parameters")
+
+
+def iv_replica(rng: np.random.Generator, n: int = 400) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """One errors-in-variables problem (module-level check below): the IV estimate with noise-free
+    instruments and its HAC and bootstrap covariances."""
+    truth = np.array([1.0, -0.5, 2.0])
+    z = rng.standard_normal((n, 1, 3))
+    u = 0.5 * rng.standard_normal((n, 1, 3))  # the regressor's noise, in the torque through -u β
+    e = np.zeros(n)
+    white = rng.standard_normal(n)
+    for t in range(n):
+        e[t] = (0.5 * e[t - 1] if t else 0.0) + 0.3 * white[t]  # AR(1) torque noise
+    tau = (z @ truth)[:, 0] + e
+    yb = z + u
+    index = np.arange(n)
+    keep = np.ones((n, 1), dtype=bool)
+    chunks = [InstrumentedRows(index[s:s + 100], index[s:s + 100] / 100.0, yb[s:s + 100], tau[s:s + 100, None],
+                               tau[s:s + 100, None], keep[s:s + 100], False, zb=z[s:s + 100]) for s in range(0, n, 100)]
+    f = [np.linalg.qr(np.column_stack([z[:, 0], yb[:, 0], tau]), mode="r")]
+    beta, r_inv, left, _ = solve("iv", f, np.ones(1), 3)
+    fitted = Fitted(estimate(beta, r_inv), JointWeights(np.ones(1)), n, Equation(left))
+    many = Passes([chunks], lambda i, push: None, 1, (n,), (100.0,), ("log",))
+    seed = int(rng.integers(2**31))
+    return beta - truth, {"hac": hac(UncertaintySettings("hac"), fitted, many).covariance,
+                          "bootstrap": boot.bootstrap(UncertaintySettings("bootstrap", draws=200, seed=seed), fitted,
+                                                      many).covariance}
+
+
+def test_iv_hac_and_bootstrap_sigma_cover_the_truth_at_the_normal_rates() -> None:
+    """Errors in variables with known truth: ``Y = Z + U``, ``τ = Z β + e`` (AR(1) ``e``, ρ = 0.5):
+    least squares is biased towards 0 and IV with the noise-free ``Z`` is not. Over 300 replicas the
+    whitened errors ``L⁻¹(β̂ − β)`` of each σ method (900 per method) fall within ±1/±2σ at the normal
+    rates, inside the central binomial interval (``coverage_bands.ALPHA``, Bonferroni over the 2
+    methods and 2 levels; the bootstrap's own Monte Carlo error from 200 draws widens the spread
+    of its z by about 1/(4·200) in variance, far inside the band)."""
+    from coverage_bands import ALPHA, NORMAL_RATE, whitened
+
+    rng = np.random.default_rng(11)
+    errors, covs = [], {"hac": [], "bootstrap": []}
+    for _ in range(300):
+        err, cov = iv_replica(rng)
+        errors.append(err)
+        for k in covs:
+            covs[k].append(cov[k])
+    for method, matrices in covs.items():
+        w = np.abs(np.concatenate([whitened(e, np.zeros(3), c) for e, c in zip(errors, matrices)]))
+        for level in (1.0, 2.0):
+            lo, hi = scipy.stats.binom.interval(1.0 - ALPHA / 4, len(w), NORMAL_RATE[level])
+            assert lo <= np.sum(w <= level) <= hi, (method, level, np.mean(w <= level))
+            # the band rejects σ 0.8 and 1.25 times the reported one (premise of the check)
+            assert not lo <= np.sum(w / 0.8 <= level) <= hi and not lo <= np.sum(w / 1.25 <= level) <= hi
