@@ -35,21 +35,22 @@ A diverging loop. An estimate that is not physically consistent (a mass matrix i
 along the path: the WLS fit or the IV solution of a noisy log) can make the simulated loop
 diverge. A proposed estimate ``β_new`` whose loop diverges is then replaced by
 ``β_k + λ (β_new − β_k)``, ``λ`` halved while the loop diverges (at most :data:`MAX_HALVINGS`
-times), with ``β_k`` the last estimate whose loop ran: the step-halving safeguard of
-Gauss–Newton methods (Dennis & Schnabel, "Numerical Methods for Unconstrained Optimization and
-Nonlinear Equations", 1983, ch. 6). For the WLS start, ``β_k`` is the CAD parameters (a
-consistent plant the controller was tuned for). A proposal whose mass matrix is not positive
-definite at :data:`MASS_CHECKS` reference positions counts as diverging without a simulation
-(:meth:`_Loop.check_plant`; a diverging simulation ran 50 s on the KR15 before it failed, a
-converging one 2.6 s). Convergence compares consecutive solves, ``β_new`` of this iteration
-and of the last (the same rule as above when no step was damped). With damping the iteration
-can settle on an estimate whose own loop diverges, solved with the simulated rows of the last
-damped plant that ran: for IV these are still instruments (noise-free, correlated with the
-regressor: IV stays consistent whatever plant made them, Janot et al. 2014; only its
-efficiency depends on them); for DIDIM the simulated motion of a plant that tracks the
-reference. Every damped step is recorded (``fit.json``'s ``robust.damped``, the note); a loop that
-diverges all the way back raises :class:`ident.estimation.controller.DivergenceError` saying
-what to try.
+times, then ``λ = 0``), with ``β_k`` the last estimate whose loop ran: the step-halving
+safeguard of Gauss–Newton methods (Dennis & Schnabel, "Numerical Methods for Unconstrained
+Optimization and Nonlinear Equations", 1983, ch. 6). For the WLS start, ``β_k`` is the CAD
+parameters (a consistent plant the controller was tuned for), simulated themselves at
+``λ = 0``. A proposal whose mass matrix is not positive definite at :data:`MASS_CHECKS`
+reference positions, or whose linearised loop grows under RK4 at the simulation rate, counts as
+diverging without a simulation (:meth:`_Loop.check_plant`; a diverging simulation ran 50 s on
+the KR15 before it failed, a converging one 2.6 s). Convergence compares consecutive solves,
+``β_new`` of this iteration and of the last (the same rule as above when no step was damped).
+With damping the iteration can settle on an estimate whose own loop diverges, solved with the
+simulated rows of the last plant that ran: for IV these are still instruments (noise-free,
+correlated with the regressor: IV stays consistent whatever plant made them, Janot et al. 2014;
+only its efficiency depends on them); for DIDIM the simulated motion of a plant that tracks
+the reference. Every damped step is recorded (``fit.json``'s ``robust.damped``, the note); a
+start whose loop diverges all the way (to the CAD parameters, or with them for ``start: cad``)
+raises :class:`ident.estimation.controller.DivergenceError` saying what to check.
 
 σ. ``--uncertainty classical`` reports the covariance above. HAC and the moving-block bootstrap
 (the default) apply conditionally on the final instruments: the final estimate solves the
@@ -328,11 +329,14 @@ class _Loop:
             raise DivergenceError(f"with the estimate's mass matrix the loop's fastest mode ({np.abs(z[k]).max() * rate / (2 * np.pi):.3g} "
                                   f"Hz at t = {t[k]:.3g} s) grows by {growth[k]:.3g} per RK4 step at {rate:g} Hz")
 
-    def factors(self, target: NDArray[np.float64], anchor: NDArray[np.float64] | None, what: str
+    def factors(self, target: NDArray[np.float64], anchor: NDArray[np.float64] | None, what: str,
+                ran: list[NDArray[np.float64]] | None = None
                 ) -> tuple[list[NDArray[np.float64]], NDArray[np.float64], float]:
         """The merged factors of the loop simulated with ``target``, else (it diverges) with
-        ``anchor + λ (target − anchor)``, ``λ`` halved up to :data:`MAX_HALVINGS` times: the factors,
-        the estimate simulated and ``λ``.
+        ``anchor + λ (target − anchor)``, ``λ`` halved up to :data:`MAX_HALVINGS` times, then
+        ``λ = 0``: the anchor's factors ``ran`` when its loop ran already (an iteration's last
+        estimate), else the anchor simulated (the CAD parameters of the WLS start). Returns the
+        factors, the estimate simulated and ``λ``.
 
         Raises
         ------
@@ -346,15 +350,19 @@ class _Loop:
                 self.check_plant(beta)
                 return _merged(self.passes.per_log(self.logs(log_factors, beta))), beta, step
             except DivergenceError as exc:
-                if anchor is None or step < 0.5 ** (MAX_HALVINGS - 1):
-                    halved = f" and at {MAX_HALVINGS} points halfway back towards the last one that ran" if anchor is not None else ""
+                if anchor is None or step == 0.0:
                     raise DivergenceError(
-                        f"--estimator {self.kind}: the closed loop simulated with {what}{halved} diverged ({exc}); "
-                        + ("give the controller file 'start: cad' (the model's nominal parameters) or check them"
-                           if self.closed.model.spec.start == "wls" else
-                           "the model's nominal (CAD) parameters are not a stable plant for this controller: give the model "
-                           "file's inertial parameters, or 'start: wls'")) from None
-                step /= 2
+                        f"--estimator {self.kind}: the closed loop simulated with {what}"
+                        + (f", at {MAX_HALVINGS} points towards the model's nominal (CAD) parameters and with them"
+                           if anchor is not None else "") + f" diverged ({exc}); check the controller file's gains, "
+                        "reference and simulation_rate, and the model file's inertial parameters"
+                        + (" (or give 'start: wls')" if anchor is None else "")) from None
+                if step >= 0.5 ** (MAX_HALVINGS - 1):
+                    step /= 2
+                elif ran is not None:
+                    return ran, anchor, 0.0
+                else:
+                    step = 0.0
 
 
 def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, problem: Any, closed: ClosedLoopSettings
@@ -366,7 +374,8 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
     ident.estimation.robust.ConvergenceError
         Still changing after ``closed.max_iterations`` simulations.
     ident.estimation.controller.DivergenceError
-        The closed loop diverges at the start and on the way back (module docstring).
+        The closed loop diverges at the start, on the way to the CAD parameters and with them
+        (module docstring).
     ValueError
         Logs with gaps or longer than the reference.
     """
@@ -403,7 +412,7 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
                 "controller and reference the robot ran")
         scales = np.maximum(np.sqrt(res / np.maximum(rows - p / dof, 1.0)), np.finfo(float).tiny)
         r_ref = stacked_factor(acc, list(scales))[0]
-        factors, beta, step = loop.factors(new, beta, f"the estimate of iteration {iteration}")
+        factors, beta, step = loop.factors(new, beta, f"the estimate of iteration {iteration}", factors)
         if step < 1:
             damped.append({"iteration": iteration, "step": step})
     res_rms, rel, rel_raw = residual_statistics(acc, new)

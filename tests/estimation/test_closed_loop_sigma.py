@@ -12,8 +12,9 @@
 * **Calibrated**: on an errors-in-variables problem with known truth, the IV estimate's HAC and
   bootstrap σ cover the truth at the normal rates (binomial bands, as ``test_calibration.py``).
 * **A diverging loop**: an estimate whose closed loop diverges is moved halfway back towards
-  the last one that ran until it runs (at most ``MAX_HALVINGS`` times), and otherwise the error
-  says what to try (the step rule checked with a stand-in for the simulation).
+  the last one that ran until it runs (at most ``MAX_HALVINGS`` times, then that one is kept);
+  a start that diverges all the way is an error that says what to check (the step rule checked
+  with a stand-in for the simulation).
 * End to end, the default ``--uncertainty`` (bootstrap) and ``hac`` run for ``iv`` and
   ``didim`` on a closed-loop log written by ``ident simulate --closed-loop``, the bootstrap
   for ``tls``; ``tls`` with ``hac`` is a one-line error.
@@ -212,12 +213,17 @@ def test_a_diverging_estimate_is_moved_halfway_back_until_its_loop_runs() -> Non
     assert [float(np.linalg.norm(p)) for p in passes.tried] == [1.0, 0.5, 0.25]
 
 
-def test_a_loop_that_diverges_on_the_whole_way_back_says_what_to_try() -> None:
+def test_a_loop_that_diverges_on_the_whole_way_back_keeps_the_last_one_or_says_what_to_check() -> None:
+    ran = [np.eye(3)]
     passes = _DivergingPasses(1e-6)
-    with pytest.raises(DivergenceError, match="halfway back.*start: cad"):
-        loop_with(passes).factors(np.array([1.0, 0.0]), np.zeros(2), "the WLS estimate")
+    factors, beta, step = loop_with(passes).factors(np.array([1.0, 0.0]), np.zeros(2), "x", ran)
+    assert factors is ran and step == 0.0 and np.array_equal(beta, np.zeros(2))  # the last estimate whose loop ran
     assert len(passes.tried) == MAX_HALVINGS + 1
-    with pytest.raises(DivergenceError, match="nominal .CAD. parameters.*start: wls"):
+    passes = _DivergingPasses(-1.0)  # every loop diverges, the start's CAD anchor too
+    with pytest.raises(DivergenceError, match="towards the model's nominal .CAD. parameters and with them"):
+        loop_with(passes).factors(np.array([1.0, 0.0]), np.full(2, 0.1), "the WLS estimate")
+    assert len(passes.tried) == MAX_HALVINGS + 2 and np.allclose(passes.tried[-1], 0.1)
+    with pytest.raises(DivergenceError, match="nominal .CAD. parameters diverged.*start: wls"):
         loop_with(_DivergingPasses(0.1), "cad").factors(np.array([1.0, 0.0]), None, "the model's nominal (CAD) parameters")
 
 
