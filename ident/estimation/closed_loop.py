@@ -188,18 +188,22 @@ class EquationPasses:
 
     @property
     def count(self) -> int:
+        """Number of logs."""
         return self.passes.count
 
     @property
     def samples(self) -> tuple[int, ...]:
+        """Per log, the number of used samples."""
         return self.passes.samples
 
     @property
     def rates(self) -> tuple[float, ...]:
+        """Per log, the rate of the used samples (Hz)."""
         return self.passes.rates
 
     @property
     def paths(self) -> tuple[str, ...]:
+        """Per log, its path."""
         return self.passes.paths
 
     @property

@@ -47,6 +47,14 @@ IRLS; ``W`` is taken as fixed). With ``R`` its stacked triangular factor, the "b
   are much smaller than the errors: its refits let the bootstrap see that), the bootstrap with
   ``T^{1/3}`` blocks 14 %, with Politis–White blocks 4.7 % (honest: 4.6 %).
 
+Other estimating equations. An estimator whose estimate is not the least squares of the fit's
+rows says how it solves its rows (its refine step's :class:`Equation` and the passes over them):
+IDIM-IV's rows carry instruments (:class:`InstrumentedRows`), its scores are
+``g_t = Σ_j w_tj² e_tj z_tj`` and HAC's sandwich ``(Zᵀ W² Y)^{-1} Ω (Yᵀ W² Z)^{-1}``, and a bootstrap
+draw is its IV estimate; DIDIM's rows are the simulated ones (least squares of them); TLS gives
+its own refit of a draw (:func:`ident.estimation.tls.refit_draws`). The lag and block rules, the
+resampling and the streaming below are the same for all.
+
 Dispatch and streaming. ``--uncertainty NAME`` names one entry of the table
 :data:`ident.estimation.covariances.METHODS` (:func:`covariance`): :func:`classical`, :func:`hac`
 here, :func:`ident.estimation.bootstrap.bootstrap`. HAC and the bootstrap need the rows again
