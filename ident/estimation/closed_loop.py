@@ -28,7 +28,7 @@ predicted torques change by less than :data:`TOLERANCE`, ``‖R (β_k+1 − β_k
 the weighted factor of the measured rows), or no parameter changes by more than
 :data:`SIGMA_TOLERANCE` of its σ (a change far below σ is immaterial; on a noisy log the torque
 rule alone may not be met: IV on the KR15 at 3 mrad of sensed noise still changed by 3e-5 of the
-torques after 20 simulations), at most :data:`MAX_ITERATIONS` times (else
+torques after 20 iterations), at most :data:`MAX_ITERATIONS` times (else
 :class:`ident.estimation.robust.ConvergenceError`).
 
 A diverging loop. An estimate that is not physically consistent (a mass matrix indefinite
@@ -91,7 +91,7 @@ from ident.logs.processing import Processing, Rows
 TOLERANCE = 1e-5
 #: ... or when no parameter changes by more than this many of its σ (module docstring).
 SIGMA_TOLERANCE = 0.01
-#: At most this many closed-loop simulations per log.
+#: At most this many iterations (solves; each simulates the loop once per log, more when a step is damped).
 MAX_ITERATIONS = 20
 #: A proposed estimate whose closed loop diverges is moved halfway back at most this many times (module docstring).
 MAX_HALVINGS = 6
@@ -376,7 +376,7 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
     Raises
     ------
     ident.estimation.robust.ConvergenceError
-        Still changing after ``closed.max_iterations`` simulations.
+        Still changing after ``closed.max_iterations`` iterations.
     ident.estimation.controller.DivergenceError
         The closed loop diverges at the start, on the way to the CAD parameters and with them
         (module docstring).
@@ -409,7 +409,7 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
             break
         if iteration == closed.max_iterations:
             raise ConvergenceError(
-                f"--estimator {kind}: after {closed.max_iterations} closed-loop simulations the parameters still changed by "
+                f"--estimator {kind}: after {closed.max_iterations} iterations the parameters still changed by "
                 f"{changes[-1]:.3g} of the torques (tolerance {closed.tolerance:g}) and up to {in_sigma[-1]:.3g} σ (tolerance "
                 f"{closed.sigma_tolerance:g}; last changes {', '.join(f'{c:.2g}' for c in in_sigma[-4:])} σ"
                 + (f"; {len(damped)} steps damped" if damped else "") + "); check that the controller file describes the "
@@ -423,15 +423,15 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
     est = Estimate(acc.names, new, std, relative_std(std, new), cov, cond, start.samples, res_rms, rel, rel_raw,
                    start.estimator, {name: float(s) for name, s in zip(acc.joints, scales)}, r_inv)
     name = "IDIM-IV (instruments from the simulated closed loop)" if kind == "iv" else "DIDIM (closed-loop output error)"
-    fell = (f"; {len(damped)} step(s) damped where the loop diverged (step "
+    fell = (f"; {len(damped)} step(s) damped where the loop diverged or failed the plant checks (step "
             + ", ".join(f"{d['step']:.3g} at iteration {d['iteration']}" for d in damped) + ")") if damped else ""
     if damped and damped[-1]["iteration"] == len(changes) - 1:
-        fell += "; the last simulated rows come from the damped estimate (the loop of the undamped one diverged)"
+        fell += "; the last simulated rows come from the damped estimate (the undamped one's loop would diverge)"
     details = {"method": kind, "iterations": len(changes), "changes": changes, "changes_sigma": in_sigma,
                "tolerance": closed.tolerance, "sigma_tolerance": closed.sigma_tolerance, "start": begin, "damped": damped,
                "controller": closed.model.spec.to_dict(),
                "note": f"{name}: from the {'WLS estimate' if begin == 'wls' else 'nominal (CAD) parameters'}, converged after "
-                       f"{len(changes)} closed-loop simulations (last change {changes[-1]:.2g} of the torques, "
+                       f"{len(changes)} iterations (last change {changes[-1]:.2g} of the torques, "
                        f"{in_sigma[-1]:.2g} σ){fell}; controller {closed.model.spec.path}"}
     equation_passes = EquationPasses(passes, tuple(loop.logs(equation_rows, beta)))
     return Refined(est, JointWeights(scales), details, equation_passes, Equation(left))
