@@ -10,10 +10,10 @@ rows kept, chosen at the reference configuration):
 * positions: ``q_p(q_a)`` by Newton's method on ``Φ(q_a, q_p) = 0``, continued along a log;
 * velocities: ``q̇ = G q̇_a`` with ``G = [1; -J_p⁻¹ J_a]``, the admissible motions;
 * accelerations: ``q̈ = G q̈_a + [0; -J_p⁻¹ γ]``, ``γ = (d/dt J) q̇``;
-* dynamics: by the principle of virtual power (Jourdain; the book chapter on uniform
-  model-based control of serial and parallel industrial robots, §3.1, eq. 25-26; "Enhancing tracking
-  performances of parallel kinematic machines", eq. 1), the actuated-joint regressor is ``Y_a = Gᵀ Y_tree(q, q̇, q̈)``, with the tree's named
-  columns, so the numerical base-parameter reduction finds the regroupings the loops add.
+* dynamics: by the principle of virtual power (Jourdain; the book chapter on uniform model-based
+  control of serial and parallel industrial robots, §3.1, eq. 25-26; "Enhancing tracking performances of parallel kinematic
+  machines", eq. 1), the actuated-joint regressor is ``Y_a = Gᵀ Y_tree(q, q̇, q̈)``, with the tree's named columns, so the
+  numerical base-parameter reduction finds the regroupings the loops add.
 
 Everything is derived once as CasADi SX expressions from the model's own link poses
 (:func:`ident.dynamics.newton_euler.link_pose`); the numeric paths compile those expressions to C
@@ -44,9 +44,8 @@ MAX_ITER = 30
 SINGULAR = 1e-8
 #: Largest step of the actuated coordinates between two solves of a continuation (rad or m).
 CONTINUATION_STEP = 0.05
-#: Most samples between the solves of a log that are continued one from the other (they are
-#: also placed wherever the motion has moved by CONTINUATION_STEP); the samples between them
-#: start from an interpolation and are solved all at once.
+#: Most samples between the solves of a log that are continued one from the other (they are also placed wherever
+#: the motion has moved by CONTINUATION_STEP); the samples between them start from an interpolation and are solved at once.
 ANCHOR_EVERY = 1000
 
 
@@ -150,8 +149,8 @@ class LoopSystem:
     _compiled_newton: NewtonBatch = field(repr=False, compare=False)
     _compiled_motion: MotionBatch = field(repr=False, compare=False)
     _cones: BatchFunction = field(repr=False, compare=False)
-    #: The compiled solvers' CasADi functions, for other C drivers: Newton's F(q_p, q_a), vec J(q), γ(q, v).
-    solver_functions = property(lambda s: (s._compiled_newton.function, s._compiled_motion.jacobian, s._compiled_motion.gamma))
+    solver_functions = property(lambda s: (s._compiled_newton.function, s._compiled_motion.jacobian, s._compiled_motion.gamma),
+                                doc="The compiled solvers' CasADi functions (Newton's F(q_p, q_a), vec J(q), γ(q, v)), for other C drivers.")
 
     @property
     def n_free(self) -> int:
@@ -170,8 +169,7 @@ class LoopSystem:
         compiled = self._compiled_motion(q_free, dq_a, ddq_a)
         if compiled is not None:
             return compiled
-        n, n_a, n_p = len(q_free), len(self.actuated), len(self.passive)
-        act, pas = list(self.actuated), list(self.passive)
+        (n, n_a, n_p), act, pas = (len(q_free), len(self.actuated), len(self.passive)), list(self.actuated), list(self.passive)
         g = np.zeros((n, self.n_free, n_a))
         g[:, act, :] = np.eye(n_a)
         dq, ddq = np.empty((n, self.n_free)), np.empty((n, self.n_free))
@@ -189,8 +187,7 @@ class LoopSystem:
 
     def motion_mx(self, q_free: cs.MX, dq_a: cs.MX, ddq_a: cs.MX) -> tuple[cs.MX, cs.MX, cs.MX]:
         """:meth:`motion` as CasADi MX expressions (exact derivatives for optimisers)."""
-        act, pas = list(self.actuated), list(self.passive)
-        n_a = len(act)
+        act, pas, n_a = list(self.actuated), list(self.passive), len(self.actuated)
         jac = cs.Function("J", [self.q], [self.jacobian])(q_free)
         g = cs.MX(self.n_free, n_a)
         g[act, :] = cs.MX.eye(n_a)
@@ -360,7 +357,10 @@ class LoopSystem:
             return self.continued(q_k[anchors], start, anchors, known)
         # from the start to every anchor in turn, in steps of at most CONTINUATION_STEP
         targets = np.vstack([start[k_idx][None], q_k[anchors]])
-        steps = np.maximum(1, np.ceil(np.max(np.abs(np.diff(targets, axis=0)), axis=1) / CONTINUATION_STEP)).astype(int)
+        jump = np.max(np.abs(np.diff(targets, axis=0)), axis=1)
+        if not (np.isfinite(jump).all() and jump.sum() / CONTINUATION_STEP * self.n_free * 8 <= 2**30):  # ≤ 1 GiB of path
+            raise LoopError(f"the actuated positions move by {jump.sum():.3g} between anchor samples: a diverged motion")
+        steps = np.maximum(1, np.ceil(jump / CONTINUATION_STEP)).astype(int)
         path = np.vstack([targets[i] + (targets[i + 1] - targets[i]) * (np.arange(1, m + 1)[:, None] / m)
                           for i, m in enumerate(steps)])
         ends = np.cumsum(steps) - 1  # the rows of the path that are the anchors

@@ -49,6 +49,12 @@ SCHEMA = "ident.controller/1"
 MODE_SAMPLES = 33
 #: The auxiliary loop is integrated at most this many times faster than asked (:func:`integration_rate`).
 MAX_RATE_FACTOR = 16
+#: Where the closed-loop iteration starts: the WLS fit or the model's nominal (CAD) parameters.
+STARTS = ("wls", "cad")
+
+
+class DivergenceError(ValueError):
+    """The closed loop simulated with an estimate diverged (:func:`simulated_log`)."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +78,8 @@ class ControllerSpec:
     rate
         Rate (Hz) at which the auxiliary closed loop is integrated (``None``: the log's rate);
         positions in between come from cubic Hermite interpolation.
+    start
+        One of :data:`STARTS`: the estimate the closed-loop iteration simulates first.
     """
 
     path: str
@@ -81,8 +89,11 @@ class ControllerSpec:
     reference: str
     design: Multisine | None = None
     rate: float | None = None
+    start: str = "wls"
 
     def __post_init__(self) -> None:
+        if self.start not in STARTS:
+            raise ValueError(f"{self.path}: start {self.start!r}: choose {' or '.join(STARTS)}")
         if self.law not in LAWS:
             raise ValueError(f"{self.path}: law {self.law!r}: choose {' or '.join(LAWS)}")
         if self.feedforward not in FEEDFORWARDS:
@@ -94,9 +105,11 @@ class ControllerSpec:
             raise ValueError(f"{self.path}: simulation_rate {self.rate!r}: must be a number of Hz > 0")
 
     def to_dict(self) -> dict[str, Any]:
-        """What ``fit.json`` records about the controller (the file's content, not the multisine)."""
-        return {"path": self.path, "law": self.law, "feedforward": self.feedforward, "reference": self.reference,
-                "simulation_rate": self.rate, "gains": {n: {"kp": kp, "kd": kd} for n, (kp, kd) in self.gains.items()}}
+        """What ``fit.json`` records about the controller (the file's content, not the multisine; ``start``
+        only when not the default, so that settings recorded before it existed still compare equal)."""
+        doc = {"path": self.path, "law": self.law, "feedforward": self.feedforward, "reference": self.reference,
+               "simulation_rate": self.rate, "gains": {n: {"kp": kp, "kd": kd} for n, (kp, kd) in self.gains.items()}}
+        return doc if self.start == STARTS[0] else {**doc, "start": self.start}
 
 
 @dataclass(frozen=True)
@@ -152,17 +165,17 @@ def integration_rate(model: ClosedLoopModel, regressor: Regressor, params: NDArr
 
     Raises
     ------
-    ValueError
+    DivergenceError
         The estimate's mass matrix is not positive definite along the reference, or its fastest mode
         would need more than :data:`MAX_RATE_FACTOR` times the rate.
     """
     base = model.spec.rate or rate_hz
     fastest = fastest_mode(regressor, params, model.controller, model.reference(np.linspace(0.0, duration, MODE_SAMPLES))[0])
     if not np.isfinite(fastest):
-        raise ValueError("the current estimate's mass matrix is not positive definite along the reference, so the "
+        raise DivergenceError("the current estimate's mass matrix is not positive definite along the reference, so the "
                          "closed loop it describes diverges; start from a physically consistent estimate")
     if fastest / STEP_TIMES_MODE > MAX_RATE_FACTOR * base:
-        raise ValueError(f"the closed loop with the current estimate has a mode at {fastest:.3g} rad/s, which needs "
+        raise DivergenceError(f"the closed loop with the current estimate has a mode at {fastest:.3g} rad/s, which needs "
                          f"integration at {fastest / STEP_TIMES_MODE:.3g} Hz, more than {MAX_RATE_FACTOR} times "
                          f"{base:g} Hz; the estimate's inertia is far below the controller's (start from a physically "
                          "consistent estimate)")
@@ -175,7 +188,7 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
 
     Raises
     ------
-    ValueError
+    DivergenceError
         The simulation diverges (e.g. an estimate whose mass matrix is not positive definite).
     """
     sim_rate = integration_rate(model, regressor, params, duration, rate_hz)
@@ -191,7 +204,7 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
         t = loop.t
     except (SimulationError, LoopError, np.linalg.LinAlgError, MemoryError) as exc:
         # a diverging closed chain can ask the closure solver for a path of any length (MemoryError)
-        raise ValueError(f"the closed loop simulated with the current estimate diverged ({str(exc) or type(exc).__name__}); "
+        raise DivergenceError(f"the closed loop simulated with the current estimate diverged ({str(exc) or type(exc).__name__}); "
                          "check the controller file's gains and reference, or integrate it at a higher "
                          "simulation_rate") from None
     grid = np.arange(check_length(duration, rate_hz, regressor.dof)) / rate_hz

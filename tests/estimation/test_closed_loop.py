@@ -11,12 +11,13 @@
   the truth are the measured rows, so one DIDIM step from the truth is the least squares of the
   noise-free rows, i.e. the truth up to the processing's own error (the WLS error on the same
   rows); the iteration converges there.
-* A fit with ``--estimator iv``/``didim`` and no controller, a controller for another
-  estimator, or a σ method they do not support, are one-line errors.
+* A fit with ``--estimator iv``/``didim`` and no controller, or a controller for another
+  estimator, are one-line errors (their σ by every method: ``test_closed_loop_sigma.py``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +45,7 @@ def test_iv_with_the_regressors_as_instruments_is_least_squares() -> None:
     ys = [rng.standard_normal((200, p)) for _ in scales]
     taus = [y @ rng.standard_normal(p) + 0.1 * rng.standard_normal(200) for y in ys]
     factors = [np.linalg.qr(np.column_stack([y, y, tau]), mode="r") for y, tau in zip(ys, taus)]
-    beta, r_inv, cond = solve("iv", factors, scales, p)
+    beta, r_inv, _, cond = solve("iv", factors, scales, p)
     w_y = np.vstack([y / s for y, s in zip(ys, scales)])
     w_tau = np.concatenate([tau / s for tau, s in zip(taus, scales)])
     r = np.linalg.qr(w_y, mode="r")
@@ -110,6 +111,19 @@ def test_didim_converges_to_the_truth_on_a_noise_free_log(clean) -> None:
     assert np.all(np.abs(np.asarray(didim.values) - truth) <= 2 * processing), (didim.values, truth)
 
 
+def test_didim_from_the_cad_start_converges_to_the_truth_and_says_so(clean) -> None:
+    log, controller = clean
+    truth = setup_model(MODEL, None, None)
+    truth = truth.base.nominal_beta(truth.regressor.nominal)
+    spec = dataclasses.replace(load_controller(controller), start="cad")
+    wls = fitted(log, None, "wls")
+    didim = ident.fit(MODEL, [log], estimator="didim", uncertainty="classical", controller=spec)
+    assert didim.robust["start"] == "cad" and didim.robust["controller"]["start"] == "cad"
+    assert converged(didim.robust) and didim.robust["damped"] == [] and "nominal (CAD)" in didim.robust["note"]
+    processing = np.abs(np.asarray(wls.values) - truth) + 1e-9 * np.abs(truth).max()
+    assert np.all(np.abs(np.asarray(didim.values) - truth) <= 2 * processing), (didim.values, truth)
+
+
 def test_iv_equals_least_squares_when_the_positions_are_noise_free(tmp_path) -> None:
     log, controller = closed_loop_log(tmp_path, ("--torque-noise", "0.02"))
     wls, iv = fitted(log, None, "wls"), fitted(log, controller, "iv")
@@ -123,8 +137,6 @@ def test_closed_loop_estimators_refuse_what_they_cannot_use(clean) -> None:
     log, controller = clean
     one_line_error(run("fit", log, "--model", MODEL, "--estimator", "iv", "--uncertainty", "classical"),
                    "--estimator iv: needs --controller FILE")
-    one_line_error(run("fit", log, "--model", MODEL, "--estimator", "didim", "--controller", controller),
-                   "--estimator didim", "--uncertainty classical")
     one_line_error(run("fit", log, "--model", MODEL, "--estimator", "wls", "--controller", controller), "--controller")
     one_line_error(run("fit", log, "--model", MODEL, "--estimator", "iv", "--uncertainty", "classical",
                        "--controller", log), "not an ident.controller/1 file")
@@ -136,7 +148,8 @@ def test_a_bad_controller_file_is_a_one_line_error(clean, tmp_path) -> None:
     log, controller = clean
     text = controller.read_text().replace("reference: run.reference.csv", f"reference: {log.parent / 'run.reference.csv'}")
     for old, new, message in (("kp:", "kq:", "give exactly kp and kd"), ("law: pd_feedforward", "law: pid", "law 'pid'"),
-                              ("feedforward: full", "feedforward: half", "feedforward 'half'")):
+                              ("feedforward: full", "feedforward: half", "feedforward 'half'"),
+                              ("feedforward: full", "feedforward: full\nstart: dad", "start 'dad'")):
         bad = tmp_path / "bad.yaml"
         bad.write_text(text.replace(old, new, 1))
         one_line_error(run("fit", log, "--model", MODEL, "--estimator", "iv", "--uncertainty", "classical",

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ident.estimation.controller import MAX_RATE_FACTOR, ControllerSpec, closed_loop_model, integration_rate
+from ident.estimation.controller import MAX_RATE_FACTOR, ControllerSpec, DivergenceError, closed_loop_model, integration_rate
 from ident.estimation.inputs import setup_model
 from ident.motion.simulate import Noise, SimulationError, default_controller, simulate
 from ident.motion.stick_slip import STEP_TIMES_MODE, fastest_mode
@@ -63,7 +63,7 @@ def test_a_light_estimate_is_integrated_faster(loop) -> None:
 
 def test_unphysical_estimates_are_refused(loop) -> None:
     reg, model = loop
-    with pytest.raises(ValueError, match="not positive definite .* physically consistent"):
+    with pytest.raises(DivergenceError, match="not positive definite .* physically consistent"):
         integration_rate(model, reg, -reg.nominal, DURATION, RATE)
-    with pytest.raises(ValueError, match=f"more than {MAX_RATE_FACTOR} times"):
+    with pytest.raises(DivergenceError, match=f"more than {MAX_RATE_FACTOR} times"):
         integration_rate(model, reg, 1e-4 * reg.nominal, DURATION, RATE)
