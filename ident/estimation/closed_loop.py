@@ -26,9 +26,12 @@ the model's nominal (CAD) parameters projected on the base parameters (``start: 
 the per-joint scales from the current residuals at every iteration, and iterate until the
 predicted torques change by less than :data:`TOLERANCE`, ``‖R (β_k+1 − β_k)‖ / ‖R β_k+1‖`` (``R``
 the weighted factor of the measured rows), or no parameter changes by more than
-:data:`SIGMA_TOLERANCE` of its σ (a change far below σ is immaterial; on a noisy log the torque
+:data:`SIGMA_TOLERANCE` of its σ (a change well below σ is immaterial; on a noisy log the torque
 rule alone may not be met: IV on the KR15 at 3 mrad of sensed noise still changed by 3e-5 of the
-torques after 20 iterations), at most :data:`MAX_ITERATIONS` times (else
+torques after 20 iterations). The iteration contracts fast: on the KR15 (``bench/closed_loop.py``,
+1 to 6 mrad) each change was 15–60 times smaller than the one before (0.03–0.1σ, then
+0.001–0.005σ), so stopping after a change below 0.1σ leaves the estimate within about 0.01σ of
+the fixed point, at one simulation less per log. At most :data:`MAX_ITERATIONS` times (else
 :class:`ident.estimation.robust.ConvergenceError`).
 
 A diverging loop. An estimate that is not physically consistent (a mass matrix indefinite
@@ -90,7 +93,7 @@ from ident.logs.processing import Processing, Rows
 #: Converged when the predicted torques change by less than this share (module docstring).
 TOLERANCE = 1e-5
 #: ... or when no parameter changes by more than this many of its σ (module docstring).
-SIGMA_TOLERANCE = 0.01
+SIGMA_TOLERANCE = 0.1
 #: At most this many iterations (solves; each simulates the loop once per log, more when a step is damped).
 MAX_ITERATIONS = 20
 #: A proposed estimate whose closed loop diverges is moved halfway back at most this many times (module docstring).

@@ -157,8 +157,9 @@ def closed_loop_model(robot: Robot, regressor: Regressor, spec: ControllerSpec) 
 def integration_rate(model: ClosedLoopModel, regressor: Regressor, params: NDArray[np.float64], duration: float,
                      rate_hz: float) -> float:
     """The rate (Hz) at which the closed loop with the plant ``params`` is integrated: the controller
-    file's ``simulation_rate`` (default the log's ``rate_hz``), raised where the plant's fastest mode
-    needs a shorter RK4 step (:func:`ident.motion.stick_slip.fastest_mode` at :data:`MODE_SAMPLES`
+    file's ``simulation_rate`` (default the log's ``rate_hz``), raised in quarters of it to what the
+    plant's fastest mode needs for its RK4 step (in steps, so that the iterations' estimates share a
+    few loops, :attr:`ClosedLoopModel.loops`; :func:`ident.motion.stick_slip.fastest_mode` at :data:`MODE_SAMPLES`
     instants of the reference; :data:`ident.motion.stick_slip.STEP_TIMES_MODE`). An estimate whose
     inertia along some direction is far below the truth's speeds its PD loop up (``Kd/M`` grows) until
     RK4 at the log's rate diverges, although the loop it describes is stable.
@@ -179,7 +180,7 @@ def integration_rate(model: ClosedLoopModel, regressor: Regressor, params: NDArr
                          f"integration at {fastest / STEP_TIMES_MODE:.3g} Hz, more than {MAX_RATE_FACTOR} times "
                          f"{base:g} Hz; the estimate's inertia is far below the controller's (start from a physically "
                          "consistent estimate)")
-    return max(base, fastest / STEP_TIMES_MODE)
+    return base * max(1.0, np.ceil(4 * fastest / STEP_TIMES_MODE / base) / 4)
 
 
 def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[np.float64], duration: float,
