@@ -122,6 +122,10 @@ class ClosedLoopModel:
     #: The loops integrated so far, by sample count and rate (:func:`simulated_log` reuses their
     #: reference and feedforward: only the plant changes from one iteration to the next).
     loops: dict[tuple[int, float], ClosedLoop] = dataclasses.field(default_factory=dict, compare=False, repr=False)
+    #: The last rows :func:`simulated_rows` made, by what determines them (plant, log length, rate and rows):
+    #: the σ passes ask for the last iteration's loop again (the simulation is deterministic). One
+    #: log's rows at most, beside the rows the fit keeps.
+    last: dict[bytes, NDArray[np.float64]] = dataclasses.field(default_factory=dict, compare=False, repr=False)
 
 
 def closed_loop_model(robot: Robot, regressor: Regressor, spec: ControllerSpec) -> ClosedLoopModel:
@@ -221,13 +225,17 @@ def simulated_rows(model: ClosedLoopModel, evaluate: BaseRows, settings: Process
                    duration: float, rate_hz: float, index: NDArray[np.intp]) -> NDArray[np.float64]:
     """Base-regressor rows ``(len(index), dof, r)`` of the closed loop simulated with ``params``,
     processed as the measured log (same rate, filter and parallel filter; no rest trimming, no
-    decimation) and taken at the measured rows' grid indices ``index`` (sorted).
+    decimation) and taken at the measured rows' grid indices ``index`` (sorted); the last rows made
+    are returned again when asked for again (:attr:`ClosedLoopModel.last`; not to be modified).
 
     Raises
     ------
     ValueError
         The simulation diverges, or the simulated log lacks a measured row (a log longer than its reference).
     """
+    key = np.asarray(params, dtype=float).tobytes() + np.array([duration, rate_hz]).tobytes() + index.tobytes()
+    if key in model.last:
+        return model.last[key]
     log = simulated_log(model, evaluate.regressor, params, duration, rate_hz)
     plain = dataclasses.replace(settings, rate_hz=rate_hz, trim_rest=False, min_speed=0.0, min_speed_guard=0.0)
     out = np.full((len(index), evaluate.regressor.dof, len(evaluate.columns)), np.nan)
@@ -238,6 +246,8 @@ def simulated_rows(model: ClosedLoopModel, evaluate: BaseRows, settings: Process
     if np.isnan(out).any():
         raise ValueError("the simulated closed loop does not cover every measured row; give a log no longer than "
                          "its reference (or the reference the robot followed)")
+    model.last.clear()
+    model.last[key] = out
     return out
 
 
