@@ -23,7 +23,8 @@ truth is not 0), the **bias**, the RMS over the parameters of the seed-mean of t
 ``(β̂ − β)/σ`` (about ``1/√seeds`` without bias, when σ is honest), the held-out relative torque
 error ``‖τ − Yβ̂‖/‖τ‖`` (processed rows, median over seeds), the share within ±3σ, the
 iterations (median), and the wall time (min and median of every fit made) with its **cost**, the
-median wall time over WLS's. σ: the classical covariance of each estimator. After the table,
+median wall time over WLS's. σ: the classical covariance of each estimator; at the middle noise
+level the cost of IV and DIDIM is also timed with the default σ (the bootstrap) for all three. After the table,
 per robot, one closed loop integrated by the compiled driver against its Python steps
 (:mod:`ident.motion.compiled_loop`), min and median of 3, and ``ratio`` lines for every
 comparison (X > 1: better or faster than the other).
@@ -139,6 +140,25 @@ def loop_speed(setup, traj, duration: float, repeat: int = 3) -> tuple[list[floa
     return times
 
 
+def default_sigma_cost(setup, fit, traj, aux_rate, robot: str, level: float, repeat: int = 3) -> list[str]:
+    """Ratio lines of IV's and DIDIM's wall time against WLS's with the default σ (the bootstrap) for all
+    three, min of ``repeat`` fits each (the table's times are those of the classical σ)."""
+    data, ctl = fit
+    walls = {}
+    for name in ("wls", "iv", "didim"):
+        options = FitOptions(name, controller=spec(setup, ctl, traj, aux_rate) if name != "wls" else None)
+        times = []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            fit_logs(setup, [data], options)
+            times.append(time.perf_counter() - start)
+        walls[name] = (min(times), float(np.median(times)))
+    return [f"{robot}, {level:g} rad, default σ (bootstrap), {name} against wls: {walls[name][0]:.3f} / "
+            f"{walls[name][1]:.3f} s against {walls['wls'][0]:.3f} / {walls['wls'][1]:.3f} s (min / median of {repeat}): "
+            f"wall time wls / {name}: ratio {walls['wls'][0] / walls[name][0]:.3f} ({name} costs "
+            f"{walls[name][0] / walls['wls'][0]:.2g} WLS fits)" for name in ("iv", "didim")]
+
+
 def python_loop(loop: ClosedLoop) -> None:
     """The loop stepped by :meth:`ClosedLoop.step` alone (no compiled kernels): the peer of the compiled driver."""
     x, v = loop.r_q[0].copy(), loop.r_dq[0].copy()
@@ -198,8 +218,8 @@ def main() -> None:
                     z.append(err / np.array([p.std for p in result.parameters]))
                     pct.append(100 * np.abs(err[nonzero]) / np.abs(truth[nonzero]))
                     held.append(held_out_error(setup, test, np.asarray(result.values)))
-                    if result.robust:
-                        iterations.append(result.robust.get("iterations", 0))
+                    if result.robust and "iterations" in result.robust:
+                        iterations.append(result.robust["iterations"])
                 if not z:
                     lines.append((name, f"| {robot} | {level:g} | {name} | failed {len(failures)}/{seeds}: {failures[0]} "
                                         "| | | | | | | | |"))
@@ -225,6 +245,8 @@ def main() -> None:
                                   f"{w['bias'] / e['bias']:.2f}; worst |err|/σ wls / {name}: ratio {w['worst'] / e['worst']:.2f}; "
                                   f"wall time wls / {name}: ratio {w['wall'] / e['wall']:.3f} ({name} costs "
                                   f"{e['wall'] / w['wall']:.2g} WLS fits)")
+            if level == LEVELS[1]:
+                ratios.extend(default_sigma_cost(setup, fits[0], fit_traj, aux_rate, robot, level))
         compiled, python = loop_speed(setup, fit_traj, duration)
         ratios.append(f"{robot}, one {duration:g} s closed loop at {RATE:g} Hz, compiled driver against Python steps: "
                       f"{min(compiled):.3f} / {np.median(compiled):.3f} s against {min(python):.3f} / {np.median(python):.3f} s "
