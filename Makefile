@@ -93,7 +93,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/calibration.py
 	$(BIN)/python bench/stribeck.py
 	$(BIN)/python bench/task_space.py
-	$(BIN)/python bench/closed_loop.py --quick --robot "KR15 (6R)"  # the five-bar rows: see docs/concepts/closed-loop.md
+	$(BIN)/python bench/closed_loop.py --quick
 
 clean:
 	rm -rf $(VENV) build *.egg-info
