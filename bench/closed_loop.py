@@ -30,7 +30,7 @@ per robot, one closed loop integrated by the compiled driver against its Python 
 comparison (X > 1: better or faster than the other).
 
 Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/closed_loop.py --quick [--robot NAME]`` (10 s
-logs, the KR15's auxiliary closed loop integrated at 500 Hz, the five-bar's at 1 kHz, 3 seeds)
+logs, the auxiliary closed loops integrated at 500 Hz, 3 seeds)
 or without ``--quick`` (30 s logs, the auxiliary loops at the log's 1 kHz, 5 seeds). An
 estimate whose fastest closed-loop mode needs it is integrated faster
 (:func:`ident.estimation.controller.integration_rate`). The figures measured are in
@@ -62,12 +62,11 @@ from ident.motion.stick_slip import STICK_SPEED, ClosedLoop  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
 
 #: Per robot: its model, and per mode the log length (s) and the auxiliary loop's rate (Hz; ``None``:
-#: the log's). Integrated at 200 Hz, the auxiliary loop diverged (RK4's step too long for the 20 Hz
-#: loop with a WLS estimate of the inertias) on the KR15 at 3e-3 rad, and at 500 Hz on the
-#: five-bar at 3e-3 rad; at the log's 1 kHz both ran. The quick mode integrates the KR15 at 500 Hz.
+#: the log's). The quick mode integrates both at 500 Hz (the truth's fastest modes, 245 and 173
+#: rad/s, need 245 and 173 Hz at h·|s| = 1; an estimate that needs more is integrated faster).
 ROBOTS = {"KR15 (6R)": (ROOT / "datasets" / "kuka_kr15" / "model.yaml", {"quick": (10.0, 500.0), "full": (30.0, None)}),
           "five-bar (closed chain)": (ROOT / "datasets" / "five_bar" / "model.yaml",
-                                      {"quick": (10.0, None), "full": (30.0, None)})}
+                                      {"quick": (10.0, 500.0), "full": (30.0, None)})}
 ESTIMATORS = ("ols", "wls", "iv", "didim", "tls")
 #: Position noise the controller sees and logs (rad std), beside the 2^20-count quantisation.
 LEVELS = (1e-3, 3e-3, 6e-3)
