@@ -1,12 +1,14 @@
 """Study: estimators for closed-loop logs (OLS, WLS, IDIM-IV, DIDIM, TLS) where least squares is biased.
 
-A robot identified under its own controller: the controller acts on the *measured* positions,
-so their noise reaches the torque (``kp·n``) while it also enters the regressor built from
-them, an errors-in-variables bias that grows with the gains. The noise is white noise through a
+A robot identified under its own controller, its logged positions noisy: the regressor built
+from them has errors in its variables, and least squares is biased. Two scenarios
+(:data:`SCENARIOS`): ``sensed``, the controller acts on the noisy positions it logs, so the noise
+also reaches the torque (``kp·n``); ``logged``, the noise is only in the log (a controller on
+another sensor; ``ident simulate --position-noise``'s model). The noise is white noise through a
 2nd-order low-pass at 5 Hz, inside the fit's 10 Hz cut-off (white noise is filtered out: at
 2e-5 to 3e-4 rad it biased nothing measurable here). ``ident simulate --closed-loop``
-adds its measurement defects after the loop (the controller sees the true state); this study
-therefore drives the same closed loop (:class:`ident.motion.stick_slip.ClosedLoop`, in C where it can: PD +
+adds its measurement defects after the loop (the controller sees the true state: the logged
+scenario, with band-limited noise); for the sensed scenario this study drives the same closed loop (:class:`ident.motion.stick_slip.ClosedLoop`, in C where it can: PD +
 full-model feedforward, RK4, stick–slip Coulomb friction) with a controller that sees the
 position noise ``n`` it logs: its reference positions are offset by ``-n`` held over each
 sample (``kp (q_ref − n − q)`` is ``kp (q_ref − (q + n))``), the feedforward unchanged. The logged
@@ -15,7 +17,7 @@ positions are ``q + n`` quantised by 2^20-count encoders, time stamps get 50 µs
 ``ident simulate``'s 5 Hz.
 
 Robots: the KUKA KR15 (6R, ``datasets/kuka_kr15``, viscous and Coulomb friction, rotor inertia)
-and the five-bar closed chain (``datasets/five_bar``). Per robot and position-noise level (three
+and the five-bar closed chain (``datasets/five_bar``). Per robot, scenario and position-noise level (three
 levels): ``--seeds`` fit logs (the same reference and controller, independent noise) and one
 held-out log (another multisine). Per estimator, pooled over the seeds' base parameters: the
 median and worst ``|β̂ − β|/σ``, the median and worst error in % of ``|β|`` (parameters whose
@@ -40,6 +42,7 @@ estimate whose fastest closed-loop mode needs it is integrated faster
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import time
 from pathlib import Path
@@ -77,17 +80,32 @@ RATE = 1000.0
 BANDWIDTH_HZ = 20.0
 
 
-def sensed_loop(reg, params, traj: Multisine, duration: float, ctl, noise_std: float, rng: np.random.Generator):
-    """The closed loop whose controller sees positions with band-limited noise (held over each sample);
-    returns the exact time stamps, the positions the controller saw, velocities and torques."""
+#: Where the position noise is: ``sensed``, in the positions the controller acts on and logs (its
+#: noise reaches the torque, ``kp·n``); ``logged``, only in the logged positions (a controller on
+#: another sensor, or a log of positions measured apart; ``ident simulate --position-noise``'s model).
+SCENARIOS = ("sensed", "logged")
+
+
+def band_noise(rng: np.random.Generator, samples: int, dof: int, std: float) -> np.ndarray:
+    """White noise through the 2nd-order low-pass at :data:`NOISE_BAND_HZ`, scaled to ``std`` per joint."""
+    white = rng.standard_normal((samples + int(RATE), dof))  # a second more, for the filter to settle
+    n = scipy.signal.sosfilt(scipy.signal.butter(2, NOISE_BAND_HZ, fs=RATE, output="sos"), white, axis=0)[int(RATE):]
+    return n * (std / n.std(axis=0))
+
+
+def noisy_loop(reg, params, traj: Multisine, duration: float, ctl, noise_std: float, rng: np.random.Generator,
+               scenario: str = "sensed"):
+    """The closed loop with band-limited position noise (:data:`SCENARIOS`; sensed: held over each sample);
+    returns the exact time stamps, the logged positions, velocities and torques."""
     t = np.arange(check_length(duration, RATE, reg.dof)) / RATE
     loop = ClosedLoop(reg, params, t, traj.evaluate, ctl)
-    white = rng.standard_normal((len(t) + int(RATE), reg.dof))  # a second more, for the filter to settle
-    n = scipy.signal.sosfilt(scipy.signal.butter(2, NOISE_BAND_HZ, fs=RATE, output="sos"), white, axis=0)[int(RATE):]
-    n *= noise_std / n.std(axis=0)
-    loop.r_q[: len(t)] -= n
-    loop.r_q[len(t):] -= n[:-1]  # the step midpoints hold the sample's measurement
-    q, dq, tau = integrate(loop, start=loop.r_q[0] + n[0])  # the loop starts on the reference
+    n = band_noise(rng, len(t), reg.dof, noise_std)
+    if scenario == "sensed":
+        loop.r_q[: len(t)] -= n
+        loop.r_q[len(t):] -= n[:-1]  # the step midpoints hold the sample's measurement
+        q, dq, tau = integrate(loop, start=loop.r_q[0] + n[0])  # the loop starts on the reference
+    else:
+        q, dq, tau = integrate(loop)
     return t, q + n, dq, tau
 
 
@@ -98,12 +116,12 @@ def trajectory(setup, seed: int) -> Multisine:
     return traj if reg.loops is None else reachable_multisine(traj, reg.loops)
 
 
-def log(setup, traj, duration, noise_std, seed, name) -> tuple[LogData, object]:
-    """A simulated closed-loop log with the sensed noise and the measurement defects, and its controller."""
+def log(setup, traj, duration, noise_std, seed, name, scenario: str = "sensed") -> tuple[LogData, object]:
+    """A simulated closed-loop log with the position noise of ``scenario`` and the measurement defects, and its controller."""
     reg = setup.regressor
     ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0], bandwidth_hz=BANDWIDTH_HZ)
     rng = np.random.default_rng(seed)
-    t, q, dq, tau = sensed_loop(reg, reg.nominal, traj, duration, ctl, noise_std, rng)
+    t, q, dq, tau = noisy_loop(reg, reg.nominal, traj, duration, ctl, noise_std, rng, scenario)
     t, q, dq, tau = measure(t, q, dq, tau, Noise(encoder_counts=2**20, torque_relative=0.01, jitter_std=5e-5), rng)
     return LogData(name, t, q, dq, tau), ctl
 
@@ -152,7 +170,7 @@ def default_sigma_cost(setup, fit, traj, aux_rate, robot: str, level: float, rep
             fit_logs(setup, [data], options)
             times.append(time.perf_counter() - start)
         walls[name] = (min(times), float(np.median(times)))
-    return [f"{robot}, {level:g} rad, default σ (bootstrap), {name} against wls: {walls[name][0]:.3f} / "
+    return [f"{robot}, sensed noise, {level:g} rad, default σ (bootstrap), {name} against wls: {walls[name][0]:.3f} / "
             f"{walls[name][1]:.3f} s against {walls['wls'][0]:.3f} / {walls['wls'][1]:.3f} s (min / median of {repeat}): "
             f"wall time wls / {name}: ratio {walls['wls'][0] / walls[name][0]:.3f} ({name} costs "
             f"{walls[name][0] / walls['wls'][0]:.2g} WLS fits)" for name in ("iv", "didim")]
@@ -173,7 +191,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="10 s logs, 3 seeds (a few minutes)")
     parser.add_argument("--seeds", type=int, default=None, help="fit logs per noise level (default 3 quick, 5 full)")
     parser.add_argument("--robot", choices=("all", *ROBOTS), default="all", help="one robot only")
+    parser.add_argument("--scenario", choices=("all", *SCENARIOS), default="all", help="where the position noise is")
     args = parser.parse_args()
+    scenarios = SCENARIOS if args.scenario == "all" else (args.scenario,)
     mode = "quick" if args.quick else "full"
     seeds = args.seeds or (3 if args.quick else 5)
     print(f"closed loop, {BANDWIDTH_HZ:g} Hz PD bandwidth + full feedforward; sensed position noise band-limited to "
@@ -183,9 +203,9 @@ def main() -> None:
                       for robot, (_, modes) in ROBOTS.items()))
     print(f"bias: RMS over the parameters of the seed-mean of (β̂ − β)/σ; without bias about 1/√{seeds} = "
           f"{1 / np.sqrt(seeds):.2f}; cost: median wall time over WLS's")
-    print("| robot | pos. noise (rad) | estimator | median |err|/σ | worst |err|/σ | bias | median err % | worst err % "
+    print("| robot | noise | pos. noise (rad) | estimator | median |err|/σ | worst |err|/σ | bias | median err % | worst err % "
           "| held-out err % | ±3σ coverage | iterations | wall s (min, median) | cost |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     ratios: list[str] = []
     for robot, (path, modes) in ROBOTS.items():
         if args.robot not in ("all", robot):
@@ -195,9 +215,9 @@ def main() -> None:
         truth = setup.base.nominal_beta(setup.regressor.nominal)
         nonzero = np.abs(truth) > 1e-9 * np.abs(truth).max()
         fit_traj, test_traj = trajectory(setup, 11), trajectory(setup, 12)
-        for k, level in enumerate(LEVELS):
-            test, _ = log(setup, test_traj, duration, level, 200 + k, "held-out")
-            fits = [log(setup, fit_traj, duration, level, 1000 * (k + 1) + s, "fit") for s in range(seeds)]
+        for scenario, (k, level) in itertools.product(scenarios, enumerate(LEVELS)):
+            test, _ = log(setup, test_traj, duration, level, 200 + k, "held-out", scenario)
+            fits = [log(setup, fit_traj, duration, level, 1000 * (k + 1) + s, "fit", scenario) for s in range(seeds)]
             summary: dict[str, dict[str, float]] = {}
             lines: list[tuple[str, str]] = []  # (estimator, row without its cost), printed once WLS's time is known
             for name in ESTIMATORS:
@@ -220,7 +240,7 @@ def main() -> None:
                     if result.robust and "iterations" in result.robust:
                         iterations.append(result.robust["iterations"])
                 if not z:
-                    lines.append((name, f"| {robot} | {level:g} | {name} | failed {len(failures)}/{seeds}: {failures[0]} "
+                    lines.append((name, f"| {robot} | {scenario} | {level:g} | {name} | failed {len(failures)}/{seeds}: {failures[0]} "
                                         "| | | | | | | | |"))
                     continue
                 zs, pcts = np.array(z), np.concatenate(pct)
@@ -228,7 +248,7 @@ def main() -> None:
                 summary[name] = {"worst": float(np.abs(zs).max()), "bias": bias, "wall": float(np.median(walls)),
                                  "complete": float(not failures)}
                 failed = f" (failed {len(failures)}/{seeds}: {failures[0]})" if failures else ""
-                lines.append((name, f"| {robot} | {level:g} | {name} | {np.median(np.abs(zs)):.3g} | {np.abs(zs).max():.3g} | "
+                lines.append((name, f"| {robot} | {scenario} | {level:g} | {name} | {np.median(np.abs(zs)):.3g} | {np.abs(zs).max():.3g} | "
                                     f"{bias:.3g}{failed} | {np.median(pcts):.3g} | {pcts.max():.3g} | {np.median(held):.3g} | "
                                     f"{100 * np.mean(np.abs(zs) <= 3):.0f} % | {np.median(iterations) if iterations else ''} | "
                                     f"{min(walls):.3f}, {np.median(walls):.3f} |"))
@@ -240,11 +260,11 @@ def main() -> None:
                 if "wls" in summary and name in summary:
                     w, e = summary["wls"], summary[name]
                     partial = "" if e["complete"] else " (not every seed's fit ran: see the table)"
-                    ratios.append(f"{robot}, {level:g} rad, {name} against wls{partial}: bias wls / {name}: ratio "
+                    ratios.append(f"{robot}, {scenario} noise, {level:g} rad, {name} against wls{partial}: bias wls / {name}: ratio "
                                   f"{w['bias'] / e['bias']:.2f}; worst |err|/σ wls / {name}: ratio {w['worst'] / e['worst']:.2f}; "
                                   f"wall time wls / {name}: ratio {w['wall'] / e['wall']:.3f} ({name} costs "
                                   f"{e['wall'] / w['wall']:.2g} WLS fits)")
-            if level == LEVELS[1]:
+            if level == LEVELS[1] and scenario == scenarios[0]:
                 ratios.extend(default_sigma_cost(setup, fits[0], fit_traj, aux_rate, robot, level))
         compiled, python = loop_speed(setup, fit_traj, duration)
         ratios.append(f"{robot}, one {duration:g} s closed loop at {RATE:g} Hz, compiled driver against Python steps: "
