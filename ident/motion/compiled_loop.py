@@ -11,18 +11,24 @@ are generated with CasADi and compiled together with a C driver that runs the sa
 :data:`~ident.motion.stick_slip.STICK_SPEED` of joints that can stick set to zero at each
 sample, the Karnopp stick test at the step's start (the stuck joint with the largest excess
 breaks away first), one RK4 step in that friction mode, the command logged at each sample. A
-step in which a sliding joint's velocity crosses zero (a reversal, an *event*: the step is cut
-there, and the stages in between need the reference at arbitrary instants) is handed back to
-:meth:`~ident.motion.stick_slip.ClosedLoop.step`, and the driver continues from the next
-sample. Both paths compute the same quantities in the same order, up to the round-off of the
-dense solves (C's LU against LAPACK's).
+step in which a sliding joint's velocity crosses zero (a reversal, an *event*) is cut there, the
+joint put at rest and tested for sticking, as :meth:`~ident.motion.stick_slip.ClosedLoop.step`
+does; the stages in between need the reference at arbitrary instants, which the driver
+interpolates between the samples (quintic Hermite of the positions, velocities and accelerations,
+exact for quintics: on the bundled multisines below 1e-17 rad at 500 Hz) with their feedforward
+``M(q_r; p_ff) q̈_r + h(q_r, q̇_r; p_ff)``, where Python evaluates the reference itself. Both paths
+compute the same quantities in the same order, up to the round-off of the dense solves (C's LU
+against LAPACK's) and that interpolation.
 
 A closed chain's ``M`` and ``h`` come from the kernel of :mod:`ident.motion.compiled_chain`
 instead: its passive positions solved by Newton's method at every stage from the configuration
 solved at the step's start (``ClosedLoop.solved``, which the driver updates at each step as
 :meth:`~ident.motion.stick_slip.ClosedLoop.step` does and hands over with each event step), then
 the motion maps and the regressor; a loop that does not close, closes only near a singularity
-or diverges raises :class:`~ident.dynamics.closure.LoopError` naming the sample. Machines without
+or diverges raises :class:`~ident.dynamics.closure.LoopError` naming the sample. A closed chain's
+event steps are handed back to :meth:`~ident.motion.stick_slip.ClosedLoop.step` (its reference
+stages need a closure solve of their own), which runs them on the same C kernels
+(:class:`LoopKernels`), and the driver continues from the next sample. Machines without
 a C compiler use :meth:`~ident.motion.stick_slip.ClosedLoop.step` for every sample.
 """
 
@@ -38,7 +44,7 @@ from numpy.typing import NDArray
 
 from ident.dynamics.regressor import Regressor
 from ident.motion.compiled_chain import DIVERGED, FAILED, chain_kernel, raise_failure
-from ident.motion.stick_slip import STICK_SPEED, ClosedLoop, Stage
+from ident.motion.stick_slip import EVENTS_PER_STEP, STICK_SPEED, ClosedLoop, Stage
 from ident.runtime import codegen
 from ident.runtime.batch_newton import LU_SOURCE
 
@@ -64,7 +70,9 @@ static double ident_sign(double a) {{ return (double)((a > 0.0) - (a < 0.0)); }}
 """
 
 #: ``ident_dyn`` and ``ident_start`` of a tree (a closed chain's: :mod:`ident.motion.compiled_chain`).
+#: A tree also locates its friction events in C (``IDENT_EVENTS``).
 _TREE = """
+#define IDENT_EVENTS 1
 /* M (row-major) and h at (x, v); 0 on success, 2 when the model cannot be evaluated. */
 static int ident_dyn(const ident_ctx* c, const double* x, const double* v, double* m, double* b) {{
 {work}
@@ -197,14 +205,111 @@ int ident_rk4_at(const double* kp, const double* kd, const double* fr, const dou
   return ident_rk4(&c, s[0], s[1], s[2], x, v, h, stuck, dir, x1, v1);
 }}
 
+#ifdef IDENT_EVENTS
+/* The reference of a tree's loop between samples, for the stages of a cut step. */
+typedef struct {{
+  const double *q, *dq, *ddq, *pff;  /* positions, velocities, accelerations at the samples; the feedforward's parameters */
+  double h;
+  double buf[3][3 * ND];  /* a cut step's stages: q, dq, ff of each */
+}} ident_ref;
+
+/* The reference at t_k + tau (0 <= tau <= h): the quintic Hermite interpolation of the positions,
+   velocities and accelerations at samples k and k + 1, its feedforward M(q; p_ff) ddq + h(q, dq; p_ff)
+   (the controller's parameters, as regressor.torques gives it), written to stage i of r->buf. */
+static int ident_reference(const ident_ctx* c, ident_ref* r, long long k, double tau, int i, ident_stage* out) {{
+  double h = r->h, s = tau / h, s2 = s * s, s3 = s2 * s, s4 = s3 * s, s5 = s4 * s;
+  double w[3][6] = {{
+    {{1 - 10 * s3 + 15 * s4 - 6 * s5, s - 6 * s3 + 8 * s4 - 3 * s5, 0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5,
+     10 * s3 - 15 * s4 + 6 * s5, -4 * s3 + 7 * s4 - 3 * s5, 0.5 * s3 - s4 + 0.5 * s5}},
+    {{-30 * s2 + 60 * s3 - 30 * s4, 1 - 18 * s2 + 32 * s3 - 15 * s4, s - 4.5 * s2 + 6 * s3 - 2.5 * s4,
+     30 * s2 - 60 * s3 + 30 * s4, -12 * s2 + 28 * s3 - 15 * s4, 1.5 * s2 - 4 * s3 + 2.5 * s4}},
+    {{-60 * s + 180 * s2 - 120 * s3, -36 * s + 96 * s2 - 60 * s3, 1 - 9 * s + 18 * s2 - 10 * s3,
+     60 * s - 180 * s2 + 120 * s3, -24 * s + 84 * s2 - 60 * s3, 3 * s - 12 * s2 + 10 * s3}}}};
+  double *q = r->buf[i], *dq = q + ND, *ff = q + 2 * ND, ddq[ND], m[ND * ND], b[ND];
+  for (int j = 0; j < ND; ++j) {{
+    double a = r->q[k * ND + j], da = h * r->dq[k * ND + j], dda = h * h * r->ddq[k * ND + j];
+    double e = r->q[(k + 1) * ND + j], de = h * r->dq[(k + 1) * ND + j], dde = h * h * r->ddq[(k + 1) * ND + j];
+    double val[3];
+    for (int d = 0; d < 3; ++d)
+      val[d] = w[d][0] * a + w[d][1] * da + w[d][2] * dda + w[d][3] * e + w[d][4] * de + w[d][5] * dde;
+    q[j] = val[0];
+    dq[j] = val[1] / h;
+    ddq[j] = val[2] / (h * h);
+  }}
+  ident_ctx f = *c;
+  f.p = r->pff;
+  int e = ident_dyn(&f, q, dq, m, b);
+  if (e) return e;
+  for (int i2 = 0; i2 < ND; ++i2) {{
+    ff[i2] = b[i2];
+    for (int j = 0; j < ND; ++j) ff[i2] += m[i2 * ND + j] * ddq[j];
+  }}
+  out->q = q; out->dq = dq; out->ff = ff;
+  return 0;
+}}
+
+/* ClosedLoop.step in C: the state at sample k + 1 from (x, v) at sample k through the friction events
+   (a reversal cuts the step at the crossing, the joint is put at rest and tested for sticking), the
+   stages of the cut steps from ident_reference. */
+static int ident_step(const ident_ctx* c, ident_ref* r, long long k, ident_stage s0, ident_stage s1, ident_stage s2,
+                      const int* sticky, double* x, double* v) {{
+  ident_stage st[3] = {{s0, s1, s2}}, cut_st[3];
+  int stuck[ND], at_rest[ND], crossed[ND], reversing[ND], e;
+  double dir[ND], x1[ND], v1[ND], share[ND], done = 0.0, h = r->h;
+  for (int j = 0; j < ND; ++j) at_rest[j] = sticky[j] && v[j] == 0.0;
+  if ((e = ident_settle(c, st[0], x, v, at_rest, stuck, dir))) return e;
+  for (int it = 0; it < {events}; ++it) {{
+    double left = h - done, first = INFINITY;
+    if ((e = ident_rk4(c, st[0], st[1], st[2], x, v, left, stuck, dir, x1, v1))) return e;
+    int any = 0;
+    for (int j = 0; j < ND; ++j) {{
+      crossed[j] = sticky[j] && !stuck[j] && v[j] != 0.0 && ident_sign(v1[j]) != ident_sign(v[j]);
+      any |= crossed[j];
+      share[j] = crossed[j] ? v[j] / (v[j] - v1[j]) : INFINITY;
+      if (share[j] < first) first = share[j];
+    }}
+    if (!any) {{
+      memcpy(x, x1, sizeof x1);
+      memcpy(v, v1, sizeof v1);
+      return 0;
+    }}
+    double cut = first * left;
+    for (int i = 0; i < 3; ++i)
+      if ((e = ident_reference(c, r, k, done + cut * i / 2.0, i, &cut_st[i]))) return e;
+    if ((e = ident_rk4(c, cut_st[0], cut_st[1], cut_st[2], x, v, cut, stuck, dir, x1, v1))) return e;
+    for (int j = 0; j < ND; ++j) {{
+      reversing[j] = crossed[j] && share[j] <= first * (1 + 1e-9);
+      x[j] = x1[j];
+      v[j] = reversing[j] ? 0.0 : v1[j];
+    }}
+    done += cut;
+    left = h - done;
+    for (int i = 0; i < 3; ++i)
+      if ((e = ident_reference(c, r, k, done + left * i / 2.0, i, &st[i]))) return e;
+    for (int j = 0; j < ND; ++j) at_rest[j] = sticky[j] && (stuck[j] || reversing[j]);
+    if ((e = ident_settle(c, st[0], x, v, at_rest, stuck, dir))) return e;
+  }}
+  if ((e = ident_rk4(c, st[0], st[1], st[2], x, v, h - done, stuck, dir, x1, v1))) return e;
+  memcpy(x, x1, sizeof x1);
+  memcpy(v, v1, sizeof v1);
+  return 0;
+}}
+#endif
+
 /* From sample k0 with state (x, v): log each sample and step, until the last sample or a step with a
    velocity reversal. *at is that sample (logged; x, v its state; a closed chain's solved, its configuration);
    a diverging state fills the rest with NaN and ends at the last sample. The reference rq, rdq, ff holds the
    n samples, then the n - 1 step midpoints. Returns 0, 2 or 3 (ident_accel), or a closed chain's 4 or 5. */
 int ident_loop(const double* rq, const double* rdq, const double* ff, const double* kp, const double* kd,
                const double* fr, const double* p, double* solved, double* fail, long long n, long long k0, double h,
-               double stick, double* x, double* v, double* q, double* dq, double* tau, long long* at) {{
+               double stick, double* x, double* v, double* q, double* dq, double* tau, long long* at,
+               const double* rddq, const double* pff) {{
   ident_ctx c = ident_context(kp, kd, fr, p, solved, fail);
+#ifdef IDENT_EVENTS
+  ident_ref ref = {{rq, rdq, rddq, pff, h, {{{{0.0}}}}}};
+#else
+  (void)rddq; (void)pff;
+#endif
   int sticky[ND], at_rest[ND], stuck[ND];
   double dir[ND], x1[ND], v1[ND];
   for (int j = 0; j < ND; ++j) sticky[j] = (c.up[j] + c.excess[j] > 0.0) || (c.down[j] + c.excess[j] > 0.0);
@@ -235,7 +340,14 @@ int ident_loop(const double* rq, const double* rdq, const double* ff, const doub
       *at = n - 1;
       return 0;
     }}
-    if (crossed) return 0;
+    if (crossed) {{
+#ifdef IDENT_EVENTS
+      if ((e = ident_step(&c, &ref, k, s0, s1, s2, sticky, x, v))) return e;
+      continue;
+#else
+      return 0;
+#endif
+    }}
     memcpy(x, x1, sizeof x1);
     memcpy(v, v1, sizeof v1);
   }}
@@ -280,9 +392,9 @@ class CompiledLoop(codegen.Compiled):
 
     def _compile(self) -> ctypes.CDLL | None:
         source = (codegen.generate("ident_loop_model", self.functions) + LU_SOURCE + _HEADER.format(dof=self.dof)
-                  + self.dynamics + _STEPS.format())
+                  + self.dynamics + _STEPS.format(events=EVENTS_PER_STEP))
         p, n, d = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
-        lib = codegen.load(source, "ident_loop", [p] * 9 + [n, n, d, d] + [p] * 6,
+        lib = codegen.load(source, "ident_loop", [p] * 9 + [n, n, d, d] + [p] * 8,
                            "the closed loop is integrated in Python (slower)")
         if lib is not None:
             lib.ident_settle_at.argtypes, lib.ident_settle_at.restype = [p] * 12, ctypes.c_int
@@ -368,12 +480,12 @@ class LoopKernels:
             (:mod:`ident.motion.compiled_chain`).
         """
         loop = self.loop
-        reference = [np.ascontiguousarray(a, dtype=float) for a in (loop.r_q, loop.r_dq, loop.ff)]
+        reference = [np.ascontiguousarray(a, dtype=float) for a in (loop.r_q, loop.r_dq, loop.ff, loop.r_ddq, loop.ctl.feedforward)]
         at = ctypes.c_longlong(k)
         solved = self._solved()
-        status = self.lib.ident_loop(*map(_pointer, reference), *self._common, *self._chain(solved), loop.n, k, loop.h,
+        status = self.lib.ident_loop(*map(_pointer, reference[:3]), *self._common, *self._chain(solved), loop.n, k, loop.h,
                                      STICK_SPEED, _pointer(x), _pointer(v), _pointer(q), _pointer(dq), _pointer(tau),
-                                     ctypes.byref(at))
+                                     ctypes.byref(at), *map(_pointer, reference[3:]))
         self.at = at.value
         if solved is not None:
             loop.solved = solved

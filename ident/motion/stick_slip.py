@@ -49,7 +49,7 @@ class Controller:
 STICK_SPEED = 1e-4
 #: Most friction events (velocity reversals, stick tests) handled within one integration step;
 #: beyond it the step finishes in its last mode (a safeguard: a reversal takes one or two).
-_EVENTS_PER_STEP = 16
+EVENTS_PER_STEP = 16
 
 
 @dataclass(frozen=True)
@@ -161,9 +161,9 @@ class ClosedLoop:
         self.h = t[1] - t[0]
         self.n = len(t)
         grid = np.concatenate([t, t[:-1] + self.h / 2])  # sample instants and step midpoints
-        self.r_q, self.r_dq, r_ddq = reference(grid)
+        self.r_q, self.r_dq, self.r_ddq = reference(grid)
         # the instants and the midpoints are two motions (not one that jumps back)
-        self.ff = np.vstack([regressor.torques(self.r_q[part], self.r_dq[part], r_ddq[part], ctl.feedforward)
+        self.ff = np.vstack([regressor.torques(self.r_q[part], self.r_dq[part], self.r_ddq[part], ctl.feedforward)
                              for part in (slice(0, self.n), slice(self.n, None))])
         self.solved = regressor.coordinates(self.r_q[0])[0]  # closed chains: every stage continues from the last step
         self._last: tuple[tuple[bytes, bytes], tuple[NDArray[np.float64], NDArray[np.float64]]] | None = None
@@ -257,7 +257,7 @@ class ClosedLoop:
         stages = [self.stage(k), self.stage(self.n + k), self.stage(k + 1)]
         mode = self.settle(stages[0], x, v, sticky & (v == 0))
         done = 0.0
-        for _ in range(_EVENTS_PER_STEP):
+        for _ in range(EVENTS_PER_STEP):
             left = self.h - done
             x1, v1 = self._rk4(stages, x, v, left, mode)
             sliding = sticky & ~mode.stuck & (v != 0)

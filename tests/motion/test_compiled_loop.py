@@ -4,9 +4,11 @@
   reverse) and a 20 Hz controller, the C driver and ``ClosedLoop.step`` alone give the same
   log: the same samples at rest, and positions, velocities and torques equal up to the round-off
   of the two dense solvers (C's LU against LAPACK's, ~1e-16 relative per solve, carried through
-  a stable loop; bounds 1e-9 rad, 1e-7 rad/s and 1e-9 of the torques' size, four orders above
-  what the two differ by, well below any physical effect). Reversal steps are handed back to
-  Python, the rest run in C; both happen.
+  a stable loop) and of the cut steps' stages (C interpolates the reference between samples by
+  quintic Hermite, whose error on this 0.5 Hz multisine is below 1e-17 rad at 500 Hz, and forms
+  their feedforward as ``M r̈ + h``); bounds 1e-9 rad, 1e-7 rad/s and 1e-9 of the torques' size,
+  two to four orders above what the two differ by, well below any physical effect. A tree's
+  reversal steps run in C too: none is handed back, while the Python path cuts steps.
 * The mass matrix and bias of :func:`dynamics_function` are the regressor's
   (``M e_i = τ(q, 0, e_i) − τ(q, 0, 0)``, ``h = τ(q, dq, 0)``) at random states.
 * Closed chains (the five-bar, the Delta) with the same friction and controller: the C kernels
@@ -97,9 +99,12 @@ def test_compiled_equals_python(kr15, monkeypatch) -> None:
     reg, params, traj, ctl = kr15
     assert compiled_loop.compiled_loop(reg) is not None
     (q, dq, tau), handed_back = _run(reg, params, traj, ctl, monkeypatch, compiled=True)
+    cuts = []
+    original = ClosedLoop.stages_at
+    monkeypatch.setattr(ClosedLoop, "stages_at", lambda self, times: (cuts.append(times), original(self, times))[1])
     (qp, dqp, taup), python_steps = _run(reg, params, traj, ctl, monkeypatch, compiled=False)
     assert python_steps == len(q) - 1
-    assert 0 < handed_back < python_steps / 10, handed_back  # reversals went to Python, most steps ran in C
+    assert handed_back == 0 and len(cuts) > 10  # the reversals the Python path cuts at, C handled
     assert (dqp == 0).sum() > 0  # joints stuck
     np.testing.assert_array_equal(dq == 0, dqp == 0)
     np.testing.assert_allclose(q, qp, rtol=0, atol=1e-9)
