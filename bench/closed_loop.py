@@ -27,7 +27,7 @@ error ``‖τ − Yβ̂‖/‖τ‖`` (processed rows, median over seeds), the s
 iterations (median), and the wall time (min and median of every fit made) with its **cost**, the
 median wall time over WLS's. σ: the classical covariance of each estimator; at the middle noise
 level the cost of IV and DIDIM is also timed with the default σ (the bootstrap) for all three. After the table,
-per robot, one closed loop integrated by the compiled driver against its Python steps
+per robot, one closed loop integrated by the compiled driver against its Python steps (``integrate(..., compiled=False)``)
 (:mod:`ident.motion.compiled_loop`), min and median of 3, and ``ratio`` lines for every
 comparison (X > 1: better or faster than the other).
 
@@ -61,7 +61,7 @@ from ident.estimation.options import FitOptions, fit_logs  # noqa: E402
 from ident.estimation.uncertainty import UncertaintySettings  # noqa: E402
 from ident.motion.compiled_loop import integrate  # noqa: E402
 from ident.motion.simulate import Noise, check_length, default_controller, measure, reachable_multisine  # noqa: E402
-from ident.motion.stick_slip import STICK_SPEED, ClosedLoop  # noqa: E402
+from ident.motion.stick_slip import ClosedLoop  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
 
 #: Per robot: its model, and per mode the log length (s) and the auxiliary loop's rate (Hz; ``None``:
@@ -148,11 +148,7 @@ def loop_speed(setup, traj, duration: float, repeat: int = 3) -> tuple[list[floa
     for compiled, out in ((True, times[0]), (False, times[1])):
         for _ in range(repeat):
             start = time.perf_counter()
-            loop = ClosedLoop(reg, reg.nominal, t, traj.evaluate, ctl)
-            if compiled:
-                integrate(loop)
-            else:
-                python_loop(loop)
+            integrate(ClosedLoop(reg, reg.nominal, t, traj.evaluate, ctl), compiled=compiled)
             out.append(time.perf_counter() - start)
     return times
 
@@ -174,15 +170,6 @@ def default_sigma_cost(setup, fit, traj, aux_rate, robot: str, level: float, rep
             f"{walls[name][1]:.3f} s against {walls['wls'][0]:.3f} / {walls['wls'][1]:.3f} s (min / median of {repeat}): "
             f"wall time wls / {name}: ratio {walls['wls'][0] / walls[name][0]:.3f} ({name} costs "
             f"{walls[name][0] / walls['wls'][0]:.2g} WLS fits)" for name in ("iv", "didim")]
-
-
-def python_loop(loop: ClosedLoop) -> None:
-    """The loop stepped by :meth:`ClosedLoop.step` alone (no compiled kernels): the peer of the compiled driver."""
-    x, v = loop.r_q[0].copy(), loop.r_dq[0].copy()
-    sticky = loop.friction.sticky
-    for k in range(loop.n - 1):
-        v = np.where(sticky & (np.abs(v) < STICK_SPEED), 0.0, v)
-        x, v = loop.step(k, x, v)
 
 
 def main() -> None:

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import yaml
+
+#: The bundled model file.
+MODEL = Path(__file__).resolve().parents[1] / "datasets" / "five_bar" / "model.yaml"
 
 L1, L2, BASE2 = 0.2, 0.3, 0.15        # crank and distal lengths, x of the second base joint (m)
 M_C, LC, I_C = 0.6, 0.1, 0.0021       # crank mass, COM distance, inertia about the COM
@@ -33,3 +39,14 @@ def home_angles(base2: float, tip: np.ndarray) -> list[float]:
         crank = np.arctan2(*(elbow - base)[::-1])
         angles += [float(crank), float(np.arctan2(*(tip - elbow)[::-1]) - crank)]
     return angles
+
+
+def with_limits(folder: Path, limits: dict[str, list[float]], name: str = "five_bar.yaml") -> Path:
+    """The bundled model written to ``folder/name`` with position limits on the joints ``limits`` names."""
+    doc = yaml.safe_load(MODEL.read_text())
+    for joint in doc["joints"]:
+        if joint["name"] in limits:
+            joint["limits"] = {"position": limits[joint["name"]]}
+    path = folder / name
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path

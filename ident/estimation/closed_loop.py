@@ -61,9 +61,9 @@ estimating equation ``Zᵀ W² (τ − Y β) = 0`` (IV, ``Z`` the rows of the la
 ``Y_sᵀ W² (τ − Y_s β) = 0`` (DIDIM's last weighted least squares), so HAC sums the scores
 ``z_t e_t`` with the sandwich ``(ZᵀW²Y)^{-1} Ω (YᵀW²Z)^{-1}`` and the bootstrap re-solves that
 equation on every draw of blocks (:mod:`ident.estimation.uncertainty`,
-:mod:`ident.estimation.bootstrap`). Their passes over the rows (:class:`EquationPasses`)
-simulate the last loop again per log (deterministic: the same rows), so each such pass costs
-one simulation per log (HAC with its automatic lags two, the bootstrap one). The instruments'
+:mod:`ident.estimation.bootstrap`). Their passes over the rows (:class:`EquationPasses`) reuse
+the last iteration's simulated rows of one log and simulate the other logs' last loops again
+(deterministic: the same rows). The instruments'
 own error, and the dependence of ``Z`` on the estimate, are not resampled.
 """
 
@@ -180,9 +180,10 @@ def _summed_through(replay: Replay, total: NDArray[np.float64] | None = None, *,
 @dataclass(frozen=True)
 class EquationPasses:
     """The fit's passes (:class:`ident.estimation.passes.LogPasses`) with every log's rows those of
-    the closed-loop estimate's equation (:func:`equation_rows`): the closed loop is simulated
-    again per pass and log (deterministic: the same rows as the last iteration's), where the
-    log's rows are (in this process or on its Dask worker), so memory stays that of one log."""
+    the closed-loop estimate's equation (:func:`equation_rows`), made where the log's rows are (in
+    this process or on its Dask worker): the simulated rows of the last iteration's loop, kept for
+    one log (:attr:`ident.estimation.controller.ClosedLoopModel.last`), else that loop simulated
+    again (deterministic: the same rows), so memory stays that of one log."""
 
     passes: LogPasses
     logs: tuple[Callable[..., None], ...]

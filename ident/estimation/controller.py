@@ -178,12 +178,12 @@ def integration_rate(model: ClosedLoopModel, regressor: Regressor, params: NDArr
     fastest = fastest_mode(regressor, params, model.controller, model.reference(np.linspace(0.0, duration, MODE_SAMPLES))[0])
     if not np.isfinite(fastest):
         raise DivergenceError("the current estimate's mass matrix is not positive definite along the reference, so the "
-                         "closed loop it describes diverges; start from a physically consistent estimate")
+                              "closed loop it describes diverges; start from a physically consistent estimate")
     if fastest / STEP_TIMES_MODE > MAX_RATE_FACTOR * base:
         raise DivergenceError(f"the closed loop with the current estimate has a mode at {fastest:.3g} rad/s, which needs "
-                         f"integration at {fastest / STEP_TIMES_MODE:.3g} Hz, more than {MAX_RATE_FACTOR} times "
-                         f"{base:g} Hz; the estimate's inertia is far below the controller's (start from a physically "
-                         "consistent estimate)")
+                              f"integration at {fastest / STEP_TIMES_MODE:.3g} Hz, more than {MAX_RATE_FACTOR} times "
+                              f"{base:g} Hz; the estimate's inertia is far below the controller's (start from a physically "
+                              "consistent estimate)")
     return base * max(1.0, np.ceil(4 * fastest / STEP_TIMES_MODE / base) / 4)
 
 
@@ -208,10 +208,10 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
         check_finite(q, dq, tau)
         t = loop.t
     except (SimulationError, LoopError, np.linalg.LinAlgError, MemoryError) as exc:
-        # a diverging closed chain can ask the closure solver for a path of any length (MemoryError)
+        # MemoryError: the Python path's closure solver, should a diverging chain still ask it for too long a path
         raise DivergenceError(f"the closed loop simulated with the current estimate diverged ({str(exc) or type(exc).__name__}); "
-                         "check the controller file's gains and reference, or integrate it at a higher "
-                         "simulation_rate") from None
+                              "check the controller file's gains and reference, or integrate it at a higher "
+                              "simulation_rate") from None
     grid = np.arange(check_length(duration, rate_hz, regressor.dof)) / rate_hz
     if sim_rate != rate_hz:
         times = np.clip(grid, t[0], t[-1])

@@ -512,12 +512,12 @@ def compiled_loop(regressor: Regressor) -> CompiledLoop | None:
     return known[1]
 
 
-def integrate(loop: ClosedLoop, start: NDArray[np.float64] | None = None
+def integrate(loop: ClosedLoop, start: NDArray[np.float64] | None = None, compiled: bool = True
               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Positions, velocities and logged commands ``(n, dof)`` of ``loop`` at its samples, from the
     positions ``start`` (default: the reference's first) at the reference's velocity: the C driver
-    where there is one, :meth:`~ident.motion.stick_slip.ClosedLoop.step` for the steps it hands back
-    and everywhere else.
+    where there is one (and ``compiled``), :meth:`~ident.motion.stick_slip.ClosedLoop.step` for the
+    steps it hands back and everywhere else.
 
     The logged torque is the instantaneous command at each sample, so samples satisfy the
     dynamics exactly where no joint sticks; a zero-order-held command would instead lag the
@@ -527,7 +527,7 @@ def integrate(loop: ClosedLoop, start: NDArray[np.float64] | None = None
     q, dq, tau = np.empty((n, dof)), np.empty((n, dof)), np.empty((n, dof))
     x = np.array(loop.r_q[0] if start is None else start, dtype=float)
     v = loop.r_dq[0].copy()
-    driver = compiled_loop(loop.regressor)
+    driver = compiled_loop(loop.regressor) if compiled else None
     kernels = None if driver is None else driver.kernels(loop)
     loop.kernels = kernels
     sticky = loop.friction.sticky

@@ -39,7 +39,7 @@ from ident.estimation.inputs import setup_model
 from ident.dynamics.regressor import build_regressor
 from ident.motion.simulate import SimulationError, reachable_multisine
 from ident.motion.trajectory import Multisine
-from five_bar import home_angles, points
+from five_bar import home_angles, points, with_limits
 from design_checks import central_differences
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -62,13 +62,7 @@ def _cli(*args: object):
 
 
 def _five_bar_limited(folder: Path, limits: dict[str, list[float]] = DISTAL_LIMITS) -> Path:
-    doc = yaml.safe_load(FIVE_BAR.read_text())
-    for joint in doc["joints"]:
-        if joint["name"] in limits:
-            joint["limits"] = {"position": limits[joint["name"]]}
-    path = folder / "five_bar_limited.yaml"
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
+    return with_limits(folder, limits, "five_bar_limited.yaml")
 
 
 def _delta_limited(folder: Path, cone: float = 1.2) -> Path:

@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 from cli_checks import run
-from five_bar import points
+from five_bar import points, with_limits
 from loop_checks import singularity_ratio
 from ident import defaults
 from ident.api.motion import simulate
@@ -50,16 +50,6 @@ def _first_sample(line: str) -> tuple[int, float]:
     match = re.search(r"at sample (\d+) \(t = ([0-9.e+-]+) s", line)
     assert match, line
     return int(match.group(1)), float(match.group(2))
-
-
-def _five_bar(folder: Path, distal: dict[str, list[float]]) -> Path:
-    doc = yaml.safe_load(FIVE_BAR.read_text())
-    for joint in doc["joints"]:
-        if joint["name"] in distal:
-            joint["limits"] = {"position": distal[joint["name"]]}
-    path = folder / "five_bar.yaml"
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
 
 
 def _ptp_cranks(spec: str) -> np.ndarray:
@@ -95,7 +85,7 @@ def test_passive_limit_warning_names_the_first_sample_and_the_joint(tmp_path) ->
     distal2 = np.unwrap(np.array(distal2))
     assert distal2[-1] < distal2[0] - 0.1  # the move folds distal 2 by 0.13 rad
     lower = float(distal2[0] - 0.6 * (distal2[0] - distal2.min()))
-    model = _five_bar(tmp_path, {"distal2": [lower, 3.0]})
+    model = with_limits(tmp_path, {"distal2": [lower, 3.0]})
     lines = _warnings(run("simulate", model, "--trajectory", SMALL, "--out", tmp_path / "log.csv", "--rate", RATE))
     assert len(lines) == 1 and "passive joint distal2" in lines[0], lines
     k, t_k = _first_sample(lines[0])
@@ -138,5 +128,5 @@ def test_cone_warning_and_library_returns_the_messages(tmp_path) -> None:
 
 
 def test_no_warning_inside_the_limits(tmp_path) -> None:
-    model = _five_bar(tmp_path, {"distal1": [-3.0, 0.0], "distal2": [0.0, 3.0]})
+    model = with_limits(tmp_path, {"distal1": [-3.0, 0.0], "distal2": [0.0, 3.0]})
     assert _warnings(run("simulate", model, "--trajectory", SMALL, "--out", tmp_path / "log.csv", "--rate", RATE)) == []
