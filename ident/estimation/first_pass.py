@@ -46,6 +46,8 @@ class LogData:
     dq: NDArray[np.float64] | None
     tau: NDArray[np.float64]
     notes: tuple[str, ...] = ()
+    #: Seconds from the log's first sample to the first one read (all of it, here).
+    start_s: float = 0.0
 
     def blocks(self, whole: bool = False, size: int = BLOCK) -> Iterator[Block]:
         """The samples in blocks of ``size``."""
@@ -62,10 +64,13 @@ class LogSource(Protocol):
     """A log read block by block (e.g. :class:`ident.estimation.inputs.LogFile`); :class:`LogData` is one too.
 
     ``notes`` and ``path`` describe it; ``notes`` is complete once ``blocks`` is exhausted.
-    ``read_fraction`` tells how much of it was read so far (for progress reports).
+    ``read_fraction`` tells how much of it was read so far (for progress reports). ``start_s``,
+    once ``blocks`` is exhausted: seconds from the log's first sample to the first sample read
+    (a ``--fraction`` window's start; the closed-loop estimators' reference counts from the log's).
     """
 
     path: str
+    start_s: float
 
     @property
     def notes(self) -> tuple[str, ...]: ...
@@ -114,9 +119,23 @@ class BaseRows:
         return self.order
 
 
+#: The :class:`BaseRows` made last, by the identity of their regressor and base parameters (held, so
+#: the identities stay theirs): a fit, its closed-loop settings and the next fit of the same model
+#: share one instead of building its expression and generated code again (about 10 ms on the KR15).
+_MADE: dict[tuple[int, int], tuple[Regressor, BaseParameters, BaseRows]] = {}
+#: At most this many models' rows are kept.
+MADE_KEPT = 4
+
+
 def base_rows(regressor: Regressor, base: BaseParameters) -> BaseRows:
-    """Base-regressor rows of filtered samples, for :class:`ident.logs.processing.LogProcessor`."""
-    return BaseRows(regressor, base)
+    """Base-regressor rows of filtered samples, for :class:`ident.logs.processing.LogProcessor`
+    (one per model, :data:`_MADE`)."""
+    key = (id(regressor), id(base))
+    if key not in _MADE:
+        while len(_MADE) >= MADE_KEPT:
+            del _MADE[next(iter(_MADE))]
+        _MADE[key] = (regressor, base, BaseRows(regressor, base))
+    return _MADE[key][2]
 
 
 def prefetched(items: Iterator[Block], depth: int = 2) -> Iterator[Block]:
@@ -233,7 +252,7 @@ def first_pass(log: LogSource, evaluate: BaseRows, base: BaseParameters, setting
                 raise
             if store is not None:
                 store.release()
-    info = {"path": log.path, "duration_s": processor.duration_s, "rate_hz": processor.rate_hz,
+    info = {"path": log.path, "start_s": float(log.start_s), "duration_s": processor.duration_s, "rate_hz": processor.rate_hz,
             "decimate": processor.decimate, "notes": list(log.notes) + processor.notes}
     return LogPartial(mine, info, read_whole), store
 

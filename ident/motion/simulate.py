@@ -27,7 +27,7 @@ from ident.models.robot import Robot
 from ident.dynamics.regressor import Regressor, column_kind
 from ident.models.spatial import INERTIAL_NAMES
 from ident.motion.compiled_loop import integrate
-from ident.motion.stick_slip import ClosedLoop, Controller, Reference, mass_and_bias
+from ident.motion.stick_slip import ClosedLoop, Controller, Reference, mass_matrices
 from ident.motion.trajectory import Multisine
 
 
@@ -234,8 +234,7 @@ def default_controller(regressor: Regressor, params: NDArray[np.float64], q: NDA
         friction column zeroed), leaving friction to the PD error, which held reversing KR15
         joints stuck for 33–233 ms (median per joint).
     """
-    dof = regressor.dof
-    mass = mass_and_bias(regressor, params, regressor.coordinates(q)[0], np.zeros(dof))[0]
+    mass = mass_matrices(regressor, params, regressor.coordinates(q)[:1])[0]
     w = 2 * np.pi * bandwidth_hz
     inertia = np.maximum(np.diag(mass), 1e-3)
     rigid = np.array([column_kind(c.name) in INERTIAL_NAMES for c in regressor.columns])

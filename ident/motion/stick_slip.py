@@ -296,20 +296,31 @@ def mass_and_bias(regressor: Regressor, params: NDArray[np.float64], coordinates
 STEP_TIMES_MODE = 1.0
 
 
+def mass_matrices(regressor: Regressor, params: NDArray[np.float64], coordinates: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``M(q)`` ``(N, dof, dof)`` at the solved :meth:`~ident.dynamics.regressor.Regressor.coordinates`
+    ``(N, ·)``, from one regressor batch of ``N·(dof + 1)`` samples at rest (``M e_i = τ(q, 0, e_i) − τ(q, 0, 0)``)."""
+    n, dof = len(coordinates), regressor.dof
+    acc = np.zeros((n, dof + 1, dof))
+    acc[:, 1:] = np.eye(dof)
+    out = regressor.at(np.repeat(coordinates, dof + 1, axis=0), np.zeros((n * (dof + 1), dof)),
+                       acc.reshape(-1, dof)) @ params
+    out = out.reshape(n, dof + 1, dof)
+    return (out[:, 1:] - out[:, :1]).transpose(0, 2, 1)
+
+
 def fastest_mode(regressor: Regressor, params: NDArray[np.float64], ctl: Controller, q: NDArray[np.float64]) -> float:
     """The largest ``|s|`` (rad/s) of the PD loop linearised about rest, ``M(q) s² + Kd s + Kp = 0``,
     over the configurations ``q`` ``(N, dof)`` (a closed chain's solved along them from its home),
     or ``inf`` where ``M`` is not positive definite (the loop then diverges whatever the step).
     Viscous friction and the feedforward are left out: at industrial gains ``Kd`` dominates the damping."""
     dof = regressor.dof
-    worst = 0.0
-    for coordinates in regressor.coordinates(q):
-        mass = mass_and_bias(regressor, params, coordinates, np.zeros(dof))[0]
-        mass = (mass + mass.T) / 2
-        if np.linalg.eigvalsh(mass)[0] <= 0:
-            return float("inf")
-        state = np.block([[np.zeros((dof, dof)), np.eye(dof)],
-                          [-np.linalg.solve(mass, np.diag(ctl.kp)), -np.linalg.solve(mass, np.diag(ctl.kd))]])
-        worst = max(worst, float(np.abs(np.linalg.eigvals(state)).max()))
-    return worst
+    mass = mass_matrices(regressor, params, regressor.coordinates(q))
+    mass = (mass + mass.transpose(0, 2, 1)) / 2
+    if not np.all(np.linalg.eigvalsh(mass)[:, 0] > 0):
+        return float("inf")
+    state = np.zeros((len(mass), 2 * dof, 2 * dof))
+    state[:, :dof, dof:] = np.eye(dof)
+    state[:, dof:, :dof] = -np.linalg.solve(mass, np.broadcast_to(np.diag(ctl.kp), mass.shape))
+    state[:, dof:, dof:] = -np.linalg.solve(mass, np.broadcast_to(np.diag(ctl.kd), mass.shape))
+    return float(np.abs(np.linalg.eigvals(state)).max())
 
