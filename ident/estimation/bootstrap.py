@@ -222,11 +222,22 @@ def _within_stretches(rng: np.random.Generator, first: NDArray[np.intp], n: int,
 
 def solve_draws(gram: NDArray[np.float64], whitened: NDArray[np.float64], residual_sq: NDArray[np.float64],
                 limit: float, instrumented: bool = False) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
-    """The least-squares (or, ``instrumented``, instrumental-variable) refit of bootstrap draws from
-    their sums (:func:`bootstrap_covariance`): which draws identify every parameter (the
-    eigenvalues of ``gram``, or its singular values with instruments, within a ratio ``limit``)
-    and their steps ``R (β_d − β)``. (``residual_sq`` is not needed by this solve.)"""
-    eig = np.linalg.svd(gram, compute_uv=False)[:, ::-1] if instrumented else np.linalg.eigvalsh(gram)
+    """The least-squares refit of bootstrap draws from their sums (:func:`bootstrap_covariance`):
+    which draws identify every parameter (the eigenvalues of ``gram`` within a ratio ``limit``)
+    and their steps ``R (β_d − β)``. (``residual_sq`` is not needed by this solve.)
+
+    With instruments (``instrumented``, IDIM-IV) a draw's step is its score sum with the Jacobian
+    fixed at the whole fit's, the identity in these coordinates (the estimating-function
+    bootstrap; Hu & Kalbfleisch, "The estimating function bootstrap", Canadian Journal of
+    Statistics 28(3), 2000): the just-identified IV estimate of a draw, re-solved, has no finite
+    moments (Kinal, "The existence of moments of k-class estimators", Econometrica 48(1), 1980),
+    so the spread of re-solved draws estimates no variance. On the five-bar's logged-noise
+    logs of ``bench/closed_loop.py`` (6 mrad) re-solved draws gave σ 53 times the spread of the
+    estimates over the seeds, the fixed Jacobian 4.4 (the classical IV σ 5.1); on the KR15 (3 mrad)
+    2.4 and 2.0."""
+    if instrumented:
+        return np.ones(len(gram), dtype=bool), whitened
+    eig = np.linalg.eigvalsh(gram)
     good = (eig[:, 0] > 0) & (eig[:, -1] <= limit * eig[:, 0])
     return good, np.linalg.solve(gram[good], whitened[good][..., None])[..., 0]
 
@@ -244,9 +255,8 @@ def bootstrap_covariance(settings: UncertaintySettings, segments: Sequence[Segme
     whitened by the full fit's ``R``, where the draw's matrix is near the identity: its condition
     number is that of the draw relative to the whole fit, not the square of the rows'), so a draw
     costs a ``p × p`` solve instead of a QR of all its rows (:func:`solve_draws`). With
-    instruments (the segments' ``V_sᵀ W_s``, :class:`Segments`) the same solve is the draw's
-    instrumental-variable estimate ``(Z_dᵀ W² Y_d)^{-1} Z_dᵀ W² τ_d`` (just identified: as many
-    instruments as parameters). Another estimator gives its own solve of a draw from the same
+    instruments the draw's step is its whitened score sum, the Jacobian held at the whole fit's
+    (:func:`solve_draws` says why). Another estimator gives its own solve of a draw from the same
     sums as ``refit`` (:class:`ident.estimation.uncertainty.Equation`), returning steps
     ``R (β_d − β)`` in the same coordinates.
 

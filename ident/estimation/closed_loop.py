@@ -44,7 +44,11 @@ Optimization and Nonlinear Equations", 1983, ch. 6). For the WLS start, ``β_k``
 parameters (a consistent plant the controller was tuned for), simulated themselves at
 ``λ = 0``. A proposal whose mass matrix is not positive definite along the reference counts
 as diverging before it is simulated, and one whose PD loop is faster than RK4 at the simulation
-rate can follow is integrated faster (:func:`ident.estimation.controller.integration_rate`).
+rate can follow is integrated faster (:func:`ident.estimation.controller.integration_rate`),
+except the start: it is first moved towards the anchor until its loop runs at the asked rate
+(:meth:`_Loop.start`; the start decides the way to the fixed point, not the fixed point, and a
+WLS fit of a noisy log is often light along some direction, which made the KR15's loop cost up
+to 7 times more at the raised rate).
 Convergence compares consecutive solves,
 ``β_new`` of this iteration and of the last (the same rule as above when no step was damped).
 With damping the iteration can settle on an estimate whose own loop diverges, solved with the
@@ -59,9 +63,10 @@ raises :class:`ident.estimation.controller.DivergenceError` saying what to check
 (the default) apply conditionally on the final instruments: the final estimate solves the
 estimating equation ``Zᵀ W² (τ − Y β) = 0`` (IV, ``Z`` the rows of the last loop simulated) or
 ``Y_sᵀ W² (τ − Y_s β) = 0`` (DIDIM's last weighted least squares), so HAC sums the scores
-``z_t e_t`` with the sandwich ``(ZᵀW²Y)^{-1} Ω (YᵀW²Z)^{-1}`` and the bootstrap re-solves that
-equation on every draw of blocks (:mod:`ident.estimation.uncertainty`,
-:mod:`ident.estimation.bootstrap`). Their passes over the rows (:class:`EquationPasses`) reuse
+``z_t e_t`` with the sandwich ``(ZᵀW²Y)^{-1} Ω (YᵀW²Z)^{-1}``; the bootstrap re-solves DIDIM's
+least squares on every draw of blocks and, for IV, resamples the scores with the Jacobian
+held at the whole fit's (a re-solved just-identified IV has no finite moments:
+:func:`ident.estimation.bootstrap.solve_draws`; :mod:`ident.estimation.uncertainty`). Their passes over the rows (:class:`EquationPasses`) reuse
 the last iteration's simulated rows of one log and simulate the other logs' last loops again
 (deterministic: the same rows). The instruments'
 own error, and the dependence of ``Z`` on the estimate, are not resampled.
@@ -79,8 +84,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from ident.estimation.controller import (ClosedLoopModel, ControllerSpec, DivergenceError, check_segments, closed_loop_model,
-                                         measured_rows, simulated_rows)
+from ident.estimation.controller import (MAX_RATE_FACTOR, ClosedLoopModel, ControllerSpec, DivergenceError, check_segments,
+                                         closed_loop_model, measured_rows, simulated_rows)
 from ident.estimation.estimators import Refined
 from ident.estimation.first_pass import BaseRows, base_rows
 from ident.estimation.least_squares import MAX_CONDITION, Accumulator, Estimate, relative_std, residual_statistics, stacked_factor
@@ -126,23 +131,29 @@ def _fold(r: NDArray[np.float64], rows: NDArray[np.float64]) -> NDArray[np.float
 
 
 def _simulated(replay: Replay, closed: ClosedLoopSettings, processing: Processing, params: NDArray[np.float64],
-               duration: float, rate_hz: float, path: str) -> list[tuple[Rows, NDArray[np.float64]]]:
-    """One log's used rows, each chunk with the simulated rows of the closed loop with ``params`` at its samples."""
+               duration: float, rate_hz: float, path: str, max_factor: float = MAX_RATE_FACTOR, start: float = 0.0
+               ) -> list[tuple[Rows, NDArray[np.float64]]]:
+    """One log's used rows, each chunk with the simulated rows of the closed loop with ``params`` at its
+    samples (integrated at most ``max_factor`` times faster than asked; the log's rows start ``start`` s
+    after the reference's ``t = 0``)."""
     rows = measured_rows(replay)
     check_segments(rows, path)
     index = np.concatenate([r.index for r in rows])
     order = np.argsort(index)
     sim = np.empty((len(index),) + rows[0].yb.shape[1:])
-    sim[order] = simulated_rows(closed.model, closed.evaluate, processing, params, duration, rate_hz, index[order])
+    sim[order] = simulated_rows(closed.model, closed.evaluate, processing, params, duration, rate_hz, index[order],
+                                max_factor, start)
     bounds = np.cumsum([0] + [len(r.index) for r in rows])
     return [(chunk, sim[a:b]) for chunk, a, b in zip(rows, bounds[:-1], bounds[1:])]
 
 
 def log_factors(replay: Replay, kind: str, closed: ClosedLoopSettings, processing: Processing, params: NDArray[np.float64],
-                duration: float, rate_hz: float, path: str) -> list[NDArray[np.float64]]:
+                duration: float, rate_hz: float, path: str, max_factor: float = MAX_RATE_FACTOR, start: float = 0.0
+                ) -> list[NDArray[np.float64]]:
     """One log's per-joint triangular factors of ``[Z | Y | τ]`` (``kind="iv"``) or ``[Y_s | τ]``
-    (``"didim"``) over its used rows, the simulated rows from the closed loop with ``params``."""
-    pairs = _simulated(replay, closed, processing, params, duration, rate_hz, path)
+    (``"didim"``) over its used rows, the simulated rows from the closed loop with ``params``
+    (:func:`_simulated`)."""
+    pairs = _simulated(replay, closed, processing, params, duration, rate_hz, path, max_factor, start)
     dof, p = pairs[0][0].yb.shape[1:]
     width = (2 * p + 1) if kind == "iv" else (p + 1)
     factors = [np.zeros((0, width)) for _ in range(dof)]
@@ -155,11 +166,12 @@ def log_factors(replay: Replay, kind: str, closed: ClosedLoopSettings, processin
 
 
 def equation_rows(replay: Replay, push: Callable[[Rows], None], kind: str, closed: ClosedLoopSettings,
-                  processing: Processing, params: NDArray[np.float64], duration: float, rate_hz: float, path: str) -> None:
+                  processing: Processing, params: NDArray[np.float64], duration: float, rate_hz: float, path: str,
+                  start: float = 0.0) -> None:
     """One log's rows of the final estimating equation, for the σ methods: IV's measured rows with the
     simulated rows of the closed loop with ``params`` as instruments
     (:class:`ident.estimation.uncertainty.InstrumentedRows`), DIDIM's rows with them as regressors."""
-    for chunk, zs in _simulated(replay, closed, processing, params, duration, rate_hz, path):
+    for chunk, zs in _simulated(replay, closed, processing, params, duration, rate_hz, path, start=start):
         if kind == "iv":
             push(InstrumentedRows(**{f.name: getattr(chunk, f.name) for f in dataclasses.fields(chunk)}, zb=zs))
         else:
@@ -289,17 +301,28 @@ class _Loop:
         params[list(self.problem.base.independent)] = beta
         return params
 
-    def logs(self, what: Callable[..., Any], beta: NDArray[np.float64]) -> list[Callable[..., Any]]:
-        """Per log, ``what`` (:func:`log_factors` or :func:`equation_rows`) bound to the loop with ``beta``."""
+    def logs(self, what: Callable[..., Any], beta: NDArray[np.float64], **more: Any) -> list[Callable[..., Any]]:
+        """Per log, ``what`` (:func:`log_factors` or :func:`equation_rows`) bound to the loop with ``beta``
+        (and the keywords ``more``)."""
         return [functools.partial(what, kind=self.kind, closed=self.closed, processing=self.problem.settings,
-                                  params=self.params(beta), duration=float(part.info["duration_s"]),
-                                  rate_hz=float(part.info["rate_hz"]), path=str(part.info["path"]))
+                                  params=self.params(beta), start=float(part.info["start_s"]), duration=float(part.info["duration_s"]),
+                                  rate_hz=float(part.info["rate_hz"]), path=str(part.info["path"]), **more)
                 for part in self.problem.partials]
 
+    def start(self, target: NDArray[np.float64], anchor: NDArray[np.float64] | None, what: str
+              ) -> tuple[list[NDArray[np.float64]], NDArray[np.float64], float]:
+        """:meth:`factors` of the start, first with every loop at the asked rate (a start that needs a
+        faster integration is moved towards the anchor like one that diverges), else as :meth:`factors`."""
+        try:
+            return self.factors(target, anchor, what, max_factor=1.0)
+        except DivergenceError:
+            return self.factors(target, anchor, what)
+
     def factors(self, target: NDArray[np.float64], anchor: NDArray[np.float64] | None, what: str,
-                ran: list[NDArray[np.float64]] | None = None
+                ran: list[NDArray[np.float64]] | None = None, max_factor: float = MAX_RATE_FACTOR
                 ) -> tuple[list[NDArray[np.float64]], NDArray[np.float64], float]:
-        """The merged factors of the loop simulated with ``target``, else (it diverges) with
+        """The merged factors of the loop simulated with ``target``, else (it diverges or fails the
+        plant checks of :func:`ident.estimation.controller.integration_rate`, with ``max_factor``) with
         ``anchor + λ (target − anchor)``, ``λ`` halved up to :data:`MAX_HALVINGS` times, then
         ``λ = 0``: the anchor's factors ``ran`` when its loop ran already (an iteration's last
         estimate), else the anchor simulated (the CAD parameters of the WLS start). Returns the
@@ -314,7 +337,7 @@ class _Loop:
         while True:
             beta = target if anchor is None or step == 1.0 else anchor + step * (target - anchor)
             try:
-                return _merged(self.passes.per_log(self.logs(log_factors, beta))), beta, step
+                return _merged(self.passes.per_log(self.logs(log_factors, beta, max_factor=max_factor))), beta, step
             except DivergenceError as exc:
                 if anchor is None or step == 0.0:
                     raise DivergenceError(
@@ -352,8 +375,8 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
     nominal = problem.base.nominal_beta(problem.regressor.nominal)
     begin = closed.model.spec.start
     # the WLS start falls back towards the model's nominal parameters when its loop diverges
-    factors, beta, step = loop.factors(start.values if begin == "wls" else nominal, nominal if begin == "wls" else None,
-                                       "the WLS estimate" if begin == "wls" else "the model's nominal (CAD) parameters")
+    factors, beta, step = loop.start(start.values if begin == "wls" else nominal, nominal if begin == "wls" else None,
+                                     "the WLS estimate" if begin == "wls" else "the model's nominal (CAD) parameters")
     damped = [{"iteration": 0, "step": step}] if step < 1 else []
     changes: list[float] = []
     in_sigma: list[float] = []

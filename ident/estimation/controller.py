@@ -159,7 +159,7 @@ def closed_loop_model(robot: Robot, regressor: Regressor, spec: ControllerSpec) 
 
 
 def integration_rate(model: ClosedLoopModel, regressor: Regressor, params: NDArray[np.float64], duration: float,
-                     rate_hz: float) -> float:
+                     rate_hz: float, max_factor: float = MAX_RATE_FACTOR) -> float:
     """The rate (Hz) at which the closed loop with the plant ``params`` is integrated: the controller
     file's ``simulation_rate`` (default the log's ``rate_hz``), raised in quarters of it to what the
     plant's fastest mode needs for its RK4 step (in steps, so that the iterations' estimates share a
@@ -172,33 +172,36 @@ def integration_rate(model: ClosedLoopModel, regressor: Regressor, params: NDArr
     ------
     DivergenceError
         The estimate's mass matrix is not positive definite along the reference, or its fastest mode
-        would need more than :data:`MAX_RATE_FACTOR` times the rate.
+        would need more than ``max_factor`` times the rate (1: the estimate must run at the asked rate).
     """
     base = model.spec.rate or rate_hz
     fastest = fastest_mode(regressor, params, model.controller, model.reference(np.linspace(0.0, duration, MODE_SAMPLES))[0])
     if not np.isfinite(fastest):
         raise DivergenceError("the current estimate's mass matrix is not positive definite along the reference, so the "
                               "closed loop it describes diverges; start from a physically consistent estimate")
-    if fastest / STEP_TIMES_MODE > MAX_RATE_FACTOR * base:
+    if fastest / STEP_TIMES_MODE > max_factor * base:
         raise DivergenceError(f"the closed loop with the current estimate has a mode at {fastest:.3g} rad/s, which needs "
-                              f"integration at {fastest / STEP_TIMES_MODE:.3g} Hz, more than {MAX_RATE_FACTOR} times "
+                              f"integration at {fastest / STEP_TIMES_MODE:.3g} Hz, more than {max_factor:g} times "
                               f"{base:g} Hz; the estimate's inertia is far below the controller's (start from a physically "
                               "consistent estimate)")
     return base * max(1.0, np.ceil(4 * fastest / STEP_TIMES_MODE / base) / 4)
 
 
 def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[np.float64], duration: float,
-                  rate_hz: float) -> LogData:
-    """The noise-free closed loop with the plant ``params`` over ``duration`` s, sampled at ``rate_hz``.
+                  rate_hz: float, max_factor: float = MAX_RATE_FACTOR, start: float = 0.0) -> LogData:
+    """The noise-free closed loop with the plant ``params`` from the reference's ``t = 0``, sampled at
+    ``rate_hz`` over ``duration`` s from ``start`` s (a ``--fraction`` window of the log); integrated at
+    :func:`integration_rate`, at most ``max_factor`` times the asked rate.
 
     Raises
     ------
     DivergenceError
-        The simulation diverges (e.g. an estimate whose mass matrix is not positive definite).
+        The simulation diverges (e.g. an estimate whose mass matrix is not positive definite), or
+        fails :func:`integration_rate`'s checks.
     """
-    sim_rate = integration_rate(model, regressor, params, duration, rate_hz)
+    sim_rate = integration_rate(model, regressor, params, start + duration, rate_hz, max_factor)
     try:
-        n = check_length(duration, sim_rate, regressor.dof)
+        n = check_length(start + duration, sim_rate, regressor.dof)
         if (n, sim_rate) not in model.loops:
             model.loops[n, sim_rate] = ClosedLoop(regressor, regressor.nominal, np.arange(n) / sim_rate, model.reference,
                                                   model.controller)
@@ -212,8 +215,8 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
         raise DivergenceError(f"the closed loop simulated with the current estimate diverged ({str(exc) or type(exc).__name__}); "
                               "check the controller file's gains and reference, or integrate it at a higher "
                               "simulation_rate") from None
-    grid = np.arange(check_length(duration, rate_hz, regressor.dof)) / rate_hz
-    if sim_rate != rate_hz:
+    grid = start + np.arange(check_length(duration, rate_hz, regressor.dof)) / rate_hz
+    if sim_rate != rate_hz or start:
         times = np.clip(grid, t[0], t[-1])
         spline = CubicHermiteSpline(t, q, dq, axis=0)
         q, dq = spline(times), spline(times, 1)
@@ -222,21 +225,24 @@ def simulated_log(model: ClosedLoopModel, regressor: Regressor, params: NDArray[
 
 
 def simulated_rows(model: ClosedLoopModel, evaluate: BaseRows, settings: Processing, params: NDArray[np.float64],
-                   duration: float, rate_hz: float, index: NDArray[np.intp]) -> NDArray[np.float64]:
+                   duration: float, rate_hz: float, index: NDArray[np.intp], max_factor: float = MAX_RATE_FACTOR,
+                   start: float = 0.0) -> NDArray[np.float64]:
     """Base-regressor rows ``(len(index), dof, r)`` of the closed loop simulated with ``params``,
     processed as the measured log (same rate, filter and parallel filter; no rest trimming, no
     decimation) and taken at the measured rows' grid indices ``index`` (sorted); the last rows made
-    are returned again when asked for again (:attr:`ClosedLoopModel.last`; not to be modified).
+    are returned again when asked for again (:attr:`ClosedLoopModel.last`; not to be modified). The loop
+    is integrated at most ``max_factor`` times faster than asked (:func:`integration_rate`); ``start``:
+    the log's window starts that many seconds after the reference's ``t = 0`` (:func:`simulated_log`).
 
     Raises
     ------
     ValueError
         The simulation diverges, or the simulated log lacks a measured row (a log longer than its reference).
     """
-    key = np.asarray(params, dtype=float).tobytes() + np.array([duration, rate_hz]).tobytes() + index.tobytes()
+    key = np.asarray(params, dtype=float).tobytes() + np.array([duration, rate_hz, start]).tobytes() + index.tobytes()
     if key in model.last:
         return model.last[key]
-    log = simulated_log(model, evaluate.regressor, params, duration, rate_hz)
+    log = simulated_log(model, evaluate.regressor, params, duration, rate_hz, max_factor, start)
     plain = dataclasses.replace(settings, rate_hz=rate_hz, trim_rest=False, min_speed=0.0, min_speed_guard=0.0)
     out = np.full((len(index), evaluate.regressor.dof, len(evaluate.columns)), np.nan)
     for rows in LogProcessor(plain, evaluate, log.path, decimate=1).rows(log.blocks()):

@@ -245,8 +245,8 @@ def effort_gains(text: str | None, robot: Robot) -> NDArray[np.float64]:
 class LogFile:
     """A log file read block by block for :func:`ident.estimation.fit.fit`: its clock (``clock``, a rule of
     :class:`ident.logs.clock.ClockRule`, applied to the whole log before the window), the
-    requested time window, effort converted to joint torque. ``notes`` is complete once
-    :meth:`blocks` is exhausted."""
+    requested time window, effort converted to joint torque. ``notes`` and ``start_s`` (seconds
+    from the log's first sample to the window's) are complete once :meth:`blocks` is exhausted."""
 
     path: str
     reader: LogBlocks
@@ -254,12 +254,13 @@ class LogFile:
     fraction: tuple[float, float] = (0.0, 1.0)
     notes: tuple[str, ...] = ()
     clock: str = defaults.CLOCK
+    start_s: float = 0.0
 
     def blocks(self, whole: bool = False) -> Iterator[Block]:
         """Cleaned samples of the window in time order (see :meth:`ident.logs.LogBlocks.blocks`)."""
-        lo, hi, note = -np.inf, np.inf, ()
+        lo, hi, note, t0 = -np.inf, np.inf, (), None
         if self.fraction != (0.0, 1.0):  # a first pass finds where the cleaned log starts and ends
-            t0 = t1 = None
+            t1 = None
             with warnings.catch_warnings():  # the second pass warns about a damaged file
                 warnings.simplefilter("ignore", IdentWarning)
                 for samples in ClockRule(self.clock, self.path).blocks(self.reader.blocks(whole)):
@@ -268,10 +269,14 @@ class LogFile:
             lo, hi = t0 + self.fraction[0] * (t1 - t0), t0 + self.fraction[1] * (t1 - t0)
             note = (f"used {self.fraction[0]:g}..{self.fraction[1]:g} of the log ({lo - t0:.3g} s to {hi - t0:.3g} s)",)
         rule = ClockRule(self.clock, self.path)
+        self.start_s, first = 0.0, None
         for samples in rule.blocks(self.reader.blocks(whole)):
             sel = (samples.t >= lo) & (samples.t <= hi)
             if not sel.any():
                 continue
+            if first is None:
+                first = float(samples.t[np.argmax(sel)])
+                self.start_s = 0.0 if t0 is None else first - float(t0)
             pick = slice(None) if sel.all() else sel  # the whole log, usually: views, no copies
             yield Block(samples.t[pick], samples.q[pick], None if samples.dq is None else samples.dq[pick],
                         samples.effort[pick] * self.gains)

@@ -66,8 +66,7 @@ class FitOptions:
     ------
     ValueError
         An unknown estimator or clock rule, a prior weight for an estimator without a prior, a
-        σ method or a controller the estimator does not take, a missing controller, or a part of
-        each log (``fraction``) with a closed-loop estimator (the reference starts with the log).
+        σ method or a controller the estimator does not take, or a missing controller.
     ident.runtime.limits.LimitError
         More bootstrap draws than :data:`ident.runtime.limits.MAX_DRAWS`.
     """
@@ -100,9 +99,6 @@ class FitOptions:
                              "ran (docs/files/controller.md; 'ident simulate --closed-loop' writes one beside its log)")
         if self.controller is not None and not entry.closed_loop:
             raise ValueError(f"--controller: only --estimator {closed} simulates the closed loop; leave it out")
-        if entry.closed_loop and tuple(self.fraction) != (0.0, 1.0):
-            raise ValueError(f"--fraction: --estimator {entry.name} simulates each log from its start along the "
-                             "reference; fit whole logs")
         if self.uncertainty.method == "bootstrap":
             check_draws(self.uncertainty.draws)
 

@@ -69,10 +69,13 @@ def clean(tmp_path_factory) -> tuple[Path, Path]:
     return closed_loop_log(tmp_path_factory.mktemp("clean"))
 
 
-def test_the_loop_simulated_with_the_truth_reproduces_the_measured_rows(clean) -> None:
+@pytest.mark.parametrize("fraction", [(0.0, 1.0), (0.3, 1.0)])
+def test_the_loop_simulated_with_the_truth_reproduces_the_measured_rows(clean, fraction) -> None:
+    """Also for a ``--fraction`` window: the loop is simulated from the reference's start and
+    sampled from the window's first sample on (a whole number of samples in, so to round-off)."""
     log, controller = clean
     setup = setup_model(MODEL, None, None)
-    options = FitOptions()
+    options = FitOptions(fraction=fraction)
     rows = base_rows(setup.regressor, setup.base)
     data = open_logs(setup, [log], options)[0]
     partial = partial_fit(data, rows, setup.base, options.processing)
@@ -83,15 +86,16 @@ def test_the_loop_simulated_with_the_truth_reproduces_the_measured_rows(clean) -
     closed = closed_settings(setup, load_controller(controller))
     params = np.zeros(len(setup.regressor.columns))
     params[list(setup.base.independent)] = setup.base.nominal_beta(setup.regressor.nominal)
+    assert partial.info["start_s"] == pytest.approx(10.0 * fraction[0], abs=1.5 / partial.info["rate_hz"])
     sim = simulated_rows(closed.model, closed.evaluate, options.processing, params, partial.info["duration_s"],
-                         partial.info["rate_hz"], index)
+                         partial.info["rate_hz"], index, start=partial.info["start_s"])
     # the same integration of the same loop, processed alike: equal to round-off of the rows' size
     np.testing.assert_allclose(sim, yb, rtol=0, atol=1e-9 * np.abs(yb).max())
 
 
-def fitted(log: Path, controller: Path | None, estimator: str) -> ident.FitResult:
+def fitted(log: Path, controller: Path | None, estimator: str, fraction: str = "0:1") -> ident.FitResult:
     spec = load_controller(controller) if estimator in ("iv", "didim") else None
-    return ident.fit(MODEL, [log], estimator=estimator, uncertainty="classical", controller=spec)
+    return ident.fit(MODEL, [log], estimator=estimator, uncertainty="classical", controller=spec, fraction=fraction)
 
 
 def converged(record: dict) -> bool:
@@ -124,9 +128,11 @@ def test_didim_from_the_cad_start_converges_to_the_truth_and_says_so(clean) -> N
     assert np.all(np.abs(np.asarray(didim.values) - truth) <= 2 * processing), (didim.values, truth)
 
 
-def test_iv_equals_least_squares_when_the_positions_are_noise_free(tmp_path) -> None:
+@pytest.mark.parametrize("fraction", ["0:1", "0.4:1"])
+def test_iv_equals_least_squares_when_the_positions_are_noise_free(tmp_path, fraction) -> None:
+    """Also on a window of the log (``--fraction``): its instruments are the loop's rows from the window's start."""
     log, controller = closed_loop_log(tmp_path, ("--torque-noise", "0.02"))
-    wls, iv = fitted(log, None, "wls"), fitted(log, controller, "iv")
+    wls, iv = fitted(log, None, "wls", fraction), fitted(log, controller, "iv", fraction)
     assert iv.robust["method"] == "iv" and converged(iv.robust)
     # the instruments are the regressors up to the loop's response to a 1σ parameter error: far below σ
     assert np.all(np.abs(np.asarray(iv.values) - np.asarray(wls.values)) <= 0.05 * np.asarray(wls.std)), (iv.values, wls.values)
@@ -140,8 +146,6 @@ def test_closed_loop_estimators_refuse_what_they_cannot_use(clean) -> None:
     one_line_error(run("fit", log, "--model", MODEL, "--estimator", "wls", "--controller", controller), "--controller")
     one_line_error(run("fit", log, "--model", MODEL, "--estimator", "iv", "--uncertainty", "classical",
                        "--controller", log), "not an ident.controller/1 file")
-    one_line_error(run("fit", log, "--model", MODEL, "--estimator", "iv", "--uncertainty", "classical",
-                       "--controller", controller, "--fraction", "0:0.5"), "--fraction")
 
 
 def test_a_bad_controller_file_is_a_one_line_error(clean, tmp_path) -> None:

@@ -2,17 +2,19 @@
 
 * **IV with the regressors as instruments is least squares, σ too**: the IV estimating
   equation ``Zᵀ W² (τ − Y β) = 0`` with ``Z = Y`` is the normal equations, so its HAC sandwich
-  ``(ZᵀW²Y)^{-1} Ω (YᵀW²Z)^{-1}`` and its bootstrap refits (same seed: the same blocks) are
-  WLS's, to round-off: a few hundred ulps times the condition number of the weighted rows
+  ``(ZᵀW²Y)^{-1} Ω (YᵀW²Z)^{-1}`` and its bootstrap draws (same seed: the same blocks; the
+  Jacobian held at the whole fit's for both) are WLS's, to round-off: a few hundred ulps times the condition number of the weighted rows
   (the IV factors go through two QR factorisations where WLS has one).
-* **A bootstrap draw is the estimator's own solve of the draw's rows**: the draw's IV estimate
-  ``(Z_dᵀ W² Y_d)^{-1} Z_dᵀ W² τ_d`` and its total least squares, both of the rows the draw
-  takes (repeated as often as it takes them), equal what the bootstrap computes from its
+* **A bootstrap draw is the estimator's own solve of the draw's rows**: the draw's one-step IV
+  estimate ``β + (ZᵀW²Y)^{-1} Z_dᵀ W² (τ_d − Y_d β)`` (the whole fit's Jacobian: a re-solved
+  just-identified IV has no finite moments) and its total least squares, both of the rows the
+  draw takes (repeated as often as it takes them), equal what the bootstrap computes from its
   segment sums, to round-off.
 * **Calibrated**: on an errors-in-variables problem with known truth, the IV estimate's HAC and
   bootstrap σ cover the truth at the normal rates (binomial bands, as ``test_calibration.py``).
 * **A diverging loop**: an estimate whose closed loop diverges is moved halfway back towards
-  the last one that ran until it runs (at most ``MAX_HALVINGS`` times, then that one is kept);
+  the last one that ran until it runs (at most ``MAX_HALVINGS`` times, then that one is kept),
+  and the start also until its loop runs at the asked rate (else it is integrated faster);
   a start that diverges all the way is an error that says what to check (the step rule checked
   with a stand-in for the simulation).
 * End to end, the default ``--uncertainty`` (bootstrap) and ``hac`` run for ``iv`` and
@@ -23,6 +25,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from types import SimpleNamespace
 
@@ -34,7 +37,7 @@ from cli_checks import one_line_error, run, simulated_logs
 from ident.estimation import bootstrap as boot
 from ident.estimation import tls
 from ident.estimation.closed_loop import MAX_HALVINGS, _Loop, solve
-from ident.estimation.controller import ControllerSpec, DivergenceError
+from ident.estimation.controller import MAX_RATE_FACTOR, ControllerSpec, DivergenceError
 from ident.estimation.least_squares import Estimate
 from ident.estimation.passes import Passes
 from ident.estimation.uncertainty import Equation, Fitted, InstrumentedRows, JointWeights, UncertaintySettings, hac
@@ -92,7 +95,9 @@ def test_iv_with_the_regressors_as_instruments_has_the_wls_sigma(method: str) ->
     settings = UncertaintySettings(method, draws=300, seed=7)
     rows = int(sum(c.keep.sum() for c in chunks))
     compute = hac if method == "hac" else boot.bootstrap
-    wls = compute(settings, Fitted(estimate(beta_ls, r_ls), JointWeights(scales), rows), passes(chunks))
+    # the bootstrap holds IV's Jacobian at the whole fit's (boot.solve_draws): least squares' draws alike
+    same = Equation(None, functools.partial(boot.solve_draws, instrumented=True)) if method == "bootstrap" else Equation()
+    wls = compute(settings, Fitted(estimate(beta_ls, r_ls), JointWeights(scales), rows, same), passes(chunks))
     iv = compute(settings, Fitted(estimate(beta_iv, r_iv), JointWeights(scales), rows, Equation(left)), passes(instrumented))
     tol = 500 * EPS * cond
     assert not np.allclose(r_iv @ r_iv.T, r_ls @ r_ls.T, rtol=0, atol=0)  # two different computations
@@ -112,7 +117,7 @@ def draw_rows(chunks: list[Rows], counts: np.ndarray, instruments: np.ndarray | 
     return flat(zb), flat(yb), (tau[take] * ww).ravel()
 
 
-def test_a_bootstrap_draw_is_the_iv_and_the_tls_of_its_rows() -> None:
+def test_a_bootstrap_draw_is_the_one_step_iv_and_the_tls_of_its_rows() -> None:
     chunks, yb = rows_of(2, noise=0.3)
     rng = np.random.default_rng(3)
     zb = yb + 0.2 * rng.standard_normal(yb.shape)  # instruments: correlated with the regressors
@@ -123,7 +128,7 @@ def test_a_bootstrap_draw_is_the_iv_and_the_tls_of_its_rows() -> None:
     counts = boot.draw_counts(np.random.default_rng(4), [N], [25])
     limit = 1e12
 
-    # IV: the draw's (Z_dᵀ Y_d)^{-1} Z_dᵀ τ_d
+    # IV: the draw's estimating equation solved with the whole fit's Jacobian, β + (Zᵀ Y)^{-1} Z_dᵀ (τ_d − Y_d β)
     z_all, y_all, t_all = draw_rows(chunks, np.ones(N), zb, scales)
     f_iv = [np.linalg.qr(np.column_stack([z_all[j::DOF], y_all[j::DOF], t_all[j::DOF]]), mode="r") for j in range(DOF)]
     beta, r_inv, left, cond = solve("iv", f_iv, np.ones(DOF), P)  # the rows are weighted already
@@ -131,7 +136,7 @@ def test_a_bootstrap_draw_is_the_iv_and_the_tls_of_its_rows() -> None:
     good, step = boot.solve_draws((counts @ seg.grams.reshape(N, -1)).reshape(1, P, P), (counts @ seg.whitened)[None],
                                   np.array([counts @ seg.residual_sq]), limit, instrumented=True)
     z_d, y_d, t_d = draw_rows(chunks, counts, zb, scales)
-    direct = np.linalg.solve(z_d.T @ y_d, z_d.T @ t_d)  # a p × p check, conditioned as the draw
+    direct = beta + np.linalg.solve(z_all.T @ y_all, z_d.T @ (t_d - y_d @ beta))  # a p × p check
     assert good.all()
     np.testing.assert_allclose(beta + r_inv @ step[0], direct, rtol=1e4 * EPS * cond ** 2)
 
@@ -193,7 +198,7 @@ class _DivergingPasses:
 def loop_with(passes, start: str = "wls") -> _Loop:
     spec = ControllerSpec("c.yaml", "pd_feedforward", {}, "full", "ref.csv", start=start)
     problem = SimpleNamespace(regressor=SimpleNamespace(columns=("a", "b")), base=SimpleNamespace(independent=(0, 1)),
-                              settings=None, partials=[SimpleNamespace(info={"duration_s": 1, "rate_hz": 1, "path": "x"})])
+                              settings=None, partials=[SimpleNamespace(info={"start_s": 0.0, "duration_s": 1, "rate_hz": 1, "path": "x"})])
     closed = SimpleNamespace(model=SimpleNamespace(spec=spec))
     return _Loop("iv", problem, passes, closed)
 
@@ -204,6 +209,36 @@ def test_a_diverging_estimate_is_moved_halfway_back_until_its_loop_runs() -> Non
     _, beta, step = loop_with(passes).factors(target, np.zeros(2), "x")
     assert step == 0.25 and np.array_equal(beta, 0.25 * target)  # 1 and 0.5 diverge, 0.25 runs
     assert [float(np.linalg.norm(p)) for p in passes.tried] == [1.0, 0.5, 0.25]
+
+
+class _SlowPasses(_DivergingPasses):
+    """Passes whose loop needs a raised rate (fails with ``max_factor`` 1) farther than ``radius`` from
+    0 and diverges at any rate farther than ``diverges``."""
+
+    def __init__(self, radius: float, diverges: float) -> None:
+        super().__init__(radius)
+        self.diverges, self.factors = diverges, []
+
+    def per_log(self, works):
+        self.factors.append(works[0].keywords["max_factor"])
+        if works[0].keywords["max_factor"] > 1:
+            self.radius, radius = self.diverges, self.radius
+            try:
+                return super().per_log(works)
+            finally:
+                self.radius = radius
+        return super().per_log(works)
+
+
+def test_the_start_is_moved_back_until_its_loop_runs_at_the_asked_rate() -> None:
+    passes = _SlowPasses(0.3, 2.0)
+    _, beta, step = loop_with(passes).start(np.array([1.0, 0.0]), np.zeros(2), "the WLS estimate")
+    assert step == 0.25 and passes.factors == [1.0, 1.0, 1.0]  # 1 and 0.5 would need a faster integration
+    # not even the anchor runs at the asked rate: the start itself, integrated faster
+    passes = _SlowPasses(-1.0, 2.0)
+    _, beta, step = loop_with(passes).start(np.array([1.0, 0.0]), np.zeros(2), "the WLS estimate")
+    assert step == 1.0 and np.array_equal(beta, [1.0, 0.0])
+    assert passes.factors == [1.0] * (MAX_HALVINGS + 2) + [MAX_RATE_FACTOR]
 
 
 def test_a_loop_that_diverges_on_the_whole_way_back_keeps_the_last_one_or_says_what_to_check() -> None:
