@@ -25,8 +25,11 @@ truth is not 0), the **bias**, the RMS over the parameters of the seed-mean of t
 ``(β̂ − β)/σ`` (about ``1/√seeds`` without bias, when σ is honest), the held-out relative torque
 error ``‖τ − Yβ̂‖/‖τ‖`` (processed rows, median over seeds), the share within ±3σ, the
 iterations (median), and the wall time (min and median of every fit made) with its **cost**, the
-median wall time over WLS's. σ: the classical covariance of each estimator; at the middle noise
-level the cost of IV and DIDIM is also timed with the default σ (the bootstrap) for all three. After the table,
+median wall time over WLS's. σ (``--uncertainty``): the fit's default, the moving-block bootstrap, for
+every estimator (it accounts for the residuals' correlation in time, which the band-limited noise
+gives them; the classical σ does not, so the bias column in classical σ also counts σ that are
+too small); at the middle noise level the cost of IV and DIDIM is also timed with the other σ
+(classical with the default, the default with another) for all three. After the table,
 per robot, one closed loop integrated by the compiled driver against its Python steps (``integrate(..., compiled=False)``)
 (:mod:`ident.motion.compiled_loop`), min and median of 3, and ``ratio`` lines for every
 comparison (X > 1: better or faster than the other).
@@ -153,20 +156,21 @@ def loop_speed(setup, traj, duration: float, repeat: int = 3) -> tuple[list[floa
     return times
 
 
-def default_sigma_cost(setup, fit, traj, aux_rate, robot: str, level: float, repeat: int = 3) -> list[str]:
-    """Ratio lines of IV's and DIDIM's wall time against WLS's with the default σ (the bootstrap) for all
-    three, min of ``repeat`` fits each (the table's times are those of the classical σ)."""
+def other_sigma_cost(setup, fit, traj, aux_rate, robot: str, level: float, sigma: str, repeat: int = 3) -> list[str]:
+    """Ratio lines of IV's and DIDIM's wall time against WLS's with the σ ``sigma`` for all three, min of
+    ``repeat`` fits each (the table's times are those of its own σ)."""
     data, ctl = fit
     walls = {}
     for name in ("wls", "iv", "didim"):
-        options = FitOptions(name, controller=spec(setup, ctl, traj, aux_rate) if name != "wls" else None)
+        options = FitOptions(name, uncertainty=UncertaintySettings(sigma),
+                             controller=spec(setup, ctl, traj, aux_rate) if name != "wls" else None)
         times = []
         for _ in range(repeat):
             start = time.perf_counter()
             fit_logs(setup, [data], options)
             times.append(time.perf_counter() - start)
         walls[name] = (min(times), float(np.median(times)))
-    return [f"{robot}, sensed noise, {level:g} rad, default σ (bootstrap), {name} against wls: {walls[name][0]:.3f} / "
+    return [f"{robot}, sensed noise, {level:g} rad, σ {sigma}, {name} against wls: {walls[name][0]:.3f} / "
             f"{walls[name][1]:.3f} s against {walls['wls'][0]:.3f} / {walls['wls'][1]:.3f} s (min / median of {repeat}): "
             f"wall time wls / {name}: ratio {walls['wls'][0] / walls[name][0]:.3f} ({name} costs "
             f"{walls[name][0] / walls['wls'][0]:.2g} WLS fits)" for name in ("iv", "didim")]
@@ -179,12 +183,15 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=None, help="fit logs per noise level (default 3 quick, 5 full)")
     parser.add_argument("--robot", choices=("all", *ROBOTS), default="all", help="one robot only")
     parser.add_argument("--scenario", choices=("all", *SCENARIOS), default="all", help="where the position noise is")
+    parser.add_argument("--uncertainty", choices=("bootstrap", "classical", "hac"), default=UncertaintySettings().method,
+                        help="σ of every estimator in the table (default: the fit's)")
     args = parser.parse_args()
+    other = "classical" if args.uncertainty != "classical" else UncertaintySettings().method
     scenarios = SCENARIOS if args.scenario == "all" else (args.scenario,)
     mode = "quick" if args.quick else "full"
     seeds = args.seeds or (3 if args.quick else 5)
     print(f"closed loop, {BANDWIDTH_HZ:g} Hz PD bandwidth + full feedforward; sensed position noise band-limited to "
-          f"{NOISE_BAND_HZ:g} Hz; 2^20 encoders, 50 µs jitter, 1 % torque noise; logs at {RATE:g} Hz; σ classical; "
+          f"{NOISE_BAND_HZ:g} Hz; 2^20 encoders, 50 µs jitter, 1 % torque noise; logs at {RATE:g} Hz; σ {args.uncertainty}; "
           f"{seeds} fit logs per level; {mode} mode: "
           + "; ".join(f"{robot} {modes[mode][0]:g} s logs, auxiliary loop at {modes[mode][1] or RATE:g} Hz"
                       for robot, (_, modes) in ROBOTS.items()))
@@ -211,7 +218,7 @@ def main() -> None:
                 closed = name in ("iv", "didim")
                 z, pct, held, iterations, walls, failures = [], [], [], [], [], []
                 for data, ctl in fits:
-                    options = FitOptions(name, uncertainty=UncertaintySettings("classical"),
+                    options = FitOptions(name, uncertainty=UncertaintySettings(args.uncertainty),
                                          controller=spec(setup, ctl, fit_traj, aux_rate) if closed else None)
                     start = time.perf_counter()
                     try:
@@ -252,7 +259,7 @@ def main() -> None:
                                   f"wall time wls / {name}: ratio {w['wall'] / e['wall']:.3f} ({name} costs "
                                   f"{e['wall'] / w['wall']:.2g} WLS fits)")
             if level == LEVELS[1] and scenario == scenarios[0]:
-                ratios.extend(default_sigma_cost(setup, fits[0], fit_traj, aux_rate, robot, level))
+                ratios.extend(other_sigma_cost(setup, fits[0], fit_traj, aux_rate, robot, level, other))
         compiled, python = loop_speed(setup, fit_traj, duration)
         ratios.append(f"{robot}, one {duration:g} s closed loop at {RATE:g} Hz, compiled driver against Python steps: "
                       f"{min(compiled):.3f} / {np.median(compiled):.3f} s against {min(python):.3f} / {np.median(python):.3f} s "
