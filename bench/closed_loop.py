@@ -19,7 +19,9 @@ positions are ``q + n`` quantised by 2^20-count encoders, time stamps get 50 µs
 Robots: the KUKA KR15 (6R, ``datasets/kuka_kr15``, viscous and Coulomb friction, rotor inertia)
 and the five-bar closed chain (``datasets/five_bar``). Per robot, scenario and position-noise level (three
 levels): ``--seeds`` fit logs (the same reference and controller, independent noise) and one
-held-out log (another multisine). Per estimator, pooled over the seeds' base parameters: the
+held-out log (another multisine). Beside the estimators, two reference rows (:data:`FLOORS`): WLS
+of the same torques on the regressor of the true positions, and on that of the reference
+positions. Per estimator, pooled over the seeds' base parameters: the
 median and worst ``|β̂ − β|/σ``, the median and worst error in % of ``|β|`` (parameters whose
 truth is not 0), the **bias**, the RMS over the parameters of the seed-mean of the signed
 ``(β̂ − β)/σ`` (about ``1/√seeds`` without bias, when σ is honest), the held-out relative torque
@@ -74,6 +76,11 @@ ROBOTS = {"KR15 (6R)": (ROOT / "datasets" / "kuka_kr15" / "model.yaml", {"quick"
           "five-bar (closed chain)": (ROOT / "datasets" / "five_bar" / "model.yaml",
                                       {"quick": (10.0, 500.0), "full": (30.0, None)})}
 ESTIMATORS = ("ols", "wls", "iv", "didim", "tls")
+#: Reference rows beside the estimators: WLS of the same torques on the regressor of the robot's
+#: true positions (no error in the variables: what the processing and the torque noise alone
+#: leave), and on that of the reference positions (noise-free states, as the auxiliary loop's:
+#: the floor of estimators built on a noise-free simulation where the noise moves the robot).
+FLOORS = {"wls, true q": "true", "wls, reference q": "reference"}
 #: Position noise the controller sees and logs (rad std), beside the 2^20-count quantisation.
 LEVELS = (1e-3, 3e-3, 6e-3)
 #: Band of that noise (Hz): white noise through a 2nd-order Butterworth low-pass, inside the fit's
@@ -99,7 +106,7 @@ def band_noise(rng: np.random.Generator, samples: int, dof: int, std: float) -> 
 def noisy_loop(reg, params, traj: Multisine, duration: float, ctl, noise_std: float, rng: np.random.Generator,
                scenario: str = "sensed"):
     """The closed loop with band-limited position noise (:data:`SCENARIOS`; sensed: held over each sample);
-    returns the exact time stamps, the logged positions, velocities and torques."""
+    returns the exact time stamps, the logged positions, velocities, torques and the true positions."""
     t = np.arange(check_length(duration, RATE, reg.dof)) / RATE
     loop = ClosedLoop(reg, params, t, traj.evaluate, ctl)
     n = band_noise(rng, len(t), reg.dof, noise_std)
@@ -109,7 +116,7 @@ def noisy_loop(reg, params, traj: Multisine, duration: float, ctl, noise_std: fl
         q, dq, tau = integrate(loop, start=loop.r_q[0] + n[0])  # the loop starts on the reference
     else:
         q, dq, tau = integrate(loop)
-    return t, q + n, dq, tau
+    return t, q + n, dq, tau, q
 
 
 def trajectory(setup, seed: int) -> Multisine:
@@ -119,14 +126,17 @@ def trajectory(setup, seed: int) -> Multisine:
     return traj if reg.loops is None else reachable_multisine(traj, reg.loops)
 
 
-def log(setup, traj, duration, noise_std, seed, name, scenario: str = "sensed") -> tuple[LogData, object]:
-    """A simulated closed-loop log with the position noise of ``scenario`` and the measurement defects, and its controller."""
+def log(setup, traj, duration, noise_std, seed, name, scenario: str = "sensed") -> tuple[LogData, object, dict[str, LogData]]:
+    """A simulated closed-loop log with the position noise of ``scenario`` and the measurement defects, its
+    controller, and (:data:`FLOORS`) the same torques and time stamps with the true and the reference positions."""
     reg = setup.regressor
     ctl = default_controller(reg, reg.nominal, traj.evaluate(np.zeros(1))[0][0], bandwidth_hz=BANDWIDTH_HZ)
     rng = np.random.default_rng(seed)
-    t, q, dq, tau = noisy_loop(reg, reg.nominal, traj, duration, ctl, noise_std, rng, scenario)
-    t, q, dq, tau = measure(t, q, dq, tau, Noise(encoder_counts=2**20, torque_relative=0.01, jitter_std=5e-5), rng)
-    return LogData(name, t, q, dq, tau), ctl
+    exact, q, dq, tau, true = noisy_loop(reg, reg.nominal, traj, duration, ctl, noise_std, rng, scenario)
+    t, q, dq, tau = measure(exact, q, dq, tau, Noise(encoder_counts=2**20, torque_relative=0.01, jitter_std=5e-5), rng)
+    true = np.column_stack([np.interp(t, exact, true[:, j]) for j in range(reg.dof)])
+    floors = {"true": LogData(name, t, true, None, tau), "reference": LogData(name, t, traj.evaluate(t)[0], None, tau)}
+    return LogData(name, t, q, dq, tau), ctl, floors
 
 
 def spec(setup, ctl, traj, rate) -> ControllerSpec:
@@ -159,7 +169,7 @@ def loop_speed(setup, traj, duration: float, repeat: int = 3) -> tuple[list[floa
 def other_sigma_cost(setup, fit, traj, aux_rate, robot: str, level: float, sigma: str, repeat: int = 3) -> list[str]:
     """Ratio lines of IV's and DIDIM's wall time against WLS's with the σ ``sigma`` for all three, min of
     ``repeat`` fits each (the table's times are those of its own σ)."""
-    data, ctl = fit
+    data, ctl, _ = fit
     walls = {}
     for name in ("wls", "iv", "didim"):
         options = FitOptions(name, uncertainty=UncertaintySettings(sigma),
@@ -210,15 +220,16 @@ def main() -> None:
         nonzero = np.abs(truth) > 1e-9 * np.abs(truth).max()
         fit_traj, test_traj = trajectory(setup, 11), trajectory(setup, 12)
         for scenario, (k, level) in itertools.product(scenarios, enumerate(LEVELS)):
-            test, _ = log(setup, test_traj, duration, level, 200 + k, "held-out", scenario)
+            test, _, _ = log(setup, test_traj, duration, level, 200 + k, "held-out", scenario)
             fits = [log(setup, fit_traj, duration, level, 1000 * (k + 1) + s, "fit", scenario) for s in range(seeds)]
             summary: dict[str, dict[str, float]] = {}
             lines: list[tuple[str, str]] = []  # (estimator, row without its cost), printed once WLS's time is known
-            for name in ESTIMATORS:
-                closed = name in ("iv", "didim")
+            for name, estimator, floor in [(e, e, None) for e in ESTIMATORS] + [(f, "wls", k) for f, k in FLOORS.items()]:
+                closed = estimator in ("iv", "didim")
                 z, pct, held, iterations, walls, failures = [], [], [], [], [], []
-                for data, ctl in fits:
-                    options = FitOptions(name, uncertainty=UncertaintySettings(args.uncertainty),
+                for measured, ctl, floors in fits:
+                    data = measured if floor is None else floors[floor]
+                    options = FitOptions(estimator, uncertainty=UncertaintySettings(args.uncertainty),
                                          controller=spec(setup, ctl, fit_traj, aux_rate) if closed else None)
                     start = time.perf_counter()
                     try:
@@ -249,7 +260,7 @@ def main() -> None:
             wls_wall = summary.get("wls", {}).get("wall", float("nan"))
             for name, line in lines:
                 cost = summary[name]["wall"] / wls_wall if name in summary else float("nan")
-                print(line + (f" {cost:.3g} |" if name in summary else ""), flush=True)
+                print(line + ("" if name not in summary else " |" if name in FLOORS else f" {cost:.3g} |"), flush=True)
             for name in ("iv", "didim", "tls"):
                 if "wls" in summary and name in summary:
                     w, e = summary["wls"], summary[name]
@@ -257,7 +268,9 @@ def main() -> None:
                     ratios.append(f"{robot}, {scenario} noise, {level:g} rad, {name} against wls{partial}: bias wls / {name}: ratio "
                                   f"{w['bias'] / e['bias']:.2f}; worst |err|/σ wls / {name}: ratio {w['worst'] / e['worst']:.2f}; "
                                   f"wall time wls / {name}: ratio {w['wall'] / e['wall']:.3f} ({name} costs "
-                                  f"{e['wall'] / w['wall']:.2g} WLS fits)")
+                                  f"{e['wall'] / w['wall']:.2g} WLS fits)"
+                                  + (f"; bias (wls, reference q) / {name}: ratio {summary['wls, reference q']['bias'] / e['bias']:.2f}"
+                                     if name != "tls" and "wls, reference q" in summary else ""))
             if level == LEVELS[1] and scenario == scenarios[0]:
                 ratios.extend(other_sigma_cost(setup, fits[0], fit_traj, aux_rate, robot, level, other))
         compiled, python = loop_speed(setup, fit_traj, duration)
