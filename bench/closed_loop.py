@@ -58,15 +58,16 @@ import scipy.signal
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from ident.estimation import covariances  # noqa: E402
 from ident.estimation.controller import ControllerSpec  # noqa: E402
 from ident.estimation.first_pass import LogData, base_rows, partial_fit  # noqa: E402
-from ident.estimation.inputs import setup_model  # noqa: E402
+from ident.estimation.inputs import ModelSetup, setup_model  # noqa: E402
 from ident.estimation.least_squares import residual_statistics  # noqa: E402
 from ident.estimation.options import FitOptions, fit_logs  # noqa: E402
 from ident.estimation.uncertainty import UncertaintySettings  # noqa: E402
 from ident.motion.compiled_loop import integrate  # noqa: E402
 from ident.motion.simulate import Noise, check_length, default_controller, measure, reachable_multisine  # noqa: E402
-from ident.motion.stick_slip import ClosedLoop  # noqa: E402
+from ident.motion.stick_slip import ClosedLoop, Controller  # noqa: E402
 from ident.motion.trajectory import Multisine  # noqa: E402
 
 #: Per robot: its model, and per mode the log length (s) and the auxiliary loop's rate (Hz; ``None``:
@@ -166,7 +167,8 @@ def loop_speed(setup, traj, duration: float, repeat: int = 3) -> tuple[list[floa
     return times
 
 
-def other_sigma_cost(setup, fit, traj, aux_rate, robot: str, level: float, sigma: str, repeat: int = 3) -> list[str]:
+def other_sigma_cost(setup: ModelSetup, fit: tuple[LogData, Controller, dict[str, LogData]], traj: Multisine,
+                     aux_rate: float | None, robot: str, level: float, sigma: str, repeat: int = 3) -> list[str]:
     """Ratio lines of IV's and DIDIM's wall time against WLS's with the σ ``sigma`` for all three, min of
     ``repeat`` fits each (the table's times are those of its own σ)."""
     data, ctl, _ = fit
@@ -193,7 +195,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=None, help="fit logs per noise level (default 3 quick, 5 full)")
     parser.add_argument("--robot", choices=("all", *ROBOTS), default="all", help="one robot only")
     parser.add_argument("--scenario", choices=("all", *SCENARIOS), default="all", help="where the position noise is")
-    parser.add_argument("--uncertainty", choices=("bootstrap", "classical", "hac"), default=UncertaintySettings().method,
+    parser.add_argument("--uncertainty", choices=covariances.names(), default=UncertaintySettings().method,
                         help="σ of every estimator in the table (default: the fit's)")
     args = parser.parse_args()
     other = "classical" if args.uncertainty != "classical" else UncertaintySettings().method
@@ -224,15 +226,15 @@ def main() -> None:
             fits = [log(setup, fit_traj, duration, level, 1000 * (k + 1) + s, "fit", scenario) for s in range(seeds)]
             summary: dict[str, dict[str, float]] = {}
             lines: list[tuple[str, str]] = []  # (estimator, row without its cost), printed once WLS's time is known
-            for name, estimator, floor in [(e, e, None) for e in ESTIMATORS] + [(f, "wls", k) for f, k in FLOORS.items()]:
+            for name, estimator, floor in [(e, e, None) for e in ESTIMATORS] + [(f, "wls", key) for f, key in FLOORS.items()]:
                 closed = estimator in ("iv", "didim")
                 z, pct, held, iterations, walls, failures = [], [], [], [], [], []
                 for measured, ctl, floors in fits:
                     data = measured if floor is None else floors[floor]
-                    options = FitOptions(estimator, uncertainty=UncertaintySettings(args.uncertainty),
-                                         controller=spec(setup, ctl, fit_traj, aux_rate) if closed else None)
                     start = time.perf_counter()
-                    try:
+                    try:  # a σ method the estimator refuses (tls with hac) is a failed row
+                        options = FitOptions(estimator, uncertainty=UncertaintySettings(args.uncertainty),
+                                             controller=spec(setup, ctl, fit_traj, aux_rate) if closed else None)
                         result = fit_logs(setup, [data], options)
                     except ValueError as exc:
                         failures.append(str(exc).split(";")[0])

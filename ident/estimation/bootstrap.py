@@ -5,7 +5,8 @@ The method and its defaults are described with the other σ methods in
 ``g`` consecutive used samples whitened by the full fit's factor (:func:`log_segments`, made
 where the log's rows are: in this process or on a Dask worker), the block length per log
 (:func:`bootstrap_blocks`, Politis & White's rule by default: :func:`politis_white_block`), and
-the draws, each an exact refit by a ``p × p`` solve (:func:`bootstrap_covariance`).
+the draws, each an exact least-squares refit by a ``p × p`` solve (:func:`bootstrap_covariance`; with
+instruments, a first-order step: :func:`solve_draws`).
 """
 
 from __future__ import annotations

@@ -84,8 +84,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from ident.estimation.controller import (MAX_RATE_FACTOR, ClosedLoopModel, ControllerSpec, DivergenceError, check_segments,
-                                         closed_loop_model, measured_rows, simulated_rows)
+from ident.estimation.controller import (MAX_RATE_FACTOR, ClosedLoopModel, ControllerSpec, DivergenceError, RateError,
+                                         check_segments, closed_loop_model, measured_rows, simulated_rows)
 from ident.estimation.estimators import Refined
 from ident.estimation.first_pass import BaseRows, base_rows
 from ident.estimation.least_squares import MAX_CONDITION, Accumulator, Estimate, relative_std, residual_statistics, stacked_factor
@@ -310,7 +310,7 @@ class _Loop:
                 for part in self.problem.partials]
 
     def start(self, target: NDArray[np.float64], anchor: NDArray[np.float64] | None, what: str
-              ) -> tuple[list[NDArray[np.float64]], NDArray[np.float64], float]:
+              ) -> tuple[list[NDArray[np.float64]], NDArray[np.float64], float, str | None]:
         """:meth:`factors` of the start, first with every loop at the asked rate (a start that needs a
         faster integration is moved towards the anchor like one that diverges), else as :meth:`factors`."""
         try:
@@ -320,25 +320,29 @@ class _Loop:
 
     def factors(self, target: NDArray[np.float64], anchor: NDArray[np.float64] | None, what: str,
                 ran: list[NDArray[np.float64]] | None = None, max_factor: float = MAX_RATE_FACTOR
-                ) -> tuple[list[NDArray[np.float64]], NDArray[np.float64], float]:
+                ) -> tuple[list[NDArray[np.float64]], NDArray[np.float64], float, str | None]:
         """The merged factors of the loop simulated with ``target``, else (it diverges or fails the
         plant checks of :func:`ident.estimation.controller.integration_rate`, with ``max_factor``) with
         ``anchor + λ (target − anchor)``, ``λ`` halved up to :data:`MAX_HALVINGS` times, then
         ``λ = 0``: the anchor's factors ``ran`` when its loop ran already (an iteration's last
         estimate), else the anchor simulated (the CAD parameters of the WLS start). Returns the
-        factors, the estimate simulated and ``λ``.
+        factors, the estimate simulated, ``λ`` and why it is below 1 (``None`` when it is not):
+        ``"rate"`` when every loop refused only needed a faster integration than allowed
+        (:class:`ident.estimation.controller.RateError`), else ``"diverged"``.
 
         Raises
         ------
         ident.estimation.controller.DivergenceError
             Every loop diverged (``what``: the estimate's name, for the message).
         """
-        step = 1.0
+        step, rate_only = 1.0, True
         while True:
             beta = target if anchor is None or step == 1.0 else anchor + step * (target - anchor)
             try:
-                return _merged(self.passes.per_log(self.logs(log_factors, beta, max_factor=max_factor))), beta, step
+                return (_merged(self.passes.per_log(self.logs(log_factors, beta, max_factor=max_factor))), beta, step,
+                        None if step == 1.0 else "rate" if rate_only else "diverged")
             except DivergenceError as exc:
+                rate_only = rate_only and isinstance(exc, RateError)
                 if anchor is None or step == 0.0:
                     raise DivergenceError(
                         f"--estimator {self.kind}: the closed loop simulated with {what}"
@@ -349,7 +353,7 @@ class _Loop:
                 if step >= 0.5 ** (MAX_HALVINGS - 1):
                     step /= 2
                 elif ran is not None:
-                    return ran, anchor, 0.0
+                    return ran, anchor, 0.0, "rate" if rate_only else "diverged"
                 else:
                     step = 0.0
 
@@ -375,9 +379,9 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
     nominal = problem.base.nominal_beta(problem.regressor.nominal)
     begin = closed.model.spec.start
     # the WLS start falls back towards the model's nominal parameters when its loop diverges
-    factors, beta, step = loop.start(start.values if begin == "wls" else nominal, nominal if begin == "wls" else None,
-                                     "the WLS estimate" if begin == "wls" else "the model's nominal (CAD) parameters")
-    damped = [{"iteration": 0, "step": step}] if step < 1 else []
+    factors, beta, step, reason = loop.start(start.values if begin == "wls" else nominal, nominal if begin == "wls" else None,
+                                             "the WLS estimate" if begin == "wls" else "the model's nominal (CAD) parameters")
+    damped = [{"iteration": 0, "step": step, "reason": reason}] if step < 1 else []
     changes: list[float] = []
     in_sigma: list[float] = []
     r_ref = stacked_factor(acc, list(scales))[0]
@@ -401,9 +405,9 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
                 "controller and reference the robot ran")
         scales = np.maximum(np.sqrt(res / np.maximum(rows - p / dof, 1.0)), np.finfo(float).tiny)
         r_ref = stacked_factor(acc, list(scales))[0]
-        factors, beta, step = loop.factors(new, beta, f"the estimate of iteration {iteration}", factors)
+        factors, beta, step, reason = loop.factors(new, beta, f"the estimate of iteration {iteration}", factors)
         if step < 1:
-            damped.append({"iteration": iteration, "step": step})
+            damped.append({"iteration": iteration, "step": step, "reason": reason})
     res_rms, rel, rel_raw = residual_statistics(acc, new)
     est = Estimate(acc.names, new, std, relative_std(std, new), cov, cond, start.samples, res_rms, rel, rel_raw,
                    start.estimator, {name: float(s) for name, s in zip(acc.joints, scales)}, r_inv)
@@ -411,7 +415,8 @@ def iterate(kind: str, acc: Accumulator, start: Estimate, passes: LogPasses, pro
     fell = (f"; {len(damped)} step(s) damped where the loop diverged or failed the plant checks (step "
             + ", ".join(f"{d['step']:.3g} at iteration {d['iteration']}" for d in damped) + ")") if damped else ""
     if damped and damped[-1]["iteration"] == len(changes) - 1:
-        fell += "; the last simulated rows come from the damped estimate (the undamped one's loop would diverge)"
+        fell += ("; the last simulated rows come from the damped estimate (the undamped one's loop would "
+                 + ("need a faster integration)" if damped[-1]["reason"] == "rate" else "diverge)"))
     details = {"method": kind, "iterations": len(changes), "changes": changes, "changes_sigma": in_sigma,
                "tolerance": closed.tolerance, "sigma_tolerance": closed.sigma_tolerance, "start": begin, "damped": damped,
                "controller": closed.model.spec.to_dict(),

@@ -57,6 +57,10 @@ class DivergenceError(ValueError):
     """The closed loop simulated with an estimate diverged (:func:`simulated_log`)."""
 
 
+class RateError(DivergenceError):
+    """The closed loop with an estimate would need a faster integration than allowed (:func:`integration_rate`)."""
+
+
 @dataclass(frozen=True)
 class ControllerSpec:
     """A controller file, read (``docs/files/controller.md``).
@@ -122,7 +126,7 @@ class ClosedLoopModel:
     #: The loops integrated so far, by sample count and rate (:func:`simulated_log` reuses their
     #: reference and feedforward: only the plant changes from one iteration to the next).
     loops: dict[tuple[int, float], ClosedLoop] = dataclasses.field(default_factory=dict, compare=False, repr=False)
-    #: The last rows :func:`simulated_rows` made, by what determines them (plant, log length, rate and rows):
+    #: The last rows :func:`simulated_rows` made, by what determines them (plant, window, rate, rate bound and rows):
     #: the σ passes ask for the last iteration's loop again (the simulation is deterministic). One
     #: log's rows at most, beside the rows the fit keeps.
     last: dict[bytes, NDArray[np.float64]] = dataclasses.field(default_factory=dict, compare=False, repr=False)
@@ -172,7 +176,8 @@ def integration_rate(model: ClosedLoopModel, regressor: Regressor, params: NDArr
     ------
     DivergenceError
         The estimate's mass matrix is not positive definite along the reference, or its fastest mode
-        would need more than ``max_factor`` times the rate (1: the estimate must run at the asked rate).
+        would need more than ``max_factor`` times the rate (1: the estimate must run at the asked
+        rate; :class:`RateError`).
     """
     base = model.spec.rate or rate_hz
     fastest = fastest_mode(regressor, params, model.controller, model.reference(np.linspace(0.0, duration, MODE_SAMPLES))[0])
@@ -180,7 +185,7 @@ def integration_rate(model: ClosedLoopModel, regressor: Regressor, params: NDArr
         raise DivergenceError("the current estimate's mass matrix is not positive definite along the reference, so the "
                               "closed loop it describes diverges; start from a physically consistent estimate")
     if fastest / STEP_TIMES_MODE > max_factor * base:
-        raise DivergenceError(f"the closed loop with the current estimate has a mode at {fastest:.3g} rad/s, which needs "
+        raise RateError(f"the closed loop with the current estimate has a mode at {fastest:.3g} rad/s, which needs "
                               f"integration at {fastest / STEP_TIMES_MODE:.3g} Hz, more than {max_factor:g} times "
                               f"{base:g} Hz; the estimate's inertia is far below the controller's (start from a physically "
                               "consistent estimate)")
@@ -239,7 +244,7 @@ def simulated_rows(model: ClosedLoopModel, evaluate: BaseRows, settings: Process
     ValueError
         The simulation diverges, or the simulated log lacks a measured row (a log longer than its reference).
     """
-    key = np.asarray(params, dtype=float).tobytes() + np.array([duration, rate_hz, start]).tobytes() + index.tobytes()
+    key = np.asarray(params, dtype=float).tobytes() + np.array([duration, rate_hz, start, max_factor]).tobytes() + index.tobytes()
     if key in model.last:
         return model.last[key]
     log = simulated_log(model, evaluate.regressor, params, duration, rate_hz, max_factor, start)

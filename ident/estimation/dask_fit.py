@@ -91,19 +91,12 @@ class Job:
     block: int = BLOCK
 
 
-#: Per worker process: each model built (:func:`ident.estimation.inputs.built_model`) with its base rows, by the model's identity.
-_ROWS: dict[int, tuple[ModelSetup, BaseRows]] = {}
-_ROWS_LOCK = threading.Lock()
-
-
 def _build(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> tuple[ModelSetup, BaseRows]:
     """The model and its base rows, built once per worker process (per content of the model file and
-    the files it names, e.g. a URDF, and settings)."""
+    the files it names, e.g. a URDF, and settings: :func:`ident.estimation.inputs.built_model`;
+    the rows by :func:`ident.estimation.first_pass.base_rows`)."""
     setup = built_model(model, friction, rotor_inertia)
-    with _ROWS_LOCK:
-        if id(setup) not in _ROWS:  # the entry keeps the model alive: its id is not reused
-            _ROWS[id(setup)] = (setup, base_rows(setup.regressor, setup.base))
-        return _ROWS[id(setup)]
+    return setup, base_rows(setup.regressor, setup.base)
 
 
 def prepare(model: str, friction: frozenset[str] | None, rotor_inertia: bool | None) -> ModelSetup:

@@ -120,10 +120,12 @@ class BaseRows:
 
 
 #: The :class:`BaseRows` made last, by the identity of their regressor and base parameters (held, so
-#: the identities stay theirs): a fit, its closed-loop settings and the next fit of the same model
-#: share one instead of building its expression and generated code again (about 10 ms on the KR15).
+#: the identities stay theirs): a fit, its closed-loop settings, the next fit of the same model and
+#: a Dask worker's jobs share one instead of building its expression and generated code again
+#: (about 10 ms on the KR15).
 _MADE: dict[tuple[int, int], tuple[Regressor, BaseParameters, BaseRows]] = {}
-#: At most this many models' rows are kept.
+_MADE_LOCK = threading.Lock()
+#: At most this many models' rows are kept (the oldest made is dropped first).
 MADE_KEPT = 4
 
 
@@ -131,11 +133,12 @@ def base_rows(regressor: Regressor, base: BaseParameters) -> BaseRows:
     """Base-regressor rows of filtered samples, for :class:`ident.logs.processing.LogProcessor`
     (one per model, :data:`_MADE`)."""
     key = (id(regressor), id(base))
-    if key not in _MADE:
-        while len(_MADE) >= MADE_KEPT:
-            del _MADE[next(iter(_MADE))]
-        _MADE[key] = (regressor, base, BaseRows(regressor, base))
-    return _MADE[key][2]
+    with _MADE_LOCK:
+        if key not in _MADE:
+            while len(_MADE) >= MADE_KEPT:
+                del _MADE[next(iter(_MADE))]
+            _MADE[key] = (regressor, base, BaseRows(regressor, base))
+        return _MADE[key][2]
 
 
 def prefetched(items: Iterator[Block], depth: int = 2) -> Iterator[Block]:

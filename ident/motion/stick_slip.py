@@ -277,35 +277,38 @@ class ClosedLoop:
         return self._rk4(stages, x, v, self.h - done, mode)
 
 
+def _torques_at_rest(regressor: Regressor, params: NDArray[np.float64], coordinates: NDArray[np.float64],
+                     dq: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``τ`` ``(N, dof + 2, dof)`` at ``(q, dq, 0)``, ``(q, 0, 0)`` and ``(q, 0, e_i)`` for each solved
+    configuration of ``coordinates`` ``(N, ·)`` with velocities ``dq`` ``(N, dof)``: one regressor batch."""
+    n, dof = len(coordinates), regressor.dof
+    dqs = np.zeros((n, dof + 2, dof))
+    dqs[:, 0] = dq
+    acc = np.zeros((n, dof + 2, dof))
+    acc[:, 2:] = np.eye(dof)
+    out = regressor.at(np.repeat(coordinates, dof + 2, axis=0), dqs.reshape(-1, dof), acc.reshape(-1, dof)) @ params
+    return out.reshape(n, dof + 2, dof)
+
+
 def mass_and_bias(regressor: Regressor, params: NDArray[np.float64], coordinates: NDArray[np.float64],
-                   dq: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+                  dq: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``M(q)`` and ``h(q, dq)`` from one regressor batch of ``dof + 2`` samples at the solved
-    :meth:`~ident.dynamics.regressor.Regressor.coordinates` of ``q``."""
-    dof = len(dq)
-    dqs = np.zeros((dof + 2, dof))
-    dqs[0] = dq
-    acc = np.zeros((dof + 2, dof))
-    acc[2:] = np.eye(dof)
-    out = regressor.at(np.repeat(coordinates[None], dof + 2, axis=0), dqs, acc) @ params
+    :meth:`~ident.dynamics.regressor.Regressor.coordinates` of ``q`` (``M e_i = τ(q, 0, e_i) − τ(q, 0, 0)``)."""
+    out = _torques_at_rest(regressor, params, coordinates[None], np.asarray(dq)[None])[0]
     return (out[2:] - out[1]).T, out[0]
+
+
+def mass_matrices(regressor: Regressor, params: NDArray[np.float64], coordinates: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``M(q)`` ``(N, dof, dof)`` at the solved :meth:`~ident.dynamics.regressor.Regressor.coordinates`
+    ``(N, ·)``, from one regressor batch (:func:`mass_and_bias` at rest, for every configuration)."""
+    out = _torques_at_rest(regressor, params, coordinates, np.zeros((len(coordinates), regressor.dof)))
+    return (out[:, 2:] - out[:, 1:2]).transpose(0, 2, 1)
 
 
 #: RK4 steps are kept this short against the loop's fastest mode ``s``: ``h·|s|`` at most this.
 #: RK4 is stable up to ``h·|s|`` ≈ 2.8 on the real and imaginary axes; 1 keeps a margin for the
 #: stick–slip events and for the modes' change along the path (the KR15's true 20 Hz loop at 500 Hz: 0.6).
 STEP_TIMES_MODE = 1.0
-
-
-def mass_matrices(regressor: Regressor, params: NDArray[np.float64], coordinates: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``M(q)`` ``(N, dof, dof)`` at the solved :meth:`~ident.dynamics.regressor.Regressor.coordinates`
-    ``(N, ·)``, from one regressor batch of ``N·(dof + 1)`` samples at rest (``M e_i = τ(q, 0, e_i) − τ(q, 0, 0)``)."""
-    n, dof = len(coordinates), regressor.dof
-    acc = np.zeros((n, dof + 1, dof))
-    acc[:, 1:] = np.eye(dof)
-    out = regressor.at(np.repeat(coordinates, dof + 1, axis=0), np.zeros((n * (dof + 1), dof)),
-                       acc.reshape(-1, dof)) @ params
-    out = out.reshape(n, dof + 1, dof)
-    return (out[:, 1:] - out[:, :1]).transpose(0, 2, 1)
 
 
 def fastest_mode(regressor: Regressor, params: NDArray[np.float64], ctl: Controller, q: NDArray[np.float64]) -> float:

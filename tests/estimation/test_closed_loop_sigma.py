@@ -2,8 +2,9 @@
 
 * **IV with the regressors as instruments is least squares, σ too**: the IV estimating
   equation ``Zᵀ W² (τ − Y β) = 0`` with ``Z = Y`` is the normal equations, so its HAC sandwich
-  ``(ZᵀW²Y)^{-1} Ω (YᵀW²Z)^{-1}`` and its bootstrap draws (same seed: the same blocks; the
-  Jacobian held at the whole fit's for both) are WLS's, to round-off: a few hundred ulps times the condition number of the weighted rows
+  ``(ZᵀW²Y)^{-1} Ω (YᵀW²Z)^{-1}`` is WLS's, and its bootstrap draws (same seed: the same blocks)
+  are WLS's draws with the Jacobian held at the whole fit's (IV's draws hold it; WLS's own
+  bootstrap re-solves, so IV's bootstrap σ is not WLS's default σ here), to round-off: a few hundred ulps times the condition number of the weighted rows
   (the IV factors go through two QR factorisations where WLS has one).
 * **A bootstrap draw is the estimator's own step for the draw's rows**: the draw's one-step IV
   estimate ``β + (ZᵀW²Y)^{-1} Z_dᵀ W² (τ_d − Y_d β)`` (the whole fit's Jacobian: a re-solved
@@ -38,7 +39,7 @@ from cli_checks import one_line_error, run, simulated_logs
 from ident.estimation import bootstrap as boot
 from ident.estimation import tls
 from ident.estimation.closed_loop import MAX_HALVINGS, _Loop, solve
-from ident.estimation.controller import MAX_RATE_FACTOR, ControllerSpec, DivergenceError
+from ident.estimation.controller import MAX_RATE_FACTOR, ControllerSpec, DivergenceError, RateError
 from ident.estimation.least_squares import Estimate
 from ident.estimation.passes import Passes
 from ident.estimation.uncertainty import Equation, Fitted, InstrumentedRows, JointWeights, UncertaintySettings, hac
@@ -215,45 +216,46 @@ def loop_with(passes, start: str = "wls") -> _Loop:
 def test_a_diverging_estimate_is_moved_halfway_back_until_its_loop_runs() -> None:
     passes = _DivergingPasses(0.3)
     target = np.array([1.0, 0.0])
-    _, beta, step = loop_with(passes).factors(target, np.zeros(2), "x")
-    assert step == 0.25 and np.array_equal(beta, 0.25 * target)  # 1 and 0.5 diverge, 0.25 runs
+    _, beta, step, reason = loop_with(passes).factors(target, np.zeros(2), "x")
+    assert step == 0.25 and np.array_equal(beta, 0.25 * target) and reason == "diverged"  # 1 and 0.5 diverge, 0.25 runs
     assert [float(np.linalg.norm(p)) for p in passes.tried] == [1.0, 0.5, 0.25]
 
 
 class _SlowPasses(_DivergingPasses):
-    """Passes whose loop needs a raised rate (fails with ``max_factor`` 1) farther than ``radius`` from
-    0 and diverges at any rate farther than ``diverges``."""
+    """Passes whose loop needs a raised rate (a :class:`RateError` with ``max_factor`` 1) farther than
+    ``radius`` from 0 and diverges at any rate farther than ``diverges``."""
 
     def __init__(self, radius: float, diverges: float) -> None:
         super().__init__(radius)
         self.diverges, self.factors = diverges, []
 
     def per_log(self, works):
-        self.factors.append(works[0].keywords["max_factor"])
-        if works[0].keywords["max_factor"] > 1:
-            self.radius, radius = self.diverges, self.radius
-            try:
-                return super().per_log(works)
-            finally:
-                self.radius = radius
-        return super().per_log(works)
+        factor, params = works[0].keywords["max_factor"], works[0].keywords["params"]
+        self.factors.append(factor)
+        self.tried.append(params.copy())
+        if np.linalg.norm(params) > self.diverges:
+            raise DivergenceError("the closed loop simulated with the current estimate diverged (test)")
+        if factor == 1 and np.linalg.norm(params) > self.radius:
+            raise RateError("the closed loop with the current estimate needs a faster integration (test)")
+        return [[np.eye(3)]]
 
 
 def test_the_start_is_moved_back_until_its_loop_runs_at_the_asked_rate() -> None:
     passes = _SlowPasses(0.3, 2.0)
-    _, beta, step = loop_with(passes).start(np.array([1.0, 0.0]), np.zeros(2), "the WLS estimate")
+    _, beta, step, reason = loop_with(passes).start(np.array([1.0, 0.0]), np.zeros(2), "the WLS estimate")
     assert step == 0.25 and passes.factors == [1.0, 1.0, 1.0]  # 1 and 0.5 would need a faster integration
+    assert reason == "rate"
     # not even the anchor runs at the asked rate: the start itself, integrated faster
     passes = _SlowPasses(-1.0, 2.0)
-    _, beta, step = loop_with(passes).start(np.array([1.0, 0.0]), np.zeros(2), "the WLS estimate")
-    assert step == 1.0 and np.array_equal(beta, [1.0, 0.0])
+    _, beta, step, reason = loop_with(passes).start(np.array([1.0, 0.0]), np.zeros(2), "the WLS estimate")
+    assert step == 1.0 and np.array_equal(beta, [1.0, 0.0]) and reason is None
     assert passes.factors == [1.0] * (MAX_HALVINGS + 2) + [MAX_RATE_FACTOR]
 
 
 def test_a_loop_that_diverges_on_the_whole_way_back_keeps_the_last_one_or_says_what_to_check() -> None:
     ran = [np.eye(3)]
     passes = _DivergingPasses(1e-6)
-    factors, beta, step = loop_with(passes).factors(np.array([1.0, 0.0]), np.zeros(2), "x", ran)
+    factors, beta, step, _ = loop_with(passes).factors(np.array([1.0, 0.0]), np.zeros(2), "x", ran)
     assert factors is ran and step == 0.0 and np.array_equal(beta, np.zeros(2))  # the last estimate whose loop ran
     assert len(passes.tried) == MAX_HALVINGS + 1
     passes = _DivergingPasses(-1.0)  # every loop diverges, the start's CAD anchor too

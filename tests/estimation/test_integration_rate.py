@@ -5,6 +5,9 @@
 * An estimate whose inertias are a tenth of the truth's speeds the PD loop up about tenfold
   (``Kd/M``): at the asked rate RK4 diverges (the simulation is not finite), at the rate chosen
   (``h·|s|`` at most ``STEP_TIMES_MODE``) it runs; the rate is raised by the ratio of the modes.
+* ``max_factor`` reaches the check from :func:`simulated_log`: the light estimate with the rate
+  bound to the asked one is a :class:`RateError` (how the closed-loop start is kept at the asked
+  rate), without the bound it runs.
 * A mass matrix that is not positive definite (the estimate's sign flipped) and a mode beyond
   ``MAX_RATE_FACTOR`` times the rate are refused with one-line errors naming the remedy.
 """
@@ -16,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ident.estimation.controller import MAX_RATE_FACTOR, ControllerSpec, DivergenceError, closed_loop_model, integration_rate
+from ident.estimation.controller import (MAX_RATE_FACTOR, ControllerSpec, DivergenceError, RateError, closed_loop_model,
+                                         integration_rate, simulated_log)
 from ident.estimation.inputs import setup_model
 from ident.motion.simulate import Noise, SimulationError, default_controller, simulate
 from ident.motion.stick_slip import STEP_TIMES_MODE, fastest_mode
@@ -59,6 +63,15 @@ def test_a_light_estimate_is_integrated_faster(loop) -> None:
         simulate(reg, light, model.reference, DURATION, RATE, np.random.default_rng(0), Noise(), model.controller)
     t, q, dq, tau = simulate(reg, light, model.reference, DURATION, rate, np.random.default_rng(0), Noise(), model.controller)
     assert np.isfinite(q).all() and np.abs(q - model.reference(t)[0]).max() < 0.1
+
+
+def test_the_rate_bound_reaches_the_check(loop) -> None:
+    reg, model = loop
+    light = 0.1 * reg.nominal
+    with pytest.raises(RateError, match="more than 1 times"):
+        simulated_log(model, reg, light, DURATION, RATE, max_factor=1.0)
+    log = simulated_log(model, reg, light, DURATION, RATE)
+    assert np.isfinite(log.q).all() and log.t[-1] == pytest.approx(DURATION)  # the first to the last sample
 
 
 def test_unphysical_estimates_are_refused(loop) -> None:
