@@ -3,7 +3,8 @@
 Each closed-loop simulation runs where its log's rows are (``LogPasses.per_log``): on a worker,
 with the model and the controller shipped to it. The estimates and σ agree with the serial fit's
 to round-off of the merged QR factors (1e-10 relative, as ``test_cluster.py`` bounds the other
-estimators on Dask), the iteration count is the same and ``compute`` names the engine.
+estimators on Dask), the iteration count is the same and ``compute`` names the engine; so on a
+``--fraction`` window, whose start the workers' rows carry.
 """
 
 from __future__ import annotations
@@ -44,6 +45,19 @@ def test_workers_give_the_serial_closed_loop_fit(closed_loop_log, estimator, tmp
     dask = _fit(log, controller, estimator, tmp_path / "dask.json", "--workers", 2)
     assert dask["compute"]["engine"] == "dask" and serial["compute"] == {"engine": "serial"}
     assert dask["robust"]["iterations"] == serial["robust"]["iterations"]
+    for key in ("value", "std"):
+        a = np.array([p[key] for p in serial["parameters"]])
+        b = np.array([p[key] for p in dask["parameters"]])
+        np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-10 * np.abs(a).max())
+
+
+def test_workers_give_the_serial_fit_of_a_window(closed_loop_log, tmp_path) -> None:
+    """``--fraction``: each worker's rows carry the window's start (``start_s``), which its loop is sampled from."""
+    log, controller = closed_loop_log
+    serial = _fit(log, controller, "iv", tmp_path / "serial.json", "--fraction", "0.3:1")
+    dask = _fit(log, controller, "iv", tmp_path / "dask.json", "--fraction", "0.3:1", "--workers", 2)
+    assert serial["logs"][0]["start_s"] == pytest.approx(3.0, abs=1e-3)
+    assert dask["logs"][0]["start_s"] == serial["logs"][0]["start_s"] and dask["compute"]["engine"] == "dask"
     for key in ("value", "std"):
         a = np.array([p[key] for p in serial["parameters"]])
         b = np.array([p[key] for p in dask["parameters"]])
