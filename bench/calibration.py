@@ -9,7 +9,9 @@ blocks, :func:`ident.estimation.bootstrap.politis_white_block`) it prints Markdo
   library's default processing) and ``z_k = (β1_k − β2_k) / √(σ1_k² + σ2_k²)`` over the 64
   base parameters; honest σ and independent halves give 68.3 / 95.4 / 99.7 % within ±1/±2/±3.
   The band printed is the central 99 % binomial interval for 64 parameters (parameters of one
-  fit are correlated, so the effective number is smaller and the true band wider).
+  fit are correlated, so the effective number is smaller and the true band wider). The same
+  for total least squares (``--estimator tls``: classical and the default bootstrap; HAC does not
+  apply to it).
 * **Coloured noise** (simulation, known truth): the bundled 2-DOF pick-and-place model with
   viscous friction (the model class matches the simulation), a 48 s multisine at 500 Hz, torque
   noise that is white noise low-passed at 2 Hz (correlated over several used samples, as model
@@ -124,24 +126,28 @@ def header(what: str, n: int, extra: str = "") -> None:
     print("|---|---:|---:|---:|---:|" + "---|" * extra.count("|"))
 
 
-def panda_halves(csv: Path) -> None:
-    """The Panda halves table, and the cost of each method on the whole log."""
+#: The candidates for total least squares (``--estimator tls``): HAC does not apply to it.
+TLS_CANDIDATES: tuple[Candidate, ...] = (CANDIDATES[0], CANDIDATES[-1])
+
+
+def panda_halves(csv: Path, estimator: str = "ols", candidates: tuple[Candidate, ...] = CANDIDATES) -> None:
+    """The Panda halves table of ``estimator``, and the cost of each method on the whole log."""
     setup = setup_model(PANDA, PANDA_FRICTION, None)
     gains = effort_gains(None, setup.robot)
 
     def run(window: tuple[float, float], settings: UncertaintySettings) -> tuple[FitResult, float]:
         start = time.perf_counter()
         res = fit(setup.regressor, setup.base, load_logs([csv], setup.robot, "/joint_states", gains, window),
-                  Processing(), "ols", setup.info, uncertainty=settings)
+                  Processing(), estimator, setup.info, uncertainty=settings)
         return res, time.perf_counter() - start
 
     first, _ = run((0.0, 0.5), UncertaintySettings("classical"))
     rate = used_rate(first)
     n = len(first.values)
-    header(f"Panda halves (real data, OLS, {first.samples} used samples per half at {rate:g} Hz)", n,
+    header(f"Panda halves (real data, {estimator.upper()}, {first.samples} used samples per half at {rate:g} Hz)", n,
            "block or lags (halves) | cost on the whole log |")
     costs: dict[str, float] = {}
-    for label, make in CANDIDATES:
+    for label, make in candidates:
         settings = make(rate)
         halves = [run(w, settings)[0] for w in ((0.0, 0.5), (0.5, 1.0))]
         times = [run((0.0, 1.0), settings)[1] for _ in range(3)]
@@ -163,7 +169,7 @@ def truth_coverage(title: str, reg: Regressor, base: BaseParameters, logs: list[
     fit each, OLS, default processing)."""
     used = used_rate(fit(reg, base, logs[:1], Processing(), uncertainty=UncertaintySettings("classical")))
     header(title, len(logs) * base.count)
-    for label, make in CANDIDATES:
+    for label, make in candidates:
         z = np.array([(r.values - truth) / r.std for r in
                       (fit(reg, base, [log], Processing(), uncertainty=make(used)) for log in logs)])
         print(coverage_row(label, z))
@@ -242,7 +248,7 @@ def closed_chain(seeds: int, settings: Processing, rows: str) -> None:
             probe = first_half(logs["noisy"], UncertaintySettings("classical"))
             truth = np.array([p.nominal for p in probe.parameters])
             used = used_rate(probe)
-            for label, make in CANDIDATES:
+            for label, make in candidates:
                 res = first_half(logs["noisy"], make(used))
                 zs[label].append((res.values - truth) / res.std)
                 whitened[label].append(scipy.linalg.solve_triangular(np.linalg.cholesky(res.covariance),
@@ -290,6 +296,7 @@ def main() -> None:
                        check=True, stdout=subprocess.DEVNULL)
     if args.csv.exists():
         panda_halves(args.csv)
+        panda_halves(args.csv, "tls", TLS_CANDIDATES)
     else:
         print(f"\n(Panda halves skipped: {REALDATA} not present)")
     coloured_noise(8 if args.quick else 24)

@@ -20,9 +20,8 @@ variance (Van Huffel & Vandewalle 1991, section 8.4, after Gleser, "Estimation i
 errors in variables regression model: large sample results", Ann. Statist. 9, 1981):
 ``cov(x) ≈ σ̂² (1 + ‖x‖²) (CₐᵀCₐ − s²_{p+1} I)^{-1}``, ``Cₐ`` the scaled regressor columns,
 ``σ̂² = s²_{p+1} / (m − p)`` from the smallest singular value over ``m`` rows; it is reported by
-``--uncertainty classical``. The moving-block bootstrap (the default) takes every draw's scaled
-TLS to first order about the whole fit's (:func:`refit_draws`: re-solved draws are dominated by
-near-degenerate ones). HAC does not apply: it sums least-squares scores ``y_t e_t``,
+``--uncertainty classical``. The moving-block bootstrap (the default) re-solves this scaled TLS
+on every draw (:func:`refit_draws`). HAC does not apply: it sums least-squares scores ``y_t e_t``,
 and TLS's estimating equation has another score (``a_t e_t + e_t² x / (1 + ‖x‖²)`` in the scaled
 coordinates), so ``--uncertainty hac`` is refused.
 """
@@ -103,75 +102,52 @@ def scaled(stacked: NDArray[np.float64], rows: int
 
 
 def tls(factors: Sequence[JointFactor], scales: Sequence[float]
-        ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float, NDArray[np.float64]]:
+        ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
     """Per-joint scaled TLS of the merged factors (module docstring): ``β``, its covariance, a square
-    root ``L`` of it over ``σ̂²`` (``cov = σ̂² L Lᵀ``), the condition number and the Gram matrix of the
-    row-weighted ``[Y τ]``."""
+    root ``L`` of it over ``σ̂²`` (``cov = σ̂² L Lᵀ``) and the condition number."""
     stacked = np.linalg.qr(np.vstack([augmented(f) / s for f, s in zip(factors, scales)]), mode="r")
     beta, root, sigma_sq, cond = scaled(stacked, sum(f.rows for f in factors))
-    return beta, sigma_sq * (root @ root.T), root, cond, stacked.T @ stacked
+    return beta, sigma_sq * (root @ root.T), root, cond
 
 
 def refit_draws(gram: NDArray[np.float64], whitened: NDArray[np.float64], residual_sq: NDArray[np.float64], limit: float,
-                *, beta: NDArray[np.float64], r_inv: NDArray[np.float64], fit_gram: NDArray[np.float64]
+                *, beta: NDArray[np.float64], r_inv: NDArray[np.float64], rows: int
                 ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
-    """The bootstrap's step of draws by total least squares (``Equation.refit``,
-    :func:`ident.estimation.bootstrap.bootstrap_covariance`): each draw's scaled TLS to first order
-    about the whole fit's, :func:`first_order`.
+    """The bootstrap's refit of draws by total least squares (``Equation.refit``,
+    :func:`ident.estimation.bootstrap.bootstrap_covariance`): each draw's scaled TLS, re-solved.
 
     With ``A`` = ``r_inv`` (the whitening of the bootstrap's segments) and ``e`` the weighted
     residuals at the fit's ``β``, a row ``[y τ] = [y A, e] N``, ``N = [[A^{-1}, A^{-1} β], [0, 1]]``,
     so a draw's sums ``G = Σ Ãᵀ Ã``, ``s = Σ Ãᵀ e`` and ``r = Σ e²`` give its ``[Y τ]`` Gram
-    matrix ``Nᵀ [[G, s], [sᵀ, r]] N``; its difference from ``fit_gram`` (the whole fit's) is the
-    perturbation. Every draw counts (nothing is solved); its step is ``A^{-1} (β_d − β)``. Why not
-    the draw's TLS re-solved: a draw whose two smallest singular values of ``[Y τ]`` come close
-    has a TLS solution arbitrarily far away, and such draws dominate the spread of re-solved
-    draws. On the five-bar's sensed-noise logs of ``bench/closed_loop.py`` (3 mrad, 10 s, 5 seeds)
-    re-solved draws gave σ 69 times the spread of the estimates over the seeds."""
+    matrix ``Nᵀ [[G, s], [sᵀ, r]] N``, whose factor ``F N`` (``FᵀF`` the middle matrix: conditioned
+    as the draw relative to the whole fit) is :func:`scaled`'s input. A draw counts when ``G``'s
+    eigenvalues lie within ``limit`` of each other and its TLS solution is unique; its step is
+    ``A^{-1} (β_d − β)``."""
     p = len(beta)
     n = np.linalg.solve(r_inv, np.column_stack([np.eye(p), beta]))  # A^{-1} [1 β]
     n = np.vstack([n, np.concatenate([np.zeros(p), [1.0]])])
-    middle = np.concatenate([np.concatenate([gram, whitened[:, :, None]], axis=2),
-                             np.concatenate([whitened[:, None, :], residual_sq[:, None, None]], axis=2)], axis=1)
-    steps = first_order(fit_gram, n.T @ middle @ n - fit_gram)
-    return np.ones(len(gram), dtype=bool), np.linalg.solve(r_inv, steps.T).T
-
-
-def first_order(fit_gram: NDArray[np.float64], change: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The change of :func:`scaled`'s ``β`` to first order in changes ``change`` ``(draws, p+1, p+1)``
-    of the Gram matrix ``H`` of the row-weighted ``[Y τ]`` (``fit_gram``).
-
-    With ``n = √diag(H)`` the column norms, ``K = D H D`` (``D = diag(1/n)``), ``v`` its unit
-    eigenvector of the smallest eigenvalue ``λ`` and ``x = −v[:p]/v[p]``, ``β = x n[p] / n[:p]``.
-    A change ``E`` moves ``n`` by ``diag(E)/(2n)``, ``K`` by ``δD H D + D E D + D H δD`` and ``v``
-    by ``−(K − λ)⁺ δK v`` (the eigenvector's first-order perturbation; Golub & Van Loan, "Matrix
-    Computations", 4th ed., §8.1.2)."""
-    p = len(fit_gram) - 1
-    norms = np.sqrt(np.diag(fit_gram))
-    inv = 1 / norms
-    k = fit_gram * np.outer(inv, inv)
-    lam, vec = np.linalg.eigh(k)
-    v = vec[:, 0]
-    pinv = (vec[:, 1:] / (lam[1:] - lam[0])) @ vec[:, 1:].T
-    d_norms = np.diagonal(change, axis1=1, axis2=2) / (2 * norms)
-    d_inv = -d_norms * inv**2
-    d_k = (d_inv[:, :, None] * (fit_gram * inv)[None] + change * np.outer(inv, inv)
-           + (inv[:, None] * fit_gram)[None] * d_inv[:, None, :])
-    d_v = -(d_k @ v) @ pinv.T
-    x = -v[:p] / v[p]
-    d_x = -(d_v[:, :p] * v[p] - v[:p] * d_v[:, p:]) / v[p] ** 2
-    return d_x * (norms[p] / norms[:p]) + x * (d_norms[:, p:] / norms[:p] - norms[p] * d_norms[:, :p] / norms[:p] ** 2)
+    eig = np.linalg.eigvalsh(gram)
+    good = (eig[:, 0] > 0) & (eig[:, -1] <= limit * eig[:, 0])
+    steps = []
+    for d in np.flatnonzero(good):
+        middle = np.block([[gram[d], whitened[d][:, None]], [whitened[d][None, :], residual_sq[d:d + 1][None, :]]])
+        try:
+            factor = np.linalg.cholesky(middle).T @ n
+            steps.append(np.linalg.solve(r_inv, scaled(factor, rows)[0] - beta))
+        except (np.linalg.LinAlgError, IdentifiabilityError):
+            good[d] = False
+    return good, np.array(steps).reshape(-1, p)
 
 
 def refine(acc: Accumulator, start: Estimate, passes: LogPasses) -> Refined:
     """The refine step of ``--estimator tls`` (from the WLS start's scales)."""
     scales = np.array([start.weights[j] for j in acc.joints])
-    beta, cov, root, cond, fit_gram = tls(acc.factors, scales)
+    beta, cov, root, cond = tls(acc.factors, scales)
     std = np.sqrt(np.diag(cov))
     res, rel, rel_raw = residual_statistics(acc, beta)
     est = Estimate(acc.names, beta, std, relative_std(std, beta), cov, cond, start.samples, res, rel, rel_raw,
                    start.estimator, dict(start.weights), root)
-    refit = functools.partial(refit_draws, beta=beta, r_inv=root, fit_gram=fit_gram)
+    refit = functools.partial(refit_draws, beta=beta, r_inv=root, rows=sum(f.rows for f in acc.factors))
     return Refined(est, JointWeights(scales), {"method": "tls", "note": "total least squares: rows scaled per joint by the WLS scales, columns of [Y τ] "
                        "to unit norm; σ from the first-order TLS covariance (Van Huffel & Vandewalle 1991) or the "
-                       "bootstrap's first-order TLS steps"}, equation=Equation(refit=refit))
+                       "bootstrap's TLS refits"}, equation=Equation(refit=refit))

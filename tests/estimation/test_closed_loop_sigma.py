@@ -6,12 +6,11 @@
   are WLS's draws with the Jacobian held at the whole fit's (IV's draws hold it; WLS's own
   bootstrap re-solves, so IV's bootstrap σ is not WLS's default σ here), to round-off: a few hundred ulps times the condition number of the weighted rows
   (the IV factors go through two QR factorisations where WLS has one).
-* **A bootstrap draw is the estimator's own step for the draw's rows**: the draw's one-step IV
+* **A bootstrap draw is what the estimator makes of the draw's rows**: the draw's one-step IV
   estimate ``β + (ZᵀW²Y)^{-1} Z_dᵀ W² (τ_d − Y_d β)`` (the whole fit's Jacobian: a re-solved
-  just-identified IV has no finite moments) and its total least squares to first order in the
-  change of the ``[Y τ]`` Gram matrix, both of the rows the draw takes (repeated as often as it
-  takes them), equal what the bootstrap computes from its segment sums, to round-off; and the
-  first-order TLS is that: the TLS of ``H + εE`` departs from ``β + ε δβ`` by ``O(ε²)``.
+  just-identified IV has no finite moments) and its total least squares, both of the rows the
+  draw takes (repeated as often as it takes them), equal what the bootstrap computes from its
+  segment sums, to round-off.
 * **Calibrated**: on an errors-in-variables problem with known truth, the IV estimate's HAC and
   bootstrap σ cover the truth at the normal rates (binomial bands, as ``test_calibration.py``).
 * **A diverging loop**: an estimate whose closed loop diverges is moved halfway back towards
@@ -119,7 +118,7 @@ def draw_rows(chunks: list[Rows], counts: np.ndarray, instruments: np.ndarray | 
     return flat(zb), flat(yb), (tau[take] * ww).ravel()
 
 
-def test_a_bootstrap_draw_is_the_one_step_iv_and_the_first_order_tls_of_its_rows() -> None:
+def test_a_bootstrap_draw_is_the_one_step_iv_and_the_tls_of_its_rows() -> None:
     chunks, yb = rows_of(2, noise=0.3)
     rng = np.random.default_rng(3)
     zb = yb + 0.2 * rng.standard_normal(yb.shape)  # instruments: correlated with the regressors
@@ -142,26 +141,18 @@ def test_a_bootstrap_draw_is_the_one_step_iv_and_the_first_order_tls_of_its_rows
     assert good.all()
     np.testing.assert_allclose(beta + r_inv @ step[0], direct, rtol=1e4 * EPS * cond ** 2)
 
-    # TLS: the first-order change of the scaled TLS by the draw's [Y τ] Gram matrix, from its segment sums
+    # TLS: the scaled total least squares of the draw's rows
     _, y_all, t_all = draw_rows(chunks, np.ones(N), None, scales)
     c_all = np.column_stack([y_all, t_all])
-    fit_gram = c_all.T @ c_all
     beta_t, root, _, cond_t = tls.scaled(np.linalg.qr(c_all, mode="r"), len(c_all))
     seg = boot.log_segments(passes(chunks).replay(0), weights, 1, beta_t, root)
     good, step = tls.refit_draws((counts @ seg.grams.reshape(N, -1)).reshape(1, P, P), (counts @ seg.whitened)[None],
-                                 np.array([counts @ seg.residual_sq]), limit, beta=beta_t, r_inv=root, fit_gram=fit_gram)
+                                 np.array([counts @ seg.residual_sq]), limit, beta=beta_t, r_inv=root, rows=len(c_all))
     _, y_d, t_d = draw_rows(chunks, counts, None, scales)
-    c_d = np.column_stack([y_d, t_d])
-    change = c_d.T @ c_d - fit_gram
-    d_beta = tls.first_order(fit_gram, change[None])[0]
+    direct_t = tls.scaled(np.linalg.qr(np.column_stack([y_d, t_d]), mode="r"), len(c_all))[0]
     assert good.all()
-    np.testing.assert_allclose(root @ step[0], d_beta, rtol=1e4 * EPS * cond_t ** 2, atol=1e4 * EPS * cond_t ** 2 * np.abs(d_beta).max())
-    # first order: the TLS of the Gram matrix H + εE approaches β + ε δβ with an error of order ε²
-    exact = lambda eps: tls.scaled(np.linalg.cholesky(fit_gram + eps * change).T, len(c_all))[0]  # noqa: E731
-    errors = [np.abs(exact(eps) - beta_t - eps * d_beta).max() for eps in (1e-2, 5e-3)]
-    assert 3.5 < errors[0] / errors[1] < 4.5, errors
-    assert errors[0] < 0.01 * np.abs(exact(1e-2) - beta_t).max()
-    assert not np.allclose(exact(1.0), beta_t, rtol=1e-6)  # the draw moves the estimate
+    np.testing.assert_allclose(beta_t + root @ step[0], direct_t, rtol=1e4 * EPS * cond_t ** 2)
+    assert not np.allclose(direct_t, beta_t, rtol=1e-6)  # the draw moved the estimate
 
 
 @pytest.fixture(scope="module")

@@ -50,7 +50,7 @@ def test_the_scaled_solve_of_joint_factors_is_the_closed_form_of_the_scaled_colu
         f = JointFactor.empty(1)
         f.add(a[j][:, None], b[j])
         factors.append(f)
-    beta, cov, root, _, _ = tls(factors, scales)
+    beta, cov, root, _ = tls(factors, scales)
     aw = np.concatenate([a[j] / scales[j] for j in range(2)])
     bw = np.concatenate([b[j] / scales[j] for j in range(2)])
     na, nb = np.linalg.norm(aw), np.linalg.norm(bw)
