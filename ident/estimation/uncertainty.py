@@ -53,8 +53,8 @@ IDIM-IV's rows carry instruments (:class:`InstrumentedRows`), its scores are
 ``g_t = Σ_j w_tj² e_tj z_tj`` and HAC's sandwich ``(Zᵀ W² Y)^{-1} Ω (Yᵀ W² Z)^{-1}``, and a bootstrap
 draw is its score sum with the whole fit's Jacobian (a just-identified IV re-solved on every draw
 has no finite moments: :func:`ident.estimation.bootstrap.solve_draws`); DIDIM's rows are the
-simulated ones (least squares of them); TLS gives its own step of a draw, to first order about
-the fit's (:func:`ident.estimation.tls.refit_draws`). The lag and block rules, the
+simulated ones (least squares of them); TLS gives its own refit of a draw
+(:func:`ident.estimation.tls.refit_draws`). The lag and block rules, the
 resampling and the streaming below are the same for all.
 
 Dispatch and streaming. ``--uncertainty NAME`` names one entry of the table
@@ -72,8 +72,8 @@ matrix in the coordinates whitened by the full fit's factor and its score sum
 segments would take more than :data:`ident.estimation.bootstrap.SEGMENT_BUDGET` bytes, in which
 case it is the smallest power of 2 that fits, and blocks start at segment boundaries and span
 ``round(b / g)`` segments (at least one). A least-squares draw is an exact refit of its rows by a
-``p × p`` solve (:func:`ident.estimation.bootstrap.bootstrap_covariance`; IV's and TLS's draws are
-first-order steps, above); draws are summed in batches of
+``p × p`` solve (:func:`ident.estimation.bootstrap.bootstrap_covariance`; TLS's by its own
+refit, IV's a first-order step, above); draws are summed in batches of
 at most :data:`ident.estimation.bootstrap.DRAW_BATCH` bytes.
 """
 
