@@ -335,14 +335,13 @@ class _Loop:
         ident.estimation.controller.DivergenceError
             Every loop diverged (``what``: the estimate's name, for the message).
         """
-        step, rate_only = 1.0, True
+        step, why = 1.0, None
         while True:
             beta = target if anchor is None or step == 1.0 else anchor + step * (target - anchor)
             try:
-                return (_merged(self.passes.per_log(self.logs(log_factors, beta, max_factor=max_factor))), beta, step,
-                        None if step == 1.0 else "rate" if rate_only else "diverged")
+                return _merged(self.passes.per_log(self.logs(log_factors, beta, max_factor=max_factor))), beta, step, why
             except DivergenceError as exc:
-                rate_only = rate_only and isinstance(exc, RateError)
+                why = "rate" if why in (None, "rate") and isinstance(exc, RateError) else "diverged"
                 if anchor is None or step == 0.0:
                     raise DivergenceError(
                         f"--estimator {self.kind}: the closed loop simulated with {what}"
@@ -353,7 +352,7 @@ class _Loop:
                 if step >= 0.5 ** (MAX_HALVINGS - 1):
                     step /= 2
                 elif ran is not None:
-                    return ran, anchor, 0.0, "rate" if rate_only else "diverged"
+                    return ran, anchor, 0.0, why
                 else:
                     step = 0.0
 
